@@ -1,0 +1,5 @@
+wami_module(app SOURCES info.cc json_config.cc DEPS wami_io CLI11::CLI11)
+add_executable(wami main.cc)
+target_link_libraries(wami PRIVATE wami_app)
+target_compile_definitions(wami PRIVATE WAMI_VERSION="${PROJECT_VERSION}")
+wami_test(app_test SOURCES info_test.cc json_config_test.cc DEPS wami_app)

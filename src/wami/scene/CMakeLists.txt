@@ -1,0 +1,1 @@
+wami_module(scene SOURCES point_cloud.cc raster.cc dataset.cc DEPS wami_sensor opencv_core)

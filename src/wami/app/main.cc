@@ -1,0 +1,98 @@
+// The single `wami` binary: one dispatcher, one thin subcommand per stage.
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+
+#include "spdlog/spdlog.h"
+#include "wami/app/info.h"
+#include "wami/app/json_config.h"
+#include "wami/core/error.h"
+#include "wami/core/logging.h"
+
+namespace {
+
+constexpr int kExitUsage = 2;     // bad command line: unknown option, missing file, bad value
+constexpr int kExitFailure = 1;   // the work failed (bad input file, ...)
+
+int RunInfo(const std::vector<std::string>& files, const wami::InfoOptions& options) {
+  int status = 0;
+  nlohmann::ordered_json all = nlohmann::ordered_json::array();
+  for (const auto& file : files) {
+    try {
+      auto summary = wami::SummarizeFile(file, options);
+      if (options.json) all.push_back(summary);
+      else std::cout << wami::FormatSummary(summary);
+    } catch (const wami::Error& e) {
+      std::cerr << "wami info: " << e.what() << "\n";
+      status = kExitFailure;
+    }
+  }
+  if (options.json) std::cout << (all.size() == 1 ? all[0] : all).dump(2) << "\n";
+  return status;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"wami: wide-area motion imagery exploitation (calibrate, reconstruct, texture, georegister,\n"
+               "evaluate, detect). Every subcommand's options can also come from --config FILE.json.",
+               "wami"};
+  app.option_defaults()->always_capture_default();
+  app.config_formatter(std::make_shared<wami::JsonConfig>());
+  app.set_config("--config", "", "read options from a JSON file: {\"option\": value, \"subcommand\": {...}}");
+  app.set_version_flag("--version", std::string(WAMI_VERSION));
+  int verbosity = 0;
+  bool quiet = false;
+  app.add_flag("-v,--verbose", verbosity, "more log output (-vv: trace)");
+  app.add_flag("-q,--quiet", quiet, "log only warnings and errors");
+  app.require_subcommand(1);
+
+  wami::InfoOptions info_options;
+  std::vector<std::string> info_files;
+  CLI::App* info = app.add_subcommand(
+      "info", "summarise files: LAS, PLY, OBJ, GeoTIFF/DTED and other GDAL rasters, images (+ world file),\n"
+              "dataset manifests, CRS (.wkt/.prj), KRTD cameras, AFRL POS records, world files");
+  info->add_option("files", info_files, "files (or dataset folders) to summarise")->required()->check(CLI::ExistingPath);
+  info->add_flag("--json", info_options.json, "print JSON instead of text");
+  info->add_flag("--stats,!--no-stats", info_options.stats, "read all data for statistics (else headers only)");
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::string message = e.what();
+    for (char& c : message)
+      if (c == '\n') c = ' ';
+    std::string command = "wami";
+    for (const CLI::App* sub : app.get_subcommands()) command += " " + sub->get_name();
+    std::cerr << command << ": error: " << message << " (see '" << command << " --help')\n";
+    return kExitUsage;
+  }
+  wami::ConfigureLogging(quiet ? -1 : verbosity);
+
+  try {
+    if (*info) {
+      info_options.Check();
+      return RunInfo(info_files, info_options);
+    }
+  } catch (const wami::InvalidOption& e) {
+    std::cerr << "wami: invalid option: " << e.what() << "\n";
+    return kExitUsage;
+  } catch (const wami::Error& e) {
+    std::cerr << "wami: " << e.what() << "\n";
+    return kExitFailure;
+  } catch (const std::bad_alloc&) {
+    std::cerr << "wami: out of memory\n";
+    return kExitFailure;
+  } catch (const std::exception& e) {
+    std::cerr << "wami: unexpected error: " << e.what() << "\n";
+    return kExitFailure;
+  }
+  return 0;
+}

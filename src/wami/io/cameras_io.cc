@@ -1,0 +1,99 @@
+#include "wami/io/cameras_io.h"
+
+#include <charconv>
+#include <cmath>
+#include <sstream>
+
+#include "spdlog/fmt/fmt.h"
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+
+namespace wami {
+
+namespace {
+std::vector<double> Numbers(const std::string& where, const std::string& text, char separator) {
+  std::vector<double> out;
+  const char* p = text.data();
+  const char* end = p + text.size();
+  while (p < end) {
+    while (p < end && (std::isspace(static_cast<unsigned char>(*p)) || *p == separator)) ++p;
+    if (p >= end) break;
+    double v = 0;
+    const auto r = std::from_chars(p, end, v);
+    if (r.ec != std::errc())
+      throw FileError(where, fmt::format("expected a number at byte {}, found '{}'", p - text.data(),
+                                         std::string(p, std::min<std::size_t>(end - p, 10))));
+    if (!std::isfinite(v)) throw FileError(where, fmt::format("non-finite number at byte {}", p - text.data()));
+    out.push_back(v);
+    p = r.ptr;
+  }
+  return out;
+}
+}  // namespace
+
+KrtdCamera ReadKrtd(const std::filesystem::path& path) {
+  const std::string where = path.string();
+  const std::vector<double> v = Numbers(where, ReadFileText(path), ' ');
+  if (v.size() < 21) throw FileError(where, fmt::format("KRTD needs at least 21 numbers (K, R, t), found {}", v.size()));
+  KrtdCamera k;
+  const Eigen::Matrix3d K = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(v.data());
+  const Eigen::Matrix3d R = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(v.data() + 9);
+  const Eigen::Vector3d t(v[18], v[19], v[20]);
+  if (!(K(0, 0) > 0) || !(K(1, 1) > 0) || std::abs(K(2, 2) - 1) > 1e-9 || K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0)
+    throw FileError(where, "K is not an upper-triangular intrinsic matrix with positive focal lengths");
+  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0)
+    throw FileError(where, "R is not a rotation matrix");
+  if (std::abs(K(0, 1)) > 1e-9 * K(0, 0)) throw FileError(where, "K has skew, which the OPENCV camera model cannot hold");
+  k.intrinsics.params[camera_param::kFx] = K(0, 0);
+  k.intrinsics.params[camera_param::kFy] = K(1, 1);
+  k.intrinsics.params[camera_param::kCx] = K(0, 2);
+  k.intrinsics.params[camera_param::kCy] = K(1, 2);
+  static const int order[] = {camera_param::kK1, camera_param::kK2, camera_param::kP1, camera_param::kP2, camera_param::kK3};
+  for (std::size_t i = 21; i < v.size() && i - 21 < 5; ++i) k.intrinsics.params[order[i - 21]] = v[i];
+  if (v.size() > 26 && std::any_of(v.begin() + 26, v.end(), [](double x) { return x != 0; }))
+    throw FileError(where, "distortion beyond k1 k2 p1 p2 k3 is not supported");
+  k.cam_from_world = Rigid3d(R, t);
+  return k;
+}
+
+void WriteKrtd(const std::filesystem::path& path, const Camera& c, const Rigid3d& cam_from_world) {
+  const Eigen::Matrix3d R = cam_from_world.RotationMatrix();
+  const Eigen::Vector3d& t = cam_from_world.translation;
+  std::string out = fmt::format("{:.17g} 0 {:.17g}\n0 {:.17g} {:.17g}\n0 0 1\n\n", c.fx(), c.cx(), c.fy(), c.cy());
+  for (int r = 0; r < 3; ++r) out += fmt::format("{:.17g} {:.17g} {:.17g}\n", R(r, 0), R(r, 1), R(r, 2));
+  out += fmt::format("\n{:.17g} {:.17g} {:.17g}\n\n", t.x(), t.y(), t.z());
+  using namespace camera_param;
+  out += fmt::format("{:.17g} {:.17g} {:.17g} {:.17g} {:.17g}\n", c.params[kK1], c.params[kK2], c.params[kP1], c.params[kP2], c.params[kK3]);
+  WriteFileAtomic(path, out);
+}
+
+PosRecord ReadPos(const std::filesystem::path& path) {
+  const std::string where = path.string();
+  std::string text = ReadFileText(path);
+  PosRecord r;
+  // Some tools (MAP-Tk) prefix the record with a source tag: "MAPTK, -16.7, ...".
+  const std::size_t first = text.find_first_not_of(" \t\r\n");
+  if (first != std::string::npos && std::isalpha(static_cast<unsigned char>(text[first]))) {
+    const std::size_t comma = text.find(',', first);
+    if (comma == std::string::npos) throw FileError(where, "not a POS record (no comma-separated fields)");
+    r.source = text.substr(first, comma - first);
+    text.erase(0, comma + 1);
+  }
+  const std::vector<double> v = Numbers(where, text, ',');
+  if (v.size() < 8) throw FileError(where, fmt::format("a POS record needs at least 8 fields, found {}", v.size()));
+  r.yaw_deg = v[0];
+  r.pitch_deg = v[1];
+  r.roll_deg = v[2];
+  r.lat_deg = v[3];
+  r.lon_deg = v[4];
+  r.altitude_raw = v[5];
+  r.gps_seconds_of_week = v[6];
+  r.gps_week = int(v[7]);
+  r.extra.assign(v.begin() + 8, v.end());
+  if (std::abs(r.lat_deg) > 90 || std::abs(r.lon_deg) > 360)
+    throw FileError(where, fmt::format("latitude {} / longitude {} out of range", r.lat_deg, r.lon_deg));
+  if (std::abs(r.pitch_deg) > 90) throw FileError(where, fmt::format("pitch {} deg out of range", r.pitch_deg));
+  return r;
+}
+
+}  // namespace wami

@@ -1,0 +1,36 @@
+// Camera files of the peers: KRTD (MAP-Tk / TeleSculptor) and AFRL POS records (GPS/INS metadata).
+//
+// KRTD: K (3x3 intrinsics, pixels), R (3x3 rotation, world -> camera), t (3, camera = R * world + t),
+// then distortion coefficients (OpenCV order k1 k2 p1 p2 k3...); frames as in camera.h.
+// POS: one comma-separated record per frame: yaw, pitch, roll (degrees), latitude, longitude (degrees),
+// altitude (units as the sensor wrote them; CLIF's are feet), GPS seconds of week, GPS week, then
+// further INS fields (kept raw).
+#pragma once
+
+#include <filesystem>
+#include <vector>
+
+#include "wami/geometry/rigid3.h"
+#include "wami/sensor/camera.h"
+
+namespace wami {
+
+struct KrtdCamera {
+  Camera intrinsics;  // width/height unknown in KRTD: 0
+  Rigid3d cam_from_world;
+};
+KrtdCamera ReadKrtd(const std::filesystem::path& path);
+void WriteKrtd(const std::filesystem::path& path, const Camera& intrinsics, const Rigid3d& cam_from_world);
+
+struct PosRecord {
+  double yaw_deg = 0, pitch_deg = 0, roll_deg = 0;
+  double lat_deg = 0, lon_deg = 0;
+  double altitude_raw = 0;  // as written (feet for CLIF)
+  double gps_seconds_of_week = 0;
+  int gps_week = 0;
+  std::vector<double> extra;  // further fields, as written
+  std::string source;         // leading tag some tools write ("MAPTK"); empty for AFRL's own records
+};
+PosRecord ReadPos(const std::filesystem::path& path);
+
+}  // namespace wami
