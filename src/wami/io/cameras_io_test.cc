@@ -1,1 +1,72 @@
+#include "wami/io/cameras_io.h"
+
 #include <gtest/gtest.h>
+
+#include "wami/core/error.h"
+#include "wami/core/testing.h"
+
+namespace wami {
+namespace {
+
+TEST(Krtd, RoundTrips) {
+  testing::TempDir dir;
+  Camera c = Camera::Pinhole(0, 0, 3694.5, 334, 502);
+  c.params[camera_param::kK1] = 0.3;
+  const Rigid3d cam_from_world(Eigen::Quaterniond(Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized())),
+                               Eigen::Vector3d(-79, 123.5, 3072.5));
+  WriteKrtd(dir / "a.krtd", c, cam_from_world);
+  const KrtdCamera k = ReadKrtd(dir / "a.krtd");
+  EXPECT_EQ(k.intrinsics.params, c.params);
+  EXPECT_LT((k.cam_from_world.translation - cam_from_world.translation).norm(), 1e-9);
+  EXPECT_LT(RotationAngle(k.cam_from_world.rotation, cam_from_world.rotation), 1e-12);
+}
+
+TEST(Krtd, Malformed) {
+  testing::TempDir dir;
+  testing::WriteBytes(dir / "a.krtd", "1 0 0\n0 1 0\n0 0 1\n");
+  EXPECT_THROW(ReadKrtd(dir / "a.krtd"), FileError);
+  testing::WriteBytes(dir / "a.krtd", "1 0 0 0 1 0 0 0 1  2 0 0 0 1 0 0 0 1  0 0 0");
+  EXPECT_THROW(ReadKrtd(dir / "a.krtd"), FileError);  // R is not a rotation
+  testing::WriteBytes(dir / "a.krtd", "1 0 0 0 1 0 0 0 1  1 0 0 0 1 0 0 0 1  0 0 zz");
+  EXPECT_THROW(ReadKrtd(dir / "a.krtd"), FileError);
+}
+
+TEST(KrtdReal, MaptkCameraSitsAboutThreeKilometresUp) {
+  WAMI_REQUIRE_SHARED_DATA("clif2007/maptk_reference/ba_output/krtd/000000-100006.krtd");
+  const KrtdCamera k = ReadKrtd(testing::SharedData() / "clif2007/maptk_reference/ba_output/krtd/000000-100006.krtd");
+  EXPECT_NEAR(k.intrinsics.fx(), 3582.86, 0.01);
+  EXPECT_NEAR(k.cam_from_world.Inverse().translation.z(), 2810.47, 0.01);
+}
+
+TEST(Pos, ReadsAfrlAndMaptkRecords) {
+  testing::TempDir dir;
+  testing::WriteBytes(dir / "a.txt", "344.19,6.69,34.05,40.0048,-82.9920,9219.89,51827.14,1451,51.1,-8.6,0.03,3,-4,1\n");
+  PosRecord r = ReadPos(dir / "a.txt");
+  EXPECT_EQ(r.gps_week, 1451);
+  EXPECT_NEAR(r.lat_deg, 40.0048, 1e-12);
+  EXPECT_EQ(r.extra.size(), 6u);
+  EXPECT_TRUE(r.source.empty());
+  testing::WriteBytes(dir / "b.pos", "MAPTK, -16.74, 7.46, 25.60, 40.0053, -82.9920, 9220.71, 0, 0, -1\n");
+  r = ReadPos(dir / "b.pos");
+  EXPECT_EQ(r.source, "MAPTK");
+  EXPECT_NEAR(r.yaw_deg, -16.74, 1e-12);
+  testing::WriteBytes(dir / "c.txt", "1,2,3\n");
+  EXPECT_THROW(ReadPos(dir / "c.txt"), FileError);
+  testing::WriteBytes(dir / "d.txt", "0,0,0,95,0,0,0,0\n");
+  EXPECT_THROW(ReadPos(dir / "d.txt"), FileError);
+}
+
+TEST(PosReal, EveryClifRecordReads) {
+  WAMI_REQUIRE_SHARED_DATA("clif2007/pos");
+  int n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(testing::SharedData() / "clif2007/pos")) {
+    const PosRecord r = ReadPos(e.path());
+    EXPECT_NEAR(r.lat_deg, 40.0, 0.05);
+    EXPECT_NEAR(r.altitude_raw * 0.3048, 2810, 100) << "altitude is in feet";
+    ++n;
+  }
+  EXPECT_EQ(n, 250);
+}
+
+}  // namespace
+}  // namespace wami

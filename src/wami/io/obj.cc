@@ -3,6 +3,8 @@
 #include <tiny_obj_loader.h>
 
 #include <algorithm>
+#include <charconv>
+#include <cmath>
 #include <sstream>
 
 #include "spdlog/fmt/fmt.h"
@@ -15,6 +17,24 @@ TriangleMesh ReadObjMesh(const std::filesystem::path& path) {
   const std::string where = path.string();
   const std::string text = ReadFileText(path);
   if (text.find('\0') != std::string::npos) throw FileError(where, "not an OBJ file (binary content)");
+  // tinyobjloader reads an unparsable coordinate ("nan", "1e999", "abc") as 0 without a word: check first.
+  {
+    std::istringstream lines(text);
+    std::string line;
+    for (std::size_t line_no = 1; std::getline(lines, line); ++line_no) {
+      if (line.rfind("v ", 0) != 0 && line.rfind("vn ", 0) != 0 && line.rfind("v\t", 0) != 0) continue;
+      std::istringstream words(line);
+      std::string word;
+      words >> word;
+      for (int k = 0; k < 3; ++k) {
+        if (!(words >> word)) throw FileError(where, fmt::format("line {}: '{}' needs 3 coordinates", line_no, line.substr(0, 40)));
+        double v = 0;
+        const auto r = std::from_chars(word.data(), word.data() + word.size(), v);
+        if (r.ec != std::errc() || r.ptr != word.data() + word.size() || !std::isfinite(v))
+          throw FileError(where, fmt::format("line {}: coordinate '{}' is not a finite number", line_no, word.substr(0, 20)));
+      }
+    }
+  }
   tinyobj::ObjReaderConfig config;
   config.triangulate = true;
   config.vertex_color = false;

@@ -201,7 +201,12 @@ void ParseBody(const std::string& path, const std::vector<char>& bytes, PlyData&
           if (p >= end) fail(i, "file ends inside the element (truncated)");
           double v = 0;
           const auto r = std::from_chars(p, end, v);
-          if (r.ec != std::errc()) fail(i, fmt::format("'{}' is not a number", std::string(p, std::min<std::size_t>(end - p, 12))));
+          if (r.ec != std::errc()) {
+            std::string word;
+            for (const char* q = p; q < end && word.size() < 12 && !std::isspace(static_cast<unsigned char>(*q)); ++q)
+              word.push_back(std::isprint(static_cast<unsigned char>(*q)) ? *q : '?');
+            fail(i, fmt::format("'{}' is not a number", word));
+          }
           p = r.ptr;
           return v;
         };

@@ -5,6 +5,7 @@
 #include <cpl_string.h>
 #include <gdal.h>
 
+#include <cmath>
 #include <mutex>
 
 #include "spdlog/fmt/fmt.h"
@@ -157,6 +158,13 @@ void WriteGeoTiff(const std::filesystem::path& path, const Raster& raster, const
   EnsureGdal();
   const std::string where = path.string();
   CheckRasterForWriting(raster, where);
+  // GeoTIFF stores one nodata value for all bands.
+  std::optional<double> nodata;
+  for (const auto& nd : raster.nodata) {
+    if (nd && nodata && *nd != *nodata && !(std::isnan(*nd) && std::isnan(*nodata)))
+      throw FileError(where, "GeoTIFF holds one nodata value for all bands; the bands disagree");
+    if (nd) nodata = nd;
+  }
   AtomicFile file(path);
   {
     QuietGdal quiet;

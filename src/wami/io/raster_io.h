@@ -33,7 +33,8 @@ struct GeoTiffWriteOptions {
   std::string compress = "DEFLATE";  // GDAL COMPRESS creation option: NONE, DEFLATE, LZW, ZSTD
   bool tiled = true;                 // 256 x 256 tiles, else strips
 };
-// Writes atomically. Band types: CV_8U, CV_16U, CV_16S, CV_32S, CV_32F, CV_64F.
+// Writes atomically. GeoTIFF has one nodata value for all bands: bands must not disagree, and a
+// nodata set on any band applies to all. Band types: CV_8U, CV_16U, CV_16S, CV_32S, CV_32F, CV_64F.
 void WriteGeoTiff(const std::filesystem::path& path, const Raster& raster, const GeoTiffWriteOptions& options = {});
 // Writes a DTED file (GDAL DTED driver, level from the pixel spacing: 0, 1 or 2) from a geographic
 // float/int16 elevation raster in EPSG:4326, via an in-memory copy.
