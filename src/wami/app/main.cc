@@ -15,6 +15,11 @@ namespace {
 constexpr int kExitUsage = 2;     // bad command line: unknown option, missing file, bad value
 constexpr int kExitFailure = 1;   // the work failed (bad input file, ...)
 
+// A boolean flag whose help text states its default (CLI11 shows defaults of valued options only).
+CLI::Option* AddFlag(CLI::App* app, const std::string& names, bool& value, const std::string& help) {
+  return app->add_flag(names, value, help + " (default: " + (value ? "on" : "off") + ")");
+}
+
 int RunInfo(const std::vector<std::string>& files, const wami::InfoOptions& options) {
   int status = 0;
   nlohmann::ordered_json all = nlohmann::ordered_json::array();
@@ -47,15 +52,17 @@ int main(int argc, char** argv) {
   app.add_flag("-v,--verbose", verbosity, "more log output (-vv: trace)");
   app.add_flag("-q,--quiet", quiet, "log only warnings and errors");
   app.require_subcommand(1);
+  app.allow_config_extras(CLI::config_extras_mode::error);
 
   wami::InfoOptions info_options;
   std::vector<std::string> info_files;
   CLI::App* info = app.add_subcommand(
       "info", "summarise files: LAS, PLY, OBJ, GeoTIFF/DTED and other GDAL rasters, images (+ world file),\n"
               "dataset manifests, CRS (.wkt/.prj), KRTD cameras, AFRL POS records, world files");
+  info->allow_config_extras(CLI::config_extras_mode::error);
   info->add_option("files", info_files, "files (or dataset folders) to summarise")->required()->check(CLI::ExistingPath);
-  info->add_flag("--json", info_options.json, "print JSON instead of text");
-  info->add_flag("--stats,!--no-stats", info_options.stats, "read all data for statistics (else headers only)");
+  AddFlag(info, "--json", info_options.json, "print JSON instead of text");
+  AddFlag(info, "--stats,!--no-stats", info_options.stats, "read all data for statistics (else headers only)");
 
   try {
     app.parse(argc, argv);

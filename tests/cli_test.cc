@@ -1,0 +1,163 @@
+// End-to-end tests: run the `wami` binary as a user would and check exit codes and output.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "wami/core/testing.h"
+#include "wami/io/las.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using wami::testing::SharedData;
+using wami::testing::TempDir;
+
+struct Result {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+// Runs `wami ARGS` with stdout and stderr captured separately.
+Result Wami(const std::string& args) {
+  TempDir dir;
+  const std::string cmd = std::string(WAMI_BINARY) + " " + args + " >" + (dir / "out").string() + " 2>" + (dir / "err").string();
+  const int status = std::system(cmd.c_str());
+  Result r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = wami::testing::ReadBytes(dir / "out");
+  r.err = wami::testing::ReadBytes(dir / "err");
+  return r;
+}
+
+int Lines(const std::string& s) { return int(std::count(s.begin(), s.end(), '\n')); }
+
+TEST(Cli, HelpListsSubcommandsAndOptionsWithDefaults) {
+  const Result top = Wami("--help");
+  EXPECT_EQ(top.exit_code, 0);
+  EXPECT_NE(top.out.find("info"), std::string::npos) << top.out;
+  EXPECT_NE(top.out.find("--config"), std::string::npos);
+  const Result info = Wami("info --help");
+  EXPECT_EQ(info.exit_code, 0);
+  EXPECT_NE(info.out.find("--json"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("--stats"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("(default: off)"), std::string::npos) << "defaults are shown: " << info.out;
+  EXPECT_NE(info.out.find("(default: on)"), std::string::npos) << "defaults are shown: " << info.out;
+  EXPECT_EQ(Wami("--version").exit_code, 0);
+}
+
+TEST(Cli, UsageErrorsExitTwoWithOneLine) {
+  for (const char* args : {"--no-such-option", "info --bogus x", "info /no/such/file.las", "frobnicate", ""}) {
+    const Result r = Wami(args);
+    EXPECT_EQ(r.exit_code, 2) << args << ": " << r.err;
+    EXPECT_EQ(Lines(r.err), 1) << args << ": " << r.err;
+    EXPECT_TRUE(r.out.empty()) << args;
+  }
+  EXPECT_NE(Wami("info /no/such/file.las").err.find("/no/such/file.las"), std::string::npos);
+}
+
+TEST(Cli, CorruptFilesExitNonZeroWithOneLineNamingTheFile) {
+  TempDir dir;
+  wami::testing::WriteBytes(dir / "cut.las", "LASF" + std::string(50, '\0'));
+  wami::testing::WriteBytes(dir / "bad.ply", "ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nend_header\n1\n");
+  wami::testing::WriteBytes(dir / "cut.jpg", "\xff\xd8\xff\xe0 not the rest of a jpeg");
+  wami::testing::WriteBytes(dir / "bad.tif", "II*\0 nothing");
+  wami::testing::WriteBytes(dir / "dataset.json", "{\"schema\": \"wami.dataset\"}");
+  for (const char* name : {"cut.las", "bad.ply", "cut.jpg", "bad.tif", "dataset.json"}) {
+    const Result r = Wami("info " + (dir / name).string());
+    EXPECT_EQ(r.exit_code, 1) << name << ": " << r.err;
+    EXPECT_EQ(Lines(r.err), 1) << name << ": " << r.err;
+    EXPECT_NE(r.err.find((dir / name).string()), std::string::npos) << r.err;
+  }
+  // A good file beside a bad one: the good one is still summarised, the exit code reports the bad one.
+  wami::PointCloud c;
+  c.xyz = {{1, 2, 3}};
+  wami::WriteLas(dir / "good.las", c);
+  const Result r = Wami("info " + (dir / "good.las").string() + " " + (dir / "cut.las").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.out.find("points: 1"), std::string::npos) << r.out;
+}
+
+TEST(Cli, ConfigFileSetsTheSameOptions) {
+  TempDir dir;
+  wami::PointCloud c;
+  c.xyz = {{1, 2, 3}, {4, 5, 6}};
+  wami::WriteLas(dir / "c.las", c);
+  wami::testing::WriteBytes(dir / "cfg.json", "{\"info\": {\"json\": true, \"stats\": false}}");
+  const Result r = Wami("--config " + (dir / "cfg.json").string() + " info " + (dir / "c.las").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["points"], 2);
+  EXPECT_FALSE(j.contains("bounds")) << "stats=false from the config file";
+  wami::testing::WriteBytes(dir / "bad.json", "{\"info\": {\"nonsense\": 1}}");
+  EXPECT_EQ(Wami("--config " + (dir / "bad.json").string() + " info " + (dir / "c.las").string()).exit_code, 2);
+  wami::testing::WriteBytes(dir / "broken.json", "{");
+  const Result b = Wami("--config " + (dir / "broken.json").string() + " info " + (dir / "c.las").string());
+  EXPECT_EQ(b.exit_code, 2);
+  EXPECT_EQ(Lines(b.err), 1) << b.err;
+}
+
+// Every real file in ../shared/data that wami reads gets a correct summary.
+TEST(CliReal, EveryRealFileIsSummarised) {
+  WAMI_REQUIRE_SHARED_DATA("");
+  int files = 0;
+  for (const auto& e : fs::recursive_directory_iterator(SharedData())) {
+    if (!e.is_regular_file()) continue;
+    const std::string name = e.path().filename().string();
+    const std::string ext = e.path().extension().string();
+    if (name == "README.md" || ext == ".conf" || name == "clif_homog.txt" || name == "clif_track_stats.txt") continue;
+    // The 250 CLIF frames and POS records: check a sample here; the io tests read every POS record.
+    if ((ext == ".jpg" || ext == ".txt" || ext == ".krtd" || ext == ".pos") && e.path().string().find("autzen") == std::string::npos &&
+        std::hash<std::string>{}(name) % 10 != 0)
+      continue;
+    const Result r = Wami("info --json " + e.path().string());
+    ASSERT_EQ(r.exit_code, 0) << e.path() << ": " << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["file"], e.path().string());
+    ++files;
+  }
+  EXPECT_GE(files, 15);
+}
+
+TEST(CliReal, SummariesHoldTheRightFacts) {
+  WAMI_REQUIRE_SHARED_DATA("lidar/autzen_trim.las");
+  const fs::path d = SharedData();
+  auto info = [&](const std::string& rel) {
+    const Result r = Wami("info --json " + (d / rel).string());
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return nlohmann::json::parse(r.out);
+  };
+  auto las = info("lidar/autzen_trim.las");
+  EXPECT_EQ(las["points"], 110000);
+  EXPECT_EQ(las["point_format"], 3);
+  EXPECT_EQ(las["crs"]["type"], "projected");
+  EXPECT_NE(las["crs"]["unit"].get<std::string>().find("foot"), std::string::npos);
+  EXPECT_EQ(las["classification"]["2"].get<int>() + las["classification"]["1"].get<int>(), 110000);
+  auto las7 = info("lidar/autzen_trim_7.las");
+  EXPECT_EQ(las7["version"], "1.4");
+  EXPECT_EQ(las7["point_format"], 7);
+  EXPECT_EQ(info("lidar/sample_c.las")["points"], 14408);
+  EXPECT_EQ(info("lidar/sample_c.las")["classification"]["6"].is_number(), true);
+  EXPECT_EQ(info("autzen/autzen-thin.las")["points"], 10653);
+  auto ortho = info("autzen/autzen.jpg");
+  EXPECT_EQ(ortho["size"][0], 3248);
+  EXPECT_EQ(ortho["size"][1], 4385);
+  EXPECT_EQ(ortho["pixel_size"][0], 1.0);
+  auto wkt = info("autzen/autzen-srs.wkt");
+  EXPECT_EQ(wkt["crs_type"], "projected");
+  auto frame = info("clif2007/jpg/000000-100006.jpg");
+  EXPECT_EQ(frame["size"][0], 668);
+  EXPECT_EQ(frame["size"][1], 1004);
+  EXPECT_EQ(frame["channels"], 1);
+  auto pos = info("clif2007/pos/000000-100006.txt");
+  EXPECT_NEAR(pos["altitude_if_feet_m"].get<double>(), 2810.2, 0.1);
+  auto krtd = info("clif2007/maptk_reference/ba_output/krtd/000000-100006.krtd");
+  EXPECT_NEAR(krtd["fx"].get<double>(), 3582.86, 0.01);
+  EXPECT_EQ(info("clif2007/maptk_reference/ba_output/landmarks.ply")["points"], 4280);
+}
+
+}  // namespace
