@@ -1,7 +1,6 @@
 #include "wami/io/las.h"
 
 #include <fcntl.h>
-#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -89,36 +88,40 @@ std::string FixedString(const unsigned char* p, std::size_t n) {
   return s;
 }
 
-// A read-only view of a whole file: mmap where possible.
-class MappedFile {
+// Positional reads from one open file. Reading into a reused buffer (pread) rather than mapping the file
+// avoids a page-table entry per 4 KiB page, which costs more than copying from the page cache.
+class FileReader {
  public:
-  explicit MappedFile(const std::filesystem::path& path) : path_(path.string()) {
+  explicit FileReader(const std::filesystem::path& path) : path_(path.string()) {
     size_ = RegularFileSize(path);
     fd_ = ::open(path_.c_str(), O_RDONLY | O_CLOEXEC);
     if (fd_ < 0) throw FileError(path_, std::string("cannot open: ") + std::strerror(errno));
-    if (size_ > 0) {
-      void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE | MAP_POPULATE, fd_, 0);
-      if (p == MAP_FAILED) {
-        ::close(fd_);
-        throw FileError(path_, std::string("cannot map: ") + std::strerror(errno));
-      }
-      data_ = static_cast<const unsigned char*>(p);
-      ::madvise(p, size_, MADV_SEQUENTIAL);
-    }
+    ::posix_fadvise(fd_, 0, 0, POSIX_FADV_SEQUENTIAL);
   }
-  ~MappedFile() {
-    if (data_) ::munmap(const_cast<unsigned char*>(data_), size_);
+  ~FileReader() {
     if (fd_ >= 0) ::close(fd_);
   }
-  MappedFile(const MappedFile&) = delete;
-  MappedFile& operator=(const MappedFile&) = delete;
-  const unsigned char* data() const { return data_; }
+  FileReader(const FileReader&) = delete;
+  FileReader& operator=(const FileReader&) = delete;
   std::uint64_t size() const { return size_; }
+  void ReadInto(std::uint64_t offset, std::size_t len, unsigned char* out) const {
+    std::size_t done = 0;
+    while (done < len) {
+      const ssize_t got = ::pread(fd_, out + done, len - done, off_t(offset + done));
+      if (got < 0 && errno == EINTR) continue;
+      if (got <= 0) throw FileError(path_, fmt::format("read failed at byte {}: {}", offset + done, got < 0 ? std::strerror(errno) : "unexpected end of file"));
+      done += std::size_t(got);
+    }
+  }
+  std::vector<unsigned char> ReadAt(std::uint64_t offset, std::size_t len) const {
+    std::vector<unsigned char> out(len);
+    ReadInto(offset, len, out.data());
+    return out;
+  }
 
  private:
   std::string path_;
   int fd_ = -1;
-  const unsigned char* data_ = nullptr;
   std::uint64_t size_ = 0;
 };
 
@@ -128,9 +131,13 @@ struct ParsedHeader {
   std::vector<ExtraByte> extras;
 };
 
-ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::uint64_t size, bool prefer_keys) {
+// `d` holds the file's first bytes, through the start of the point data where the file has them.
+ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::uint64_t head_size,
+                         const FileReader& file, bool prefer_keys) {
+  const std::uint64_t size = file.size();
   ParsedHeader ph;
   LasHeaderInfo& h = ph.info;
+  if (head_size < std::min<std::uint64_t>(size, 375)) throw std::logic_error("ParseHeader needs the whole header");
   if (size < 4 || std::memcmp(d, "LASF", 4) != 0) {
     if (size >= 4 && std::memcmp(d, "LASF", 4) != 0)
       throw FileError(path, "not a LAS file (wrong magic, expected 'LASF')");
@@ -224,6 +231,7 @@ ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::u
       }
     }
   };
+  if (head_size < ph.point_offset) throw std::logic_error("ParseHeader needs the bytes up to the point data");
   std::uint64_t at = header_size;
   for (int i = 0; i < h.vlr_count; ++i) {
     if (at + 54 > ph.point_offset)
@@ -240,11 +248,14 @@ ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::u
     at = evlr_start;
     for (int i = 0; i < h.evlr_count; ++i) {
       if (at + 60 > size) throw FileError(path, fmt::format("extended VLR {} of {} lies past the end of the file", i + 1, h.evlr_count));
-      const std::string user = FixedString(d + at + 2, 16);
-      const int id = Load<std::uint16_t>(d + at + 18);
-      const std::uint64_t len = Load<std::uint64_t>(d + at + 20);
+      const std::vector<unsigned char> evlr_header = file.ReadAt(at, 60);
+      const std::string user = FixedString(evlr_header.data() + 2, 16);
+      const int id = Load<std::uint16_t>(evlr_header.data() + 18);
+      const std::uint64_t len = Load<std::uint64_t>(evlr_header.data() + 20);
       if (len > size - at - 60) throw FileError(path, fmt::format("extended VLR {} runs past the end of the file", i + 1));
-      handle_record(user, id, d + at + 60, len);
+      if (len > (std::uint64_t(1) << 30)) throw FileError(path, fmt::format("extended VLR {} is larger than 1 GiB", i + 1));
+      const std::vector<unsigned char> body = file.ReadAt(at + 60, len);
+      handle_record(user, id, body.data(), len);
       at += 60 + len;
     }
   }
@@ -284,49 +295,82 @@ ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::u
 
 }  // namespace
 
+namespace {
+ParsedHeader ReadAndParseHeader(const std::filesystem::path& path, const FileReader& file, bool prefer_keys) {
+  const std::uint64_t first = std::min<std::uint64_t>(file.size(), 375);
+  std::vector<unsigned char> head = file.ReadAt(0, first);
+  if (first >= 100) {
+    const std::uint64_t point_offset = Load<std::uint32_t>(head.data() + 96);
+    const std::uint64_t want = std::min<std::uint64_t>(file.size(), point_offset);
+    if (want > head.size()) head = file.ReadAt(0, want);
+  }
+  return ParseHeader(path.string(), head.data(), head.size(), file, prefer_keys);
+}
+}  // namespace
+
 LasHeaderInfo ReadLasHeader(const std::filesystem::path& path, const LasReadOptions& options) {
-  const MappedFile file(path);
-  return ParseHeader(path.string(), file.data(), file.size(), options.prefer_geotiff_keys).info;
+  const FileReader file(path);
+  return ReadAndParseHeader(path, file, options.prefer_geotiff_keys).info;
 }
 
 PointCloud ReadLas(const std::filesystem::path& path, const LasReadOptions& options, LasHeaderInfo* header_out) {
+  PointCloud cloud;
+  ReadLasInto(path, &cloud, options, header_out);
+  return cloud;
+}
+
+void ReadLasInto(const std::filesystem::path& path, PointCloud* cloud_out, const LasReadOptions& options,
+                 LasHeaderInfo* header_out) {
   if (LowerExtension(path) == "laz")
     throw FileError(path.string(), "compressed LAZ files are not supported (decompress with laszip first)");
-  const MappedFile file(path);
-  const ParsedHeader ph = ParseHeader(path.string(), file.data(), file.size(), options.prefer_geotiff_keys);
+  const FileReader file(path);
+  const ParsedHeader ph = ReadAndParseHeader(path, file, options.prefer_geotiff_keys);
   const LasHeaderInfo& h = ph.info;
   const std::size_t n = h.point_count;
   const int f = h.point_format;
   const bool f14 = f >= 6;
   const bool all = !options.xyz_only;
 
-  PointCloud cloud;
+  // Resizing keeps the capacity of a reused cloud: no new memory when reading tile after tile.
+  PointCloud& cloud = *cloud_out;
   cloud.crs_wkt = h.crs_wkt;
   cloud.xyz.resize(n);
-  if (all) {
-    cloud.intensity.resize(n);
-    cloud.classification.resize(n);
-    cloud.return_number.resize(n);
-    cloud.number_of_returns.resize(n);
-    cloud.point_source_id.resize(n);
-    if (HasGpsTime(f)) cloud.gps_time.resize(n);
-    if (HasRgb(f)) cloud.rgb.resize(n);
-    for (const auto& x : ph.extras) cloud.scalars.push_back({x.name, std::vector<float>(n)});
+  auto size_if = [n](auto& v, bool present) {
+    if (present) v.resize(n);
+    else v.clear();
+  };
+  size_if(cloud.intensity, all);
+  size_if(cloud.classification, all);
+  size_if(cloud.return_number, all);
+  size_if(cloud.number_of_returns, all);
+  size_if(cloud.point_source_id, all);
+  size_if(cloud.gps_time, all && HasGpsTime(f));
+  size_if(cloud.rgb, all && HasRgb(f));
+  cloud.scalars.resize(all ? ph.extras.size() : 0);
+  for (std::size_t k = 0; k < cloud.scalars.size(); ++k) {
+    cloud.scalars[k].name = ph.extras[k].name;
+    cloud.scalars[k].values.resize(n);
   }
-  const unsigned char* base = file.data() + ph.point_offset;
   const std::size_t stride = h.record_length;
   const Eigen::Vector3d s = h.scale, o = h.offset;
   const int gps_at = f == 1 || f == 3 ? 20 : 22;
   const int rgb_at = RgbOffset(f);
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
+  // A chunk of records at a time into a buffer that stays in cache, decoded in parallel.
+  const std::size_t chunk = std::max<std::size_t>(1, (std::size_t(4) << 20) / stride);
+  std::vector<unsigned char> buffer(std::min(n, chunk) * stride);
+  for (std::size_t begin = 0; begin < n; begin += chunk) {
+  const std::size_t end = std::min(n, begin + chunk);
+  file.ReadInto(ph.point_offset + std::uint64_t(begin) * stride, (end - begin) * stride, buffer.data());
+  const unsigned char* chunk_data = buffer.data();
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(begin, end, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i) {
-      const unsigned char* p = base + i * stride;
+      const unsigned char* p = chunk_data + (i - begin) * stride;
       cloud.xyz[i] = Eigen::Vector3d(Load<std::int32_t>(p) * s[0] + o[0], Load<std::int32_t>(p + 4) * s[1] + o[1],
                                      Load<std::int32_t>(p + 8) * s[2] + o[2]);
     }
     if (!all) return;
     for (std::size_t i = r.begin(); i < r.end(); ++i) {
-      const unsigned char* p = base + i * stride;
+      const unsigned char* p = chunk_data + (i - begin) * stride;
       cloud.intensity[i] = Load<std::uint16_t>(p + 12);
       const std::uint8_t returns = p[14];
       if (f14) {
@@ -350,8 +394,8 @@ PointCloud ReadLas(const std::filesystem::path& path, const LasReadOptions& opti
       }
     }
   });
+  }
   if (header_out) *header_out = h;
-  return cloud;
 }
 
 // ---------------------------------------------------------------------------------------------------

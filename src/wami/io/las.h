@@ -55,6 +55,10 @@ struct LasWriteOptions {
   void Check() const;  // throws InvalidOption naming the field and its bounds
 };
 
+// Reads into `cloud`, reusing the capacity of its vectors (no new memory when reading tile after tile).
+void ReadLasInto(const std::filesystem::path& path, PointCloud* cloud, const LasReadOptions& options = {},
+                 LasHeaderInfo* header = nullptr);
+
 // Writes atomically (temporary name, then rename). Throws FileError / InvalidOption on failure, e.g.
 // when a coordinate does not fit the 32-bit integer range at the requested scale.
 void WriteLas(const std::filesystem::path& path, const PointCloud& cloud, const LasWriteOptions& options = {});
