@@ -123,6 +123,14 @@ TEST(CliReal, EveryRealFileIsSummarised) {
   EXPECT_GE(files, 15);
 }
 
+TEST(CliReal, ManyFilesShowProgressOnStderr) {
+  WAMI_REQUIRE_SHARED_DATA("clif2007/pos");
+  const Result r = Wami("info --no-stats " + (SharedData() / "clif2007/pos").string() + "/*.txt");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("250/250 files"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.out.begin(), r.out.end(), '(') , 250) << "one summary per file";
+}
+
 TEST(CliReal, SummariesHoldTheRightFacts) {
   WAMI_REQUIRE_SHARED_DATA("lidar/autzen_trim.las");
   const fs::path d = SharedData();

@@ -3,12 +3,14 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <optional>
 
 #include "spdlog/spdlog.h"
 #include "wami/app/info.h"
 #include "wami/app/json_config.h"
 #include "wami/core/error.h"
 #include "wami/core/logging.h"
+#include "wami/core/progress.h"
 
 namespace {
 
@@ -23,7 +25,11 @@ CLI::Option* AddFlag(CLI::App* app, const std::string& names, bool& value, const
 int RunInfo(const std::vector<std::string>& files, const wami::InfoOptions& options) {
   int status = 0;
   nlohmann::ordered_json all = nlohmann::ordered_json::array();
+  // Many files: show progress on stderr (a live line on a terminal, a few log lines otherwise).
+  std::optional<wami::Progress> progress;
+  if (files.size() >= 20) progress.emplace("wami info", std::int64_t(files.size()), "files");
   for (const auto& file : files) {
+    if (progress) progress->Advance();
     try {
       auto summary = wami::SummarizeFile(file, options);
       if (options.json) all.push_back(summary);

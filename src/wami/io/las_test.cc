@@ -46,8 +46,12 @@ void ExpectSameCloud(const PointCloud& a, const PointCloud& b, bool gps, bool rg
     ASSERT_EQ(a.return_number[i], b.return_number[i]);
     ASSERT_EQ(a.number_of_returns[i], b.number_of_returns[i]);
     ASSERT_EQ(a.point_source_id[i], b.point_source_id[i]);
-    if (gps) ASSERT_EQ(a.gps_time[i], b.gps_time[i]);
-    if (rgb) ASSERT_EQ(a.rgb[i], b.rgb[i]);
+    if (gps) {
+      ASSERT_EQ(a.gps_time[i], b.gps_time[i]);
+    }
+    if (rgb) {
+      ASSERT_EQ(a.rgb[i], b.rgb[i]);
+    }
   }
 }
 

@@ -278,6 +278,19 @@ std::vector<T> TakeColumn(const Element& e, int k, std::vector<int>& used) {
   return out;
 }
 
+// Every scalar vertex property not taken by a named attribute, as a float field.
+std::vector<ScalarField> RemainingScalars(const Element& e, const std::vector<int>& used) {
+  std::vector<ScalarField> out;
+  for (std::size_t k = 0; k < e.properties.size(); ++k) {
+    if (e.properties[k].is_list || std::find(used.begin(), used.end(), int(k)) != used.end()) continue;
+    ScalarField s{e.properties[k].name, {}};
+    s.values.reserve(e.count);
+    for (double x : e.columns[k]) s.values.push_back(float(x));
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
 }  // namespace
 
 std::uint64_t PlyHeaderInfo::VertexCount() const {
@@ -332,13 +345,7 @@ PointCloud ReadPlyPointCloud(const std::filesystem::path& path) {
       cloud.rgb[i] = {std::uint16_t(v.columns[r][i] * k), std::uint16_t(v.columns[g][i] * k), std::uint16_t(v.columns[b][i] * k)};
     used.insert(used.end(), {r, g, b});
   }
-  for (std::size_t k = 0; k < v.properties.size(); ++k) {
-    if (v.properties[k].is_list || std::find(used.begin(), used.end(), int(k)) != used.end()) continue;
-    ScalarField s{v.properties[k].name, {}};
-    s.values.reserve(v.count);
-    for (double x : v.columns[k]) s.values.push_back(float(x));
-    cloud.scalars.push_back(std::move(s));
-  }
+  cloud.scalars = RemainingScalars(v, used);
   return cloud;
 }
 
@@ -365,12 +372,7 @@ TriangleMesh ReadPlyMesh(const std::filesystem::path& path) {
       mesh.vertex_colors[i] = {std::uint8_t(v.columns[r][i]), std::uint8_t(v.columns[g][i]), std::uint8_t(v.columns[b][i])};
     used.insert(used.end(), {r, g, b});
   }
-  for (std::size_t k = 0; k < v.properties.size(); ++k) {
-    if (v.properties[k].is_list || std::find(used.begin(), used.end(), int(k)) != used.end()) continue;
-    ScalarField s{v.properties[k].name, {}};
-    for (double x : v.columns[k]) s.values.push_back(float(x));
-    mesh.vertex_scalars.push_back(std::move(s));
-  }
+  mesh.vertex_scalars = RemainingScalars(v, used);
   const Element* f = ply.Find("face");
   if (!f || f->count == 0) throw FileError(where, "PLY file has no faces (read it as a point cloud)");
   int list = -1;
