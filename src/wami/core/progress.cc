@@ -31,7 +31,7 @@ std::string Progress::FormatLine(const std::string& label, std::int64_t done, st
   const double rate = elapsed_s > 0 ? done / elapsed_s : 0.0;
   std::string line = fmt::format("{}  {}/{} {}", label, done, total, unit);
   if (total > 0) line += fmt::format(" ({:.0f}%)", 100.0 * done / total);
-  line += fmt::format("  {:.3g} {}/s", rate, unit);
+  line += rate >= 100 ? fmt::format("  {:.0f} {}/s", rate, unit) : fmt::format("  {:.3g} {}/s", rate, unit);
   if (done < total && rate > 0) line += "  ETA " + FormatDuration((total - done) / rate);
   if (done >= total) line += "  in " + FormatDuration(elapsed_s);
   return line;

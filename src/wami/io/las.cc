@@ -363,35 +363,45 @@ void ReadLasInto(const std::filesystem::path& path, PointCloud* cloud_out, const
   file.ReadInto(ph.point_offset + std::uint64_t(begin) * stride, (end - begin) * stride, buffer.data());
   const unsigned char* chunk_data = buffer.data();
   tbb::parallel_for(tbb::blocked_range<std::size_t>(begin, end, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+    // Raw local pointers: stores through the byte-sized arrays could otherwise alias the vectors'
+    // own pointers and force a reload of each of them on every point.
+    Eigen::Vector3d* __restrict xyz = cloud.xyz.data();
+    std::uint16_t* __restrict intensity = cloud.intensity.data();
+    std::uint8_t* __restrict ret_num = cloud.return_number.data();
+    std::uint8_t* __restrict ret_count = cloud.number_of_returns.data();
+    std::uint8_t* __restrict cls = cloud.classification.data();
+    std::uint16_t* __restrict source = cloud.point_source_id.data();
+    double* __restrict gps = cloud.gps_time.empty() ? nullptr : cloud.gps_time.data();
+    std::array<std::uint16_t, 3>* __restrict rgb = cloud.rgb.empty() ? nullptr : cloud.rgb.data();
+    const unsigned char* const data = chunk_data;
+    const std::size_t first = begin;
     for (std::size_t i = r.begin(); i < r.end(); ++i) {
-      const unsigned char* p = chunk_data + (i - begin) * stride;
-      cloud.xyz[i] = Eigen::Vector3d(Load<std::int32_t>(p) * s[0] + o[0], Load<std::int32_t>(p + 4) * s[1] + o[1],
-                                     Load<std::int32_t>(p + 8) * s[2] + o[2]);
-    }
-    if (!all) return;
-    for (std::size_t i = r.begin(); i < r.end(); ++i) {
-      const unsigned char* p = chunk_data + (i - begin) * stride;
-      cloud.intensity[i] = Load<std::uint16_t>(p + 12);
+      const unsigned char* p = data + (i - first) * stride;
+      xyz[i] = Eigen::Vector3d(Load<std::int32_t>(p) * s[0] + o[0], Load<std::int32_t>(p + 4) * s[1] + o[1],
+                               Load<std::int32_t>(p + 8) * s[2] + o[2]);
+      if (!all) continue;
+      intensity[i] = Load<std::uint16_t>(p + 12);
       const std::uint8_t returns = p[14];
       if (f14) {
-        cloud.return_number[i] = returns & 0x0F;
-        cloud.number_of_returns[i] = returns >> 4;
-        cloud.classification[i] = p[16];
-        cloud.point_source_id[i] = Load<std::uint16_t>(p + 20);
+        ret_num[i] = returns & 0x0F;
+        ret_count[i] = returns >> 4;
+        cls[i] = p[16];
+        source[i] = Load<std::uint16_t>(p + 20);
       } else {
-        cloud.return_number[i] = returns & 0x07;
-        cloud.number_of_returns[i] = (returns >> 3) & 0x07;
-        cloud.classification[i] = p[15] & 0x1F;
-        cloud.point_source_id[i] = Load<std::uint16_t>(p + 18);
+        ret_num[i] = returns & 0x07;
+        ret_count[i] = (returns >> 3) & 0x07;
+        cls[i] = p[15] & 0x1F;
+        source[i] = Load<std::uint16_t>(p + 18);
       }
-      if (!cloud.gps_time.empty()) cloud.gps_time[i] = Load<double>(p + gps_at);
-      if (!cloud.rgb.empty())
-        cloud.rgb[i] = {Load<std::uint16_t>(p + rgb_at), Load<std::uint16_t>(p + rgb_at + 2),
-                        Load<std::uint16_t>(p + rgb_at + 4)};
-      for (std::size_t k = 0; k < ph.extras.size(); ++k) {
-        const ExtraByte& x = ph.extras[k];
-        cloud.scalars[k].values[i] = float(LoadExtra(p + x.offset, x.type) * x.scale + x.add);
-      }
+      if (gps) gps[i] = Load<double>(p + gps_at);
+      if (rgb) rgb[i] = {Load<std::uint16_t>(p + rgb_at), Load<std::uint16_t>(p + rgb_at + 2), Load<std::uint16_t>(p + rgb_at + 4)};
+    }
+    if (!all) return;
+    for (std::size_t k = 0; k < ph.extras.size(); ++k) {
+      const ExtraByte& x = ph.extras[k];
+      float* __restrict values = cloud.scalars[k].values.data();
+      for (std::size_t i = r.begin(); i < r.end(); ++i)
+        values[i] = float(LoadExtra(data + (i - first) * stride + x.offset, x.type) * x.scale + x.add);
     }
   });
   }
