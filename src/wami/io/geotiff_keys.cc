@@ -11,6 +11,7 @@
 #include <mutex>
 
 #include "wami/core/error.h"
+#include "wami/io/gdal_util.h"
 #include "wami/sensor/geodesy.h"
 
 namespace wami {
@@ -95,7 +96,6 @@ std::vector<unsigned char> MinimalGeoTiff(const GeoKeys& keys) {
   return out;
 }
 
-std::once_flag gdal_registered;
 }  // namespace
 
 std::string WktFromGeoKeys(const GeoKeys& keys) {
@@ -103,21 +103,22 @@ std::string WktFromGeoKeys(const GeoKeys& keys) {
   const std::size_t n_keys = keys.directory[3];
   if (keys.directory.size() < 4 + 4 * n_keys)
     throw Error("GeoTIFF key directory claims " + std::to_string(n_keys) + " keys but holds fewer");
-  std::call_once(gdal_registered, [] { GDALAllRegister(); });
+  gdal::EnsureRegistered();
   static std::atomic<unsigned> counter{0};  // unique /vsimem/ names only
   const std::string name = "/vsimem/wami_geokeys_" + std::to_string(counter.fetch_add(1)) + ".tif";
   std::vector<unsigned char> tiff = MinimalGeoTiff(keys);
   VSILFILE* f = VSIFileFromMemBuffer(name.c_str(), tiff.data(), vsi_l_offset(tiff.size()), FALSE);
   if (!f) throw Error("cannot create an in-memory TIFF for the GeoTIFF keys");
   VSIFCloseL(f);
-  CPLPushErrorHandler(CPLQuietErrorHandler);
-  GDALDatasetH ds = GDALOpen(name.c_str(), GA_ReadOnly);
   std::string wkt;
-  if (ds) {
-    if (const char* p = GDALGetProjectionRef(ds)) wkt = p;
-    GDALClose(ds);
+  {
+    gdal::QuietErrors quiet;
+    GDALDatasetH ds = GDALOpen(name.c_str(), GA_ReadOnly);
+    if (ds) {
+      if (const char* p = GDALGetProjectionRef(ds)) wkt = p;
+      GDALClose(ds);
+    }
   }
-  CPLPopErrorHandler();
   VSIUnlink(name.c_str());
   if (wkt.empty()) throw Error("GeoTIFF keys describe no CRS GDAL understands");
   return wkt;

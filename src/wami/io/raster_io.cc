@@ -11,28 +11,13 @@
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/io/gdal_util.h"
 
 namespace wami {
 
 namespace {
-std::once_flag gdal_once;
-void EnsureGdal() {
-  std::call_once(gdal_once, [] { GDALAllRegister(); });
-}
-
-// Silences GDAL's stderr output for one scope and keeps its last message for our errors.
-class QuietGdal {
- public:
-  QuietGdal() {
-    CPLErrorReset();
-    CPLPushErrorHandler(CPLQuietErrorHandler);
-  }
-  ~QuietGdal() { CPLPopErrorHandler(); }
-  static std::string Last(const char* fallback) {
-    const char* m = CPLGetLastErrorMsg();
-    return (m && *m) ? std::string(m) : std::string(fallback);
-  }
-};
+using QuietGdal = gdal::QuietErrors;
+void EnsureGdal() { gdal::EnsureRegistered(); }
 
 int CvTypeOf(GDALDataType t) {
   switch (t) {
