@@ -101,10 +101,7 @@ json SummarizePly(const fs::path& path, const InfoOptions& o) {
   json elements = json::object();
   for (const auto& e : h.elements) elements[e.name] = {{"count", e.count}, {"properties", e.properties}};
   j["elements"] = elements;
-  std::string crs;
-  for (const auto& c : h.comments)
-    if (c.rfind("crs_wkt ", 0) == 0) crs = c.substr(8);
-  j["crs"] = CrsJson(crs);
+  j["crs"] = CrsJson(h.crs_wkt);
   if (h.FaceCount() > 0) {
     j["type"] = "PLY triangle mesh";
     if (o.stats) {
@@ -187,20 +184,9 @@ json SummarizeRaster(const fs::path& path, const InfoOptions& o) {
   return j;
 }
 
-bool HasWorldFile(const fs::path& path) {
-  const std::string ext = LowerExtension(path);
-  std::vector<std::string> candidates = {"wld", std::string(1, ext[0]) + ext.back() + "w", ext + "w"};
-  for (const auto& c : candidates) {
-    fs::path w = path;
-    w.replace_extension(c);
-    if (fs::exists(w)) return true;
-  }
-  return false;
-}
-
 json SummarizeImage(const fs::path& path, const InfoOptions& o) {
-  const ImageHeader header = CheckImageContainer(path);
-  const cv::Mat image = ReadImage(path);
+  ImageHeader header;
+  const cv::Mat image = ReadImage(path, &header);
   json j = {{"type", "image"}, {"format", header.format}, {"size", {image.cols, image.rows}}, {"channels", image.channels()},
             {"depth", image.depth() == CV_8U ? "8-bit" : image.depth() == CV_16U ? "16-bit" : "float"}};
   if (o.stats) {
@@ -210,12 +196,12 @@ json SummarizeImage(const fs::path& path, const InfoOptions& o) {
     for (const auto& p : planes) ch.push_back(BandStats(p, std::nullopt));
     j["channel_stats"] = ch;
   }
-  if (HasWorldFile(path)) {
-    try {
-      j.update(GeoJson(ReadRasterInfo(path)));
-    } catch (const FileError&) {
-      j["georeferenced"] = "world file present but unreadable";
-    }
+  // GDAL finds the georeferencing of a picture wherever it is (world file, .aux.xml, embedded).
+  try {
+    const RasterInfo info = ReadRasterInfo(path);
+    if (info.geo_transform) j.update(GeoJson(info));
+  } catch (const FileError&) {
+    // A picture GDAL cannot open has no georeferencing to report.
   }
   return j;
 }
@@ -281,20 +267,10 @@ json SummarizePos(const fs::path& path) {
 }
 
 json SummarizeWorldFile(const fs::path& path) {
-  std::ifstream in(path);
-  std::vector<double> v;
-  std::string token;
-  while (in >> token) {
-    char* end = nullptr;
-    const double x = std::strtod(token.c_str(), &end);
-    if (end == token.c_str() || *end != '\0' || !std::isfinite(x))
-      throw FileError(path.string(), "not a world file ('" + token.substr(0, 20) + "' is not a number)");
-    v.push_back(x);
-  }
-  if (v.size() != 6) throw FileError(path.string(), fmt::format("a world file holds 6 numbers, this one {}", v.size()));
-  if (v[0] == 0 || v[3] == 0) throw FileError(path.string(), "world file has a zero pixel size");
-  return {{"type", "world file"}, {"pixel_size", {v[0], v[3]}}, {"rotation_terms", {v[1], v[2]}},
-          {"first_pixel_centre", {v[4], v[5]}}};
+  const GeoTransform g = ReadWorldFile(path);
+  const Eigen::Vector2d first_centre = g.MapFromRaster(0.5, 0.5);
+  return {{"type", "world file"}, {"pixel_size", {g.gt[1], g.gt[5]}}, {"rotation_terms", {g.gt[2], g.gt[4]}},
+          {"first_pixel_centre", {first_centre.x(), first_centre.y()}}};
 }
 
 bool StartsWith(const fs::path& path, const char* magic) {

@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <random>
 
 #include "wami/core/error.h"
@@ -26,7 +27,11 @@ std::uint64_t RegularFileSize(const fs::path& path) {
 }
 
 std::vector<char> ReadFileBytes(const fs::path& path) {
-  const std::uint64_t size = RegularFileSize(path);
+  return ReadFilePrefix(path, std::numeric_limits<std::size_t>::max());
+}
+
+std::vector<char> ReadFilePrefix(const fs::path& path, std::size_t max_bytes) {
+  const std::uint64_t size = std::min<std::uint64_t>(RegularFileSize(path), max_bytes);
   std::ifstream in(path, std::ios::binary);
   if (!in) throw FileError(path.string(), std::string("cannot open: ") + std::strerror(errno));
   std::vector<char> bytes(size);

@@ -12,6 +12,8 @@ namespace wami {
 // Reads a whole file; throws FileError naming the path when it cannot.
 std::vector<char> ReadFileBytes(const std::filesystem::path& path);
 std::string ReadFileText(const std::filesystem::path& path);
+// At most the first `max_bytes` bytes of a file (all of a shorter one).
+std::vector<char> ReadFilePrefix(const std::filesystem::path& path, std::size_t max_bytes);
 
 // Size in bytes; throws FileError if the file is missing or not a regular file.
 std::uint64_t RegularFileSize(const std::filesystem::path& path);

@@ -58,3 +58,16 @@ TEST(LowerExtension, Works) {
 
 }  // namespace
 }  // namespace wami
+
+namespace wami {
+namespace {
+
+TEST_F(FileUtilTest, ReadFilePrefixStopsAtTheLimitOrTheEnd) {
+  WriteFileAtomic(dir_ / "p.txt", std::string("0123456789"));
+  EXPECT_EQ(ReadFilePrefix(dir_ / "p.txt", 4), std::vector<char>({'0', '1', '2', '3'}));
+  EXPECT_EQ(ReadFilePrefix(dir_ / "p.txt", 100).size(), 10u);
+  EXPECT_EQ(ReadFileBytes(dir_ / "p.txt").size(), 10u);
+}
+
+}  // namespace
+}  // namespace wami

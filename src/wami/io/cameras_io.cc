@@ -1,39 +1,19 @@
 #include "wami/io/cameras_io.h"
 
-#include <charconv>
 #include <cmath>
 #include <sstream>
 
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/text.h"
 
 namespace wami {
 
-namespace {
-std::vector<double> Numbers(const std::string& where, const std::string& text, char separator) {
-  std::vector<double> out;
-  const char* p = text.data();
-  const char* end = p + text.size();
-  while (p < end) {
-    while (p < end && (std::isspace(static_cast<unsigned char>(*p)) || *p == separator)) ++p;
-    if (p >= end) break;
-    double v = 0;
-    const auto r = std::from_chars(p, end, v);
-    if (r.ec != std::errc())
-      throw FileError(where, fmt::format("expected a number at byte {}, found '{}'", p - text.data(),
-                                         std::string(p, std::min<std::size_t>(end - p, 10))));
-    if (!std::isfinite(v)) throw FileError(where, fmt::format("non-finite number at byte {}", p - text.data()));
-    out.push_back(v);
-    p = r.ptr;
-  }
-  return out;
-}
-}  // namespace
 
 KrtdCamera ReadKrtd(const std::filesystem::path& path) {
   const std::string where = path.string();
-  const std::vector<double> v = Numbers(where, ReadFileText(path), ' ');
+  const std::vector<double> v = ParseNumbers(where, ReadFileText(path));
   if (v.size() < 21) throw FileError(where, fmt::format("KRTD needs at least 21 numbers (K, R, t), found {}", v.size()));
   KrtdCamera k;
   const Eigen::Matrix3d K = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(v.data());
@@ -79,7 +59,7 @@ PosRecord ReadPos(const std::filesystem::path& path) {
     r.source = text.substr(first, comma - first);
     text.erase(0, comma + 1);
   }
-  const std::vector<double> v = Numbers(where, text, ',');
+  const std::vector<double> v = ParseNumbers(where, text, ',');
   if (v.size() < 8) throw FileError(where, fmt::format("a POS record needs at least 8 fields, found {}", v.size()));
   r.yaw_deg = v[0];
   r.pitch_deg = v[1];

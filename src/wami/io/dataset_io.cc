@@ -241,12 +241,8 @@ Dataset ReadDataset(const fs::path& path_in) {
   std::vector<std::string> problems;
   Dataset d = DatasetFromJson(j, &problems);
   d.root = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  if (problems.empty()) {
-    problems = ValidateDataset(d, true);
-  } else {
-    const auto more = ValidateDataset(d, true);
-    problems.insert(problems.end(), more.begin(), more.end());
-  }
+  const auto more = ValidateDataset(d, true);
+  problems.insert(problems.end(), more.begin(), more.end());
   if (!problems.empty()) {
     std::string all;
     const std::size_t shown = std::min<std::size_t>(problems.size(), 20);

@@ -1,14 +1,10 @@
 #include "wami/io/geotiff_keys.h"
 
-#include <cpl_conv.h>
-#include <cpl_error.h>
 #include <cpl_vsi.h>
 #include <gdal.h>
-#include <ogr_srs_api.h>
 
 #include <atomic>
 #include <cstring>
-#include <mutex>
 
 #include "wami/core/error.h"
 #include "wami/io/gdal_util.h"

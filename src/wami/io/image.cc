@@ -35,14 +35,11 @@ ImageHeader CheckBytes(const std::string& where, const std::vector<char>& b) {
 }
 }  // namespace
 
-ImageHeader CheckImageContainer(const std::filesystem::path& path) {
-  return CheckBytes(path.string(), ReadFileBytes(path));
-}
-
-cv::Mat ReadImage(const std::filesystem::path& path) {
+cv::Mat ReadImage(const std::filesystem::path& path, ImageHeader* header) {
   const std::string where = path.string();
   const std::vector<char> bytes = ReadFileBytes(path);
-  CheckBytes(where, bytes);
+  const ImageHeader checked = CheckBytes(where, bytes);
+  if (header) *header = checked;
   cv::Mat image;
   try {
     image = cv::imdecode(cv::Mat(1, int(bytes.size()), CV_8U, const_cast<char*>(bytes.data())), cv::IMREAD_UNCHANGED);

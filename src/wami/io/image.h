@@ -8,15 +8,15 @@
 
 namespace wami {
 
-// Throws FileError naming the file: missing, not an image, truncated, or undecodable.
-cv::Mat ReadImage(const std::filesystem::path& path);
-// Encodes by extension (png, tif/tiff, jpg/jpeg, pgm/ppm, bmp) and writes atomically.
-void WriteImage(const std::filesystem::path& path, const cv::Mat& image);
-
 struct ImageHeader {
   std::string format;  // "jpeg", "png", "tiff", "pnm", "bmp"
 };
-// Container check without decoding; throws FileError when the file is not a complete image.
-ImageHeader CheckImageContainer(const std::filesystem::path& path);
+
+// Throws FileError naming the file: missing, not an image, truncated, or undecodable. `header`, when
+// given, receives the container format.
+cv::Mat ReadImage(const std::filesystem::path& path, ImageHeader* header = nullptr);
+// Encodes by extension (png, tif/tiff, jpg/jpeg, pgm/ppm, bmp) and writes atomically.
+void WriteImage(const std::filesystem::path& path, const cv::Mat& image);
+
 
 }  // namespace wami

@@ -138,11 +138,8 @@ ParsedHeader ParseHeader(const std::string& path, const unsigned char* d, std::u
   ParsedHeader ph;
   LasHeaderInfo& h = ph.info;
   if (head_size < std::min<std::uint64_t>(size, 375)) throw std::logic_error("ParseHeader needs the whole header");
-  if (size < 4 || std::memcmp(d, "LASF", 4) != 0) {
-    if (size >= 4 && std::memcmp(d, "LASF", 4) != 0)
-      throw FileError(path, "not a LAS file (wrong magic, expected 'LASF')");
-    throw FileError(path, "not a LAS file (too short for the 'LASF' magic)");
-  }
+  if (size < 4) throw FileError(path, "not a LAS file (too short for the 'LASF' magic)");
+  if (std::memcmp(d, "LASF", 4) != 0) throw FileError(path, "not a LAS file (wrong magic, expected 'LASF')");
   if (size < 227) throw FileError(path, fmt::format("truncated LAS header ({} of at least 227 bytes)", size));
   h.global_encoding = Load<std::uint16_t>(d + 6);
   h.version_major = d[24];

@@ -10,6 +10,7 @@
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/text.h"
 
 namespace wami {
 
@@ -100,9 +101,7 @@ void WriteObjMesh(const std::filesystem::path& path, const TriangleMesh& mesh) {
   mesh.CheckConsistent();
   std::string out = "# written by wami\n";
   if (!mesh.crs_wkt.empty()) {
-    std::string one_line = mesh.crs_wkt;
-    std::replace(one_line.begin(), one_line.end(), '\n', ' ');
-    out += "# crs_wkt " + one_line + "\n";
+    out += "# crs_wkt " + OnOneLine(mesh.crs_wkt) + "\n";
   }
   for (const auto& v : mesh.vertices) out += fmt::format("v {:.17g} {:.17g} {:.17g}\n", v.x(), v.y(), v.z());
   for (const auto& n : mesh.vertex_normals) out += fmt::format("vn {} {} {}\n", n.x(), n.y(), n.z());

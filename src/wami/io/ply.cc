@@ -12,6 +12,7 @@
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/text.h"
 
 namespace wami {
 
@@ -201,12 +202,7 @@ void ParseBody(const std::string& path, const std::vector<char>& bytes, PlyData&
           if (p >= end) fail(i, "file ends inside the element (truncated)");
           double v = 0;
           const auto r = std::from_chars(p, end, v);
-          if (r.ec != std::errc()) {
-            std::string word;
-            for (const char* q = p; q < end && word.size() < 12 && !std::isspace(static_cast<unsigned char>(*q)); ++q)
-              word.push_back(std::isprint(static_cast<unsigned char>(*q)) ? *q : '?');
-            fail(i, fmt::format("'{}' is not a number", word));
-          }
+          if (r.ec != std::errc()) fail(i, fmt::format("'{}' is not a number", PrintableWord(p, end)));
           p = r.ptr;
           return v;
         };
@@ -239,9 +235,16 @@ int Column(const Element& e, const std::string& name) {
 }
 
 struct VertexData {
+  const Element* element = nullptr;  // the "vertex" element
   std::vector<Eigen::Vector3d> xyz;
   std::string crs_wkt;
 };
+
+std::string CrsOfComments(const std::vector<std::string>& comments) {
+  for (const auto& c : comments)
+    if (c.rfind("crs_wkt ", 0) == 0) return c.substr(8);
+  return "";
+}
 
 VertexData ReadVertices(const std::string& path, const PlyData& ply, std::vector<int>* used) {
   const Element* v = ply.Find("vertex");
@@ -250,15 +253,15 @@ VertexData ReadVertices(const std::string& path, const PlyData& ply, std::vector
   if (cx < 0 || cy < 0 || cz < 0) throw FileError(path, "PLY 'vertex' element lacks x, y or z");
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();
   VertexData out;
+  out.element = v;
   for (const auto& c : ply.comments) {
     if (c.rfind("offset ", 0) == 0) {
       std::istringstream s(c.substr(7));
       if (!(s >> offset.x() >> offset.y() >> offset.z()) || !offset.allFinite())
         throw FileError(path, "bad 'comment offset' line: " + c);
-    } else if (c.rfind("crs_wkt ", 0) == 0) {
-      out.crs_wkt = c.substr(8);
     }
   }
+  out.crs_wkt = CrsOfComments(ply.comments);
   out.xyz.resize(v->count);
   for (std::uint64_t i = 0; i < v->count; ++i) {
     out.xyz[i] = Eigen::Vector3d(v->columns[cx][i], v->columns[cy][i], v->columns[cz][i]) + offset;
@@ -305,12 +308,17 @@ std::uint64_t PlyHeaderInfo::FaceCount() const {
 }
 
 PlyHeaderInfo ReadPlyHeader(const std::filesystem::path& path) {
-  const std::vector<char> bytes = ReadFileBytes(path);
+  // Headers are small: read the start of the file, the whole only if the header runs past it.
+  constexpr std::size_t kPrefix = 1 << 20;
+  std::vector<char> bytes = ReadFilePrefix(path, kPrefix);
+  if (bytes.size() == kPrefix && std::string_view(bytes.data(), bytes.size()).find("end_header") == std::string_view::npos)
+    bytes = ReadFileBytes(path);
   const PlyData ply = ParseHeader(path.string(), bytes);
   PlyHeaderInfo info;
   info.format = ply.format == PlyData::Format::kAscii ? "ascii"
                 : ply.format == PlyData::Format::kLittle ? "binary_little_endian" : "binary_big_endian";
   info.comments = ply.comments;
+  info.crs_wkt = CrsOfComments(ply.comments);
   for (const auto& e : ply.elements) {
     PlyElementInfo ei{e.name, e.count, {}};
     for (const auto& p : e.properties) ei.properties.push_back(p.name);
@@ -324,7 +332,7 @@ PointCloud ReadPlyPointCloud(const std::filesystem::path& path) {
   const std::string where = path.string();
   std::vector<int> used;
   VertexData vd = ReadVertices(where, ply, &used);
-  const Element& v = *ply.Find("vertex");
+  const Element& v = *vd.element;
   PointCloud cloud;
   cloud.xyz = std::move(vd.xyz);
   cloud.crs_wkt = vd.crs_wkt;
@@ -354,7 +362,7 @@ TriangleMesh ReadPlyMesh(const std::filesystem::path& path) {
   const std::string where = path.string();
   std::vector<int> used;
   VertexData vd = ReadVertices(where, ply, &used);
-  const Element& v = *ply.Find("vertex");
+  const Element& v = *vd.element;
   TriangleMesh mesh;
   mesh.vertices = std::move(vd.xyz);
   mesh.crs_wkt = vd.crs_wkt;
@@ -400,7 +408,7 @@ namespace {
 
 class PlyWriter {
  public:
-  PlyWriter(const std::filesystem::path& path, const PlyWriteOptions& o) : path_(path), file_(path), options_(o) {}
+  PlyWriter(const std::filesystem::path& path, const PlyWriteOptions& o) : path_(path), options_(o) {}
   struct Column {
     std::string type;  // PLY type name
     std::string name;
@@ -426,9 +434,7 @@ class PlyWriter {
     out += options_.binary ? "format binary_little_endian 1.0\n" : "format ascii 1.0\n";
     out += "comment written by wami\n";
     if (!crs_wkt.empty()) {
-      std::string one_line = crs_wkt;
-      std::replace(one_line.begin(), one_line.end(), '\n', ' ');
-      out += "comment crs_wkt " + one_line + "\n";
+      out += "comment crs_wkt " + OnOneLine(crs_wkt) + "\n";
     }
     if (options_.float32) out += fmt::format("comment offset {:.17g} {:.17g} {:.17g}\n", options_.offset.x(), options_.offset.y(), options_.offset.z());
     out += fmt::format("element vertex {}\n", vertex_count);
@@ -464,7 +470,6 @@ class PlyWriter {
 
  private:
   std::filesystem::path path_;
-  std::filesystem::path file_;
   PlyWriteOptions options_;
 };
 

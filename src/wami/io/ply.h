@@ -29,6 +29,7 @@ struct PlyHeaderInfo {
   std::string format;  // "ascii", "binary_little_endian", "binary_big_endian"
   std::vector<std::string> comments;
   std::vector<PlyElementInfo> elements;
+  std::string crs_wkt;  // from a "comment crs_wkt" line; empty if none
   std::uint64_t VertexCount() const;
   std::uint64_t FaceCount() const;
 };

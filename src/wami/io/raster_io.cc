@@ -6,11 +6,11 @@
 #include <gdal.h>
 
 #include <cmath>
-#include <mutex>
 
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/text.h"
 #include "wami/io/gdal_util.h"
 
 namespace wami {
@@ -114,6 +114,15 @@ Raster ReadRaster(const std::filesystem::path& path) {
     r.band_names.push_back(info.bands[b - 1].description);
   }
   return r;
+}
+
+GeoTransform ReadWorldFile(const std::filesystem::path& path) {
+  const std::string where = path.string();
+  const std::vector<double> v = ParseNumbers(where, ReadFileText(path));
+  if (v.size() != 6) throw FileError(where, fmt::format("a world file holds 6 numbers, this one {}", v.size()));
+  if (v[0] == 0 || v[3] == 0) throw FileError(where, "world file has a zero pixel size");
+  const double a = v[0], d = v[1], b = v[2], e = v[3], c = v[4], f = v[5];
+  return GeoTransform{{c - 0.5 * a - 0.5 * b, a, b, f - 0.5 * d - 0.5 * e, d, e}};
 }
 
 namespace {

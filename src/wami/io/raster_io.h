@@ -29,6 +29,10 @@ RasterInfo ReadRasterInfo(const std::filesystem::path& path);
 // Every band, in its native type. Throws FileError (e.g. on a truncated file) naming the file.
 Raster ReadRaster(const std::filesystem::path& path);
 
+// A world file (.wld, .jgw, .tfw, ...): six numbers A D B E C F, where (C, F) is the centre of the first
+// pixel. Returned as a GDAL-style transform of pixel corners. Throws FileError when malformed.
+GeoTransform ReadWorldFile(const std::filesystem::path& path);
+
 struct GeoTiffWriteOptions {
   std::string compress = "DEFLATE";  // GDAL COMPRESS creation option: NONE, DEFLATE, LZW, ZSTD
   bool tiled = true;                 // 256 x 256 tiles, else strips

@@ -81,6 +81,25 @@ TEST(RasterIo, WritesDtedLevel1) {
   EXPECT_EQ(ReadRasterInfo(dir / "n40w083.dt1").driver, "DTED");
 }
 
+TEST(RasterIo, WorldFilesGiveCornerTransformsAndMalformedOnesErrors) {
+  testing::TempDir dir;
+  testing::WriteBytes(dir / "a.wld", "0.5\n0\n0\n-0.5\n1000.25\n2000.75\n");
+  const GeoTransform g = ReadWorldFile(dir / "a.wld");
+  EXPECT_EQ(g.gt, (std::array<double, 6>{1000.0, 0.5, 0, 2001.0, 0, -0.5}));
+  for (const char* bad : {"1 0 0 -1 5", "0 0 0 -1 5 6", "1 0 0 -1 5 six"}) {
+    testing::WriteBytes(dir / "b.wld", bad);
+    EXPECT_THROW(ReadWorldFile(dir / "b.wld"), FileError) << bad;
+  }
+}
+
+TEST(RasterIoReal, AutzenWorldFileAgreesWithGdal) {
+  WAMI_REQUIRE_SHARED_DATA("autzen/autzen.wld");
+  const GeoTransform ours = ReadWorldFile(testing::SharedData() / "autzen/autzen.wld");
+  const RasterInfo gdal = ReadRasterInfo(testing::SharedData() / "autzen/autzen.jpg");
+  ASSERT_TRUE(gdal.geo_transform);
+  for (int i = 0; i < 6; ++i) EXPECT_NEAR(ours.gt[i], gdal.geo_transform->gt[i], 1e-9) << i;
+}
+
 TEST(RasterIoReal, AutzenOrthophotoWithWorldFile) {
   WAMI_REQUIRE_SHARED_DATA("autzen/autzen.jpg");
   const RasterInfo info = ReadRasterInfo(testing::SharedData() / "autzen/autzen.jpg");
