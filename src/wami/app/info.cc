@@ -130,18 +130,23 @@ json SummarizeObj(const fs::path& path) {
           {"crs", CrsJson(m.crs_wkt)}};
 }
 
+// Statistics over the valid pixels, computed in the band's own type (no float64 copy of the raster).
 json BandStats(const cv::Mat& band, std::optional<double> nodata) {
-  cv::Mat values;
-  band.convertTo(values, CV_64F);
-  cv::Mat mask = (values == values);  // not NaN
-  if (nodata) mask &= (values != *nodata);
+  cv::Mat mask(band.size(), CV_8U, cv::Scalar(255));
+  if (band.depth() == CV_32F || band.depth() == CV_64F) mask = (band == band);  // not NaN
+  if (nodata) {
+    // Only a nodata value the band's type can hold marks pixels (a saturated -9999 must not hide zeros).
+    cv::Mat one(1, 1, band.type(), cv::Scalar(*nodata)), back;
+    one.convertTo(back, CV_64F);
+    if (back.at<double>(0) == *nodata) mask &= (band != *nodata);
+  }
   const int valid = cv::countNonZero(mask);
   json j = {{"valid_pixels", valid}};
   if (valid > 0) {
     double lo, hi;
-    cv::minMaxLoc(values, &lo, &hi, nullptr, nullptr, mask);
+    cv::minMaxLoc(band, &lo, &hi, nullptr, nullptr, mask);
     cv::Scalar mean, stddev;
-    cv::meanStdDev(values, mean, stddev, mask);
+    cv::meanStdDev(band, mean, stddev, mask);
     j["min"] = lo;
     j["max"] = hi;
     j["mean"] = mean[0];

@@ -6,6 +6,7 @@
 #include "wami/core/testing.h"
 #include "wami/io/las.h"
 #include "wami/io/ply.h"
+#include "wami/io/raster_io.h"
 
 namespace wami {
 namespace {
@@ -25,6 +26,29 @@ TEST(Info, SummarisesAWrittenCloudWithItsCrsAndBounds) {
   const std::string text = FormatSummary(j);
   EXPECT_NE(text.find("(LAS point cloud)"), std::string::npos) << text;
   EXPECT_NE(text.find("epsg: 32617"), std::string::npos) << text;
+}
+
+TEST(Info, RasterStatisticsSkipNodataAndNan) {
+  testing::TempDir dir;
+  Raster r = Raster::Make(4, 1, CV_32F, 1, 5.0);
+  r.bands[0].at<float>(0, 0) = -9999.0f;
+  r.bands[0].at<float>(0, 1) = std::nanf("");
+  r.bands[0].at<float>(0, 3) = 7.0f;
+  r.nodata = {-9999.0};
+  WriteGeoTiff(dir / "f.tif", r);
+  auto j = SummarizeFile(dir / "f.tif", {});
+  EXPECT_EQ(j["bands"][0]["valid_pixels"], 2);
+  EXPECT_EQ(j["bands"][0]["min"], 5.0);
+  EXPECT_EQ(j["bands"][0]["max"], 7.0);
+  // A nodata value a Byte band cannot hold marks no pixel: zeros stay valid.
+  Raster b = Raster::Make(3, 1, CV_8U, 1, 0.0);
+  b.bands[0].at<std::uint8_t>(0, 2) = 9;
+  b.nodata = {-9999.0};
+  WriteGeoTiff(dir / "b.tif", b);
+  j = SummarizeFile(dir / "b.tif", {});
+  ASSERT_EQ(j["bands"][0]["nodata"], -9999.0) << "GDAL keeps the declared nodata";
+  EXPECT_EQ(j["bands"][0]["valid_pixels"], 3);
+  EXPECT_EQ(j["bands"][0]["min"], 0.0);
 }
 
 TEST(Info, UnknownAndMissingFilesAreErrors) {
