@@ -102,6 +102,58 @@ TEST(Cli, ConfigFileSetsTheSameOptions) {
 }
 
 // Every real file in ../shared/data that wami reads gets a correct summary.
+TEST(CliSimulate, WritesADatasetThatInfoReadsAndReportsJson) {
+  TempDir dir;
+  TempDir out;
+  wami::testing::WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 2}, "movers": {"vehicles": 3}})");
+  const Result r = Wami("simulate --preset test --config " + (dir / "sim.json").string() + " --seed 4 --out " +
+                        out.path().string() + " --threads 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(r.out);
+  EXPECT_EQ(report["frames"], 2);
+  EXPECT_EQ(report["vehicles"], 3);
+  EXPECT_GT(report["render_mpx_per_s"].get<double>(), 0.0);
+  EXPECT_TRUE(fs::exists(out / "frames/frame_000001.png"));
+  const Result info = Wami("info --json " + out.path().string());
+  ASSERT_EQ(info.exit_code, 0) << info.err;
+  const auto summary = nlohmann::json::parse(info.out);
+  EXPECT_EQ(summary["type"], "wami dataset");
+  EXPECT_EQ(summary["crs"]["epsg"], 32617);
+  EXPECT_EQ(summary["frames_with_gps_ins"], 2);
+  // The options used are kept with the truth, and the command line beat the config file.
+  const auto truth = nlohmann::json::parse(wami::testing::ReadBytes(out / "truth/truth.json"));
+  EXPECT_EQ(truth["options"]["seed"], 4);
+  EXPECT_EQ(truth["options"]["orbit"]["frames"], 2);
+}
+
+TEST(CliSimulate, BadOptionsExitTwoNamingTheOption) {
+  TempDir dir;
+  Result r = Wami("simulate --preset test --orbit.frames -1 --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("orbit.frames"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  wami::testing::WriteBytes(dir / "bad.json", R"({"orbit": {"frame": 2}})");
+  r = Wami("simulate --preset test --config " + (dir / "bad.json").string() + " --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("bad.json: unknown option 'orbit.frame'"), std::string::npos) << r.err;
+  wami::testing::WriteBytes(dir / "broken.json", "{orbit");
+  r = Wami("simulate --preset test --config " + (dir / "broken.json").string() + " --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("broken.json"), std::string::npos) << r.err;
+  r = Wami("simulate --preset nope --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  r = Wami("simulate --preset test --sensor.width wide --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("sensor.width"), std::string::npos) << r.err;
+  r = Wami("simulate --preset test");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--out"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "o" / "dataset.json"));
+  r = Wami("simulate --preset test --orbit.frames 3 --dump-config");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["orbit"]["frames"], 3);
+}
+
 TEST(CliReal, EveryRealFileIsSummarised) {
   WAMI_REQUIRE_SHARED_DATA("");
   int files = 0;

@@ -2,6 +2,7 @@
 #include <CLI/CLI.hpp>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <memory>
 #include <optional>
 
@@ -10,7 +11,10 @@
 #include "wami/app/json_config.h"
 #include "wami/core/error.h"
 #include "wami/core/logging.h"
+#include "wami/core/file_util.h"
+#include "wami/core/option_fields.h"
 #include "wami/core/progress.h"
+#include "wami/simulate/simulate.h"
 
 namespace {
 
@@ -43,6 +47,67 @@ int RunInfo(const std::vector<std::string>& files, const wami::InfoOptions& opti
   return status;
 }
 
+// `wami simulate`: preset, then the --config file, then explicit --section.field flags.
+struct SimulateCommand {
+  std::string preset = "demo";
+  std::string config;
+  std::string out;
+  int threads = 0;
+  bool dump_config = false;
+  wami::SimulateOptions defaults;  // bound to the flags' help only
+  std::vector<std::pair<wami::OptionField, CLI::Option*>> flags;
+  std::map<std::string, std::string> values;
+
+  void Register(CLI::App* app) {
+    app->add_option("--preset", preset, "demo (60 frames, 1024 x 768, 500 m city), test (tiny), clif (4016 x 2672, ~900 frames)");
+    app->add_option("--config", config, "JSON file of simulator options, e.g. {\"orbit\": {\"frames\": 30}}")
+        ->check(CLI::ExistingFile);
+    app->add_option("--out", out, "output folder (dataset.json, frames/, reference/, truth/)");
+    app->add_option("--threads", threads, "worker threads, 0 = all cores");
+    AddFlag(app, "--dump-config", dump_config, "print the resolved options as JSON and exit");
+    for (const wami::OptionField& f : wami::ListFields(defaults)) {
+      CLI::Option* opt = app->add_option("--" + f.name, values[f.name], f.help);
+      opt->default_str(wami::FieldValueString(f));
+      opt->type_name(std::visit(
+          [](auto* p) -> std::string {
+            using T = std::remove_pointer_t<decltype(p)>;
+            if constexpr (std::is_same_v<T, bool>) return "BOOL";
+            else if constexpr (std::is_same_v<T, double>) return "FLOAT";
+            else if constexpr (std::is_same_v<T, std::string>) return "TEXT";
+            else return "INT";
+          },
+          f.ref));
+      opt->group("Simulator options (defaults of the demo preset; the same names in --config)");
+      flags.emplace_back(f, opt);
+    }
+  }
+
+  int Run() {
+    wami::SimulateOptions options = wami::SimulateOptions::Preset(preset);
+    const auto fields = wami::ListFields(options);
+    if (!config.empty()) {
+      nlohmann::json j;
+      try {
+        j = nlohmann::json::parse(wami::ReadFileText(config));
+      } catch (const nlohmann::json::parse_error& e) {
+        throw wami::FileError(config, std::string("not valid JSON: ") + e.what());
+      }
+      wami::ApplyJson(fields, j, config);
+    }
+    for (std::size_t k = 0; k < flags.size(); ++k)
+      if (flags[k].second->count() > 0) wami::SetField(fields[k], values[flags[k].first.name], "command line");
+    options.Check();
+    if (dump_config) {
+      std::cout << wami::FieldsToJson(fields).dump(2) << "\n";
+      return 0;
+    }
+    if (out.empty()) throw wami::InvalidOption("simulate: --out FOLDER is required");
+    const wami::SimulateReport report = wami::Simulate(options, out, threads, true);
+    std::cout << report.ToJson().dump(2) << "\n";
+    return 0;
+  }
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -70,6 +135,12 @@ int main(int argc, char** argv) {
   AddFlag(info, "--json", info_options.json, "print JSON instead of text");
   AddFlag(info, "--stats,!--no-stats", info_options.stats, "read all data for statistics (else headers only)");
 
+  SimulateCommand simulate_command;
+  CLI::App* simulate = app.add_subcommand(
+      "simulate", "simulate a CLIF-like WAMI collection with its ground truth (docs/simulator.md)");
+  simulate->allow_config_extras(CLI::config_extras_mode::error);
+  simulate_command.Register(simulate);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -94,6 +165,7 @@ int main(int argc, char** argv) {
       info_options.Check();
       return RunInfo(info_files, info_options);
     }
+    if (*simulate) return simulate_command.Run();
   } catch (const wami::InvalidOption& e) {
     std::cerr << "wami: invalid option: " << e.what() << "\n";
     return kExitUsage;

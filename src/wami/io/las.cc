@@ -417,6 +417,9 @@ void LasWriteOptions::Check() const {
   for (int i = 0; i < 3; ++i)
     if (!(scale[i] > 0) || !std::isfinite(scale[i]))
       throw InvalidOption(fmt::format("las scale must be > 0 and finite, got {}", scale[i]));
+  if (creation_day < 0 || creation_day > 366 || (creation_day > 0 && (creation_year < 1 || creation_year > 65535)))
+    throw InvalidOption(fmt::format("las creation_day must be 0 (today) or 1-366 with a creation_year, got {}/{}",
+                                    creation_day, creation_year));
 }
 
 void WriteLas(const std::filesystem::path& path, const PointCloud& cloud, const LasWriteOptions& options) {
@@ -517,8 +520,9 @@ void WriteLas(const std::filesystem::path& path, const PointCloud& cloud, const 
   const std::time_t now = std::time(nullptr);
   std::tm tm{};
   gmtime_r(&now, &tm);
-  Store<std::uint16_t>(d + 90, std::uint16_t(tm.tm_yday + 1));
-  Store<std::uint16_t>(d + 92, std::uint16_t(tm.tm_year + 1900));
+  const bool fixed_date = options.creation_day > 0;
+  Store<std::uint16_t>(d + 90, std::uint16_t(fixed_date ? options.creation_day : tm.tm_yday + 1));
+  Store<std::uint16_t>(d + 92, std::uint16_t(fixed_date ? options.creation_year : tm.tm_year + 1900));
   Store<std::uint16_t>(d + 94, std::uint16_t(header_size));
   Store<std::uint32_t>(d + 96, std::uint32_t(header_size + vlrs.size()));
   Store<std::uint32_t>(d + 100, std::uint32_t(vlr_count));

@@ -52,6 +52,8 @@ struct LasWriteOptions {
   Eigen::Vector3d scale = Eigen::Vector3d::Constant(0.001);  // resolution in CRS units
   std::optional<Eigen::Vector3d> offset;  // default: the minimum corner, rounded down to a multiple of 1000 scale
   std::string generating_software = "wami";
+  int creation_day = 0;   // day of year 1-366 written in the header; 0: today (UTC)
+  int creation_year = 0;  // with creation_day; set both for reproducible files
   void Check() const;  // throws InvalidOption naming the field and its bounds
 };
 

@@ -2,6 +2,7 @@
 
 #include <proj.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <numbers>
 
@@ -225,6 +226,19 @@ GridFactors ProjectedCrs::Factors(const Geodetic& g) const {
     throw Error("PROJ cannot compute projection factors of " + name_ + ": " + crs_->LastError());
   }
   return {f.meridian_convergence, f.meridional_scale, f.parallel_scale};
+}
+
+Eigen::Matrix3d ProjectedCrs::GridFromEnu(const Geodetic& g) const {
+  // Grid direction of true north: project a point a little north of g.
+  constexpr double kStep = 1e-6;  // radians of latitude, ~6 m
+  Geodetic north = g;
+  north.lat += g.lat + kStep > 1.5707963 ? -kStep : kStep;
+  const Eigen::Vector3d a = ProjectedFromGeodetic(g), b = ProjectedFromGeodetic(north);
+  Eigen::Vector2d d = (b - a).head<2>();
+  if (north.lat < g.lat) d = -d;
+  const double bearing = std::atan2(d.x(), d.y());  // of true north, clockwise from grid north
+  // A true-ENU vector turns clockwise by `bearing` into grid axes: rotation about up by -bearing.
+  return Eigen::AngleAxisd(-bearing, Eigen::Vector3d::UnitZ()).toRotationMatrix();
 }
 
 // ---------------------------------------------------------------------------------------------------

@@ -78,6 +78,10 @@ class ProjectedCrs {
   Eigen::Vector3d ProjectedFromGeodetic(const Geodetic& g) const;
   Geodetic GeodeticFromProjected(const Eigen::Vector3d& xyz) const;
   GridFactors Factors(const Geodetic& g) const;
+  // Rotation from local true east-north-up axes at `g` to the grid's easting-northing-up axes (a turn
+  // about up by the grid bearing of true north, found numerically, so it never depends on a sign
+  // convention). Lengths are not scaled: multiply by the grid scale factor for that.
+  Eigen::Matrix3d GridFromEnu(const Geodetic& g) const;
 
  private:
   ProjectedCrs() = default;

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "wami/core/error.h"
+#include "wami/sensor/attitude.h"
 
 namespace wami {
 namespace {
@@ -132,6 +133,34 @@ TEST(Geodesy, RejectsWhatIsNotAProjectedCrs) {
   const CrsDescription d = DescribeCrs("EPSG:4979");
   EXPECT_EQ(d.type, "geographic 3D");
   EXPECT_THROW(DescribeCrs("garbage"), Error);
+}
+
+}  // namespace
+}  // namespace wami
+
+namespace wami {
+namespace {
+
+TEST(GridFromEnu, MovesTrueNorthAndEastOntoTheGrid) {
+  const ProjectedCrs utm("EPSG:32617");
+  for (double lon_deg : {-83.0, -81.0, -79.5}) {
+    const Geodetic g = Geodetic::FromDegrees(39.96, lon_deg, 200.0);
+    const Eigen::Matrix3d grid_from_enu = utm.GridFromEnu(g);
+    EXPECT_NEAR((grid_from_enu.transpose() * grid_from_enu - Eigen::Matrix3d::Identity()).norm(), 0, 1e-12);
+    const LocalFrame local(g);
+    const Eigen::Vector3d p0 = utm.ProjectedFromGeodetic(g);
+    const double k = utm.Factors(g).meridian_scale;
+    for (const Eigen::Vector3d enu : {Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(100, 0, 0)}) {
+      const Eigen::Vector3d p = utm.ProjectedFromGeodetic(local.GeodeticFromEnu(enu));
+      // 100 m at 200 m above the ellipsoid is 3 mm longer than on it (h / R): the grid is at sea level.
+      EXPECT_NEAR(((p - p0).head<2>() - k * (grid_from_enu * enu).head<2>()).norm(), 0.0, 4e-3) << lon_deg;
+    }
+    // Meridians converge towards the pole: west of the central meridian (-81) true north points east of
+    // grid north (a positive grid bearing, -(lon - lon0) sin(lat)); its magnitude is PROJ's convergence.
+    const double bearing = std::atan2(grid_from_enu(0, 1), grid_from_enu(1, 1));
+    EXPECT_NEAR(std::abs(bearing), std::abs(utm.Factors(g).meridian_convergence), 1e-7);
+    EXPECT_NEAR(bearing, -DegToRad(lon_deg + 81.0) * std::sin(DegToRad(39.96)), 2e-4);
+  }
 }
 
 }  // namespace

@@ -1,0 +1,62 @@
+// Ray casting against a static triangle mesh with Embree 3 (BVH build, single rays and 16-ray packets).
+//
+// Coordinates: whatever local frame the caller builds the scene in, as float32 metres; keep it near the
+// origin (a dataset's world frame = CRS - origin) so float precision stays well below a millimetre.
+// Thread safety: after construction every query is const and safe from many threads at once.
+// Determinism: the BVH is built on `build_threads` threads (1 by default, so that the tree, and with it
+// which of two coincident triangles a ray reports, never depends on the thread count).
+#pragma once
+
+#include <embree3/rtcore.h>
+
+#include <Eigen/Core>
+#include <array>
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <vector>
+
+namespace wami {
+
+inline constexpr std::uint32_t kNoHit = RTC_INVALID_GEOMETRY_ID;
+
+struct RayHit {
+  float t = std::numeric_limits<float>::infinity();  // distance along the (unit) direction
+  std::uint32_t triangle = kNoHit;                    // index into the triangles given to the scene
+  Eigen::Vector3f normal = Eigen::Vector3f::Zero();   // unit geometric normal, facing against the ray
+  bool valid() const { return triangle != kNoHit; }
+};
+
+class RayScene {
+ public:
+  // Builds the BVH. Triangles index `vertices`; degenerate triangles are never hit.
+  RayScene(const std::vector<Eigen::Vector3f>& vertices, const std::vector<std::array<std::uint32_t, 3>>& triangles,
+           int build_threads = 1);
+  ~RayScene();
+  RayScene(const RayScene&) = delete;
+  RayScene& operator=(const RayScene&) = delete;
+
+  std::size_t triangle_count() const { return triangle_count_; }
+  bool empty() const { return triangle_count_ == 0; }
+
+  // First hit in (t_near, t_far) along unit direction `dir`.
+  RayHit Intersect(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near = 0.0f,
+                   float t_far = std::numeric_limits<float>::infinity()) const;
+  // Whether anything lies in (t_near, t_far) along `dir`.
+  bool Occluded(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near = 0.0f,
+                float t_far = std::numeric_limits<float>::infinity()) const;
+
+  // Packets of up to 16 coherent rays (valid[i] = -1 for active lanes, 0 otherwise). The caller fills
+  // the ray fields (org, dir, tnear, tfar; mask/flags/time are set here). After Intersect16, hit.geomID
+  // is kNoHit or 0, hit.primID the triangle, hit.Ng the unnormalised normal, ray.tfar the distance.
+  // After Occluded16, ray.tfar is -inf where the ray is blocked.
+  void Intersect16(const int* valid, RTCRayHit16* rays) const;
+  void Occluded16(const int* valid, RTCRay16* rays) const;
+
+ private:
+  RTCDevice device_ = nullptr;
+  RTCScene scene_ = nullptr;
+  std::size_t triangle_count_ = 0;
+};
+
+}  // namespace wami

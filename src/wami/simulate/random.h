@@ -1,0 +1,89 @@
+// Counter-based and sequential random numbers that give the same values on every machine, compiler and
+// thread count (std:: distributions are implementation-defined, so they are not used for anything that
+// reaches a file).
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+namespace wami::sim {
+
+// splitmix64 finaliser: a strong 64-bit mix.
+inline std::uint64_t Mix64(std::uint64_t x) {
+  x ^= x >> 30;
+  x *= 0xbf58476d1ce4e5b9ULL;
+  x ^= x >> 27;
+  x *= 0x94d049bb133111ebULL;
+  x ^= x >> 31;
+  return x;
+}
+inline std::uint64_t Hash(std::uint64_t a, std::uint64_t b) { return Mix64(a * 0x9E3779B97F4A7C15ULL + Mix64(b)); }
+inline std::uint64_t Hash(std::uint64_t a, std::uint64_t b, std::uint64_t c) { return Hash(Hash(a, b), c); }
+// Uniform in [0, 1) from the top 53 bits.
+inline double UnitFromBits(std::uint64_t h) { return double(h >> 11) * 0x1.0p-53; }
+
+// A sequential stream (splitmix64), for scene layout and trajectories.
+class Rng {
+ public:
+  explicit Rng(std::uint64_t seed) : state_(Mix64(seed + 0x51ED2701ULL)) {}
+  // An independent stream named by `stream` (different names never overlap in practice).
+  Rng Fork(std::uint64_t stream) const { return Rng(Hash(state_, stream)); }
+  std::uint64_t Bits() {
+    state_ += 0x9E3779B97F4A7C15ULL;
+    return Mix64(state_);
+  }
+  double Uniform() { return UnitFromBits(Bits()); }
+  double Uniform(double lo, double hi) { return lo + (hi - lo) * Uniform(); }
+  int UniformInt(int lo, int hi_inclusive) {
+    return lo + int(Bits() % std::uint64_t(hi_inclusive - lo + 1));
+  }
+  bool Bernoulli(double p) { return Uniform() < p; }
+  double Normal() {  // Box-Muller, one value per call
+    const double u1 = 1.0 - Uniform();
+    const double u2 = Uniform();
+    return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
+  }
+  double Normal(double sigma) { return sigma * Normal(); }
+
+ private:
+  std::uint64_t state_;
+};
+
+// 32-bit lattice hash for procedural noise (cheap; good enough for texture).
+inline std::uint32_t Hash32(std::uint32_t seed, std::int32_t i, std::int32_t j) {
+  std::uint32_t h = seed ^ (std::uint32_t(i) * 0x27d4eb2dU) ^ (std::uint32_t(j) * 0x165667b1U);
+  h *= 0x2c1b3c6dU;
+  h ^= h >> 15;
+  h *= 0x297a2d39U;
+  return h ^ (h >> 13);
+}
+
+// Value noise in [-1, 1] with cubic (C1) interpolation, lattice spacing 1.
+[[gnu::always_inline]] inline float ValueNoise(std::uint32_t seed, float x, float y) {
+  const float fx = std::floor(x), fy = std::floor(y);
+  const std::int32_t i = std::int32_t(fx), j = std::int32_t(fy);
+  const float tx = x - fx, ty = y - fy;
+  const float sx = tx * tx * (3 - 2 * tx);
+  const float sy = ty * ty * (3 - 2 * ty);
+  constexpr float kScale = 1.0f / 2147483648.0f;
+  const float a = float(std::int32_t(Hash32(seed, i, j))) * kScale;
+  const float b = float(std::int32_t(Hash32(seed, i + 1, j))) * kScale;
+  const float c = float(std::int32_t(Hash32(seed, i, j + 1))) * kScale;
+  const float d = float(std::int32_t(Hash32(seed, i + 1, j + 1))) * kScale;
+  return a + (b - a) * sx + (c - a) * sy + (a - b - c + d) * sx * sy;
+}
+
+// Fractal sum of `octaves` value-noise layers; `x`, `y` in units of the coarsest wavelength. About [-1, 1].
+[[gnu::always_inline]] inline float Fbm(std::uint32_t seed, float x, float y, int octaves) {
+  float sum = 0, amplitude = 0.5f, norm = 0;
+  for (int o = 0; o < octaves; ++o) {
+    sum += amplitude * ValueNoise(seed + 1013u * std::uint32_t(o), x, y);
+    norm += amplitude;
+    x = x * 2.03f + 17.1f;
+    y = y * 2.03f - 3.7f;
+    amplitude *= 0.5f;
+  }
+  return sum / norm;
+}
+
+}  // namespace wami::sim
