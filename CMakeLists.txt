@@ -14,6 +14,12 @@ option(WAMI_BUILD_TESTS "Build the unit and CLI tests" ON)
 option(WAMI_BUILD_BENCHMARKS "Build the Google Benchmark programs" ON)
 
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# x86-64-v2 (SSE4.2, 2009 on) gives single-instruction floor/round, which the renderer's procedural texture
+# lives on; WAMI_ARCH=native tunes for the build machine, "" keeps the compiler's default.
+set(WAMI_ARCH "x86-64-v2" CACHE STRING "target architecture for -march (x86-64-v2, x86-64-v3, native, or empty)")
+if(WAMI_ARCH AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  add_compile_options(-march=${WAMI_ARCH})
+endif()
 
 # Dependencies: Debian 12 packages only (scripts/debian-packages.txt).
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)

@@ -150,7 +150,7 @@ TEST(GridFromEnu, MovesTrueNorthAndEastOntoTheGrid) {
     const LocalFrame local(g);
     const Eigen::Vector3d p0 = utm.ProjectedFromGeodetic(g);
     const double k = utm.Factors(g).meridian_scale;
-    for (const Eigen::Vector3d enu : {Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(100, 0, 0)}) {
+    for (const Eigen::Vector3d& enu : {Eigen::Vector3d(0, 100, 0), Eigen::Vector3d(100, 0, 0)}) {
       const Eigen::Vector3d p = utm.ProjectedFromGeodetic(local.GeodeticFromEnu(enu));
       // 100 m at 200 m above the ellipsoid is 3 mm longer than on it (h / R): the grid is at sea level.
       EXPECT_NEAR(((p - p0).head<2>() - k * (grid_from_enu * enu).head<2>()).norm(), 0.0, 4e-3) << lon_deg;

@@ -20,7 +20,7 @@ double SmoothStep(double e0, double e1, double x) {
 // Distance to the nearest of the evenly spaced `lines` and that line's index.
 double NearestLine(const std::vector<double>& lines, double c, int* index) {
   const double pitch = lines.size() > 1 ? lines[1] - lines[0] : 1.0;
-  const int k = std::clamp(int(std::lround((c - lines[0]) / pitch)), 0, int(lines.size()) - 1);
+  const int k = std::clamp(int(std::floor((c - lines[0]) / pitch + 0.5)), 0, int(lines.size()) - 1);
   *index = k;
   return std::abs(c - lines[k]);
 }
@@ -280,16 +280,20 @@ City GenerateCity(const SimSceneOptions& options, std::uint64_t seed) {
   const double hmin = options.building_min_height_m, hmax = options.building_max_height_m;
   for (const Block& b : city.blocks) {
     if (b.kind == BlockKind::kBuildings) {
-      const int nx = rng.UniformInt(1, 3), ny = rng.UniformInt(1, 3);
+      // Away from downtown, some blocks are rows of small houses, most with gable roofs.
+      const bool downtown = b.inner.center().norm() < 0.3 * options.size_m;
+      const bool residential = !downtown && rng.Bernoulli(options.residential_fraction);
+      const int nx = residential ? rng.UniformInt(4, 6) : rng.UniformInt(1, 3);
+      const int ny = residential ? rng.UniformInt(3, 5) : rng.UniformInt(1, 3);
       const Eigen::Vector2d lot = b.inner.sizes().cwiseQuotient(Eigen::Vector2d(nx, ny));
       for (int a = 0; a < nx; ++a)
         for (int c = 0; c < ny; ++c) {
           if (rng.Bernoulli(0.12)) continue;  // an empty lot
           const Eigen::Vector2d lot_min = b.inner.min() + lot.cwiseProduct(Eigen::Vector2d(a, c));
-          const double setback = rng.Uniform(2.0, 6.0);
+          const double setback = residential ? rng.Uniform(1.5, 3.0) : rng.Uniform(2.0, 6.0);
           Eigen::Vector2d size = lot - Eigen::Vector2d::Constant(2 * setback);
           size = size.cwiseProduct(Eigen::Vector2d(rng.Uniform(0.6, 1.0), rng.Uniform(0.6, 1.0)));
-          if (size.minCoeff() < 8) continue;
+          if (size.minCoeff() < (residential ? 6 : 8)) continue;
           Building bd;
           bd.id = std::uint32_t(city.buildings.size());
           const Eigen::Vector2d slack = (0.5 * (lot - size) - Eigen::Vector2d::Constant(setback)).cwiseMax(0.0);
@@ -297,8 +301,10 @@ City GenerateCity(const SimSceneOptions& options, std::uint64_t seed) {
           bd.half = 0.5 * size;
           const double r = bd.centre.norm() / (0.35 * options.size_m);
           const double local_max = hmin + (hmax - hmin) * std::exp(-r * r);
-          bd.height = hmin + (local_max - hmin) * std::pow(rng.Uniform(), 1.5);
-          if (bd.height < 15 && rng.Bernoulli(options.pitched_roof_fraction))
+          bd.height = residential ? rng.Uniform(hmin, std::min(hmax, hmin + 4))
+                                  : hmin + (local_max - hmin) * std::pow(rng.Uniform(), 1.5);
+          const double pitched = residential ? std::min(0.9, 2 * options.pitched_roof_fraction) : options.pitched_roof_fraction;
+          if (bd.height < 15 && rng.Bernoulli(pitched))
             bd.ridge = std::min(bd.half.minCoeff(), rng.Uniform(2.0, 5.0));
           bd.uniform_roof = bd.ridge == 0 && rng.Bernoulli(options.uniform_roof_fraction);
           bd.windows = bd.height > 12 && rng.Bernoulli(0.7);

@@ -42,10 +42,67 @@ Eigen::Vector3f RayGrid::Direction(float u, float v) const {
   return {xy.x(), xy.y(), 1.0f};
 }
 
-Renderer::Renderer(const City& city, Layer statics) : city_(city), statics_(statics) {
+Footprint::Footprint(const SceneMesh& mesh, double dilation_m, double cell_m) {
+  if (mesh.vertices.empty()) return;
+  Eigen::AlignedBox2f box;
+  for (const auto& v : mesh.vertices) box.extend(v.head<2>());
+  const float d = float(dilation_m) + float(cell_m);
+  x0_ = box.min().x() - d;
+  y0_ = box.min().y() - d;
+  inv_cell_ = float(1.0 / cell_m);
+  width_ = int(std::ceil((box.sizes().x() + 2 * d) * inv_cell_)) + 1;
+  height_ = int(std::ceil((box.sizes().y() + 2 * d) * inv_cell_)) + 1;
+  cells_.assign(std::size_t(width_) * height_, 0);
+  for (const auto& t : mesh.triangles) {
+    Eigen::AlignedBox2f tb;
+    for (std::uint32_t v : t) tb.extend(mesh.vertices[v].head<2>());
+    const int c0 = std::max(0, int(std::floor((tb.min().x() - float(dilation_m) - x0_) * inv_cell_)));
+    const int c1 = std::min(width_ - 1, int(std::floor((tb.max().x() + float(dilation_m) - x0_) * inv_cell_)));
+    const int r0 = std::max(0, int(std::floor((tb.min().y() - float(dilation_m) - y0_) * inv_cell_)));
+    const int r1 = std::min(height_ - 1, int(std::floor((tb.max().y() + float(dilation_m) - y0_) * inv_cell_)));
+    for (int r = r0; r <= r1; ++r)
+      for (int c = c0; c <= c1; ++c) cells_[std::size_t(r) * width_ + c] = 1;
+  }
+}
+
+ShadowCasters SelectShadowCasters(const SceneMesh& mesh, double sun_elevation_deg) {
+  ShadowCasters out;
+  out.includes_terrain = sun_elevation_deg < 15.0;
+  std::vector<std::uint32_t> remap(mesh.vertices.size(), kNoHit);
+  for (std::size_t t = 0; t < mesh.triangles.size(); ++t) {
+    if (mesh.material[t] == kTerrain && !out.includes_terrain) continue;
+    std::array<std::uint32_t, 3> tri;
+    for (int k = 0; k < 3; ++k) {
+      std::uint32_t& m = remap[mesh.triangles[t][k]];
+      if (m == kNoHit) {
+        m = std::uint32_t(out.vertices.size());
+        out.vertices.push_back(mesh.vertices[mesh.triangles[t][k]]);
+      }
+      tri[k] = m;
+    }
+    out.triangles.push_back(tri);
+  }
+  return out;
+}
+
+Renderer::Renderer(const City& city, Layer statics, const RayScene* shadow_casters)
+    : city_(city), statics_(statics), shadow_casters_(shadow_casters ? shadow_casters : statics.rays) {
   float top = 0;
   for (const auto& v : statics.mesh->vertices) top = std::max(top, v.z());
   top_ = top + 50.0f;
+}
+
+double ReachOnTheGround(const RayGrid& grid, const Rigid3d& cam_from_world, const Light& light, double height_m) {
+  const Camera& cam = grid.camera();
+  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
+  double cot = 0;
+  for (float u : {-0.5f, float(cam.width) - 0.5f})
+    for (float v : {-0.5f, float(cam.height) - 0.5f}) {
+      const Eigen::Vector3d d = world_from_cam * grid.Direction(u, v).cast<double>();
+      cot = std::max(cot, d.head<2>().norm() / std::max(1e-3, -d.z()));
+    }
+  cot = std::max(cot, double(light.sun.head<2>().norm() / std::max(1e-3f, light.sun.z())));
+  return height_m * cot + 1.0;
 }
 
 namespace {
@@ -75,7 +132,16 @@ void Renderer::TraceBatch(int count, const Eigen::Vector3f* origin, const Eigen:
   FillRays(count, origin, dir, 0.0f, valid, &primary);
   statics_.rays->Intersect16(valid, &primary);
   alignas(64) RTCRayHit16 moving;
-  const bool with_movers = movers && movers->rays && !movers->rays->empty();
+  bool with_movers = movers && movers->rays && !movers->rays->empty();
+  if (with_movers && movers->footprint) {
+    bool near = false;
+    for (int i = 0; i < count && !near; ++i) {
+      if (primary.hit.geomID[i] == kNoHit) near = true;
+      const Eigen::Vector3f p = origin[i] + primary.ray.tfar[i] * dir[i];
+      near |= movers->footprint->Near(p.x(), p.y());
+    }
+    with_movers = near;
+  }
   if (with_movers) {
     FillRays(count, origin, dir, 0.0f, valid, &moving);
     for (int i = 0; i < count; ++i) moving.ray.tfar[i] = primary.ray.tfar[i];
@@ -139,7 +205,7 @@ void Renderer::TraceBatch(int count, const Eigen::Vector3f* origin, const Eigen:
     }
   }
   if (any_shadow) {
-    statics_.rays->Occluded16(shadow_valid, &shadow);
+    shadow_casters_->Occluded16(shadow_valid, &shadow);
     if (with_movers) {
       alignas(64) int still[16];
       bool any = false;

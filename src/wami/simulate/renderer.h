@@ -32,14 +32,42 @@ struct Light {
                        double glint_exponent);
 };
 
-// A mesh with its appearance and its BVH.
+// Where on the ground a small layer (the movers) can matter: cells within `dilation` of its triangles.
+class Footprint {
+ public:
+  Footprint() = default;
+  Footprint(const SceneMesh& mesh, double dilation_m, double cell_m = 2.0);
+  bool Near(float x, float y) const {
+    const int c = int(std::floor((x - x0_) * inv_cell_)), r = int(std::floor((y - y0_) * inv_cell_));
+    return c >= 0 && r >= 0 && c < width_ && r < height_ && cells_[std::size_t(r) * width_ + c];
+  }
+
+ private:
+  float x0_ = 0, y0_ = 0, inv_cell_ = 1;
+  int width_ = 0, height_ = 0;
+  std::vector<std::uint8_t> cells_;
+};
+
+// A mesh with its appearance and its BVH; `footprint` (optional) lets rays that end far from the layer
+// skip it: a ray can only hit the layer if its first hit on the static scene is near the footprint.
 struct Layer {
   const SceneMesh* mesh = nullptr;
   const RayScene* rays = nullptr;
+  const Footprint* footprint = nullptr;
 };
 
 // Undistorted normalised coordinates at every pixel corner of a camera, so that each sample ray costs
 // a bilinear lookup instead of a Newton undistortion.
+// The triangles of `mesh` that may cast shadows at sun elevation `sun_elevation_deg`: everything but
+// the terrain, unless the sun is so low (< 15 deg) that the terrain's own slopes could shade it.
+struct ShadowCasters {
+  std::vector<Eigen::Vector3f> vertices;
+  std::vector<std::array<std::uint32_t, 3>> triangles;
+  bool includes_terrain = false;
+};
+ShadowCasters SelectShadowCasters(const SceneMesh& mesh, double sun_elevation_deg);
+
+
 class RayGrid {
  public:
   explicit RayGrid(const Camera& camera);
@@ -53,6 +81,10 @@ class RayGrid {
   std::vector<Eigen::Vector2f> corners_;
 };
 
+// How far (metres) from its footprint an object of `height_m` can cover or shade the ground in this
+// view: its height times the flattest cotangent of the frame's corner rays and of the sun, plus a metre.
+double ReachOnTheGround(const RayGrid& grid, const Rigid3d& cam_from_world, const Light& light, double height_m);
+
 // What one ray found.
 struct Sample {
   float radiance = 0;
@@ -64,7 +96,10 @@ struct Sample {
 
 class Renderer {
  public:
-  Renderer(const City& city, Layer statics);
+  // `shadow_casters`: the triangles that can cast shadows onto others, used for the shadow rays; null =
+  // all of `statics`. Leaving the gently rolling terrain out of it (ShadowCasters) halves the cost of a
+  // shadow ray, which otherwise grazes the terrain's BVH for its first few hundred metres.
+  Renderer(const City& city, Layer statics, const RayScene* shadow_casters = nullptr);
 
   // Mean radiance over n x n jittered samples per pixel of `grid`'s camera at pose `cam_from_world`.
   // `movers` may be null. `seed` drives the sample jitter (the result is independent of thread count).
@@ -92,6 +127,7 @@ class Renderer {
  private:
   const City& city_;
   Layer statics_;
+  const RayScene* shadow_casters_ = nullptr;
   float top_ = 0;  // start height of vertical rays: above the highest vertex
 };
 

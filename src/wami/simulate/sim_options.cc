@@ -43,6 +43,7 @@ void SimSceneOptions::Check() const {
   Range(building_max_height_m, building_min_height_m, 800, "scene.building_max_height_m");
   Range(pitched_roof_fraction, 0, 1, "scene.pitched_roof_fraction");
   Range(uniform_roof_fraction, 0, 1, "scene.uniform_roof_fraction");
+  Range(residential_fraction, 0, 1, "scene.residential_fraction");
   Range(parking_fraction, 0, 1, "scene.parking_fraction");
   Range(park_fraction, 0, 1 - parking_fraction, "scene.park_fraction");
   Range(stacks, 0, 20, "scene.stacks");

@@ -24,7 +24,8 @@ struct SimSceneOptions {
   double sidewalk_width_m = 3.0;       // sidewalk on each side of every road
   double building_min_height_m = 5.0;  // lowest building (eaves above its lowest ground)
   double building_max_height_m = 60.0; // tallest building
-  double pitched_roof_fraction = 0.3;  // share of low buildings with a gable roof
+  double pitched_roof_fraction = 0.3;  // share of low buildings with a gable roof (houses: twice that)
+  double residential_fraction = 0.5;   // share of building blocks away from downtown filled with small houses
   double uniform_roof_fraction = 0.5;  // share of flat roofs with no texture at all
   double parking_fraction = 0.15;      // share of blocks that are parking lots
   double park_fraction = 0.12;         // share of blocks that are parks (grass and trees)
@@ -53,6 +54,7 @@ struct SimSceneOptions {
     v("building_min_height_m", building_min_height_m, "lowest building");
     v("building_max_height_m", building_max_height_m, "tallest building");
     v("pitched_roof_fraction", pitched_roof_fraction, "share of low buildings with gable roofs");
+    v("residential_fraction", residential_fraction, "share of outer building blocks with small houses");
     v("uniform_roof_fraction", uniform_roof_fraction, "share of flat roofs with no texture");
     v("parking_fraction", parking_fraction, "share of blocks that are parking lots");
     v("park_fraction", park_fraction, "share of blocks that are parks");
@@ -107,7 +109,7 @@ struct SimSensorOptions {
   double boresight_pitch_deg = -0.18;
   double boresight_yaw_deg = 0.10;
   int samples_per_axis = 2;              // area sampling: n x n stratified jittered rays per pixel
-  double exposure_dn = 240.0;            // grey level of radiance 1 at gain 1
+  double exposure_dn = 150.0;            // grey level of radiance 1 at gain 1 (CLIF frames are dark)
   double full_well_e = 20000.0;          // electrons at 255 grey levels (shot noise)
   double read_noise_e = 20.0;            // read noise, electrons RMS
   double offset_dn = 6.0;                // mean dark offset, grey levels
@@ -158,7 +160,7 @@ struct SimNavOptions {
 struct SimLightOptions {
   double sun_azimuth_deg = 150.0;    // sun azimuth, clockwise from north
   double sun_elevation_deg = 50.0;   // sun elevation above the horizon
-  double ambient = 0.3;              // sky light relative to direct sun on a level surface
+  double ambient = 0.22;             // sky light relative to direct sun on a level surface
   double glint_gain = 6.0;           // peak specular radiance of glass and car roofs
   double glint_exponent = 200.0;     // Phong exponent of the specular lobe (narrow: a few frames)
   void Check() const;

@@ -218,7 +218,9 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
   const RayScene imagery_rays(imagery_mesh.vertices, imagery_mesh.triangles);
   const RayScene lidar_rays(lidar_mesh.vertices, lidar_mesh.triangles);
   const Layer imagery{&imagery_mesh, &imagery_rays}, lidar_layer{&lidar_mesh, &lidar_rays};
-  const Renderer renderer(city, imagery), lidar_renderer(city, lidar_layer);
+  const ShadowCasters casters = SelectShadowCasters(imagery_mesh, options.light.sun_elevation_deg);
+  const RayScene caster_rays(casters.vertices, casters.triangles);
+  const Renderer renderer(city, imagery, &caster_rays), lidar_renderer(city, lidar_layer);
   report.static_triangles = imagery_mesh.size();
   report.buildings = int(city.buildings.size());
   report.stacks = int(city.stacks.size());
@@ -257,7 +259,10 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
       for (const Mover& m : movers)
         if (!m.parked) AddMoverGeometry(city, m, m.At(k), &mover_mesh);
       const RayScene mover_rays(mover_mesh.vertices, mover_mesh.triangles);
-      const Layer mover_layer{&mover_mesh, &mover_rays};
+      double tallest = 0;
+      for (const Mover& m : movers) tallest = std::max(tallest, m.parked ? 0.0 : m.height);
+      const Footprint footprint(mover_mesh, ReachOnTheGround(grid, f.cam_from_world, light, tallest));
+      const Layer mover_layer{&mover_mesh, &mover_rays, &footprint};
       const std::uint64_t frame_seed = Hash(options.seed, 0xF7A3E000ULL + std::uint64_t(k));
       const cv::Mat radiance = renderer.RenderPerspective(grid, f.cam_from_world, &mover_layer, light, n, frame_seed, arena);
       cv::Mat grey(cam.height, cam.width, CV_8U);

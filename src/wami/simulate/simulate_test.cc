@@ -298,7 +298,9 @@ TEST(Movers, DriveTheRoadsWalkTheSidewalksAndPark) {
         ++vehicle_states;
         on_road += city.OnRoad(s.xy.x(), s.xy.y());
         stopped |= s.speed < 0.2;
-        if (k > 0) EXPECT_LE((s.xy - m.states[k - 1].xy).norm(), 0.5 * o.movers.vehicle_max_speed_mps + 0.5);
+        if (k > 0) {
+          EXPECT_LE((s.xy - m.states[k - 1].xy).norm(), 0.5 * o.movers.vehicle_max_speed_mps + 0.5);
+        }
       } else {
         EXPECT_LE(s.speed, o.movers.dismount_max_speed_mps + 1e-9);
         EXPECT_FALSE(city.OnRoad(s.xy.x(), s.xy.y()) && city.OnSidewalk(s.xy.x(), s.xy.y()));
@@ -419,7 +421,9 @@ TEST(Simulate, WritesADatasetTheReaderAcceptsWithTruthBesideIt) {
     const double vis = std::stod(cell[8]);
     EXPECT_GE(vis, 0.0);
     EXPECT_LE(vis, 1.0);
-    if (!cam.InImage(*px)) EXPECT_EQ(vis, 0.0);
+    if (!cam.InImage(*px)) {
+      EXPECT_EQ(vis, 0.0);
+    }
     visible += vis > 0.5;
     ++rows;
   }
@@ -481,6 +485,41 @@ TEST(Simulate, MoverPixelsMatchTheRenderedVehicles) {
     if (++checked == 3) break;
   }
   EXPECT_GE(checked, 1);
+}
+
+// The two shortcuts of the renderer (shadow rays against the shadow casters only; mover rays only near
+// the movers' footprint) change nothing in the picture.
+TEST(Renderer, ShortcutsGiveTheSamePicture) {
+  const SimulateOptions o = SimulateOptions::Preset("test");
+  const City city = GenerateCity(o.scene, o.seed);
+  const std::vector<Mover> movers = SimulateMovers(city, o.movers, {0.0}, o.seed);
+  SceneMesh mesh = BuildStaticMesh(city, Epoch::kImagery);
+  SceneMesh mover_mesh;
+  for (const Mover& m : movers) AddMoverGeometry(city, m, m.At(0), m.parked ? &mesh : &mover_mesh);
+  const RayScene rays(mesh.vertices, mesh.triangles), mover_rays(mover_mesh.vertices, mover_mesh.triangles);
+  const ShadowCasters casters = SelectShadowCasters(mesh, o.light.sun_elevation_deg);
+  EXPECT_FALSE(casters.includes_terrain);
+  EXPECT_LT(casters.triangles.size(), mesh.size() / 2);
+  const RayScene caster_rays(casters.vertices, casters.triangles);
+  const ProjectedCrs crs(o.scene.crs);
+  SimulateOptions big = o;
+  big.sensor.width = 400;
+  big.sensor.height = 300;
+  big.sensor.focal_px = 5000;
+  const Platform p = SimulatePlatform(big, crs, kOrigin, Eigen::Vector3d(0, 0, city.TerrainHeight(0, 0)), o.seed);
+  const RayGrid grid(p.true_camera);
+  const Light light = Light::FromSun(150, 35, 0.2, 6, 200);
+  const Rigid3d& pose = p.frames[0].cam_from_world;
+  const Footprint footprint(mover_mesh, ReachOnTheGround(grid, pose, light, 2.6));
+  tbb::task_arena arena(2);
+  const Renderer plain(city, Layer{&mesh, &rays}), fast(city, Layer{&mesh, &rays}, &caster_rays);
+  const Layer all_movers{&mover_mesh, &mover_rays}, near_movers{&mover_mesh, &mover_rays, &footprint};
+  const cv::Mat a = plain.RenderPerspective(grid, pose, &all_movers, light, 2, 3, arena);
+  const cv::Mat b = fast.RenderPerspective(grid, pose, &near_movers, light, 2, 3, arena);
+  EXPECT_EQ(cv::norm(a, b, cv::NORM_INF), 0.0);
+  // And the movers are in the picture at all.
+  const cv::Mat none = plain.RenderPerspective(grid, pose, nullptr, light, 2, 3, arena);
+  EXPECT_GT(cv::norm(a, none, cv::NORM_L1), 10.0);
 }
 
 TEST(Simulate, SameSeedGivesIdenticalFilesWhateverTheThreadCount) {
