@@ -82,7 +82,22 @@ cv::Mat RasteriseMaxHeight(const PointCloud& cloud, double gsd_m, int max_side) 
     float& v = out.at<float>(r, c);
     if (!(v >= float(p.z()))) v = float(p.z());
   }
-  return out;
+  // Close one-cell gaps left by jittered posts with the highest neighbour.
+  cv::Mat filled = out.clone();
+  for (int r = 0; r < h; ++r)
+    for (int c = 0; c < w; ++c) {
+      if (std::isfinite(out.at<float>(r, c))) continue;
+      float best = std::numeric_limits<float>::quiet_NaN();
+      for (int dr = -1; dr <= 1; ++dr)
+        for (int dc = -1; dc <= 1; ++dc) {
+          const int rr = r + dr, cc = c + dc;
+          if (rr < 0 || cc < 0 || rr >= h || cc >= w) continue;
+          const float v = out.at<float>(rr, cc);
+          if (std::isfinite(v) && !(best >= v)) best = v;
+        }
+      filled.at<float>(r, c) = best;
+    }
+  return filled;
 }
 
 }  // namespace wami

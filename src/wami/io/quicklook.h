@@ -15,7 +15,8 @@ cv::Mat ColourHeights(const cv::Mat& heights, double gsd_m, bool shade = true);
 // Grey hillshade of a height raster (CV_32F), sun from the north-west at 45 deg.
 cv::Mat Hillshade(const cv::Mat& heights, double gsd_m);
 // The highest point per cell of a north-up grid of `gsd_m` over the cloud's bounds (at most
-// `max_side` pixels a side), as heights (CV_32F, NaN where empty).
+// `max_side` pixels a side), as heights (CV_32F, NaN where empty); one-cell gaps take the highest
+// neighbour, so jittered posts give a closed picture.
 cv::Mat RasteriseMaxHeight(const PointCloud& cloud, double gsd_m, int max_side = 4096);
 
 }  // namespace wami

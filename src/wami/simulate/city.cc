@@ -362,7 +362,8 @@ City GenerateCity(const SimSceneOptions& options, std::uint64_t seed) {
       unit.centre = bd.centre + Eigen::Vector2d(rng.Uniform(-1, 1) * (bd.half.x() - 3), rng.Uniform(-1, 1) * (bd.half.y() - 3));
       unit.base_z = bd.base_z + bd.height;
       unit.height = rng.Uniform(1.0, 2.2);
-      unit.roof_albedo = float(rng.Uniform(0.45, 0.75));
+      unit.windows = rng.Bernoulli(0.3);  // a glass skylight: glints when the camera faces the sun's mirror
+      unit.roof_albedo = unit.windows ? 0.1f : float(rng.Uniform(0.45, 0.75));
       unit.wall_albedo = float(rng.Uniform(0.3, 0.6));
       city.roof_units.push_back(unit);
     }
@@ -680,8 +681,8 @@ SurfaceLook MaterialLook(const City& city, const SceneMesh& mesh, std::uint32_t 
     }
     case kTree:
       return {base * (1.0f + 0.45f * Fbm(s ^ 0x141u ^ obj, p.x() / 0.9f + p.z(), p.y() / 0.9f - p.z(), 3)), 0.0f, true};
-    case kVehicle:
-      return {base, n.z() > 0.9f ? 1.0f : 0.0f, false};  // painted roofs glint
+    case kVehicle:  // painted roofs and bonnets glint, some paints more than others
+      return {base, n.z() > 0.9f ? 0.3f + 0.7f * float(UnitFromBits(Hash(obj, 0x61217ULL))) : 0.0f, false};
     case kPerson:
       return {base, 0.0f, false};
     case kConstruction:
@@ -689,6 +690,7 @@ SurfaceLook MaterialLook(const City& city, const SceneMesh& mesh, std::uint32_t 
                   (Frac(p.z() / 3.5f) < 0.12f ? 0.6f : 1.0f),
               0.0f, false};
     case kRoofUnit:
+      if (n.z() > 0.9f && obj < city.roof_units.size() && city.roof_units[obj].windows) return {base, 1.0f, false};
       return {base * (1.0f + 0.05f * Fbm(s ^ 0x161u, p.x() / 0.5f, p.y() / 0.5f, 2)), 0.0f, false};
     default:
       return {base, 0.0f, false};

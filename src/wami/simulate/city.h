@@ -50,7 +50,7 @@ struct Building {
   double height = 10;        // eaves above base_z
   double ridge = 0;          // gable height above the eaves; 0 = flat roof
   bool uniform_roof = false; // no texture at all
-  bool windows = false;      // rows of glass windows (glint)
+  bool windows = false;      // rows of glass windows; on a roof unit: a glass skylight (glints)
   float roof_albedo = 0.4f, wall_albedo = 0.3f;
 };
 
