@@ -16,19 +16,13 @@ build: deps $(BUILD_DIR)/build.ninja
 	cmake --build $(BUILD_DIR) -j $(JOBS)
 
 SHARED_DATA ?= ../shared/data
-# Until `wami run` lands (issue #10): simulate the demo collection with its truth, then summarise it and
-# the real sample data with `wami info`.
+# `wami run --preset demo`: simulate the demo collection (kept with its truth under $(DEMO_OUT)/sim), run
+# every stage built so far, write the report. A second `make demo` recomputes nothing that is up to date.
 demo: build
-	@mkdir -p $(DEMO_OUT)
-	$(BUILD_DIR)/bin/wami simulate --preset demo --out $(DEMO_OUT)/sim > $(DEMO_OUT)/simulate.json
-	@$(BUILD_DIR)/bin/wami info $(DEMO_OUT)/sim
-	@if [ -d $(SHARED_DATA) ]; then \
-	  $(BUILD_DIR)/bin/wami info --no-stats $(SHARED_DATA)/lidar/autzen_trim.las $(SHARED_DATA)/clif2007/jpg/000000-100006.jpg; \
-	else echo "($(SHARED_DATA) is absent: no real data to summarise)"; fi
+	$(BUILD_DIR)/bin/wami run --preset demo --out $(DEMO_OUT) > /dev/null
 	@echo
-	@echo "wami demo: simulated collection in $(DEMO_OUT)/sim (dataset.json, frames/, reference/, truth/);"
-	@echo "pictures in $(DEMO_OUT)/sim/quicklook/, timings in $(DEMO_OUT)/simulate.json. The stages after"
-	@echo "simulate (calibrate ... detect, 'wami run' with its HTML report) are not built yet."
+	@echo "wami demo: report in $(DEMO_OUT)/report.html (pictures in $(DEMO_OUT)/report_files/), summary in"
+	@echo "$(DEMO_OUT)/summary.json, the simulated collection and its truth in $(DEMO_OUT)/sim/."
 
 test: build
 	cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)

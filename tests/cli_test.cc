@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 
 #include "wami/core/testing.h"
@@ -152,6 +153,41 @@ TEST(CliSimulate, BadOptionsExitTwoNamingTheOption) {
   r = Wami("simulate --preset test --orbit.frames 3 --dump-config");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(r.out)["orbit"]["frames"], 3);
+}
+
+TEST(CliRun, SimulatesWritesTheReportAndResumes) {
+  TempDir dir;
+  wami::testing::WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 2}})");
+  const std::string args = "run --preset test --config " + (dir / "sim.json").string() + " --seed 3 --out " +
+                           (dir / "out").string();
+  Result r = Wami(args);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto summary = nlohmann::json::parse(r.out);
+  EXPECT_EQ(summary["stages"][0]["stage"], "simulate");
+  EXPECT_EQ(summary["stages"][0]["status"], "done");
+  EXPECT_GT(summary["peak_memory_mb"].get<double>(), 10.0);
+  EXPECT_TRUE(fs::exists(dir / "out/report.html"));
+  EXPECT_NE(r.err.find("wami run [1/8] simulate"), std::string::npos) << r.err;
+  r = Wami(args);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["stages"][0]["status"], "up to date");
+}
+
+TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
+  TempDir dir;
+  Result r = Wami("run --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--preset"), std::string::npos) << r.err;
+  r = Wami("run " + (dir / "nowhere").string() + " --out " + (dir / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("nowhere"), std::string::npos) << r.err;
+  // Progress lines ("wami run [k/n] ...") and then exactly one error line.
+  int error_lines = 0;
+  std::istringstream lines(r.err);
+  for (std::string line; std::getline(lines, line);)
+    if (line.rfind("wami run [", 0) != 0) ++error_lines;
+  EXPECT_EQ(error_lines, 1) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "o" / "report.html"));
 }
 
 TEST(CliReal, EveryRealFileIsSummarised) {

@@ -14,6 +14,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/core/progress.h"
+#include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
 
 namespace {
@@ -83,20 +84,11 @@ struct SimulateCommand {
   }
 
   int Run() {
-    wami::SimulateOptions options = wami::SimulateOptions::Preset(preset);
+    std::vector<std::pair<std::string, std::string>> overrides;
+    for (const auto& [field, opt] : flags)
+      if (opt->count() > 0) overrides.emplace_back(field.name, values[field.name]);
+    wami::SimulateOptions options = wami::ResolveSimulateOptions(preset, config, overrides);
     const auto fields = wami::ListFields(options);
-    if (!config.empty()) {
-      nlohmann::json j;
-      try {
-        j = nlohmann::json::parse(wami::ReadFileText(config));
-      } catch (const nlohmann::json::parse_error& e) {
-        throw wami::FileError(config, std::string("not valid JSON: ") + e.what());
-      }
-      wami::ApplyJson(fields, j, config);
-    }
-    for (std::size_t k = 0; k < flags.size(); ++k)
-      if (flags[k].second->count() > 0) wami::SetField(fields[k], values[flags[k].first.name], "command line");
-    options.Check();
     if (dump_config) {
       std::cout << wami::FieldsToJson(fields).dump(2) << "\n";
       return 0;
@@ -141,6 +133,20 @@ int main(int argc, char** argv) {
   simulate->allow_config_extras(CLI::config_extras_mode::error);
   simulate_command.Register(simulate);
 
+  wami::RunOptions run_options;
+  std::string run_seed;
+  CLI::App* run = app.add_subcommand(
+      "run", "chain the stages over one output folder (resumable: finished stages are not recomputed) and\n"
+             "write report.html; with --preset, simulate the collection first");
+  run->allow_config_extras(CLI::config_extras_mode::error);
+  run->add_option("dataset", run_options.dataset, "dataset folder or dataset.json (or use --preset)");
+  run->add_option("--preset", run_options.preset, "simulate first: demo, test or clif");
+  run->add_option("--config", run_options.sim_config, "simulator options as JSON (with --preset)")->check(CLI::ExistingFile);
+  run->add_option("--seed", run_seed, "simulator seed (with --preset)");
+  run->add_option("--out", run_options.out, "output folder");
+  AddFlag(run, "--force", run_options.force, "recompute every stage even when up to date");
+  run->add_option("--threads", run_options.threads, "worker threads, 0 = all cores");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -166,6 +172,12 @@ int main(int argc, char** argv) {
       return RunInfo(info_files, info_options);
     }
     if (*simulate) return simulate_command.Run();
+    if (*run) {
+      if (!run_seed.empty()) run_options.sim_overrides.emplace_back("seed", run_seed);
+      const wami::RunReport report = wami::RunPipeline(run_options);
+      std::cout << report.ToJson().dump(2) << "\n";
+      return 0;
+    }
   } catch (const wami::InvalidOption& e) {
     std::cerr << "wami: invalid option: " << e.what() << "\n";
     return kExitUsage;

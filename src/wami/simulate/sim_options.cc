@@ -6,6 +6,8 @@
 #include <cmath>
 
 #include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/option_fields.h"
 
 namespace wami {
 
@@ -203,6 +205,28 @@ SimulateOptions SimulateOptions::Preset(const std::string& name) {
     return o;
   }
   throw InvalidOption(fmt::format("simulate: unknown preset '{}' (demo, test, clif)", name));
+}
+
+SimulateOptions ResolveSimulateOptions(const std::string& preset, const std::string& config_file,
+                                       const std::vector<std::pair<std::string, std::string>>& overrides) {
+  SimulateOptions options = SimulateOptions::Preset(preset);
+  const std::vector<OptionField> fields = ListFields(options);
+  if (!config_file.empty()) {
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(ReadFileText(config_file));
+    } catch (const nlohmann::json::parse_error& e) {
+      throw FileError(config_file, std::string("not valid JSON: ") + e.what());
+    }
+    ApplyJson(fields, j, config_file);
+  }
+  for (const auto& [name, text] : overrides) {
+    auto it = std::find_if(fields.begin(), fields.end(), [&](const OptionField& f) { return f.name == name; });
+    if (it == fields.end()) throw InvalidOption(fmt::format("simulate: unknown option '{}'", name));
+    SetField(*it, text, "command line");
+  }
+  options.Check();
+  return options;
 }
 
 }  // namespace wami

@@ -6,6 +6,8 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace wami {
 
@@ -271,5 +273,11 @@ struct SimulateOptions {
   // (4016 x 2672 frames, one ~900-frame orbit at 2 Hz). Throws InvalidOption for another name.
   static SimulateOptions Preset(const std::string& name);
 };
+
+// The preset, then the JSON config file (if any), then `overrides` (dotted name -> text, e.g. from the
+// command line), then Check(). Throws InvalidOption naming the file or option, FileError for a file that
+// cannot be read or is not JSON.
+SimulateOptions ResolveSimulateOptions(const std::string& preset, const std::string& config_file,
+                                       const std::vector<std::pair<std::string, std::string>>& overrides = {});
 
 }  // namespace wami

@@ -1,0 +1,162 @@
+#include "wami/pipeline/report.h"
+
+#include <fmt/format.h>
+
+#include <opencv2/imgproc.hpp>
+#include <sstream>
+
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/io/image.h"
+
+namespace wami {
+
+namespace fs = std::filesystem;
+using nlohmann::ordered_json;
+
+std::string HtmlEscape(const std::string& text) {
+  std::string out;
+  out.reserve(text.size());
+  for (char c : text) {
+    switch (c) {
+      case '&': out += "&amp;"; break;
+      case '<': out += "&lt;"; break;
+      case '>': out += "&gt;"; break;
+      case '"': out += "&quot;"; break;
+      default: out += c;
+    }
+  }
+  return out;
+}
+
+namespace {
+
+struct Figure {
+  std::string file;  // relative to the report
+  std::string caption;
+  int width = 0, height = 0;
+};
+
+// Copies a picture into report_files/ as PNG, at most `max_side` pixels a side. Missing or unreadable
+// pictures are left out (the report says so) rather than failing the run.
+std::optional<Figure> AddPicture(const fs::path& out, const fs::path& source, const std::string& name,
+                                 const std::string& caption, int max_side = 900) {
+  std::error_code ec;
+  if (!fs::is_regular_file(source, ec)) return std::nullopt;
+  cv::Mat image;
+  try {
+    image = ReadImage(source);
+  } catch (const Error&) {
+    return std::nullopt;
+  }
+  const double scale = std::min(1.0, double(max_side) / std::max(image.cols, image.rows));
+  if (scale < 1.0) cv::resize(image, image, cv::Size(), scale, scale, cv::INTER_AREA);
+  if (image.depth() != CV_8U) image.convertTo(image, CV_8U);
+  const std::string file = "report_files/" + name + ".png";
+  WriteImage(out / file, image);
+  return Figure{file, caption, image.cols, image.rows};
+}
+
+std::string FigureHtml(const Figure& f) {
+  return fmt::format("<figure><img src=\"{}\" width=\"{}\" height=\"{}\" alt=\"{}\"><figcaption>{}</figcaption></figure>\n",
+                     HtmlEscape(f.file), f.width, f.height, HtmlEscape(f.caption), HtmlEscape(f.caption));
+}
+
+std::string Number(const ordered_json& v) {
+  if (v.is_number_float()) {
+    const double d = v.get<double>();
+    return std::abs(d) >= 100 ? fmt::format("{:.0f}", d) : fmt::format("{:.3g}", d);
+  }
+  if (v.is_string()) return v.get<std::string>();
+  return v.dump();
+}
+
+std::string Row(const std::string& key, const std::string& value) {
+  return "<tr><th>" + HtmlEscape(key) + "</th><td>" + HtmlEscape(value) + "</td></tr>\n";
+}
+
+}  // namespace
+
+std::string WriteRunReport(const fs::path& out, const RunReport& report, const Dataset& dataset,
+                           const std::optional<fs::path>& sim_dir) {
+  std::error_code ec;
+  fs::create_directories(out / "report_files", ec);
+  if (ec) throw FileError((out / "report_files").string(), "cannot create the folder: " + ec.message());
+
+  std::ostringstream h;
+  h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n<title>wami run: "
+    << HtmlEscape(dataset.name) << "</title>\n"
+    << "<style>body{font-family:sans-serif;max-width:1900px;margin:2em auto;padding:0 1em;color:#222;background:#fafafa}"
+       "h1{margin-bottom:0}p.sub{color:#666;margin-top:.2em}table{border-collapse:collapse;margin:1em 0}"
+       "th,td{border:1px solid #ccc;padding:.3em .7em;text-align:left}th{background:#eee}"
+       "td.done{color:#070}td.up{color:#057}td.later{color:#999}td.failed{color:#b00}"
+       ".gallery{display:flex;flex-wrap:wrap;gap:1em}figure{margin:0;background:#fff;border:1px solid #ddd;padding:.5em}"
+       "figure img{display:block;max-width:min(100%,620px);height:auto}figcaption{color:#444;font-size:.9em;margin-top:.3em;max-width:620px}"
+       "</style></head><body>\n";
+  h << "<h1>wami run: " << HtmlEscape(dataset.name) << "</h1>\n<p class=\"sub\">" << HtmlEscape(dataset.description)
+    << "</p>\n";
+
+  // Stages.
+  h << "<h2>Stages</h2>\n<table><tr><th>stage</th><th>status</th><th>seconds</th><th>note</th></tr>\n";
+  for (const StageRecord& s : report.stages) {
+    const char* cls = s.status == "done" ? "done" : s.status == "up to date" ? "up" : s.status == "failed" ? "failed" : "later";
+    h << "<tr><td>" << HtmlEscape(s.name) << "</td><td class=\"" << cls << "\">" << HtmlEscape(s.status) << "</td><td>"
+      << (s.seconds > 0 ? fmt::format("{:.1f}", s.seconds) : std::string("")) << "</td><td>" << HtmlEscape(s.note)
+      << "</td></tr>\n";
+  }
+  h << "</table>\n<p>Total " << fmt::format("{:.1f}", report.total_seconds) << " s, peak memory "
+    << fmt::format("{:.0f}", report.peak_memory_mb) << " MB. Dataset: "
+    << HtmlEscape(report.dataset_path) << "</p>\n";
+
+  // The collection.
+  h << "<h2>Collection</h2>\n<table>\n";
+  h << Row("frames", std::to_string(dataset.frames.size())) << Row("cameras", std::to_string(dataset.cameras.size()))
+    << Row("CRS", dataset.crs) << Row("origin", fmt::format("{:.3f}, {:.3f}, {:.3f}", dataset.origin.x(), dataset.origin.y(), dataset.origin.z()));
+  if (!dataset.frames.empty())
+    h << Row("time span", fmt::format("{:.1f} s", dataset.frames.back().time_s - dataset.frames.front().time_s));
+  for (const CameraRecord& c : dataset.cameras)
+    h << Row("camera " + std::to_string(c.id), fmt::format("{} x {}, nominal focal {:.1f} px", c.intrinsics.width,
+                                                           c.intrinsics.height, c.intrinsics.fx()));
+  h << "</table>\n";
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "simulate" || s.summary.empty()) continue;
+    h << "<h3>Simulation</h3>\n<table>\n";
+    for (auto it = s.summary.begin(); it != s.summary.end(); ++it) {
+      if (it.key() == "out_dir" || it->is_object()) continue;
+      h << Row(it.key(), Number(*it));
+    }
+    h << "</table>\n";
+  }
+
+  // Pictures.
+  std::vector<Figure> figures;
+  auto add = [&](const fs::path& src, const std::string& name, const std::string& caption) {
+    if (auto f = AddPicture(out, src, name, caption)) figures.push_back(*f);
+  };
+  if (!dataset.frames.empty()) {
+    add(dataset.Resolve(dataset.frames.front().image), "frame_first", "First frame (" + dataset.frames.front().image + ")");
+    const FrameRecord& mid = dataset.frames[dataset.frames.size() / 2];
+    add(dataset.Resolve(mid.image), "frame_middle", "Frame half-way through the collection (" + mid.image + ")");
+  }
+  if (sim_dir) {
+    add(*sim_dir / "quicklook" / "truth_dsm.png", "truth_dsm", "Truth DSM, height-coloured with hillshade (simulator truth)");
+    add(*sim_dir / "quicklook" / "lidar_heights.png", "lidar", "Reference LIDAR of the LIDAR epoch (first returns), highest point per cell");
+    add(*sim_dir / "quicklook" / "truth_ortho.png", "truth_ortho", "True orthophoto of the imagery epoch (simulator truth)");
+    add(*sim_dir / "quicklook" / "reference_ortho.png", "reference_ortho", "Reference orthophoto: another time of day and season");
+  }
+  h << "<h2>Pictures</h2>\n<div class=\"gallery\">\n";
+  for (const Figure& f : figures) h << FigureHtml(f);
+  h << "</div>\n";
+
+  // What is still to come.
+  h << "<h2>Still to come</h2>\n<ul>\n";
+  for (const StageRecord& s : report.stages)
+    if (s.status == "not built yet") h << "<li><b>" << HtmlEscape(s.name) << "</b>: " << HtmlEscape(s.note) << "</li>\n";
+  h << "</ul>\n</body></html>\n";
+
+  const fs::path path = out / "report.html";
+  WriteFileAtomic(path, h.str());
+  return path.string();
+}
+
+}  // namespace wami

@@ -1,0 +1,194 @@
+#include "wami/pipeline/run.h"
+
+#include <fmt/format.h>
+
+#include <sys/resource.h>
+
+#include <chrono>
+#include <cstdio>
+
+#include "spdlog/spdlog.h"
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/option_fields.h"
+#include "wami/io/dataset_io.h"
+#include "wami/pipeline/report.h"
+#include "wami/simulate/simulate.h"
+
+#ifndef WAMI_VERSION
+#define WAMI_VERSION "unknown"
+#endif
+
+namespace wami {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using nlohmann::ordered_json;
+
+namespace {
+
+// The stages still to come, in the order `wami run` will chain them.
+struct LaterStage {
+  const char* name;
+  const char* issue;
+  const char* what;
+};
+constexpr LaterStage kLaterStages[] = {
+    {"calibrate", "#4", "auto-calibration: features, loop-closing full-orbit bundle adjustment, boresight"},
+    {"reconstruct", "#5", "dense 3D by Bayesian particle filtering; fused cloud, mesh, DEM/DTED"},
+    {"texture", "#6", "per-surface statistical texture, true orthophoto"},
+    {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
+    {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
+    {"detect", "#9", "moving-target detection with 3D parallax mitigation"},
+};
+
+double PeakMemoryMb() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return double(usage.ru_maxrss) / 1024.0;  // Linux reports kilobytes
+}
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+std::optional<json> ReadState(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) return std::nullopt;
+  try {
+    return json::parse(ReadFileText(path));
+  } catch (const std::exception&) {
+    return std::nullopt;  // a damaged state file only means "recompute"
+  }
+}
+
+bool UpToDate(const std::optional<json>& state, const std::string& fingerprint, const fs::path& root) {
+  if (!state || !state->contains("fingerprint") || (*state)["fingerprint"] != fingerprint) return false;
+  for (const auto& output : (*state).value("outputs", json::array())) {
+    std::error_code ec;
+    if (!fs::exists(root / output.get<std::string>(), ec)) return false;
+  }
+  return true;
+}
+
+void Announce(int index, int total, const std::string& stage, const std::string& what) {
+  std::fprintf(stderr, "wami run [%d/%d] %s: %s\n", index, total, stage.c_str(), what.c_str());
+}
+
+}  // namespace
+
+std::string Fingerprint(const json& value) {
+  std::uint64_t h = 1469598103934665603ULL;
+  for (unsigned char c : value.dump()) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  return fmt::format("{:016x}", h);
+}
+
+void RunOptions::Check() const {
+  if (out.empty()) throw InvalidOption("run: --out FOLDER is required");
+  if (preset.empty() && dataset.empty())
+    throw InvalidOption("run: give a DATASET to process, or --preset demo|test|clif to simulate one");
+  if (!preset.empty() && !dataset.empty())
+    throw InvalidOption("run: give either a DATASET or --preset, not both");
+  if (preset.empty() && (!sim_config.empty() || !sim_overrides.empty()))
+    throw InvalidOption("run: --config and --seed go to the simulator and need --preset");
+  if (threads < 0) throw InvalidOption(fmt::format("run: --threads must be >= 0, got {}", threads));
+}
+
+ordered_json RunReport::ToJson() const {
+  ordered_json j;
+  j["dataset"] = dataset_path;
+  j["report"] = report_html;
+  j["total_seconds"] = total_seconds;
+  j["peak_memory_mb"] = peak_memory_mb;
+  ordered_json stages_json = ordered_json::array();
+  for (const StageRecord& s : stages)
+    stages_json.push_back({{"stage", s.name}, {"status", s.status}, {"seconds", s.seconds}, {"note", s.note},
+                           {"summary", s.summary}});
+  j["stages"] = stages_json;
+  return j;
+}
+
+RunReport RunPipeline(const RunOptions& options) {
+  options.Check();
+  const auto t0 = std::chrono::steady_clock::now();
+  const fs::path out = options.out;
+  std::error_code ec;
+  fs::create_directories(out / "run_state", ec);
+  if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
+  RunReport report;
+  const int total = (options.preset.empty() ? 1 : 2) + int(std::size(kLaterStages));
+  int index = 0;
+
+  // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
+  fs::path dataset_path;
+  std::optional<fs::path> sim_dir;
+  if (!options.preset.empty()) {
+    StageRecord stage{"simulate", "", 0, "", ordered_json::object()};
+    const SimulateOptions sim = ResolveSimulateOptions(options.preset, options.sim_config, options.sim_overrides);
+    SimulateOptions copy = sim;
+    const json inputs = {{"stage", "simulate"}, {"version", WAMI_VERSION}, {"options", FieldsToJson(ListFields(copy))}};
+    const std::string fingerprint = Fingerprint(inputs);
+    const fs::path state_path = out / "run_state" / "simulate.json";
+    sim_dir = out / "sim";
+    dataset_path = *sim_dir;
+    Announce(++index, total, "simulate", fmt::format("preset {} seed {}", options.preset, sim.seed));
+    if (!options.force && UpToDate(ReadState(state_path), fingerprint, out)) {
+      stage.status = "up to date";
+      stage.summary = ordered_json::parse(ReadFileText(*sim_dir / "simulate_report.json"));
+    } else {
+      fs::remove(state_path, ec);
+      const auto t = std::chrono::steady_clock::now();
+      const SimulateReport r = Simulate(sim, *sim_dir, options.threads, true);
+      stage.seconds = Seconds(t);
+      stage.status = "done";
+      stage.summary = r.ToJson();
+      const json state = {{"fingerprint", fingerprint}, {"inputs", inputs},
+                          {"outputs", {"sim/dataset.json", "sim/simulate_report.json", "sim/truth/truth.json"}},
+                          {"seconds", stage.seconds}};
+      WriteFileAtomic(state_path, state.dump(2) + "\n");
+    }
+    report.stages.push_back(stage);
+  } else {
+    dataset_path = options.dataset;
+  }
+  report.dataset_path = dataset_path.string();
+
+  // 2. Read and check the collection as every later stage will see it.
+  Announce(++index, total, "dataset", dataset_path.string());
+  const Dataset dataset = ReadDataset(dataset_path);
+  {
+    StageRecord stage{"dataset", "done", 0, "", ordered_json::object()};
+    const std::vector<std::string> problems = ValidateDataset(dataset);
+    stage.summary["name"] = dataset.name;
+    stage.summary["frames"] = dataset.frames.size();
+    stage.summary["cameras"] = dataset.cameras.size();
+    stage.summary["crs"] = dataset.crs;
+    stage.summary["problems"] = problems;
+    if (!problems.empty()) {
+      stage.status = "failed";
+      stage.note = fmt::format("{} problem(s), first: {}", problems.size(), problems.front());
+    }
+    report.stages.push_back(stage);
+    if (!problems.empty()) throw FileError(dataset_path.string(), stage.note);
+  }
+
+  // 3. The stages still to come are listed, so the report says what it will show.
+  for (const LaterStage& later : kLaterStages) {
+    Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
+    report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,
+                             ordered_json::object()});
+  }
+
+  report.total_seconds = Seconds(t0);
+  report.peak_memory_mb = PeakMemoryMb();
+  report.report_html = WriteRunReport(out, report, dataset, sim_dir);
+  report.total_seconds = Seconds(t0);
+  WriteFileAtomic(out / "summary.json", report.ToJson().dump(2) + "\n");
+  std::fprintf(stderr, "wami run: report %s\n", report.report_html.c_str());
+  return report;
+}
+
+}  // namespace wami

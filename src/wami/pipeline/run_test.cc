@@ -1,0 +1,109 @@
+#include "wami/pipeline/run.h"
+
+#include <gtest/gtest.h>
+
+#include <regex>
+
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/testing.h"
+#include "wami/io/image.h"
+
+namespace wami {
+namespace {
+
+namespace fs = std::filesystem;
+
+RunOptions Tiny(const fs::path& out) {
+  RunOptions o;
+  o.preset = "test";
+  o.sim_overrides = {{"orbit.frames", "2"}};
+  o.out = out.string();
+  o.threads = 2;
+  return o;
+}
+
+const StageRecord& Stage(const RunReport& r, const std::string& name) {
+  for (const StageRecord& s : r.stages)
+    if (s.name == name) return s;
+  throw std::runtime_error("no stage " + name);
+}
+
+TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
+  testing::TempDir dir;
+  const RunReport first = RunPipeline(Tiny(dir.path()));
+  EXPECT_EQ(Stage(first, "simulate").status, "done");
+  EXPECT_EQ(Stage(first, "dataset").status, "done");
+  EXPECT_EQ(Stage(first, "calibrate").status, "not built yet");
+  ASSERT_TRUE(fs::exists(dir / "report.html"));
+  ASSERT_TRUE(fs::exists(dir / "summary.json"));
+  const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
+
+  // Every picture the page shows exists and decodes; no external resources.
+  const std::string html = ReadFileText(dir / "report.html");
+  const std::regex src("src=\"([^\"]+)\"");
+  int images = 0;
+  for (auto it = std::sregex_iterator(html.begin(), html.end(), src); it != std::sregex_iterator(); ++it) {
+    const std::string file = (*it)[1];
+    EXPECT_EQ(file.find("://"), std::string::npos) << file;
+    EXPECT_NO_THROW(ReadImage(dir / file)) << file;
+    ++images;
+  }
+  EXPECT_GE(images, 6);
+  EXPECT_EQ(html.find("<script"), std::string::npos);
+
+  // Again: the simulation is up to date and its files are untouched.
+  const RunReport second = RunPipeline(Tiny(dir.path()));
+  EXPECT_EQ(Stage(second, "simulate").status, "up to date");
+  EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
+  EXPECT_EQ(Stage(second, "simulate").summary["frames"], 2);
+
+  // Another seed is another input: recomputed.
+  RunOptions other = Tiny(dir.path());
+  other.sim_overrides.emplace_back("seed", "9");
+  EXPECT_EQ(Stage(RunPipeline(other), "simulate").status, "done");
+
+  // A run killed before the stage recorded its state (state file missing) or an output removed:
+  // recomputed. --force: recomputed.
+  fs::remove(dir / "run_state/simulate.json");
+  EXPECT_EQ(Stage(RunPipeline(other), "simulate").status, "done");
+  fs::remove(dir / "sim/dataset.json");
+  EXPECT_EQ(Stage(RunPipeline(other), "simulate").status, "done");
+  other.force = true;
+  EXPECT_EQ(Stage(RunPipeline(other), "simulate").status, "done");
+  // A damaged state file is not trusted.
+  testing::WriteBytes(dir / "run_state/simulate.json", "{garbage");
+  other.force = false;
+  EXPECT_EQ(Stage(RunPipeline(other), "simulate").status, "done");
+}
+
+TEST(Run, RunsOnAnExistingDatasetAndRefusesBadInput) {
+  testing::TempDir sim, out;
+  RunPipeline(Tiny(sim.path()));
+  RunOptions o;
+  o.dataset = (sim / "sim").string();
+  o.out = out.path().string();
+  const RunReport r = RunPipeline(o);
+  EXPECT_EQ(r.stages.front().name, "dataset");
+  EXPECT_TRUE(fs::exists(out / "report.html"));
+
+  RunOptions missing;
+  missing.dataset = (out / "nowhere").string();
+  missing.out = (out / "o").string();
+  EXPECT_THROW(RunPipeline(missing), FileError);
+  RunOptions both = Tiny(out / "p");
+  both.dataset = o.dataset;
+  EXPECT_THROW(RunPipeline(both), InvalidOption);
+  RunOptions neither;
+  neither.out = (out / "q").string();
+  EXPECT_THROW(RunPipeline(neither), InvalidOption);
+}
+
+TEST(Run, FingerprintIsStableAndSensitive) {
+  EXPECT_EQ(Fingerprint({{"a", 1}}), Fingerprint({{"a", 1}}));
+  EXPECT_NE(Fingerprint({{"a", 1}}), Fingerprint({{"a", 2}}));
+  EXPECT_EQ(Fingerprint({{"a", 1}}).size(), 16u);
+}
+
+}  // namespace
+}  // namespace wami
