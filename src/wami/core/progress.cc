@@ -59,7 +59,9 @@ void Progress::MaybePrint(bool force) {
     // Plain logs: one line per 10 % or every 10 s, whichever comes first.
     const int decile = total_ > 0 ? static_cast<int>(10 * done / total_) : 0;
     if (!force && decile <= last_plain_decile_ && now - last_print_ < std::chrono::seconds(10)) return;
+    if (force && done == last_plain_done_ && done == total_) return;  // the 100 % line is already out
     last_plain_decile_ = decile;
+    last_plain_done_ = done;
     std::fprintf(out_, "%s\n", FormatLine(label_, done, total_, unit_, elapsed).c_str());
     std::fflush(out_);
   }

@@ -44,6 +44,7 @@ class Progress {
   std::mutex print_mutex_;
   std::chrono::steady_clock::time_point last_print_;
   int last_plain_decile_ = 0;
+  std::int64_t last_plain_done_ = -1;
   bool finished_ = false;
 };
 

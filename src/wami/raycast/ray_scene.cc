@@ -17,14 +17,13 @@ void ThrowIfError(RTCDevice device, const char* what) {
   if (e != RTC_ERROR_NONE) throw Error(fmt::format("Embree failed to {} (error {})", what, int(e)));
 }
 
-void PrepareRays(const int* valid, RTCRay16* r) {
+void PrepareRays(RTCRay16* r) {
   for (int i = 0; i < 16; ++i) {
     r->mask[i] = 0xFFFFFFFFu;
     r->flags[i] = 0;
     r->time[i] = 0.0f;
     r->id[i] = unsigned(i);
   }
-  (void)valid;
 }
 }  // namespace
 
@@ -121,7 +120,7 @@ void RayScene::Intersect16(const int* valid, RTCRayHit16* rays) const {
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-  PrepareRays(valid, &rays->ray);
+  PrepareRays(&rays->ray);
   for (int i = 0; i < 16; ++i) {
     rays->hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
     rays->hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
@@ -133,7 +132,7 @@ void RayScene::Occluded16(const int* valid, RTCRay16* rays) const {
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-  PrepareRays(valid, rays);
+  PrepareRays(rays);
   rtcOccluded16(valid, scene_, &context, rays);
 }
 

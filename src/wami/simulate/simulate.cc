@@ -516,8 +516,8 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
   truth["products"] = {{"mesh", "truth/mesh.ply"}, {"mesh_lidar_epoch", "truth/mesh_lidar_epoch.ply"},
                        {"dsm", "truth/dsm.tif"}, {"classes", "truth/classes.tif"}, {"ortho", "truth/ortho.tif"},
                        {"movers", "truth/movers.csv"}, {"colmap", "truth/colmap"}};
-  std::vector<OptionField> fields = ListFields(const_cast<SimulateOptions&>(options));
-  truth["options"] = FieldsToJson(fields);
+  SimulateOptions resolved = options;
+  truth["options"] = FieldsToJson(ListFields(resolved));
   WriteText(out_dir / "truth" / "truth.json", truth.dump(1) + "\n");
   WriteText(out_dir / "truth" / "colmap" / "images.txt", images_txt.str());
   WriteText(out_dir / "truth" / "colmap" / "cameras.txt",
