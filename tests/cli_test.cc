@@ -190,6 +190,32 @@ TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
   EXPECT_FALSE(fs::exists(dir / "o" / "report.html"));
 }
 
+TEST(CliImport, Clif2007BecomesADatasetWithItsUnitsChecked) {
+  WAMI_REQUIRE_SHARED_DATA("clif2007/pos");
+  TempDir dir;
+  const Result r = Wami("import --images " + (SharedData() / "clif2007/jpg").string() + " --pos " +
+                        (SharedData() / "clif2007/pos").string() + " --out " + (dir / "ds").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(r.out);
+  EXPECT_EQ(report["frames"], 250);
+  EXPECT_EQ(report["chosen"]["altitude_unit"], "ft");
+  const Result info = Wami("info --json " + (dir / "ds").string());
+  ASSERT_EQ(info.exit_code, 0) << info.err;
+  EXPECT_EQ(nlohmann::json::parse(info.out)["frames_with_gps_ins"], 250);
+}
+
+TEST(CliImport, BadInputExitsNonZeroWithOneLine) {
+  TempDir dir;
+  Result r = Wami("import --images " + (dir / "none").string() + " --pos " + (dir / "none").string() + " --out " +
+                  (dir / "ds").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("none"), std::string::npos) << r.err;
+  r = Wami("import --images a --pos b --out c --altitude_unit yards");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("altitude_unit"), std::string::npos) << r.err;
+}
+
 TEST(CliReal, EveryRealFileIsSummarised) {
   WAMI_REQUIRE_SHARED_DATA("");
   int files = 0;

@@ -14,6 +14,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/core/progress.h"
+#include "wami/calibrate/import_clif.h"
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
 
@@ -147,6 +148,28 @@ int main(int argc, char** argv) {
   AddFlag(run, "--force", run_options.force, "recompute every stage even when up to date");
   run->add_option("--threads", run_options.threads, "worker threads, 0 = all cores");
 
+  wami::ImportOptions import_options;
+  std::string import_out;
+  CLI::App* import = app.add_subcommand(
+      "import", "turn a folder of frames with AFRL POS records (CLIF 2006/2007) into a dataset, checking the\n"
+                "POS altitude unit against the imagery's stare geometry (docs/import.md)");
+  import->allow_config_extras(CLI::config_extras_mode::error);
+  import->add_option("--images", import_options.images, "folder of frames")->required();
+  import->add_option("--pos", import_options.pos, "folder of POS records (.txt), named like the frames")->required();
+  import->add_option("--out", import_out, "dataset folder to write")->required();
+  {
+    wami::ImportOptions defaults;
+    for (const wami::OptionField& f : wami::ListFields(import_options)) {
+      auto* ref = &f;
+      std::visit(
+          [&](auto* p) {
+            CLI::Option* opt = import->add_option("--" + f.name, *p, f.help);
+            opt->default_str(wami::FieldValueString(*ref));
+          },
+          f.ref);
+    }
+  }
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -172,6 +195,11 @@ int main(int argc, char** argv) {
       return RunInfo(info_files, info_options);
     }
     if (*simulate) return simulate_command.Run();
+    if (*import) {
+      const wami::ImportReport report = wami::ImportPosCollection(import_options, import_out);
+      std::cout << report.ToJson().dump(2) << "\n";
+      return 0;
+    }
     if (*run) {
       if (!run_seed.empty()) run_options.sim_overrides.emplace_back("seed", run_seed);
       const wami::RunReport report = wami::RunPipeline(run_options);
