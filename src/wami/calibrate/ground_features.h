@@ -1,0 +1,71 @@
+// Perspective-corrected features (paper section 2.1): each frame is warped onto a common ground
+// projection with its current camera and terrain model (a plane z = ground_z here) before features are
+// detected and described, so that descriptors match across the orbit's very different view directions;
+// keypoints are mapped back to the original image through the same camera.
+//
+// Frames: world (dataset: CRS - origin), metres; pixels in the OpenCV convention (camera.h).
+#pragma once
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+#include <utility>
+#include <vector>
+
+#include "wami/geometry/rigid3.h"
+#include "wami/sensor/camera.h"
+
+namespace wami {
+
+// An orthographic north-up view of the plane z = ground_z: pixel (c, r) centre at
+// (x0 + (c + 0.5) gsd, y0 - (r + 0.5) gsd).
+struct GroundView {
+  cv::Mat image;   // CV_8U, 0 outside the frame
+  cv::Mat valid;   // CV_8U, 255 where the frame covers the view
+  double x0 = 0, y0 = 0, gsd = 1, ground_z = 0;
+  Eigen::Vector2d WorldXY(double col, double row) const { return {x0 + (col + 0.5) * gsd, y0 - (row + 0.5) * gsd}; }
+};
+
+struct GroundFeatureOptions {
+  double gsd_m = 0;           // ground view pixel size; 0 = the frame's own GSD at its aim point
+  double ground_z = 0;        // terrain model: the plane z = ground_z (world frame)
+  int max_features = 4000;    // SIFT features per frame, strongest first
+  double contrast_threshold = 0.015;  // SIFT contrastThreshold (OpenCV's 0.04 finds few in dark WAMI frames)
+  bool equalize = true;       // local contrast equalisation (CLAHE) of the ground view before detection
+  int max_side = 3000;        // the ground view is at most this many pixels a side
+  void Check() const;         // throws InvalidOption naming the field
+};
+
+// Warps `image` (grey, CV_8U) seen by `camera` at `cam_from_world` onto the ground plane.
+GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
+                        const GroundFeatureOptions& options);
+
+struct GroundFeatures {
+  std::vector<Eigen::Vector2d> pixel;   // in the original frame
+  std::vector<Eigen::Vector2d> ground;  // world x, y on the plane
+  cv::Mat descriptors;                  // CV_32F, one SIFT row per feature
+  double gsd = 0;                       // of the ground view they were found in
+  std::size_t size() const { return pixel.size(); }
+};
+
+GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
+                                    const GroundFeatureOptions& options);
+
+struct MatchOptions {
+  double search_radius_m = 60;  // where a feature may be, around its position predicted by the metadata
+  double ratio = 0.8;           // Lowe's ratio test, among the candidates inside the window
+  double inlier_m = 0;          // geometric verification tolerance on the ground; 0 = 3 ground pixels
+  int min_inliers = 12;         // fewer verified matches: the pair is rejected
+  void Check() const;
+};
+
+struct PairMatches {
+  std::vector<std::pair<int, int>> matches;  // (index in a, index in b), verified
+  int candidates = 0;                        // after the ratio test, before verification
+  Eigen::Matrix<double, 2, 3> b_from_a = Eigen::Matrix<double, 2, 3>::Zero();  // ground similarity
+};
+
+// Guided matching: candidates within the search window, ratio test, then a RANSAC similarity between
+// the two sets of ground positions (metadata errors shift and slightly turn one view against the other).
+PairMatches MatchGroundFeatures(const GroundFeatures& a, const GroundFeatures& b, const MatchOptions& options);
+
+}  // namespace wami
