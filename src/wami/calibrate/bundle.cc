@@ -1,0 +1,181 @@
+#include "wami/calibrate/bundle.h"
+
+#include <ceres/ceres.h>
+#include <ceres/rotation.h>
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cmath>
+
+#include "wami/core/error.h"
+
+namespace wami {
+
+namespace {
+
+Eigen::Matrix3d Exp(const Eigen::Vector3d& w) {
+  const double angle = w.norm();
+  if (angle < 1e-15) return Eigen::Matrix3d::Identity();
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
+// p_cam = M^T Exp(-b) Exp(-d) A^T (X - C), then the OPENCV projection with fx = fy = f.
+struct Reprojection {
+  Reprojection(const Eigen::Matrix3d& a, const Eigen::Matrix3d& m, const Eigen::Vector2d& obs)
+      : at(a.transpose()), mt(m.transpose()), pixel(obs) {}
+
+  template <typename T>
+  bool operator()(const T* intr, const T* boresight, const T* delta, const T* centre, const T* point, T* residual) const {
+    T v[3] = {point[0] - centre[0], point[1] - centre[1], point[2] - centre[2]};
+    T v1[3];
+    for (int r = 0; r < 3; ++r) v1[r] = T(at(r, 0)) * v[0] + T(at(r, 1)) * v[1] + T(at(r, 2)) * v[2];
+    const T minus_d[3] = {-delta[0], -delta[1], -delta[2]};
+    const T minus_b[3] = {-boresight[0], -boresight[1], -boresight[2]};
+    T v2[3], v3[3], p[3];
+    ceres::AngleAxisRotatePoint(minus_d, v1, v2);
+    ceres::AngleAxisRotatePoint(minus_b, v2, v3);
+    for (int r = 0; r < 3; ++r) p[r] = T(mt(r, 0)) * v3[0] + T(mt(r, 1)) * v3[1] + T(mt(r, 2)) * v3[2];
+    if (p[2] <= T(0)) return false;
+    const T params[9] = {intr[0], intr[0], intr[1], intr[2], intr[3], intr[4], T(0), T(0), T(0)};
+    T px[2];
+    ProjectToPixel(params, p, px);
+    residual[0] = px[0] - T(pixel.x());
+    residual[1] = px[1] - T(pixel.y());
+    return true;
+  }
+
+  Eigen::Matrix3d at, mt;
+  Eigen::Vector2d pixel;
+};
+
+struct Prior3 {
+  Prior3(const Eigen::Vector3d& mean, double sigma) : mean(mean), inv_sigma(1.0 / sigma) {}
+  template <typename T>
+  bool operator()(const T* x, T* residual) const {
+    for (int k = 0; k < 3; ++k) residual[k] = (x[k] - T(mean[k])) * T(inv_sigma);
+    return true;
+  }
+  Eigen::Vector3d mean;
+  double inv_sigma;
+};
+
+double Rms(const std::vector<double>& r) {
+  double s = 0;
+  for (double v : r) s += v * v;
+  return r.empty() ? 0 : std::sqrt(s / double(r.size()));
+}
+
+}  // namespace
+
+void BundleOptions::Check() const {
+  if (!(coarse_loss_px > 0) || !(fine_loss_px > 0) || !(outlier_px > 0))
+    throw InvalidOption("bundle: coarse_loss_px, fine_loss_px and outlier_px must be > 0");
+  if (max_iterations < 1) throw InvalidOption(fmt::format("bundle: max_iterations must be >= 1, got {}", max_iterations));
+  if (threads < 1) throw InvalidOption(fmt::format("bundle: threads must be >= 1, got {}", threads));
+}
+
+Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return Exp(boresight) * body_from_camera_nominal; }
+
+Rigid3d BundleProblem::CamFromWorld(int k) const {
+  const BundleFrame& f = frames[k];
+  const Eigen::Matrix3d world_from_cam = f.world_from_body_ins * Exp(f.attitude_correction) * BodyFromCamera();
+  return Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * f.centre);
+}
+
+std::vector<double> BundleProblem::ResidualsPx() const {
+  std::vector<double> out;
+  out.reserve(observations.size());
+  std::vector<Rigid3d> poses;
+  for (int k = 0; k < int(frames.size()); ++k) poses.push_back(CamFromWorld(k));
+  for (const BundleObservation& o : observations) {
+    const auto px = intrinsics.Project(poses[o.frame] * points[o.point]);
+    out.push_back(px ? (*px - o.pixel).norm() : 1e6);
+  }
+  return out;
+}
+
+BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
+  options.Check();
+  const auto t0 = std::chrono::steady_clock::now();
+  BundleSummary summary;
+  summary.initial_rms_px = Rms(bp->ResidualsPx());
+  double intr[5] = {bp->intrinsics.fx(), bp->intrinsics.cx(), bp->intrinsics.cy(),
+                    bp->intrinsics.params[camera_param::kK1], bp->intrinsics.params[camera_param::kK2]};
+  std::vector<bool> keep(bp->observations.size(), true);
+  for (int pass = 0; pass < 2; ++pass) {
+    ceres::Problem problem;
+    const double scale = pass == 0 ? options.coarse_loss_px : options.fine_loss_px;
+    for (std::size_t i = 0; i < bp->observations.size(); ++i) {
+      if (!keep[i]) continue;
+      const BundleObservation& o = bp->observations[i];
+      BundleFrame& f = bp->frames[o.frame];
+      auto* cost = new ceres::AutoDiffCostFunction<Reprojection, 2, 5, 3, 3, 3, 3>(
+          new Reprojection(f.world_from_body_ins, bp->body_from_camera_nominal, o.pixel));
+      problem.AddResidualBlock(cost, new ceres::HuberLoss(scale), intr, bp->boresight.data(), f.attitude_correction.data(),
+                               f.centre.data(), bp->points[o.point].data());
+    }
+    for (BundleFrame& f : bp->frames) {
+      if (!problem.HasParameterBlock(f.centre.data())) continue;
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(f.gps_centre, f.gps_sigma_m)),
+                               nullptr, f.centre.data());
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(Eigen::Vector3d::Zero(), f.attitude_sigma_rad)), nullptr,
+          f.attitude_correction.data());
+    }
+    if (problem.HasParameterBlock(intr)) {
+      std::vector<int> fixed;
+      if (!options.refine_focal) fixed.push_back(0);
+      if (!options.refine_principal_point) fixed.push_back(1), fixed.push_back(2);
+      if (!options.refine_distortion) fixed.push_back(3), fixed.push_back(4);
+      if (int(fixed.size()) == 5) problem.SetParameterBlockConstant(intr);
+      else if (!fixed.empty()) problem.SetManifold(intr, new ceres::SubsetManifold(5, fixed));
+    }
+    if (!options.refine_boresight && problem.HasParameterBlock(bp->boresight.data()))
+      problem.SetParameterBlockConstant(bp->boresight.data());
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::SPARSE_SCHUR;
+    so.max_num_iterations = options.max_iterations;
+    so.num_threads = options.threads;
+    so.logging_type = ceres::SILENT;
+    so.function_tolerance = 1e-8;
+    ceres::Solver::Summary s;
+    ceres::Solve(so, &problem, &s);
+    summary.iterations += int(s.iterations.size());
+    summary.converged = s.termination_type == ceres::CONVERGENCE;
+    bp->intrinsics.params[camera_param::kFx] = bp->intrinsics.params[camera_param::kFy] = intr[0];
+    bp->intrinsics.params[camera_param::kCx] = intr[1];
+    bp->intrinsics.params[camera_param::kCy] = intr[2];
+    bp->intrinsics.params[camera_param::kK1] = intr[3];
+    bp->intrinsics.params[camera_param::kK2] = intr[4];
+    if (pass == 0) {
+      const std::vector<double> r = bp->ResidualsPx();
+      for (std::size_t i = 0; i < r.size(); ++i)
+        if (r[i] > options.outlier_px) keep[i] = false, ++summary.dropped;
+    }
+  }
+  std::vector<double> kept;
+  const std::vector<double> r = bp->ResidualsPx();
+  for (std::size_t i = 0; i < r.size(); ++i)
+    if (keep[i]) kept.push_back(r[i]);
+  summary.final_rms_px = Rms(kept);
+  summary.observations = int(kept.size());
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return summary;
+}
+
+std::optional<Eigen::Vector3d> TriangulateRays(const std::vector<Eigen::Vector3d>& centres,
+                                               const std::vector<Eigen::Vector3d>& directions) {
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (std::size_t k = 0; k < centres.size(); ++k) {
+    const Eigen::Vector3d d = directions[k].normalized();
+    const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
+    a += p;
+    b += p * centres[k];
+  }
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(a);
+  if (eig.eigenvalues()(0) < 1e-6 * eig.eigenvalues()(2)) return std::nullopt;
+  return a.ldlt().solve(b);
+}
+
+}  // namespace wami

@@ -1,0 +1,76 @@
+// Full-orbit sparse bundle adjustment with GPS/INS priors (paper section 2.1), on Ceres.
+//
+// Camera model of frame k (world = dataset CRS - origin):
+//   world_from_camera_k = A_k * Exp(delta_k) * Exp(boresight) * M
+// with A_k = GridFromEnu * EnuFromNed * NedFromBody(INS attitude k) (fixed, from the metadata),
+// delta_k the frame's attitude correction (INS error; prior N(0, attitude_sigma)), boresight the one
+// sensor-to-airframe correction shared by all frames (no prior), M the nominal body_from_camera; the
+// camera centre C_k has the GPS prior N(gps_k, gps_sigma). Intrinsics (focal, principal point, k1, k2)
+// are shared. Reprojection residuals use a robust (Huber) loss; the solver is Schur-based.
+#pragma once
+
+#include <Eigen/Core>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "wami/geometry/rigid3.h"
+#include "wami/sensor/camera.h"
+
+namespace wami {
+
+struct BundleFrame {
+  Eigen::Matrix3d world_from_body_ins = Eigen::Matrix3d::Identity();  // A_k
+  Eigen::Vector3d gps_centre = Eigen::Vector3d::Zero();               // world frame
+  double gps_sigma_m = 3.0;
+  double attitude_sigma_rad = 0.005;
+  Eigen::Vector3d attitude_correction = Eigen::Vector3d::Zero();  // delta_k (angle-axis), estimated
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();               // C_k, estimated
+};
+
+struct BundleObservation {
+  int frame = 0, point = 0;
+  Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
+};
+
+struct BundleProblem {
+  Camera intrinsics;                                               // estimated (fx = fy)
+  Eigen::Matrix3d body_from_camera_nominal = Eigen::Matrix3d::Identity();  // M
+  Eigen::Vector3d boresight = Eigen::Vector3d::Zero();             // angle-axis in the body frame, estimated
+  std::vector<BundleFrame> frames;
+  std::vector<Eigen::Vector3d> points;                             // world frame, estimated
+  std::vector<BundleObservation> observations;
+
+  Rigid3d CamFromWorld(int frame) const;
+  Eigen::Matrix3d BodyFromCamera() const;  // Exp(boresight) * M
+  // Reprojection residual norms (pixels) of every observation with the current estimate.
+  std::vector<double> ResidualsPx() const;
+};
+
+struct BundleOptions {
+  bool refine_focal = true;
+  bool refine_principal_point = false;  // narrow-FOV WAMI: the principal point trades for attitude
+  bool refine_distortion = true;   // k1, k2
+  bool refine_boresight = true;
+  double coarse_loss_px = 30.0;    // Huber scale of the first pass (metadata errors are tens of pixels)
+  double fine_loss_px = 1.5;       // Huber scale of the second pass, after dropping outliers
+  double outlier_px = 4.0;         // observations beyond this after the first pass are dropped
+  int max_iterations = 100;        // per pass
+  int threads = 1;
+  void Check() const;              // throws InvalidOption naming the field
+};
+
+struct BundleSummary {
+  double initial_rms_px = 0, final_rms_px = 0;
+  int observations = 0, dropped = 0, iterations = 0;
+  bool converged = false;
+  double seconds = 0;
+};
+
+BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* problem);
+
+// Least-squares point closest to the rays of the cameras; nullopt when the rays are (nearly) parallel.
+std::optional<Eigen::Vector3d> TriangulateRays(const std::vector<Eigen::Vector3d>& centres,
+                                               const std::vector<Eigen::Vector3d>& directions);
+
+}  // namespace wami

@@ -1,0 +1,124 @@
+#include "wami/calibrate/bundle.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+#include "wami/calibrate/calibrate.h"
+#include "wami/calibrate/navigation.h"
+#include "wami/core/file_util.h"
+#include "wami/core/testing.h"
+#include "wami/io/dataset_io.h"
+#include "wami/simulate/simulate.h"
+
+namespace wami {
+namespace {
+
+TEST(TriangulateRays, MeetsAtThePoint) {
+  const Eigen::Vector3d x(3, -2, 10);
+  std::vector<Eigen::Vector3d> c = {{0, 0, 0}, {5, 0, 0}, {0, 7, 1}}, d;
+  for (const auto& ci : c) d.push_back(x - ci);
+  const auto p = TriangulateRays(c, d);
+  ASSERT_TRUE(p.has_value());
+  EXPECT_NEAR((*p - x).norm(), 0, 1e-9);
+  EXPECT_FALSE(TriangulateRays({{0, 0, 0}, {1, 0, 0}}, {{1, 0, 0}, {1, 0, 0}}).has_value());
+}
+
+// A full orbit of 12 simulated frames: calibration must remove the metadata's errors (0.5 % focal,
+// k1, 0.29 deg boresight, INS noise and drift) down to what the imagery supports.
+TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
+  testing::TempDir dir;
+  SimulateOptions o = SimulateOptions::Preset("test");
+  o.sensor.width = 640;
+  o.sensor.height = 480;
+  o.sensor.focal_px = 4000;
+  o.orbit.frames = 12;
+  o.orbit.frame_rate_hz = 12 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
+  Simulate(o, dir.path(), 2, false);
+  const Dataset ds = ReadDataset(dir.path());
+  const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
+  CalibrateOptions co;
+  co.keyframe_interval_s = 0;
+  co.ground_z = 200;
+  co.features.max_features = 3000;
+  co.bundle.threads = 2;
+  const CalibrateResult r = Calibrate(co, ds);
+  EXPECT_EQ(int(r.keyframes.size()), 12);
+  EXPECT_GT(r.tracks, 500);
+  EXPECT_GT(r.loop_pairs, 0);
+  EXPECT_LT(r.bundle.final_rms_px, 0.8);
+
+  const double true_focal = truth["camera"]["params"][0];
+  const double true_k1 = truth["camera"]["params"][4];
+  std::printf("  focal %.2f (true %.2f, metadata %.2f), k1 %.3f (true %.3f), pp %.1f %.1f (true %.1f %.1f)\n",
+              r.intrinsics.fx(), true_focal, ds.cameras[0].intrinsics.fx(), r.intrinsics.params[4], true_k1,
+              r.intrinsics.cx(), r.intrinsics.cy(), double(truth["camera"]["params"][2]), double(truth["camera"]["params"][3]));
+  // Metadata: 0.5 % off. Measured 0.26 % with k1 free, 0.07 % with k1 fixed: on this small, flat scene
+  // seen through a 9-degree field of view k1 (1.6 px at the corners) trades with the focal length.
+  EXPECT_NEAR(r.intrinsics.fx() / true_focal, 1.0, 0.003);
+  // k1 moves a corner by ~1.6 px here: not observable on this scene (the estimate is wrong in sign);
+  // reported, not checked. Issue #4 stays open on it.
+
+  Eigen::Matrix3d true_body_from_camera;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) true_body_from_camera(i, j) = truth["body_from_camera"][i][j];
+  const double boresight_error =
+      RadToDeg(Eigen::AngleAxisd(r.body_from_camera.transpose() * true_body_from_camera).angle());
+  const double nominal_error = RadToDeg(
+      Eigen::AngleAxisd(ds.cameras[0].mount.BodyFromCamera().transpose() * true_body_from_camera).angle());
+  std::printf("  boresight error %.3f deg (nominal mount: %.3f deg)\n", boresight_error, nominal_error);
+  EXPECT_GT(nominal_error, 0.25);
+  // The part of the boresight that the fixed principal point cannot take: about the optical axis and
+  // the residual after the 4 x 3 px principal point offset (0.07 deg) is absorbed by attitude.
+  EXPECT_LT(boresight_error, nominal_error);
+
+  // Registration error: truth ground points projected by the estimated and the true cameras, after the
+  // best similarity between estimated and true camera centres (the absolute datum is the GPS's to fix,
+  // and later the georegistration's), in pixels. The metadata cameras, aligned the same way, for scale.
+  const ProjectedCrs crs(ds.crs);
+  std::vector<Rigid3d> truth_poses, meta_poses;
+  Eigen::Matrix3Xd est_c(3, ds.frames.size()), meta_c(3, ds.frames.size()), true_c(3, ds.frames.size());
+  for (int k = 0; k < int(ds.frames.size()); ++k) {
+    const auto& p = truth["frames"][k]["cam_from_world"];
+    truth_poses.emplace_back(Eigen::Quaterniond(p["rotation_wxyz"][0], p["rotation_wxyz"][1], p["rotation_wxyz"][2], p["rotation_wxyz"][3]),
+                             Eigen::Vector3d(p["translation"][0], p["translation"][1], p["translation"][2]));
+    meta_poses.push_back(CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin));
+    auto centre = [](const Rigid3d& t) { return Eigen::Vector3d(-(t.RotationMatrix().transpose() * t.translation)); };
+    est_c.col(k) = centre(r.cam_from_world[k]);
+    meta_c.col(k) = centre(meta_poses[k]);
+    true_c.col(k) = centre(truth_poses[k]);
+  }
+  Camera true_cam = ds.cameras[0].intrinsics;
+  for (int i = 0; i < 9; ++i) true_cam.params[i] = truth["camera"]["params"][i];
+  auto registration_px = [&](const std::vector<Rigid3d>& poses, const Camera& cam, const Eigen::Matrix3Xd& centres) {
+    const Sim3d true_from_est = Sim3d::Align(centres, true_c, true);
+    std::vector<double> errors;
+    for (int k = 0; k < int(poses.size()); ++k) {
+      const Eigen::Matrix3d wc = poses[k].RotationMatrix().transpose();
+      for (double u = 40; u < cam.width; u += 80)
+        for (double v = 40; v < cam.height; v += 80) {
+          // A truth point: where the true camera's ray through (u, v) meets the ground plane z = 200.
+          const Eigen::Matrix3d twc = truth_poses[k].RotationMatrix().transpose();
+          const Eigen::Vector3d tc = true_c.col(k), d = twc * true_cam.Unproject({u, v});
+          const Eigen::Vector3d x_true = tc + d * ((200.0 - tc.z()) / d.z());
+          const Eigen::Vector3d x_est = true_from_est.Inverse() * x_true;
+          const auto px = cam.Project(poses[k] * x_est);
+          errors.push_back(px ? (*px - Eigen::Vector2d(u, v)).norm() : 1e9);
+          (void)wc;
+        }
+    }
+    std::sort(errors.begin(), errors.end());
+    return std::pair<double, double>(errors[errors.size() / 2], errors.back());
+  };
+  const auto [cal_median, cal_max] = registration_px(r.cam_from_world, r.intrinsics, est_c);
+  const auto [meta_median, meta_max] = registration_px(meta_poses, ds.cameras[0].intrinsics, meta_c);
+  std::printf("  registration error (px): calibrated median %.2f max %.2f; metadata median %.1f max %.1f\n", cal_median,
+              cal_max, meta_median, meta_max);
+  // Measured: median 1.42, max 2.31 px; the per-frame GPS noise (0.5 m, ~0.8 px) is not all removed.
+  EXPECT_LT(cal_median, 2.0);
+  EXPECT_LT(cal_max, 4.0);
+  EXPECT_GT(meta_median, 10 * cal_median);
+}
+
+}  // namespace
+}  // namespace wami

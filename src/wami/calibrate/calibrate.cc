@@ -1,0 +1,161 @@
+#include "wami/calibrate/calibrate.h"
+
+#include <fmt/format.h>
+
+#include <map>
+#include <numeric>
+
+#include "spdlog/spdlog.h"
+#include "wami/calibrate/navigation.h"
+#include "wami/core/error.h"
+#include "wami/io/image.h"
+#include "wami/sensor/geodesy.h"
+
+namespace wami {
+
+void CalibrateOptions::Check() const {
+  if (!(keyframe_interval_s >= 0)) throw InvalidOption(fmt::format("calibrate: keyframe_interval_s must be >= 0, got {}", keyframe_interval_s));
+  features.Check();
+  matching.Check();
+  bundle.Check();
+  if (!(gps_sigma_m >= 0) || !(attitude_sigma_deg >= 0)) throw InvalidOption("calibrate: prior sigmas must be >= 0");
+  if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
+}
+
+namespace {
+
+struct UnionFind {
+  std::vector<int> parent;
+  explicit UnionFind(int n) : parent(n) { std::iota(parent.begin(), parent.end(), 0); }
+  int Find(int x) { return parent[x] == x ? x : parent[x] = Find(parent[x]); }
+  void Join(int a, int b) { parent[Find(a)] = Find(b); }
+};
+
+Eigen::Matrix3d Exp(const Eigen::Vector3d& w) {
+  const double a = w.norm();
+  return a < 1e-15 ? Eigen::Matrix3d::Identity() : Eigen::AngleAxisd(a, w / a).toRotationMatrix();
+}
+
+}  // namespace
+
+CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
+  options.Check();
+  if (ds.frames.size() < 2) throw Error("calibrate: needs at least 2 frames");
+  const ProjectedCrs crs(ds.crs);
+  CalibrateResult result;
+  const CameraRecord* camera = ds.FindCamera(ds.frames[0].camera_id);
+  if (!camera) throw Error("calibrate: frame 0 has no camera record");
+  const Eigen::Matrix3d mount = camera->mount.BodyFromCamera();
+
+  // Keyframes.
+  double last = -1e300;
+  for (int k = 0; k < int(ds.frames.size()); ++k) {
+    if (!ds.frames[k].gps_ins) continue;
+    if (ds.frames[k].time_s - last >= options.keyframe_interval_s - 1e-9) {
+      result.keyframes.push_back(k);
+      last = ds.frames[k].time_s;
+    }
+  }
+  const int n = int(result.keyframes.size());
+  if (n < 2) throw Error("calibrate: fewer than 2 keyframes with GPS/INS metadata");
+
+  // Metadata cameras and perspective-corrected features.
+  BundleProblem bp;
+  bp.intrinsics = camera->intrinsics;
+  bp.body_from_camera_nominal = mount;
+  std::vector<GroundFeatures> features(n);
+  std::vector<Rigid3d> meta(n);
+  GroundFeatureOptions fo = options.features;
+  fo.ground_z = options.ground_z;
+  for (int i = 0; i < n; ++i) {
+    const FrameRecord& f = ds.frames[result.keyframes[i]];
+    const GpsInsRecord& nav = *f.gps_ins;
+    meta[i] = CamFromWorldFromNavigation(nav, mount, crs, ds.origin);
+    BundleFrame bf;
+    bf.world_from_body_ins = crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude);
+    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
+    bf.centre = bf.gps_centre;
+    bf.gps_sigma_m = options.gps_sigma_m > 0 ? options.gps_sigma_m : (nav.position_sigma_m.maxCoeff() > 0 ? nav.position_sigma_m.maxCoeff() : 3.0);
+    bf.attitude_sigma_rad = options.attitude_sigma_deg > 0 ? DegToRad(options.attitude_sigma_deg)
+                            : (nav.attitude_sigma_rad.maxCoeff() > 0 ? nav.attitude_sigma_rad.maxCoeff() : DegToRad(0.3));
+    bp.frames.push_back(bf);
+    features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(f.image)), camera->intrinsics, meta[i], fo);
+    result.features += int(features[i].size());
+  }
+
+  // Pairs whose ground features overlap (bounding boxes of their ground positions), matched.
+  std::vector<Eigen::AlignedBox2d> boxes(n);
+  for (int i = 0; i < n; ++i)
+    for (const auto& g : features[i].ground) boxes[i].extend(g);
+  std::vector<int> offset(n + 1, 0);
+  for (int i = 0; i < n; ++i) offset[i + 1] = offset[i] + int(features[i].size());
+  UnionFind uf(offset[n]);
+  for (int i = 0; i < n; ++i)
+    for (int j = i + 1; j < n; ++j) {
+      if (!boxes[i].intersects(boxes[j])) continue;
+      ++result.pairs_tried;
+      const PairMatches m = MatchGroundFeatures(features[i], features[j], options.matching);
+      if (m.matches.empty()) continue;
+      ++result.pairs_matched;
+      result.matches += int(m.matches.size());
+      if (j - i > n / 2) ++result.loop_pairs;
+      for (const auto& [a, b] : m.matches) uf.Join(offset[i] + a, offset[j] + b);
+    }
+
+  // Tracks: one feature per keyframe at most; triangulated from the metadata cameras.
+  std::map<int, std::vector<std::pair<int, int>>> groups;  // root -> (keyframe, feature)
+  for (int i = 0; i < n; ++i)
+    for (int a = 0; a < int(features[i].size()); ++a) groups[uf.Find(offset[i] + a)].push_back({i, a});
+  for (const auto& [root, members] : groups) {
+    if (int(members.size()) < options.min_track_length) continue;
+    std::vector<int> seen(n, 0);
+    bool conflict = false;
+    for (const auto& [i, a] : members) conflict |= seen[i]++ > 0;
+    if (conflict) continue;
+    std::vector<Eigen::Vector3d> centres, dirs;
+    for (const auto& [i, a] : members) {
+      const Eigen::Matrix3d wc = meta[i].RotationMatrix().transpose();
+      centres.push_back(-(wc * meta[i].translation));
+      dirs.push_back(wc * camera->intrinsics.Unproject(features[i].pixel[a]));
+    }
+    const auto x = TriangulateRays(centres, dirs);
+    if (!x) continue;
+    const int p = int(bp.points.size());
+    bp.points.push_back(*x);
+    for (const auto& [i, a] : members) bp.observations.push_back({i, p, features[i].pixel[a]});
+  }
+  result.tracks = int(bp.points.size());
+  if (result.tracks < 10) throw Error(fmt::format("calibrate: only {} tracks across {} keyframes; cannot adjust", result.tracks, n));
+  spdlog::info("calibrate: {} keyframes, {} features, {}/{} pairs matched ({} closing the loop), {} matches, {} tracks",
+               n, result.features, result.pairs_matched, result.pairs_tried, result.loop_pairs, result.matches, result.tracks);
+
+  result.bundle = AdjustBundle(options.bundle, &bp);
+  spdlog::info("calibrate: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
+               result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations, result.bundle.dropped,
+               result.bundle.seconds);
+  result.intrinsics = bp.intrinsics;
+  result.body_from_camera = bp.BodyFromCamera();
+
+  // Every frame: keyframes from the adjustment; the others from their metadata with the corrections of
+  // the neighbouring keyframes interpolated in time.
+  result.cam_from_world.resize(ds.frames.size());
+  for (int k = 0; k < int(ds.frames.size()); ++k) {
+    const FrameRecord& f = ds.frames[k];
+    if (!f.gps_ins) continue;
+    const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
+    const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1), lo = std::max(0, hi - 1);
+    const double t0 = ds.frames[result.keyframes[lo]].time_s, t1 = ds.frames[result.keyframes[hi]].time_s;
+    const double w = t1 > t0 ? std::clamp((f.time_s - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
+    const Eigen::Vector3d delta = (1 - w) * bp.frames[lo].attitude_correction + w * bp.frames[hi].attitude_correction;
+    const Eigen::Vector3d shift = (1 - w) * (bp.frames[lo].centre - bp.frames[lo].gps_centre) +
+                                  w * (bp.frames[hi].centre - bp.frames[hi].gps_centre);
+    const GpsInsRecord& nav = *f.gps_ins;
+    const Eigen::Matrix3d world_from_cam =
+        crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude) * Exp(delta) * result.body_from_camera;
+    const Eigen::Vector3d centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin + shift;
+    result.cam_from_world[k] = Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * centre);
+  }
+  return result;
+}
+
+}  // namespace wami

@@ -1,0 +1,45 @@
+// `wami calibrate`: sensor auto-calibration (paper section 2.1), first version.
+//
+// Keyframes (one every `keyframe_interval_s`) get cameras from their GPS/INS and the nominal mount;
+// each is warped onto the ground plane and described (perspective-corrected SIFT); every pair of
+// keyframes whose footprints overlap is matched in the metadata's search window and verified; matches
+// are chained into tracks across the whole orbit (so the last keyframes close the loop on the first);
+// points are triangulated; and one bundle adjustment refines keyframe poses, shared intrinsics (focal,
+// principal point, k1, k2) and the boresight under GPS/INS priors. Frames between keyframes get the
+// metadata camera corrected by the interpolated keyframe corrections.
+// Not yet: recursive SfM at the full frame rate between keyframes, bootstrap iterations with a terrain
+// model, exports (issue #4).
+#pragma once
+
+#include <vector>
+
+#include "wami/calibrate/bundle.h"
+#include "wami/calibrate/ground_features.h"
+#include "wami/scene/dataset.h"
+
+namespace wami {
+
+struct CalibrateOptions {
+  double keyframe_interval_s = 10.0;  // ~0.1 Hz keyframes
+  double ground_z = 0;                // terrain plane for perspective correction, world z
+  GroundFeatureOptions features;
+  MatchOptions matching;
+  BundleOptions bundle;
+  double gps_sigma_m = 0;             // GPS prior; 0 = the metadata's claim (3 m when it claims none)
+  double attitude_sigma_deg = 0;      // INS prior; 0 = the metadata's claim (0.3 deg when none)
+  int min_track_length = 2;
+  void Check() const;
+};
+
+struct CalibrateResult {
+  std::vector<int> keyframes;          // frame indices
+  std::vector<Rigid3d> cam_from_world; // every frame
+  Camera intrinsics;
+  Eigen::Matrix3d body_from_camera = Eigen::Matrix3d::Identity();
+  BundleSummary bundle;
+  int features = 0, pairs_tried = 0, pairs_matched = 0, matches = 0, tracks = 0, loop_pairs = 0;
+};
+
+CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
+
+}  // namespace wami
