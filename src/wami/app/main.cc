@@ -14,7 +14,9 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/core/progress.h"
+#include "wami/calibrate/calibrate.h"
 #include "wami/calibrate/import_clif.h"
+#include "wami/io/dataset_io.h"
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
 
@@ -170,6 +172,20 @@ int main(int argc, char** argv) {
     }
   }
 
+  wami::CalibrateOptions calibrate_options;
+  std::string calibrate_dataset, calibrate_out;
+  CLI::App* calibrate = app.add_subcommand(
+      "calibrate", "refine every frame's camera, the shared intrinsics and the boresight: perspective-corrected\n"
+                   "features, guided matching over the whole orbit, bundle adjustment with GPS/INS priors");
+  calibrate->allow_config_extras(CLI::config_extras_mode::error);
+  calibrate->add_option("dataset", calibrate_dataset, "dataset folder or dataset.json")->required();
+  calibrate->add_option("--out", calibrate_out, "output folder (cameras.json, colmap/, calibrate_report.json)")->required();
+  calibrate->add_option("--keyframe-interval", calibrate_options.keyframe_interval_s, "seconds between keyframes");
+  calibrate->add_option("--ground-z", calibrate_options.ground_z, "terrain plane height (world z); default: from the stare geometry");
+  calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
+  calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "matching window around the metadata's prediction, m");
+  calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -195,6 +211,13 @@ int main(int argc, char** argv) {
       return RunInfo(info_files, info_options);
     }
     if (*simulate) return simulate_command.Run();
+    if (*calibrate) {
+      const wami::Dataset ds = wami::ReadDataset(calibrate_dataset);
+      const wami::CalibrateResult result = wami::Calibrate(calibrate_options, ds);
+      wami::WriteCalibration(calibrate_out, ds, result);
+      std::cout << result.ToJson().dump(2) << "\n";
+      return 0;
+    }
     if (*import) {
       const wami::ImportReport report = wami::ImportPosCollection(import_options, import_out);
       std::cout << report.ToJson().dump(2) << "\n";

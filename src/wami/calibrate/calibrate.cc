@@ -2,12 +2,15 @@
 
 #include <fmt/format.h>
 
+#include <chrono>
 #include <map>
 #include <numeric>
 
 #include "spdlog/spdlog.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
 #include "wami/sensor/geodesy.h"
 
@@ -58,6 +61,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   const int n = int(result.keyframes.size());
   if (n < 2) throw Error("calibrate: fewer than 2 keyframes with GPS/INS metadata");
+  const auto t_start = std::chrono::steady_clock::now();
 
   // Metadata cameras and perspective-corrected features.
   BundleProblem bp;
@@ -65,12 +69,26 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   bp.body_from_camera_nominal = mount;
   std::vector<GroundFeatures> features(n);
   std::vector<Rigid3d> meta(n);
+  double mean_height = 0;
+  for (int i = 0; i < n; ++i) {
+    const GpsInsRecord& nav = *ds.frames[result.keyframes[i]].gps_ins;
+    meta[i] = CamFromWorldFromNavigation(nav, mount, crs, ds.origin);
+    mean_height += (crs.ProjectedFromGeodetic(nav.position) - ds.origin).z() / n;
+  }
+  // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare).
+  result.ground_z = options.ground_z;
+  if (!std::isfinite(result.ground_z)) {
+    const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
+    if (!std::isfinite(fit.spread_m)) throw Error("calibrate: the metadata cameras do not look at the ground; give --ground-z");
+    result.ground_z = fit.ground_z;
+    spdlog::info("calibrate: ground plane z = {:.0f} m from the stare geometry (aim points within {:.0f} m RMS)",
+                 fit.ground_z, fit.spread_m);
+  }
   GroundFeatureOptions fo = options.features;
-  fo.ground_z = options.ground_z;
+  fo.ground_z = result.ground_z;
   for (int i = 0; i < n; ++i) {
     const FrameRecord& f = ds.frames[result.keyframes[i]];
     const GpsInsRecord& nav = *f.gps_ins;
-    meta[i] = CamFromWorldFromNavigation(nav, mount, crs, ds.origin);
     BundleFrame bf;
     bf.world_from_body_ins = crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude);
     bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
@@ -135,6 +153,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                result.bundle.seconds);
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
 
   // Every frame: keyframes from the adjustment; the others from their metadata with the corrections of
   // the neighbouring keyframes interpolated in time.
@@ -156,6 +175,54 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     result.cam_from_world[k] = Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * centre);
   }
   return result;
+}
+
+nlohmann::ordered_json CalibrateResult::ToJson() const {
+  nlohmann::ordered_json j;
+  j["keyframes"] = keyframes.size();
+  j["ground_z"] = ground_z;
+  j["features"] = features;
+  j["pairs_tried"] = pairs_tried;
+  j["pairs_matched"] = pairs_matched;
+  j["loop_closing_pairs"] = loop_pairs;
+  j["matches"] = matches;
+  j["tracks"] = tracks;
+  j["bundle"] = {{"initial_rms_px", bundle.initial_rms_px}, {"final_rms_px", bundle.final_rms_px},
+                 {"observations", bundle.observations}, {"dropped", bundle.dropped}, {"iterations", bundle.iterations},
+                 {"converged", bundle.converged}, {"seconds", bundle.seconds}};
+  j["intrinsics"] = CameraToJson(intrinsics);
+  j["seconds"] = seconds;
+  return j;
+}
+
+void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const CalibrateResult& r) {
+  nlohmann::ordered_json j;
+  j["schema"] = "wami.cameras";
+  j["version"] = 1;
+  j["crs"] = ds.crs;
+  j["origin"] = {ds.origin.x(), ds.origin.y(), ds.origin.z()};
+  j["frame_note"] = "world = CRS coordinates - origin; cam_from_world maps world to camera (x right, y down, z forward)";
+  j["intrinsics"] = CameraToJson(r.intrinsics);
+  const Eigen::Matrix3d& b = r.body_from_camera;
+  j["body_from_camera"] = {{b(0, 0), b(0, 1), b(0, 2)}, {b(1, 0), b(1, 1), b(1, 2)}, {b(2, 0), b(2, 1), b(2, 2)}};
+  nlohmann::ordered_json frames = nlohmann::ordered_json::array();
+  std::vector<std::pair<std::string, Rigid3d>> colmap;
+  for (std::size_t k = 0; k < ds.frames.size(); ++k) {
+    if (!ds.frames[k].gps_ins) continue;
+    const bool key = std::binary_search(r.keyframes.begin(), r.keyframes.end(), int(k));
+    frames.push_back({{"frame", ds.frames[k].id}, {"image", ds.frames[k].image}, {"keyframe", key},
+                      {"cam_from_world", PoseToJson(r.cam_from_world[k])}});
+    colmap.emplace_back(ds.frames[k].image, r.cam_from_world[k]);
+  }
+  j["frames"] = frames;
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
+  WriteColmapText(out / "colmap", r.intrinsics, colmap,
+                  fmt::format("World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami calibrate", ds.crs, ds.origin.x(),
+                              ds.origin.y(), ds.origin.z()));
+  WriteFileAtomic(out / "calibrate_report.json", r.ToJson().dump(2) + "\n");
+  WriteFileAtomic(out / "cameras.json", j.dump(1) + "\n");
 }
 
 }  // namespace wami

@@ -11,6 +11,9 @@
 // model, exports (issue #4).
 #pragma once
 
+#include <filesystem>
+#include <limits>
+#include <nlohmann/json.hpp>
 #include <vector>
 
 #include "wami/calibrate/bundle.h"
@@ -21,7 +24,7 @@ namespace wami {
 
 struct CalibrateOptions {
   double keyframe_interval_s = 10.0;  // ~0.1 Hz keyframes
-  double ground_z = 0;                // terrain plane for perspective correction, world z
+  double ground_z = std::numeric_limits<double>::quiet_NaN();  // terrain plane, world z; NaN: from the stare geometry
   GroundFeatureOptions features;
   MatchOptions matching;
   BundleOptions bundle;
@@ -38,8 +41,15 @@ struct CalibrateResult {
   Eigen::Matrix3d body_from_camera = Eigen::Matrix3d::Identity();
   BundleSummary bundle;
   int features = 0, pairs_tried = 0, pairs_matched = 0, matches = 0, tracks = 0, loop_pairs = 0;
+  double ground_z = 0;       // the terrain plane used
+  double seconds = 0;
+  nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };
 
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
+
+// Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
+// cam_from_world in the dataset's world frame), out/colmap/ (COLMAP text) and out/calibrate_report.json.
+void WriteCalibration(const std::filesystem::path& out, const Dataset& dataset, const CalibrateResult& result);
 
 }  // namespace wami

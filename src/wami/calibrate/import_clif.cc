@@ -71,22 +71,6 @@ GpsInsRecord Navigation(const PosRecord& p, double metres_per_unit, double roll_
   return n;
 }
 
-// RMS spread of the aim points on the plane z = ground_z (metres); infinity when an axis looks up.
-double Spread(const std::vector<Rigid3d>& cams, double ground_z) {
-  std::vector<Eigen::Vector2d> points;
-  for (const Rigid3d& c : cams) {
-    const auto p = AimPoint(c, ground_z);
-    if (!p) return std::numeric_limits<double>::infinity();
-    points.push_back(p->head<2>());
-  }
-  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
-  for (const auto& p : points) mean += p;
-  mean /= double(points.size());
-  double sum = 0;
-  for (const auto& p : points) sum += (p - mean).squaredNorm();
-  return std::sqrt(sum / double(points.size()));
-}
-
 }  // namespace
 
 ImportReport ImportPosCollection(const ImportOptions& options, const fs::path& out) {
@@ -166,17 +150,9 @@ ImportReport ImportPosCollection(const ImportOptions& options, const fs::path& o
         cams.push_back(CamFromWorldFromNavigation(nav, body_from_camera, crs, origin));
       }
       mean_alt /= double(frames.size());
-      // Ground height: coarse search over the plausible band below the aircraft, then refine.
-      ImportHypothesis h{unit.name, sign, 0, std::numeric_limits<double>::infinity()};
-      const double lo = options.ground_min_m, hi = std::min(options.ground_max_m, mean_alt - 300);
-      for (double z = lo; z <= hi; z += 20) {
-        const double s = Spread(cams, z);
-        if (s < h.spread_m) h.spread_m = s, h.ground_z = z;
-      }
-      for (double z = std::max(lo, h.ground_z - 20); z <= std::min(hi, h.ground_z + 20); z += 1) {
-        const double s = Spread(cams, z);
-        if (s < h.spread_m) h.spread_m = s, h.ground_z = z;
-      }
+      // Ground height: searched over the plausible band below the aircraft.
+      const StareFit fit = FitStareGround(cams, options.ground_min_m, std::min(options.ground_max_m, mean_alt - 300));
+      const ImportHypothesis h{unit.name, sign, fit.ground_z, fit.spread_m};
       report.hypotheses.push_back(h);
     }
   std::sort(report.hypotheses.begin(), report.hypotheses.end(),

@@ -7,6 +7,9 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <limits>
+#include <optional>
+#include <vector>
 
 #include "wami/geometry/rigid3.h"
 #include "wami/scene/dataset.h"
@@ -20,5 +23,14 @@ Rigid3d CamFromWorldFromNavigation(const GpsInsRecord& nav, const Eigen::Matrix3
 // The point where a camera's optical axis meets the horizontal plane z = ground_z (world frame), or
 // nullopt when the axis does not point down.
 std::optional<Eigen::Vector3d> AimPoint(const Rigid3d& cam_from_world, double ground_z);
+
+// Persistent surveillance stares at one place: the ground plane height (searched over [z_lo, z_hi]) on
+// which the cameras' aim points cluster tightest, and that cluster's RMS radius (metres; infinity when
+// some axis does not point down).
+struct StareFit {
+  double ground_z = 0;
+  double spread_m = std::numeric_limits<double>::infinity();
+};
+StareFit FitStareGround(const std::vector<Rigid3d>& cams_from_world, double z_lo, double z_hi);
 
 }  // namespace wami

@@ -76,4 +76,46 @@ PosRecord ReadPos(const std::filesystem::path& path) {
   return r;
 }
 
+void WriteColmapText(const std::filesystem::path& folder, const Camera& cam,
+                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment) {
+  std::error_code ec;
+  std::filesystem::create_directories(folder, ec);
+  if (ec) throw FileError(folder.string(), "cannot create the folder: " + ec.message());
+  std::string text =
+      "# Image list with two lines of data per image:\n"
+      "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
+      "#   POINTS2D[] as (X, Y, POINT3D_ID)\n# " + world_comment + "\n";
+  for (std::size_t k = 0; k < images.size(); ++k) {
+    const Eigen::Quaterniond& q = images[k].second.rotation;
+    const Eigen::Vector3d& t = images[k].second.translation;
+    text += fmt::format("{} {:.12f} {:.12f} {:.12f} {:.12f} {:.6f} {:.6f} {:.6f} 1 {}\n\n", k + 1, q.w(), q.x(), q.y(),
+                        q.z(), t.x(), t.y(), t.z(), images[k].first);
+  }
+  WriteFileAtomic(folder / "images.txt", text);
+  WriteFileAtomic(folder / "cameras.txt",
+                  fmt::format("# Camera list with one line of data per camera:\n"
+                              "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
+                              "1 OPENCV {} {} {:.6f} {:.6f} {:.6f} {:.6f} {:.9f} {:.9f} {:.9f} {:.9f}\n",
+                              cam.width, cam.height, cam.fx(), cam.fy(), cam.cx() + 0.5, cam.cy() + 0.5,
+                              cam.params[camera_param::kK1], cam.params[camera_param::kK2], cam.params[camera_param::kP1],
+                              cam.params[camera_param::kP2]));
+  WriteFileAtomic(folder / "points3D.txt",
+                  "# 3D point list with one line of data per point:\n"
+                  "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
+}
+
+nlohmann::ordered_json PoseToJson(const Rigid3d& cam_from_world) {
+  const Eigen::Quaterniond& q = cam_from_world.rotation;
+  const Eigen::Vector3d& t = cam_from_world.translation;
+  return {{"rotation_wxyz", {q.w(), q.x(), q.y(), q.z()}}, {"translation", {t.x(), t.y(), t.z()}}};
+}
+
+nlohmann::ordered_json CameraToJson(const Camera& c) {
+  return {{"model", "OPENCV+k3"}, {"width", c.width}, {"height", c.height},
+          {"params", {c.params[0], c.params[1], c.params[2], c.params[3], c.params[4], c.params[5], c.params[6],
+                      c.params[7], c.params[8]}},
+          {"params_names", {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}},
+          {"pixel_pitch_m", c.pixel_pitch_m}};
+}
+
 }  // namespace wami

@@ -8,6 +8,9 @@
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "wami/geometry/rigid3.h"
@@ -32,5 +35,16 @@ struct PosRecord {
   std::string source;         // leading tag some tools write ("MAPTK"); empty for AFRL's own records
 };
 PosRecord ReadPos(const std::filesystem::path& path);
+
+// COLMAP text model (cameras.txt with one OPENCV camera, images.txt, an empty points3D.txt) in
+// `folder`: COLMAP and its readers load it. Pixel centres shift by +0.5 (COLMAP's convention); the
+// world frame is the caller's, stated in `world_comment` at the top of images.txt.
+void WriteColmapText(const std::filesystem::path& folder, const Camera& camera,
+                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment);
+
+// JSON forms used by truth and camera files: {"rotation_wxyz": [4], "translation": [3]} and
+// {"model": "OPENCV+k3", "width", "height", "params": [9], "params_names", "pixel_pitch_m"}.
+nlohmann::ordered_json PoseToJson(const Rigid3d& cam_from_world);
+nlohmann::ordered_json CameraToJson(const Camera& camera);
 
 }  // namespace wami

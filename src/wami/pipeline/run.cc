@@ -11,6 +11,7 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
+#include "wami/calibrate/calibrate.h"
 #include "wami/io/dataset_io.h"
 #include "wami/pipeline/report.h"
 #include "wami/simulate/simulate.h"
@@ -34,7 +35,6 @@ struct LaterStage {
   const char* what;
 };
 constexpr LaterStage kLaterStages[] = {
-    {"calibrate", "#4", "auto-calibration: features, loop-closing full-orbit bundle adjustment, boresight"},
     {"reconstruct", "#5", "dense 3D by Bayesian particle filtering; fused cloud, mesh, DEM/DTED"},
     {"texture", "#6", "per-surface statistical texture, true orthophoto"},
     {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
@@ -119,7 +119,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 1 + int(std::size(kLaterStages));
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -175,7 +175,37 @@ RunReport RunPipeline(const RunOptions& options) {
     if (!problems.empty()) throw FileError(dataset_path.string(), stage.note);
   }
 
-  // 3. The stages still to come are listed, so the report says what it will show.
+  // 3. Calibration.
+  {
+    StageRecord stage{"calibrate", "", 0, "issue #4: first version (keyframes, no recursive SfM between them yet)",
+                      ordered_json::object()};
+    CalibrateOptions co;
+    co.bundle.threads = options.threads > 0 ? options.threads : 2;
+    const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
+                         {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
+                         {"search_radius_m", co.matching.search_radius_m}};
+    const std::string fingerprint = Fingerprint(inputs);
+    const fs::path state_path = out / "run_state" / "calibrate.json";
+    Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
+    if (!options.force && UpToDate(ReadState(state_path), fingerprint, out)) {
+      stage.status = "up to date";
+      stage.summary = ordered_json::parse(ReadFileText(out / "calibrate" / "calibrate_report.json"));
+    } else {
+      fs::remove(state_path, ec);
+      const auto t = std::chrono::steady_clock::now();
+      const CalibrateResult r = Calibrate(co, dataset);
+      WriteCalibration(out / "calibrate", dataset, r);
+      stage.seconds = Seconds(t);
+      stage.status = "done";
+      stage.summary = r.ToJson();
+      WriteFileAtomic(state_path, json{{"fingerprint", fingerprint},
+                                       {"outputs", {"calibrate/cameras.json", "calibrate/calibrate_report.json"}},
+                                       {"seconds", stage.seconds}}.dump(2) + "\n");
+    }
+    report.stages.push_back(stage);
+  }
+
+  // 4. The stages still to come are listed, so the report says what it will show.
   for (const LaterStage& later : kLaterStages) {
     Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
     report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,

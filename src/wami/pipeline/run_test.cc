@@ -17,7 +17,7 @@ namespace fs = std::filesystem;
 RunOptions Tiny(const fs::path& out) {
   RunOptions o;
   o.preset = "test";
-  o.sim_overrides = {{"orbit.frames", "2"}};
+  o.sim_overrides = {{"orbit.frames", "3"}};
   o.out = out.string();
   o.threads = 2;
   return o;
@@ -34,7 +34,9 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   const RunReport first = RunPipeline(Tiny(dir.path()));
   EXPECT_EQ(Stage(first, "simulate").status, "done");
   EXPECT_EQ(Stage(first, "dataset").status, "done");
-  EXPECT_EQ(Stage(first, "calibrate").status, "not built yet");
+  EXPECT_EQ(Stage(first, "calibrate").status, "done");
+  EXPECT_EQ(Stage(first, "reconstruct").status, "not built yet");
+  EXPECT_TRUE(fs::exists(dir / "calibrate/cameras.json"));
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
@@ -55,8 +57,9 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   // Again: the simulation is up to date and its files are untouched.
   const RunReport second = RunPipeline(Tiny(dir.path()));
   EXPECT_EQ(Stage(second, "simulate").status, "up to date");
+  EXPECT_EQ(Stage(second, "calibrate").status, "up to date");
   EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
-  EXPECT_EQ(Stage(second, "simulate").summary["frames"], 2);
+  EXPECT_EQ(Stage(second, "simulate").summary["frames"], 3);
 
   // Another seed is another input: recomputed.
   RunOptions other = Tiny(dir.path());

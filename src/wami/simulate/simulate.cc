@@ -16,6 +16,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/core/progress.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
@@ -118,20 +119,6 @@ std::uint8_t LasClass(int cls) {
     case kClassStadium: return 6;  // building
     default: return 1;             // unclassified (construction, vehicles)
   }
-}
-
-ordered_json PoseJson(const Rigid3d& cam_from_world) {
-  const Eigen::Quaterniond& q = cam_from_world.rotation;
-  return {{"rotation_wxyz", {q.w(), q.x(), q.y(), q.z()}},
-          {"translation", {cam_from_world.translation.x(), cam_from_world.translation.y(), cam_from_world.translation.z()}}};
-}
-
-ordered_json CameraJson(const Camera& c) {
-  return {{"model", "OPENCV+k3"}, {"width", c.width}, {"height", c.height},
-          {"params", {c.params[0], c.params[1], c.params[2], c.params[3], c.params[4], c.params[5], c.params[6],
-                      c.params[7], c.params[8]}},
-          {"params_names", {"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}},
-          {"pixel_pitch_m", c.pixel_pitch_m}};
 }
 
 void WriteText(const fs::path& path, const std::string& text) { WriteFileAtomic(path, text); }
@@ -448,8 +435,8 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
   truth["crs"] = options.scene.crs;
   truth["origin"] = {origin.x(), origin.y(), origin.z()};
   truth["frame_note"] = "world = CRS coordinates - origin; cam_from_world maps world to camera (x right, y down, z forward)";
-  truth["camera"] = CameraJson(platform.true_camera);
-  truth["nominal_camera"] = CameraJson(platform.nominal_camera);
+  truth["camera"] = CameraToJson(platform.true_camera);
+  truth["nominal_camera"] = CameraToJson(platform.nominal_camera);
   truth["boresight_error_deg"] = {{"roll", RadToDeg(platform.boresight_error.roll)},
                                   {"pitch", RadToDeg(platform.boresight_error.pitch)},
                                   {"yaw", RadToDeg(platform.boresight_error.yaw)}};
@@ -461,12 +448,7 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
     truth["body_from_camera"] = {{r(0, 0), r(0, 1), r(0, 2)}, {r(1, 0), r(1, 1), r(1, 2)}, {r(2, 0), r(2, 1), r(2, 2)}};
   }
   ordered_json frames_json = ordered_json::array();
-  std::ostringstream images_txt;
-  images_txt << "# Image list with two lines of data per image:\n"
-                "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
-                "#   POINTS2D[] as (X, Y, POINT3D_ID)\n"
-             << fmt::format("# World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami simulate truth\n", options.scene.crs,
-                            origin.x(), origin.y(), origin.z());
+  std::vector<std::pair<std::string, Rigid3d>> colmap_images;
   for (int k = 0; k < options.orbit.frames; ++k) {
     const FrameTruth& f = platform.frames[k];
     const std::string image = fmt::format("frames/frame_{:06d}.png", k);
@@ -474,7 +456,7 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
     fj["frame"] = k;
     fj["image"] = image;
     fj["time_s"] = f.time_s;
-    fj["cam_from_world"] = PoseJson(f.cam_from_world);
+    fj["cam_from_world"] = PoseToJson(f.cam_from_world);
     fj["camera_centre"] = {f.camera_centre.x(), f.camera_centre.y(), f.camera_centre.z()};
     fj["aim_point"] = {f.aim_point.x(), f.aim_point.y(), f.aim_point.z()};
     fj["attitude_deg"] = {{"yaw", RadToDeg(f.attitude.yaw)}, {"pitch", RadToDeg(f.attitude.pitch)},
@@ -485,10 +467,7 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
     fj["gain"] = f.gain;
     fj["offset_dn"] = f.offset_dn;
     frames_json.push_back(fj);
-    const Eigen::Quaterniond& q = f.cam_from_world.rotation;
-    const Eigen::Vector3d& tr = f.cam_from_world.translation;
-    images_txt << fmt::format("{} {:.12f} {:.12f} {:.12f} {:.12f} {:.6f} {:.6f} {:.6f} 1 {}\n\n", k + 1, q.w(), q.x(),
-                              q.y(), q.z(), tr.x(), tr.y(), tr.z(), image);
+    colmap_images.emplace_back(image, f.cam_from_world);
   }
   truth["frames"] = frames_json;
   ordered_json scene_json;
@@ -519,17 +498,9 @@ SimulateReport Simulate(const SimulateOptions& options, const fs::path& out_dir,
   SimulateOptions resolved = options;
   truth["options"] = FieldsToJson(ListFields(resolved));
   WriteText(out_dir / "truth" / "truth.json", truth.dump(1) + "\n");
-  WriteText(out_dir / "truth" / "colmap" / "images.txt", images_txt.str());
-  WriteText(out_dir / "truth" / "colmap" / "cameras.txt",
-            fmt::format("# Camera list with one line of data per camera:\n"
-                        "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
-                        "1 OPENCV {} {} {:.6f} {:.6f} {:.6f} {:.6f} {:.9f} {:.9f} {:.9f} {:.9f}\n",
-                        cam.width, cam.height, cam.fx(), cam.fy(), cam.cx() + 0.5, cam.cy() + 0.5,
-                        cam.params[camera_param::kK1], cam.params[camera_param::kK2], cam.params[camera_param::kP1],
-                        cam.params[camera_param::kP2]));
-  WriteText(out_dir / "truth" / "colmap" / "points3D.txt",
-            "# 3D point list with one line of data per point:\n"
-            "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
+  WriteColmapText(out_dir / "truth" / "colmap", cam, colmap_images,
+                  fmt::format("World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami simulate truth", options.scene.crs,
+                              origin.x(), origin.y(), origin.z()));
 
   // The manifest: what a real collection carries, and nothing of the truth.
   Dataset ds;
