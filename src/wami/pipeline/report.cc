@@ -3,10 +3,13 @@
 #include <fmt/format.h>
 
 #include <opencv2/imgproc.hpp>
+#include <algorithm>
+#include <cmath>
 #include <sstream>
 
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/calibrate/navigation.h"
 #include "wami/io/image.h"
 
 namespace wami {
@@ -124,6 +127,70 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     for (auto it = s.summary.begin(); it != s.summary.end(); ++it) {
       if (it.key() == "out_dir" || it->is_object()) continue;
       h << Row(it.key(), Number(*it));
+    }
+    h << "</table>\n";
+  }
+
+  // Calibration, and against the simulator's truth where there is one.
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "calibrate" || s.summary.empty() || !s.summary.contains("bundle")) continue;
+    h << "<h3>Calibration</h3>\n<table>\n";
+    h << Row("keyframes", Number(s.summary["keyframes"])) << Row("tracks", Number(s.summary["tracks"]))
+      << Row("pairs matched", Number(s.summary["pairs_matched"]) + " of " + Number(s.summary["pairs_tried"]) + " (" +
+                                  Number(s.summary["loop_closing_pairs"]) + " across the orbit)")
+      << Row("reprojection RMS", Number(s.summary["bundle"]["initial_rms_px"]) + " px (metadata) -> " +
+                                     Number(s.summary["bundle"]["final_rms_px"]) + " px")
+      << Row("focal", fmt::format("{:.1f} px", s.summary["intrinsics"]["params"][0].get<double>()))
+      << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
+    if (sim_dir) {
+      try {
+        const auto truth = ordered_json::parse(ReadFileText(*sim_dir / "truth" / "truth.json"));
+        const double f_true = truth["camera"]["params"][0], f_meta = dataset.cameras.at(0).intrinsics.fx();
+        const double f_est = s.summary["intrinsics"]["params"][0];
+        h << Row("focal vs truth", fmt::format("{:+.3f} % (metadata {:+.3f} %)", 100 * (f_est / f_true - 1),
+                                               100 * (f_meta / f_true - 1)))
+          << Row("k1 vs truth", fmt::format("{:.3f} (true {:.3f})", s.summary["intrinsics"]["params"][4].get<double>(),
+                                            truth["camera"]["params"][4].get<double>()));
+        // Attitude and boresight errors of the calibrated cameras and of the metadata's.
+        const auto cams = ordered_json::parse(ReadFileText(out / "calibrate" / "cameras.json"));
+        auto matrix = [](const ordered_json& m) {
+          Eigen::Matrix3d r;
+          for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) r(i, j) = m[i][j];
+          return r;
+        };
+        auto pose = [](const ordered_json& p) {
+          return Rigid3d(Eigen::Quaterniond(p["rotation_wxyz"][0], p["rotation_wxyz"][1], p["rotation_wxyz"][2],
+                                            p["rotation_wxyz"][3]),
+                         Eigen::Vector3d(p["translation"][0], p["translation"][1], p["translation"][2]));
+        };
+        const double to_deg = 180.0 / M_PI;
+        const Eigen::Matrix3d true_mount = matrix(truth["body_from_camera"]);
+        const double bore = Eigen::AngleAxisd(matrix(cams["body_from_camera"]).transpose() * true_mount).angle() * to_deg;
+        const double bore_meta =
+            Eigen::AngleAxisd(dataset.cameras.at(0).mount.BodyFromCamera().transpose() * true_mount).angle() * to_deg;
+        const ProjectedCrs crs(dataset.crs);
+        std::vector<double> est, meta;
+        for (const auto& f : cams["frames"]) {
+          const int k = f["frame"];
+          const Rigid3d t = pose(truth["frames"][k]["cam_from_world"]);
+          est.push_back(RotationAngle(pose(f["cam_from_world"]).rotation, t.rotation) * to_deg);
+          const Rigid3d m = CamFromWorldFromNavigation(*dataset.frames[k].gps_ins,
+                                                       dataset.cameras[0].mount.BodyFromCamera(), crs, dataset.origin);
+          meta.push_back(RotationAngle(m.rotation, t.rotation) * to_deg);
+        }
+        auto median = [](std::vector<double> v) {
+          std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+          return v[v.size() / 2];
+        };
+        h << Row("boresight vs truth", fmt::format("{:.3f} deg (nominal mount {:.3f} deg)", bore, bore_meta))
+          << Row("attitude vs truth, every frame",
+                 fmt::format("median {:.3f} deg, max {:.3f} deg (metadata: median {:.3f}, max {:.3f})", median(est),
+                             *std::max_element(est.begin(), est.end()), median(meta),
+                             *std::max_element(meta.begin(), meta.end())));
+      } catch (const std::exception&) {
+        // No readable truth: the comparison is left out.
+      }
     }
     h << "</table>\n";
   }
