@@ -48,6 +48,17 @@ struct Reprojection {
   Eigen::Vector2d pixel;
 };
 
+// Weak zero-mean priors on k1, k2 (entries 3 and 4 of the intrinsics block).
+struct DistortionPrior {
+  double inv_k1, inv_k2;
+  template <typename T>
+  bool operator()(const T* intr, T* residual) const {
+    residual[0] = intr[3] * T(inv_k1);
+    residual[1] = intr[4] * T(inv_k2);
+    return true;
+  }
+};
+
 struct Prior3 {
   Prior3(const Eigen::Vector3d& mean, double sigma) : mean(mean), inv_sigma(1.0 / sigma) {}
   template <typename T>
@@ -68,6 +79,7 @@ double Rms(const std::vector<double>& r) {
 }  // namespace
 
 void BundleOptions::Check() const {
+  if (!(k1_sigma > 0) || !(k2_sigma > 0)) throw InvalidOption("bundle: k1_sigma and k2_sigma must be > 0");
   if (!(coarse_loss_px > 0) || !(fine_loss_px > 0) || !(outlier_px > 0))
     throw InvalidOption("bundle: coarse_loss_px, fine_loss_px and outlier_px must be > 0");
   if (max_iterations < 1) throw InvalidOption(fmt::format("bundle: max_iterations must be >= 1, got {}", max_iterations));
@@ -122,6 +134,10 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
           new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(Eigen::Vector3d::Zero(), f.attitude_sigma_rad)), nullptr,
           f.attitude_correction.data());
     }
+    if (problem.HasParameterBlock(intr) && options.refine_distortion)
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<DistortionPrior, 2, 5>(
+                                   new DistortionPrior{1.0 / options.k1_sigma, 1.0 / options.k2_sigma}),
+                               nullptr, intr);
     if (problem.HasParameterBlock(intr)) {
       std::vector<int> fixed;
       if (!options.refine_focal) fixed.push_back(0);

@@ -52,6 +52,8 @@ struct BundleOptions {
   bool refine_principal_point = false;  // narrow-FOV WAMI: the principal point trades for attitude
   bool refine_distortion = true;   // k1, k2
   bool refine_boresight = true;
+  double k1_sigma = 0.3;           // weak priors pulling k1, k2 towards 0 (narrow fields of view barely see them)
+  double k2_sigma = 1.0;
   double coarse_loss_px = 30.0;    // Huber scale of the first pass (metadata errors are tens of pixels)
   double fine_loss_px = 1.5;       // Huber scale of the second pass, after dropping outliers
   double outlier_px = 4.0;         // observations beyond this after the first pass are dropped

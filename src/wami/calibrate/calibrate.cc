@@ -63,11 +63,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (n < 2) throw Error("calibrate: fewer than 2 keyframes with GPS/INS metadata");
   const auto t_start = std::chrono::steady_clock::now();
 
-  // Metadata cameras and perspective-corrected features.
+  // Metadata cameras.
   BundleProblem bp;
   bp.intrinsics = camera->intrinsics;
   bp.body_from_camera_nominal = mount;
-  std::vector<GroundFeatures> features(n);
   std::vector<Rigid3d> meta(n);
   double mean_height = 0;
   for (int i = 0; i < n; ++i) {
@@ -87,8 +86,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
   for (int i = 0; i < n; ++i) {
-    const FrameRecord& f = ds.frames[result.keyframes[i]];
-    const GpsInsRecord& nav = *f.gps_ins;
+    const GpsInsRecord& nav = *ds.frames[result.keyframes[i]].gps_ins;
     BundleFrame bf;
     bf.world_from_body_ins = crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude);
     bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
@@ -97,60 +95,74 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     bf.attitude_sigma_rad = options.attitude_sigma_deg > 0 ? DegToRad(options.attitude_sigma_deg)
                             : (nav.attitude_sigma_rad.maxCoeff() > 0 ? nav.attitude_sigma_rad.maxCoeff() : DegToRad(0.3));
     bp.frames.push_back(bf);
-    features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(f.image)), camera->intrinsics, meta[i], fo);
-    result.features += int(features[i].size());
   }
-
-  // Pairs whose ground features overlap (bounding boxes of their ground positions), matched.
-  std::vector<Eigen::AlignedBox2d> boxes(n);
-  for (int i = 0; i < n; ++i)
-    for (const auto& g : features[i].ground) boxes[i].extend(g);
-  std::vector<int> offset(n + 1, 0);
-  for (int i = 0; i < n; ++i) offset[i + 1] = offset[i] + int(features[i].size());
-  UnionFind uf(offset[n]);
-  for (int i = 0; i < n; ++i)
-    for (int j = i + 1; j < n; ++j) {
-      if (!boxes[i].intersects(boxes[j])) continue;
-      ++result.pairs_tried;
-      const PairMatches m = MatchGroundFeatures(features[i], features[j], options.matching);
-      if (m.matches.empty()) continue;
-      ++result.pairs_matched;
-      result.matches += int(m.matches.size());
-      if (j - i > n / 2) ++result.loop_pairs;
-      for (const auto& [a, b] : m.matches) uf.Join(offset[i] + a, offset[j] + b);
+  std::vector<Rigid3d> cams = meta;
+  Camera intrinsics = camera->intrinsics;
+  for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
+    // Perspective correction and matching with the cameras of the last pass.
+    std::vector<GroundFeatures> features(n);
+    result.features = 0;
+    for (int i = 0; i < n; ++i) {
+      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], fo);
+      result.features += int(features[i].size());
     }
-
-  // Tracks: one feature per keyframe at most; triangulated from the metadata cameras.
-  std::map<int, std::vector<std::pair<int, int>>> groups;  // root -> (keyframe, feature)
-  for (int i = 0; i < n; ++i)
-    for (int a = 0; a < int(features[i].size()); ++a) groups[uf.Find(offset[i] + a)].push_back({i, a});
-  for (const auto& [root, members] : groups) {
-    if (int(members.size()) < options.min_track_length) continue;
-    std::vector<int> seen(n, 0);
-    bool conflict = false;
-    for (const auto& [i, a] : members) conflict |= seen[i]++ > 0;
-    if (conflict) continue;
-    std::vector<Eigen::Vector3d> centres, dirs;
-    for (const auto& [i, a] : members) {
-      const Eigen::Matrix3d wc = meta[i].RotationMatrix().transpose();
-      centres.push_back(-(wc * meta[i].translation));
-      dirs.push_back(wc * camera->intrinsics.Unproject(features[i].pixel[a]));
+    MatchOptions mo = options.matching;
+    if (pass > 0) mo.search_radius_m = std::min(mo.search_radius_m, options.bootstrap_radius_m);
+    std::vector<Eigen::AlignedBox2d> boxes(n);
+    for (int i = 0; i < n; ++i)
+      for (const auto& g : features[i].ground) boxes[i].extend(g);
+    std::vector<int> offset(n + 1, 0);
+    for (int i = 0; i < n; ++i) offset[i + 1] = offset[i] + int(features[i].size());
+    UnionFind uf(offset[n]);
+    result.pairs_tried = result.pairs_matched = result.matches = result.loop_pairs = 0;
+    for (int i = 0; i < n; ++i)
+      for (int j = i + 1; j < n; ++j) {
+        if (!boxes[i].intersects(boxes[j])) continue;
+        ++result.pairs_tried;
+        const PairMatches m = MatchGroundFeatures(features[i], features[j], mo);
+        if (m.matches.empty()) continue;
+        ++result.pairs_matched;
+        result.matches += int(m.matches.size());
+        if (j - i > n / 2) ++result.loop_pairs;
+        for (const auto& [a, b] : m.matches) uf.Join(offset[i] + a, offset[j] + b);
+      }
+    // Tracks: one feature per keyframe at most; triangulated from the current cameras.
+    bp.points.clear();
+    bp.observations.clear();
+    std::map<int, std::vector<std::pair<int, int>>> groups;  // root -> (keyframe, feature)
+    for (int i = 0; i < n; ++i)
+      for (int a = 0; a < int(features[i].size()); ++a) groups[uf.Find(offset[i] + a)].push_back({i, a});
+    for (const auto& [root, members] : groups) {
+      if (int(members.size()) < options.min_track_length) continue;
+      std::vector<int> seen(n, 0);
+      bool conflict = false;
+      for (const auto& [i, a] : members) conflict |= seen[i]++ > 0;
+      if (conflict) continue;
+      std::vector<Eigen::Vector3d> centres, dirs;
+      for (const auto& [i, a] : members) {
+        const Eigen::Matrix3d wc = cams[i].RotationMatrix().transpose();
+        centres.push_back(-(wc * cams[i].translation));
+        dirs.push_back(wc * intrinsics.Unproject(features[i].pixel[a]));
+      }
+      const auto x = TriangulateRays(centres, dirs);
+      if (!x) continue;
+      const int p = int(bp.points.size());
+      bp.points.push_back(*x);
+      for (const auto& [i, a] : members) bp.observations.push_back({i, p, features[i].pixel[a]});
     }
-    const auto x = TriangulateRays(centres, dirs);
-    if (!x) continue;
-    const int p = int(bp.points.size());
-    bp.points.push_back(*x);
-    for (const auto& [i, a] : members) bp.observations.push_back({i, p, features[i].pixel[a]});
+    result.tracks = int(bp.points.size());
+    if (result.tracks < 10)
+      throw Error(fmt::format("calibrate: only {} tracks across {} keyframes (pass {}); cannot adjust", result.tracks, n, pass + 1));
+    spdlog::info("calibrate pass {}: {} keyframes, {} features, {}/{} pairs matched ({} closing the loop), {} matches, {} tracks",
+                 pass + 1, n, result.features, result.pairs_matched, result.pairs_tried, result.loop_pairs, result.matches,
+                 result.tracks);
+    result.bundle = AdjustBundle(options.bundle, &bp);
+    spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
+                 pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
+                 result.bundle.dropped, result.bundle.seconds);
+    for (int i = 0; i < n; ++i) cams[i] = bp.CamFromWorld(i);
+    intrinsics = bp.intrinsics;
   }
-  result.tracks = int(bp.points.size());
-  if (result.tracks < 10) throw Error(fmt::format("calibrate: only {} tracks across {} keyframes; cannot adjust", result.tracks, n));
-  spdlog::info("calibrate: {} keyframes, {} features, {}/{} pairs matched ({} closing the loop), {} matches, {} tracks",
-               n, result.features, result.pairs_matched, result.pairs_tried, result.loop_pairs, result.matches, result.tracks);
-
-  result.bundle = AdjustBundle(options.bundle, &bp);
-  spdlog::info("calibrate: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
-               result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations, result.bundle.dropped,
-               result.bundle.seconds);
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
