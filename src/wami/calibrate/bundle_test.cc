@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "wami/calibrate/calibrate.h"
+#include "wami/calibrate/import_clif.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/core/file_util.h"
 #include "wami/core/testing.h"
@@ -118,6 +119,43 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_LT(cal_median, 2.0);
   EXPECT_LT(cal_max, 4.0);
   EXPECT_GT(meta_median, 10 * cal_median);
+}
+
+// The real CLIF 2007 sample: imported (feet), then calibrated from its frames and POS alone. Its camera 0
+// is not mounted as the nominal nadir camera with the image top towards the nose: the image is turned a
+// quarter turn (its x axis runs along the fuselage; the frames are portrait, 668 x 1004) and the optical
+// axis leans several degrees towards the right wing (a roll). The calibration must find that from the
+// imagery and explain the matches to a fraction of a pixel. (MAP-Tk's bundle-adjusted camera for the
+// first frame, against the same INS record, differs from the nominal mount by 92.6 degrees about an axis
+// 6 degrees from the optical axis: a peer's answer, printed for comparison, not an expected value.)
+TEST(CalibrateReal, Clif2007FindsTheMountAndFitsTheFrames) {
+  WAMI_REQUIRE_SHARED_DATA("clif2007/pos");
+  testing::TempDir dir;
+  ImportOptions io;
+  io.images = (testing::SharedData() / "clif2007/jpg").string();
+  io.pos = (testing::SharedData() / "clif2007/pos").string();
+  ImportPosCollection(io, dir.path());
+  const Dataset ds = ReadDataset(dir.path());
+  CalibrateOptions co;
+  co.keyframe_interval_s = 20;
+  co.bundle.threads = 2;
+  const CalibrateResult r = Calibrate(co, ds);
+  const Eigen::Matrix3d& m = r.body_from_camera;
+  const Eigen::Vector3d axis = m.col(2), image_x = m.col(0);
+  const double tilt_deg = RadToDeg(std::acos(std::clamp(axis.z(), -1.0, 1.0)));
+  const Eigen::AngleAxisd change(ds.cameras[0].mount.BodyFromCamera().transpose() * m);
+  std::printf("  CLIF 2007: %zu keyframes, %d tracks, %.1f -> %.2f px RMS, focal %.0f px; optical axis %.1f deg off nadir "
+              "towards (%.2f, %.2f) in the body frame, image x along (%.2f, %.2f, %.2f); %.1f deg from the nominal mount\n",
+              r.keyframes.size(), r.tracks, r.bundle.initial_rms_px, r.bundle.final_rms_px, r.intrinsics.fx(), tilt_deg,
+              axis.x(), axis.y(), image_x.x(), image_x.y(), image_x.z(), RadToDeg(change.angle()));
+  EXPECT_GT(r.tracks, 1000);
+  EXPECT_LT(r.bundle.final_rms_px, 0.6);
+  EXPECT_GT(tilt_deg, 4.0);
+  EXPECT_LT(tilt_deg, 12.0);
+  EXPECT_GT(std::abs(axis.y()), 2 * std::abs(axis.x()));    // the lean is a roll
+  EXPECT_GT(std::abs(image_x.x()), std::cos(DegToRad(15))); // image x along the fuselage
+  EXPECT_GT(r.intrinsics.fx(), 3400);
+  EXPECT_LT(r.intrinsics.fx(), 3900);
 }
 
 }  // namespace

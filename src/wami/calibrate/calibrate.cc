@@ -19,7 +19,9 @@ namespace wami {
 void CalibrateOptions::Check() const {
   if (!(keyframe_interval_s >= 0)) throw InvalidOption(fmt::format("calibrate: keyframe_interval_s must be >= 0, got {}", keyframe_interval_s));
   features.Check();
-  matching.Check();
+  MatchOptions m = matching;
+  if (m.search_radius_m == 0) m.search_radius_m = 60;  // 0 = automatic
+  m.Check();
   bundle.Check();
   if (!(gps_sigma_m >= 0) || !(attitude_sigma_deg >= 0)) throw InvalidOption("calibrate: prior sigmas must be >= 0");
   if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
@@ -74,15 +76,18 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     meta[i] = CamFromWorldFromNavigation(nav, mount, crs, ds.origin);
     mean_height += (crs.ProjectedFromGeodetic(nav.position) - ds.origin).z() / n;
   }
-  // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare).
+  // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare). How tightly
+  // they meet also says how far off the metadata is: the first matching window.
+  const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
   result.ground_z = options.ground_z;
   if (!std::isfinite(result.ground_z)) {
-    const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
     if (!std::isfinite(fit.spread_m)) throw Error("calibrate: the metadata cameras do not look at the ground; give --ground-z");
     result.ground_z = fit.ground_z;
-    spdlog::info("calibrate: ground plane z = {:.0f} m from the stare geometry (aim points within {:.0f} m RMS)",
-                 fit.ground_z, fit.spread_m);
   }
+  double first_radius = options.matching.search_radius_m;
+  if (first_radius == 0) first_radius = std::max(60.0, std::isfinite(fit.spread_m) ? 2 * fit.spread_m : 60.0);
+  spdlog::info("calibrate: ground plane z = {:.0f} m; the metadata's aim points spread {:.0f} m RMS; first matching window {:.0f} m",
+               result.ground_z, fit.spread_m, first_radius);
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
   for (int i = 0; i < n; ++i) {
@@ -98,6 +103,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   std::vector<Rigid3d> cams = meta;
   Camera intrinsics = camera->intrinsics;
+  BundleProblem previous;
+  CalibrateResult previous_result;
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass.
     std::vector<GroundFeatures> features(n);
@@ -107,7 +114,9 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       result.features += int(features[i].size());
     }
     MatchOptions mo = options.matching;
-    if (pass > 0) mo.search_radius_m = std::min(mo.search_radius_m, options.bootstrap_radius_m);
+    mo.search_radius_m = first_radius;
+    if (pass > 0)
+      mo.search_radius_m = std::min(mo.search_radius_m, std::max(options.bootstrap_radius_m, mo.search_radius_m / 4));
     std::vector<Eigen::AlignedBox2d> boxes(n);
     for (int i = 0; i < n; ++i)
       for (const auto& g : features[i].ground) boxes[i].extend(g);
@@ -146,9 +155,25 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       }
       const auto x = TriangulateRays(centres, dirs);
       if (!x) continue;
+      if (pass > 0) {  // refined cameras: a track they cannot explain is a wrong one
+        bool bad = false;
+        for (const auto& [i, a] : members) {
+          const auto px = intrinsics.Project(cams[i] * *x);
+          bad |= !px || (*px - features[i].pixel[a]).norm() > options.bundle.coarse_loss_px;
+        }
+        if (bad) continue;
+      }
       const int p = int(bp.points.size());
       bp.points.push_back(*x);
       for (const auto& [i, a] : members) bp.observations.push_back({i, p, features[i].pixel[a]});
+    }
+    if (pass > 0 && bp.observations.size() < previous.observations.size() / 2) {
+      // The refined cameras found much less than the last pass: keep the last pass.
+      spdlog::warn("calibrate pass {}: only {} observations (last pass {}); keeping the last pass", pass + 1,
+                   bp.observations.size(), previous.observations.size());
+      bp = previous;
+      result = previous_result;
+      break;
     }
     result.tracks = int(bp.points.size());
     if (result.tracks < 10)
@@ -162,6 +187,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                  result.bundle.dropped, result.bundle.seconds);
     for (int i = 0; i < n; ++i) cams[i] = bp.CamFromWorld(i);
     intrinsics = bp.intrinsics;
+    previous = bp;
+    previous_result = result;
   }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();

@@ -26,7 +26,11 @@ struct CalibrateOptions {
   double keyframe_interval_s = 10.0;  // ~0.1 Hz keyframes
   double ground_z = std::numeric_limits<double>::quiet_NaN();  // terrain plane, world z; NaN: from the stare geometry
   GroundFeatureOptions features;
-  MatchOptions matching;
+  MatchOptions matching = [] {
+    MatchOptions m;
+    m.search_radius_m = 0;  // from the metadata's stare spread: a mount several degrees off needs hundreds of metres
+    return m;
+  }();
   BundleOptions bundle;
   double gps_sigma_m = 0;             // GPS prior; 0 = the metadata's claim (3 m when it claims none)
   double attitude_sigma_deg = 0;      // INS prior; 0 = the metadata's claim (0.3 deg when none)

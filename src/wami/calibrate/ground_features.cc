@@ -28,6 +28,8 @@ void MatchOptions::Check() const {
   if (!(search_radius_m > 0)) throw InvalidOption(fmt::format("match: search_radius_m must be > 0, got {}", search_radius_m));
   if (!(ratio > 0 && ratio <= 1)) throw InvalidOption(fmt::format("match: ratio must be in (0, 1], got {}", ratio));
   if (!(inlier_m >= 0)) throw InvalidOption(fmt::format("match: inlier_m must be >= 0, got {}", inlier_m));
+  if (!(max_rotation_deg > 0 && max_rotation_deg <= 180) || !(max_scale_change > 0 && max_scale_change < 1))
+    throw InvalidOption("match: max_rotation_deg must be in (0, 180] and max_scale_change in (0, 1)");
   if (min_inliers < 3) throw InvalidOption(fmt::format("match: min_inliers must be >= 3, got {}", min_inliers));
 }
 
@@ -151,6 +153,14 @@ Eigen::Matrix<double, 2, 3> FitSimilarity(const std::vector<Eigen::Vector2d>& a,
   return m;
 }
 
+// Both views are ground projections through cameras that are right to a few degrees: a similarity that
+// turns or scales one against the other more than that explains matches the cameras cannot.
+bool Plausible(const Eigen::Matrix<double, 2, 3>& m, const MatchOptions& options) {
+  const double scale = std::hypot(m(0, 0), m(1, 0));
+  const double angle = std::abs(std::atan2(m(1, 0), m(0, 0))) * 180.0 / M_PI;
+  return angle <= options.max_rotation_deg && std::abs(scale - 1.0) <= options.max_scale_change;
+}
+
 }  // namespace
 
 PairMatches MatchGroundFeatures(const GroundFeatures& a, const GroundFeatures& b, const MatchOptions& options) {
@@ -221,6 +231,7 @@ PairMatches MatchGroundFeatures(const GroundFeatures& a, const GroundFeatures& b
     const Eigen::Vector2d a0 = a.ground[unique[p].first], a1 = a.ground[unique[q].first];
     if ((a1 - a0).norm() < 5 * tol) continue;
     const auto m = FitSimilarity({a0, a1}, {b.ground[unique[p].second], b.ground[unique[q].second]});
+    if (!Plausible(m, options)) continue;
     std::vector<int> inliers;
     for (int k = 0; k < n; ++k) {
       const Eigen::Vector2d pred = m.leftCols<2>() * a.ground[unique[k].first] + m.col(2);
@@ -233,6 +244,7 @@ PairMatches MatchGroundFeatures(const GroundFeatures& a, const GroundFeatures& b
   std::vector<Eigen::Vector2d> pa, pb;
   for (int k : best_inliers) pa.push_back(a.ground[unique[k].first]), pb.push_back(b.ground[unique[k].second]);
   out.b_from_a = FitSimilarity(pa, pb);
+  if (!Plausible(out.b_from_a, options)) return out;
   for (int k = 0; k < n; ++k) {
     const Eigen::Vector2d pred = out.b_from_a.leftCols<2>() * a.ground[unique[k].first] + out.b_from_a.col(2);
     if ((pred - b.ground[unique[k].second]).squaredNorm() < tol2) out.matches.push_back(unique[k]);

@@ -52,9 +52,12 @@ GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, 
 
 struct MatchOptions {
   double search_radius_m = 60;  // where a feature may be, around its position predicted by the metadata
+                                // (calibrate: 0 = twice the metadata's stare spread, at least 60 m)
   double ratio = 0.8;           // Lowe's ratio test, among the candidates inside the window
   double inlier_m = 0;          // geometric verification tolerance on the ground; 0 = 3 ground pixels
   int min_inliers = 12;         // fewer verified matches: the pair is rejected
+  double max_rotation_deg = 15; // the ground views of two frames agree to within this turn ...
+  double max_scale_change = 0.15;  // ... and this relative scale, or the match is not taken
   void Check() const;
 };
 
