@@ -105,6 +105,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   Camera intrinsics = camera->intrinsics;
   BundleProblem previous;
   CalibrateResult previous_result;
+  double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass.
     std::vector<GroundFeatures> features(n);
@@ -182,6 +183,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                  pass + 1, n, result.features, result.pairs_matched, result.pairs_tried, result.loop_pairs, result.matches,
                  result.tracks);
     result.bundle = AdjustBundle(options.bundle, &bp);
+    if (pass == 0) metadata_rms = result.bundle.initial_rms_px;
     spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
                  pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
                  result.bundle.dropped, result.bundle.seconds);
@@ -190,6 +192,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     previous = bp;
     previous_result = result;
   }
+  result.bundle.initial_rms_px = metadata_rms;
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
