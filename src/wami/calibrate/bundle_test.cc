@@ -9,6 +9,7 @@
 #include "wami/calibrate/navigation.h"
 #include "wami/core/file_util.h"
 #include "wami/core/testing.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
 #include "wami/simulate/simulate.h"
 
@@ -60,9 +61,7 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   // k1 moves a corner by ~1.6 px here: not observable on this scene (the estimate is wrong in sign);
   // reported, not checked. Issue #4 stays open on it.
 
-  Eigen::Matrix3d true_body_from_camera;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) true_body_from_camera(i, j) = truth["body_from_camera"][i][j];
+  const Eigen::Matrix3d true_body_from_camera = Matrix3FromJson(truth["body_from_camera"]);
   const double boresight_error =
       RadToDeg(Eigen::AngleAxisd(r.body_from_camera.transpose() * true_body_from_camera).angle());
   const double nominal_error = RadToDeg(
@@ -80,9 +79,7 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   std::vector<Rigid3d> truth_poses, meta_poses;
   Eigen::Matrix3Xd est_c(3, ds.frames.size()), meta_c(3, ds.frames.size()), true_c(3, ds.frames.size());
   for (int k = 0; k < int(ds.frames.size()); ++k) {
-    const auto& p = truth["frames"][k]["cam_from_world"];
-    truth_poses.emplace_back(Eigen::Quaterniond(p["rotation_wxyz"][0], p["rotation_wxyz"][1], p["rotation_wxyz"][2], p["rotation_wxyz"][3]),
-                             Eigen::Vector3d(p["translation"][0], p["translation"][1], p["translation"][2]));
+    truth_poses.push_back(PoseFromJson(truth["frames"][k]["cam_from_world"]));
     meta_poses.push_back(CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin));
     auto centre = [](const Rigid3d& t) { return Eigen::Vector3d(-(t.RotationMatrix().transpose() * t.translation)); };
     est_c.col(k) = centre(r.cam_from_world[k]);
@@ -95,7 +92,6 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
     const Sim3d true_from_est = Sim3d::Align(centres, true_c, true);
     std::vector<double> errors;
     for (int k = 0; k < int(poses.size()); ++k) {
-      const Eigen::Matrix3d wc = poses[k].RotationMatrix().transpose();
       for (double u = 40; u < cam.width; u += 80)
         for (double v = 40; v < cam.height; v += 80) {
           // A truth point: where the true camera's ray through (u, v) meets the ground plane z = 200.
@@ -105,7 +101,6 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
           const Eigen::Vector3d x_est = true_from_est.Inverse() * x_true;
           const auto px = cam.Project(poses[k] * x_est);
           errors.push_back(px ? (*px - Eigen::Vector2d(u, v)).norm() : 1e9);
-          (void)wc;
         }
     }
     std::sort(errors.begin(), errors.end());

@@ -9,6 +9,7 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/testing.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/image.h"
 #include "wami/simulate/simulate.h"
@@ -46,10 +47,7 @@ class GroundFeaturesSim : public ::testing::Test {
       View v;
       v.image = ReadImage(ds.Resolve(ds.frames[k].image));
       v.meta_pose = CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin);
-      const auto& p = truth["frames"][k]["cam_from_world"];
-      v.true_pose = Rigid3d(Eigen::Quaterniond(p["rotation_wxyz"][0], p["rotation_wxyz"][1], p["rotation_wxyz"][2],
-                                               p["rotation_wxyz"][3]),
-                            Eigen::Vector3d(p["translation"][0], p["translation"][1], p["translation"][2]));
+      v.true_pose = PoseFromJson(truth["frames"][k]["cam_from_world"]);
       views_->push_back(v);
     }
   }

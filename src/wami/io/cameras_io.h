@@ -45,6 +45,23 @@ void WriteColmapText(const std::filesystem::path& folder, const Camera& camera,
 // JSON forms used by truth and camera files: {"rotation_wxyz": [4], "translation": [3]} and
 // {"model": "OPENCV+k3", "width", "height", "params": [9], "params_names", "pixel_pitch_m"}.
 nlohmann::ordered_json PoseToJson(const Rigid3d& cam_from_world);
+// The inverse of PoseToJson (json or ordered_json); nlohmann's exceptions on a malformed value.
+template <class Json>
+Rigid3d PoseFromJson(const Json& j) {
+  const auto& q = j.at("rotation_wxyz");
+  const auto& t = j.at("translation");
+  return Rigid3d(Eigen::Quaterniond(q.at(0).template get<double>(), q.at(1).template get<double>(),
+                                    q.at(2).template get<double>(), q.at(3).template get<double>()),
+                 Eigen::Vector3d(t.at(0).template get<double>(), t.at(1).template get<double>(), t.at(2).template get<double>()));
+}
+// A 3 x 3 matrix stored as three rows.
+template <class Json>
+Eigen::Matrix3d Matrix3FromJson(const Json& j) {
+  Eigen::Matrix3d m;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) m(r, c) = j.at(r).at(c).template get<double>();
+  return m;
+}
 nlohmann::ordered_json CameraToJson(const Camera& camera);
 
 }  // namespace wami

@@ -10,6 +10,7 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/calibrate/navigation.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
 
 namespace wami {
@@ -153,28 +154,17 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                             truth["camera"]["params"][4].get<double>()));
         // Attitude and boresight errors of the calibrated cameras and of the metadata's.
         const auto cams = ordered_json::parse(ReadFileText(out / "calibrate" / "cameras.json"));
-        auto matrix = [](const ordered_json& m) {
-          Eigen::Matrix3d r;
-          for (int i = 0; i < 3; ++i)
-            for (int j = 0; j < 3; ++j) r(i, j) = m[i][j];
-          return r;
-        };
-        auto pose = [](const ordered_json& p) {
-          return Rigid3d(Eigen::Quaterniond(p["rotation_wxyz"][0], p["rotation_wxyz"][1], p["rotation_wxyz"][2],
-                                            p["rotation_wxyz"][3]),
-                         Eigen::Vector3d(p["translation"][0], p["translation"][1], p["translation"][2]));
-        };
         const double to_deg = 180.0 / M_PI;
-        const Eigen::Matrix3d true_mount = matrix(truth["body_from_camera"]);
-        const double bore = Eigen::AngleAxisd(matrix(cams["body_from_camera"]).transpose() * true_mount).angle() * to_deg;
+        const Eigen::Matrix3d true_mount = Matrix3FromJson(truth["body_from_camera"]);
+        const double bore = Eigen::AngleAxisd(Matrix3FromJson(cams["body_from_camera"]).transpose() * true_mount).angle() * to_deg;
         const double bore_meta =
             Eigen::AngleAxisd(dataset.cameras.at(0).mount.BodyFromCamera().transpose() * true_mount).angle() * to_deg;
         const ProjectedCrs crs(dataset.crs);
         std::vector<double> est, meta;
         for (const auto& f : cams["frames"]) {
           const int k = f["frame"];
-          const Rigid3d t = pose(truth["frames"][k]["cam_from_world"]);
-          est.push_back(RotationAngle(pose(f["cam_from_world"]).rotation, t.rotation) * to_deg);
+          const Rigid3d t = PoseFromJson(truth["frames"][k]["cam_from_world"]);
+          est.push_back(RotationAngle(PoseFromJson(f["cam_from_world"]).rotation, t.rotation) * to_deg);
           const Rigid3d m = CamFromWorldFromNavigation(*dataset.frames[k].gps_ins,
                                                        dataset.cameras[0].mount.BodyFromCamera(), crs, dataset.origin);
           meta.push_back(RotationAngle(m.rotation, t.rotation) * to_deg);

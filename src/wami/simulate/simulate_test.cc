@@ -13,6 +13,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/core/testing.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
@@ -408,10 +409,7 @@ TEST(Simulate, WritesADatasetTheReaderAcceptsWithTruthBesideIt) {
     const auto cell = Split(line);
     ASSERT_GE(cell.size(), 10u);
     const int frame = std::stoi(cell[0]);
-    const auto& pose = truth["frames"][frame]["cam_from_world"];
-    const Rigid3d cam_from_world(
-        Eigen::Quaterniond(pose["rotation_wxyz"][0], pose["rotation_wxyz"][1], pose["rotation_wxyz"][2], pose["rotation_wxyz"][3]),
-        Eigen::Vector3d(pose["translation"][0], pose["translation"][1], pose["translation"][2]));
+    const Rigid3d cam_from_world = PoseFromJson(truth["frames"][frame]["cam_from_world"]);
     const Eigen::Vector3d xyz(std::stod(cell[3]), std::stod(cell[4]), std::stod(cell[5]));
     const auto px = cam.Project(cam_from_world * (xyz - ds.origin));
     ASSERT_TRUE(px.has_value());
