@@ -114,6 +114,17 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_LT(cal_median, 2.0);
   EXPECT_LT(cal_max, 4.0);
   EXPECT_GT(meta_median, 10 * cal_median);
+
+  // The written cameras read back (JSON, KRTD, COLMAP) as what was estimated.
+  WriteCalibration(dir / "cal", ds, r);
+  const auto cams = nlohmann::json::parse(ReadFileText(dir / "cal/cameras.json"));
+  ASSERT_EQ(cams["frames"].size(), ds.frames.size());
+  const Rigid3d back = PoseFromJson(cams["frames"][5]["cam_from_world"]);
+  EXPECT_LT(RotationAngle(back.rotation, r.cam_from_world[5].rotation), 1e-9);
+  const KrtdCamera krtd = ReadKrtd(dir / "cal/krtd/frame_000005.krtd");
+  EXPECT_LT((krtd.cam_from_world.translation - r.cam_from_world[5].translation).norm(), 1e-3);
+  EXPECT_NEAR(krtd.intrinsics.fx(), r.intrinsics.fx(), 1e-6);
+  EXPECT_NE(ReadFileText(dir / "cal/colmap/images.txt").find("frames/frame_000011.png"), std::string::npos);
 }
 
 // The real CLIF 2007 sample: imported (feet), then calibrated from its frames and POS alone. Its camera 0

@@ -260,6 +260,11 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
   std::error_code ec;
   std::filesystem::create_directories(out, ec);
   if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
+  // KRTD files (MAP-Tk / TeleSculptor), one per frame, named after its image.
+  std::filesystem::create_directories(out / "krtd", ec);
+  if (ec) throw FileError((out / "krtd").string(), "cannot create the folder: " + ec.message());
+  for (const auto& [image, pose] : colmap)
+    WriteKrtd(out / "krtd" / (std::filesystem::path(image).stem().string() + ".krtd"), r.intrinsics, pose);
   WriteColmapText(out / "colmap", r.intrinsics, colmap,
                   fmt::format("World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami calibrate", ds.crs, ds.origin.x(),
                               ds.origin.y(), ds.origin.z()));

@@ -8,7 +8,7 @@
 // principal point, k1, k2) and the boresight under GPS/INS priors. Frames between keyframes get the
 // metadata camera corrected by the interpolated keyframe corrections.
 // Not yet: recursive SfM at the full frame rate between keyframes, bootstrap iterations with a terrain
-// model, exports (issue #4).
+// model (issue #4).
 #pragma once
 
 #include <filesystem>
@@ -55,7 +55,8 @@ struct CalibrateResult {
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
 
 // Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
-// cam_from_world in the dataset's world frame), out/colmap/ (COLMAP text) and out/calibrate_report.json.
+// cam_from_world in the dataset's world frame), out/colmap/ (COLMAP text), out/krtd/NAME.krtd (one per
+// frame, MAP-Tk / TeleSculptor) and out/calibrate_report.json.
 void WriteCalibration(const std::filesystem::path& out, const Dataset& dataset, const CalibrateResult& result);
 
 }  // namespace wami
