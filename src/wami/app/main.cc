@@ -159,18 +159,9 @@ int main(int argc, char** argv) {
   import->add_option("--images", import_options.images, "folder of frames")->required();
   import->add_option("--pos", import_options.pos, "folder of POS records (.txt), named like the frames")->required();
   import->add_option("--out", import_out, "dataset folder to write")->required();
-  {
-    wami::ImportOptions defaults;
-    for (const wami::OptionField& f : wami::ListFields(import_options)) {
-      auto* ref = &f;
-      std::visit(
-          [&](auto* p) {
-            CLI::Option* opt = import->add_option("--" + f.name, *p, f.help);
-            opt->default_str(wami::FieldValueString(*ref));
-          },
-          f.ref);
-    }
-  }
+  for (const wami::OptionField& f : wami::ListFields(import_options))
+    std::visit([&](auto* p) { import->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
+               f.ref);
 
   wami::CalibrateOptions calibrate_options;
   std::string calibrate_dataset, calibrate_out;

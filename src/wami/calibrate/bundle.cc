@@ -13,12 +13,6 @@ namespace wami {
 
 namespace {
 
-Eigen::Matrix3d Exp(const Eigen::Vector3d& w) {
-  const double angle = w.norm();
-  if (angle < 1e-15) return Eigen::Matrix3d::Identity();
-  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-}
-
 // p_cam = M^T Exp(-b) Exp(-d) A^T (X - C), then the OPENCV projection with fx = fy = f.
 struct Reprojection {
   Reprojection(const Eigen::Matrix3d& a, const Eigen::Matrix3d& m, const Eigen::Vector2d& obs)
@@ -86,11 +80,11 @@ void BundleOptions::Check() const {
   if (threads < 1) throw InvalidOption(fmt::format("bundle: threads must be >= 1, got {}", threads));
 }
 
-Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return Exp(boresight) * body_from_camera_nominal; }
+Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return RotationFromAngleAxis(boresight) * body_from_camera_nominal; }
 
 Rigid3d BundleProblem::CamFromWorld(int k) const {
   const BundleFrame& f = frames[k];
-  const Eigen::Matrix3d world_from_cam = f.world_from_body_ins * Exp(f.attitude_correction) * BodyFromCamera();
+  const Eigen::Matrix3d world_from_cam = f.world_from_body_ins * RotationFromAngleAxis(f.attitude_correction) * BodyFromCamera();
   return Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * f.centre);
 }
 

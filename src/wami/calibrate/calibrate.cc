@@ -36,11 +36,6 @@ struct UnionFind {
   void Join(int a, int b) { parent[Find(a)] = Find(b); }
 };
 
-Eigen::Matrix3d Exp(const Eigen::Vector3d& w) {
-  const double a = w.norm();
-  return a < 1e-15 ? Eigen::Matrix3d::Identity() : Eigen::AngleAxisd(a, w / a).toRotationMatrix();
-}
-
 }  // namespace
 
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
@@ -65,16 +60,24 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (n < 2) throw Error("calibrate: fewer than 2 keyframes with GPS/INS metadata");
   const auto t_start = std::chrono::steady_clock::now();
 
-  // Metadata cameras.
   BundleProblem bp;
   bp.intrinsics = camera->intrinsics;
   bp.body_from_camera_nominal = mount;
+  // Keyframe cameras from the metadata, and their priors.
   std::vector<Rigid3d> meta(n);
   double mean_height = 0;
   for (int i = 0; i < n; ++i) {
     const GpsInsRecord& nav = *ds.frames[result.keyframes[i]].gps_ins;
-    meta[i] = CamFromWorldFromNavigation(nav, mount, crs, ds.origin);
-    mean_height += (crs.ProjectedFromGeodetic(nav.position) - ds.origin).z() / n;
+    BundleFrame bf;
+    bf.world_from_body_ins = WorldFromBodyIns(nav, crs);
+    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
+    bf.centre = bf.gps_centre;
+    bf.gps_sigma_m = options.gps_sigma_m > 0 ? options.gps_sigma_m : (nav.position_sigma_m.maxCoeff() > 0 ? nav.position_sigma_m.maxCoeff() : 3.0);
+    bf.attitude_sigma_rad = options.attitude_sigma_deg > 0 ? DegToRad(options.attitude_sigma_deg)
+                            : (nav.attitude_sigma_rad.maxCoeff() > 0 ? nav.attitude_sigma_rad.maxCoeff() : DegToRad(0.3));
+    bp.frames.push_back(bf);
+    meta[i] = bp.CamFromWorld(i);  // no corrections yet: GPS/INS through the nominal mount
+    mean_height += bf.gps_centre.z() / n;
   }
   // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare). How tightly
   // they meet also says how far off the metadata is: the first matching window.
@@ -90,17 +93,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                result.ground_z, fit.spread_m, first_radius);
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
-  for (int i = 0; i < n; ++i) {
-    const GpsInsRecord& nav = *ds.frames[result.keyframes[i]].gps_ins;
-    BundleFrame bf;
-    bf.world_from_body_ins = crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude);
-    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
-    bf.centre = bf.gps_centre;
-    bf.gps_sigma_m = options.gps_sigma_m > 0 ? options.gps_sigma_m : (nav.position_sigma_m.maxCoeff() > 0 ? nav.position_sigma_m.maxCoeff() : 3.0);
-    bf.attitude_sigma_rad = options.attitude_sigma_deg > 0 ? DegToRad(options.attitude_sigma_deg)
-                            : (nav.attitude_sigma_rad.maxCoeff() > 0 ? nav.attitude_sigma_rad.maxCoeff() : DegToRad(0.3));
-    bp.frames.push_back(bf);
-  }
   std::vector<Rigid3d> cams = meta;
   Camera intrinsics = camera->intrinsics;
   BundleProblem previous;
@@ -212,7 +204,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                                   w * (bp.frames[hi].centre - bp.frames[hi].gps_centre);
     const GpsInsRecord& nav = *f.gps_ins;
     const Eigen::Matrix3d world_from_cam =
-        crs.GridFromEnu(nav.position) * EnuFromNed() * NedFromBody(nav.attitude) * Exp(delta) * result.body_from_camera;
+        WorldFromBodyIns(nav, crs) * RotationFromAngleAxis(delta) * result.body_from_camera;
     const Eigen::Vector3d centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin + shift;
     result.cam_from_world[k] = Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * centre);
   }

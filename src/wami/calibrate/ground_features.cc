@@ -35,15 +35,11 @@ void MatchOptions::Check() const {
 
 namespace {
 
-Eigen::Vector3d Centre(const Rigid3d& cam_from_world) {
-  return -(cam_from_world.RotationMatrix().transpose() * cam_from_world.translation);
-}
-
 // Where the ray through `pixel` meets the plane z = ground_z; nullopt when it does not (looks up).
 std::optional<Eigen::Vector2d> OnPlane(const Camera& camera, const Rigid3d& cam_from_world, const Eigen::Vector2d& pixel,
                                        double ground_z) {
   const Eigen::Vector3d d = cam_from_world.RotationMatrix().transpose() * camera.Unproject(pixel);
-  const Eigen::Vector3d c = Centre(cam_from_world);
+  const Eigen::Vector3d c = cam_from_world.Inverse().translation;
   if (d.z() > -1e-6) return std::nullopt;
   return (c + d * ((ground_z - c.z()) / d.z())).head<2>();
 }
@@ -71,7 +67,7 @@ GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3
   double gsd = options.gsd_m;
   if (gsd <= 0) {
     const auto aim = OnPlane(camera, cam_from_world, Eigen::Vector2d(camera.cx(), camera.cy()), options.ground_z);
-    const Eigen::Vector3d c = Centre(cam_from_world);
+    const Eigen::Vector3d c = cam_from_world.Inverse().translation;
     gsd = (Eigen::Vector3d(aim->x(), aim->y(), options.ground_z) - c).norm() / camera.fx();
   }
   gsd = std::max(gsd, std::max(box.sizes().x(), box.sizes().y()) / options.max_side);

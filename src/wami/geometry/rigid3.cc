@@ -60,6 +60,12 @@ Sim3d Sim3d::Align(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, boo
   return FromMatrix4(m);
 }
 
+Eigen::Matrix3d RotationFromAngleAxis(const Eigen::Vector3d& w) {
+  const double angle = w.norm();
+  if (angle < 1e-15) return Eigen::Matrix3d::Identity();
+  return Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+}
+
 double RotationAngle(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b) {
   return a.angularDistance(b);
 }

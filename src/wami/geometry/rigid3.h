@@ -53,6 +53,9 @@ struct Sim3d {
   static Sim3d Align(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, bool estimate_scale = true);
 };
 
+// Rotation matrix of an angle-axis vector (angle = its norm, radians); identity for the zero vector.
+Eigen::Matrix3d RotationFromAngleAxis(const Eigen::Vector3d& angle_axis);
+
 // Angle in radians of the rotation taking a to b.
 double RotationAngle(const Eigen::Quaterniond& a, const Eigen::Quaterniond& b);
 

@@ -5,6 +5,7 @@
 #include <sys/resource.h>
 
 #include <chrono>
+#include <functional>
 #include <cstdio>
 
 #include "spdlog/spdlog.h"
@@ -71,6 +72,28 @@ bool UpToDate(const std::optional<json>& state, const std::string& fingerprint, 
   return true;
 }
 
+// A stage whose outputs are recorded in run_state/<name>.json with the fingerprint of its inputs: when
+// they match and every output exists, its summary is read back from `summary_file`; otherwise
+// `compute` runs (returning the summary) and the state is written after all of its outputs.
+void RunRecordedStage(const fs::path& out, bool force, const json& inputs, const std::vector<std::string>& outputs,
+                      const std::string& summary_file, const std::function<ordered_json()>& compute, StageRecord* stage) {
+  const std::string fingerprint = Fingerprint(inputs);
+  const fs::path state_path = out / "run_state" / (stage->name + ".json");
+  if (!force && UpToDate(ReadState(state_path), fingerprint, out)) {
+    stage->status = "up to date";
+    stage->summary = ordered_json::parse(ReadFileText(out / summary_file));
+    return;
+  }
+  std::error_code ec;
+  fs::remove(state_path, ec);
+  const auto t = std::chrono::steady_clock::now();
+  stage->summary = compute();
+  stage->seconds = Seconds(t);
+  stage->status = "done";
+  WriteFileAtomic(state_path, json{{"fingerprint", fingerprint}, {"inputs", inputs}, {"outputs", outputs},
+                                   {"seconds", stage->seconds}}.dump(2) + "\n");
+}
+
 void Announce(int index, int total, const std::string& stage, const std::string& what) {
   std::fprintf(stderr, "wami run [%d/%d] %s: %s\n", index, total, stage.c_str(), what.c_str());
 }
@@ -130,26 +153,12 @@ RunReport RunPipeline(const RunOptions& options) {
     const SimulateOptions sim = ResolveSimulateOptions(options.preset, options.sim_config, options.sim_overrides);
     SimulateOptions copy = sim;
     const json inputs = {{"stage", "simulate"}, {"version", WAMI_VERSION}, {"options", FieldsToJson(ListFields(copy))}};
-    const std::string fingerprint = Fingerprint(inputs);
-    const fs::path state_path = out / "run_state" / "simulate.json";
     sim_dir = out / "sim";
     dataset_path = *sim_dir;
     Announce(++index, total, "simulate", fmt::format("preset {} seed {}", options.preset, sim.seed));
-    if (!options.force && UpToDate(ReadState(state_path), fingerprint, out)) {
-      stage.status = "up to date";
-      stage.summary = ordered_json::parse(ReadFileText(*sim_dir / "simulate_report.json"));
-    } else {
-      fs::remove(state_path, ec);
-      const auto t = std::chrono::steady_clock::now();
-      const SimulateReport r = Simulate(sim, *sim_dir, options.threads, true);
-      stage.seconds = Seconds(t);
-      stage.status = "done";
-      stage.summary = r.ToJson();
-      const json state = {{"fingerprint", fingerprint}, {"inputs", inputs},
-                          {"outputs", {"sim/dataset.json", "sim/simulate_report.json", "sim/truth/truth.json"}},
-                          {"seconds", stage.seconds}};
-      WriteFileAtomic(state_path, state.dump(2) + "\n");
-    }
+    RunRecordedStage(out, options.force, inputs, {"sim/dataset.json", "sim/simulate_report.json", "sim/truth/truth.json"},
+                     "sim/simulate_report.json",
+                     [&] { return Simulate(sim, *sim_dir, options.threads, true).ToJson(); }, &stage);
     report.stages.push_back(stage);
   } else {
     dataset_path = options.dataset;
@@ -184,24 +193,15 @@ RunReport RunPipeline(const RunOptions& options) {
     const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"search_radius_m", co.matching.search_radius_m}};
-    const std::string fingerprint = Fingerprint(inputs);
-    const fs::path state_path = out / "run_state" / "calibrate.json";
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
-    if (!options.force && UpToDate(ReadState(state_path), fingerprint, out)) {
-      stage.status = "up to date";
-      stage.summary = ordered_json::parse(ReadFileText(out / "calibrate" / "calibrate_report.json"));
-    } else {
-      fs::remove(state_path, ec);
-      const auto t = std::chrono::steady_clock::now();
-      const CalibrateResult r = Calibrate(co, dataset);
-      WriteCalibration(out / "calibrate", dataset, r);
-      stage.seconds = Seconds(t);
-      stage.status = "done";
-      stage.summary = r.ToJson();
-      WriteFileAtomic(state_path, json{{"fingerprint", fingerprint},
-                                       {"outputs", {"calibrate/cameras.json", "calibrate/calibrate_report.json"}},
-                                       {"seconds", stage.seconds}}.dump(2) + "\n");
-    }
+    RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
+                     "calibrate/calibrate_report.json",
+                     [&] {
+                       const CalibrateResult r = Calibrate(co, dataset);
+                       WriteCalibration(out / "calibrate", dataset, r);
+                       return r.ToJson();
+                     },
+                     &stage);
     report.stages.push_back(stage);
   }
 
