@@ -157,7 +157,7 @@ TEST(CliSimulate, BadOptionsExitTwoNamingTheOption) {
 
 TEST(CliRun, SimulatesWritesTheReportAndResumes) {
   TempDir dir;
-  wami::testing::WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 3}})");
+  wami::testing::WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 8, "frame_rate_hz": 0.15}})");
   const std::string args = "run --preset test --config " + (dir / "sim.json").string() + " --seed 3 --out " +
                            (dir / "out").string();
   Result r = Wami(args);

@@ -33,7 +33,7 @@ TEST(ReportInBrowser, LoadsWithEveryImageDecodedAndNoConsoleErrors) {
   const std::string chromium = Chromium();
   if (chromium.empty()) GTEST_SKIP() << "chromium is not installed (make test installs it: scripts/debian-packages.txt)";
   TempDir dir;
-  WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 3}})");
+  WriteBytes(dir / "sim.json", R"({"orbit": {"frames": 8, "frame_rate_hz": 0.15}})");
   ASSERT_EQ(Shell(std::string(WAMI_BINARY) + " -q run --preset test --config " + (dir / "sim.json").string() +
                   " --out " + (dir / "out").string() + " >/dev/null 2>&1"),
             0);

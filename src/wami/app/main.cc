@@ -16,6 +16,7 @@
 #include "wami/core/progress.h"
 #include "wami/calibrate/calibrate.h"
 #include "wami/calibrate/import_clif.h"
+#include "wami/reconstruct/reconstruct.h"
 #include "wami/io/dataset_io.h"
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
@@ -177,6 +178,21 @@ int main(int argc, char** argv) {
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
 
+  wami::ReconstructOptions reconstruct_options;
+  std::string reconstruct_dataset, reconstruct_cameras, reconstruct_out;
+  int reconstruct_threads = 0;
+  CLI::App* reconstruct = app.add_subcommand(
+      "reconstruct", "dense per-pixel 3D by particle filtering over many frames: fused cloud with per-point\n"
+                     "uncertainty (LAS, PLY), 2.5D mesh (PLY, OBJ), DEM + uncertainty (GeoTIFF), DTED (docs/reconstruct.md)");
+  reconstruct->allow_config_extras(CLI::config_extras_mode::error);
+  reconstruct->add_option("dataset", reconstruct_dataset, "dataset folder or dataset.json")->required();
+  reconstruct->add_option("--cameras", reconstruct_cameras, "camera file (wami calibrate's cameras.json)")->required();
+  reconstruct->add_option("--out", reconstruct_out, "output folder")->required();
+  reconstruct->add_option("--threads", reconstruct_threads, "worker threads, 0 = all cores");
+  for (const wami::OptionField& f : wami::ListFields(reconstruct_options))
+    std::visit([&](auto* p) { reconstruct->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
+               f.ref);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -209,6 +225,15 @@ int main(int argc, char** argv) {
       std::cout << result.ToJson().dump(2) << "\n";
       return 0;
     }
+    if (*reconstruct) {
+      reconstruct_options.Check();
+      const wami::Dataset ds = wami::ReadDataset(reconstruct_dataset);
+      const wami::CameraSet cams = wami::ReadCameraSet(reconstruct_cameras);
+      wami::ReconstructResult result = wami::Reconstruct(reconstruct_options, ds, cams, reconstruct_threads);
+      wami::WriteReconstruction(reconstruct_out, reconstruct_options, ds, result);
+      std::cout << result.report.ToJson().dump(2) << "\n";
+      return 0;
+    }
     if (*import) {
       const wami::ImportReport report = wami::ImportPosCollection(import_options, import_out);
       std::cout << report.ToJson().dump(2) << "\n";
@@ -218,7 +243,7 @@ int main(int argc, char** argv) {
       if (!run_seed.empty()) run_options.sim_overrides.emplace_back("seed", run_seed);
       const wami::RunReport report = wami::RunPipeline(run_options);
       std::cout << report.ToJson().dump(2) << "\n";
-      return 0;
+      return report.failures.empty() ? 0 : kExitFailure;
     }
   } catch (const wami::InvalidOption& e) {
     std::cerr << "wami: invalid option: " << e.what() << "\n";

@@ -118,4 +118,57 @@ nlohmann::ordered_json CameraToJson(const Camera& c) {
           {"pixel_pitch_m", c.pixel_pitch_m}};
 }
 
+Camera CameraFromJson(const nlohmann::json& j, const std::string& where) {
+  Camera c;
+  try {
+    const std::string model = j.value("model", std::string("OPENCV+k3"));
+    if (model != "OPENCV+k3") throw Error(fmt::format("camera model '{}' is not OPENCV+k3", model));
+    c.width = j.at("width").get<int>();
+    c.height = j.at("height").get<int>();
+    const auto& p = j.at("params");
+    if (p.size() != c.params.size()) throw Error(fmt::format("{} camera parameters, expected {}", p.size(), c.params.size()));
+    for (std::size_t i = 0; i < c.params.size(); ++i) c.params[i] = p.at(i).get<double>();
+    c.pixel_pitch_m = j.value("pixel_pitch_m", 0.0);
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(fmt::format("{}: malformed camera: {}", where, e.what()));
+  } catch (const Error& e) {
+    throw Error(fmt::format("{}: {}", where, e.what()));
+  }
+  c.Check(where);
+  return c;
+}
+
+CameraSet ReadCameraSet(const std::filesystem::path& path) {
+  const std::string where = path.string();
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(ReadFileText(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw FileError(where, std::string("not valid JSON: ") + e.what());
+  }
+  const std::string schema = j.value("schema", std::string());
+  if (schema != "wami.cameras" && schema != "wami.simulation_truth")
+    throw FileError(where, "not a camera file (schema '" + schema + "', expected wami.cameras)");
+  CameraSet set;
+  try {
+    set.intrinsics = CameraFromJson(j.contains("intrinsics") ? j.at("intrinsics") : j.at("camera"), where);
+    set.crs = j.value("crs", std::string());
+    if (j.contains("origin")) set.origin = Eigen::Vector3d(j["origin"].at(0), j["origin"].at(1), j["origin"].at(2));
+    for (const auto& f : j.at("frames")) {
+      const Rigid3d pose = PoseFromJson(f.at("cam_from_world"));
+      if (!pose.translation.allFinite() || !pose.rotation.coeffs().allFinite())
+        throw FileError(where, fmt::format("frame {}: non-finite pose", f.at("frame").dump()));
+      set.cam_from_world[f.at("frame").get<std::int64_t>()] = pose;
+    }
+  } catch (const nlohmann::json::exception& e) {
+    throw FileError(where, std::string("malformed camera file: ") + e.what());
+  } catch (const FileError&) {
+    throw;
+  } catch (const Error& e) {
+    throw FileError(where, e.what());
+  }
+  if (set.cam_from_world.empty()) throw FileError(where, "no frames");
+  return set;
+}
+
 }  // namespace wami

@@ -7,7 +7,9 @@
 // further INS fields (kept raw).
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -63,5 +65,18 @@ Eigen::Matrix3d Matrix3FromJson(const Json& j) {
   return m;
 }
 nlohmann::ordered_json CameraToJson(const Camera& camera);
+// The inverse of CameraToJson; throws wami::Error naming `where` on a malformed or unusable camera.
+Camera CameraFromJson(const nlohmann::json& j, const std::string& where);
+
+// Calibrated cameras of a collection: `wami calibrate`'s cameras.json (schema "wami.cameras" v1), also
+// the shape of the simulator's truth/truth.json (there the camera is under "camera").
+struct CameraSet {
+  Camera intrinsics;
+  std::map<std::int64_t, Rigid3d> cam_from_world;  // frame id -> pose, world = CRS - origin
+  std::string crs;
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+};
+// Throws FileError naming the file and what is wrong.
+CameraSet ReadCameraSet(const std::filesystem::path& path);
 
 }  // namespace wami

@@ -56,6 +56,49 @@ TEST(Pos, ReadsAfrlAndMaptkRecords) {
   EXPECT_THROW(ReadPos(dir / "d.txt"), FileError);
 }
 
+TEST(CameraSet, ReadsWhatCalibrationWritesAndNamesTheFileOnBadInput) {
+  testing::TempDir dir;
+  Camera cam = Camera::Pinhole(640, 480, 1000, 320, 240);
+  cam.params[camera_param::kK1] = -0.1;
+  nlohmann::ordered_json j;
+  j["schema"] = "wami.cameras";
+  j["version"] = 1;
+  j["crs"] = "EPSG:32617";
+  j["origin"] = {1, 2, 3};
+  j["intrinsics"] = CameraToJson(cam);
+  const Rigid3d pose(Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitX())), Eigen::Vector3d(4, 5, 6));
+  j["frames"] = {{{"frame", 7}, {"image", "a.png"}, {"cam_from_world", PoseToJson(pose)}}};
+  testing::WriteBytes(dir / "cameras.json", j.dump());
+  const CameraSet set = ReadCameraSet(dir / "cameras.json");
+  EXPECT_EQ(set.intrinsics.width, 640);
+  EXPECT_DOUBLE_EQ(set.intrinsics.params[camera_param::kK1], -0.1);
+  EXPECT_EQ(set.origin, Eigen::Vector3d(1, 2, 3));
+  ASSERT_EQ(set.cam_from_world.count(7), 1u);
+  EXPECT_LT((set.cam_from_world.at(7).translation - pose.translation).norm(), 1e-12);
+
+  auto expect_error = [&](const std::string& text, const std::string& what) {
+    testing::WriteBytes(dir / "bad.json", text);
+    try {
+      ReadCameraSet(dir / "bad.json");
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find("bad.json"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  expect_error("{not json", "not valid JSON");
+  expect_error(R"({"schema": "other"})", "not a camera file");
+  nlohmann::ordered_json bad = j;
+  bad["intrinsics"]["params"] = {1, 2, 3};
+  expect_error(bad.dump(), "camera parameters");
+  bad = j;
+  bad["frames"] = nlohmann::ordered_json::array();
+  expect_error(bad.dump(), "no frames");
+  bad = j;
+  bad["intrinsics"]["width"] = 0;
+  expect_error(bad.dump(), "camera size");
+}
+
 TEST(PosReal, EveryClifRecordReads) {
   WAMI_REQUIRE_SHARED_DATA("clif2007/pos");
   int n = 0;

@@ -12,6 +12,10 @@
 #include "wami/calibrate/navigation.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
+#include "wami/io/ply.h"
+#include "wami/io/quicklook.h"
+#include "wami/io/raster_io.h"
+#include "wami/pipeline/mesh_view.h"
 
 namespace wami {
 
@@ -185,6 +189,46 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     h << "</table>\n";
   }
 
+  // Reconstruction, and against the simulator's truth where there is one.
+  std::vector<Figure> recon_figures;
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "reconstruct" || s.summary.empty() || !s.summary.contains("points")) continue;
+    h << "<h3>Reconstruction</h3>\n<table>\n";
+    h << Row("reference frames", std::to_string(s.summary["references"].size()))
+      << Row("points kept", Number(s.summary["points"]) + " of " + Number(s.summary["fusion"]["candidates"]) +
+                                " pixels (" + Number(s.summary["fusion"]["dropped_uncertain"]) + " too uncertain, " +
+                                Number(s.summary["fusion"]["dropped_inconsistent"]) + " inconsistent across views)")
+      << Row("mesh", Number(s.summary["mesh_vertices"]) + " vertices, " + Number(s.summary["mesh_faces"]) + " faces")
+      << Row("throughput", fmt::format("{:.2f} input Mpx/s", s.summary["megapixels_per_second"].get<double>()));
+    if (s.summary.contains("vs_truth")) {
+      const auto& v = s.summary["vs_truth"]["lidar_like"];
+      h << Row("mesh vs truth (LIDAR-like points)",
+               fmt::format("median {:.2f} m, mean {:.2f} m, 90 % within {:.2f} m ({} points)", v["median_m"].get<double>(),
+                           v["mean_m"].get<double>(), v["p90_m"].get<double>(), v["count"].get<std::size_t>()));
+      for (auto it = s.summary["vs_truth"]["by_class"].begin(); it != s.summary["vs_truth"]["by_class"].end(); ++it)
+        h << Row("&nbsp;&nbsp;" + it.key(), fmt::format("median {:.2f} m, mean {:.2f} m ({} points)", (*it)["median_m"].get<double>(),
+                                                 (*it)["mean_m"].get<double>(), (*it)["count"].get<std::size_t>()));
+    }
+    h << "</table>\n";
+    try {
+      const Raster dem = ReadRaster(out / "reconstruct" / "dem.tif");
+      cv::Mat heights = dem.bands[0].clone();
+      heights.setTo(std::numeric_limits<float>::quiet_NaN(), heights <= -9998.0f);
+      const cv::Mat picture = ColourHeights(heights, dem.geo_transform ? dem.geo_transform->gt[1] : 1.0);
+      WriteImage(out / "reconstruct" / "dem_quicklook.png", picture);
+      if (auto f = AddPicture(out, out / "reconstruct" / "dem_quicklook.png", "dem",
+                              "Reconstructed DEM, height-coloured with hillshade"))
+        recon_figures.push_back(*f);
+      const TriangleMesh mesh = ReadPlyMesh(out / "reconstruct" / "mesh.ply");
+      WriteImage(out / "reconstruct" / "mesh_view.png", RenderMeshView(mesh, 210, 40, 900));
+      if (auto f = AddPicture(out, out / "reconstruct" / "mesh_view.png", "mesh_view",
+                              "Reconstructed mesh seen from the south-south-west, 40 deg up"))
+        recon_figures.push_back(*f);
+    } catch (const Error&) {
+      // Products missing or unreadable: the pictures are left out.
+    }
+  }
+
   // Pictures.
   std::vector<Figure> figures;
   auto add = [&](const fs::path& src, const std::string& name, const std::string& caption) {
@@ -202,6 +246,7 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     add(*sim_dir / "quicklook" / "reference_ortho.png", "reference_ortho", "Reference orthophoto: another time of day and season");
   }
   h << "<h2>Pictures</h2>\n<div class=\"gallery\">\n";
+  for (const Figure& f : recon_figures) h << FigureHtml(f);
   for (const Figure& f : figures) h << FigureHtml(f);
   h << "</div>\n";
 

@@ -13,6 +13,8 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/calibrate/calibrate.h"
+#include "wami/evaluate/reconstruction_eval.h"
+#include "wami/reconstruct/reconstruct.h"
 #include "wami/io/dataset_io.h"
 #include "wami/pipeline/report.h"
 #include "wami/simulate/simulate.h"
@@ -36,7 +38,6 @@ struct LaterStage {
   const char* what;
 };
 constexpr LaterStage kLaterStages[] = {
-    {"reconstruct", "#5", "dense 3D by Bayesian particle filtering; fused cloud, mesh, DEM/DTED"},
     {"texture", "#6", "per-surface statistical texture, true orthophoto"},
     {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
     {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
@@ -131,6 +132,7 @@ ordered_json RunReport::ToJson() const {
     stages_json.push_back({{"stage", s.name}, {"status", s.status}, {"seconds", s.seconds}, {"note", s.note},
                            {"summary", s.summary}});
   j["stages"] = stages_json;
+  j["failures"] = failures;
   return j;
 }
 
@@ -142,7 +144,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + 1 + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 2 + int(std::size(kLaterStages));
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -205,7 +207,43 @@ RunReport RunPipeline(const RunOptions& options) {
     report.stages.push_back(stage);
   }
 
-  // 4. The stages still to come are listed, so the report says what it will show.
+  // 4. Dense reconstruction from the calibrated cameras; on a simulated collection, scored against its truth.
+  {
+    StageRecord stage{"reconstruct", "", 0, "issue #5: particle-filter depth, fusion, mesh, DEM, DTED", ordered_json::object()};
+    const ReconstructOptions ro;
+    ReconstructOptions copy = ro;
+    const json inputs = {{"stage", "reconstruct"}, {"version", WAMI_VERSION},
+                         {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                         {"options", FieldsToJson(ListFields(copy))}};
+    Announce(++index, total, "reconstruct", fmt::format("{} reference frames", ro.references));
+    // A reconstruction that finds nothing to keep fails its stage; the report is still written.
+    try {
+      RunRecordedStage(out, options.force, inputs,
+                     {"reconstruct/mesh.ply", "reconstruct/dem.tif", "reconstruct/cloud.las", "reconstruct/run_summary.json"},
+                     "reconstruct/run_summary.json",
+                     [&] {
+                       const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                       ReconstructResult r = Reconstruct(ro, dataset, cams, options.threads);
+                       WriteReconstruction(out / "reconstruct", ro, dataset, r);
+                       ordered_json summary = r.report.ToJson();
+                       if (sim_dir) {  // evaluation only: the stage itself never saw the truth
+                         const TruthSurface truth = ReadTruthSurface(*sim_dir / "truth" / "mesh.ply", dataset.origin);
+                         summary["vs_truth"] = EvaluateMesh(r.mesh, r.grid, truth).ToJson();
+                       }
+                       WriteFileAtomic(out / "reconstruct" / "run_summary.json", summary.dump(2) + "\n");
+                       return summary;
+                     },
+                     &stage);
+    } catch (const Error& e) {
+      stage.status = "failed";
+      stage.note = e.what();
+      report.failures.push_back("reconstruct: " + std::string(e.what()));
+      std::fprintf(stderr, "wami run: stage reconstruct failed: %s\n", e.what());
+    }
+    report.stages.push_back(stage);
+  }
+
+  // 5. The stages still to come are listed, so the report says what it will show.
   for (const LaterStage& later : kLaterStages) {
     Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
     report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,

@@ -45,6 +45,7 @@ struct RunReport {
   std::string report_html;
   double total_seconds = 0;
   double peak_memory_mb = 0;  // peak resident set of the process so far (getrusage)
+  std::vector<std::string> failures;  // stages that failed ("stage: why"); the run exits non-zero
   nlohmann::ordered_json ToJson() const;
 };
 

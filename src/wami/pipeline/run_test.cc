@@ -17,7 +17,7 @@ namespace fs = std::filesystem;
 RunOptions Tiny(const fs::path& out) {
   RunOptions o;
   o.preset = "test";
-  o.sim_overrides = {{"orbit.frames", "3"}};
+  o.sim_overrides = {{"orbit.frames", "8"}, {"orbit.frame_rate_hz", "0.15"}};
   o.out = out.string();
   o.threads = 2;
   return o;
@@ -35,8 +35,12 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "simulate").status, "done");
   EXPECT_EQ(Stage(first, "dataset").status, "done");
   EXPECT_EQ(Stage(first, "calibrate").status, "done");
-  EXPECT_EQ(Stage(first, "reconstruct").status, "not built yet");
+  EXPECT_EQ(Stage(first, "reconstruct").status, "done");
+  EXPECT_EQ(Stage(first, "texture").status, "not built yet");
   EXPECT_TRUE(fs::exists(dir / "calibrate/cameras.json"));
+  EXPECT_TRUE(fs::exists(dir / "reconstruct/mesh.ply"));
+  EXPECT_GT(Stage(first, "reconstruct").summary["points"].get<int>(), 1000);
+  EXPECT_TRUE(Stage(first, "reconstruct").summary.contains("vs_truth"));
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
@@ -51,15 +55,16 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
     EXPECT_NO_THROW(ReadImage(dir / file)) << file;
     ++images;
   }
-  EXPECT_GE(images, 6);
+  EXPECT_GE(images, 8);  // with the reconstruction's DEM and mesh view
   EXPECT_EQ(html.find("<script"), std::string::npos);
 
   // Again: the simulation is up to date and its files are untouched.
   const RunReport second = RunPipeline(Tiny(dir.path()));
   EXPECT_EQ(Stage(second, "simulate").status, "up to date");
   EXPECT_EQ(Stage(second, "calibrate").status, "up to date");
+  EXPECT_EQ(Stage(second, "reconstruct").status, "up to date");
   EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
-  EXPECT_EQ(Stage(second, "simulate").summary["frames"], 3);
+  EXPECT_EQ(Stage(second, "simulate").summary["frames"], 8);
 
   // Another seed is another input: recomputed.
   RunOptions other = Tiny(dir.path());

@@ -1,5 +1,6 @@
 #include "wami/raycast/ray_scene.h"
 
+#include <Eigen/Geometry>
 #include <fmt/format.h>
 #include <tbb/task_arena.h>
 
@@ -47,10 +48,12 @@ RayScene::RayScene(const std::vector<Eigen::Vector3f>& vertices,
     ThrowIfError(device_, "allocate the vertex buffer");
     for (std::size_t i = 0; i < vertices.size(); ++i) std::memcpy(v + 3 * i, vertices[i].data(), 3 * sizeof(float));
     std::memset(v + 3 * vertices.size(), 0, 3 * sizeof(float));
+    vertex_data_ = v;
     auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
                                                                3 * sizeof(unsigned), triangles.size()));
     ThrowIfError(device_, "allocate the index buffer");
     std::memcpy(idx, triangles.data(), triangles.size() * 3 * sizeof(unsigned));
+    index_data_ = idx;
     rtcCommitGeometry(geometry);
     rtcAttachGeometryByID(scene_, geometry, 0);
     rtcReleaseGeometry(geometry);
@@ -134,6 +137,78 @@ void RayScene::Occluded16(const int* valid, RTCRay16* rays) const {
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
   PrepareRays(rays);
   rtcOccluded16(valid, scene_, &context, rays);
+}
+
+Eigen::Vector3f ClosestPointOnTriangle(const Eigen::Vector3f& p, const Eigen::Vector3f& a, const Eigen::Vector3f& b,
+                                       const Eigen::Vector3f& c) {
+  const Eigen::Vector3f ab = b - a, ac = c - a, ap = p - a;
+  const float d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return a;
+  const Eigen::Vector3f bp = p - b;
+  const float d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return b;
+  const float vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) return a + ab * (d1 / (d1 - d3));
+  const Eigen::Vector3f cp = p - c;
+  const float d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return c;
+  const float vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) return a + ac * (d2 / (d2 - d6));
+  const float va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+  const float denom = 1.0f / (va + vb + vc);
+  return a + ab * (vb * denom) + ac * (vc * denom);
+}
+
+namespace {
+struct ClosestQuery {
+  const float* vertices;
+  const unsigned* indices;
+  Eigen::Vector3f point;
+  Eigen::Vector3f best;
+  unsigned triangle = kNoHit;
+};
+
+bool ClosestCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<ClosestQuery*>(args->userPtr);
+  const unsigned* t = q->indices + 3 * std::size_t(args->primID);
+  const Eigen::Map<const Eigen::Vector3f> a(q->vertices + 3 * std::size_t(t[0])), b(q->vertices + 3 * std::size_t(t[1])),
+      c(q->vertices + 3 * std::size_t(t[2]));
+  const Eigen::Vector3f x = ClosestPointOnTriangle(q->point, a, b, c);
+  const float d = (x - q->point).norm();
+  if (d < args->query->radius) {
+    args->query->radius = d;
+    q->best = x;
+    q->triangle = args->primID;
+    return true;
+  }
+  return false;
+}
+}  // namespace
+
+RayHit RayScene::Closest(const Eigen::Vector3f& p, float max_distance, Eigen::Vector3f* closest) const {
+  RayHit hit;
+  if (!vertex_data_) return hit;
+  ClosestQuery q{vertex_data_, index_data_, p, p};
+  RTCPointQuery query;
+  query.x = p.x();
+  query.y = p.y();
+  query.z = p.z();
+  query.time = 0;
+  query.radius = max_distance;
+  RTCPointQueryContext context;
+  rtcInitPointQueryContext(&context);
+  rtcPointQuery(scene_, &query, &context, ClosestCallback, &q);
+  if (q.triangle == kNoHit) return hit;
+  hit.triangle = q.triangle;
+  hit.t = (q.best - p).norm();
+  const unsigned* t = index_data_ + 3 * std::size_t(q.triangle);
+  const Eigen::Map<const Eigen::Vector3f> a(vertex_data_ + 3 * std::size_t(t[0])), b(vertex_data_ + 3 * std::size_t(t[1])),
+      c(vertex_data_ + 3 * std::size_t(t[2]));
+  const Eigen::Vector3f n = (b - a).cross(c - a);
+  if (n.norm() > 0) hit.normal = n.normalized();
+  if (closest) *closest = q.best;
+  return hit;
 }
 
 }  // namespace wami

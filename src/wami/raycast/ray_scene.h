@@ -53,10 +53,21 @@ class RayScene {
   void Intersect16(const int* valid, RTCRayHit16* rays) const;
   void Occluded16(const int* valid, RTCRay16* rays) const;
 
+  // The point of the mesh nearest to `p` (Embree point query over the BVH): hit.t is its distance and
+  // hit.triangle its triangle; invalid when no triangle lies within `max_distance`.
+  RayHit Closest(const Eigen::Vector3f& p, float max_distance = std::numeric_limits<float>::infinity(),
+                 Eigen::Vector3f* closest = nullptr) const;
+
  private:
   RTCDevice device_ = nullptr;
   RTCScene scene_ = nullptr;
   std::size_t triangle_count_ = 0;
+  const float* vertex_data_ = nullptr;        // Embree's vertex buffer (x y z per vertex)
+  const unsigned* index_data_ = nullptr;      // Embree's index buffer (3 per triangle)
 };
+
+// Closest point to `p` on triangle (a, b, c) (Ericson, Real-Time Collision Detection, 5.1.5).
+Eigen::Vector3f ClosestPointOnTriangle(const Eigen::Vector3f& p, const Eigen::Vector3f& a, const Eigen::Vector3f& b,
+                                       const Eigen::Vector3f& c);
 
 }  // namespace wami

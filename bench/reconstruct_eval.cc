@@ -1,0 +1,61 @@
+// Reconstruction accuracy, uncertainty calibration and throughput on a simulated collection, against its
+// truth (docs/benchmarks.md). Usage:
+//   wami_eval_reconstruct SIM_DIR [CAMERAS_JSON] [option=value ...]
+// CAMERAS_JSON defaults to the truth cameras (SIM_DIR/truth/truth.json); options are reconstruct's
+// (e.g. references=4 filter.particles=24). Prints one JSON object.
+#include <iostream>
+
+#include "wami/core/error.h"
+#include "wami/core/option_fields.h"
+#include "wami/evaluate/reconstruction_eval.h"
+#include "wami/io/dataset_io.h"
+#include "wami/reconstruct/reconstruct.h"
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::cerr << "usage: wami_eval_reconstruct SIM_DIR [CAMERAS_JSON] [option=value ...]\n";
+    return 2;
+  }
+  try {
+    const std::filesystem::path sim = argv[1];
+    std::filesystem::path cameras_path = sim / "truth" / "truth.json";
+    wami::ReconstructOptions options;
+    const auto fields = wami::ListFields(options);
+    for (int i = 2; i < argc; ++i) {
+      const std::string arg = argv[i];
+      const auto eq = arg.find('=');
+      if (eq == std::string::npos) {
+        cameras_path = arg;
+        continue;
+      }
+      bool found = false;
+      for (const auto& f : fields)
+        if (f.name == arg.substr(0, eq)) wami::SetField(f, arg.substr(eq + 1), "argument"), found = true;
+      if (!found) throw wami::InvalidOption("unknown option " + arg.substr(0, eq));
+    }
+    const wami::Dataset ds = wami::ReadDataset(sim);
+    const wami::CameraSet cams = wami::ReadCameraSet(cameras_path);
+    wami::ReconstructResult r = wami::Reconstruct(options, ds, cams, 0);
+    const wami::TruthSurface truth = wami::ReadTruthSurface(sim / "truth" / "mesh.ply", ds.origin);
+    std::vector<Eigen::Vector3f> v(truth.mesh.vertices.size());
+    for (std::size_t i = 0; i < v.size(); ++i) v[i] = truth.mesh.vertices[i].cast<float>();
+    const wami::RayScene truth_scene(v, truth.mesh.faces);
+    nlohmann::ordered_json j;
+    j["cameras"] = cameras_path.string();
+    j["options"] = wami::FieldsToJson(fields);
+    j["report"] = r.report.ToJson();
+    j["mesh_vs_truth"] = wami::EvaluateMesh(r.mesh, r.grid, truth).ToJson();
+    nlohmann::ordered_json maps = nlohmann::ordered_json::array();
+    for (const auto& m : r.depth_maps) {
+      auto e = wami::EvaluateDepthMap(m, truth_scene, 2).ToJson();
+      e["frame"] = m.frame_id;
+      maps.push_back(e);
+    }
+    j["depth_maps_vs_truth"] = maps;
+    std::cout << j.dump(2) << "\n";
+  } catch (const std::exception& e) {
+    std::cerr << "wami_eval_reconstruct: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

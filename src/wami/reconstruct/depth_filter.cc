@@ -1,0 +1,569 @@
+#include "wami/reconstruct/depth_filter.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <numeric>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "spdlog/fmt/fmt.h"
+#include "wami/core/error.h"
+#include "wami/core/random.h"
+
+namespace wami {
+
+namespace {
+
+constexpr float kLogFloor = -80.0f;
+constexpr int kLikelihoodTable = 257;  // log-weights below this are as good as zero (and stay normal floats)
+
+// Silverman's rule for a 1-D Gaussian kernel over n equally weighted samples: h = (4 / 3n)^(1/5) sigma.
+double SilvermanFactor(int n) { return std::pow(4.0 / (3.0 * n), 0.2); }
+
+[[gnu::always_inline]] inline float Bilinear(const float* image, int stride, float x, float y) {
+  const int x0 = int(x), y0 = int(y);
+  const float fx = x - float(x0), fy = y - float(y0);
+  const float* p = image + std::ptrdiff_t(y0) * stride + x0;
+  const float top = p[0] + fx * (p[1] - p[0]);
+  const float bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
+  return top + fy * (bottom - top);
+}
+
+double Gaussian01(Rng& rng) { return rng.Normal(); }
+
+}  // namespace
+
+MatchView MakeMatchView(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
+                        std::int64_t frame_id, double scale, double smoothing_sigma_px) {
+  if (image.empty()) throw Error(fmt::format("frame {}: empty image", frame_id));
+  if (!(scale > 0 && scale <= 1)) throw InvalidOption(fmt::format("reconstruct: scale must be in (0, 1], got {}", scale));
+  cv::Mat grey;
+  if (image.channels() == 3) cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
+  else if (image.channels() == 4) cv::cvtColor(image, grey, cv::COLOR_BGRA2GRAY);
+  else grey = image;
+  cv::Mat grey_f;
+  grey.convertTo(grey_f, CV_32F);
+  if (grey_f.cols != camera.width || grey_f.rows != camera.height)
+    throw Error(fmt::format("frame {}: image is {} x {}, its camera {} x {}", frame_id, grey_f.cols, grey_f.rows,
+                            camera.width, camera.height));
+
+  cv::Matx33d k(camera.fx(), 0, camera.cx(), 0, camera.fy(), camera.cy(), 0, 0, 1);
+  using namespace camera_param;
+  const cv::Vec<double, 5> dist(camera.params[kK1], camera.params[kK2], camera.params[kP1], camera.params[kP2],
+                                camera.params[kK3]);
+  cv::Mat map_x, map_y, undistorted;
+  cv::initUndistortRectifyMap(k, dist, cv::noArray(), k, grey_f.size(), CV_32FC1, map_x, map_y);
+  cv::remap(grey_f, undistorted, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+
+  MatchView view;
+  view.frame_id = frame_id;
+  view.cam_from_world = cam_from_world;
+  view.K << camera.fx(), 0, camera.cx(), 0, camera.fy(), camera.cy(), 0, 0, 1;
+  if (scale < 1) {
+    const cv::Size size(std::max(1, int(std::lround(grey_f.cols * scale))), std::max(1, int(std::lround(grey_f.rows * scale))));
+    cv::resize(undistorted, view.image, size, 0, 0, cv::INTER_AREA);
+    const double sx = double(size.width) / grey_f.cols, sy = double(size.height) / grey_f.rows;
+    // Pixel centres at integers: u' + 0.5 = (u + 0.5) * s.
+    view.K(0, 0) *= sx;
+    view.K(0, 2) = (view.K(0, 2) + 0.5) * sx - 0.5;
+    view.K(1, 1) *= sy;
+    view.K(1, 2) = (view.K(1, 2) + 0.5) * sy - 0.5;
+  } else {
+    view.image = undistorted;
+  }
+  if (smoothing_sigma_px > 0) cv::GaussianBlur(view.image, view.image, cv::Size(0, 0), smoothing_sigma_px);
+  return view;
+}
+
+void DepthFilterOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("reconstruct: " + what); };
+  if (particles < 2 || particles > 256) fail(fmt::format("filter.particles must be in [2, 256], got {}", particles));
+  if (!(min_height_m < max_height_m)) fail("filter.min_height_m must be below filter.max_height_m");
+  if (patch_radius < 1 || patch_radius > 5) fail(fmt::format("filter.patch_radius must be in [1, 5], got {}", patch_radius));
+  if (patch_stride_px < 1 || patch_stride_px > 4) fail(fmt::format("filter.patch_stride_px must be in [1, 4], got {}", patch_stride_px));
+  if (!(min_texture_dn >= 0)) fail("filter.min_texture_dn must be >= 0");
+  if (!(ncc_scale > 0)) fail(fmt::format("filter.ncc_scale must be > 0, got {}", ncc_scale));
+  if (!(noise_dn >= 0)) fail("filter.noise_dn must be >= 0");
+  if (!(dense_gap_px > 0) || !(dense_step_px > 0) || dense_max_depths < 2 || dense_max_depths > 4096)
+    fail("filter.dense_gap_px and dense_step_px must be > 0, dense_max_depths in [2, 4096]");
+  if (!(outlier_probability > 0 && outlier_probability < 1)) fail("filter.outlier_probability must be in (0, 1)");
+  if (!(ess_fraction > 0 && ess_fraction <= 1)) fail("filter.ess_fraction must be in (0, 1]");
+  if (!(neighbour_fraction >= 0 && neighbour_fraction <= 1)) fail("filter.neighbour_fraction must be in [0, 1]");
+  if (neighbour_max_offset_px < 1 || neighbour_max_offset_px > 1024) fail("filter.neighbour_max_offset_px must be in [1, 1024]");
+  if (!(neighbour_intensity_dn > 0)) fail("filter.neighbour_intensity_dn must be > 0");
+  if (!(min_jitter_m > 0)) fail("filter.min_jitter_m must be > 0");
+  if (!(pixel_sigma_px >= 0)) fail("filter.pixel_sigma_px must be >= 0");
+}
+
+DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference, double ground_z, std::uint64_t seed)
+    : o_(options), ref_(std::move(reference)), ground_z_(ground_z), seed_(seed) {
+  o_.Check();
+  WAMI_CHECK(ref_.image.type() == CV_32F && ref_.image.isContinuous());
+  n_ = o_.particles;
+  const int r = o_.patch_radius, s = o_.patch_stride_px;
+  taps_ = (2 * r + 1) * (2 * r + 1);
+  margin_ = r * s + 1;
+  const int w = ref_.width(), h = ref_.height();
+  const std::size_t pixels = std::size_t(w) * h;
+  const Eigen::Matrix3d rot = ref_.cam_from_world.RotationMatrix();
+  centre_ = -(rot.transpose() * ref_.cam_from_world.translation);
+  up_cam_ = rot * Eigen::Vector3d::UnitZ();
+  const Eigen::Matrix3d k_inv = ref_.K.inverse();
+
+  patch_.assign(pixels * taps_, 0.0f);
+  textured_.assign(pixels, 0);
+  rise_.assign(pixels, 0.0f);
+  z_lo_.assign(pixels, std::numeric_limits<float>::quiet_NaN());
+  z_hi_.assign(pixels, std::numeric_limits<float>::quiet_NaN());
+  depth_.assign(pixels * n_, std::numeric_limits<float>::quiet_NaN());
+  logw_.assign(pixels * n_, 0.0f);
+  depth_next_.assign(pixels * n_, 0.0f);
+  logw_next_.assign(pixels * n_, 0.0f);
+  spread_.assign(pixels, 0.0f);
+  evidence_.assign(pixels, 0);
+  dense_span_.assign(pixels, 0.0f);
+
+  const float* img = ref_.image.ptr<float>();
+  const double min_var = o_.min_texture_dn * o_.min_texture_dn;
+  const double noise_var = o_.noise_dn * o_.noise_dn;
+  tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<float> samples(taps_);
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = margin_; u < w - margin_; ++u) {
+        const std::size_t pix = std::size_t(v) * w + u;
+        const Eigen::Vector3d q = k_inv * Eigen::Vector3d(u, v, 1);
+        const double rise = q.dot(up_cam_);  // world dz per metre of camera depth
+        if (rise > -1e-6) continue;          // looks at or above the horizon
+        rise_[pix] = float(rise);
+        // Higher heights are nearer the camera.
+        z_lo_[pix] = float((ground_z_ + o_.max_height_m - centre_.z()) / rise);
+        z_hi_[pix] = float((ground_z_ + o_.min_height_m - centre_.z()) / rise);
+        if (!(z_lo_[pix] > 0)) z_lo_[pix] = 1.0f;  // the camera is inside the prior's height range
+        double sum = 0, sum2 = 0;
+        int t = 0;
+        for (int j = -r; j <= r; ++j)
+          for (int i = -r; i <= r; ++i) {
+            const float value = img[(v + j * s) * w + u + i * s];
+            samples[t++] = value;
+            sum += value;
+            sum2 += double(value) * value;
+          }
+        const double mean = sum / taps_;
+        const double var = std::max(0.0, sum2 / taps_ - mean * mean);
+        textured_[pix] = var >= min_var && var > 1e-6;
+        // Noise-regularised normalisation: a patch barely above the noise correlates weakly with anything.
+        const double norm = std::sqrt((var + noise_var) * taps_);
+        for (int k = 0; k < taps_; ++k)
+          patch_[pix * taps_ + k] = norm > 0 ? float((samples[k] - mean) / norm) : 0.0f;
+        // Stratified draws from the prior, uniform in height.
+        Rng rng(Hash(seed_, pix, 0x1917));
+        const double h_span = o_.max_height_m - o_.min_height_m;
+        for (int k = 0; k < n_; ++k) {
+          const double height = o_.min_height_m + h_span * (k + rng.Uniform()) / n_;
+          const double z = (ground_z_ + height - centre_.z()) / rise;
+          depth_[pix * n_ + k] = float(std::clamp(z, double(z_lo_[pix]), double(z_hi_[pix])));
+        }
+      }
+    }
+  });
+}
+
+FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
+  const auto t0 = std::chrono::steady_clock::now();
+  WAMI_CHECK(frame.image.type() == CV_32F && frame.image.isContinuous());
+  const int w = ref_.width(), h = ref_.height();
+  const int fw = frame.width(), fh = frame.height();
+  const Eigen::Matrix3d r_ref = ref_.cam_from_world.RotationMatrix();
+  const Eigen::Matrix3d r_new = frame.cam_from_world.RotationMatrix();
+  const Eigen::Matrix3d r_rel = r_new * r_ref.transpose();
+  const Eigen::Vector3d t_rel = frame.cam_from_world.translation - r_rel * ref_.cam_from_world.translation;
+  const Eigen::Matrix3d k_inv = ref_.K.inverse();
+  const Eigen::Matrix3d m = frame.K * r_rel * k_inv;       // depth-scaled ray -> homogeneous pixel
+  const Eigen::Vector3d h0 = frame.K * t_rel;
+  const double plane_dist = ground_z_ - centre_.z();
+  const Eigen::Matrix3d hg = frame.K * (r_rel + t_rel * up_cam_.transpose() / plane_dist) * k_inv;  // ground homography
+
+  const int r = o_.patch_radius, s = o_.patch_stride_px;
+  const float* img = frame.image.ptr<float>();
+  const float eps = float(o_.outlier_probability);
+  const float inv_scale = float(1.0 / o_.ncc_scale);
+  const float log_out = std::log(eps);
+  std::array<float, kLikelihoodTable> table;
+  for (int i = 0; i < kLikelihoodTable; ++i) {
+    const double ncc = -1.0 + 2.0 * i / (kLikelihoodTable - 1);
+    table[i] = float(std::log(eps + (1 - eps) * std::exp(-(1 - ncc) * inv_scale)));
+  }
+  const float noise_taps = float(o_.noise_dn * o_.noise_dn * taps_);
+  const int n = n_, taps = taps_;
+  const double ess_limit = o_.ess_fraction * n;
+  const double silverman = SilvermanFactor(n);
+
+  const float dense_gap = float(o_.dense_gap_px), dense_step = float(o_.dense_step_px);
+  const int dense_max = o_.dense_max_depths;
+  const float dense_regrowth = 1.5f;
+  std::vector<std::uint8_t> needs(std::size_t(w) * h, 0);
+  std::atomic<std::int64_t> informed{0}, resampled{0}, dense{0};
+  tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<float> ox(taps), oy(taps), ll(n), wts(n), prior(std::max(dense_max, n));
+    std::vector<double> post(std::max(dense_max, n));
+    std::int64_t informed_local = 0, resampled_local = 0, dense_local = 0;
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = margin_; u < w - margin_; ++u) {
+        const std::size_t pix = std::size_t(v) * w + u;
+        if (!(z_hi_[pix] > 0)) continue;
+        float* depth = &depth_[pix * n];
+        float* logw = &logw_[pix * n];
+        if (textured_[pix]) {
+          const Eigen::Vector3d p(u, v, 1);
+          const Eigen::Vector3d md = m * p;
+          const Eigen::Vector3d g = hg * p;
+          float max_x = 0, max_y = 0;
+          if (g.z() > 1e-9) {
+            const double gx = g.x() / g.z(), gy = g.y() / g.z();
+            const double j00 = (hg(0, 0) - gx * hg(2, 0)) / g.z(), j01 = (hg(0, 1) - gx * hg(2, 1)) / g.z();
+            const double j10 = (hg(1, 0) - gy * hg(2, 0)) / g.z(), j11 = (hg(1, 1) - gy * hg(2, 1)) / g.z();
+            int t = 0;
+            for (int j = -r; j <= r; ++j)
+              for (int i = -r; i <= r; ++i, ++t) {
+                ox[t] = float(j00 * i * s + j01 * j * s);
+                oy[t] = float(j10 * i * s + j11 * j * s);
+                max_x = std::max(max_x, std::abs(ox[t]));
+                max_y = std::max(max_y, std::abs(oy[t]));
+              }
+          } else {
+            continue;  // the ground plane is behind the new camera: nothing to learn
+          }
+          const float* ref_patch = &patch_[pix * taps];
+          const float mx = float(md.x()), my = float(md.y()), mz = float(md.z());
+          const float hx0 = float(h0.x()), hy0 = float(h0.y()), hz0 = float(h0.z());
+          const float lo_x = max_x, hi_x = float(fw - 1) - max_x - 1e-3f;
+          const float lo_y = max_y, hi_y = float(fh - 1) - max_y - 1e-3f;
+          // Log-likelihood of depth z; `inside` counts projections inside the frame.
+          auto loglik = [&](float z, int* inside) {
+            const float hz = hz0 + z * mz;
+            if (!(hz > 1e-6f)) return log_out;
+            const float px = (hx0 + z * mx) / hz, py = (hy0 + z * my) / hz;
+            if (!(px >= lo_x && px <= hi_x && py >= lo_y && py <= hi_y)) return log_out;
+            ++*inside;
+            float sum = 0, sum2 = 0, cross = 0;
+            for (int t = 0; t < taps; ++t) {
+              const float sample = Bilinear(img, fw, px + ox[t], py + oy[t]);
+              sum += sample;
+              sum2 += sample * sample;
+              cross += ref_patch[t] * sample;
+            }
+            const float var_n = sum2 - sum * sum / float(taps) + noise_taps;
+            // Log-likelihood from a table over ZNCC in [-1, 1] (linear between entries): two
+            // transcendental calls per particle were a third of the update.
+            const float t = std::clamp((cross / std::sqrt(var_n) + 1.0f) * float(kLikelihoodTable - 1) * 0.5f, 0.0f,
+                                       float(kLikelihoodTable - 1) - 1e-3f);
+            const int i0 = int(t);
+            return table[i0] + (t - float(i0)) * (table[i0 + 1] - table[i0]);
+          };
+          auto pixel_of = [&](float z, float* px, float* py) {
+            const float hz = hz0 + z * mz;
+            if (!(hz > 1e-6f)) return false;
+            *px = (hx0 + z * mx) / hz, *py = (hy0 + z * my) / hz;
+            return true;
+          };
+          // How far apart the particles land in this frame: sparser than it resolves -> dense proposal.
+          float z_min = std::numeric_limits<float>::infinity(), z_max = -z_min;
+          for (int k = 0; k < n; ++k)
+            if (logw[k] > -12.0f) z_min = std::min(z_min, depth[k]), z_max = std::max(z_max, depth[k]);
+          // Kernel of the particles' density: the regularised filter's Silverman width, but never wider
+          // than the particles' mean gap (a multi-modal set would otherwise be smeared into one lump).
+          const float gap = n > 1 && z_max > z_min ? (z_max - z_min) / float(n - 1) : float(o_.min_jitter_m);
+          const float bandwidth = std::max(float(o_.min_jitter_m), std::min(float(silverman) * spread_[pix], gap));
+          float a = frames_ == 0 ? z_lo_[pix] : std::max(z_lo_[pix], z_min - 2 * bandwidth);
+          float b = frames_ == 0 ? z_hi_[pix] : std::min(z_hi_[pix], z_max + 2 * bandwidth);
+          float ax, ay, bx, by;
+          const bool both = pixel_of(a, &ax, &ay) && pixel_of(b, &bx, &by);
+          const float span_px = both ? std::hypot(bx - ax, by - ay) : float(dense_max);
+          int inside = 0;
+          // A dense pass again only once the frames' parallax has grown well beyond that of the last one:
+          // a pixel whose likelihood stays flat gains nothing from re-sweeping the same support.
+          if (frames_ == 0 || (span_px > dense_gap * float(n) && span_px > dense_regrowth * dense_span_[pix])) {
+            dense_span_[pix] = span_px;
+            const int grid = std::clamp(int(std::ceil(span_px / dense_step)), n, dense_max);
+            const float dz = (b - a) / float(grid);
+            // Prior on the grid: uniform at the start, else the particles' kernel density.
+            std::fill(prior.begin(), prior.begin() + grid, frames_ == 0 ? 1.0f : 0.0f);
+            if (frames_ > 0) {
+              const float sigma_cells = bandwidth / dz;
+              const int reach = std::min(grid, int(std::ceil(3 * sigma_cells)));
+              for (int k = 0; k < n; ++k) {
+                const float wk = std::exp(logw[k]);
+                const float c = (depth[k] - a) / dz - 0.5f;
+                const int c0 = int(std::lround(c));
+                for (int g2 = std::max(0, c0 - reach); g2 <= std::min(grid - 1, c0 + reach); ++g2) {
+                  const float d = (float(g2) - c) / std::max(sigma_cells, 0.5f);
+                  prior[g2] += wk * std::exp(-0.5f * d * d);
+                }
+              }
+            }
+            double total = 0;
+            int inside_grid = 0;
+            for (int g2 = 0; g2 < grid; ++g2) {
+              const float z = a + (float(g2) + 0.5f) * dz;
+              post[g2] = total += prior[g2] > 0 ? double(prior[g2]) * std::exp(double(loglik(z, &inside_grid))) : 0.0;
+            }
+            inside = inside_grid * n / grid;
+            if (total > 0) {
+              // Systematic draws from the grid posterior, uniform within a cell.
+              Rng rng(Hash(seed_, pix, std::uint64_t(frames_) + 0xde45e));
+              const double step = total / n;
+              double pos = rng.Uniform() * step;
+              int g2 = 0;
+              for (int k = 0; k < n; ++k, pos += step) {
+                while (g2 < grid - 1 && post[g2] < pos) ++g2;
+                depth[k] = std::clamp(a + (float(g2) + float(rng.Uniform())) * dz, z_lo_[pix], z_hi_[pix]);
+                ll[k] = 0;
+                logw[k] = 0;
+              }
+            } else {
+              std::fill(ll.begin(), ll.end(), 0.0f);
+            }
+            ++dense_local;
+          } else {
+            for (int k = 0; k < n; ++k) ll[k] = loglik(depth[k], &inside);
+          }
+          if (inside * 2 >= n) {
+            ++informed_local;
+            if (evidence_[pix] < 255) ++evidence_[pix];
+          }
+          float max_lw = -std::numeric_limits<float>::infinity();
+          for (int k = 0; k < n; ++k) max_lw = std::max(max_lw, logw[k] += ll[k]);
+          double sw = 0, sw2 = 0, swz = 0;
+          for (int k = 0; k < n; ++k) {
+            logw[k] = std::max(kLogFloor, logw[k] - max_lw);
+            wts[k] = std::exp(logw[k]);
+            sw += wts[k];
+            sw2 += double(wts[k]) * wts[k];
+            swz += wts[k] * depth[k];
+          }
+          const double mean = swz / sw;
+          double var = 0;
+          for (int k = 0; k < n; ++k) var += wts[k] * (depth[k] - mean) * (depth[k] - mean);
+          spread_[pix] = float(std::sqrt(var / sw));
+          if (sw * sw < ess_limit * sw2) needs[pix] = 1;
+        } else {
+          // No texture: no evidence of its own; the spatial prior (its neighbours) refills it.
+          double sw = 0, swz = 0, swz2 = 0;
+          for (int k = 0; k < n; ++k) {
+            const double wk = std::exp(logw[k]);
+            sw += wk, swz += wk * depth[k], swz2 += wk * depth[k] * depth[k];
+          }
+          const double mean = swz / sw;
+          spread_[pix] = float(std::sqrt(std::max(0.0, swz2 / sw - mean * mean)));
+          needs[pix] = 2;
+        }
+        resampled_local += needs[pix] != 0;
+      }
+    }
+    informed += informed_local;
+    resampled += resampled_local;
+    dense += dense_local;
+  });
+  Resample(needs, Hash(seed_, std::uint64_t(frame.frame_id), std::uint64_t(frames_) + 0x5eed));
+  ++frames_;
+  FrameUpdateStats stats;
+  stats.frame_id = frame.frame_id;
+  const double interior = double(std::max(0, w - 2 * margin_)) * std::max(0, h - 2 * margin_);
+  stats.informed_fraction = interior > 0 ? double(informed) / interior : 0;
+  stats.resampled_fraction = interior > 0 ? double(resampled) / interior : 0;
+  stats.dense_fraction = interior > 0 ? double(dense) / interior : 0;
+  stats.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return stats;
+}
+
+void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t step_seed) {
+  const int w = ref_.width(), h = ref_.height();
+  const int n = n_;
+  const double silverman = SilvermanFactor(n);
+  const float* img = ref_.image.ptr<float>();
+  int levels = 1;
+  while ((1 << levels) <= o_.neighbour_max_offset_px) ++levels;  // offsets 1, 2, 4, ..., <= max
+  static constexpr int kDx[8] = {1, 1, 0, -1, -1, -1, 0, 1};
+  static constexpr int kDy[8] = {0, 1, 1, 1, 0, -1, -1, -1};
+  const double inv_dn = 1.0 / o_.neighbour_intensity_dn;
+
+  tbb::parallel_for(tbb::blocked_range<int>(0, h), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<double> cdf(n);
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = 0; u < w; ++u) {
+        const std::size_t pix = std::size_t(v) * w + u;
+        float* out_z = &depth_next_[pix * n];
+        float* out_w = &logw_next_[pix * n];
+        const float* in_z = &depth_[pix * n];
+        const float* in_w = &logw_[pix * n];
+        if (!needs[pix]) {
+          std::copy(in_z, in_z + n, out_z);
+          std::copy(in_w, in_w + n, out_w);
+          continue;
+        }
+        Rng rng(Hash(step_seed, pix));
+        // Own weights' cumulative distribution.
+        double total = 0;
+        for (int k = 0; k < n; ++k) cdf[k] = total += std::exp(double(in_w[k]));
+        const int from_neighbours = needs[pix] == 2 ? n : int(std::lround(o_.neighbour_fraction * n));
+        const int own = n - from_neighbours;
+        const double own_jitter = std::max(o_.min_jitter_m, silverman * spread_[pix]);
+        // Systematic resampling of the own share.
+        const double step = total / std::max(own, 1);
+        double pos = rng.Uniform() * step;
+        int idx = 0;
+        for (int k = 0; k < own; ++k, pos += step) {
+          while (idx < n - 1 && cdf[idx] < pos) ++idx;
+          out_z[k] = float(in_z[idx] + own_jitter * Gaussian01(rng));
+        }
+        const float intensity = img[pix];
+        for (int k = own; k < n; ++k) {
+          std::size_t q = pix;
+          for (int attempt = 0; attempt < 4; ++attempt) {
+            const int dir = int(rng.Bits() % 8);
+            const int dist = 1 << int(rng.Bits() % std::uint64_t(levels));
+            const int qu = u + kDx[dir] * dist, qv = v + kDy[dir] * dist;
+            if (qu < 0 || qv < 0 || qu >= w || qv >= h) continue;
+            const std::size_t cand = std::size_t(qv) * w + qu;
+            if (!(z_hi_[cand] > 0)) continue;
+            if (rng.Uniform() < std::exp(-std::abs(img[cand] - intensity) * inv_dn)) {
+              q = cand;
+              break;
+            }
+          }
+          // One particle of pixel q, drawn by its weight, carried over at the same height.
+          const float* qz = &depth_[q * n];
+          const float* qw = &logw_[q * n];
+          double q_total = 0;
+          for (int j = 0; j < n; ++j) q_total += std::exp(double(qw[j]));
+          double target = rng.Uniform() * q_total;
+          int j = 0;
+          for (; j < n - 1; ++j) {
+            target -= std::exp(double(qw[j]));
+            if (target < 0) break;
+          }
+          const double z = double(qz[j]) * rise_[q] / rise_[pix];
+          const double jitter = std::max(o_.min_jitter_m, silverman * spread_[q]);
+          out_z[k] = float(z + jitter * Gaussian01(rng));
+        }
+        for (int k = 0; k < n; ++k) {
+          out_z[k] = std::clamp(out_z[k], z_lo_[pix], z_hi_[pix]);
+          out_w[k] = 0.0f;
+        }
+      }
+    }
+  });
+  depth_.swap(depth_next_);
+  logw_.swap(logw_next_);
+}
+
+DepthMap DepthFilter::Estimate() const {
+  const int w = ref_.width(), h = ref_.height();
+  const std::size_t pixels = std::size_t(w) * h;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  DepthMap map;
+  map.width = w;
+  map.height = h;
+  map.K = ref_.K;
+  map.cam_from_world = ref_.cam_from_world;
+  map.frame_id = ref_.frame_id;
+  for (auto* field : {&map.depth, &map.depth_mean, &map.depth_std, &map.depth_lo, &map.depth_hi, &map.le90, &map.ce90})
+    field->assign(pixels, nan);
+  map.evidence = evidence_;
+  const Eigen::Matrix3d k_inv = ref_.K.inverse();
+  const Eigen::Matrix3d world_from_cam = ref_.cam_from_world.RotationMatrix().transpose();
+  const int n = n_;
+  const double silverman = SilvermanFactor(n);
+  const double focal = ref_.K(0, 0);
+  tbb::parallel_for(tbb::blocked_range<int>(0, h), [&](const tbb::blocked_range<int>& rows) {
+    std::vector<double> wts(n);
+    std::vector<int> order(n);
+    for (int v = rows.begin(); v < rows.end(); ++v) {
+      for (int u = 0; u < w; ++u) {
+        const std::size_t pix = std::size_t(v) * w + u;
+        if (!(z_hi_[pix] > 0) || std::isnan(depth_[pix * n])) continue;
+        const float* z = &depth_[pix * n];
+        const float* lw = &logw_[pix * n];
+        double sw = 0, swz = 0;
+        for (int k = 0; k < n; ++k) {
+          wts[k] = std::exp(double(lw[k]));
+          sw += wts[k];
+          swz += wts[k] * z[k];
+        }
+        const double mean = swz / sw;
+        double var = 0;
+        for (int k = 0; k < n; ++k) var += wts[k] * (z[k] - mean) * (z[k] - mean);
+        var /= sw;
+        const double bandwidth = std::max(o_.min_jitter_m, silverman * std::sqrt(var));
+        // Mode of the particles' kernel density (Epanechnikov kernel of the Silverman width: no exp).
+        double best = -1, mode = mean;
+        const double inv_h2 = 1.0 / (bandwidth * bandwidth);
+        for (int k = 0; k < n; ++k) {
+          double density = 0;
+          for (int j = 0; j < n; ++j) density += wts[j] * std::max(0.0, 1.0 - (z[k] - z[j]) * (z[k] - z[j]) * inv_h2);
+          if (density > best) best = density, mode = z[k];
+        }
+        // 5 % and 95 % quantiles, widened by the kernel.
+        std::iota(order.begin(), order.end(), 0);
+        std::sort(order.begin(), order.end(), [&](int a, int b) { return z[a] < z[b]; });
+        double acc = 0, q05 = z[order[0]], q95 = z[order[n - 1]];
+        bool have05 = false;
+        for (int k = 0; k < n; ++k) {
+          acc += wts[order[k]] / sw;
+          if (!have05 && acc >= 0.05) q05 = z[order[k]], have05 = true;
+          if (acc >= 0.95) {
+            q95 = z[order[k]];
+            break;
+          }
+        }
+        const double kernel90 = 1.645 * bandwidth;
+        const double lo = mode - std::hypot(std::max(0.0, mode - q05), kernel90);
+        const double hi = mode + std::hypot(std::max(0.0, q95 - mode), kernel90);
+        const Eigen::Vector3d dir = world_from_cam * (k_inv * Eigen::Vector3d(u, v, 1));  // world metres per metre of depth
+        const double half90 = std::max(hi - mode, mode - lo);
+        const double sigma_perp = o_.pixel_sigma_px * mode * dir.norm() / focal;
+        const double sin_off_nadir = dir.head<2>().norm() / dir.norm();
+        map.depth[pix] = float(mode);
+        map.depth_mean[pix] = float(mean);
+        map.depth_std[pix] = float(std::sqrt(var + bandwidth * bandwidth));
+        map.depth_lo[pix] = float(lo);
+        map.depth_hi[pix] = float(hi);
+        map.le90[pix] = float(std::hypot(half90 * std::abs(dir.z()), 1.645 * sigma_perp * sin_off_nadir));
+        map.ce90[pix] = float(std::hypot(half90 * dir.head<2>().norm(), 2.146 * sigma_perp));
+      }
+    }
+  });
+  return map;
+}
+
+std::vector<std::pair<float, float>> DepthFilter::Particles(int u, int v) const {
+  std::vector<std::pair<float, float>> out;
+  const std::size_t pix = std::size_t(v) * ref_.width() + u;
+  for (int k = 0; k < n_; ++k) out.emplace_back(depth_[pix * n_ + k], logw_[pix * n_ + k]);
+  return out;
+}
+
+Eigen::Vector3d DepthMap::WorldPoint(int u, int v, double z) const {
+  const Eigen::Vector3d cam = z * (K.inverse() * Eigen::Vector3d(u, v, 1));
+  return cam_from_world.Inverse() * cam;
+}
+
+Eigen::Matrix3d DepthMap::WorldCovariance(int u, int v, double pixel_sigma_px) const {
+  const std::size_t pix = std::size_t(v) * width + u;
+  const Eigen::Vector3d q = K.inverse() * Eigen::Vector3d(u, v, 1);
+  const double z = depth[pix];
+  const double sd = depth_std[pix];
+  const Eigen::Vector3d qn = q.normalized();
+  const double sigma_perp = pixel_sigma_px * z * q.norm() / K(0, 0);
+  const Eigen::Matrix3d cam = sd * sd * q * q.transpose() +
+                              sigma_perp * sigma_perp * (Eigen::Matrix3d::Identity() - qn * qn.transpose());
+  const Eigen::Matrix3d r = cam_from_world.RotationMatrix();
+  return r.transpose() * cam * r;
+}
+
+}  // namespace wami

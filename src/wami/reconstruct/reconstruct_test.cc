@@ -1,0 +1,274 @@
+#include "wami/reconstruct/reconstruct.h"
+
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+
+#include "spdlog/fmt/fmt.h"
+#include "wami/sensor/attitude.h"
+
+#include "wami/core/error.h"
+#include "wami/core/testing.h"
+#include "wami/evaluate/reconstruction_eval.h"
+#include "wami/io/dataset_io.h"
+#include "wami/io/image.h"
+#include "wami/io/las.h"
+#include "wami/io/ply.h"
+#include "wami/io/raster_io.h"
+#include "wami/sensor/geodesy.h"
+#include "wami/sensor/stare.h"
+#include "wami/simulate/simulate.h"
+
+namespace wami {
+namespace {
+
+// One small simulated arc (12 frames over ~90 degrees of orbit, 320 x 240, ~1 m GSD), shared by the tests.
+class SimulatedArc : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir;
+    SimulateOptions o = SimulateOptions::Preset("test");
+    o.sensor.width = 320;
+    o.sensor.height = 240;
+    o.sensor.focal_px = 2600;
+    o.orbit.frames = 12;
+    o.orbit.frame_rate_hz = 12 / (0.25 * 2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
+    o.movers.vehicles = 0;
+    o.movers.dismounts = 0;
+    Simulate(o, dir_->path(), 2, false);
+    dataset_ = new Dataset(ReadDataset(dir_->path()));
+    truth_cameras_ = new CameraSet(ReadCameraSet(dir_->path() / "truth/truth.json"));
+    truth_ = new TruthSurface(ReadTruthSurface(dir_->path() / "truth/mesh.ply", dataset_->origin));
+  }
+  static void TearDownTestSuite() {
+    delete truth_;
+    delete truth_cameras_;
+    delete dataset_;
+    delete dir_;
+  }
+  static MatchView View(int k, const ReconstructOptions& o = {}) {
+    const FrameRecord& f = dataset_->frames[k];
+    return MakeMatchView(ReadImage(dataset_->Resolve(f.image)), truth_cameras_->intrinsics,
+                         truth_cameras_->cam_from_world.at(f.id), f.id, o.scale, o.smoothing_sigma_px);
+  }
+  static RayScene TruthScene() {
+    std::vector<Eigen::Vector3f> v;
+    for (const auto& x : truth_->mesh.vertices) v.push_back(x.cast<float>());
+    return RayScene(v, truth_->mesh.faces);
+  }
+  static double GroundZ() {
+    std::vector<Rigid3d> poses;
+    for (const auto& [id, pose] : truth_cameras_->cam_from_world) poses.push_back(pose);
+    return FitStareGround(poses, -2000, 1000).ground_z;
+  }
+  static ReconstructOptions SmallOptions() {
+    ReconstructOptions o;
+    o.references = 3;
+    o.max_neighbours = 8;
+    return o;
+  }
+
+  static testing::TempDir* dir_;
+  static Dataset* dataset_;
+  static CameraSet* truth_cameras_;
+  static TruthSurface* truth_;
+};
+testing::TempDir* SimulatedArc::dir_ = nullptr;
+Dataset* SimulatedArc::dataset_ = nullptr;
+CameraSet* SimulatedArc::truth_cameras_ = nullptr;
+TruthSurface* SimulatedArc::truth_ = nullptr;
+
+TEST_F(SimulatedArc, FilterConcentratesOnTheTruthAndItsIntervalsHoldIt) {
+  const ReconstructOptions o;
+  const RayScene truth = TruthScene();
+  DepthFilter filter(o.filter, View(5, o), GroundZ(), 7);
+  const DepthAccuracy prior = EvaluateDepthMap(filter.Estimate(), truth, 2);
+  for (int k : {6, 4, 7, 3, 8, 2, 9, 1}) filter.Update(View(k, o));
+  const DepthMap map = filter.Estimate();
+  const DepthAccuracy after = EvaluateDepthMap(map, truth, 2);
+  ASSERT_GT(after.pixels, 10000u);
+  // From the uniform prior (tens of metres) to a couple of GSDs at the median over all pixels, faint ones
+  // included (measured: 61 m -> 1.45 m at ~1 m GSD).
+  EXPECT_GT(prior.height_error.median, 20.0);
+  EXPECT_LT(after.height_error.median, 2.5);
+  EXPECT_LT(after.height_error.median, prior.height_error.median / 20);
+  // The 90 % intervals are neither overconfident nor vacuous.
+  EXPECT_GT(after.inside_depth_interval, 0.85);
+  EXPECT_LT(after.inside_depth_interval, 0.98);
+  // Pixels whose LE90 is small are accurate.
+  std::vector<float> confident;
+  const Eigen::Matrix3d k_inv = map.K.inverse();
+  const Rigid3d world_from_cam = map.cam_from_world.Inverse();
+  for (int v = 0; v < map.height; v += 2)
+    for (int u = 0; u < map.width; u += 2) {
+      const std::size_t pix = std::size_t(v) * map.width + u;
+      if (!(map.le90[pix] < 2.0f)) continue;
+      const Eigen::Vector3d dir = world_from_cam.rotation * (k_inv * Eigen::Vector3d(u, v, 1));
+      const RayHit hit = truth.Intersect(world_from_cam.translation.cast<float>(), dir.normalized().cast<float>());
+      if (hit.valid()) confident.push_back(float(std::abs((map.depth[pix] - hit.t / dir.norm()) * dir.z())));
+    }
+  std::printf("prior median %.2f m; after: median %.3f m, mean %.3f m, inside 90%% interval %.3f, LE90 %.3f; "
+              "%zu confident pixels, median %.3f m\n", prior.height_error.median, after.height_error.median,
+              after.height_error.mean, after.inside_depth_interval, after.inside_le90, confident.size(),
+              confident.empty() ? 0.0 : Summarise(confident).median);
+  ASSERT_GT(confident.size(), 50u);
+  EXPECT_LT(Summarise(confident).median, 0.6);
+
+}
+
+TEST_F(SimulatedArc, FilterGivesTheSameResultOnOneAndTwoThreads) {
+  const ReconstructOptions o;
+  auto run = [&](int threads) {
+    tbb::task_arena arena(threads);
+    DepthMap map;
+    arena.execute([&] {
+      DepthFilter filter(o.filter, View(5, o), GroundZ(), 3);
+      for (int k : {6, 4, 7}) filter.Update(View(k, o));
+      map = filter.Estimate();
+    });
+    return map;
+  };
+  const DepthMap a = run(1), b = run(2);
+  ASSERT_EQ(a.depth.size(), b.depth.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < a.depth.size(); ++i)
+    differ += !(a.depth[i] == b.depth[i] || (std::isnan(a.depth[i]) && std::isnan(b.depth[i])));
+  EXPECT_EQ(differ, 0u);
+}
+
+TEST_F(SimulatedArc, ReconstructionWritesEveryProductInTheCrs) {
+  testing::TempDir out;
+  const ReconstructOptions o = SmallOptions();
+  ReconstructResult r = Reconstruct(o, *dataset_, *truth_cameras_, 2);
+  ASSERT_EQ(r.depth_maps.size(), 3u);
+  EXPECT_GT(r.report.points, 20000u);
+  EXPECT_GT(r.report.megapixels_per_second, 0.0);
+  const MeshAccuracy acc = EvaluateMesh(r.mesh, r.grid, *truth_);
+  EXPECT_GT(acc.all.count, 2000u);
+  EXPECT_LT(acc.all.median, 0.6);  // ~1 m GSD here
+  WriteReconstruction(out.path(), o, *dataset_, r);
+
+  const PointCloud cloud = ReadLas(out / "cloud.las");
+  EXPECT_EQ(cloud.size(), r.report.points);
+  for (const char* name : {"le90", "ce90", "cov_zz", "mean_dz", "views"}) EXPECT_NE(cloud.FindScalar(name), nullptr) << name;
+  EXPECT_NE(cloud.crs_wkt.find("32617"), std::string::npos);
+  // Coordinates are the CRS's: near the simulated city's UTM position.
+  EXPECT_NEAR(cloud.Bounds().center().x(), dataset_->origin.x(), 1000);
+  const TriangleMesh mesh = ReadPlyMesh(out / "mesh.ply");
+  EXPECT_EQ(mesh.faces.size(), r.mesh.faces.size());
+  EXPECT_NEAR(mesh.Bounds().center().y(), dataset_->origin.y(), 1000);
+  const Raster dem = ReadRaster(out / "dem.tif");
+  ASSERT_TRUE(dem.geo_transform.has_value());
+  EXPECT_DOUBLE_EQ(dem.geo_transform->gt[1], o.surface.spacing_m);
+  EXPECT_EQ(dem.nodata[0], -9999.0);
+  EXPECT_FALSE(dem.crs_wkt.empty());
+  EXPECT_TRUE(std::filesystem::exists(out / "dem_le90.tif"));
+  ASSERT_FALSE(r.report.dted_file.empty());
+  EXPECT_EQ(ReadRasterInfo(out / r.report.dted_file).driver, "DTED");
+  EXPECT_TRUE(std::filesystem::exists(out / "reconstruct_report.json"));
+  EXPECT_TRUE(std::filesystem::exists(out / "mesh.obj"));
+}
+
+TEST_F(SimulatedArc, FramesWithoutCamerasAreSkippedAndLoneReferencesReported) {
+  CameraSet cams = *truth_cameras_;
+  for (int k = 6; k < 12; ++k) cams.cam_from_world.erase(dataset_->frames[k].id);
+  ReconstructOptions o = SmallOptions();
+  o.references = 2;
+  o.max_baseline_deg = 20;
+  const ReconstructResult r = Reconstruct(o, *dataset_, cams, 2);
+  ASSERT_FALSE(r.report.warnings.empty());
+  EXPECT_NE(r.report.warnings[0].find("6 of 12 frames have no camera"), std::string::npos);
+  // Only the frames with cameras feed the filters.
+  for (const auto& ref : r.report.references)
+    for (auto id : ref.neighbours) EXPECT_LT(id, dataset_->frames[6].id);
+
+  CameraSet lone = *truth_cameras_;
+  for (int k = 1; k < 12; ++k) lone.cam_from_world.erase(dataset_->frames[k].id);
+  EXPECT_THROW(Reconstruct(o, *dataset_, lone, 2), Error);
+}
+
+TEST(Surface, GridsATwoLevelCloudIntoStepsWithSteepFacets) {
+  PointCloud cloud;
+  ScalarField le90{"le90", {}};
+  for (double x = 0.25; x < 40; x += 0.5)
+    for (double y = 0.25; y < 40; y += 0.5) {
+      if (x > 30 && y > 30) continue;  // a hole
+      const bool roof = x > 10 && x < 20 && y > 10 && y < 20;
+      cloud.xyz.emplace_back(x, y, roof ? 12.0 : 2.0);
+      le90.values.push_back(0.3f);
+    }
+  cloud.scalars.push_back(le90);
+  SurfaceOptions o;
+  o.fill_cells = 3;
+  const HeightGrid g = GridCloud(o, cloud);
+  EXPECT_EQ(g.cols, 40);
+  EXPECT_EQ(g.rows, 40);
+  EXPECT_FLOAT_EQ(g.at(15, 25), 12.0f);  // row 25 is y in (14, 15]
+  EXPECT_FLOAT_EQ(g.at(5, 5), 2.0f);
+  // The hole is filled 3 cells in from its edges, and no farther.
+  EXPECT_FALSE(std::isnan(g.at(31, 8)));
+  EXPECT_TRUE(std::isnan(g.at(37, 3)));
+  const TriangleMesh mesh = MeshFromGrid(g);
+  mesh.CheckConsistent();
+  int steep = 0;
+  for (const auto& f : mesh.faces) {
+    const Eigen::Vector3d n = (mesh.vertices[f[1]] - mesh.vertices[f[0]]).cross(mesh.vertices[f[2]] - mesh.vertices[f[0]]);
+    EXPECT_GT(n.z(), 0) << "faces wind counter-clockwise seen from above";
+    steep += n.normalized().z() < 0.2;
+  }
+  EXPECT_GT(steep, 40);  // the roof's four walls
+  const Raster dem = DemRaster(g, Eigen::Vector3d(500000, 4400000, 100), "EPSG:32617");
+  EXPECT_DOUBLE_EQ(dem.geo_transform->gt[0], 500000.0);
+  EXPECT_DOUBLE_EQ(dem.geo_transform->gt[3], 4400040.0);
+  EXPECT_FLOAT_EQ(dem.bands[0].at<float>(25, 15), 112.0f);
+  EXPECT_FLOAT_EQ(dem.bands[0].at<float>(3, 37), -9999.0f);
+}
+
+TEST(Surface, DtedTileCarriesTheDemHeights) {
+  testing::TempDir dir;
+  PointCloud cloud;
+  for (double x = 0; x < 300; x += 1)
+    for (double y = 0; y < 300; y += 1) cloud.xyz.emplace_back(x, y, 25.0);
+  const HeightGrid g = GridCloud({}, cloud);
+  // Columbus, Ohio in UTM 17N; heights of 25 + 200 m.
+  const Eigen::Vector3d origin(330000, 4420000, 200);
+  const std::string name = WriteDtedTile(dir.path(), g, origin, "EPSG:32617");
+  const Geodetic centre = ProjectedCrs("EPSG:32617").GeodeticFromProjected(origin + Eigen::Vector3d(150, 150, 0));
+  EXPECT_EQ(name, fmt::format("n{:02d}w{:03d}.dt2", int(std::floor(RadToDeg(centre.lat))), -int(std::floor(RadToDeg(centre.lon)))));
+  const Raster tile = ReadRaster(dir / name);
+  EXPECT_EQ(tile.width(), 3601);
+  int valid = 0;
+  for (int r = 0; r < tile.height(); ++r)
+    for (int c = 0; c < tile.width(); ++c) {
+      const double v = tile.bands[0].type() == CV_16S ? tile.bands[0].at<std::int16_t>(r, c) : tile.bands[0].at<float>(r, c);
+      if (v > -1000) {
+        EXPECT_EQ(v, 225);
+        ++valid;
+      }
+    }
+  EXPECT_GT(valid, 50);  // 300 m is ~10 x 12 arc-seconds
+}
+
+TEST(ReconstructOptions, BadValuesNameTheField) {
+  ReconstructOptions o;
+  o.filter.particles = 1;
+  EXPECT_THROW(o.Check(), InvalidOption);
+  o = {};
+  o.scale = 0;
+  EXPECT_THROW(o.Check(), InvalidOption);
+  o = {};
+  o.surface.spacing_m = -1;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("surface.spacing_m"), std::string::npos);
+  }
+  o = {};
+  o.fusion.max_le90_m = 0;
+  EXPECT_THROW(o.Check(), InvalidOption);
+}
+
+}  // namespace
+}  // namespace wami
