@@ -185,6 +185,14 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     previous_result = result;
   }
   result.bundle.initial_rms_px = metadata_rms;
+  // The terrain the tracks found (the automatically computed terrain model's first term): later stages'
+  // prior, better than the stare plane when the camera does not stare (one camera of an array).
+  if (!bp.points.empty()) {
+    std::vector<double> z;
+    for (const auto& x : bp.points) z.push_back(x.z());
+    std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+    result.terrain_z = z[z.size() / 2];
+  }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -215,6 +223,7 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   nlohmann::ordered_json j;
   j["keyframes"] = keyframes.size();
   j["ground_z"] = ground_z;
+  j["terrain_z"] = terrain_z;
   j["features"] = features;
   j["pairs_tried"] = pairs_tried;
   j["pairs_matched"] = pairs_matched;
@@ -237,6 +246,7 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
   j["origin"] = {ds.origin.x(), ds.origin.y(), ds.origin.z()};
   j["frame_note"] = "world = CRS coordinates - origin; cam_from_world maps world to camera (x right, y down, z forward)";
   j["intrinsics"] = CameraToJson(r.intrinsics);
+  if (std::isfinite(r.terrain_z)) j["terrain_z"] = r.terrain_z;
   const Eigen::Matrix3d& b = r.body_from_camera;
   j["body_from_camera"] = {{b(0, 0), b(0, 1), b(0, 2)}, {b(1, 0), b(1, 1), b(1, 2)}, {b(2, 0), b(2, 1), b(2, 2)}};
   nlohmann::ordered_json frames = nlohmann::ordered_json::array();

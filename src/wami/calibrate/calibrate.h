@@ -48,6 +48,7 @@ struct CalibrateResult {
   BundleSummary bundle;
   int features = 0, pairs_tried = 0, pairs_matched = 0, matches = 0, tracks = 0, loop_pairs = 0;
   double ground_z = 0;       // the terrain plane used
+  double terrain_z = std::numeric_limits<double>::quiet_NaN();  // median height of the adjusted tie points
   double seconds = 0;
   nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };
@@ -55,7 +56,7 @@ struct CalibrateResult {
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
 
 // Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
-// cam_from_world in the dataset's world frame), out/colmap/ (COLMAP text), out/krtd/NAME.krtd (one per
+// cam_from_world in the dataset's world frame, terrain_z: the tie points' median height), out/colmap/ (COLMAP text), out/krtd/NAME.krtd (one per
 // frame, MAP-Tk / TeleSculptor) and out/calibrate_report.json.
 void WriteCalibration(const std::filesystem::path& out, const Dataset& dataset, const CalibrateResult& result);
 

@@ -153,6 +153,7 @@ CameraSet ReadCameraSet(const std::filesystem::path& path) {
   try {
     set.intrinsics = CameraFromJson(j.contains("intrinsics") ? j.at("intrinsics") : j.at("camera"), where);
     set.crs = j.value("crs", std::string());
+    if (j.contains("terrain_z") && j["terrain_z"].is_number()) set.terrain_z = j["terrain_z"].get<double>();
     if (j.contains("origin")) set.origin = Eigen::Vector3d(j["origin"].at(0), j["origin"].at(1), j["origin"].at(2));
     for (const auto& f : j.at("frames")) {
       const Rigid3d pose = PoseFromJson(f.at("cam_from_world"));

@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
@@ -75,6 +76,7 @@ struct CameraSet {
   std::map<std::int64_t, Rigid3d> cam_from_world;  // frame id -> pose, world = CRS - origin
   std::string crs;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  std::optional<double> terrain_z;  // median height of calibration's tie points (world z), when known
 };
 // Throws FileError naming the file and what is wrong.
 CameraSet ReadCameraSet(const std::filesystem::path& path);

@@ -122,6 +122,8 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
   z_hi_.assign(pixels, std::numeric_limits<float>::quiet_NaN());
   depth_.assign(pixels * n_, std::numeric_limits<float>::quiet_NaN());
   logw_.assign(pixels * n_, 0.0f);
+  weight_.assign(pixels * n_, 1.0f);
+  weight_sum_.assign(pixels, float(n_));
   depth_next_.assign(pixels * n_, 0.0f);
   logw_next_.assign(pixels * n_, 0.0f);
   spread_.assign(pixels, 0.0f);
@@ -285,6 +287,16 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           const bool both = pixel_of(a, &ax, &ay) && pixel_of(b, &bx, &by);
           const float span_px = both ? std::hypot(bx - ax, by - ay) : float(dense_max);
           int inside = 0;
+          // Particles that all land within a twentieth of a pixel get the same likelihood: nothing to learn.
+          {
+            float sx, sy, tx, ty;
+            if (frames_ > 0 && pixel_of(z_min, &sx, &sy) && pixel_of(z_max, &tx, &ty) &&
+                std::hypot(tx - sx, ty - sy) < 0.05f && sx >= lo_x && sx <= hi_x && sy >= lo_y && sy <= hi_y) {
+              ++informed_local;
+              if (evidence_[pix] < 255) ++evidence_[pix];
+              continue;
+            }
+          }
           // A dense pass again only once the frames' parallax has grown well beyond that of the last one:
           // a pixel whose likelihood stays flat gains nothing from re-sweeping the same support.
           if (frames_ == 0 || (span_px > dense_gap * float(n) && span_px > dense_regrowth * dense_span_[pix])) {
@@ -342,6 +354,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           for (int k = 0; k < n; ++k) {
             logw[k] = std::max(kLogFloor, logw[k] - max_lw);
             wts[k] = std::exp(logw[k]);
+            weight_[pix * n + k] = wts[k];
             sw += wts[k];
             sw2 += double(wts[k]) * wts[k];
             swz += wts[k] * depth[k];
@@ -350,12 +363,13 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           double var = 0;
           for (int k = 0; k < n; ++k) var += wts[k] * (depth[k] - mean) * (depth[k] - mean);
           spread_[pix] = float(std::sqrt(var / sw));
+          weight_sum_[pix] = float(sw);
           if (sw * sw < ess_limit * sw2) needs[pix] = 1;
         } else {
           // No texture: no evidence of its own; the spatial prior (its neighbours) refills it.
           double sw = 0, swz = 0, swz2 = 0;
           for (int k = 0; k < n; ++k) {
-            const double wk = std::exp(logw[k]);
+            const double wk = weight_[pix * n + k];
             sw += wk, swz += wk * depth[k], swz2 += wk * depth[k] * depth[k];
           }
           const double mean = swz / sw;
@@ -409,7 +423,8 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
         Rng rng(Hash(step_seed, pix));
         // Own weights' cumulative distribution.
         double total = 0;
-        for (int k = 0; k < n; ++k) cdf[k] = total += std::exp(double(in_w[k]));
+        const float* in_lin = &weight_[pix * n];
+        for (int k = 0; k < n; ++k) cdf[k] = total += in_lin[k];
         const int from_neighbours = needs[pix] == 2 ? n : int(std::lround(o_.neighbour_fraction * n));
         const int own = n - from_neighbours;
         const double own_jitter = std::max(o_.min_jitter_m, silverman * spread_[pix]);
@@ -438,13 +453,11 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
           }
           // One particle of pixel q, drawn by its weight, carried over at the same height.
           const float* qz = &depth_[q * n];
-          const float* qw = &logw_[q * n];
-          double q_total = 0;
-          for (int j = 0; j < n; ++j) q_total += std::exp(double(qw[j]));
-          double target = rng.Uniform() * q_total;
+          const float* qw = &weight_[q * n];
+          double target = rng.Uniform() * weight_sum_[q];
           int j = 0;
           for (; j < n - 1; ++j) {
-            target -= std::exp(double(qw[j]));
+            target -= qw[j];
             if (target < 0) break;
           }
           const double z = double(qz[j]) * rise_[q] / rise_[pix];
@@ -460,6 +473,14 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
   });
   depth_.swap(depth_next_);
   logw_.swap(logw_next_);
+  // The resampled sets are equally weighted (after every pixel has read its neighbours' old weights).
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, needs.size()), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t pix = r.begin(); pix < r.end(); ++pix)
+      if (needs[pix]) {
+        std::fill(&weight_[pix * n], &weight_[pix * n] + n, 1.0f);
+        weight_sum_[pix] = float(n);
+      }
+  });
 }
 
 DepthMap DepthFilter::Estimate() const {

@@ -150,6 +150,8 @@ class DepthFilter {
   std::vector<float> z_lo_, z_hi_;         // per pixel: prior depth bounds
   std::vector<float> depth_, logw_;        // per pixel x particle
   std::vector<float> depth_next_, logw_next_;
+  std::vector<float> weight_;              // per pixel x particle: exp(logw), kept in step with logw_
+  std::vector<float> weight_sum_;          // per pixel: sum of weight_
   std::vector<float> spread_;              // per pixel: weighted depth std (refreshed each update)
   std::vector<std::uint8_t> evidence_;
   std::vector<float> dense_span_;          // per pixel: parallax span (px) of its last dense proposal

@@ -97,12 +97,16 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
   if (usable.size() < 2) throw Error(fmt::format("reconstruct: {} frames with cameras; at least 2 are needed", usable.size()));
 
   double ground_z = options.ground_z;
+  if (std::isnan(ground_z) && cameras.terrain_z) {
+    ground_z = *cameras.terrain_z;
+    spdlog::info("reconstruct: terrain prior plane z = {:.1f} m (calibration's tie points)", ground_z);
+  }
   if (std::isnan(ground_z)) {
     std::vector<Rigid3d> poses;
     double mean_z = 0;
     for (const Usable& u : usable) poses.push_back(u.pose), mean_z += Centre(u.pose).z();
     mean_z /= double(usable.size());
-    const StareFit fit = FitStareGround(poses, mean_z - 12000, mean_z - 50);
+    const StareFit fit = FitStareGround(poses, -500, std::min(4000.0, mean_z - 300));
     if (!std::isfinite(fit.spread_m))
       throw Error("reconstruct: the cameras do not look down at a common ground; give --ground-z");
     ground_z = fit.ground_z;

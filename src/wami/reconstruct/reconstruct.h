@@ -30,7 +30,7 @@ struct ReconstructOptions {
   double min_baseline_deg = 0.5;  // frames nearer in angle add nothing and are skipped
   double scale = 1.0;             // image scale used for matching (0.5: half resolution, a quarter of the work)
   double smoothing_sigma_px = 0.7;  // Gaussian smoothing of the frames before matching, px
-  double ground_z = std::numeric_limits<double>::quiet_NaN();  // terrain prior plane (world z); NaN: from the stare geometry
+  double ground_z = std::numeric_limits<double>::quiet_NaN();  // terrain prior plane (world z); NaN: the camera file's terrain_z, else the stare geometry
   std::int64_t seed = 1;          // particle draws
   bool dted = true;               // also write a DTED level 2 tile
   DepthFilterOptions filter;
@@ -44,7 +44,7 @@ struct ReconstructOptions {
     v("min_baseline_deg", min_baseline_deg, "frames nearer in angle are skipped, deg");
     v("scale", scale, "image scale used for matching, (0, 1]");
     v("smoothing_sigma_px", smoothing_sigma_px, "Gaussian smoothing before matching, px");
-    v("ground_z", ground_z, "terrain prior plane, world z; NaN = from the stare geometry");
+    v("ground_z", ground_z, "terrain prior plane, world z; NaN = the camera file's terrain_z, else the stare geometry");
     v("seed", seed, "seed of the particle draws");
     v("dted", dted, "also write a DTED level 2 tile");
     v.Section("filter", filter);

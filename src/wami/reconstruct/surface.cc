@@ -106,7 +106,9 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
           }
         if (known >= 3) {
           h[cell] = float(sum / known);
-          l[cell] = le90 ? float(worst) : nan;
+          // An interpolated height is less certain than the heights it comes from: one cell spacing per
+          // cell away from the measured edge.
+          l[cell] = le90 ? float(worst + g.spacing) : nan;
           changed = true;
         }
       }

@@ -17,7 +17,7 @@ namespace wami {
 struct SurfaceOptions {
   double spacing_m = 1.0;      // mesh vertex and DEM cell spacing
   int min_points = 1;          // points a cell needs to get a height of its own
-  int fill_cells = 12;         // holes are filled from their edges up to this many cells in
+  int fill_cells = 3;          // holes are filled from their edges up to this many cells in
   double upper_quantile = 0.5; // height of a cell: this weighted quantile of its points' heights (0.5: median)
   template <class V>
   void VisitFields(V& v) {
