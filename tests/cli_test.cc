@@ -173,6 +173,36 @@ TEST(CliRun, SimulatesWritesTheReportAndResumes) {
   EXPECT_EQ(nlohmann::json::parse(r.out)["stages"][0]["status"], "up to date");
 }
 
+TEST(CliReconstruct, WritesProductsAndRefusesBadCameraFiles) {
+  TempDir sim, out;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 8 --orbit.frame_rate_hz 0.15 --sensor.width 320 --sensor.height 240 "
+                 "--sensor.focal_px 2600 --movers.vehicles 0 --out " +
+                 sim.path().string()).exit_code, 0);
+  Result r = Wami("reconstruct " + sim.path().string() + " --cameras " + (sim / "truth/truth.json").string() +
+                  " --references 2 --out " + out.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(r.out);
+  EXPECT_GT(report["points"].get<int>(), 1000);
+  for (const char* f : {"cloud.las", "cloud.ply", "mesh.ply", "mesh.obj", "dem.tif", "dem_le90.tif", "reconstruct_report.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  EXPECT_EQ(wami::ReadLasHeader(out / "cloud.las").point_count, report["points"].get<std::uint64_t>());
+
+  // A broken camera file: one line naming it, exit 1, nothing written.
+  TempDir bad;
+  wami::testing::WriteBytes(bad / "cams.json", R"({"schema": "wami.cameras", "frames": []})");
+  r = Wami("reconstruct " + sim.path().string() + " --cameras " + (bad / "cams.json").string() + " --out " +
+           (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("cams.json"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(bad / "o" / "cloud.las"));
+  // A bad option value names the option.
+  r = Wami("reconstruct " + sim.path().string() + " --cameras " + (sim / "truth/truth.json").string() +
+           " --filter.particles 1 --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("filter.particles"), std::string::npos) << r.err;
+}
+
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
   TempDir dir;
   Result r = Wami("run --out " + (dir / "o").string());

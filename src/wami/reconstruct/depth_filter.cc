@@ -34,8 +34,6 @@ double SilvermanFactor(int n) { return std::pow(4.0 / (3.0 * n), 0.2); }
   return top + fy * (bottom - top);
 }
 
-double Gaussian01(Rng& rng) { return rng.Normal(); }
-
 }  // namespace
 
 MatchView MakeMatchView(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
@@ -434,7 +432,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
         int idx = 0;
         for (int k = 0; k < own; ++k, pos += step) {
           while (idx < n - 1 && cdf[idx] < pos) ++idx;
-          out_z[k] = float(in_z[idx] + own_jitter * Gaussian01(rng));
+          out_z[k] = float(in_z[idx] + own_jitter * rng.Normal());
         }
         const float intensity = img[pix];
         for (int k = own; k < n; ++k) {
@@ -446,7 +444,10 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
             if (qu < 0 || qv < 0 || qu >= w || qv >= h) continue;
             const std::size_t cand = std::size_t(qv) * w + qu;
             if (!(z_hi_[cand] > 0)) continue;
-            if (rng.Uniform() < std::exp(-std::abs(img[cand] - intensity) * inv_dn)) {
+            // Similar intensity (likely the same surface), and a tighter posterior than this pixel's own:
+            // unresolved pixels (roof interiors) pull from the resolved ones (their textured edges).
+            const double confidence = spread_[cand] <= spread_[pix] ? 1.0 : spread_[pix] / spread_[cand];
+            if (rng.Uniform() < confidence * std::exp(-std::abs(img[cand] - intensity) * inv_dn)) {
               q = cand;
               break;
             }
@@ -462,7 +463,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
           }
           const double z = double(qz[j]) * rise_[q] / rise_[pix];
           const double jitter = std::max(o_.min_jitter_m, silverman * spread_[q]);
-          out_z[k] = float(z + jitter * Gaussian01(rng));
+          out_z[k] = float(z + jitter * rng.Normal());
         }
         for (int k = 0; k < n; ++k) {
           out_z[k] = std::clamp(out_z[k], z_lo_[pix], z_hi_[pix]);
@@ -562,16 +563,17 @@ DepthMap DepthFilter::Estimate() const {
   return map;
 }
 
+std::size_t DepthFilter::StateBytes() const {
+  const std::size_t per_particle = 5 * sizeof(float);  // depth, log-weight, their next copies, linear weight
+  const std::size_t per_pixel = taps_ * sizeof(float) + 7 * sizeof(float) + 2;  // patch, rise, bounds, spread, sums, span
+  return std::size_t(ref_.width()) * ref_.height() * (n_ * per_particle + per_pixel);
+}
+
 std::vector<std::pair<float, float>> DepthFilter::Particles(int u, int v) const {
   std::vector<std::pair<float, float>> out;
   const std::size_t pix = std::size_t(v) * ref_.width() + u;
   for (int k = 0; k < n_; ++k) out.emplace_back(depth_[pix * n_ + k], logw_[pix * n_ + k]);
   return out;
-}
-
-Eigen::Vector3d DepthMap::WorldPoint(int u, int v, double z) const {
-  const Eigen::Vector3d cam = z * (K.inverse() * Eigen::Vector3d(u, v, 1));
-  return cam_from_world.Inverse() * cam;
 }
 
 Eigen::Matrix3d DepthMap::WorldCovariance(int u, int v, double pixel_sigma_px) const {

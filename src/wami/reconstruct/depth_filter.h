@@ -9,7 +9,8 @@
 //     L(ncc) = outlier_probability + (1 - outlier_probability) * exp(-(1 - ncc) / ncc_scale).
 // When a pixel's effective sample size drops below `ess_fraction` of its particles, it is resampled: most
 // new particles come from its own set, a share from the sets of neighbouring pixels (at 1, 2, 4, ... px,
-// preferring neighbours of similar reference intensity, carried over at the same height), and all are
+// preferring neighbours of similar reference intensity and a tighter posterior, carried over at the same
+// height), and all are
 // jittered with a kernel from the set's own spread (regularised particle filter). Pixels whose patch has
 // no texture get no photometric evidence and are refilled from their neighbours on every frame, so that
 // roofs, streets and walls fill in from their textured edges as frames accumulate.
@@ -101,8 +102,6 @@ struct DepthMap {
   std::vector<float> ce90;        // 90 % circular (horizontal) error of the mode, m
   std::vector<std::uint8_t> evidence;  // frames that carried photometric evidence for the pixel (saturates at 255)
 
-  // World point of pixel (u, v) at camera depth `z`.
-  Eigen::Vector3d WorldPoint(int u, int v, double z) const;
   // World covariance (3 x 3) of the mode of pixel (u, v): along the ray from the particles, across it
   // from `pixel_sigma_px`.
   Eigen::Matrix3d WorldCovariance(int u, int v, double pixel_sigma_px) const;
@@ -127,6 +126,8 @@ class DepthFilter {
   DepthMap Estimate() const;
 
   int frames_used() const { return frames_; }
+  // Memory held by the filter's per-pixel state (bytes).
+  std::size_t StateBytes() const;
   // The particles of pixel (u, v): depths and normalised log-weights (for inspection and tests).
   std::vector<std::pair<float, float>> Particles(int u, int v) const;
   const MatchView& reference() const { return ref_; }

@@ -63,8 +63,6 @@ nlohmann::ordered_json ReconstructReport::ToJson() const {
 
 namespace {
 
-Eigen::Vector3d Centre(const Rigid3d& cam_from_world) { return cam_from_world.Inverse().translation; }
-
 struct Usable {
   std::size_t index;  // into dataset.frames
   Rigid3d pose;
@@ -104,7 +102,7 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
   if (std::isnan(ground_z)) {
     std::vector<Rigid3d> poses;
     double mean_z = 0;
-    for (const Usable& u : usable) poses.push_back(u.pose), mean_z += Centre(u.pose).z();
+    for (const Usable& u : usable) poses.push_back(u.pose), mean_z += u.pose.Inverse().translation.z();
     mean_z /= double(usable.size());
     const StareFit fit = FitStareGround(poses, -500, std::min(4000.0, mean_z - 300));
     if (!std::isfinite(fit.spread_m))
@@ -132,7 +130,7 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
       report.warnings.push_back(fmt::format("reference frame {} does not look down; skipped", ds.frames[usable[r].index].id));
       continue;
     }
-    const Eigen::Vector3d to_ref = (Centre(usable[r].pose) - *aim).normalized();
+    const Eigen::Vector3d to_ref = (usable[r].pose.Inverse().translation - *aim).normalized();
     std::vector<std::pair<double, std::size_t>> candidates;
     for (std::size_t f = 0; f < usable.size(); ++f) {
       if (f == r) continue;
@@ -140,7 +138,7 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
       if (xc.z() <= 0) continue;
       const auto px = cameras.intrinsics.Project(xc);
       if (!px || !cameras.intrinsics.InImage(*px)) continue;  // the frame does not see the reference's centre
-      const double angle = RadToDeg(std::acos(std::clamp(to_ref.dot((Centre(usable[f].pose) - *aim).normalized()), -1.0, 1.0)));
+      const double angle = RadToDeg(std::acos(std::clamp(to_ref.dot((usable[f].pose.Inverse().translation - *aim).normalized()), -1.0, 1.0)));
       if (angle >= options.min_baseline_deg && angle <= options.max_baseline_deg) candidates.emplace_back(angle, f);
     }
     std::sort(candidates.begin(), candidates.end());
@@ -188,8 +186,7 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
     arena.execute([&] {
       const MatchView& ref_view = view_of(plan.ref);
       DepthFilter filter(options.filter, ref_view, ground_z, Hash(std::uint64_t(options.seed), std::uint64_t(rr.frame_id)));
-      report.peak_filter_bytes = std::max(report.peak_filter_bytes,
-                                          double(ref_view.width()) * ref_view.height() * (options.filter.particles * 16.0 + 48.0));
+      report.peak_filter_bytes = std::max(report.peak_filter_bytes, double(filter.StateBytes()));
       double informed = 0;
       for (const auto& [angle, f] : plan.frames) {
         const MatchView& view = view_of(f);
