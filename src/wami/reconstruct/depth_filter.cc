@@ -569,13 +569,6 @@ std::size_t DepthFilter::StateBytes() const {
   return std::size_t(ref_.width()) * ref_.height() * (n_ * per_particle + per_pixel);
 }
 
-std::vector<std::pair<float, float>> DepthFilter::Particles(int u, int v) const {
-  std::vector<std::pair<float, float>> out;
-  const std::size_t pix = std::size_t(v) * ref_.width() + u;
-  for (int k = 0; k < n_; ++k) out.emplace_back(depth_[pix * n_ + k], logw_[pix * n_ + k]);
-  return out;
-}
-
 Eigen::Matrix3d DepthMap::WorldCovariance(int u, int v, double pixel_sigma_px) const {
   const std::size_t pix = std::size_t(v) * width + u;
   const Eigen::Vector3d q = K.inverse() * Eigen::Vector3d(u, v, 1);

@@ -125,12 +125,8 @@ class DepthFilter {
   FrameUpdateStats Update(const MatchView& frame);
   DepthMap Estimate() const;
 
-  int frames_used() const { return frames_; }
   // Memory held by the filter's per-pixel state (bytes).
   std::size_t StateBytes() const;
-  // The particles of pixel (u, v): depths and normalised log-weights (for inspection and tests).
-  std::vector<std::pair<float, float>> Particles(int u, int v) const;
-  const MatchView& reference() const { return ref_; }
 
  private:
   void Resample(const std::vector<std::uint8_t>& needs, std::uint64_t step_seed);
