@@ -58,8 +58,8 @@ PointCloud FuseDepthMaps(const FusionOptions& o, const std::vector<DepthMap>& ma
             continue;
           }
           const Eigen::Vector3d x = world_from_cam * (double(z) * (k_inv * Eigen::Vector3d(u, v, 1)));
-          int agree = 0;
-          for (std::size_t s = 0; s < maps.size() && agree < o.min_consistent_views + 8; ++s) {
+          int agree = 0, violate = 0;
+          for (std::size_t s = 0; s < maps.size(); ++s) {
             if (s == r) continue;
             const DepthMap& other = maps[s];
             const Eigen::Vector3d xc = other.cam_from_world * x;
@@ -72,8 +72,11 @@ PointCloud FuseDepthMaps(const FusionOptions& o, const std::vector<DepthMap>& ma
             if (!(zs > 0)) continue;
             const double tol = std::max(o.consistency_m, o.consistency_sigmas * std::hypot(m.depth_std[pix], other.depth_std[spix]));
             if (std::abs(xc.z() - zs) <= tol) ++agree;
+            // The point floats in front of a surface another view sees confidently: that view looks
+            // through it (free-space violation; what edge fattening and occluded pixels produce).
+            else if (o.free_space_check && xc.z() < zs - tol && other.le90[spix] <= o.max_le90_m) ++violate;
           }
-          if (agree < o.min_consistent_views) {
+          if (agree < o.min_consistent_views || violate > agree) {
             ++st.inconsistent;
             continue;
           }
