@@ -87,6 +87,7 @@ void DepthFilterOptions::Check() const {
   if (!(min_texture_dn >= 0)) fail("filter.min_texture_dn must be >= 0");
   if (!(ncc_scale > 0)) fail(fmt::format("filter.ncc_scale must be > 0, got {}", ncc_scale));
   if (!(noise_dn >= 0)) fail("filter.noise_dn must be >= 0");
+  if (!(support_intensity_dn >= 0)) fail("filter.support_intensity_dn must be >= 0");
   if (!(dense_gap_px > 0) || !(dense_step_px > 0) || dense_max_depths < 2 || dense_max_depths > 4096)
     fail("filter.dense_gap_px and dense_step_px must be > 0, dense_max_depths in [2, 4096]");
   if (!(outlier_probability > 0 && outlier_probability < 1)) fail("filter.outlier_probability must be in (0, 1)");
@@ -114,6 +115,7 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
   const Eigen::Matrix3d k_inv = ref_.K.inverse();
 
   patch_.assign(pixels * taps_, 0.0f);
+  support_.assign(pixels * taps_, 1.0f);
   textured_.assign(pixels, 0);
   rise_.assign(pixels, 0.0f);
   z_lo_.assign(pixels, std::numeric_limits<float>::quiet_NaN());
@@ -131,8 +133,10 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
   const float* img = ref_.image.ptr<float>();
   const double min_var = o_.min_texture_dn * o_.min_texture_dn;
   const double noise_var = o_.noise_dn * o_.noise_dn;
+  const double inv_support = o_.support_intensity_dn > 0 ? 1.0 / o_.support_intensity_dn : 0.0;
   tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
     std::vector<float> samples(taps_);
+    std::vector<double> support(taps_);
     for (int v = rows.begin(); v < rows.end(); ++v) {
       for (int u = margin_; u < w - margin_; ++u) {
         const std::size_t pix = std::size_t(v) * w + u;
@@ -156,10 +160,26 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
         const double mean = sum / taps_;
         const double var = std::max(0.0, sum2 / taps_ - mean * mean);
         textured_[pix] = var >= min_var && var > 1e-6;
+        // Adaptive support: taps unlike the centre pixel (likely another surface) count less, so a patch
+        // straddling a roof edge does not drag the pixel to the edge's depth. Weights sum to taps_.
+        const float centre_value = samples[taps_ / 2];
+        double weight_total = 0;
+        for (int k = 0; k < taps_; ++k) {
+          support[k] = inv_support > 0 ? std::exp(-std::abs(samples[k] - centre_value) * inv_support) : 1.0;
+          weight_total += support[k];
+        }
+        double wmean = 0;
+        for (int k = 0; k < taps_; ++k) wmean += (support[k] *= taps_ / weight_total) * samples[k];
+        wmean /= taps_;
+        double wvar = 0;
+        for (int k = 0; k < taps_; ++k) wvar += support[k] * (samples[k] - wmean) * (samples[k] - wmean);
+        wvar /= taps_;
         // Noise-regularised normalisation: a patch barely above the noise correlates weakly with anything.
-        const double norm = std::sqrt((var + noise_var) * taps_);
-        for (int k = 0; k < taps_; ++k)
-          patch_[pix * taps_ + k] = norm > 0 ? float((samples[k] - mean) / norm) : 0.0f;
+        const double norm = std::sqrt((wvar + noise_var) * taps_);
+        for (int k = 0; k < taps_; ++k) {
+          patch_[pix * taps_ + k] = norm > 0 ? float(support[k] * (samples[k] - wmean) / norm) : 0.0f;
+          support_[pix * taps_ + k] = float(support[k]);
+        }
         // Stratified draws from the prior, uniform in height.
         Rng rng(Hash(seed_, pix, 0x1917));
         const double h_span = o_.max_height_m - o_.min_height_m;
@@ -239,6 +259,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             continue;  // the ground plane is behind the new camera: nothing to learn
           }
           const float* ref_patch = &patch_[pix * taps];
+          const float* ref_support = &support_[pix * taps];
           const float mx = float(md.x()), my = float(md.y()), mz = float(md.z());
           const float hx0 = float(h0.x()), hy0 = float(h0.y()), hz0 = float(h0.z());
           const float lo_x = max_x, hi_x = float(fw - 1) - max_x - 1e-3f;
@@ -253,8 +274,9 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             float sum = 0, sum2 = 0, cross = 0;
             for (int t = 0; t < taps; ++t) {
               const float sample = Bilinear(img, fw, px + ox[t], py + oy[t]);
-              sum += sample;
-              sum2 += sample * sample;
+              const float ws = ref_support[t] * sample;
+              sum += ws;
+              sum2 += ws * sample;
               cross += ref_patch[t] * sample;
             }
             const float var_n = sum2 - sum * sum / float(taps) + noise_taps;
@@ -565,7 +587,7 @@ DepthMap DepthFilter::Estimate() const {
 
 std::size_t DepthFilter::StateBytes() const {
   const std::size_t per_particle = 5 * sizeof(float);  // depth, log-weight, their next copies, linear weight
-  const std::size_t per_pixel = taps_ * sizeof(float) + 7 * sizeof(float) + 2;  // patch, rise, bounds, spread, sums, span
+  const std::size_t per_pixel = 2 * taps_ * sizeof(float) + 7 * sizeof(float) + 2;  // patch, support, rise, bounds, spread, sums, span
   return std::size_t(ref_.width()) * ref_.height() * (n_ * per_particle + per_pixel);
 }
 

@@ -53,6 +53,7 @@ struct DepthFilterOptions {
   double min_texture_dn = 1.5;        // patch standard deviation below which a pixel has no photometric evidence
   double ncc_scale = 0.15;            // likelihood width in (1 - ZNCC)
   double noise_dn = 1.0;              // image noise (1 sigma, grey levels): regularises the ZNCC of faint patches
+  double support_intensity_dn = 12.0; // adaptive support: a tap this far from the centre's grey level weighs 1/e (0: off)
   double outlier_probability = 0.05;  // weight of the occlusion/outlier part of the likelihood mixture
   double ess_fraction = 0.5;          // resample when the effective sample size falls below this share
   double neighbour_fraction = 0.25;   // share of a resampled set drawn from neighbouring pixels
@@ -73,6 +74,7 @@ struct DepthFilterOptions {
     v("min_texture_dn", min_texture_dn, "patch std below which a pixel has no photometric evidence, grey levels");
     v("ncc_scale", ncc_scale, "likelihood width in 1 - ZNCC");
     v("noise_dn", noise_dn, "image noise, 1 sigma grey levels: regularises the ZNCC of faint patches");
+    v("support_intensity_dn", support_intensity_dn, "adaptive support: grey-level difference weighing a tap 1/e, 0 = off");
     v("outlier_probability", outlier_probability, "occlusion/outlier weight of the likelihood mixture");
     v("ess_fraction", ess_fraction, "resample below this effective sample size share");
     v("neighbour_fraction", neighbour_fraction, "share of a resampled set drawn from neighbouring pixels");
@@ -141,7 +143,8 @@ class DepthFilter {
   int margin_ = 0;   // pixels at the border without a full patch
   Eigen::Vector3d centre_;                 // reference camera centre (world)
   Eigen::Vector3d up_cam_;                 // world up in the reference camera frame
-  std::vector<float> patch_;               // per pixel: taps_ zero-mean unit-norm reference samples
+  std::vector<float> patch_;               // per pixel: taps_ weighted zero-mean unit-norm reference samples
+  std::vector<float> support_;             // per pixel: taps_ adaptive support weights (sum taps_)
   std::vector<std::uint8_t> textured_;     // per pixel: reference patch has texture
   std::vector<float> rise_;                // per pixel: world height gained per metre of depth (< 0)
   std::vector<float> z_lo_, z_hi_;         // per pixel: prior depth bounds
