@@ -2,7 +2,6 @@
 // oblique view of the mesh. Usage: wami_mesh_picture RECONSTRUCT_DIR OUT_PREFIX [AZIMUTH_DEG ELEVATION_DEG]
 // writes OUT_PREFIX_dem.png and OUT_PREFIX_mesh.png.
 #include <iostream>
-#include <limits>
 
 #include "wami/io/image.h"
 #include "wami/io/ply.h"
@@ -19,10 +18,7 @@ int main(int argc, char** argv) {
     const std::filesystem::path dir = argv[1];
     const std::string prefix = argv[2];
     const double azimuth = argc > 3 ? std::stod(argv[3]) : 210, elevation = argc > 4 ? std::stod(argv[4]) : 40;
-    const wami::Raster dem = wami::ReadRaster(dir / "dem.tif");
-    cv::Mat heights = dem.bands[0].clone();
-    heights.setTo(std::numeric_limits<float>::quiet_NaN(), heights <= -9998.0f);
-    wami::WriteImage(prefix + "_dem.png", wami::ColourHeights(heights, dem.geo_transform->gt[1]));
+    wami::WriteImage(prefix + "_dem.png", wami::ColourDem(wami::ReadRaster(dir / "dem.tif")));
     wami::WriteImage(prefix + "_mesh.png", wami::RenderMeshView(wami::ReadPlyMesh(dir / "mesh.ply"), azimuth, elevation, 900));
   } catch (const std::exception& e) {
     std::cerr << "wami_mesh_picture: " << e.what() << "\n";

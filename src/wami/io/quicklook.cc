@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -27,6 +28,15 @@ cv::Mat Hillshade(const cv::Mat& heights, double gsd_m) {
       shade.at<std::uint8_t>(r, c) = std::uint8_t(std::clamp(v, 0.0f, 1.0f) * 255.0f);
     }
   return shade;
+}
+
+cv::Mat ColourDem(const Raster& dem) {
+  if (dem.bands.empty()) return cv::Mat();
+  cv::Mat heights;
+  dem.bands[0].convertTo(heights, CV_32F);
+  if (!dem.nodata.empty() && dem.nodata[0])
+    heights.setTo(std::numeric_limits<float>::quiet_NaN(), heights == float(*dem.nodata[0]));
+  return ColourHeights(heights, dem.geo_transform ? std::abs(dem.geo_transform->gt[1]) : 1.0);
 }
 
 cv::Mat ColourHeights(const cv::Mat& heights, double gsd_m, bool shade) {

@@ -6,12 +6,15 @@
 #include <optional>
 
 #include "wami/scene/point_cloud.h"
+#include "wami/scene/raster.h"
 
 namespace wami {
 
 // Heights (CV_32F, NaN = no data) coloured with the Turbo map between the 2nd and 98th percentiles,
 // shaded by a hillshade (sun from the north-west, 45 deg up) when `shade` is set. No data is black.
 cv::Mat ColourHeights(const cv::Mat& heights, double gsd_m, bool shade = true);
+// Band 0 of a DEM raster (its nodata value left black), coloured and shaded as above at its own cell size.
+cv::Mat ColourDem(const Raster& dem);
 // Grey hillshade of a height raster (CV_32F), sun from the north-west at 45 deg.
 cv::Mat Hillshade(const cv::Mat& heights, double gsd_m);
 // The highest point per cell of a north-up grid of `gsd_m` over the cloud's bounds (at most

@@ -211,11 +211,7 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     }
     h << "</table>\n";
     try {
-      const Raster dem = ReadRaster(out / "reconstruct" / "dem.tif");
-      cv::Mat heights = dem.bands[0].clone();
-      heights.setTo(std::numeric_limits<float>::quiet_NaN(), heights <= -9998.0f);
-      const cv::Mat picture = ColourHeights(heights, dem.geo_transform ? dem.geo_transform->gt[1] : 1.0);
-      WriteImage(out / "reconstruct" / "dem_quicklook.png", picture);
+      WriteImage(out / "reconstruct" / "dem_quicklook.png", ColourDem(ReadRaster(out / "reconstruct" / "dem.tif")));
       if (auto f = AddPicture(out, out / "reconstruct" / "dem_quicklook.png", "dem",
                               "Reconstructed DEM, height-coloured with hillshade"))
         recon_figures.push_back(*f);

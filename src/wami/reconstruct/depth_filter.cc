@@ -265,10 +265,15 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           const float lo_x = max_x, hi_x = float(fw - 1) - max_x - 1e-3f;
           const float lo_y = max_y, hi_y = float(fh - 1) - max_y - 1e-3f;
           // Log-likelihood of depth z; `inside` counts projections inside the frame.
-          auto loglik = [&](float z, int* inside) {
+          auto pixel_of = [&](float z, float* px, float* py) {
             const float hz = hz0 + z * mz;
-            if (!(hz > 1e-6f)) return log_out;
-            const float px = (hx0 + z * mx) / hz, py = (hy0 + z * my) / hz;
+            if (!(hz > 1e-6f)) return false;
+            *px = (hx0 + z * mx) / hz, *py = (hy0 + z * my) / hz;
+            return true;
+          };
+          auto loglik = [&](float z, int* inside) {
+            float px, py;
+            if (!pixel_of(z, &px, &py)) return log_out;
             if (!(px >= lo_x && px <= hi_x && py >= lo_y && py <= hi_y)) return log_out;
             ++*inside;
             float sum = 0, sum2 = 0, cross = 0;
@@ -286,12 +291,6 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
                                        float(kLikelihoodTable - 1) - 1e-3f);
             const int i0 = int(t);
             return table[i0] + (t - float(i0)) * (table[i0 + 1] - table[i0]);
-          };
-          auto pixel_of = [&](float z, float* px, float* py) {
-            const float hz = hz0 + z * mz;
-            if (!(hz > 1e-6f)) return false;
-            *px = (hx0 + z * mx) / hz, *py = (hy0 + z * my) / hz;
-            return true;
           };
           // How far apart the particles land in this frame: sparser than it resolves -> dense proposal.
           float z_min = std::numeric_limits<float>::infinity(), z_max = -z_min;
