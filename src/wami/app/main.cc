@@ -31,6 +31,14 @@ CLI::Option* AddFlag(CLI::App* app, const std::string& names, bool& value, const
   return app->add_flag(names, value, help + " (default: " + (value ? "on" : "off") + ")");
 }
 
+// Every field of an options struct as `--dotted.name VALUE`, bound to the field, its default in the help.
+template <class Options>
+void AddOptionFields(CLI::App* app, Options& options) {
+  for (const wami::OptionField& f : wami::ListFields(options))
+    std::visit([&](auto* p) { app->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
+               f.ref);
+}
+
 int RunInfo(const std::vector<std::string>& files, const wami::InfoOptions& options) {
   int status = 0;
   nlohmann::ordered_json all = nlohmann::ordered_json::array();
@@ -160,9 +168,7 @@ int main(int argc, char** argv) {
   import->add_option("--images", import_options.images, "folder of frames")->required();
   import->add_option("--pos", import_options.pos, "folder of POS records (.txt), named like the frames")->required();
   import->add_option("--out", import_out, "dataset folder to write")->required();
-  for (const wami::OptionField& f : wami::ListFields(import_options))
-    std::visit([&](auto* p) { import->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
-               f.ref);
+  AddOptionFields(import, import_options);
 
   wami::CalibrateOptions calibrate_options;
   std::string calibrate_dataset, calibrate_out;
@@ -189,9 +195,7 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--cameras", reconstruct_cameras, "camera file (wami calibrate's cameras.json)")->required();
   reconstruct->add_option("--out", reconstruct_out, "output folder")->required();
   reconstruct->add_option("--threads", reconstruct_threads, "worker threads, 0 = all cores");
-  for (const wami::OptionField& f : wami::ListFields(reconstruct_options))
-    std::visit([&](auto* p) { reconstruct->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
-               f.ref);
+  AddOptionFields(reconstruct, reconstruct_options);
 
   try {
     app.parse(argc, argv);
