@@ -15,6 +15,7 @@
 #include "wami/geometry/rigid3.h"
 #include "wami/raycast/ray_scene.h"
 #include "wami/sensor/camera.h"
+#include "wami/sensor/ray_grid.h"
 #include "wami/simulate/city.h"
 
 namespace wami::sim {
@@ -56,8 +57,6 @@ struct Layer {
   const Footprint* footprint = nullptr;
 };
 
-// Undistorted normalised coordinates at every pixel corner of a camera, so that each sample ray costs
-// a bilinear lookup instead of a Newton undistortion.
 // The triangles of `mesh` that may cast shadows at sun elevation `sun_elevation_deg`: everything but
 // the terrain, unless the sun is so low (< 15 deg) that the terrain's own slopes could shade it.
 struct ShadowCasters {
@@ -66,20 +65,6 @@ struct ShadowCasters {
   bool includes_terrain = false;
 };
 ShadowCasters SelectShadowCasters(const SceneMesh& mesh, double sun_elevation_deg);
-
-
-class RayGrid {
- public:
-  explicit RayGrid(const Camera& camera);
-  // Camera-frame direction (not unit) through continuous pixel position (u, v) (pixel centres at integers).
-  Eigen::Vector3f Direction(float u, float v) const;
-  const Camera& camera() const { return camera_; }
-
- private:
-  Camera camera_;
-  int stride_ = 0;
-  std::vector<Eigen::Vector2f> corners_;
-};
 
 // How far (metres) from its footprint an object of `height_m` can cover or shade the ground in this
 // view: its height times the flattest cotangent of the frame's corner rays and of the sun, plus a metre.
