@@ -20,6 +20,8 @@
 #include "wami/io/dataset_io.h"
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
+#include "wami/io/mesh_io.h"
+#include "wami/texture/texture.h"
 
 namespace {
 
@@ -197,6 +199,34 @@ int main(int argc, char** argv) {
   reconstruct->add_option("--threads", reconstruct_threads, "worker threads, 0 = all cores");
   AddOptionFields(reconstruct, reconstruct_options);
 
+  wami::TextureOptions texture_options;
+  std::string texture_dataset, texture_cameras, texture_mesh, texture_model, texture_out;
+  int texture_threads = 0;
+  CLI::App* texture = app.add_subcommand(
+      "texture", "statistical texture model of a mesh from every frame (per-texel grey-level histograms after\n"
+                 "per-frame gain/offset), true ortho GeoTIFF and pictures (docs/texture.md)");
+  texture->allow_config_extras(CLI::config_extras_mode::error);
+  texture->add_option("dataset", texture_dataset, "dataset folder or dataset.json")->required();
+  texture->add_option("--cameras", texture_cameras, "camera file (wami calibrate's cameras.json)")->required();
+  texture->add_option("--mesh", texture_mesh, "mesh in the dataset's CRS (PLY or OBJ; wami reconstruct's mesh.ply)");
+  texture->add_option("--model", texture_model, "existing texture_model.bin to add this collection's frames to (instead of --mesh)");
+  texture->add_option("--out", texture_out, "output folder")->required();
+  texture->add_option("--threads", texture_threads, "worker threads, 0 = all cores");
+  AddOptionFields(texture, texture_options);
+
+  wami::RenderRequest render_request;
+  std::int64_t render_frame = 0;
+  CLI::App* render = app.add_subcommand(
+      "render", "render the textured model to a camera (expected grey, spread, range, normal, mask) or as a\n"
+                "true ortho GeoTIFF (docs/texture.md)");
+  render->add_option("model", render_request.model, "texture_model.bin or the folder holding it")->required();
+  render->add_option("--cameras", render_request.cameras, "camera file (wami.cameras) holding the view");
+  CLI::Option* render_frame_opt = render->add_option("--camera,--frame", render_frame, "frame id of the camera to render");
+  AddFlag(render, "--ortho", render_request.ortho, "render a true orthophoto instead of a camera view");
+  render->add_option("--gsd", render_request.gsd_m, "ortho pixel size, m (0 = the texel size)");
+  render->add_option("--out", render_request.out, "output folder")->required();
+  render->add_option("--threads", render_request.threads, "worker threads, 0 = all cores");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -236,6 +266,27 @@ int main(int argc, char** argv) {
       wami::ReconstructResult result = wami::Reconstruct(reconstruct_options, ds, cams, reconstruct_threads);
       wami::WriteReconstruction(reconstruct_out, reconstruct_options, ds, result);
       std::cout << result.report.ToJson().dump(2) << "\n";
+      return 0;
+    }
+    if (*texture) {
+      texture_options.Check();
+      if (texture_mesh.empty() == texture_model.empty()) throw wami::InvalidOption("texture: give exactly one of --mesh and --model");
+      const wami::Dataset ds = wami::ReadDataset(texture_dataset);
+      const wami::CameraSet cams = wami::ReadCameraSet(texture_cameras);
+      std::unique_ptr<wami::TextureModel> existing;
+      wami::TriangleMesh mesh;
+      if (!texture_model.empty()) existing = std::make_unique<wami::TextureModel>(wami::TextureModel::Load(texture_model));
+      else mesh = wami::ReadMesh(texture_mesh);
+      wami::TextureReport report;
+      const wami::TexturedModel textured =
+          wami::BuildTexture(texture_options, ds, cams, mesh, std::move(existing), &report, texture_threads);
+      wami::WriteTexture(texture_out, texture_options, textured, report, texture_threads);
+      std::cout << report.ToJson().dump(2) << "\n";
+      return 0;
+    }
+    if (*render) {
+      if (render_frame_opt->count() > 0) render_request.frame = render_frame;
+      std::cout << wami::RenderToFiles(render_request).dump(2) << "\n";
       return 0;
     }
     if (*import) {

@@ -1,0 +1,114 @@
+#include "wami/texture/render.h"
+
+#include <tbb/parallel_for.h>
+
+#include <cmath>
+#include <limits>
+
+#include "wami/core/error.h"
+
+namespace wami {
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+// Traces width x height rays in 4 x 4 blocks; ray(col, row, &origin, &dir) makes each (unit dir).
+template <class MakeRay>
+RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int width, int height, bool perspective,
+                   const RenderLayers& layers, tbb::task_arena& arena, MakeRay&& ray) {
+  const bool texture = layers.texture && surface.atlas && surface.stats;
+  WAMI_CHECK(!texture || surface.stats->size() == surface.atlas->texel_count());
+  RenderedView view;
+  cv::Mat& depth = perspective ? view.range : view.height;
+  depth.create(height, width, CV_32F);
+  view.mask.create(height, width, CV_8U);
+  if (texture) view.expected.create(height, width, CV_32F), view.spread.create(height, width, CV_32F);
+  if (layers.normal) view.normal.create(height, width, CV_32FC3);
+  const int block_rows = (height + 3) / 4, block_cols = (width + 3) / 4;
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<int>(0, block_rows), [&](const tbb::blocked_range<int>& range) {
+      alignas(64) RTCRayHit16 rh;
+      alignas(64) int valid[16];
+      int cols[16], rows[16];
+      for (int br = range.begin(); br != range.end(); ++br)
+        for (int bc = 0; bc < block_cols; ++bc) {
+          int n = 0;
+          for (int dr = 0; dr < 4; ++dr)
+            for (int dc = 0; dc < 4; ++dc) {
+              const int row = br * 4 + dr, col = bc * 4 + dc;
+              const bool inside = row < height && col < width;
+              valid[n] = inside ? -1 : 0;
+              cols[n] = inside ? col : 0, rows[n] = inside ? row : 0;
+              Eigen::Vector3f o, d;
+              ray(cols[n], rows[n], &o, &d);
+              rh.ray.org_x[n] = o.x(), rh.ray.org_y[n] = o.y(), rh.ray.org_z[n] = o.z();
+              rh.ray.dir_x[n] = d.x(), rh.ray.dir_y[n] = d.y(), rh.ray.dir_z[n] = d.z();
+              rh.ray.tnear[n] = 0.0f;
+              rh.ray.tfar[n] = std::numeric_limits<float>::infinity();
+              ++n;
+            }
+          scene.Intersect16(valid, &rh);
+          for (int i = 0; i < 16; ++i) {
+            if (!valid[i]) continue;
+            const int row = rows[i], col = cols[i];
+            const bool hit = rh.hit.geomID[i] != kNoHit;
+            const float t = rh.ray.tfar[i];
+            depth.at<float>(row, col) = !hit ? kNaN : perspective ? t : rh.ray.org_z[i] + t * rh.ray.dir_z[i];
+            std::uint8_t state = hit ? kTexelObserved : kTexelNoSurface;
+            if (texture) {
+              float e = kNaN, s = kNaN;
+              if (hit) {
+                const std::uint32_t texel = surface.atlas->TexelAt(rh.hit.primID[i], rh.hit.u[i], rh.hit.v[i]);
+                e = surface.stats->median[texel];
+                s = surface.stats->spread[texel];
+                state = surface.stats->state[texel];
+              }
+              view.expected.at<float>(row, col) = e;
+              view.spread.at<float>(row, col) = s;
+            }
+            view.mask.at<std::uint8_t>(row, col) = state;
+            if (layers.normal) {
+              cv::Vec3f nrm(0, 0, 0);
+              if (hit) {
+                Eigen::Vector3f ng(rh.hit.Ng_x[i], rh.hit.Ng_y[i], rh.hit.Ng_z[i]);
+                const Eigen::Vector3f d(rh.ray.dir_x[i], rh.ray.dir_y[i], rh.ray.dir_z[i]);
+                ng.normalize();
+                if (ng.dot(d) > 0) ng = -ng;
+                nrm = cv::Vec3f(ng.x(), ng.y(), ng.z());
+              }
+              view.normal.at<cv::Vec3f>(row, col) = nrm;
+            }
+          }
+        }
+    });
+  });
+  return view;
+}
+
+}  // namespace
+
+RenderedView RenderPerspective(const RayScene& scene, const TexturedSurface& surface, const RayGrid& rays,
+                               const Rigid3d& cam_from_world, const RenderLayers& layers, tbb::task_arena& arena) {
+  const Camera& cam = rays.camera();
+  const Eigen::Matrix3f world_from_cam = cam_from_world.RotationMatrix().transpose().cast<float>();
+  const Eigen::Vector3f centre = cam_from_world.Inverse().translation.cast<float>();
+  return Trace(scene, surface, cam.width, cam.height, true, layers, arena,
+               [&](int col, int row, Eigen::Vector3f* o, Eigen::Vector3f* d) {
+                 *o = centre;
+                 *d = (world_from_cam * rays.Direction(float(col), float(row))).normalized();
+               });
+}
+
+RenderedView RenderOrtho(const RayScene& scene, const TexturedSurface& surface, const OrthoGrid& grid,
+                         const RenderLayers& layers, tbb::task_arena& arena) {
+  WAMI_CHECK(grid.width > 0 && grid.height > 0 && grid.gsd > 0);
+  const Eigen::Vector3f down(0, 0, -1);
+  return Trace(scene, surface, grid.width, grid.height, false, layers, arena,
+               [&](int col, int row, Eigen::Vector3f* o, Eigen::Vector3f* d) {
+                 *o = Eigen::Vector3f(float(grid.x0 + (col + 0.5) * grid.gsd), float(grid.y0 - (row + 0.5) * grid.gsd),
+                                      float(grid.z_top));
+                 *d = down;
+               });
+}
+
+}  // namespace wami

@@ -1,0 +1,25 @@
+// Per-texel summary of the statistical texture model, as the renderer and detection read it.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+namespace wami {
+
+enum TexelState : std::uint8_t {
+  kTexelNoSurface = 0,  // (render masks only) the ray hit nothing
+  kTexelObserved = 1,   // the texel's own observations
+  kTexelFilled = 2,     // never seen; value spread from neighbouring texels
+  kTexelUnknown = 3,    // never seen and nothing near it was either
+};
+
+struct TexelStats {
+  std::vector<float> median;         // grey level in the model's photometric scale; NaN for kTexelUnknown
+  std::vector<float> spread;         // robust 1-sigma: half the 16-84 % interquantile range, grey levels
+  std::vector<float> q05, q95;       // 5 % and 95 % quantiles (glinting texels have a long upper tail)
+  std::vector<std::uint16_t> count;  // observations (saturates at 65535)
+  std::vector<std::uint8_t> state;   // TexelState
+  std::size_t size() const { return state.size(); }
+};
+
+}  // namespace wami

@@ -1,0 +1,386 @@
+#include "wami/texture/texture.h"
+
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/progress.h"
+#include "wami/io/image.h"
+#include "wami/io/mesh_io.h"
+#include "wami/io/raster_io.h"
+#include "wami/sensor/geodesy.h"
+#include "wami/sensor/stare.h"
+
+namespace wami {
+
+void TextureOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("texture: " + what); };
+  if (!(texel_size_m >= 0 && texel_size_m <= 100)) fail(fmt::format("texel_size_m must be in [0, 100] (0 = auto), got {}", texel_size_m));
+  if (max_texel_resolution < 1 || max_texel_resolution > TexelAtlas::kMaxResolution)
+    fail(fmt::format("max_texel_resolution must be in [1, {}], got {}", TexelAtlas::kMaxResolution, max_texel_resolution));
+  if (frame_step < 1) fail(fmt::format("frame_step must be >= 1, got {}", frame_step));
+  if (fill_passes < 0 || fill_passes > 1000) fail(fmt::format("fill_passes must be in [0, 1000], got {}", fill_passes));
+  if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
+  if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 90)) fail("oblique_elevation_deg must be in [5, 90]");
+  if (!(sampling.depth_tolerance_m > 0 && sampling.depth_tolerance_m <= 100)) fail("sampling.depth_tolerance_m must be in (0, 100]");
+  if (!(sampling.max_incidence_deg > 0 && sampling.max_incidence_deg < 90)) fail("sampling.max_incidence_deg must be in (0, 90)");
+  if (sampling.min_fit_texels < 10) fail(fmt::format("sampling.min_fit_texels must be >= 10, got {}", sampling.min_fit_texels));
+  if (sampling.fit_stride < 1) fail(fmt::format("sampling.fit_stride must be >= 1, got {}", sampling.fit_stride));
+  if (sampling.min_fit_count < 1) fail("sampling.min_fit_count must be >= 1");
+}
+
+nlohmann::ordered_json TextureReport::ToJson() const {
+  nlohmann::ordered_json j;
+  j["triangles"] = triangles;
+  j["texels"] = texels;
+  j["texel_size_m"] = texel_size_m;
+  j["observed_area_fraction"] = observed_area_fraction;
+  j["filled_area_fraction"] = filled_area_fraction;
+  j["median_observations"] = median_observations;
+  j["median_spread_grey"] = median_spread;
+  j["model_bytes"] = model_bytes;
+  j["input_megapixels"] = input_megapixels;
+  j["accumulate_seconds"] = accumulate_seconds;
+  j["megapixels_per_second"] = megapixels_per_second;
+  j["total_seconds"] = total_seconds;
+  j["warnings"] = warnings;
+  nlohmann::ordered_json fr = nlohmann::ordered_json::array();
+  for (const auto& f : frames)
+    fr.push_back({{"frame", f.frame_id}, {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
+                  {"texels_seen", f.texels_seen}, {"fit_texels", f.fit_texels}, {"fit_rms_grey", f.fit_rms},
+                  {"seconds", f.seconds}});
+  j["frames"] = fr;
+  return j;
+}
+
+namespace {
+
+std::unique_ptr<RayScene> SceneOf(const TextureModel& m) { return std::make_unique<RayScene>(m.vertices(), m.faces()); }
+
+// Area-weighted fractions of observed and filled texels, median observations and spread.
+void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
+  double area = 0, observed = 0, filled = 0;
+  std::vector<float> counts, spreads;
+  const TexelAtlas& atlas = m.atlas();
+  for (std::size_t t = 0; t < m.faces().size(); ++t) {
+    const auto& f = m.faces()[t];
+    const double a = 0.5 * (m.vertices()[f[1]] - m.vertices()[f[0]]).cross(m.vertices()[f[2]] - m.vertices()[f[0]]).norm();
+    const int res = atlas.resolution(std::uint32_t(t));
+    const double per = a / double(res * res);
+    for (std::uint32_t i = atlas.first(std::uint32_t(t)), e = i + std::uint32_t(res * res); i < e; ++i) {
+      area += per;
+      if (s.state[i] == kTexelObserved) {
+        observed += per;
+        if (i % 7 == 0) counts.push_back(s.count[i]), spreads.push_back(s.spread[i]);
+      } else if (s.state[i] == kTexelFilled) {
+        filled += per;
+      }
+    }
+  }
+  auto median = [](std::vector<float>& v) {
+    if (v.empty()) return 0.0;
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return double(v[v.size() / 2]);
+  };
+  r->observed_area_fraction = area > 0 ? observed / area : 0;
+  r->filled_area_fraction = area > 0 ? filled / area : 0;
+  r->median_observations = median(counts);
+  r->median_spread = median(spreads);
+  r->triangles = m.faces().size();
+  r->texels = atlas.texel_count();
+  r->texel_size_m = atlas.texel_size_m();
+  r->model_bytes = double(m.memory_bytes());
+}
+
+}  // namespace
+
+TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, const CameraSet& cameras,
+                           const TriangleMesh& mesh_crs, std::unique_ptr<TextureModel> existing, TextureReport* report,
+                           int threads, const std::vector<std::int64_t>& holdout) {
+  options.Check();
+  const auto t_start = std::chrono::steady_clock::now();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  TextureReport local;
+  TextureReport& rep = report ? *report : local;
+
+  struct Usable {
+    const FrameRecord* frame;
+    Rigid3d pose;
+  };
+  std::vector<Usable> usable;
+  int without_camera = 0;
+  for (const FrameRecord& f : ds.frames) {
+    const auto it = cameras.cam_from_world.find(f.id);
+    if (it == cameras.cam_from_world.end()) {
+      ++without_camera;
+      continue;
+    }
+    if (std::find(holdout.begin(), holdout.end(), f.id) != holdout.end()) continue;
+    usable.push_back({&f, it->second});
+  }
+  if (without_camera > 0) {
+    rep.warnings.push_back(fmt::format("{} of {} frames have no camera and are skipped", without_camera, ds.frames.size()));
+    spdlog::warn("texture: {}", rep.warnings.back());
+  }
+  if (usable.empty()) throw Error("texture: no frame has a camera");
+
+  std::unique_ptr<TextureModel> model = std::move(existing);
+  if (!model) {
+    if (mesh_crs.faces.empty()) throw Error("texture: the mesh has no triangles");
+    std::vector<Eigen::Vector3f> v(mesh_crs.vertices.size());
+    for (std::size_t i = 0; i < v.size(); ++i) v[i] = (mesh_crs.vertices[i] - ds.origin).cast<float>();
+    double texel = options.texel_size_m;
+    if (texel == 0) {
+      // Median slant GSD: distance from each camera to where its axis meets the mesh's median height.
+      std::vector<float> z;
+      for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 20000) z.push_back(v[i].z());
+      std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+      std::vector<double> gsd;
+      for (const Usable& u : usable) {
+        const auto aim = AimPoint(u.pose, z[z.size() / 2]);
+        if (aim) gsd.push_back((u.pose.Inverse().translation - *aim).norm() / cameras.intrinsics.fx());
+      }
+      if (gsd.empty()) throw Error("texture: no camera looks down at the mesh; give --texel_size_m");
+      std::nth_element(gsd.begin(), gsd.begin() + gsd.size() / 2, gsd.end());
+      texel = gsd[gsd.size() / 2];
+      spdlog::info("texture: texel size {:.3f} m (median ground sample distance)", texel);
+    }
+    model = std::make_unique<TextureModel>(std::move(v), mesh_crs.faces, texel, options.max_texel_resolution);
+    model->crs = ds.crs;
+    model->origin = ds.origin;
+  } else if ((model->origin - ds.origin).norm() > 1e-6) {
+    throw Error("texture: the existing model's origin differs from the dataset's; it was built for another collection");
+  }
+  spdlog::info("texture: {} triangles, {} texels of {:.2f} m, {:.0f} MB", model->faces().size(), model->atlas().texel_count(),
+               model->atlas().texel_size_m(), model->memory_bytes() / 1e6);
+  std::unique_ptr<RayScene> scene = SceneOf(*model);
+  const RayGrid rays(cameras.intrinsics);
+
+  std::vector<const Usable*> todo;
+  for (std::size_t k = 0; k < usable.size(); k += std::size_t(options.frame_step))
+    if (!model->HasFrame(usable[k].frame->id)) todo.push_back(&usable[k]);
+  Progress progress("texture", std::int64_t(todo.size()), "frames");
+  const auto t_acc = std::chrono::steady_clock::now();
+  for (const Usable* u : todo) {
+    const cv::Mat image = ReadImage(ds.Resolve(u->frame->image));
+    if (image.cols != cameras.intrinsics.width || image.rows != cameras.intrinsics.height) {
+      rep.warnings.push_back(fmt::format("frame {}: image {}x{} differs from the camera's {}x{}; skipped", u->frame->id,
+                                         image.cols, image.rows, cameras.intrinsics.width, cameras.intrinsics.height));
+      spdlog::warn("texture: {}", rep.warnings.back());
+      progress.Advance();
+      continue;
+    }
+    const FrameObservation obs = model->AddFrame(u->frame->id, image, rays, u->pose, *scene, options.sampling, arena);
+    if (!obs.normalised && model->frames().size() > 1) {
+      rep.warnings.push_back(fmt::format("frame {}: only {} seen texels overlap the model; not normalised", obs.frame_id, obs.fit_texels));
+    }
+    rep.frames.push_back(obs);
+    rep.input_megapixels += image.cols * double(image.rows) / 1e6;
+    progress.Advance();
+  }
+  progress.Finish();
+  rep.accumulate_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_acc).count();
+  rep.megapixels_per_second = rep.accumulate_seconds > 0 ? rep.input_megapixels / rep.accumulate_seconds : 0;
+
+  TexturedModel out;
+  out.stats = model->Stats(options.fill_passes, arena);
+  Summarise(*model, out.stats, &rep);
+  out.model = std::move(model);
+  out.scene = std::move(scene);
+  rep.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  spdlog::info("texture: {} frames added ({:.1f} input Mpx/s); {:.1f} % of the surface seen, {:.1f} % filled; median {} views per texel",
+               rep.frames.size(), rep.megapixels_per_second, 100 * rep.observed_area_fraction, 100 * rep.filled_area_fraction,
+               rep.median_observations);
+  return out;
+}
+
+TexturedModel LoadTexturedModel(const std::filesystem::path& path, int fill_passes, int threads) {
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  TexturedModel out;
+  out.model = std::make_unique<TextureModel>(TextureModel::Load(path));
+  out.scene = SceneOf(*out.model);
+  out.stats = out.model->Stats(fill_passes, arena);
+  return out;
+}
+
+OrthoGrid OrthoGridOver(const TextureModel& model, double gsd) {
+  WAMI_CHECK(gsd > 0);
+  Eigen::AlignedBox3f box;
+  for (const auto& v : model.vertices()) box.extend(v);
+  OrthoGrid g;
+  g.gsd = gsd;
+  g.x0 = std::floor(double(box.min().x()) / gsd) * gsd;
+  g.y0 = std::ceil(double(box.max().y()) / gsd) * gsd;
+  g.width = std::max(1, int(std::ceil((box.max().x() - g.x0) / gsd)));
+  g.height = std::max(1, int(std::ceil((g.y0 - box.min().y()) / gsd)));
+  g.z_top = box.max().z() + 100.0;
+  if (double(g.width) * g.height > 4e8) throw Error(fmt::format("texture: a {}x{} ortho at {} m is too large; use a larger GSD", g.width, g.height, gsd));
+  return g;
+}
+
+Raster OrthoRaster(const RenderedView& view, const OrthoGrid& grid, const Eigen::Vector3d& origin, const std::string& crs_wkt) {
+  Raster r;
+  cv::Mat height = view.height + origin.z();  // NaN stays NaN
+  r.bands = {view.expected.clone(), view.spread.clone(), height};
+  r.band_names = {"expected", "spread", "height"};
+  r.nodata = {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::quiet_NaN(),
+              std::numeric_limits<double>::quiet_NaN()};
+  r.geo_transform = GeoTransform::NorthUp(grid.x0 + origin.x(), grid.y0 + origin.y(), grid.gsd);
+  r.crs_wkt = crs_wkt;
+  return r;
+}
+
+cv::Mat IntensityPicture(const cv::Mat& expected) {
+  std::vector<float> values;
+  for (int r = 0; r < expected.rows; r += 2)
+    for (int c = 0; c < expected.cols; c += 2)
+      if (const float e = expected.at<float>(r, c); !std::isnan(e)) values.push_back(e);
+  float lo = 0, hi = 255;
+  if (values.size() > 100) {
+    std::sort(values.begin(), values.end());
+    lo = values[values.size() / 100], hi = std::max(lo + 1.0f, values[values.size() * 99 / 100]);
+  }
+  const float scale = 255.0f / (hi - lo);
+  cv::Mat out(expected.size(), CV_8UC3);
+  for (int r = 0; r < expected.rows; ++r)
+    for (int c = 0; c < expected.cols; ++c) {
+      const float e = expected.at<float>(r, c);
+      if (std::isnan(e)) {
+        out.at<cv::Vec3b>(r, c) = cv::Vec3b(60, 45, 40);
+      } else {
+        const auto g = std::uint8_t(std::clamp((e - lo) * scale, 0.0f, 255.0f) + 0.5f);
+        out.at<cv::Vec3b>(r, c) = cv::Vec3b(g, g, g);
+      }
+    }
+  return out;
+}
+
+std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azimuth_deg, double elevation_deg, int width) {
+  Eigen::AlignedBox3f box;
+  for (const auto& v : model.vertices()) box.extend(v);
+  const Eigen::Vector3d centre = box.center().cast<double>();
+  const double radius = 0.5 * double(box.sizes().norm());
+  const double az = azimuth_deg * M_PI / 180, el = elevation_deg * M_PI / 180;
+  const Eigen::Vector3d to_viewer(std::sin(az) * std::cos(el), std::cos(az) * std::cos(el), std::sin(el));
+  const double half_fov = 20 * M_PI / 180;
+  const double distance = radius / std::sin(half_fov);
+  const Eigen::Vector3d eye = centre + distance * to_viewer;
+  const Eigen::Vector3d z = -to_viewer;
+  const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitZ()).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Matrix3d cam_from_world_r;
+  cam_from_world_r.row(0) = x.transpose(), cam_from_world_r.row(1) = y.transpose(), cam_from_world_r.row(2) = z.transpose();
+  const int height = std::max(8, int(width * 0.75));
+  const double f = 0.5 * width / std::tan(half_fov);
+  const Camera cam = Camera::Pinhole(width, height, f, 0.5 * (width - 1), 0.5 * (height - 1));
+  return {cam, Rigid3d(cam_from_world_r, -cam_from_world_r * eye)};
+}
+
+void WriteTexture(const std::filesystem::path& out, const TextureOptions& options, const TexturedModel& textured,
+                  const TextureReport& report, int threads) {
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  const TextureModel& m = *textured.model;
+  textured.model->Save(out / "texture_model.bin");
+  const double gsd = options.ortho_gsd_m > 0 ? options.ortho_gsd_m : m.atlas().texel_size_m();
+  const OrthoGrid grid = OrthoGridOver(m, gsd);
+  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, {true, false}, arena);
+  const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
+  WriteGeoTiff(out / "ortho.tif", OrthoRaster(ortho, grid, m.origin, wkt));
+  WriteImage(out / "ortho.png", IntensityPicture(ortho.expected));
+  const auto [cam, pose] = ViewpointCamera(m, 200, options.oblique_elevation_deg, 1200);
+  const RayGrid rays(cam);
+  WriteImage(out / "oblique.png", IntensityPicture(RenderPerspective(*textured.scene, textured.surface(), rays, pose, {true, false}, arena).expected));
+  WriteFileAtomic(out / "texture_report.json", report.ToJson().dump(2) + "\n");
+}
+
+namespace {
+
+cv::Mat MaskPicture(const cv::Mat& mask) {
+  cv::Mat out(mask.size(), CV_8U);
+  const std::uint8_t lut[4] = {0, 255, 160, 80};
+  for (int r = 0; r < mask.rows; ++r)
+    for (int c = 0; c < mask.cols; ++c) out.at<std::uint8_t>(r, c) = lut[std::min<int>(3, mask.at<std::uint8_t>(r, c))];
+  return out;
+}
+
+double CoveredFraction(const cv::Mat& mask) {
+  return mask.empty() ? 0.0 : double(cv::countNonZero(mask == kTexelObserved) + cv::countNonZero(mask == kTexelFilled)) / double(mask.total());
+}
+
+}  // namespace
+
+nlohmann::ordered_json RenderToFiles(const RenderRequest& request) {
+  std::filesystem::path model_path = request.model;
+  if (std::filesystem::is_directory(model_path)) model_path /= "texture_model.bin";
+  const TexturedModel textured = LoadTexturedModel(model_path, 8, request.threads);
+  const TextureModel& m = *textured.model;
+  std::error_code ec;
+  std::filesystem::create_directories(request.out, ec);
+  if (ec) throw FileError(request.out.string(), "cannot create the folder: " + ec.message());
+  tbb::task_arena arena(request.threads > 0 ? request.threads : tbb::task_arena::automatic);
+  nlohmann::ordered_json j;
+  if (request.ortho) {
+    if (!(request.gsd_m >= 0 && request.gsd_m < 1000)) throw InvalidOption(fmt::format("render: --gsd must be in [0, 1000), got {}", request.gsd_m));
+    const OrthoGrid grid = OrthoGridOver(m, request.gsd_m > 0 ? request.gsd_m : m.atlas().texel_size_m());
+    const auto t0 = std::chrono::steady_clock::now();
+    const RenderedView view = RenderOrtho(*textured.scene, textured.surface(), grid, {true, false}, arena);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
+    WriteGeoTiff(request.out / "ortho.tif", OrthoRaster(view, grid, m.origin, wkt));
+    WriteImage(request.out / "ortho.png", IntensityPicture(view.expected));
+    j["files"] = {"ortho.tif", "ortho.png"};
+    j["width"] = grid.width, j["height"] = grid.height, j["gsd_m"] = grid.gsd;
+    j["covered_fraction"] = CoveredFraction(view.mask);
+    j["render_seconds"] = seconds;
+    j["megapixels_per_second"] = grid.width * double(grid.height) / 1e6 / std::max(seconds, 1e-9);
+    return j;
+  }
+  if (request.cameras.empty()) throw InvalidOption("render: give --cameras (and --frame), or --ortho");
+  const CameraSet cams = ReadCameraSet(request.cameras);
+  std::int64_t frame = 0;
+  if (request.frame) {
+    frame = *request.frame;
+    if (!cams.cam_from_world.count(frame)) throw FileError(request.cameras.string(), fmt::format("no camera for frame {}", frame));
+  } else {
+    if (cams.cam_from_world.size() != 1)
+      throw FileError(request.cameras.string(), fmt::format("holds {} cameras; choose one with --frame", cams.cam_from_world.size()));
+    frame = cams.cam_from_world.begin()->first;
+  }
+  // The camera file's world frame may sit at another origin than the model's.
+  Rigid3d pose = cams.cam_from_world.at(frame);
+  pose.translation += pose.RotationMatrix() * (m.origin - cams.origin);
+  const RayGrid rays(cams.intrinsics);
+  const auto t0 = std::chrono::steady_clock::now();
+  const RenderedView view = RenderPerspective(*textured.scene, textured.surface(), rays, pose, {true, true}, arena);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  Raster r;
+  std::vector<cv::Mat> normal;
+  cv::split(view.normal, normal);
+  for (cv::Mat& n : normal) n.setTo(std::numeric_limits<float>::quiet_NaN(), view.mask == kTexelNoSurface);
+  r.bands = {view.expected, view.spread, view.range, normal[0], normal[1], normal[2]};
+  r.band_names = {"expected", "spread", "range", "normal_x", "normal_y", "normal_z"};
+  r.nodata.assign(6, std::numeric_limits<double>::quiet_NaN());
+  const std::string name = fmt::format("frame_{}", frame);
+  WriteGeoTiff(request.out / (name + ".tif"), r);
+  WriteImage(request.out / (name + ".png"), IntensityPicture(view.expected));
+  WriteImage(request.out / (name + "_mask.png"), MaskPicture(view.mask));
+  j["files"] = {name + ".tif", name + ".png", name + "_mask.png"};
+  j["frame"] = frame;
+  j["width"] = cams.intrinsics.width, j["height"] = cams.intrinsics.height;
+  j["covered_fraction"] = CoveredFraction(view.mask);
+  j["render_seconds"] = seconds;
+  j["megapixels_per_second"] = cams.intrinsics.width * double(cams.intrinsics.height) / 1e6 / std::max(seconds, 1e-9);
+  return j;
+}
+
+}  // namespace wami

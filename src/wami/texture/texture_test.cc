@@ -1,0 +1,335 @@
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+#include <random>
+
+#include "wami/core/error.h"
+#include "wami/core/testing.h"
+#include "wami/texture/render.h"
+#include "wami/texture/texel_atlas.h"
+#include "wami/texture/texture.h"
+#include "wami/texture/texture_model.h"
+
+namespace wami {
+namespace {
+
+// ------------------------------------------------------------------ atlas
+
+TEST(TexelAtlas, EveryTexelCentreMapsBackToItsTexel) {
+  for (int r = 1; r <= 12; ++r) {
+    const std::vector<Eigen::Vector3f> v = {{0, 0, 0}, {float(r), 0, 0}, {0, float(r), 0}};
+    const TexelAtlas atlas(v, {{0, 1, 2}}, 1.0 / std::sqrt(2.0) * 1.0001, 64);
+    const int res = atlas.resolution(0);
+    ASSERT_EQ(atlas.texel_count(), std::uint32_t(res * res));
+    int seen = 0;
+    TexelAtlas::ForEachTexel(res, [&](int k, float b1, float b2) {
+      EXPECT_EQ(atlas.TexelAt(0, b1, b2), std::uint32_t(k)) << "r " << res << " k " << k;
+      ++seen;
+    });
+    EXPECT_EQ(seen, res * res);
+  }
+}
+
+TEST(TexelAtlas, PointsLandInTheSubTriangleHoldingThem) {
+  const std::vector<Eigen::Vector3f> v = {{0, 0, 0}, {7, 0, 0}, {0, 7, 0}};
+  const TexelAtlas atlas(v, {{0, 1, 2}}, 1.0, 64);
+  const int r = atlas.resolution(0);
+  std::vector<Eigen::Vector2f> centre(std::size_t(r * r));
+  TexelAtlas::ForEachTexel(r, [&](int k, float b1, float b2) { centre[std::size_t(k)] = {b1, b2}; });
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (int n = 0; n < 5000; ++n) {
+    float b1 = u(rng), b2 = u(rng);
+    if (b1 + b2 > 1) b1 = 1 - b1, b2 = 1 - b2;
+    const std::uint32_t k = atlas.TexelAt(0, b1, b2);
+    ASSERT_LT(k, atlas.texel_count());
+    // Inside a sub-triangle of leg 1/r, a point is within 2/3 of a leg's diagonal of its centroid.
+    EXPECT_LE((centre[k] - Eigen::Vector2f(b1, b2)).norm(), 0.75f * std::sqrt(2.0f) / float(r) + 1e-5f);
+  }
+}
+
+TEST(TexelAtlas, SubdividesTrianglesTooLargeForTheResolutionCap) {
+  std::vector<Eigen::Vector3f> v = {{0, 0, 0}, {1000, 0, 0}, {0, 1000, 0}, {1000, 1000, 0}};
+  std::vector<std::array<std::uint32_t, 3>> f = {{0, 1, 2}, {1, 3, 2}};
+  SubdivideForTexels(&v, &f, 0.5, 64);
+  double area = 0;
+  for (const auto& t : f) area += 0.5 * (v[t[1]] - v[t[0]]).cross(v[t[2]] - v[t[0]]).norm();
+  EXPECT_NEAR(area, 1e6, 1.0);
+  const TexelAtlas atlas(v, f, 0.5, 64);
+  for (std::size_t t = 0; t < f.size(); ++t) EXPECT_LE(atlas.resolution(std::uint32_t(t)), 64);
+  EXPECT_GT(f.size(), 2u);
+  // Neighbours share their midpoints: a shared-edge mesh stays watertight (vertices = Euler count).
+  EXPECT_EQ(v.size(), std::size_t(std::sqrt(double(f.size()) / 2) + 1) * std::size_t(std::sqrt(double(f.size()) / 2) + 1));
+}
+
+TEST(HistogramQuantile, InterpolatesInsideBins) {
+  std::uint8_t h[kTextureBins] = {};
+  h[10] = 4;  // all in [40, 44)
+  EXPECT_FLOAT_EQ(HistogramQuantile(h, 4, 0.5f), 42.0f);
+  h[11] = 4;  // half in [44, 48)
+  EXPECT_FLOAT_EQ(HistogramQuantile(h, 8, 0.5f), 44.0f);
+  EXPECT_FLOAT_EQ(HistogramQuantile(h, 8, 0.75f), 46.0f);
+  EXPECT_TRUE(std::isnan(HistogramQuantile(h, 0, 0.5f)));
+}
+
+// ------------------------------------------------------------------ a synthetic scene
+
+// Ground plane (200 x 200 m, 2 m grid) with a 10 x 10 x 20 m box in the middle; albedo pattern on the
+// ground, bright box. Frames are "photographed" through the renderer's geometry with a per-frame gain
+// and offset.
+struct Scene {
+  std::vector<Eigen::Vector3f> v;
+  std::vector<std::array<std::uint32_t, 3>> f;
+  Scene() {
+    const int n = 100;
+    for (int j = 0; j <= n; ++j)
+      for (int i = 0; i <= n; ++i) v.emplace_back(-100.0f + 2.0f * i, -100.0f + 2.0f * j, 0.0f);
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        const std::uint32_t a = std::uint32_t(j * (n + 1) + i);
+        f.push_back({a, a + 1, a + std::uint32_t(n) + 2});
+        f.push_back({a, a + std::uint32_t(n) + 2, a + std::uint32_t(n) + 1});
+      }
+    // Box: 5 faces (no bottom).
+    const std::uint32_t b = std::uint32_t(v.size());
+    for (float z : {0.0f, 20.0f})
+      for (auto [x, y] : {std::pair{-5.0f, -5.0f}, {5.0f, -5.0f}, {5.0f, 5.0f}, {-5.0f, 5.0f}}) v.emplace_back(x, y, z);
+    f.push_back({b + 4, b + 5, b + 6}), f.push_back({b + 4, b + 6, b + 7});
+    for (std::uint32_t k = 0; k < 4; ++k) {
+      const std::uint32_t k1 = (k + 1) % 4;
+      f.push_back({b + k, b + k1, b + 4 + k1}), f.push_back({b + k, b + 4 + k1, b + 4 + k});
+    }
+  }
+  // Whether p is at least `margin` metres inside one checker cell (away from the pattern's steps).
+  static bool Smooth(const Eigen::Vector3f& p, float margin) {
+    const auto cell = [](float x, float y) { return std::pair{int(std::floor(x / 7)), int(std::floor(y / 5))}; };
+    for (float dx : {-margin, margin})
+      for (float dy : {-margin, margin})
+        if (cell(p.x() + dx, p.y() + dy) != cell(p.x(), p.y())) return false;
+    return std::max(std::abs(p.x()), std::abs(p.y())) > 5 + margin;
+  }
+  static float Albedo(const Eigen::Vector3f& p) {
+    if (p.z() > 0.05f) return 200.0f;
+    return 60.0f + 40.0f * std::sin(p.x() * 0.35f) * std::cos(p.y() * 0.23f) + 20.0f * ((int(std::floor(p.x() / 7)) + int(std::floor(p.y() / 5))) & 1);
+  }
+};
+
+Rigid3d LookingAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitZ()).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Matrix3d r;
+  r.row(0) = x.transpose(), r.row(1) = y.transpose(), r.row(2) = z.transpose();
+  return Rigid3d(r, -r * eye);
+}
+
+struct Collection {
+  Scene scene;
+  RayScene rays{scene.v, scene.f};
+  Camera camera = Camera::Pinhole(320, 240, 500, 159.5, 119.5);
+  RayGrid grid{camera};
+  std::vector<Rigid3d> poses;
+  std::vector<double> gains, offsets;
+  Collection() {
+    camera.params[camera_param::kK1] = -0.05;
+    grid = RayGrid(camera);
+    for (int k = 0; k < 10; ++k) {
+      const double az = 2 * M_PI * k / 10;
+      poses.push_back(LookingAt({300 * std::sin(az), 300 * std::cos(az), 350}, {0, 0, 0}));
+      gains.push_back(1.0 + 0.08 * std::sin(1.7 * k));
+      offsets.push_back(3.0 * std::cos(0.9 * k));
+    }
+  }
+  // 8-bit frame k with noise; a bright 4 x 2 m "vehicle" at `blob` when given.
+  cv::Mat Frame(int k, std::uint32_t seed, const Eigen::Vector2f* blob = nullptr) const {
+    tbb::task_arena arena(2);
+    const RenderedView g = RenderPerspective(rays, {}, grid, poses[k], {false, false}, arena);
+    const Eigen::Matrix3f wfc = poses[k].RotationMatrix().transpose().cast<float>();
+    const Eigen::Vector3f c = poses[k].Inverse().translation.cast<float>();
+    std::mt19937 rng(seed);
+    std::normal_distribution<float> noise(0, 1.5f);
+    cv::Mat img(camera.height, camera.width, CV_8U, cv::Scalar(0));
+    for (int r = 0; r < img.rows; ++r)
+      for (int col = 0; col < img.cols; ++col) {
+        const float t = g.range.at<float>(r, col);
+        if (std::isnan(t)) continue;
+        const Eigen::Vector3f p = c + t * (wfc * grid.Direction(float(col), float(r))).normalized();
+        float a = Scene::Albedo(p);
+        if (blob && std::abs(p.x() - blob->x()) < 2 && std::abs(p.y() - blob->y()) < 1 && p.z() < 0.1f) a = 250;
+        img.at<std::uint8_t>(r, col) = cv::saturate_cast<std::uint8_t>(gains[k] * a + offsets[k] + noise(rng));
+      }
+    return img;
+  }
+};
+
+TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
+  const Collection col;
+  TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
+  tbb::task_arena arena(2);
+  const Eigen::Vector2f blob(31.5f, -17.5f);
+  for (int k = 0; k < 8; ++k) {
+    const FrameObservation obs = model.AddFrame(k, col.Frame(k, 10 + k, k == 3 ? &blob : nullptr), col.grid, col.poses[k],
+                                                col.rays, {}, arena);
+    EXPECT_GT(obs.texels_seen, 1000u);
+    if (k == 0) continue;
+    ASSERT_TRUE(obs.normalised) << k;
+    // Relative to frame 0 (the model's scale): o_k = g_k / g_0 * m + (b_k - g_k / g_0 * b_0).
+    const double g = col.gains[k] / col.gains[0];
+    // Oblique views blur the pattern's edges differently, so contrast (and the fitted gain) differs a little.
+    EXPECT_NEAR(obs.gain, g, 0.025) << k;
+    EXPECT_NEAR(obs.offset, col.offsets[k] - g * col.offsets[0], 2.0) << k;
+  }
+  const TexelStats stats = model.Stats(4, arena);
+  // Every observed texel's median is the albedo in frame 0's scale, to the noise and bin resolution.
+  const TexelAtlas& atlas = model.atlas();
+  std::vector<double> err;
+  int blob_texels = 0;
+  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
+    const auto& f = model.faces()[t];
+    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
+    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
+      const std::uint32_t i = atlas.first(t) + std::uint32_t(k);
+      if (stats.state[i] != kTexelObserved || stats.count[i] < 3) return;
+      const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
+      // Texels straddling an albedo edge see a mix; judge the smooth interior only.
+      const float mean = Scene::Albedo(p);
+      if (p.z() > 0.05f || !Scene::Smooth(p, 1.5f)) return;
+      err.push_back(std::abs(stats.median[i] - (col.gains[0] * mean + col.offsets[0])));
+      if (std::abs(p.x() - blob.x()) < 1.5f && std::abs(p.y() - blob.y()) < 0.5f) ++blob_texels;
+    });
+  }
+  ASSERT_GT(err.size(), 10000u);
+  std::sort(err.begin(), err.end());
+  EXPECT_LT(err[err.size() / 2], 1.5);
+  EXPECT_LT(err[err.size() * 95 / 100], 4.0);  // the vehicle seen once, and the box's roof, never leak in
+  EXPECT_GT(blob_texels, 5);
+}
+
+TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
+  const Collection col;
+  TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
+  tbb::task_arena arena(2);
+  model.AddFrame(0, col.Frame(0, 1), col.grid, col.poses[0], col.rays, {}, arena);
+  const TexelStats stats = model.Stats(0, arena);
+  const Eigen::Vector3f centre = col.poses[0].Inverse().translation.cast<float>();
+  const Eigen::Matrix3d R = col.poses[0].RotationMatrix();
+  int hidden_sampled = 0, hidden = 0, visible_missed = 0, visible = 0;
+  const TexelAtlas& atlas = model.atlas();
+  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
+    const auto& f = model.faces()[t];
+    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
+    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
+      const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
+      const Eigen::Vector3d pc = R * p.cast<double>() + col.poses[0].translation;
+      const auto px = col.camera.Project(pc);
+      if (!px || !col.camera.InImage(*px, 2)) return;
+      const Eigen::Vector3f to = centre - p;
+      const bool blocked = col.rays.Occluded(p, to.normalized(), 0.05f, to.norm() - 0.05f);
+      const bool sampled = stats.count[atlas.first(t) + std::uint32_t(k)] > 0;
+      // At the foot of a wall, ground just behind it lies within the depth test's tolerance of the wall.
+      const bool at_foot = std::max(std::abs(p.x()), std::abs(p.y())) < 5 + 1.5f && p.z() < 0.1f;
+      if (blocked && !at_foot) ++hidden, hidden_sampled += sampled;
+      else ++visible, visible_missed += !sampled;
+    });
+  }
+  ASSERT_GT(hidden, 300);  // the box hides a patch of ground and its far walls
+  EXPECT_LT(hidden_sampled, hidden / 100);
+  EXPECT_LT(visible_missed, visible / 50);
+}
+
+TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
+  const Collection col;
+  TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
+  tbb::task_arena arena(2);
+  for (int k = 0; k < 8; ++k) model.AddFrame(k, col.Frame(k, 20 + k), col.grid, col.poses[k], col.rays, {}, arena);
+  const TexelStats stats = model.Stats(4, arena);
+  const RenderedView view = RenderPerspective(col.rays, {&model.atlas(), &stats}, col.grid, col.poses[9], {true, true}, arena);
+  const cv::Mat truth = col.Frame(9, 99);
+  // Expected grey (frame 0's scale) vs the held-out frame through its gain/offset relative to frame 0.
+  const double g = col.gains[9] / col.gains[0], b = col.offsets[9] - g * col.offsets[0];
+  std::vector<double> err;
+  for (int r = 0; r < truth.rows; ++r)
+    for (int c = 0; c < truth.cols; ++c)
+      if (view.mask.at<std::uint8_t>(r, c) == kTexelObserved)
+        err.push_back(std::abs(truth.at<std::uint8_t>(r, c) - (g * view.expected.at<float>(r, c) + b)));
+  ASSERT_GT(err.size(), truth.total() * 4 / 10);
+  std::sort(err.begin(), err.end());
+  EXPECT_LT(err[err.size() / 2], 2.5);
+  for (int r = 0; r < truth.rows; r += 7)
+    for (int c = 0; c < truth.cols; c += 7)
+      if (view.mask.at<std::uint8_t>(r, c) != kTexelNoSurface) {
+        const cv::Vec3f n = view.normal.at<cv::Vec3f>(r, c);
+        EXPECT_NEAR(n.dot(n), 1.0f, 1e-4f);
+      }
+
+  OrthoGrid grid;
+  grid.x0 = -50, grid.y0 = 50, grid.gsd = 0.5, grid.width = 200, grid.height = 200, grid.z_top = 100;
+  const RenderedView ortho = RenderOrtho(col.rays, {&model.atlas(), &stats}, grid, {true, false}, arena);
+  for (int r = 0; r < 200; r += 9)
+    for (int c = 0; c < 200; c += 9) {
+      const double x = -50 + (c + 0.5) * 0.5, y = 50 - (r + 0.5) * 0.5;
+      const bool roof = std::abs(x) < 5 && std::abs(y) < 5;
+      EXPECT_NEAR(ortho.height.at<float>(r, c), roof ? 20.0f : 0.0f, 1e-3) << x << " " << y;
+      ASSERT_NE(ortho.mask.at<std::uint8_t>(r, c), kTexelNoSurface);
+      const Eigen::Vector3f p(float(x), float(y), 0);
+      if (ortho.mask.at<std::uint8_t>(r, c) == kTexelObserved && Scene::Smooth(p, 1.5f)) {
+        const float truth_grey = float(col.gains[0] * Scene::Albedo(p) + col.offsets[0]);
+        EXPECT_NEAR(ortho.expected.at<float>(r, c), truth_grey, 4.0f);
+      }
+    }
+}
+
+TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
+  const Collection col;
+  TextureModel model(col.scene.v, col.scene.f, 1.0, 64);
+  model.crs = "EPSG:32617";
+  model.origin = Eigen::Vector3d(329000, 4425000, 200);
+  tbb::task_arena arena(2);
+  for (int k = 0; k < 3; ++k) model.AddFrame(k, col.Frame(k, k), col.grid, col.poses[k], col.rays, {}, arena);
+  testing::TempDir dir;
+  model.Save(dir / "m.bin");
+  const TextureModel back = TextureModel::Load(dir / "m.bin");
+  EXPECT_EQ(back.crs, model.crs);
+  EXPECT_EQ(back.origin, model.origin);
+  ASSERT_EQ(back.frames().size(), 3u);
+  EXPECT_DOUBLE_EQ(back.frames()[2].gain, model.frames()[2].gain);
+  EXPECT_TRUE(back.HasFrame(1));
+  const TexelStats a = model.Stats(2, arena), b = back.Stats(2, arena);
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); i += 13) {
+    EXPECT_EQ(a.state[i], b.state[i]);
+    if (a.state[i] != kTexelUnknown) EXPECT_EQ(a.median[i], b.median[i]);
+  }
+  const std::string bytes = testing::ReadBytes(dir / "m.bin");
+  testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
+  EXPECT_THROW(TextureModel::Load(dir / "short.bin"), FileError);
+  std::string bad = bytes;
+  bad[0] = 'X';
+  testing::WriteBytes(dir / "magic.bin", bad);
+  EXPECT_THROW(TextureModel::Load(dir / "magic.bin"), FileError);
+  bad = bytes;
+  bad[300] ^= 0x5A;  // inside the vertices: the checksum catches it
+  testing::WriteBytes(dir / "flip.bin", bad);
+  EXPECT_THROW(TextureModel::Load(dir / "flip.bin"), FileError);
+  testing::WriteBytes(dir / "empty.bin", "");
+  EXPECT_THROW(TextureModel::Load(dir / "empty.bin"), FileError);
+}
+
+TEST(TextureOptions, CheckNamesTheBadField) {
+  TextureOptions o;
+  EXPECT_NO_THROW(o.Check());
+  o.frame_step = 0;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("frame_step"), std::string::npos);
+  }
+  o = TextureOptions();
+  o.sampling.max_incidence_deg = 95;
+  EXPECT_THROW(o.Check(), InvalidOption);
+}
+
+}  // namespace
+}  // namespace wami
