@@ -160,6 +160,37 @@ int main(int argc, char** argv) {
             p.push_back(view.expected.at<float>(r, c)), o.push_back(t.at<float>(r, c));
       nlohmann::ordered_json j = Compare(p, o);
       j["covered_fraction"] = double(p.size()) / double(t.total());
+      // By surface class (truth/classes.tif): the model's spread, and |ortho - truth| after the fit.
+      const std::filesystem::path classes_path = ds.root / "truth" / "classes.tif";
+      if (std::filesystem::exists(classes_path) && j.contains("gain")) {
+        const Raster classes = ReadRaster(classes_path);
+        const double g = j["gain"], b = j["offset"];
+        const char* names[] = {"none", "bare_ground", "paved", "roof_textured", "roof_uniform", "wall", "tree",
+                               "stack", "stadium", "vehicle", "person", "construction"};
+        std::vector<std::vector<float>> spread(12), err(12);
+        for (int r = 0; r < t.rows; ++r)
+          for (int c = 0; c < t.cols; ++c) {
+            if (view.mask.at<std::uint8_t>(r, c) != kTexelObserved || !std::isfinite(t.at<float>(r, c))) continue;
+            const Eigen::Vector2d m = truth.geo_transform->MapFromRaster(c + 0.5, r + 0.5);
+            const Eigen::Vector2d cr = classes.geo_transform->RasterFromMap(m.x(), m.y());
+            const int cc = int(cr.x()), rr = int(cr.y());
+            if (cc < 0 || rr < 0 || cc >= classes.width() || rr >= classes.height()) continue;
+            const int k = classes.bands[0].at<std::uint8_t>(rr, cc);
+            if (k >= 12) continue;
+            spread[k].push_back(view.spread.at<float>(r, c));
+            err[k].push_back(float(std::abs(t.at<float>(r, c) - (g * view.expected.at<float>(r, c) + b))));
+          }
+        auto median = [](std::vector<float> v) {
+          std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+          return double(v[v.size() / 2]);
+        };
+        nlohmann::ordered_json by_class;
+        for (int k = 1; k < 12; ++k)
+          if (spread[k].size() >= 50)
+            by_class[names[k]] = {{"pixels", spread[k].size()}, {"median_spread_grey", median(spread[k])},
+                                  {"median_abs_error_grey", median(err[k])}};
+        j["by_class"] = by_class;
+      }
       out["true_ortho_vs_truth"] = j;
       if (const char* dump = std::getenv("WAMI_EVAL_DUMP")) WriteImage(std::filesystem::path(dump) / "ortho.png", IntensityPicture(view.expected));
     }

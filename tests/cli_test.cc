@@ -203,6 +203,63 @@ TEST(CliReconstruct, WritesProductsAndRefusesBadCameraFiles) {
   EXPECT_NE(r.err.find("filter.particles"), std::string::npos) << r.err;
 }
 
+TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
+  TempDir sim, out, more, views;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 6 --orbit.frame_rate_hz 0.15 --sensor.width 320 --sensor.height 240 "
+                 "--sensor.focal_px 2600 --out " + sim.path().string()).exit_code, 0);
+  const std::string cams = (sim / "truth/truth.json").string();
+  // Half the frames first, then the model takes the rest incrementally.
+  Result r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+                  " --frame_step 2 --out " + out.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto report = nlohmann::json::parse(r.out);
+  EXPECT_EQ(report["frames"].size(), 3u);
+  EXPECT_GT(report["texels"].get<double>(), 1e4);
+  for (const char* f : {"texture_model.bin", "ortho.tif", "ortho.png", "oblique.png", "texture_report.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --model " + (out / "texture_model.bin").string() +
+           " --out " + more.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  report = nlohmann::json::parse(r.out);
+  ASSERT_EQ(report["frames"].size(), 3u);  // only the frames the model did not hold
+  EXPECT_EQ(report["frames"][0]["frame"], 1);
+  EXPECT_TRUE(report["frames"][0]["normalised"].get<bool>());
+
+  r = Wami("render " + more.path().string() + " --cameras " + cams + " --camera 2 --out " + views.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_GT(nlohmann::json::parse(r.out)["covered_fraction"].get<double>(), 0.5);
+  for (const char* f : {"frame_2.tif", "frame_2.png", "frame_2_mask.png"}) EXPECT_TRUE(fs::exists(views / f)) << f;
+  r = Wami("render " + (more / "texture_model.bin").string() + " --ortho --gsd 1 --out " + views.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = Wami("info " + (views / "ortho.tif").string());
+  EXPECT_NE(r.out.find("32617"), std::string::npos) << r.out;
+
+  // Bad input: one line naming the file or option, non-zero exit, nothing left behind.
+  TempDir bad;
+  wami::testing::WriteBytes(bad / "texture_model.bin", "WAMITEX1 but nothing else");
+  r = Wami("render " + (bad / "texture_model.bin").string() + " --ortho --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("texture_model.bin"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(bad / "o" / "ortho.tif"));
+  r = Wami("render " + more.path().string() + " --cameras " + cams + " --camera 99 --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("frame 99"), std::string::npos) << r.err;
+  wami::testing::WriteBytes(bad / "mesh.xyz", "1 2 3\n");
+  r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (bad / "mesh.xyz").string() + " --out " +
+           (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("mesh.xyz"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(bad / "o" / "texture_model.bin"));
+  r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--mesh"), std::string::npos) << r.err;
+  r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+           " --sampling.max_incidence_deg 120 --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("sampling.max_incidence_deg"), std::string::npos) << r.err;
+}
+
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
   TempDir dir;
   Result r = Wami("run --out " + (dir / "o").string());

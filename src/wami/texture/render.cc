@@ -48,6 +48,14 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
               ++n;
             }
           scene.Intersect16(valid, &rh);
+          // Texel lookups miss the cache (the texels of a frame's pixels are scattered over the mesh):
+          // issue all 16 loads before using any.
+          std::uint32_t texel[16];
+          if (texture)
+            for (int i = 0; i < 16; ++i) {
+              texel[i] = valid[i] && rh.hit.geomID[i] != kNoHit ? surface.atlas->TexelAt(rh.hit.primID[i], rh.hit.u[i], rh.hit.v[i]) : 0;
+              __builtin_prefetch(&surface.stats->texels[texel[i]]);
+            }
           for (int i = 0; i < 16; ++i) {
             if (!valid[i]) continue;
             const int row = rows[i], col = cols[i];
@@ -58,10 +66,8 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
             if (texture) {
               float e = kNaN, s = kNaN;
               if (hit) {
-                const std::uint32_t texel = surface.atlas->TexelAt(rh.hit.primID[i], rh.hit.u[i], rh.hit.v[i]);
-                e = surface.stats->median[texel];
-                s = surface.stats->spread[texel];
-                state = surface.stats->state[texel];
+                const TexelSummary& t = surface.stats->texels[texel[i]];
+                e = t.median, s = t.spread, state = t.state;
               }
               view.expected.at<float>(row, col) = e;
               view.spread.at<float>(row, col) = s;
@@ -95,7 +101,8 @@ RenderedView RenderPerspective(const RayScene& scene, const TexturedSurface& sur
   return Trace(scene, surface, cam.width, cam.height, true, layers, arena,
                [&](int col, int row, Eigen::Vector3f* o, Eigen::Vector3f* d) {
                  *o = centre;
-                 *d = (world_from_cam * rays.Direction(float(col), float(row))).normalized();
+                 const Eigen::Vector3f w = world_from_cam * rays.Direction(float(col), float(row));
+                 *d = w * (1.0f / std::sqrt(w.squaredNorm()));
                });
 }
 

@@ -54,7 +54,7 @@ nlohmann::ordered_json TextureReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const auto& f : frames)
     fr.push_back({{"frame", f.frame_id}, {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
-                  {"texels_seen", f.texels_seen}, {"fit_texels", f.fit_texels}, {"fit_rms_grey", f.fit_rms},
+                  {"texels_seen", f.texels_seen}, {"fit_candidates", f.fit_candidates}, {"fit_texels", f.fit_texels}, {"fit_rms_grey", f.fit_rms},
                   {"seconds", f.seconds}});
   j["frames"] = fr;
   return j;
@@ -76,10 +76,10 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
     const double per = a / double(res * res);
     for (std::uint32_t i = atlas.first(std::uint32_t(t)), e = i + std::uint32_t(res * res); i < e; ++i) {
       area += per;
-      if (s.state[i] == kTexelObserved) {
+      if (s.texels[i].state == kTexelObserved) {
         observed += per;
-        if (i % 7 == 0) counts.push_back(s.count[i]), spreads.push_back(s.spread[i]);
-      } else if (s.state[i] == kTexelFilled) {
+        if (i % 7 == 0) counts.push_back(s.texels[i].count), spreads.push_back(s.texels[i].spread);
+      } else if (s.texels[i].state == kTexelFilled) {
         filled += per;
       }
     }
@@ -178,8 +178,11 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
       continue;
     }
     const FrameObservation obs = model->AddFrame(u->frame->id, image, rays, u->pose, *scene, options.sampling, arena);
-    if (!obs.normalised && model->frames().size() > 1) {
-      rep.warnings.push_back(fmt::format("frame {}: only {} seen texels overlap the model; not normalised", obs.frame_id, obs.fit_texels));
+    if (obs.texels_seen == 0) {
+      rep.warnings.push_back(fmt::format("frame {} sees none of the mesh", obs.frame_id));
+    } else if (!obs.normalised && model->frames().size() > 1) {
+      rep.warnings.push_back(fmt::format("frame {}: {} of its texels were modelled before (fewer than sampling.min_fit_texels "
+                                         "or no usable fit); gain 1, offset 0", obs.frame_id, obs.fit_candidates));
     }
     rep.frames.push_back(obs);
     rep.input_megapixels += image.cols * double(image.rows) / 1e6;

@@ -52,7 +52,8 @@ struct FrameObservation {
   double gain = 1, offset = 0;  // observed = gain * model + offset
   bool normalised = false;      // false: too few modelled texels (first frame, new ground): gain 1, offset 0
   std::uint32_t texels_seen = 0;
-  std::uint32_t fit_texels = 0;
+  std::uint32_t fit_candidates = 0;  // seen texels the model already held (every fit_stride-th)
+  std::uint32_t fit_texels = 0;      // of those, the fit's inliers
   double fit_rms = 0;           // grey levels, inliers of the fit
   double seconds = 0;
 };

@@ -190,12 +190,12 @@ TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
     const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
     TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
       const std::uint32_t i = atlas.first(t) + std::uint32_t(k);
-      if (stats.state[i] != kTexelObserved || stats.count[i] < 3) return;
+      if (stats.texels[i].state != kTexelObserved || stats.texels[i].count < 3) return;
       const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
       // Texels straddling an albedo edge see a mix; judge the smooth interior only.
       const float mean = Scene::Albedo(p);
       if (p.z() > 0.05f || !Scene::Smooth(p, 1.5f)) return;
-      err.push_back(std::abs(stats.median[i] - (col.gains[0] * mean + col.offsets[0])));
+      err.push_back(std::abs(stats.texels[i].median - (col.gains[0] * mean + col.offsets[0])));
       if (std::abs(p.x() - blob.x()) < 1.5f && std::abs(p.y() - blob.y()) < 0.5f) ++blob_texels;
     });
   }
@@ -226,7 +226,7 @@ TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
       if (!px || !col.camera.InImage(*px, 2)) return;
       const Eigen::Vector3f to = centre - p;
       const bool blocked = col.rays.Occluded(p, to.normalized(), 0.05f, to.norm() - 0.05f);
-      const bool sampled = stats.count[atlas.first(t) + std::uint32_t(k)] > 0;
+      const bool sampled = stats.texels[atlas.first(t) + std::uint32_t(k)].count > 0;
       // At the foot of a wall, ground just behind it lies within the depth test's tolerance of the wall.
       const bool at_foot = std::max(std::abs(p.x()), std::abs(p.y())) < 5 + 1.5f && p.z() < 0.1f;
       if (blocked && !at_foot) ++hidden, hidden_sampled += sampled;
@@ -298,8 +298,8 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
   const TexelStats a = model.Stats(2, arena), b = back.Stats(2, arena);
   ASSERT_EQ(a.size(), b.size());
   for (std::size_t i = 0; i < a.size(); i += 13) {
-    EXPECT_EQ(a.state[i], b.state[i]);
-    if (a.state[i] != kTexelUnknown) EXPECT_EQ(a.median[i], b.median[i]);
+    EXPECT_EQ(a.texels[i].state, b.texels[i].state);
+    if (a.texels[i].state != kTexelUnknown) EXPECT_EQ(a.texels[i].median, b.texels[i].median);
   }
   const std::string bytes = testing::ReadBytes(dir / "m.bin");
   testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
