@@ -18,6 +18,8 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
                    const RenderLayers& layers, tbb::task_arena& arena, MakeRay&& ray) {
   const bool texture = layers.texture && surface.atlas && surface.stats;
   WAMI_CHECK(!texture || surface.stats->size() == surface.atlas->texel_count());
+  WAMI_CHECK_MSG(!texture || scene.triangle_count() == surface.atlas->triangle_count(),
+                 "the ray scene is not the texture model's mesh");
   RenderedView view;
   cv::Mat& depth = perspective ? view.range : view.height;
   depth.create(height, width, CV_32F);

@@ -19,7 +19,9 @@
 
 namespace wami {
 
-// What a hit looks up. Both null: geometry only (range/height, normal, mask 1 on a hit).
+// What a hit looks up. Both null: geometry only (range/height, normal, mask 1 on a hit). The atlas
+// indexes the triangles of the scene it is rendered with: build that scene from the TextureModel's own
+// vertices() and faces() (which it reorders), as TexturedModel does.
 struct TexturedSurface {
   const TexelAtlas* atlas = nullptr;
   const TexelStats* stats = nullptr;

@@ -244,7 +244,8 @@ TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
   tbb::task_arena arena(2);
   for (int k = 0; k < 8; ++k) model.AddFrame(k, col.Frame(k, 20 + k), col.grid, col.poses[k], col.rays, {}, arena);
   const TexelStats stats = model.Stats(4, arena);
-  const RenderedView view = RenderPerspective(col.rays, {&model.atlas(), &stats}, col.grid, col.poses[9], {true, true}, arena);
+  const RayScene model_rays(model.vertices(), model.faces());
+  const RenderedView view = RenderPerspective(model_rays, {&model.atlas(), &stats}, col.grid, col.poses[9], {true, true}, arena);
   const cv::Mat truth = col.Frame(9, 99);
   // Expected grey (frame 0's scale) vs the held-out frame through its gain/offset relative to frame 0.
   const double g = col.gains[9] / col.gains[0], b = col.offsets[9] - g * col.offsets[0];
@@ -265,7 +266,7 @@ TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
 
   OrthoGrid grid;
   grid.x0 = -50, grid.y0 = 50, grid.gsd = 0.5, grid.width = 200, grid.height = 200, grid.z_top = 100;
-  const RenderedView ortho = RenderOrtho(col.rays, {&model.atlas(), &stats}, grid, {true, false}, arena);
+  const RenderedView ortho = RenderOrtho(model_rays, {&model.atlas(), &stats}, grid, {true, false}, arena);
   for (int r = 0; r < 200; r += 9)
     for (int c = 0; c < 200; c += 9) {
       const double x = -50 + (c + 0.5) * 0.5, y = 50 - (r + 0.5) * 0.5;
