@@ -225,6 +225,39 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     }
   }
 
+  // Texture model, and its true ortho against the simulator's where there is one.
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "texture" || s.summary.empty() || !s.summary.contains("texels")) continue;
+    h << "<h3>Texture model</h3>\n<table>\n";
+    h << Row("texels", fmt::format("{} of {:.2f} m on {} triangles ({:.0f} MB)", Number(s.summary["texels"]),
+                                   s.summary["texel_size_m"].get<double>(), Number(s.summary["triangles"]),
+                                   s.summary["model_bytes"].get<double>() / 1e6))
+      << Row("surface seen", fmt::format("{:.1f} % (plus {:.1f} % filled from neighbours); median {} views per texel",
+                                         100 * s.summary["observed_area_fraction"].get<double>(),
+                                         100 * s.summary["filled_area_fraction"].get<double>(),
+                                         Number(s.summary["median_observations"])))
+      << Row("median spread", fmt::format("{:.2f} grey levels (robust 1-sigma per texel)", s.summary["median_spread_grey"].get<double>()))
+      << Row("throughput", fmt::format("{:.1f} input Mpx/s over {} frames", s.summary["megapixels_per_second"].get<double>(),
+                                       Number(s.summary["frames_added"])));
+    if (s.summary.contains("true_ortho_vs_truth") && s.summary["true_ortho_vs_truth"].contains("median_abs_grey")) {
+      const auto& v = s.summary["true_ortho_vs_truth"];
+      h << Row("true ortho vs truth ortho",
+               fmt::format("median |error| {:.2f}, RMS {:.2f} grey levels after gain/offset, over {:.0f} % of the tile "
+                           "(before georegistration: the metadata frame's datum offset shows here)",
+                           v["median_abs_grey"].get<double>(), v["rms_grey"].get<double>(), 100 * v["covered_fraction"].get<double>()));
+      if (v.contains("by_class"))
+        for (auto it = v["by_class"].begin(); it != v["by_class"].end(); ++it)
+          h << Row("&nbsp;&nbsp;" + it.key(), fmt::format("spread {:.2f}, |error| {:.2f} grey levels (medians)",
+                                                   (*it)["median_spread_grey"].get<double>(), (*it)["median_abs_error_grey"].get<double>()));
+    }
+    h << "</table>\n";
+    if (auto f = AddPicture(out, out / "texture" / "oblique.png", "texture_oblique",
+                            "Textured model (expected grey level per texel) from the south-south-west, 45 deg up"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "texture" / "ortho.png", "texture_ortho", "True orthophoto rendered from the textured model"))
+      recon_figures.push_back(*f);
+  }
+
   // Pictures.
   std::vector<Figure> figures;
   auto add = [&](const fs::path& src, const std::string& name, const std::string& caption) {

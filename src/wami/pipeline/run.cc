@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 
 #include <sys/resource.h>
+#include <tbb/task_arena.h>
 
 #include <chrono>
 #include <functional>
@@ -14,8 +15,11 @@
 #include "wami/core/option_fields.h"
 #include "wami/calibrate/calibrate.h"
 #include "wami/evaluate/reconstruction_eval.h"
+#include "wami/evaluate/texture_eval.h"
 #include "wami/reconstruct/reconstruct.h"
+#include "wami/texture/texture.h"
 #include "wami/io/dataset_io.h"
+#include "wami/io/ply.h"
 #include "wami/pipeline/report.h"
 #include "wami/simulate/simulate.h"
 
@@ -38,7 +42,6 @@ struct LaterStage {
   const char* what;
 };
 constexpr LaterStage kLaterStages[] = {
-    {"texture", "#6", "per-surface statistical texture, true orthophoto"},
     {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
     {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
     {"detect", "#9", "moving-target detection with 3D parallax mitigation"},
@@ -144,7 +147,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + 2 + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 3 + int(std::size(kLaterStages));
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -243,7 +246,54 @@ RunReport RunPipeline(const RunOptions& options) {
     report.stages.push_back(stage);
   }
 
-  // 5. The stages still to come are listed, so the report says what it will show.
+  // 5. The statistical texture model of the mesh from every frame; true ortho and pictures.
+  {
+    StageRecord stage{"texture", "", 0, "issue #6: per-texel grey-level histograms, true ortho", ordered_json::object()};
+    const TextureOptions to;
+    TextureOptions copy = to;
+    Announce(++index, total, "texture", fmt::format("{} frames", dataset.frames.size()));
+    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && report.stages.back().status != "failed";
+    if (!have_mesh) {
+      stage.status = "skipped";
+      stage.note = "no reconstructed mesh";
+    } else {
+      try {
+        const json inputs = {{"stage", "texture"}, {"version", WAMI_VERSION},
+                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
+                             {"options", FieldsToJson(ListFields(copy))}};
+        RunRecordedStage(out, options.force, inputs,
+                         {"texture/texture_model.bin", "texture/ortho.tif", "texture/oblique.png", "texture/run_summary.json"},
+                         "texture/run_summary.json",
+                         [&] {
+                           const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                           TextureReport tr;
+                           const TexturedModel textured =
+                               BuildTexture(to, dataset, cams, ReadPlyMesh(out / "reconstruct" / "mesh.ply"), nullptr, &tr, options.threads);
+                           WriteTexture(out / "texture", to, textured, tr, options.threads);
+                           ordered_json summary = tr.ToJson();
+                           summary.erase("frames");  // per frame: texture/texture_report.json
+                           summary["frames_added"] = tr.frames.size();
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "ortho.tif")) {  // evaluation only
+                             tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
+                             summary["true_ortho_vs_truth"] = EvaluateTrueOrtho(textured, *sim_dir / "truth" / "ortho.tif",
+                                                                                *sim_dir / "truth" / "classes.tif", arena);
+                           }
+                           WriteFileAtomic(out / "texture" / "run_summary.json", summary.dump(2) + "\n");
+                           return summary;
+                         },
+                         &stage);
+      } catch (const Error& e) {
+        stage.status = "failed";
+        stage.note = e.what();
+        report.failures.push_back("texture: " + std::string(e.what()));
+        std::fprintf(stderr, "wami run: stage texture failed: %s\n", e.what());
+      }
+    }
+    report.stages.push_back(stage);
+  }
+
+  // 6. The stages still to come are listed, so the report says what it will show.
   for (const LaterStage& later : kLaterStages) {
     Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
     report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,

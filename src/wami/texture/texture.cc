@@ -266,13 +266,23 @@ cv::Mat IntensityPicture(const cv::Mat& expected) {
 }
 
 std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azimuth_deg, double elevation_deg, int width) {
-  Eigen::AlignedBox3f box;
-  for (const auto& v : model.vertices()) box.extend(v);
-  const Eigen::Vector3d centre = box.center().cast<double>();
-  const double radius = 0.5 * double(box.sizes().norm());
+  // Centre and extent robust to stray far-away facets: the median vertex, and the 97th percentile of
+  // the distances from it.
+  const auto& v = model.vertices();
+  std::vector<float> xs, ys, zs;
+  for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 50000) xs.push_back(v[i].x()), ys.push_back(v[i].y()), zs.push_back(v[i].z());
+  auto median = [](std::vector<float> a) {
+    std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
+    return double(a[a.size() / 2]);
+  };
+  const Eigen::Vector3d centre(median(xs), median(ys), median(zs));
+  std::vector<float> dist;
+  for (std::size_t i = 0; i < xs.size(); ++i) dist.push_back(float((Eigen::Vector3d(xs[i], ys[i], zs[i]) - centre).norm()));
+  std::nth_element(dist.begin(), dist.begin() + dist.size() * 97 / 100, dist.end());
+  const double radius = std::max(1.0, double(dist[dist.size() * 97 / 100]));
   const double az = azimuth_deg * M_PI / 180, el = elevation_deg * M_PI / 180;
   const Eigen::Vector3d to_viewer(std::sin(az) * std::cos(el), std::cos(az) * std::cos(el), std::sin(el));
-  const double half_fov = 20 * M_PI / 180;
+  const double half_fov = 18 * M_PI / 180;
   const double distance = radius / std::sin(half_fov);
   const Eigen::Vector3d eye = centre + distance * to_viewer;
   const Eigen::Vector3d z = -to_viewer;

@@ -89,8 +89,8 @@ OrthoGrid OrthoGridOver(const TextureModel& model, double gsd);
 Raster OrthoRaster(const RenderedView& view, const OrthoGrid& grid, const Eigen::Vector3d& origin, const std::string& crs_wkt);
 // 8-bit picture of a rendered intensity, stretched from its 1st to 99th percentile (NaN = dark slate).
 cv::Mat IntensityPicture(const cv::Mat& expected);
-// A virtual pinhole camera `width` pixels wide looking at the mesh's centre from azimuth/elevation (deg)
-// and seeing all of it.
+// A virtual pinhole camera `width` pixels wide looking at the mesh's median vertex from azimuth/elevation
+// (deg), framing 97 % of the vertices.
 std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azimuth_deg, double elevation_deg, int width);
 
 // Writes texture_model.bin, ortho.tif, ortho.png, oblique.png and texture_report.json into `out`.
