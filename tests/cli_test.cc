@@ -229,6 +229,19 @@ TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_GT(nlohmann::json::parse(r.out)["covered_fraction"].get<double>(), 0.5);
   for (const char* f : {"frame_2.tif", "frame_2.png", "frame_2_mask.png"}) EXPECT_TRUE(fs::exists(views / f)) << f;
+  // A camera file of its own (one camera): --camera FILE.
+  {
+    auto one = nlohmann::json::parse(wami::testing::ReadBytes(sim / "truth/truth.json"));
+    ASSERT_TRUE(one.contains("frames"));
+    nlohmann::json keep = nlohmann::json::array();
+    for (const auto& f : one["frames"])
+      if (f["frame"] == 4) keep.push_back(f);
+    one["frames"] = keep;
+    wami::testing::WriteBytes(views / "view.json", one.dump());
+  }
+  r = Wami("render " + more.path().string() + " --camera " + (views / "view.json").string() + " --out " + views.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(views / "frame_4.png"));
   r = Wami("render " + (more / "texture_model.bin").string() + " --ortho --gsd 1 --out " + views.path().string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   r = Wami("info " + (views / "ortho.tif").string());

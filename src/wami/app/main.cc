@@ -215,13 +215,14 @@ int main(int argc, char** argv) {
   AddOptionFields(texture, texture_options);
 
   wami::RenderRequest render_request;
-  std::int64_t render_frame = 0;
+  std::string render_camera;
   CLI::App* render = app.add_subcommand(
       "render", "render the textured model to a camera (expected grey, spread, range, normal, mask) or as a\n"
                 "true ortho GeoTIFF (docs/texture.md)");
   render->add_option("model", render_request.model, "texture_model.bin or the folder holding it")->required();
   render->add_option("--cameras", render_request.cameras, "camera file (wami.cameras) holding the view");
-  CLI::Option* render_frame_opt = render->add_option("--camera,--frame", render_frame, "frame id of the camera to render");
+  render->add_option("--camera,--frame", render_camera,
+                     "frame id of the camera in --cameras to render, or a camera file (wami.cameras) holding one camera");
   AddFlag(render, "--ortho", render_request.ortho, "render a true orthophoto instead of a camera view");
   render->add_option("--gsd", render_request.gsd_m, "ortho pixel size, m (0 = the texel size)");
   render->add_option("--out", render_request.out, "output folder")->required();
@@ -285,7 +286,12 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*render) {
-      if (render_frame_opt->count() > 0) render_request.frame = render_frame;
+      if (!render_camera.empty()) {
+        const bool is_id = render_camera.find_first_not_of("-0123456789") == std::string::npos;
+        if (is_id) render_request.frame = std::stoll(render_camera);
+        else if (render_request.cameras.empty()) render_request.cameras = render_camera;
+        else throw wami::InvalidOption("render: --camera names a file and --cameras another; give one");
+      }
       std::cout << wami::RenderToFiles(render_request).dump(2) << "\n";
       return 0;
     }

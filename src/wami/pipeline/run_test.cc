@@ -36,11 +36,15 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "dataset").status, "done");
   EXPECT_EQ(Stage(first, "calibrate").status, "done");
   EXPECT_EQ(Stage(first, "reconstruct").status, "done");
-  EXPECT_EQ(Stage(first, "texture").status, "not built yet");
+  EXPECT_EQ(Stage(first, "texture").status, "done");
+  EXPECT_EQ(Stage(first, "georegister").status, "not built yet");
   EXPECT_TRUE(fs::exists(dir / "calibrate/cameras.json"));
   EXPECT_TRUE(fs::exists(dir / "reconstruct/mesh.ply"));
   EXPECT_GT(Stage(first, "reconstruct").summary["points"].get<int>(), 1000);
   EXPECT_TRUE(Stage(first, "reconstruct").summary.contains("vs_truth"));
+  EXPECT_TRUE(fs::exists(dir / "texture/ortho.tif"));
+  EXPECT_GT(Stage(first, "texture").summary["observed_area_fraction"].get<double>(), 0.5);
+  EXPECT_TRUE(Stage(first, "texture").summary["true_ortho_vs_truth"].contains("median_abs_grey"));
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
@@ -55,7 +59,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
     EXPECT_NO_THROW(ReadImage(dir / file)) << file;
     ++images;
   }
-  EXPECT_GE(images, 8);  // with the reconstruction's DEM and mesh view
+  EXPECT_GE(images, 10);  // with the reconstruction's DEM and mesh view, the textured view and true ortho
   EXPECT_EQ(html.find("<script"), std::string::npos);
 
   // Again: the simulation is up to date and its files are untouched.
@@ -63,6 +67,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(second, "simulate").status, "up to date");
   EXPECT_EQ(Stage(second, "calibrate").status, "up to date");
   EXPECT_EQ(Stage(second, "reconstruct").status, "up to date");
+  EXPECT_EQ(Stage(second, "texture").status, "up to date");
   EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
   EXPECT_EQ(Stage(second, "simulate").summary["frames"], 8);
 
