@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "wami/core/error.h"
+#include "wami/core/robust_fit.h"
 #include "wami/io/raster_io.h"
 
 namespace wami {
@@ -39,27 +40,10 @@ IntensityComparison CompareIntensities(const std::vector<float>& predicted, cons
   IntensityComparison c;
   c.pixels = predicted.size();
   if (predicted.size() < 100) return c;
-  std::vector<char> keep(predicted.size(), 1);
-  std::vector<double> res(predicted.size());
-  for (int round = 0; round < 3; ++round) {
-    double sx = 0, sy = 0, sxx = 0, sxy = 0, n = 0;
-    for (std::size_t i = 0; i < predicted.size(); ++i)
-      if (keep[i]) {
-        const double x = predicted[i], y = observed[i];
-        sx += x, sy += y, sxx += x * x, sxy += x * y, n += 1;
-      }
-    const double det = n * sxx - sx * sx;
-    if (n < 3 || det <= 1e-9 * n * n) break;
-    c.gain = (n * sxy - sx * sy) / det;
-    c.offset = (sy - c.gain * sx) / n;
-    for (std::size_t i = 0; i < predicted.size(); ++i) res[i] = std::abs(observed[i] - (c.gain * predicted[i] + c.offset));
-    std::vector<double> s = res;
-    std::nth_element(s.begin(), s.begin() + s.size() / 2, s.end());
-    const double sigma = 1.4826 * s[s.size() / 2];
-    for (std::size_t i = 0; i < predicted.size(); ++i) keep[i] = res[i] <= std::max(1.0, 4 * sigma);
-  }
-  c.abs_residual = std::move(res);
-  c.inlier = std::move(keep);
+  RobustLineFit fit = FitLineRobust(predicted, observed, 3, 4, 0.25);
+  c.gain = fit.gain, c.offset = fit.offset;
+  c.abs_residual = std::move(fit.abs_residual);
+  c.inlier = std::move(fit.inlier);
   Summarise(&c);
   return c;
 }

@@ -1,6 +1,6 @@
 // Accuracy of rendered intensities (texture stage) against observed frames or the simulator's truth
 // ortho. Intensities are compared after a robust gain/offset fit (observed = gain * predicted + offset;
-// inliers |residual| <= max(1, 4 MAD-sigma), three rounds), because the model's photometric scale is its
+// inliers |residual| <= 4 MAD-sigma (at least 0.25 grey levels), three rounds), because the model's photometric scale is its
 // first frame's. Units: grey levels.
 #pragma once
 

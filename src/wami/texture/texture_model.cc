@@ -13,6 +13,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/robust_fit.h"
 #include "wami/texture/render.h"
 
 namespace wami {
@@ -39,39 +40,6 @@ float Bilinear(const cv::Mat& img, float u, float v) {
   const float* p0 = img.ptr<float>(r) + c;
   const float* p1 = img.ptr<float>(r + 1) + c;
   return (1 - fv) * ((1 - fu) * p0[0] + fu * p0[1]) + fv * ((1 - fu) * p1[0] + fu * p1[1]);
-}
-
-// Robust straight-line fit y = a x + b (least squares, then two rounds keeping |residual| <= 3 MAD-sigma).
-struct LineFit {
-  double a = 1, b = 0, rms = 0;
-  std::size_t inliers = 0;
-};
-LineFit FitLineRobust(const std::vector<float>& x, const std::vector<float>& y) {
-  std::vector<char> keep(x.size(), 1);
-  LineFit fit;
-  for (int round = 0; round < 3; ++round) {
-    double sx = 0, sy = 0, sxx = 0, sxy = 0, n = 0;
-    for (std::size_t i = 0; i < x.size(); ++i)
-      if (keep[i]) sx += x[i], sy += y[i], sxx += double(x[i]) * x[i], sxy += double(x[i]) * y[i], n += 1;
-    const double det = n * sxx - sx * sx;
-    if (n < 3 || det <= 1e-9 * n * n) break;
-    fit.a = (n * sxy - sx * sy) / det;
-    fit.b = (sy - fit.a * sx) / n;
-    std::vector<float> abs_res;
-    abs_res.reserve(x.size());
-    for (std::size_t i = 0; i < x.size(); ++i) abs_res.push_back(float(std::abs(y[i] - (fit.a * x[i] + fit.b))));
-    std::vector<float> sorted = abs_res;
-    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-    const double sigma = std::max(0.5, 1.4826 * sorted[sorted.size() / 2]);
-    double ss = 0;
-    fit.inliers = 0;
-    for (std::size_t i = 0; i < x.size(); ++i) {
-      keep[i] = abs_res[i] <= 3 * sigma;
-      if (keep[i]) ss += double(abs_res[i]) * abs_res[i], ++fit.inliers;
-    }
-    fit.rms = fit.inliers ? std::sqrt(ss / double(fit.inliers)) : 0;
-  }
-  return fit;
 }
 
 std::uint64_t MeshFingerprint(const std::vector<Eigen::Vector3f>& v, const std::vector<std::array<std::uint32_t, 3>>& f) {
@@ -227,10 +195,10 @@ FrameObservation TextureModel::AddFrame(std::int64_t frame_id, const cv::Mat& im
   obs.texels_seen = texels_seen;
   obs.fit_candidates = std::uint32_t(model.size());
   if (int(model.size()) >= sampling.min_fit_texels) {
-    const LineFit fit = FitLineRobust(model, seen);
-    if (fit.a > 0.2 && fit.a < 5) {
-      obs.gain = fit.a, obs.offset = fit.b, obs.normalised = true;
-      obs.fit_texels = std::uint32_t(fit.inliers), obs.fit_rms = fit.rms;
+    const RobustLineFit fit = FitLineRobust(model, seen);
+    if (fit.ok && fit.gain > 0.2 && fit.gain < 5) {
+      obs.gain = fit.gain, obs.offset = fit.offset, obs.normalised = true;
+      obs.fit_texels = std::uint32_t(fit.inliers), obs.fit_rms = fit.rms_inliers;
     }
   }
 

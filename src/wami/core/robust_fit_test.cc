@@ -1,0 +1,37 @@
+#include "wami/core/robust_fit.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+namespace wami {
+namespace {
+
+TEST(FitLineRobust, RecoversTheLineThroughOneFifthOutliers) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> x(10, 200);
+  std::normal_distribution<float> noise(0, 1.5f);
+  std::vector<float> xs, ys;
+  for (int i = 0; i < 5000; ++i) {
+    const float a = x(rng);
+    xs.push_back(a);
+    ys.push_back(i % 5 == 0 ? 255.0f - a : 1.07f * a - 4.0f + noise(rng));  // every fifth: a glint or a mover
+  }
+  const RobustLineFit fit = FitLineRobust(xs, ys);
+  ASSERT_TRUE(fit.ok);
+  EXPECT_NEAR(fit.gain, 1.07, 0.005);
+  EXPECT_NEAR(fit.offset, -4.0, 0.5);
+  EXPECT_NEAR(fit.sigma, 1.5, 0.3);
+  EXPECT_NEAR(double(fit.inliers) / 5000, 0.8, 0.02);
+  EXPECT_FALSE(fit.inlier[0]);
+}
+
+TEST(FitLineRobust, DegenerateInputKeepsTheIdentity) {
+  const RobustLineFit fit = FitLineRobust({3, 3, 3, 3}, {1, 2, 3, 4});
+  EXPECT_FALSE(fit.ok);
+  EXPECT_EQ(fit.gain, 1);
+  EXPECT_EQ(fit.offset, 0);
+}
+
+}  // namespace
+}  // namespace wami
