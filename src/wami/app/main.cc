@@ -22,6 +22,7 @@
 #include "wami/simulate/simulate.h"
 #include "wami/io/mesh_io.h"
 #include "wami/texture/texture.h"
+#include "wami/detect/detect.h"
 
 namespace {
 
@@ -214,6 +215,21 @@ int main(int argc, char** argv) {
   texture->add_option("--threads", texture_threads, "worker threads, 0 = all cores");
   AddOptionFields(texture, texture_options);
 
+  wami::DetectOptions detect_options;
+  std::string detect_dataset, detect_cameras, detect_model, detect_out;
+  int detect_threads = 0;
+  CLI::App* detect = app.add_subcommand(
+      "detect", "moving target detection with 3D parallax mitigation: every frame against the textured model\n"
+                "rendered from its camera (or --method 2d: homography + median background baseline);\n"
+                "GeoJSON + CSV detections, overlays with red crosshairs (docs/detect.md)");
+  detect->allow_config_extras(CLI::config_extras_mode::error);
+  detect->add_option("dataset", detect_dataset, "dataset folder or dataset.json")->required();
+  detect->add_option("--cameras", detect_cameras, "camera file (wami calibrate's cameras.json)")->required();
+  detect->add_option("--model", detect_model, "texture model (wami texture's folder or texture_model.bin); needed by --method 3d");
+  detect->add_option("--out", detect_out, "output folder")->required();
+  detect->add_option("--threads", detect_threads, "worker threads, 0 = all cores");
+  AddOptionFields(detect, detect_options);
+
   wami::RenderRequest render_request;
   std::string render_camera;
   CLI::App* render = app.add_subcommand(
@@ -283,6 +299,25 @@ int main(int argc, char** argv) {
           wami::BuildTexture(texture_options, ds, cams, mesh, std::move(existing), &report, texture_threads);
       wami::WriteTexture(texture_out, texture_options, textured, report, texture_threads);
       std::cout << report.ToJson().dump(2) << "\n";
+      return 0;
+    }
+    if (*detect) {
+      detect_options.Check();
+      if (detect_options.method == "3d" && detect_model.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
+      const wami::Dataset ds = wami::ReadDataset(detect_dataset);
+      const wami::CameraSet cams = wami::ReadCameraSet(detect_cameras);
+      wami::TexturedModel model;
+      if (!detect_model.empty()) {
+        std::filesystem::path p = detect_model;
+        if (std::filesystem::is_directory(p)) p /= "texture_model.bin";
+        model = wami::LoadTexturedModel(p, 8, detect_threads);
+      }
+      const wami::DetectResult result =
+          wami::Detect(detect_options, ds, cams, model.model ? &model : nullptr, detect_out, detect_threads);
+      wami::WriteDetections(detect_out, ds, result);
+      nlohmann::ordered_json summary = result.report.ToJson();
+      summary.erase("frames");  // per frame: detect_report.json
+      std::cout << summary.dump(2) << "\n";
       return 0;
     }
     if (*render) {

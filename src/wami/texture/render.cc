@@ -25,6 +25,8 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
   depth.create(height, width, CV_32F);
   view.mask.create(height, width, CV_8U);
   if (texture) view.expected.create(height, width, CV_32F), view.spread.create(height, width, CV_32F);
+  const bool quantiles = texture && layers.quantiles;
+  if (quantiles) view.q05.create(height, width, CV_32F), view.q95.create(height, width, CV_32F);
   if (layers.normal) view.normal.create(height, width, CV_32FC3);
   const int block_rows = (height + 3) / 4, block_cols = (width + 3) / 4;
   arena.execute([&] {
@@ -66,13 +68,14 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
             depth.at<float>(row, col) = !hit ? kNaN : perspective ? t : rh.ray.org_z[i] + t * rh.ray.dir_z[i];
             std::uint8_t state = hit ? kTexelObserved : kTexelNoSurface;
             if (texture) {
-              float e = kNaN, s = kNaN;
+              float e = kNaN, s = kNaN, lo = kNaN, hi = kNaN;
               if (hit) {
                 const TexelSummary& t = surface.stats->texels[texel[i]];
-                e = t.median, s = t.spread, state = t.state;
+                e = t.median, s = t.spread, lo = t.q05, hi = t.q95, state = t.state;
               }
               view.expected.at<float>(row, col) = e;
               view.spread.at<float>(row, col) = s;
+              if (quantiles) view.q05.at<float>(row, col) = lo, view.q95.at<float>(row, col) = hi;
             }
             view.mask.at<std::uint8_t>(row, col) = state;
             if (layers.normal) {

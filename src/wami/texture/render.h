@@ -30,11 +30,13 @@ struct TexturedSurface {
 struct RenderLayers {
   bool texture = true;  // expected + spread (needs a TexturedSurface)
   bool normal = true;
+  bool quantiles = false;  // q05 + q95 (needs a TexturedSurface)
 };
 
 struct RenderedView {
   cv::Mat expected;  // CV_32F grey level, NaN where nothing is known
   cv::Mat spread;    // CV_32F robust 1-sigma grey levels, NaN like expected
+  cv::Mat q05, q95;  // CV_32F 5 % and 95 % quantiles (layers.quantiles), NaN like expected
   cv::Mat range;     // perspective: CV_32F metres from the camera centre, NaN on a miss
   cv::Mat height;    // orthographic: CV_32F world z of the first surface, NaN on a miss
   cv::Mat normal;    // CV_32FC3 unit world normal facing the viewer, 0 on a miss

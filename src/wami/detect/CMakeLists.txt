@@ -1,0 +1,1 @@
+wami_module(detect SOURCES change.cc baseline2d.cc detect.cc DEPS wami_texture opencv_features2d opencv_calib3d opencv_imgproc TBB::tbb)

@@ -1,0 +1,45 @@
+// The 2D baseline of `wami detect --method 2d` (after Reilly, Idrees and Shah, ECCV 2010, on CLIF 2006):
+// frame-to-frame homographies (ORB features, ratio test, RANSAC), chained over a short history; the
+// history warped onto the current frame; a per-pixel median background; the current frame's robust
+// gain/offset against it; z = residual / its MAD-sigma. No 3D: whatever stands above the ground plane
+// the homographies align moves between frames (parallax) and shows as change.
+#pragma once
+
+#include <deque>
+#include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
+
+namespace wami {
+
+struct Baseline2dOptions {
+  int history_frames = 10;    // frames in the median background
+  int max_features = 4000;    // ORB features per frame
+  double ransac_px = 2.0;     // homography RANSAC inlier threshold
+  void Check() const;         // throws InvalidOption naming the field
+};
+
+struct Baseline2dFrame {
+  cv::Mat z;                  // CV_32F; NaN where fewer than half the history covers the pixel; empty while the history fills
+  int inliers = 0;            // homography inliers to the previous frame (0: lost, history restarted)
+  double sigma = 0;           // MAD-sigma of the residual, grey levels
+};
+
+class Baseline2d {
+ public:
+  explicit Baseline2d(const Baseline2dOptions& options);
+  // Detects change in `grey` (CV_8U) against the history, then adds it to the history.
+  Baseline2dFrame Push(const cv::Mat& grey);
+
+ private:
+  struct Past {
+    cv::Mat image;            // CV_32F
+    cv::Mat current_from_past;  // 3x3 CV_64F homography onto the latest frame
+  };
+  Baseline2dOptions options_;
+  cv::Ptr<cv::ORB> orb_;
+  std::deque<Past> history_;
+  std::vector<cv::KeyPoint> last_keypoints_;
+  cv::Mat last_descriptors_;
+};
+
+}  // namespace wami

@@ -1,0 +1,194 @@
+#include "wami/detect/change.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+
+#include "wami/core/error.h"
+#include "wami/core/robust_fit.h"
+#include "wami/texture/texel_stats.h"
+
+namespace wami {
+namespace {
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+}
+
+void BlobOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("detect: " + what); };
+  if (!(threshold > 0 && threshold < 1000)) fail(fmt::format("blobs.threshold must be in (0, 1000), got {}", threshold));
+  if (!(grow_threshold > 0 && grow_threshold <= threshold)) fail("blobs.grow_threshold must be in (0, blobs.threshold]");
+  if (merge_gap_px < 0 || merge_gap_px > 20) fail("blobs.merge_gap_px must be in [0, 20]");
+  if (!(min_dismount_area_m2 >= 0 && min_dismount_area_m2 <= max_dismount_area_m2)) fail("blobs.min_dismount_area_m2 must be in [0, max_dismount_area_m2]");
+  if (!(min_vehicle_area_m2 >= 0 && min_vehicle_area_m2 <= max_vehicle_area_m2)) fail("blobs.min_vehicle_area_m2 must be in [0, max_vehicle_area_m2]");
+  if (!(max_vehicle_length_m > 0 && max_dismount_length_m > 0)) fail("blobs.max_*_length_m must be > 0");
+  if (max_blobs < 1) fail("blobs.max_blobs must be >= 1");
+}
+
+void ModelChangeOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("detect: " + what); };
+  if (neighbourhood_px < 0 || neighbourhood_px > 5) fail(fmt::format("model.neighbourhood_px must be in [0, 5], got {}", neighbourhood_px));
+  if (!(spread_floor_grey > 0 && spread_floor_grey < 100)) fail("model.spread_floor_grey must be in (0, 100)");
+  if (!(filled_spread_factor >= 1 && filled_spread_factor < 100)) fail("model.filled_spread_factor must be in [1, 100)");
+  if (fit_stride < 1) fail("model.fit_stride must be >= 1");
+}
+
+ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& o) {
+  WAMI_CHECK(frame_grey.type() == CV_32F && frame_grey.size() == view.expected.size());
+  WAMI_CHECK(!view.q05.empty() && !view.q95.empty());
+  const int rows = frame_grey.rows, cols = frame_grey.cols;
+  ModelChange out;
+  std::vector<float> xs, ys;
+  for (int r = 0; r < rows; r += o.fit_stride)
+    for (int c = 0; c < cols; c += o.fit_stride)
+      if (view.mask.at<std::uint8_t>(r, c) == kTexelObserved)
+        xs.push_back(view.expected.at<float>(r, c)), ys.push_back(frame_grey.at<float>(r, c));
+  if (xs.size() >= 200) {
+    const RobustLineFit fit = FitLineRobust(xs, ys, 3, 3, 0.5);
+    if (fit.ok && fit.gain > 0.2 && fit.gain < 5) out.gain = fit.gain, out.offset = fit.offset, out.fit_sigma = fit.sigma, out.normalised = true;
+  }
+  const float g = float(out.gain), b = float(out.offset);
+  cv::Mat predicted(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const float* e = view.expected.ptr<float>(r);
+    const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
+    float* p = predicted.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kNaN;
+  }
+  out.z.create(rows, cols, CV_32F);
+  const int n = o.neighbourhood_px;
+  const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
+  for (int r = 0; r < rows; ++r) {
+    const float* obs = frame_grey.ptr<float>(r);
+    const float* pc = predicted.ptr<float>(r);
+    const float* e = view.expected.ptr<float>(r);
+    const float* sp = view.spread.ptr<float>(r);
+    const float* lo = view.q05.ptr<float>(r);
+    const float* hi = view.q95.ptr<float>(r);
+    const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
+    float* z = out.z.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      if (std::isnan(pc[c])) {
+        z[c] = kNaN;
+        continue;
+      }
+      // The deviation from the closest prediction nearby.
+      float best = obs[c] - pc[c];
+      for (int dr = -n; dr <= n; ++dr) {
+        const int rr = r + dr;
+        if (rr < 0 || rr >= rows) continue;
+        const float* prow = predicted.ptr<float>(rr);
+        for (int dc = -n; dc <= n; ++dc) {
+          const int cc = c + dc;
+          if (cc < 0 || cc >= cols || std::isnan(prow[cc])) continue;
+          const float d = obs[c] - prow[cc];
+          if (std::abs(d) < std::abs(best)) best = d;
+        }
+      }
+      float sigma = best > 0 ? std::max(sp[c], (hi[c] - e[c]) * inv_z) : std::max(sp[c], (e[c] - lo[c]) * inv_z);
+      sigma = g * std::max(floor, std::isnan(sigma) ? floor : sigma);
+      if (m[c] == kTexelFilled) sigma *= filled;
+      z[c] = best / sigma;
+    }
+  }
+  return out;
+}
+
+std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
+                                    const Rigid3d& cam_from_world, double ground_z, const BlobOptions& o,
+                                    std::int64_t frame, BlobStats* stats_out) {
+  WAMI_CHECK(z.type() == CV_32F && (range.empty() || range.size() == z.size()));
+  BlobStats stats;
+  cv::Mat grow(z.size(), CV_8U);
+  const float tg = float(o.grow_threshold);
+  for (int r = 0; r < z.rows; ++r) {
+    const float* zr = z.ptr<float>(r);
+    std::uint8_t* gr = grow.ptr<std::uint8_t>(r);
+    for (int c = 0; c < z.cols; ++c) gr[c] = std::abs(zr[c]) > tg ? 255 : 0;  // NaN compares false
+  }
+  cv::Mat joined;  // a separate buffer: dilating in place would grow the blobs themselves
+  if (o.merge_gap_px == 0) joined = grow;
+  else
+    cv::dilate(grow, joined, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * o.merge_gap_px + 1, 2 * o.merge_gap_px + 1)));
+  cv::Mat labels;
+  const int n = cv::connectedComponents(joined, labels, 8, CV_32S);
+  struct Acc {
+    int count = 0;
+    double w = 0, su = 0, sv = 0, pu = 0, pv = 0, suu = 0, svv = 0, suv = 0, peak = 0, energy = 0, range_sum = 0;
+    int range_n = 0;
+    bool bright = true;
+  };
+  std::vector<Acc> acc(std::size_t(std::max(n, 1)));
+  for (int r = 0; r < z.rows; ++r) {
+    const int* lr = labels.ptr<int>(r);
+    const std::uint8_t* gr = grow.ptr<std::uint8_t>(r);
+    const float* zr = z.ptr<float>(r);
+    for (int c = 0; c < z.cols; ++c) {
+      if (!gr[c] || lr[c] == 0) continue;
+      Acc& a = acc[std::size_t(lr[c])];
+      const double w = std::abs(zr[c]);
+      ++a.count;
+      a.w += w, a.su += w * c, a.sv += w * r;
+      a.pu += c, a.pv += r, a.suu += double(c) * c, a.svv += double(r) * r, a.suv += double(c) * r;
+      a.energy += w * w;
+      if (w > a.peak) a.peak = w, a.bright = zr[c] > 0;
+      if (!range.empty()) {
+        const float rg = range.at<float>(r, c);
+        if (std::isfinite(rg)) a.range_sum += rg, ++a.range_n;
+      }
+    }
+  }
+  const Camera& cam = rays.camera();
+  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
+  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
+  std::vector<Detection> out;
+  for (int k = 1; k < n; ++k) {
+    const Acc& a = acc[std::size_t(k)];
+    const double score = std::sqrt(a.energy);  // the blob's combined z: sqrt(sum z^2)
+    if (a.count == 0 || score < o.threshold) continue;
+    if (++stats.blobs > o.max_blobs) {
+      stats.saturated = true;
+      out.clear();
+      break;
+    }
+    Detection d;
+    d.frame = frame;
+    d.u = a.su / a.w, d.v = a.sv / a.w;
+    d.score = score, d.pixels = a.count, d.bright = a.bright;
+    const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
+    double t = a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN();
+    if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
+    if (!std::isfinite(t) || t <= 0) continue;
+    d.world = centre + t * dir;
+    // Ground footprint of one pixel at that range, for objects on (near-)horizontal ground.
+    const double gsd = t / cam.fx();
+    const double tilt = std::max(0.2, std::abs(dir.z()));
+    d.area_m2 = a.count * gsd * gsd / tilt;
+    const double mu = a.pu / a.count, mv = a.pv / a.count;  // the blob's shape: unweighted second moments
+    const double cuu = a.suu / a.count - mu * mu, cvv = a.svv / a.count - mv * mv, cuv = a.suv / a.count - mu * mv;
+    const double tr = cuu + cvv, det = cuu * cvv - cuv * cuv;
+    const double l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det)), l2 = std::max(0.0, tr - l1);
+    const double stretch = 1 / std::sqrt(tilt);
+    d.length_m = std::sqrt(12 * std::max(l1, 1.0 / 12)) * gsd * stretch;
+    d.width_m = std::sqrt(12 * std::max(l2, 1.0 / 12)) * gsd * stretch;
+    if (d.area_m2 < o.min_dismount_area_m2) {
+      ++stats.rejected_small;
+      continue;
+    }
+    if (d.area_m2 <= o.max_dismount_area_m2 && d.length_m <= o.max_dismount_length_m) {
+      d.cls = "dismount";
+    } else if (d.area_m2 >= o.min_vehicle_area_m2 && d.area_m2 <= o.max_vehicle_area_m2 && d.length_m <= o.max_vehicle_length_m) {
+      d.cls = "vehicle";
+    } else {
+      ++(d.area_m2 > o.max_vehicle_area_m2 ? stats.rejected_large : stats.rejected_shape);
+      continue;
+    }
+    out.push_back(d);
+  }
+  if (stats_out) *stats_out = stats;
+  return out;
+}
+
+}  // namespace wami

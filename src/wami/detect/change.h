@@ -1,0 +1,80 @@
+// Per-frame change detection: a signed z-score per pixel (observed grey level against a predicted
+// background and its spread), then blobs: pixels above a z threshold, connected (gaps of merge_gap_px
+// closed), scored by sqrt(sum z^2) (an energy detector: a target's pixels add up, isolated noise pixels
+// do not), sized and classed from the local ground sample distance, geolocated through the depth map.
+//
+// Frames and units: pixels in the frame's image (camera.h conventions); world = dataset CRS - origin,
+// metres; areas in square metres; grey levels of the frame.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "wami/geometry/rigid3.h"
+#include "wami/sensor/ray_grid.h"
+#include "wami/texture/render.h"
+
+namespace wami {
+
+struct BlobOptions {
+  double threshold = 10.0;         // a blob's score, sqrt(sum of z^2 over its pixels), must reach this
+  double grow_threshold = 3.0;     // |z| of the pixels that make up blobs
+  int merge_gap_px = 1;            // blobs closer than this many pixels merge (a vehicle and its shadow)
+  double min_vehicle_area_m2 = 2.0;   // vehicles: about 4.5 x 1.8 m, seen with their shadow
+  double max_vehicle_area_m2 = 45.0;
+  double max_vehicle_length_m = 14.0;
+  double min_dismount_area_m2 = 0.05;  // dismounts: about 0.5 m across, with a shadow
+  double max_dismount_area_m2 = 2.0;
+  double max_dismount_length_m = 3.5;
+  int max_blobs = 2000;            // per frame; beyond this the frame is flagged as changed as a whole
+  void Check() const;              // throws InvalidOption naming the field
+};
+
+struct Detection {
+  std::int64_t frame = 0;
+  double u = 0, v = 0;          // pixel of the blob's z-weighted centroid
+  double score = 0;             // sqrt(sum of z^2) over the blob's pixels (one pixel at z: |z|)
+  std::string cls;              // "vehicle" or "dismount"
+  Eigen::Vector3d world = Eigen::Vector3d::Zero();  // where the centroid's ray meets the model (or ground plane)
+  double area_m2 = 0, length_m = 0, width_m = 0;
+  int pixels = 0;
+  bool bright = true;           // brighter than the background (else darker)
+};
+
+struct BlobStats {
+  int blobs = 0;                // components with a seed above threshold
+  int rejected_small = 0, rejected_large = 0, rejected_shape = 0;
+  bool saturated = false;       // more than max_blobs: nothing reported for the frame
+};
+
+// Blobs of `z` (CV_32F, NaN = no prediction) as detections. Ground sample distance and geolocation per
+// pixel come from `range` (CV_32F metres from the camera centre, NaN where unknown) through `rays` and
+// the frame's pose; where the range is unknown, from the plane z = ground_z.
+std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
+                                    const Rigid3d& cam_from_world, double ground_z, const BlobOptions& options,
+                                    std::int64_t frame, BlobStats* stats = nullptr);
+
+struct ModelChangeOptions {
+  int neighbourhood_px = 1;      // residual against the closest prediction within +-n px: absorbs model misregistration
+  double spread_floor_grey = 1.5; // sigma never below this (grey levels of the model)
+  double filled_spread_factor = 3; // texels filled from neighbours are trusted this much less
+  int fit_stride = 3;            // every n-th pixel (each way) feeds the frame's gain/offset fit
+  void Check() const;
+};
+
+struct ModelChange {
+  cv::Mat z;                     // CV_32F signed z-score; NaN where the model predicts nothing
+  double gain = 1, offset = 0;   // frame = gain * model + offset
+  double fit_sigma = 0;          // grey levels
+  bool normalised = false;
+};
+
+// The 3D method: `view` is the textured model rendered from the frame's camera (expected, spread,
+// q05/q95, mask). Positive deviations are scaled by the upper tail of the texel's distribution
+// ((q95 - median) / 1.645, so glinting texels tolerate their glints), negative ones by the lower tail.
+ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& options);
+
+}  // namespace wami

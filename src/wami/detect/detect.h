@@ -1,0 +1,105 @@
+// `wami detect`: moving target detection with 3D parallax mitigation (paper section 4).
+//
+// 3D method (default): every frame is compared with the textured model rendered from the frame's own
+// camera (expected grey level and its per-texel spread, occlusion and un-occlusion from the 3D model),
+// after the frame's gain/offset against the model; deviations become z-scores, blobs, and detections
+// sized and classed with the local ground sample distance. 2D method: the homography + median
+// background baseline (baseline2d.h), for measuring what parallax costs a 2D detector.
+//
+// Inputs: the dataset (images), cameras (wami.cameras), the texture model (3D). No truth is read.
+// Outputs (docs/detect.md): detections.geojson (one Point per detection, WGS84 lon/lat), detections.csv,
+// overlays/frame_N.png (red crosshairs), optional overlays/depth_N.png, detect_report.json.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "wami/detect/baseline2d.h"
+#include "wami/detect/change.h"
+#include "wami/io/cameras_io.h"
+#include "wami/scene/dataset.h"
+#include "wami/texture/texture.h"
+
+namespace wami {
+
+struct DetectOptions {
+  std::string method = "3d";    // 3d: against the textured model; 2d: homography + median background baseline
+  int frame_step = 1;           // every n-th frame with a camera
+  bool learn = false;           // 3d: add each frame to the model after detecting it (the background keeps learning)
+  int overlay_every = 10;       // an overlay picture every n-th processed frame; 0 = none
+  bool depth_pictures = false;  // 3d: a depth-map picture beside each overlay
+  BlobOptions blobs;
+  ModelChangeOptions model;
+  Baseline2dOptions baseline;
+  template <class V>
+  void VisitFields(V& v) {
+    v("method", method, "3d (textured model) or 2d (homography + median background baseline)");
+    v("frame_step", frame_step, "every n-th frame with a camera");
+    v("learn", learn, "3d: add each frame to the model after detecting it");
+    v("overlay_every", overlay_every, "overlay picture every n-th processed frame, 0 = none");
+    v("depth_pictures", depth_pictures, "3d: depth-map picture beside each overlay");
+    v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
+    v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
+    v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
+    v("blobs.min_vehicle_area_m2", blobs.min_vehicle_area_m2, "smallest vehicle blob, m^2");
+    v("blobs.max_vehicle_area_m2", blobs.max_vehicle_area_m2, "largest vehicle blob, m^2");
+    v("blobs.max_vehicle_length_m", blobs.max_vehicle_length_m, "longest vehicle blob, m");
+    v("blobs.min_dismount_area_m2", blobs.min_dismount_area_m2, "smallest dismount blob, m^2");
+    v("blobs.max_dismount_area_m2", blobs.max_dismount_area_m2, "largest dismount blob, m^2");
+    v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
+    v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
+    v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
+    v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
+    v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
+    v("model.fit_stride", model.fit_stride, "3d: pixel stride of the gain/offset fit");
+    v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
+    v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");
+    v("baseline.ransac_px", baseline.ransac_px, "2d: homography RANSAC threshold, px");
+  }
+  void Check() const;
+};
+
+struct FrameReport {
+  std::int64_t frame = 0;
+  int detections = 0, vehicles = 0, dismounts = 0;
+  BlobStats blobs;
+  double gain = 1, offset = 0;
+  bool normalised = false;
+  double seconds = 0, render_seconds = 0;
+  std::string skipped;  // why nothing was detected in it ("" when processed)
+};
+
+struct DetectReport {
+  std::string method;
+  std::vector<FrameReport> frames;
+  std::vector<std::string> warnings;
+  std::size_t detections = 0, vehicles = 0, dismounts = 0;
+  double seconds = 0, render_seconds = 0, megapixels = 0;
+  double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
+  nlohmann::ordered_json ToJson() const;
+};
+
+struct DetectResult {
+  std::vector<Detection> detections;
+  DetectReport report;
+};
+
+// Streams the frames in order. `model` is required for the 3D method (and updated when options.learn).
+// Overlays go under out/overlays when out is not empty.
+DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const CameraSet& cameras,
+                    TexturedModel* model, const std::filesystem::path& out, int threads = 0);
+
+// detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,
+// class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity), detections.csv (same columns) and
+// detect_report.json, each written atomically.
+void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
+
+// Red crosshairs on the frame (larger for vehicles), as in the paper's Figure 6.
+cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections);
+// Range coloured red (near) to blue (far), black where the model has no surface.
+cv::Mat DepthPicture(const cv::Mat& range);
+
+}  // namespace wami

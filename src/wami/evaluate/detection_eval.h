@@ -1,0 +1,52 @@
+// Scores of `wami detect` against the simulator's movers (truth/movers.csv).
+//
+// Targets: movers that move (truth `moving`) and are at least `min_visible` visible in the frame.
+// Matching, per frame, in pixels: a detection matches a mover within radius_m / GSD pixels of its truth
+// pixel (GSD = the truth camera's distance to the mover / focal length), nearest pairs first, one to one.
+// A detection matched to a target is a hit; matched to another mover (stopped, parked, mostly hidden) it
+// is ignored; unmatched it is a false alarm. False alarms per frame per km^2 of the frame's ground
+// footprint (image corners on the truth DSM's median height). "Near tall structures": the false alarm's
+// ground position lies within `tall_radius_m` of DSM relief (max - min) above `tall_relief_m`.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "wami/detect/change.h"
+#include "wami/io/cameras_io.h"
+#include "wami/scene/dataset.h"
+#include "wami/scene/raster.h"
+
+namespace wami {
+
+struct TruthMover {
+  std::int64_t frame = 0;
+  int id = 0;
+  std::string cls;               // "vehicle" or "dismount"
+  Eigen::Vector3d xyz = Eigen::Vector3d::Zero();  // CRS
+  double u = 0, v = 0, visible = 0;
+  bool moving = false, parked = false;
+};
+// Throws FileError naming the file on a malformed row.
+std::vector<TruthMover> ReadMoversCsv(const std::filesystem::path& path);
+
+struct DetectionScoreOptions {
+  double vehicle_radius_m = 3.0;   // match radius for vehicles
+  double dismount_radius_m = 1.5;  // match radius for dismounts
+  double min_visible = 0.5;        // targets: at least this visible
+  double tall_relief_m = 15;       // "tall structure": DSM relief above this ...
+  double tall_radius_m = 25;       // ... within this distance
+  std::vector<double> roc_thresholds = {4, 6, 8, 10, 12, 15, 20, 25, 30, 40, 60};
+};
+
+// `frames`: the frames detection processed; `dsm`: the truth DSM (CRS) or empty for no footprint areas
+// and no near-tall statistics.
+nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections, const std::vector<TruthMover>& movers,
+                                       const CameraSet& truth_cameras, const Dataset& dataset,
+                                       const std::vector<std::int64_t>& frames, const Raster& dsm,
+                                       const DetectionScoreOptions& options = {});
+
+}  // namespace wami
