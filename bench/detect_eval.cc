@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
     DetectOptions options;
     options.blobs.threshold = 4;
     options.overlay_every = 0;
+    options.blobs.max_blobs = 100000;  // score every blob, however noisy the method
     std::vector<std::string> methods = {"3d", "2d"};
     const auto fields = ListFields(options);
     for (int i = 4; i < argc; ++i) {

@@ -1,7 +1,9 @@
 // The 2D baseline of `wami detect --method 2d` (after Reilly, Idrees and Shah, ECCV 2010, on CLIF 2006):
-// frame-to-frame homographies (ORB features, ratio test, RANSAC), chained over a short history; the
+// frame-to-frame homographies (ORB features, ratio test, RANSAC, refined by ECC intensity alignment),
+// chained over a short history; the
 // history warped onto the current frame; a per-pixel median background; the current frame's robust
-// gain/offset against it; z = residual / its MAD-sigma. No 3D: whatever stands above the ground plane
+// gain/offset against it; z = (residual against the closest background value within +-n px) / that
+// residual's MAD-sigma over the frame. No 3D: whatever stands above the ground plane
 // the homographies align moves between frames (parallax) and shows as change.
 #pragma once
 
@@ -15,13 +17,15 @@ struct Baseline2dOptions {
   int history_frames = 10;    // frames in the median background
   int max_features = 4000;    // ORB features per frame
   double ransac_px = 2.0;     // homography RANSAC inlier threshold
+  int ecc_iterations = 30;    // sub-pixel refinement of each homography by ECC intensity alignment (0 = off)
+  int neighbourhood_px = 1;   // residual against the closest background value within +-n px (as the 3D method)
   void Check() const;         // throws InvalidOption naming the field
 };
 
 struct Baseline2dFrame {
   cv::Mat z;                  // CV_32F; NaN where fewer than half the history covers the pixel; empty while the history fills
   int inliers = 0;            // homography inliers to the previous frame (0: lost, history restarted)
-  double sigma = 0;           // MAD-sigma of the residual, grey levels
+  double sigma = 0;           // MAD-sigma of the neighbourhood residual, grey levels (at least 0.5)
 };
 
 class Baseline2d {
@@ -38,6 +42,7 @@ class Baseline2d {
   Baseline2dOptions options_;
   cv::Ptr<cv::ORB> orb_;
   std::deque<Past> history_;
+  cv::Mat last_image_;        // CV_8U
   std::vector<cv::KeyPoint> last_keypoints_;
   cv::Mat last_descriptors_;
 };

@@ -25,6 +25,7 @@ void BlobOptions::Check() const {
   if (!(min_vehicle_area_m2 >= 0 && min_vehicle_area_m2 <= max_vehicle_area_m2)) fail("blobs.min_vehicle_area_m2 must be in [0, max_vehicle_area_m2]");
   if (!(max_vehicle_length_m > 0 && max_dismount_length_m > 0)) fail("blobs.max_*_length_m must be > 0");
   if (max_blobs < 1) fail("blobs.max_blobs must be >= 1");
+  if (!(suppress_radius_m >= 0 && suppress_radius_m < 100)) fail("blobs.suppress_radius_m must be in [0, 100)");
 }
 
 void ModelChangeOptions::Check() const {
@@ -187,8 +188,18 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     }
     out.push_back(d);
   }
+  // Strongest first; the weaker blobs near a kept one are parts of the same target.
+  std::sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.score > b.score; });
+  std::vector<Detection> kept;
+  for (const Detection& d : out) {
+    bool near = false;
+    for (const Detection& k : kept)
+      if ((k.world - d.world).head<2>().norm() < o.suppress_radius_m) near = true;
+    if (near) ++stats.suppressed;
+    else kept.push_back(d);
+  }
   if (stats_out) *stats_out = stats;
-  return out;
+  return kept;
 }
 
 }  // namespace wami

@@ -22,7 +22,8 @@ namespace wami {
 struct BlobOptions {
   double threshold = 10.0;         // a blob's score, sqrt(sum of z^2 over its pixels), must reach this
   double grow_threshold = 3.0;     // |z| of the pixels that make up blobs
-  int merge_gap_px = 1;            // blobs closer than this many pixels merge (a vehicle and its shadow)
+  int merge_gap_px = 1;            // blobs closer than this many pixels merge
+  double suppress_radius_m = 3.0;  // a blob within this of a stronger one is the same target (its shadow, a split)
   double min_vehicle_area_m2 = 2.0;   // vehicles: about 4.5 x 1.8 m, seen with their shadow
   double max_vehicle_area_m2 = 45.0;
   double max_vehicle_length_m = 14.0;
@@ -46,7 +47,7 @@ struct Detection {
 
 struct BlobStats {
   int blobs = 0;                // components with a seed above threshold
-  int rejected_small = 0, rejected_large = 0, rejected_shape = 0;
+  int rejected_small = 0, rejected_large = 0, rejected_shape = 0, suppressed = 0;
   bool saturated = false;       // more than max_blobs: nothing reported for the frame
 };
 

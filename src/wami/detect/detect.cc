@@ -47,7 +47,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
                                 {"dismounts", f.dismounts}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
-                                {"rejected_shape", f.blobs.rejected_shape}, {"saturated", f.blobs.saturated},
+                                {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
                                 {"seconds", f.seconds}, {"render_seconds", f.render_seconds}};
     if (!f.skipped.empty()) x["skipped"] = f.skipped;

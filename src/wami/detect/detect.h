@@ -44,6 +44,7 @@ struct DetectOptions {
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
     v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
+    v("blobs.suppress_radius_m", blobs.suppress_radius_m, "weaker blobs within this of a stronger one are the same target, m");
     v("blobs.min_vehicle_area_m2", blobs.min_vehicle_area_m2, "smallest vehicle blob, m^2");
     v("blobs.max_vehicle_area_m2", blobs.max_vehicle_area_m2, "largest vehicle blob, m^2");
     v("blobs.max_vehicle_length_m", blobs.max_vehicle_length_m, "longest vehicle blob, m");
@@ -58,6 +59,8 @@ struct DetectOptions {
     v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
     v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");
     v("baseline.ransac_px", baseline.ransac_px, "2d: homography RANSAC threshold, px");
+    v("baseline.neighbourhood_px", baseline.neighbourhood_px, "2d: residual against the closest background within +-n px");
+    v("baseline.ecc_iterations", baseline.ecc_iterations, "2d: ECC refinement iterations per homography, 0 = off");
   }
   void Check() const;
 };

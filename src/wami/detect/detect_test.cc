@@ -1,0 +1,154 @@
+#include <gtest/gtest.h>
+#include <tbb/task_arena.h>
+
+#include <cmath>
+
+#include "wami/core/error.h"
+#include "wami/detect/baseline2d.h"
+#include "wami/detect/change.h"
+#include "wami/detect/detect.h"
+#include "wami/texture/test_scene.h"
+#include "wami/texture/texture_model.h"
+
+namespace wami {
+namespace {
+
+using testing::Collection;
+
+// An orbit arc 2 deg a frame around a 60 m tower; a vehicle drives east 6 m a frame. The model learns
+// from frames 0-11; frame 12 is searched.
+struct Stare {
+  Collection col{60.0f, 13, 2.0, 400.0f};  // ground beyond every frame's edges
+  static Eigen::Vector2f Vehicle(int k) { return {-60.0f + 6.0f * k, 45.0f}; }
+  cv::Mat Frame(int k) const {
+    const Eigen::Vector2f v = Vehicle(k);
+    return col.Frame(k, 100 + std::uint32_t(k), &v);
+  }
+};
+
+double PixelDistance(const Detection& d, const Collection& col, int k, const Eigen::Vector2f& ground) {
+  const auto px = col.camera.Project(col.poses[k] * Eigen::Vector3d(ground.x(), ground.y(), 0.0));
+  return px ? std::hypot(d.u - px->x(), d.v - px->y()) : 1e9;
+}
+
+bool NearTower(const Detection& d) { return std::max(std::abs(d.world.x()), std::abs(d.world.y())) < 5 + 25; }
+
+TEST(Detect, TheModelFindsTheVehicleWhereTheTowerFoolsThe2dBaseline) {
+  const Stare s;
+  tbb::task_arena arena(2);
+  TextureModel model(s.col.scene.v, s.col.scene.f, 0.9, 64);
+  for (int k = 0; k < 12; ++k) model.AddFrame(k, s.Frame(k), s.col.grid, s.col.poses[k], s.col.rays, {}, arena);
+  const TexelStats stats = model.Stats(8, arena);
+  const RayScene model_rays(model.vertices(), model.faces());
+  const cv::Mat frame = s.Frame(12);
+  const RenderedView view = RenderPerspective(model_rays, {&model.atlas(), &stats}, s.col.grid, s.col.poses[12], {true, false, true}, arena);
+  cv::Mat grey;
+  frame.convertTo(grey, CV_32F);
+  const ModelChange change = ChangeAgainstModel(grey, view, {});
+  ASSERT_TRUE(change.normalised);
+  EXPECT_NEAR(change.gain, s.col.gains[12] / s.col.gains[0], 0.03);
+  BlobStats stats3d;
+  const std::vector<Detection> dets3d = ExtractBlobs(change.z, view.range, s.col.grid, s.col.poses[12], 0.0, {}, 12, &stats3d);
+  int hits = 0, near_tower = 0;
+  for (const Detection& d : dets3d) {
+    if (PixelDistance(d, s.col, 12, Stare::Vehicle(12)) < 4) {
+      ++hits;
+      EXPECT_EQ(d.cls, "vehicle");
+      EXPECT_NEAR(d.world.x(), Stare::Vehicle(12).x(), 2.0);
+      EXPECT_NEAR(d.world.y(), Stare::Vehicle(12).y(), 2.0);
+      EXPECT_NEAR(d.world.z(), 0.0, 0.5);
+      EXPECT_GT(d.area_m2, 4.0);
+      EXPECT_LT(d.area_m2, 16.0);
+      EXPECT_TRUE(d.bright);
+    } else if (NearTower(d)) {
+      ++near_tower;
+    }
+  }
+  EXPECT_EQ(hits, 1);
+  std::printf("3d: %zu detections, %d near the tower\n", dets3d.size(), near_tower);
+
+  // The 2D baseline on the same frames: the homographies align the ground, and the tower's parallax
+  // between frames shows as change around it.
+  Baseline2dOptions bo;
+  bo.history_frames = 6;
+  Baseline2d baseline(bo);
+  Baseline2dFrame b;
+  for (int k = 6; k <= 12; ++k) b = baseline.Push(s.Frame(k));
+  ASSERT_FALSE(b.z.empty());
+  EXPECT_GT(b.inliers, 50);
+  BlobStats st2;
+  const std::vector<Detection> dets2d = ExtractBlobs(b.z, cv::Mat(), s.col.grid, s.col.poses[12], 0.0, {}, 12, &st2);
+  int hits2d = 0, near_tower2d = 0;
+  for (const Detection& d : dets2d) {
+    if (PixelDistance(d, s.col, 12, Stare::Vehicle(12)) < 4) ++hits2d;
+    else if (NearTower(d)) ++near_tower2d;
+  }
+  std::printf("2d: %zu detections (%d on the vehicle), %d near the tower\n", dets2d.size(), hits2d, near_tower2d);
+  EXPECT_EQ(hits2d, 1);
+  // Measured 2026-12-14: 3D 8 false alarms (2 near the tower), 2D 58 (5 near the tower).
+  const int fa3d = int(dets3d.size()) - hits, fa2d = int(dets2d.size()) - hits2d;
+  EXPECT_LE(fa3d, 10);
+  EXPECT_LT(3 * fa3d, fa2d) << "the 2D baseline's registration cannot hold the tower and its shadow still";
+  EXPECT_GT(near_tower2d, near_tower);
+}
+
+TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
+  // A nadir camera 1000 m up, f = 1000 px: 1 m per pixel.
+  const Camera cam = Camera::Pinhole(200, 200, 1000, 99.5, 99.5);
+  const RayGrid rays(cam);
+  Eigen::Matrix3d r;
+  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;  // looking down, image x east, image y south
+  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 1000));
+  cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
+  z(cv::Rect(50, 50, 5, 2)).setTo(8);    // 10 m^2, 5 m long: a vehicle
+  z(cv::Rect(150, 150, 1, 1)).setTo(12);  // 1 m^2: a dismount
+  z(cv::Rect(10, 150, 60, 2)).setTo(9);   // 120 m^2: too large
+  z(cv::Rect(120, 20, 1, 1)).setTo(3.5);  // one weak pixel: below the score threshold
+  cv::Mat range(200, 200, CV_32F);  // the distance to the ground along each pixel's ray
+  for (int r = 0; r < 200; ++r)
+    for (int c = 0; c < 200; ++c) range.at<float>(r, c) = float(1000 * std::hypot(1.0, (c - 99.5) / 1000, (r - 99.5) / 1000));
+  BlobStats stats;
+  const std::vector<Detection> d = ExtractBlobs(z, range, rays, pose, 0.0, {}, 7, &stats);
+  ASSERT_EQ(d.size(), 2u);
+  const Detection& vehicle = d[0].cls == "vehicle" ? d[0] : d[1];
+  const Detection& dismount = d[0].cls == "vehicle" ? d[1] : d[0];
+  EXPECT_EQ(vehicle.cls, "vehicle");
+  EXPECT_EQ(dismount.cls, "dismount");
+  EXPECT_NEAR(vehicle.area_m2, 10.0, 0.1);
+  EXPECT_NEAR(vehicle.length_m, 5.0, 0.3);
+  EXPECT_NEAR(vehicle.width_m, 2.0, 0.3);
+  EXPECT_NEAR(vehicle.u, 52.0, 1e-6);
+  EXPECT_NEAR(vehicle.v, 50.5, 1e-6);
+  EXPECT_NEAR(vehicle.score, std::sqrt(10.0) * 8, 1e-4);
+  EXPECT_NEAR(vehicle.world.x(), 52.0 - 99.5, 0.01);
+  EXPECT_NEAR(vehicle.world.y(), -(50.5 - 99.5), 0.01);
+  EXPECT_NEAR(vehicle.world.z(), 0.0, 0.01);
+  EXPECT_EQ(dismount.frame, 7);
+  EXPECT_EQ(stats.rejected_large, 1);
+  // Without a range, the ground plane places them.
+  const std::vector<Detection> plane = ExtractBlobs(z, cv::Mat(), rays, pose, 10.0, {}, 7);
+  ASSERT_EQ(plane.size(), 2u);
+  EXPECT_NEAR(plane[0].world.z(), 10.0, 1e-6);
+}
+
+TEST(DetectOptions, CheckNamesTheBadField) {
+  DetectOptions o;
+  EXPECT_NO_THROW(o.Check());
+  o.method = "4d";
+  EXPECT_THROW(o.Check(), InvalidOption);
+  o = DetectOptions();
+  o.blobs.grow_threshold = 50;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("blobs.grow_threshold"), std::string::npos);
+  }
+  o = DetectOptions();
+  o.method = "2d";
+  o.learn = true;
+  EXPECT_THROW(o.Check(), InvalidOption);
+}
+
+}  // namespace
+}  // namespace wami
