@@ -273,6 +273,57 @@ TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
   EXPECT_NE(r.err.find("sampling.max_incidence_deg"), std::string::npos) << r.err;
 }
 
+TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
+  TempDir sim, tex, out, out2d;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 12 --orbit.frame_rate_hz 1 --sensor.width 320 --sensor.height 240 "
+                 "--sensor.focal_px 2600 --out " + sim.path().string()).exit_code, 0);
+  const std::string cams = (sim / "truth/truth.json").string();
+  ASSERT_EQ(Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+                 " --out " + tex.path().string()).exit_code, 0);
+  Result r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
+                  " --overlay_every 4 --depth_pictures true --out " + out.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto summary = nlohmann::json::parse(r.out);
+  EXPECT_EQ(summary["method"], "3d");
+  EXPECT_EQ(summary["frames_processed"], 12);
+  const auto geojson = nlohmann::json::parse(wami::testing::ReadBytes(out / "detections.geojson"));
+  EXPECT_EQ(geojson["type"], "FeatureCollection");
+  ASSERT_EQ(geojson["features"].size(), summary["detections"].get<std::size_t>());
+  if (!geojson["features"].empty()) {
+    const auto& f = geojson["features"][0];
+    EXPECT_EQ(f["geometry"]["type"], "Point");
+    const double lon = f["geometry"]["coordinates"][0], lat = f["geometry"]["coordinates"][1];
+    EXPECT_NEAR(lat, 39.98, 0.1);  // the simulator's city near Columbus
+    EXPECT_NEAR(lon, -83.0, 0.1);
+    for (const char* k : {"frame", "u", "v", "score", "class"}) EXPECT_TRUE(f["properties"].contains(k)) << k;
+  }
+  const std::string csv = wami::testing::ReadBytes(out / "detections.csv");
+  EXPECT_EQ(csv.rfind("frame,u,v,score,class,", 0), 0u);
+  EXPECT_EQ(Lines(csv), 1 + int(summary["detections"].get<int>()));
+  for (const char* f : {"overlays/frame_0.png", "overlays/depth_0.png", "overlays/frame_4.png", "detect_report.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  // The 2D baseline needs no model.
+  r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +
+           out2d.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["frames_processed"], 8);  // the first 4 fill the history
+
+  TempDir bad;
+  r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--model"), std::string::npos) << r.err;
+  wami::testing::WriteBytes(bad / "texture_model.bin", "not a model");
+  r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + (bad / "texture_model.bin").string() +
+           " --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("texture_model.bin"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(bad / "o" / "detections.geojson"));
+  r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 5d --out " + (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("method"), std::string::npos) << r.err;
+}
+
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
   TempDir dir;
   Result r = Wami("run --out " + (dir / "o").string());

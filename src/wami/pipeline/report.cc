@@ -258,6 +258,41 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       recon_figures.push_back(*f);
   }
 
+  // Moving target detection, and against the simulator's movers where there are some.
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "detect" || s.summary.empty() || !s.summary.contains("detections")) continue;
+    h << "<h3>Moving target detection</h3>\n<table>\n";
+    h << Row("detections", fmt::format("{} in {} frames ({} vehicles, {} dismounts)", Number(s.summary["detections"]),
+                                       Number(s.summary["frames_processed"]), Number(s.summary["vehicles"]),
+                                       Number(s.summary["dismounts"])))
+      << Row("throughput", fmt::format("{:.1f} Mpx/s, model render included", s.summary["megapixels_per_second"].get<double>()))
+      << Row("files", "detect/detections.geojson (QGIS), detect/detections.csv");
+    if (s.summary.contains("vs_truth")) {
+      const auto& v = s.summary["vs_truth"];
+      h << Row("vs truth (moving, half visible)",
+               fmt::format("Pd vehicles {:.2f} ({} targets), dismounts {:.2f} ({}); {:.1f} false alarms per frame "
+                           "({:.0f} per km^2); precision {:.2f}, recall {:.2f}",
+                           v["pd_vehicle"].get<double>(), Number(v["vehicle_targets"]), v["pd_dismount"].get<double>(),
+                           Number(v["dismount_targets"]), v["false_alarms_per_frame"].get<double>(),
+                           v["false_alarms_per_frame_per_km2"].get<double>(), v["precision"].get<double>(), v["recall"].get<double>()));
+    }
+    h << "</table>\n";
+    // The first overlay and depth picture the stage wrote.
+    std::error_code ec;
+    std::vector<fs::path> overlays;
+    for (const auto& e : fs::directory_iterator(out / "detect" / "overlays", ec))
+      if (e.path().filename().string().rfind("frame_", 0) == 0) overlays.push_back(e.path());
+    std::sort(overlays.begin(), overlays.end());
+    if (!overlays.empty()) {
+      const std::string id = overlays.front().stem().string().substr(6);
+      if (auto f = AddPicture(out, overlays.front(), "detect_overlay", "Detections (red crosshairs) on frame " + id))
+        recon_figures.push_back(*f);
+      if (auto f = AddPicture(out, out / "detect" / "overlays" / ("depth_" + id + ".png"), "detect_depth",
+                              "Depth map of the model from frame " + id + "'s camera (red near, blue far)"))
+        recon_figures.push_back(*f);
+    }
+  }
+
   // Pictures.
   std::vector<Figure> figures;
   auto add = [&](const fs::path& src, const std::string& name, const std::string& caption) {

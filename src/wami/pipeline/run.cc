@@ -16,6 +16,9 @@
 #include "wami/calibrate/calibrate.h"
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/evaluate/texture_eval.h"
+#include "wami/evaluate/detection_eval.h"
+#include "wami/detect/detect.h"
+#include "wami/io/raster_io.h"
 #include "wami/reconstruct/reconstruct.h"
 #include "wami/texture/texture.h"
 #include "wami/io/dataset_io.h"
@@ -44,7 +47,6 @@ struct LaterStage {
 constexpr LaterStage kLaterStages[] = {
     {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
     {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
-    {"detect", "#9", "moving-target detection with 3D parallax mitigation"},
 };
 
 double PeakMemoryMb() {
@@ -147,7 +149,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + 3 + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 4 + int(std::size(kLaterStages));
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -293,7 +295,57 @@ RunReport RunPipeline(const RunOptions& options) {
     report.stages.push_back(stage);
   }
 
-  // 6. The stages still to come are listed, so the report says what it will show.
+  // 6. Moving target detection against the textured model; on a simulation, scored against its movers.
+  {
+    StageRecord stage{"detect", "", 0, "issue #9: 3D change detection against the textured model", ordered_json::object()};
+    DetectOptions dop;
+    dop.depth_pictures = true;
+    DetectOptions copy = dop;
+    Announce(++index, total, "detect", fmt::format("{} frames", dataset.frames.size()));
+    const bool have_model = fs::exists(out / "texture" / "texture_model.bin") && report.stages.back().status != "failed" &&
+                            report.stages.back().status != "skipped";
+    if (!have_model) {
+      stage.status = "skipped";
+      stage.note = "no texture model";
+    } else {
+      try {
+        const json inputs = {{"stage", "detect"}, {"version", WAMI_VERSION},
+                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                             {"model", Fingerprint(json::parse(ReadFileText(out / "run_state" / "texture.json")))},
+                             {"options", FieldsToJson(ListFields(copy))}};
+        RunRecordedStage(out, options.force, inputs,
+                         {"detect/detections.geojson", "detect/detections.csv", "detect/run_summary.json"},
+                         "detect/run_summary.json",
+                         [&] {
+                           const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                           TexturedModel model = LoadTexturedModel(out / "texture" / "texture_model.bin", 8, options.threads);
+                           const DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
+                           WriteDetections(out / "detect", dataset, r);
+                           ordered_json summary = r.report.ToJson();
+                           summary.erase("frames");  // per frame: detect/detect_report.json
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "movers.csv")) {  // evaluation only
+                             std::vector<std::int64_t> frames;
+                             for (const FrameReport& f : r.report.frames)
+                               if (f.skipped.empty()) frames.push_back(f.frame);
+                             summary["vs_truth"] = ScoreDetections(r.detections, ReadMoversCsv(*sim_dir / "truth" / "movers.csv"),
+                                                                   ReadCameraSet(*sim_dir / "truth" / "truth.json"), dataset, frames,
+                                                                   ReadRaster(*sim_dir / "truth" / "dsm.tif"));
+                           }
+                           WriteFileAtomic(out / "detect" / "run_summary.json", summary.dump(2) + "\n");
+                           return summary;
+                         },
+                         &stage);
+      } catch (const Error& e) {
+        stage.status = "failed";
+        stage.note = e.what();
+        report.failures.push_back("detect: " + std::string(e.what()));
+        std::fprintf(stderr, "wami run: stage detect failed: %s\n", e.what());
+      }
+    }
+    report.stages.push_back(stage);
+  }
+
+  // 7. The stages still to come are listed, so the report says what it will show.
   for (const LaterStage& later : kLaterStages) {
     Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
     report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,

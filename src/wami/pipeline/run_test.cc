@@ -45,6 +45,9 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_TRUE(fs::exists(dir / "texture/ortho.tif"));
   EXPECT_GT(Stage(first, "texture").summary["observed_area_fraction"].get<double>(), 0.5);
   EXPECT_TRUE(Stage(first, "texture").summary["true_ortho_vs_truth"].contains("median_abs_grey"));
+  EXPECT_EQ(Stage(first, "detect").status, "done");
+  EXPECT_TRUE(fs::exists(dir / "detect/detections.geojson"));
+  EXPECT_TRUE(Stage(first, "detect").summary["vs_truth"].contains("pd_vehicle"));
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
@@ -59,7 +62,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
     EXPECT_NO_THROW(ReadImage(dir / file)) << file;
     ++images;
   }
-  EXPECT_GE(images, 10);  // with the reconstruction's DEM and mesh view, the textured view and true ortho
+  EXPECT_GE(images, 12);  // with the DEM, mesh view, textured view, true ortho, a detection overlay and its depth map
   EXPECT_EQ(html.find("<script"), std::string::npos);
 
   // Again: the simulation is up to date and its files are untouched.
@@ -68,6 +71,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(second, "calibrate").status, "up to date");
   EXPECT_EQ(Stage(second, "reconstruct").status, "up to date");
   EXPECT_EQ(Stage(second, "texture").status, "up to date");
+  EXPECT_EQ(Stage(second, "detect").status, "up to date");
   EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
   EXPECT_EQ(Stage(second, "simulate").summary["frames"], 8);
 
