@@ -1,6 +1,7 @@
 #include "wami/detect/change.h"
 
 #include <fmt/format.h>
+#include <tbb/parallel_for.h>
 
 #include <algorithm>
 #include <cmath>
@@ -52,16 +53,20 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   }
   const float g = float(out.gain), b = float(out.offset);
   cv::Mat predicted(rows, cols, CV_32F);
-  for (int r = 0; r < rows; ++r) {
+  // Rows in parallel, in the caller's task arena.
+  tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
+  for (int r = rr.begin(); r != rr.end(); ++r) {
     const float* e = view.expected.ptr<float>(r);
     const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
     float* p = predicted.ptr<float>(r);
     for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kNaN;
   }
+  });
   out.z.create(rows, cols, CV_32F);
   const int n = o.neighbourhood_px;
   const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
-  for (int r = 0; r < rows; ++r) {
+  tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
+  for (int r = rr.begin(); r != rr.end(); ++r) {
     const float* obs = frame_grey.ptr<float>(r);
     const float* pc = predicted.ptr<float>(r);
     const float* e = view.expected.ptr<float>(r);
@@ -94,6 +99,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
       z[c] = best / sigma;
     }
   }
+  });
   return out;
 }
 

@@ -76,6 +76,7 @@ struct ModelChange {
 // The 3D method: `view` is the textured model rendered from the frame's camera (expected, spread,
 // q05/q95, mask). Positive deviations are scaled by the upper tail of the texel's distribution
 // ((q95 - median) / 1.645, so glinting texels tolerate their glints), negative ones by the lower tail.
+// Runs its rows in parallel in the calling task arena.
 ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& options);
 
 }  // namespace wami

@@ -183,13 +183,10 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       cv::Mat grey;
       grey8.convertTo(grey, CV_32F);
-      const ModelChange change = ChangeAgainstModel(grey, view, options.model);
+      ModelChange change;
+      arena.execute([&] { change = ChangeAgainstModel(grey, view, options.model); });
       fr.gain = change.gain, fr.offset = change.offset, fr.normalised = change.normalised;
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, options.blobs, rec.id, &fr.blobs);
-      if (getenv("WAMI_DEBUG_Z") && rec.id == 10) {
-        cv::Mat zz; cv::Mat a = cv::abs(change.z) * 25; a.convertTo(zz, CV_8U); WriteImage("/tmp/z10.png", zz);
-        cv::Mat e; view.expected.convertTo(e, CV_8U, change.gain, change.offset); WriteImage("/tmp/e10.png", e); WriteImage("/tmp/f10.png", grey8);
-      }
       range = view.range;
       if (cv::countNonZero(view.mask == kTexelObserved) == 0) fr.skipped = "outside the model";
     } else {

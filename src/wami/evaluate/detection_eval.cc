@@ -119,7 +119,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   // Per detection: matched target class, "ignored", or false alarm; per target: its best detection score.
   struct Outcome {
     const Detection* det;
-    int kind;  // 1 hit, 0 ignored, -1 false alarm
+    int kind;  // 1 hit, 0 on a non-target mover, 2 an extra blob near a mover, -1 false alarm
     bool near_tall;
   };
   std::vector<Outcome> outcomes;
@@ -174,6 +174,14 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
         const TruthMover& m = *ms[std::size_t(det_match[i])];
         const bool target = m.moving && m.visible >= o.min_visible;
         oc.kind = target ? 1 : 0;
+      } else {
+        // A second blob of a mover (a split, its shadow) is no clutter alarm: ignored, and counted apart.
+        for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j) {
+          const TruthMover& m = *ms[j];
+          const double gsd = (m.xyz - truth.origin - centre).norm() / truth.intrinsics.fx();
+          const double radius = 2 * std::max(3.0, (m.cls == "vehicle" ? o.vehicle_radius_m : o.dismount_radius_m) / gsd);
+          if (std::hypot(ds_f[i]->u - m.u, ds_f[i]->v - m.v) <= radius) oc.kind = 2;
+        }
       }
       if (oc.kind == -1 && !relief.empty()) {
         const Eigen::Vector3d p = ds_f[i]->world + ds.origin;
@@ -183,7 +191,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
   }
   auto summarise = [&](double threshold) {
-    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0;
+    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0, near_movers = 0;
     for (const Target& t : targets) {
       const bool hit = t.best_score >= threshold && t.best_score > 0;
       if (t.cls == "vehicle") ++tv, hv += hit;
@@ -192,6 +200,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     for (const Outcome& oc : outcomes) {
       if (oc.det->score < threshold) continue;
       if (oc.kind == 1) ++hits;
+      if (oc.kind == 2) ++near_movers;
       if (oc.kind == -1) ++fa, fa_tall += oc.near_tall;
     }
     const double n_frames = std::max<double>(1, double(frames.size()));
@@ -206,6 +215,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["false_alarms_per_frame"] = fa / n_frames;
     j["false_alarms_per_frame_per_km2"] = area_km2 > 0 ? fa / area_km2 : 0;
     j["false_alarms_near_tall"] = fa_tall;
+    j["extra_blobs_near_movers"] = near_movers;
     j["precision"] = precision, j["recall"] = recall;
     j["f1"] = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0;
     return j;

@@ -4,7 +4,8 @@
 // Matching, per frame, in pixels: a detection matches a mover within radius_m / GSD pixels of its truth
 // pixel (GSD = the truth camera's distance to the mover / focal length), nearest pairs first, one to one.
 // A detection matched to a target is a hit; matched to another mover (stopped, parked, mostly hidden) it
-// is ignored; unmatched it is a false alarm. False alarms per frame per km^2 of the frame's ground
+// is ignored; unmatched but within twice the radius of a mover it is an extra blob of that mover (its
+// shadow, a split), counted apart and not as a false alarm; otherwise it is a false alarm. False alarms per frame per km^2 of the frame's ground
 // footprint (image corners on the truth DSM's median height). "Near tall structures": the false alarm's
 // ground position lies within `tall_radius_m` of DSM relief (max - min) above `tall_relief_m`.
 #pragma once
