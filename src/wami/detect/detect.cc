@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <deque>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -25,6 +26,8 @@ void DetectOptions::Check() const {
   if (frame_step < 1) throw InvalidOption(fmt::format("detect: frame_step must be >= 1, got {}", frame_step));
   if (overlay_every < 0) throw InvalidOption("detect: overlay_every must be >= 0");
   if (learn && method != "3d") throw InvalidOption("detect: learn works with method 3d only");
+  if (!(stationary_lookback_s >= 0 && stationary_lookback_s < 3600)) throw InvalidOption("detect: stationary_lookback_s must be in [0, 3600)");
+  if (!(stationary_radius_m > 0 && stationary_radius_m < 100)) throw InvalidOption("detect: stationary_radius_m must be in (0, 100)");
   blobs.Check();
   model.Check();
   baseline.Check();
@@ -45,7 +48,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -148,6 +151,7 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
   int learned_since_stats = 0;
+  std::deque<std::pair<double, std::vector<Detection>>> history;  // (time, all detections) of recent frames
   Progress progress("detect", std::int64_t((frames.size() + options.frame_step - 1) / options.frame_step), "frames");
   int processed = 0;
   for (std::size_t k = 0; k < frames.size(); k += std::size_t(options.frame_step)) {
@@ -199,10 +203,35 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena);
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
-    for (Detection& d : dets) {
-      d.world += to_dataset;
-      ++(d.cls == "vehicle" ? fr.vehicles : fr.dismounts);
+    for (Detection& d : dets) d.world += to_dataset;
+    // A change that was already there a while ago, at the same place, is not moving (a car parked or
+    // stopped since the model learned the scene): dropped and counted.
+    if (options.stationary_lookback_s > 0 && !dets.empty()) {
+      const std::vector<Detection>* before = nullptr;
+      for (auto it = history.rbegin(); it != history.rend(); ++it)
+        if (rec.time_s - it->first >= options.stationary_lookback_s) {
+          before = &it->second;
+          break;
+        }
+      if (before) {
+        std::vector<Detection> moving;
+        for (const Detection& d : dets) {
+          bool still = false;
+          for (const Detection& b : *before)
+            if ((b.world - d.world).head<2>().norm() < options.stationary_radius_m) still = true;
+          if (still) ++fr.stationary;
+          else moving.push_back(d);
+        }
+        history.emplace_back(rec.time_s, dets);
+        dets = std::move(moving);
+      } else {
+        history.emplace_back(rec.time_s, dets);
+      }
+      while (history.size() > 64) history.pop_front();
+    } else if (options.stationary_lookback_s > 0) {
+      history.emplace_back(rec.time_s, dets);
     }
+    for (const Detection& d : dets) ++(d.cls == "vehicle" ? fr.vehicles : fr.dismounts);
     fr.detections = int(dets.size());
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));
     if (fr.skipped.empty()) {

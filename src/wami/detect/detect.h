@@ -31,6 +31,8 @@ struct DetectOptions {
   bool learn = false;           // 3d: add each frame to the model after detecting it (the background keeps learning)
   int overlay_every = 10;       // an overlay picture every n-th processed frame; 0 = none
   bool depth_pictures = false;  // 3d: a depth-map picture beside each overlay
+  double stationary_lookback_s = 2.0;  // a detection also found this long ago within stationary_radius_m is not moving (0 = off)
+  double stationary_radius_m = 1.0;
   BlobOptions blobs;
   ModelChangeOptions model;
   Baseline2dOptions baseline;
@@ -41,6 +43,8 @@ struct DetectOptions {
     v("learn", learn, "3d: add each frame to the model after detecting it");
     v("overlay_every", overlay_every, "overlay picture every n-th processed frame, 0 = none");
     v("depth_pictures", depth_pictures, "3d: depth-map picture beside each overlay");
+    v("stationary_lookback_s", stationary_lookback_s, "drop detections also found this long ago at the same place, s (0 = off)");
+    v("stationary_radius_m", stationary_radius_m, "same place for the stationary test, m");
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
     v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
@@ -68,6 +72,7 @@ struct DetectOptions {
 struct FrameReport {
   std::int64_t frame = 0;
   int detections = 0, vehicles = 0, dismounts = 0;
+  int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
   BlobStats blobs;
   double gain = 1, offset = 0;
   bool normalised = false;
