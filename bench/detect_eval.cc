@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "option_args.h"
 #include "wami/core/error.h"
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/detection_eval.h"
@@ -35,7 +36,6 @@ int main(int argc, char** argv) {
     options.overlay_every = 0;
     options.blobs.max_blobs = 100000;  // score every blob, however noisy the method
     std::vector<std::string> methods = {"3d", "2d"};
-    const auto fields = ListFields(options);
     for (int i = 4; i < argc; ++i) {
       const std::string a = argv[i];
       const auto eq = a.find('=');
@@ -48,10 +48,7 @@ int main(int argc, char** argv) {
         }
         continue;
       }
-      bool found = false;
-      for (const OptionField& f : fields)
-        if (eq != std::string::npos && f.name == a.substr(0, eq)) SetField(f, a.substr(eq + 1), "argument"), found = true;
-      if (!found) throw Error("unknown option (name=value): " + a);
+      if (!bench::SetOptionArg(options, a)) throw Error("options are name=value: " + a);
     }
     const char* dump = std::getenv("WAMI_EVAL_DUMP");
     nlohmann::ordered_json out;

@@ -5,6 +5,7 @@
 // (e.g. references=4 filter.particles=24). Prints one JSON object.
 #include <iostream>
 
+#include "option_args.h"
 #include "wami/core/error.h"
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/reconstruction_eval.h"
@@ -20,19 +21,8 @@ int main(int argc, char** argv) {
     const std::filesystem::path sim = argv[1];
     std::filesystem::path cameras_path = sim / "truth" / "truth.json";
     wami::ReconstructOptions options;
-    const auto fields = wami::ListFields(options);
-    for (int i = 2; i < argc; ++i) {
-      const std::string arg = argv[i];
-      const auto eq = arg.find('=');
-      if (eq == std::string::npos) {
-        cameras_path = arg;
-        continue;
-      }
-      bool found = false;
-      for (const auto& f : fields)
-        if (f.name == arg.substr(0, eq)) wami::SetField(f, arg.substr(eq + 1), "argument"), found = true;
-      if (!found) throw wami::InvalidOption("unknown option " + arg.substr(0, eq));
-    }
+    for (int i = 2; i < argc; ++i)
+      if (!wami::bench::SetOptionArg(options, argv[i])) cameras_path = argv[i];
     const wami::Dataset ds = wami::ReadDataset(sim);
     const wami::CameraSet cams = wami::ReadCameraSet(cameras_path);
     wami::ReconstructResult r = wami::Reconstruct(options, ds, cams, 0);
@@ -42,7 +32,7 @@ int main(int argc, char** argv) {
     const wami::RayScene truth_scene(v, truth.mesh.faces);
     nlohmann::ordered_json j;
     j["cameras"] = cameras_path.string();
-    j["options"] = wami::FieldsToJson(fields);
+    j["options"] = wami::FieldsToJson(wami::ListFields(options));
     j["report"] = r.report.ToJson();
     j["mesh_vs_truth"] = wami::EvaluateMesh(r.mesh, r.grid, truth).ToJson();
     nlohmann::ordered_json maps = nlohmann::ordered_json::array();

@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "option_args.h"
 #include "wami/core/error.h"
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/texture_eval.h"
@@ -33,15 +34,8 @@ int main(int argc, char** argv) {
     const CameraSet cams = ReadCameraSet(argv[3]);
     const int step = argc > 4 ? std::atoi(argv[4]) : 10;
     TextureOptions options;
-    const auto fields = ListFields(options);
-    for (int i = 5; i < argc; ++i) {
-      const std::string a = argv[i];
-      const auto eq = a.find('=');
-      bool found = false;
-      for (const OptionField& f : fields)
-        if (eq != std::string::npos && f.name == a.substr(0, eq)) SetField(f, a.substr(eq + 1), "argument"), found = true;
-      if (!found) throw Error("unknown option (name=value): " + a);
-    }
+    for (int i = 5; i < argc; ++i)
+      if (!bench::SetOptionArg(options, argv[i])) throw Error(std::string("options are name=value: ") + argv[i]);
     const char* dump = std::getenv("WAMI_EVAL_DUMP");
     std::vector<std::int64_t> holdout;
     for (const FrameRecord& f : ds.frames)

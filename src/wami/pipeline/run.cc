@@ -100,6 +100,14 @@ void RunRecordedStage(const fs::path& out, bool force, const json& inputs, const
                                    {"seconds", stage->seconds}}.dump(2) + "\n");
 }
 
+// A stage that failed on bad input: recorded in the report (which is still written), and on stderr.
+void MarkFailed(const Error& e, StageRecord* stage, RunReport* report) {
+  stage->status = "failed";
+  stage->note = e.what();
+  report->failures.push_back(stage->name + ": " + std::string(e.what()));
+  std::fprintf(stderr, "wami run: stage %s failed: %s\n", stage->name.c_str(), e.what());
+}
+
 void Announce(int index, int total, const std::string& stage, const std::string& what) {
   std::fprintf(stderr, "wami run [%d/%d] %s: %s\n", index, total, stage.c_str(), what.c_str());
 }
@@ -240,10 +248,7 @@ RunReport RunPipeline(const RunOptions& options) {
                      },
                      &stage);
     } catch (const Error& e) {
-      stage.status = "failed";
-      stage.note = e.what();
-      report.failures.push_back("reconstruct: " + std::string(e.what()));
-      std::fprintf(stderr, "wami run: stage reconstruct failed: %s\n", e.what());
+      MarkFailed(e, &stage, &report);
     }
     report.stages.push_back(stage);
   }
@@ -286,10 +291,7 @@ RunReport RunPipeline(const RunOptions& options) {
                          },
                          &stage);
       } catch (const Error& e) {
-        stage.status = "failed";
-        stage.note = e.what();
-        report.failures.push_back("texture: " + std::string(e.what()));
-        std::fprintf(stderr, "wami run: stage texture failed: %s\n", e.what());
+        MarkFailed(e, &stage, &report);
       }
     }
     report.stages.push_back(stage);
@@ -336,10 +338,7 @@ RunReport RunPipeline(const RunOptions& options) {
                          },
                          &stage);
       } catch (const Error& e) {
-        stage.status = "failed";
-        stage.note = e.what();
-        report.failures.push_back("detect: " + std::string(e.what()));
-        std::fprintf(stderr, "wami run: stage detect failed: %s\n", e.what());
+        MarkFailed(e, &stage, &report);
       }
     }
     report.stages.push_back(stage);
