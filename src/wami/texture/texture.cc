@@ -28,7 +28,7 @@ void TextureOptions::Check() const {
   if (frame_step < 1) fail(fmt::format("frame_step must be >= 1, got {}", frame_step));
   if (fill_passes < 0 || fill_passes > 1000) fail(fmt::format("fill_passes must be in [0, 1000], got {}", fill_passes));
   if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
-  if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 90)) fail("oblique_elevation_deg must be in [5, 90]");
+  if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 85)) fail("oblique_elevation_deg must be in [5, 85]");
   if (!(sampling.depth_tolerance_m > 0 && sampling.depth_tolerance_m <= 100)) fail("sampling.depth_tolerance_m must be in (0, 100]");
   if (!(sampling.max_incidence_deg > 0 && sampling.max_incidence_deg < 90)) fail("sampling.max_incidence_deg must be in (0, 90)");
   if (sampling.min_fit_texels < 10) fail(fmt::format("sampling.min_fit_texels must be >= 10, got {}", sampling.min_fit_texels));
@@ -280,7 +280,7 @@ std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azi
   for (std::size_t i = 0; i < xs.size(); ++i) dist.push_back(float((Eigen::Vector3d(xs[i], ys[i], zs[i]) - centre).norm()));
   std::nth_element(dist.begin(), dist.begin() + dist.size() * 97 / 100, dist.end());
   const double radius = std::max(1.0, double(dist[dist.size() * 97 / 100]));
-  const double az = azimuth_deg * M_PI / 180, el = elevation_deg * M_PI / 180;
+  const double az = azimuth_deg * M_PI / 180, el = std::clamp(elevation_deg, -89.0, 89.0) * M_PI / 180;  // never straight down: the image x axis needs a horizontal
   const Eigen::Vector3d to_viewer(std::sin(az) * std::cos(el), std::cos(az) * std::cos(el), std::sin(el));
   const double half_fov = 18 * M_PI / 180;
   const double distance = radius / std::sin(half_fov);
