@@ -7,6 +7,7 @@
 #include <tbb/task_arena.h>
 
 #include <Eigen/Core>
+#include <array>
 #include <cmath>
 #include <opencv2/core.hpp>
 #include <random>
@@ -45,9 +46,11 @@ struct Scene {
       f.push_back({b + k, b + k1, b + 4 + k1}), f.push_back({b + k, b + 4 + k1, b + 4 + k});
     }
   }
-  // Whether p is at least `margin` metres inside one checker cell (away from the pattern's steps).
+  // Whether p is at least `margin` metres inside one checker and one speckle cell (away from the steps).
   static bool Smooth(const Eigen::Vector3f& p, float margin) {
-    const auto cell = [](float x, float y) { return std::pair{int(std::floor(x / 7)), int(std::floor(y / 5))}; };
+    const auto cell = [](float x, float y) {
+      return std::array<int, 4>{int(std::floor(x / 7)), int(std::floor(y / 5)), int(std::floor(x / 3)), int(std::floor(y / 3))};
+    };
     for (float dx : {-margin, margin})
       for (float dy : {-margin, margin})
         if (cell(p.x() + dx, p.y() + dy) != cell(p.x(), p.y())) return false;

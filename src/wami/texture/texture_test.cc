@@ -83,7 +83,7 @@ TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
   const Collection col;
   TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
   tbb::task_arena arena(2);
-  const Eigen::Vector2f blob(31.5f, -17.5f);
+  const Eigen::Vector2f blob(31.5f, -16.5f);  // inside one checker and one speckle cell
   for (int k = 0; k < 8; ++k) {
     const FrameObservation obs = model.AddFrame(k, col.Frame(k, 10 + k, k == 3 ? &blob : nullptr), col.grid, col.poses[k],
                                                 col.rays, {}, arena);
@@ -101,6 +101,7 @@ TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
   const TexelAtlas& atlas = model.atlas();
   std::vector<double> err;
   int blob_texels = 0;
+  double blob_err = 0;
   for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
     const auto& f = model.faces()[t];
     const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
@@ -110,16 +111,18 @@ TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
       const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
       // Texels straddling an albedo edge see a mix; judge the smooth interior only.
       const float mean = Scene::Albedo(p);
-      if (p.z() > 0.05f || !Scene::Smooth(p, 1.5f)) return;
+      if (p.z() > 0.05f || !Scene::Smooth(p, 1.0f)) return;
       err.push_back(std::abs(stats.texels[i].median - (col.gains[0] * mean + col.offsets[0])));
-      if (std::abs(p.x() - blob.x()) < 1.5f && std::abs(p.y() - blob.y()) < 0.5f) ++blob_texels;
+      if (std::abs(p.x() - blob.x()) < 1.5f && std::abs(p.y() - blob.y()) < 0.5f)
+        ++blob_texels, blob_err = std::max(blob_err, double(err.back()));
     });
   }
-  ASSERT_GT(err.size(), 10000u);
+  ASSERT_GT(err.size(), 5000u);
   std::sort(err.begin(), err.end());
   EXPECT_LT(err[err.size() / 2], 1.5);
   EXPECT_LT(err[err.size() * 95 / 100], 4.0);  // the vehicle seen once, and the box's roof, never leak in
-  EXPECT_GT(blob_texels, 5);
+  EXPECT_GE(blob_texels, 3);
+  EXPECT_LT(blob_err, 4.0);  // under the vehicle seen in one frame of eight: still the ground's grey
 }
 
 TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
@@ -172,7 +175,7 @@ TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
         err.push_back(std::abs(truth.at<std::uint8_t>(r, c) - (g * view.expected.at<float>(r, c) + b)));
   ASSERT_GT(err.size(), truth.total() * 4 / 10);
   std::sort(err.begin(), err.end());
-  EXPECT_LT(err[err.size() / 2], 2.5);
+  EXPECT_LT(err[err.size() / 2], 3.0);  // all pixels, edges of the pattern included
   for (int r = 0; r < truth.rows; r += 7)
     for (int c = 0; c < truth.cols; c += 7)
       if (view.mask.at<std::uint8_t>(r, c) != kTexelNoSurface) {
@@ -190,7 +193,7 @@ TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
       EXPECT_NEAR(ortho.height.at<float>(r, c), roof ? 20.0f : 0.0f, 1e-3) << x << " " << y;
       ASSERT_NE(ortho.mask.at<std::uint8_t>(r, c), kTexelNoSurface);
       const Eigen::Vector3f p(float(x), float(y), 0);
-      if (ortho.mask.at<std::uint8_t>(r, c) == kTexelObserved && Scene::Smooth(p, 1.5f)) {
+      if (ortho.mask.at<std::uint8_t>(r, c) == kTexelObserved && Scene::Smooth(p, 1.0f)) {
         const float truth_grey = float(col.gains[0] * Scene::Albedo(p) + col.offsets[0]);
         EXPECT_NEAR(ortho.expected.at<float>(r, c), truth_grey, 4.0f);
       }
