@@ -59,8 +59,7 @@ int main(int argc, char** argv) {
     Fixture f;
     f.textured = LoadTexturedModel(std::filesystem::path(argv[1]) / "texture_model.bin");
     const CameraSet cams = ReadCameraSet(argv[2]);
-    f.pose = cams.cam_from_world.at(std::atoll(argv[3]));
-    f.pose.translation += f.pose.RotationMatrix() * (f.textured.model->origin - cams.origin);
+    f.pose = cams.InWorldAt(cams.cam_from_world.at(std::atoll(argv[3])), f.textured.model->origin);
     f.rays = std::make_unique<RayGrid>(cams.intrinsics);
     g_fixture = &f;
     benchmark::RunSpecifiedBenchmarks();

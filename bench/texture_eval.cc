@@ -55,8 +55,7 @@ int main(int argc, char** argv) {
       const FrameRecord* rec = nullptr;
       for (const FrameRecord& f : ds.frames)
         if (f.id == id) rec = &f;
-      Rigid3d pose = cams.cam_from_world.at(id);
-      pose.translation += pose.RotationMatrix() * (tex.model->origin - cams.origin);
+      const Rigid3d pose = cams.InWorldAt(cams.cam_from_world.at(id), tex.model->origin);
       const RenderedView view = RenderPerspective(*tex.scene, tex.surface(), rays, pose, {true, false}, arena);
       const cv::Mat img = ReadImage(ds.Resolve(rec->image));
       std::vector<float> p, o;

@@ -130,9 +130,7 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       rep.frames.push_back({f.id, 0, 0, 0, {}, 1, 0, false, 0, 0, "no camera"});
       continue;
     }
-    Rigid3d pose = it->second;
-    pose.translation += pose.RotationMatrix() * (work_origin - cameras.origin);
-    frames.emplace_back(&f, pose);
+    frames.emplace_back(&f, cameras.InWorldAt(it->second, work_origin));
   }
   if (without_camera > 0) {
     rep.warnings.push_back(fmt::format("{} of {} frames have no camera and are skipped", without_camera, ds.frames.size()));

@@ -77,6 +77,14 @@ struct CameraSet {
   std::string crs;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   std::optional<double> terrain_z;  // median height of calibration's tie points (world z), when known
+
+  // A pose of this set re-expressed for a world frame at another origin (world' = CRS - `world_origin`),
+  // e.g. a texture model's.
+  Rigid3d InWorldAt(const Rigid3d& pose, const Eigen::Vector3d& world_origin) const {
+    Rigid3d out = pose;
+    out.translation += pose.RotationMatrix() * (world_origin - origin);
+    return out;
+  }
 };
 // Throws FileError naming the file and what is wrong.
 CameraSet ReadCameraSet(const std::filesystem::path& path);

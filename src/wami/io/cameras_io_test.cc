@@ -111,5 +111,15 @@ TEST(PosReal, EveryClifRecordReads) {
   EXPECT_EQ(n, 250);
 }
 
+TEST(CameraSet, APoseInAnotherWorldOriginSeesTheSamePoints) {
+  CameraSet set;
+  set.origin = Eigen::Vector3d(329000, 4425000, 200);
+  const Rigid3d pose(Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized())), Eigen::Vector3d(10, -20, 3000));
+  const Eigen::Vector3d other(329280, 4425364, 0);
+  const Rigid3d moved = set.InWorldAt(pose, other);
+  const Eigen::Vector3d crs(329312.5, 4425101.25, 215.0);  // one point, in each world frame
+  EXPECT_LT((pose * (crs - set.origin) - moved * (crs - other)).norm(), 1e-6);
+}
+
 }  // namespace
 }  // namespace wami

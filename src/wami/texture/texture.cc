@@ -370,8 +370,7 @@ nlohmann::ordered_json RenderToFiles(const RenderRequest& request) {
     frame = cams.cam_from_world.begin()->first;
   }
   // The camera file's world frame may sit at another origin than the model's.
-  Rigid3d pose = cams.cam_from_world.at(frame);
-  pose.translation += pose.RotationMatrix() * (m.origin - cams.origin);
+  const Rigid3d pose = cams.InWorldAt(cams.cam_from_world.at(frame), m.origin);
   const RayGrid rays(cams.intrinsics);
   const auto t0 = std::chrono::steady_clock::now();
   const RenderedView view = RenderPerspective(*textured.scene, textured.surface(), rays, pose, {true, true}, arena);
