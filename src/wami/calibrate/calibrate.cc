@@ -9,6 +9,7 @@
 #include "spdlog/spdlog.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 #include "wami/core/file_util.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
@@ -190,8 +191,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (!bp.points.empty()) {
     std::vector<double> z;
     for (const auto& x : bp.points) z.push_back(x.z());
-    std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
-    result.terrain_z = z[z.size() / 2];
+    result.terrain_z = Median(std::move(z));
   }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 
 namespace wami {
 
@@ -26,9 +27,7 @@ RobustLineFit FitLineRobust(const std::vector<float>& x, const std::vector<float
     fit.offset = (sy - fit.gain * sx) / n;
     fit.ok = true;
     for (std::size_t i = 0; i < x.size(); ++i) res[i] = std::abs(y[i] - (fit.gain * x[i] + fit.offset));
-    std::vector<double> sorted = res;
-    std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
-    fit.sigma = std::max(min_sigma, 1.4826 * sorted[sorted.size() / 2]);
+    fit.sigma = std::max(min_sigma, 1.4826 * Median(res));
     for (std::size_t i = 0; i < x.size(); ++i) keep[i] = res[i] <= k_sigma * fit.sigma;
   }
   if (!fit.ok) return fit;

@@ -1,4 +1,5 @@
 #include "wami/core/robust_fit.h"
+#include "wami/core/statistics.h"
 
 #include <gtest/gtest.h>
 
@@ -32,6 +33,15 @@ TEST(FitLineRobust, DegenerateInputKeepsTheIdentity) {
   EXPECT_FALSE(fit.ok);
   EXPECT_EQ(fit.gain, 1);
   EXPECT_EQ(fit.offset, 0);
+}
+
+TEST(Median, IsElementHalfWayOfTheSortedValues) {
+  EXPECT_EQ(Median(std::vector<int>{5}), 5);
+  EXPECT_EQ(Median(std::vector<int>{9, 1, 5}), 5);
+  EXPECT_EQ(Median(std::vector<double>{4, 1, 3, 2}), 3);  // the upper middle for an even count
+  std::vector<float> v = {3, 1, 2};
+  Median(v);
+  EXPECT_EQ(v, (std::vector<float>{3, 1, 2}));  // the caller's values are left as they were
 }
 
 }  // namespace

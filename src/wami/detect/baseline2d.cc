@@ -11,6 +11,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/robust_fit.h"
+#include "wami/core/statistics.h"
 
 namespace wami {
 
@@ -120,10 +121,7 @@ Baseline2dFrame Baseline2d::Push(const cv::Mat& grey) {
     for (int r = 0; r < rows; r += 2)
       for (int c = 0; c < cols; c += 2)
         if (const float x = out.z.at<float>(r, c); !std::isnan(x)) sample.push_back(std::abs(x));
-    if (!sample.empty()) {
-      std::nth_element(sample.begin(), sample.begin() + sample.size() / 2, sample.end());
-      out.sigma = std::max(0.5, 1.4826 * sample[sample.size() / 2]);
-    }
+    if (!sample.empty()) out.sigma = std::max(0.5, 1.4826 * Median(std::move(sample)));
     out.z *= 1.0 / out.sigma;
   }
   history_.push_back({current, cv::Mat::eye(3, 3, CV_64F)});

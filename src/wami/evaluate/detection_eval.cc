@@ -10,6 +10,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/core/statistics.h"
 #include "wami/core/text.h"
 
 namespace wami {
@@ -84,9 +85,7 @@ double MedianHeight(const Raster& dsm) {
   for (int r = 0; r < h.rows; r += 7)
     for (int c = 0; c < h.cols; c += 7)
       if (std::isfinite(h.at<float>(r, c))) v.push_back(h.at<float>(r, c));
-  if (v.empty()) return 0;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
+  return v.empty() ? 0 : Median(std::move(v));
 }
 
 // Ground footprint of a frame, km^2: its image corners on the plane z = ground (world frame).

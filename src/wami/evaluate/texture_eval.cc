@@ -5,6 +5,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/robust_fit.h"
+#include "wami/core/statistics.h"
 #include "wami/io/raster_io.h"
 
 namespace wami {
@@ -100,15 +101,11 @@ nlohmann::ordered_json EvaluateTrueOrtho(const TexturedModel& model, const std::
       spread[k].push_back(view.spread.at<float>(r, c));
       err[k].push_back(float(cmp.abs_residual[i]));
     }
-    auto median = [](std::vector<float> v) {
-      std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-      return double(v[v.size() / 2]);
-    };
     nlohmann::ordered_json by_class = nlohmann::ordered_json::object();
     for (int k = 1; k < kClasses; ++k)
       if (spread[k].size() >= 50)
-        by_class[kNames[k]] = {{"pixels", spread[k].size()}, {"median_spread_grey", median(spread[k])},
-                               {"median_abs_error_grey", median(err[k])}};
+        by_class[kNames[k]] = {{"pixels", spread[k].size()}, {"median_spread_grey", Median(spread[k])},
+                               {"median_abs_error_grey", Median(err[k])}};
     j["by_class"] = by_class;
   }
   if (rendered) *rendered = std::move(view);

@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 #include "wami/core/file_util.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/io/cameras_io.h"
@@ -173,14 +174,11 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                        dataset.cameras[0].mount.BodyFromCamera(), crs, dataset.origin);
           meta.push_back(RotationAngle(m.rotation, t.rotation) * to_deg);
         }
-        auto median = [](std::vector<double> v) {
-          std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-          return v[v.size() / 2];
-        };
-        h << Row("boresight vs truth", fmt::format("{:.3f} deg (nominal mount {:.3f} deg)", bore, bore_meta))
-          << Row("attitude vs truth, every frame",
-                 fmt::format("median {:.3f} deg, max {:.3f} deg (metadata: median {:.3f}, max {:.3f})", median(est),
-                             *std::max_element(est.begin(), est.end()), median(meta),
+        h << Row("boresight vs truth", fmt::format("{:.3f} deg (nominal mount {:.3f} deg)", bore, bore_meta));
+        if (!est.empty())
+          h << Row("attitude vs truth, every frame",
+                 fmt::format("median {:.3f} deg, max {:.3f} deg (metadata: median {:.3f}, max {:.3f})", Median(est),
+                             *std::max_element(est.begin(), est.end()), Median(meta),
                              *std::max_element(meta.begin(), meta.end())));
       } catch (const std::exception&) {
         // No readable truth: the comparison is left out.

@@ -12,6 +12,7 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/progress.h"
+#include "wami/core/statistics.h"
 #include "wami/io/image.h"
 #include "wami/io/mesh_io.h"
 #include "wami/io/raster_io.h"
@@ -84,15 +85,10 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
       }
     }
   }
-  auto median = [](std::vector<float>& v) {
-    if (v.empty()) return 0.0;
-    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-    return double(v[v.size() / 2]);
-  };
   r->observed_area_fraction = area > 0 ? observed / area : 0;
   r->filled_area_fraction = area > 0 ? filled / area : 0;
-  r->median_observations = median(counts);
-  r->median_spread = median(spreads);
+  r->median_observations = counts.empty() ? 0.0 : Median(counts);
+  r->median_spread = spreads.empty() ? 0.0 : Median(spreads);
   r->triangles = m.faces().size();
   r->texels = atlas.texel_count();
   r->texel_size_m = atlas.texel_size_m();
@@ -141,15 +137,14 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
       // Median slant GSD: distance from each camera to where its axis meets the mesh's median height.
       std::vector<float> z;
       for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 20000) z.push_back(v[i].z());
-      std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+      const float median_z = Median(std::move(z));
       std::vector<double> gsd;
       for (const Usable& u : usable) {
-        const auto aim = AimPoint(u.pose, z[z.size() / 2]);
+        const auto aim = AimPoint(u.pose, median_z);
         if (aim) gsd.push_back((u.pose.Inverse().translation - *aim).norm() / cameras.intrinsics.fx());
       }
       if (gsd.empty()) throw Error("texture: no camera looks down at the mesh; give --texel_size_m");
-      std::nth_element(gsd.begin(), gsd.begin() + gsd.size() / 2, gsd.end());
-      texel = gsd[gsd.size() / 2];
+      texel = Median(std::move(gsd));
       spdlog::info("texture: texel size {:.3f} m (median ground sample distance)", texel);
     }
     model = std::make_unique<TextureModel>(std::move(v), mesh_crs.faces, texel, options.max_texel_resolution);
@@ -271,11 +266,7 @@ std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azi
   const auto& v = model.vertices();
   std::vector<float> xs, ys, zs;
   for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 50000) xs.push_back(v[i].x()), ys.push_back(v[i].y()), zs.push_back(v[i].z());
-  auto median = [](std::vector<float> a) {
-    std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
-    return double(a[a.size() / 2]);
-  };
-  const Eigen::Vector3d centre(median(xs), median(ys), median(zs));
+  const Eigen::Vector3d centre(Median(xs), Median(ys), Median(zs));
   std::vector<float> dist;
   for (std::size_t i = 0; i < xs.size(); ++i) dist.push_back(float((Eigen::Vector3d(xs[i], ys[i], zs[i]) - centre).norm()));
   std::nth_element(dist.begin(), dist.begin() + dist.size() * 97 / 100, dist.end());
