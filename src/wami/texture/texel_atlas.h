@@ -33,6 +33,7 @@ class TexelAtlas {
   double texel_size_m() const { return texel_size_m_; }
   int resolution(std::uint32_t triangle) const { return resolution_[triangle]; }
   std::uint32_t first(std::uint32_t triangle) const { return first_[triangle]; }
+  std::uint32_t end(std::uint32_t triangle) const { return first_[triangle + 1]; }  // one past its last texel
 
   // The texel holding barycentric position (b1, b2) of `triangle` (clamped onto the triangle).
   std::uint32_t TexelAt(std::uint32_t triangle, float b1, float b2) const {

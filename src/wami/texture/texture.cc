@@ -75,7 +75,7 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
     const double a = 0.5 * (m.vertices()[f[1]] - m.vertices()[f[0]]).cross(m.vertices()[f[2]] - m.vertices()[f[0]]).norm();
     const int res = atlas.resolution(std::uint32_t(t));
     const double per = a / double(res * res);
-    for (std::uint32_t i = atlas.first(std::uint32_t(t)), e = i + std::uint32_t(res * res); i < e; ++i) {
+    for (std::uint32_t i = atlas.first(std::uint32_t(t)); i < atlas.end(std::uint32_t(t)); ++i) {
       area += per;
       if (s.texels[i].state == kTexelObserved) {
         observed += per;

@@ -247,7 +247,7 @@ TexelStats TextureModel::Stats(int fill_passes, tbb::task_arena& arena) const {
   const std::size_t tris = faces_.size();
   std::vector<float> tri_median(tris, kNaN), tri_spread(tris, kNaN);
   for (std::size_t t = 0; t < tris; ++t) {
-    const std::uint32_t first = atlas_.first(std::uint32_t(t)), end = first + std::uint32_t(atlas_.resolution(std::uint32_t(t)) * atlas_.resolution(std::uint32_t(t)));
+    const std::uint32_t first = atlas_.first(std::uint32_t(t)), end = atlas_.end(std::uint32_t(t));
     double sm = 0, ss = 0;
     int k = 0;
     for (std::uint32_t i = first; i < end; ++i)
@@ -285,7 +285,7 @@ TexelStats TextureModel::Stats(int fill_passes, tbb::task_arena& arena) const {
   }
   for (std::size_t t = 0; t < tris; ++t) {
     if (!valued[t]) continue;
-    const std::uint32_t first = atlas_.first(std::uint32_t(t)), end = first + std::uint32_t(atlas_.resolution(std::uint32_t(t)) * atlas_.resolution(std::uint32_t(t)));
+    const std::uint32_t first = atlas_.first(std::uint32_t(t)), end = atlas_.end(std::uint32_t(t));
     for (std::uint32_t i = first; i < end; ++i)
       if (s.texels[i].state != kTexelObserved) {
         s.texels[i].state = kTexelFilled;

@@ -26,6 +26,7 @@ TEST(TexelAtlas, EveryTexelCentreMapsBackToItsTexel) {
     const TexelAtlas atlas(v, {{0, 1, 2}}, 1.0 / std::sqrt(2.0) * 1.0001, 64);
     const int res = atlas.resolution(0);
     ASSERT_EQ(atlas.texel_count(), std::uint32_t(res * res));
+    EXPECT_EQ(atlas.end(0), atlas.texel_count());
     int seen = 0;
     TexelAtlas::ForEachTexel(res, [&](int k, float b1, float b2) {
       EXPECT_EQ(atlas.TexelAt(0, b1, b2), std::uint32_t(k)) << "r " << res << " k " << k;
