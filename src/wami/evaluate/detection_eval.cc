@@ -141,16 +141,18 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       double dist;
       std::size_t d, m;
     };
-    std::vector<Pair> pairs;
+    // Match radius per mover, in pixels at its ground sample distance.
+    std::vector<double> radius(ms.size());
     for (std::size_t j = 0; j < ms.size(); ++j) {
-      const TruthMover& m = *ms[j];
-      const double gsd = (m.xyz - truth.origin - centre).norm() / truth.intrinsics.fx();
-      const double radius = std::max(3.0, (m.cls == "vehicle" ? o.vehicle_radius_m : o.dismount_radius_m) / gsd);
-      for (std::size_t i = 0; i < ds_f.size(); ++i) {
-        const double dist = std::hypot(ds_f[i]->u - m.u, ds_f[i]->v - m.v);
-        if (dist <= radius) pairs.push_back({dist, i, j});
-      }
+      const double gsd = (ms[j]->xyz - truth.origin - centre).norm() / truth.intrinsics.fx();
+      radius[j] = std::max(3.0, (ms[j]->cls == "vehicle" ? o.vehicle_radius_m : o.dismount_radius_m) / gsd);
     }
+    std::vector<Pair> pairs;
+    for (std::size_t j = 0; j < ms.size(); ++j)
+      for (std::size_t i = 0; i < ds_f.size(); ++i) {
+        const double dist = std::hypot(ds_f[i]->u - ms[j]->u, ds_f[i]->v - ms[j]->v);
+        if (dist <= radius[j]) pairs.push_back({dist, i, j});
+      }
     std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.dist < b.dist; });
     std::vector<int> det_match(ds_f.size(), -1), mover_match(ms.size(), -1);
     for (const Pair& p : pairs)
@@ -175,12 +177,8 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
         oc.kind = target ? 1 : 0;
       } else {
         // A second blob of a mover (a split, its shadow) is no clutter alarm: ignored, and counted apart.
-        for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j) {
-          const TruthMover& m = *ms[j];
-          const double gsd = (m.xyz - truth.origin - centre).norm() / truth.intrinsics.fx();
-          const double radius = 2 * std::max(3.0, (m.cls == "vehicle" ? o.vehicle_radius_m : o.dismount_radius_m) / gsd);
-          if (std::hypot(ds_f[i]->u - m.u, ds_f[i]->v - m.v) <= radius) oc.kind = 2;
-        }
+        for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j)
+          if (std::hypot(ds_f[i]->u - ms[j]->u, ds_f[i]->v - ms[j]->v) <= 2 * radius[j]) oc.kind = 2;
       }
       if (oc.kind == -1 && !relief.empty()) {
         const Eigen::Vector3d p = ds_f[i]->world + ds.origin;
