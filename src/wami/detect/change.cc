@@ -208,4 +208,26 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
   return kept;
 }
 
+int StationaryFilter::Apply(double time_s, std::vector<Detection>* detections) {
+  const std::vector<Detection>* before = nullptr;
+  for (auto it = history_.rbegin(); it != history_.rend() && !before; ++it)
+    if (time_s - it->first >= lookback_s_) before = &it->second;
+  std::vector<Detection> all = *detections;  // later frames compare with every detection, stationary ones too
+  int dropped = 0;
+  if (before) {
+    std::vector<Detection> moving;
+    for (const Detection& d : *detections) {
+      const bool still = std::any_of(before->begin(), before->end(), [&](const Detection& b) {
+        return (b.world - d.world).head<2>().norm() < radius_m_;
+      });
+      if (still) ++dropped;
+      else moving.push_back(d);
+    }
+    *detections = std::move(moving);
+  }
+  history_.emplace_back(time_s, std::move(all));
+  while (history_.size() > 64) history_.pop_front();
+  return dropped;
+}
+
 }  // namespace wami

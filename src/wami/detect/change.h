@@ -9,6 +9,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <deque>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -78,5 +79,19 @@ struct ModelChange {
 // ((q95 - median) / 1.645, so glinting texels tolerate their glints), negative ones by the lower tail.
 // Runs its rows in parallel in the calling task arena.
 ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& options);
+
+// A change that was already there a while ago at the same place is not moving (a car parked or stopped
+// since the model learned the scene). Keeps the detections of recent frames (the last 64).
+class StationaryFilter {
+ public:
+  StationaryFilter(double lookback_s, double radius_m) : lookback_s_(lookback_s), radius_m_(radius_m) {}
+  // Drops from *detections those within radius_m (ground distance) of a detection of the latest frame
+  // at least lookback_s older; returns how many it dropped. Remembers all of them for later frames.
+  int Apply(double time_s, std::vector<Detection>* detections);
+
+ private:
+  double lookback_s_, radius_m_;
+  std::deque<std::pair<double, std::vector<Detection>>> history_;  // (time, every detection)
+};
 
 }  // namespace wami

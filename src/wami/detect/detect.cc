@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <deque>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -149,7 +148,7 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
   int learned_since_stats = 0;
-  std::deque<std::pair<double, std::vector<Detection>>> history;  // (time, all detections) of recent frames
+  StationaryFilter stationary(options.stationary_lookback_s, options.stationary_radius_m);
   Progress progress("detect", std::int64_t((frames.size() + options.frame_step - 1) / options.frame_step), "frames");
   int processed = 0;
   for (std::size_t k = 0; k < frames.size(); k += std::size_t(options.frame_step)) {
@@ -202,33 +201,7 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
     for (Detection& d : dets) d.world += to_dataset;
-    // A change that was already there a while ago, at the same place, is not moving (a car parked or
-    // stopped since the model learned the scene): dropped and counted.
-    if (options.stationary_lookback_s > 0 && !dets.empty()) {
-      const std::vector<Detection>* before = nullptr;
-      for (auto it = history.rbegin(); it != history.rend(); ++it)
-        if (rec.time_s - it->first >= options.stationary_lookback_s) {
-          before = &it->second;
-          break;
-        }
-      if (before) {
-        std::vector<Detection> moving;
-        for (const Detection& d : dets) {
-          bool still = false;
-          for (const Detection& b : *before)
-            if ((b.world - d.world).head<2>().norm() < options.stationary_radius_m) still = true;
-          if (still) ++fr.stationary;
-          else moving.push_back(d);
-        }
-        history.emplace_back(rec.time_s, dets);
-        dets = std::move(moving);
-      } else {
-        history.emplace_back(rec.time_s, dets);
-      }
-      while (history.size() > 64) history.pop_front();
-    } else if (options.stationary_lookback_s > 0) {
-      history.emplace_back(rec.time_s, dets);
-    }
+    if (options.stationary_lookback_s > 0) fr.stationary = stationary.Apply(rec.time_s, &dets);
     for (const Detection& d : dets) ++(d.cls == "vehicle" ? fr.vehicles : fr.dismounts);
     fr.detections = int(dets.size());
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));

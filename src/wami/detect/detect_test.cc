@@ -131,6 +131,31 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   EXPECT_NEAR(plane[0].world.z(), 10.0, 1e-6);
 }
 
+TEST(StationaryFilter, DropsWhatStoodAtTheSamePlaceAWhileAgo) {
+  auto at = [](double x, double y) {
+    Detection d;
+    d.world = Eigen::Vector3d(x, y, 5);
+    return d;
+  };
+  StationaryFilter filter(2.0, 1.0);
+  std::vector<Detection> f0 = {at(0, 0), at(50, 50)};
+  EXPECT_EQ(filter.Apply(0.0, &f0), 0);  // nothing to compare with yet
+  EXPECT_EQ(f0.size(), 2u);
+  std::vector<Detection> f1 = {at(0.3, 0), at(10, 0)};
+  EXPECT_EQ(filter.Apply(1.0, &f1), 0);  // only 1 s later: not looked at
+  EXPECT_EQ(f1.size(), 2u);
+  // 2.5 s after frame 0: the car at (0, 0) has not moved (0.4 m), the one at (50, 50) has gone, a mover
+  // 3 m away from where something was is new.
+  std::vector<Detection> f2 = {at(0.4, 0), at(53, 50)};
+  EXPECT_EQ(filter.Apply(2.5, &f2), 1);
+  ASSERT_EQ(f2.size(), 1u);
+  EXPECT_EQ(f2[0].world.x(), 53);
+  // Compared with the latest frame old enough (frame 1 at 1 s), whose detections it kept whole.
+  std::vector<Detection> f3 = {at(10.2, 0.1), at(0.35, 0)};
+  EXPECT_EQ(filter.Apply(3.2, &f3), 2);
+  EXPECT_TRUE(f3.empty());
+}
+
 TEST(DetectOptions, CheckNamesTheBadField) {
   DetectOptions o;
   EXPECT_NO_THROW(o.Check());
