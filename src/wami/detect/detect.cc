@@ -121,19 +121,14 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   const Eigen::Vector3d work_origin = three_d ? model->model->origin : cameras.origin;
   const Eigen::Vector3d to_dataset = work_origin - ds.origin;
   std::vector<std::pair<const FrameRecord*, Rigid3d>> frames;
-  int without_camera = 0;
-  for (const FrameRecord& f : ds.frames) {
-    const auto it = cameras.cam_from_world.find(f.id);
-    if (it == cameras.cam_from_world.end()) {
-      ++without_camera;
-      rep.frames.push_back({f.id, 0, 0, 0, {}, 1, 0, false, 0, 0, "no camera"});
-      continue;
-    }
-    frames.emplace_back(&f, cameras.InWorldAt(it->second, work_origin));
-  }
-  if (without_camera > 0) {
-    rep.warnings.push_back(fmt::format("{} of {} frames have no camera and are skipped", without_camera, ds.frames.size()));
-    spdlog::warn("detect: {}", rep.warnings.back());
+  std::vector<std::size_t> missing;
+  for (const FrameWithCamera& f : FramesWithCameras(ds, cameras, "detect", &rep.warnings, &missing))
+    frames.emplace_back(&ds.frames[f.index], cameras.InWorldAt(f.cam_from_world, work_origin));
+  for (std::size_t i : missing) {
+    FrameReport fr;
+    fr.frame = ds.frames[i].id;
+    fr.skipped = "no camera";
+    rep.frames.push_back(fr);
   }
   if (frames.empty()) throw Error("detect: no frame has a camera");
   // Ground plane for geolocating where the range is unknown (2d, or off the model).

@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "spdlog/fmt/fmt.h"
+#include "spdlog/spdlog.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/text.h"
@@ -170,6 +171,26 @@ CameraSet ReadCameraSet(const std::filesystem::path& path) {
   }
   if (set.cam_from_world.empty()) throw FileError(where, "no frames");
   return set;
+}
+
+std::vector<FrameWithCamera> FramesWithCameras(const Dataset& ds, const CameraSet& cameras, const std::string& stage,
+                                               std::vector<std::string>* warnings, std::vector<std::size_t>* missing) {
+  std::vector<FrameWithCamera> out;
+  std::size_t without = 0;
+  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
+    const auto it = cameras.cam_from_world.find(ds.frames[i].id);
+    if (it == cameras.cam_from_world.end()) {
+      ++without;
+      if (missing) missing->push_back(i);
+      continue;
+    }
+    out.push_back({i, it->second});
+  }
+  if (without > 0) {
+    warnings->push_back(fmt::format("{} of {} frames have no camera and are skipped", without, ds.frames.size()));
+    spdlog::warn("{}: {}", stage, warnings->back());
+  }
+  return out;
 }
 
 }  // namespace wami

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "wami/geometry/rigid3.h"
+#include "wami/scene/dataset.h"
 #include "wami/sensor/camera.h"
 
 namespace wami {
@@ -88,5 +89,15 @@ struct CameraSet {
 };
 // Throws FileError naming the file and what is wrong.
 CameraSet ReadCameraSet(const std::filesystem::path& path);
+
+struct FrameWithCamera {
+  std::size_t index = 0;  // into dataset.frames
+  Rigid3d cam_from_world;
+};
+// The frames `cameras` hold a pose for, in collection order. When some have none, the warning "N of M
+// frames have no camera and are skipped" is appended to *warnings and logged under `stage`; their
+// indices go to *missing when given.
+std::vector<FrameWithCamera> FramesWithCameras(const Dataset& dataset, const CameraSet& cameras, const std::string& stage,
+                                               std::vector<std::string>* warnings, std::vector<std::size_t>* missing = nullptr);
 
 }  // namespace wami

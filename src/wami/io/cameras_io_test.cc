@@ -121,5 +121,27 @@ TEST(CameraSet, APoseInAnotherWorldOriginSeesTheSamePoints) {
   EXPECT_LT((pose * (crs - set.origin) - moved * (crs - other)).norm(), 1e-6);
 }
 
+TEST(FramesWithCameras, KeepsTheOrderAndReportsTheRest) {
+  Dataset ds;
+  for (std::int64_t id : {4, 5, 6, 7}) ds.frames.push_back({id, "f.png", double(id), 0, std::nullopt});
+  CameraSet cams;
+  cams.cam_from_world[7] = Rigid3d();
+  cams.cam_from_world[5] = Rigid3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(1, 2, 3));
+  std::vector<std::string> warnings;
+  std::vector<std::size_t> missing;
+  const auto frames = FramesWithCameras(ds, cams, "test", &warnings, &missing);
+  ASSERT_EQ(frames.size(), 2u);
+  EXPECT_EQ(frames[0].index, 1u);
+  EXPECT_EQ(frames[0].cam_from_world.translation, Eigen::Vector3d(1, 2, 3));
+  EXPECT_EQ(frames[1].index, 3u);
+  EXPECT_EQ(missing, (std::vector<std::size_t>{0, 2}));
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_EQ(warnings[0], "2 of 4 frames have no camera and are skipped");
+  cams.cam_from_world[4] = cams.cam_from_world[6] = Rigid3d();
+  warnings.clear();
+  EXPECT_EQ(FramesWithCameras(ds, cams, "test", &warnings).size(), 4u);
+  EXPECT_TRUE(warnings.empty());
+}
+
 }  // namespace
 }  // namespace wami

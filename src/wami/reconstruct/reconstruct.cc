@@ -79,19 +79,8 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
   ReconstructReport& report = result.report;
 
   std::vector<Usable> usable;
-  int without_camera = 0;
-  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
-    const auto it = cameras.cam_from_world.find(ds.frames[i].id);
-    if (it == cameras.cam_from_world.end()) {
-      ++without_camera;
-      continue;
-    }
-    usable.push_back({i, it->second});
-  }
-  if (without_camera > 0) {
-    report.warnings.push_back(fmt::format("{} of {} frames have no camera and are skipped", without_camera, ds.frames.size()));
-    spdlog::warn("reconstruct: {}", report.warnings.back());
-  }
+  for (const FrameWithCamera& f : FramesWithCameras(ds, cameras, "reconstruct", &report.warnings))
+    usable.push_back({f.index, f.cam_from_world});
   if (usable.size() < 2) throw Error(fmt::format("reconstruct: {} frames with cameras; at least 2 are needed", usable.size()));
 
   double ground_z = options.ground_z;

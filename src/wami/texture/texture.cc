@@ -111,19 +111,9 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
     Rigid3d pose;
   };
   std::vector<Usable> usable;
-  int without_camera = 0;
-  for (const FrameRecord& f : ds.frames) {
-    const auto it = cameras.cam_from_world.find(f.id);
-    if (it == cameras.cam_from_world.end()) {
-      ++without_camera;
-      continue;
-    }
-    if (std::find(holdout.begin(), holdout.end(), f.id) != holdout.end()) continue;
-    usable.push_back({&f, it->second});
-  }
-  if (without_camera > 0) {
-    rep.warnings.push_back(fmt::format("{} of {} frames have no camera and are skipped", without_camera, ds.frames.size()));
-    spdlog::warn("texture: {}", rep.warnings.back());
+  for (const FrameWithCamera& f : FramesWithCameras(ds, cameras, "texture", &rep.warnings)) {
+    const FrameRecord& rec = ds.frames[f.index];
+    if (std::find(holdout.begin(), holdout.end(), rec.id) == holdout.end()) usable.push_back({&rec, f.cam_from_world});
   }
   if (usable.empty()) throw Error("texture: no frame has a camera");
 
