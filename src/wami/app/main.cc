@@ -21,6 +21,7 @@
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
 #include "wami/io/mesh_io.h"
+#include "wami/georegister/georegister.h"
 #include "wami/texture/texture.h"
 #include "wami/detect/detect.h"
 
@@ -36,9 +37,9 @@ CLI::Option* AddFlag(CLI::App* app, const std::string& names, bool& value, const
 
 // Every field of an options struct as `--dotted.name VALUE`, bound to the field, its default in the help.
 template <class Options>
-void AddOptionFields(CLI::App* app, Options& options) {
+void AddOptionFields(CLI::App* app, Options& options, const std::string& prefix = "") {
   for (const wami::OptionField& f : wami::ListFields(options))
-    std::visit([&](auto* p) { app->add_option("--" + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
+    std::visit([&](auto* p) { app->add_option("--" + prefix + f.name, *p, f.help)->default_str(wami::FieldValueString(f)); },
                f.ref);
 }
 
@@ -232,6 +233,25 @@ int main(int argc, char** argv) {
 
   wami::RenderRequest render_request;
   std::string render_camera;
+  wami::GeoregisterOptions georegister_options;
+  wami::OrthoRegisterOptions ortho_register_options;
+  wami::GeoregisterRequest georegister_request;
+  std::string georegister_model, georegister_lidar, georegister_cameras, georegister_model_ortho, georegister_reference_ortho,
+      georegister_out;
+  CLI::App* georegister = app.add_subcommand(
+      "georegister", "register a model (cloud or mesh) to LIDAR: altitude/std grids, mutual information coarse to fine,\n"
+                     "altitude, robust 7-DOF refinement; and/or its true ortho to a reference orthophoto (docs/georegister.md)");
+  georegister->allow_config_extras(CLI::config_extras_mode::error);
+  georegister->add_option("--model", georegister_model, "model to register: .ply/.las cloud or .ply/.obj mesh (wami reconstruct's)");
+  georegister->add_option("--lidar", georegister_lidar, "reference LIDAR (.las or .ply) in a projected CRS");
+  georegister->add_option("--cameras", georegister_cameras, "camera file (wami.cameras) to move with the model");
+  georegister->add_option("--model-ortho", georegister_model_ortho, "the model's true ortho GeoTIFF (wami texture's ortho.tif) for 3D-to-2D");
+  georegister->add_option("--reference-ortho", georegister_reference_ortho, "reference orthophoto (GeoTIFF, or JPEG/PNG with a world file)");
+  georegister->add_option("--out", georegister_out, "output folder")->required();
+  georegister->add_option("--threads", georegister_request.threads, "worker threads, 0 = all cores");
+  AddOptionFields(georegister, georegister_options);
+  AddOptionFields(georegister, ortho_register_options, "ortho.");
+
   CLI::App* render = app.add_subcommand(
       "render", "render the textured model to a camera (expected grey, spread, range, normal, mask) or as a\n"
                 "true ortho GeoTIFF (docs/texture.md)");
@@ -317,6 +337,19 @@ int main(int argc, char** argv) {
       wami::WriteDetections(detect_out, ds, result);
       nlohmann::ordered_json summary = result.report.ToJson();
       summary.erase("frames");  // per frame: detect_report.json
+      std::cout << summary.dump(2) << "\n";
+      return 0;
+    }
+    if (*georegister) {
+      georegister_request.model = georegister_model;
+      georegister_request.lidar = georegister_lidar;
+      georegister_request.cameras = georegister_cameras;
+      georegister_request.model_ortho = georegister_model_ortho;
+      georegister_request.reference_ortho = georegister_reference_ortho;
+      georegister_request.out = georegister_out;
+      nlohmann::ordered_json summary = wami::RunGeoregister(georegister_options, ortho_register_options, georegister_request);
+      summary.erase("options");
+      summary.erase("ortho_options");
       std::cout << summary.dump(2) << "\n";
       return 0;
     }

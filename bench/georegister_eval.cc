@@ -1,0 +1,189 @@
+// Georegistration accuracy and speed against known transforms (docs/benchmarks.md, issue #7).
+//
+//   wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--split] [--joint] [name=value ...]
+//
+// MODEL: cloud or mesh (.ply/.las/.obj); REFERENCE: LIDAR (.las/.ply). Known similarities are planted on
+// the model (up to 30 m, 2 deg, 0.5 % scale, tilts of a few hundredths of a degree) and the registration
+// must undo them. With --truth-cameras (the simulator's truth.json) and --cameras (the calibrated cameras
+// the model was reconstructed with), the model's own frame error is part of the truth: the similarity
+// taking the calibrated camera centres onto the true ones. --split: MODEL is also the source of the
+// reference (REFERENCE ignored): a random 20 % thinned to one point per 2 m cell becomes the sparse
+// reference, the other 80 % the dense model. --joint: also run the baseline search without decoupling.
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <unordered_map>
+#include <sstream>
+
+#include "option_args.h"
+#include "wami/core/random.h"
+#include "wami/core/statistics.h"
+#include "wami/georegister/georegister.h"
+#include "wami/io/cameras_io.h"
+#include "wami/io/las.h"
+#include "wami/io/mesh_io.h"
+#include "wami/io/ply.h"
+#include "wami/io/raster_io.h"
+#include "wami/sensor/geodesy.h"
+
+using namespace wami;
+
+namespace {
+
+PointCloud ReadPoints(const std::string& path) {
+  const std::string ext = std::filesystem::path(path).extension().string();
+  if (ext == ".las") return ReadLas(path);
+  if (ext == ".tif") {  // a DSM: one point per pixel centre
+    const Raster r = ReadRaster(path);
+    cv::Mat z;
+    r.bands[0].convertTo(z, CV_64F);
+    PointCloud pc;
+    pc.crs_wkt = r.crs_wkt;
+    for (int row = 0; row < z.rows; ++row)
+      for (int col = 0; col < z.cols; ++col) {
+        const double h = z.at<double>(row, col);
+        if (!std::isfinite(h) || (r.nodata[0] && h == *r.nodata[0])) continue;
+        const Eigen::Vector2d xy = r.geo_transform->MapFromRaster(col + 0.5, row + 0.5);
+        pc.xyz.emplace_back(xy.x(), xy.y(), h);
+      }
+    return pc;
+  }
+  if (ext == ".ply" && ReadPlyHeader(path).FaceCount() == 0) return ReadPlyPointCloud(path);
+  const TriangleMesh mesh = ReadMesh(path);
+  const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
+  return SampleSurface(mesh, 0.5 / mpu);
+}
+
+struct Plant {
+  double dx, dy, dz, heading_deg, tilt_deg, scale;
+};
+
+Sim3d PlantAbout(const Plant& p, const Eigen::Vector3d& c, double mpu) {
+  const Eigen::Quaterniond q = Eigen::Quaterniond(Eigen::AngleAxisd(p.heading_deg * M_PI / 180, Eigen::Vector3d::UnitZ())) *
+                               Eigen::Quaterniond(Eigen::AngleAxisd(p.tilt_deg * M_PI / 180, Eigen::Vector3d(0.6, 0.8, 0)));
+  return Sim3d(1, Eigen::Quaterniond::Identity(), c + Eigen::Vector3d(p.dx, p.dy, p.dz) / mpu) * Sim3d(p.scale, q, Eigen::Vector3d::Zero()) *
+         Sim3d(1, Eigen::Quaterniond::Identity(), -c);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    if (argc < 3) {
+      std::cerr << "usage: wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--split] [--joint] [name=value ...]\n";
+      return 2;
+    }
+    GeoregisterOptions options;
+    std::string truth_cams, cams;
+    bool split = false, joint = false;
+    for (int i = 3; i < argc; ++i) {
+      const std::string a = argv[i];
+      if (a == "--truth-cameras" && i + 1 < argc) truth_cams = argv[++i];
+      else if (a == "--cameras" && i + 1 < argc) cams = argv[++i];
+      else if (a == "--split") split = true;
+      else if (a == "--joint") joint = true;
+      else if (!bench::SetOptionArg(options, a)) throw InvalidOption("unknown argument " + a);
+    }
+    PointCloud model = ReadPoints(argv[1]);
+    PointCloud reference;
+    if (split) {
+      // 20 % of the points, one per 2 m cell, make the sparse reference; the rest the dense model.
+      const double mpu = model.crs_wkt.empty() ? 1.0 : DescribeCrs(model.crs_wkt).metres_per_unit;
+      const double cell = 2.0 / mpu;
+      std::vector<char> taken;
+      std::unordered_map<std::int64_t, char> used;
+      PointCloud dense;
+      dense.crs_wkt = reference.crs_wkt = model.crs_wkt;
+      for (std::size_t i = 0; i < model.size(); ++i) {
+        const Eigen::Vector3d& p = model.xyz[i];
+        if (UnitFromBits(Hash(i, 77)) < 0.2) {
+          const std::int64_t key = (std::int64_t(std::floor(p.x() / cell)) << 32) ^ std::int64_t(std::floor(p.y() / cell));
+          if (!used[key]) {
+            used[key] = 1;
+            reference.xyz.push_back(p);
+          }
+        } else {
+          dense.xyz.push_back(p);
+        }
+      }
+      model = std::move(dense);
+    } else {
+      reference = ReadPoints(argv[2]);
+    }
+    const double mpu = reference.crs_wkt.empty() ? 1.0 : DescribeCrs(reference.crs_wkt).metres_per_unit;
+    // The model frame's own error against the truth (identity unless cameras say otherwise).
+    Sim3d true_from_model;
+    if (!truth_cams.empty()) {
+      const CameraSet truth = ReadCameraSet(truth_cams), est = ReadCameraSet(cams);
+      std::vector<Eigen::Vector3d> a, b;
+      for (const auto& [frame, pose] : est.cam_from_world) {
+        const auto it = truth.cam_from_world.find(frame);
+        if (it == truth.cam_from_world.end()) continue;
+        a.push_back(pose.Inverse().translation + est.origin);
+        b.push_back(it->second.Inverse().translation + truth.origin);
+      }
+      Eigen::Matrix3Xd A(3, a.size()), B(3, b.size());
+      const Eigen::Vector3d c = a[0];
+      for (std::size_t i = 0; i < a.size(); ++i) A.col(i) = a[i] - c, B.col(i) = b[i] - c;
+      const Sim3d local = Sim3d::Align(A, B);
+      true_from_model = Sim3d(1, Eigen::Quaterniond::Identity(), c) * local * Sim3d(1, Eigen::Quaterniond::Identity(), -c);
+      double rms = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) rms += (true_from_model * a[i] - b[i]).squaredNorm();
+      fmt::print("model frame vs truth (camera centres, {} frames, residual RMS {:.3f} m): shift at the model centre ", a.size(),
+                 std::sqrt(rms / a.size()));
+      const Eigen::Vector3d mc = model.Bounds().center();
+      const Eigen::Vector3d sh = (true_from_model * mc - mc) * mpu;
+      fmt::print("({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f}\n", sh.x(), sh.y(), sh.z(),
+                 RotationAngle(true_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI, true_from_model.scale);
+    }
+    fmt::print("model {} points, reference {} points, metres per unit {}\n", model.size(), reference.size(), mpu);
+    const std::vector<Plant> plants = {{0, 0, 0, 0, 0, 1},         {30, 0, 5, 0, 0.02, 1.0},     {21, -21, -8, 2.0, 0.02, 1.005},
+                                       {-25, 15, 3, -1.5, 0.03, 0.995}, {10, 28, 0, 1.0, -0.02, 1.003}, {-18, -24, 12, -2.0, 0.01, 0.996}};
+    const Eigen::Vector3d centre = model.Bounds().center();
+    std::vector<std::string> searches{"decoupled"};
+    if (joint) searches.push_back("joint");
+    for (const std::string& search : searches) {
+      std::vector<double> h, v, r, s, t, tsearch;
+      fmt::print("\n{:<9} {:>6} {:>5} {:>6} | {:>7} {:>7} {:>8} {:>8} | {:>7} {:>7} | {:>6} {:>6} {}\n", search, "plant_m", "deg", "scale",
+                 "h_rms_m", "v_rms_m", "rot_deg", "scale_e", "unc_h", "unc_v", "search", "total", "flags");
+      for (const Plant& p : plants) {
+        PointCloud moved = model;
+        const Sim3d planted = PlantAbout(p, centre, mpu);
+        ApplySimilarity(planted, &moved);
+        GeoregisterOptions o = options;
+        o.search = search;
+        const GeoregisterResult res = Georegister(o, moved, reference);
+        const Sim3d truth = true_from_model * planted.Inverse();
+        std::vector<Eigen::Vector3d> check;
+        for (std::size_t i = 0; i < moved.size(); i += std::max<std::size_t>(1, moved.size() / 5000)) check.push_back(moved.xyz[i]);
+        const TransformDifference d = CompareTransforms(res.report.ref_from_model, truth, check);
+        const auto& rp = res.report;
+        if (getenv("EVAL_VERBOSE")) {
+          const Eigen::AngleAxisd e(res.report.ref_from_model.rotation * truth.rotation.conjugate());
+          const Eigen::Vector3d c = moved.Bounds().center();
+          std::ostringstream os;
+          os << "  error: rotation " << (e.axis() * e.angle() * 180 / M_PI).transpose() << " deg, scale "
+             << res.report.ref_from_model.scale / truth.scale - 1 << ", shift at centre " << (res.report.ref_from_model * c - truth * c).transpose() * mpu
+             << " m\n";
+          std::cout << os.str() << std::flush;
+        }
+        fmt::print("{:<9} {:>6.1f} {:>5.2f} {:>6.3f} | {:>7.3f} {:>7.3f} {:>8.4f} {:>8.1e} | {:>7.3f} {:>7.3f} | {:>6.2f} {:>6.2f} {}\n", "",
+                   std::hypot(p.dx, p.dy), p.heading_deg, p.scale, d.horizontal_rms_m * mpu, d.vertical_rms_m * mpu, d.rotation_deg,
+                   d.scale_error, rp.uncertainty.horizontal_rms_m, rp.uncertainty.vertical_rms_m, rp.search_seconds, rp.total_seconds,
+                   rp.low_confidence ? "LOW" : "");
+        h.push_back(d.horizontal_rms_m * mpu), v.push_back(d.vertical_rms_m * mpu), r.push_back(d.rotation_deg), s.push_back(d.scale_error);
+        t.push_back(rp.total_seconds), tsearch.push_back(rp.search_seconds);
+      }
+      fmt::print("{:<9} medians: h {:.3f} m (max {:.3f}), v {:.3f} m (max {:.3f}), rot {:.4f} deg (max {:.4f}), scale {:.1e} (max {:.1e}), "
+                 "search {:.3f} s, total {:.2f} s\n",
+                 search, Median(h), *std::max_element(h.begin(), h.end()), Median(v), *std::max_element(v.begin(), v.end()), Median(r),
+                 *std::max_element(r.begin(), r.end()), Median(s), *std::max_element(s.begin(), s.end()), Median(tsearch), Median(t));
+    }
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "wami_eval_georegister: " << e.what() << "\n";
+    return 1;
+  }
+}

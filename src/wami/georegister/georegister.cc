@@ -1,0 +1,771 @@
+#include "wami/georegister/georegister.h"
+
+#include <fmt/format.h>
+#include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "wami/core/error.h"
+#include <spdlog/spdlog.h>
+#include "wami/io/cameras_io.h"
+#include "wami/core/random.h"
+#include "wami/core/statistics.h"
+#include "wami/sensor/geodesy.h"
+
+namespace wami {
+
+namespace {
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+CellWeight WeightOf(const std::string& name) {
+  if (name == "gaussian") return CellWeight::kGaussian;
+  if (name == "linear") return CellWeight::kLinear;
+  return CellWeight::kUniform;
+}
+
+// Bilinear altitude of a height grid at a local position, and its gradient (d/dx, d/dy); false unless
+// the four cells are in the mask (and, when `max_offset` is given, their points' centroids lie within it
+// of the cell centres).
+bool HeightAt(const AltitudeGrid& g, double x, double y, double* z, double max_offset = 1e30, Eigen::Vector2d* gradient = nullptr) {
+  const Eigen::Vector2d u = g.spec.CellAt({x, y});
+  const int c0 = int(std::floor(u.x())), r0 = int(std::floor(u.y()));
+  if (c0 < 0 || r0 < 0 || c0 + 1 >= g.spec.cols || r0 + 1 >= g.spec.rows) return false;
+  const std::size_t i00 = g.Index(c0, r0), i10 = i00 + 1, i01 = i00 + g.spec.cols, i11 = i01 + 1;
+  if (!(g.mask[i00] && g.mask[i10] && g.mask[i01] && g.mask[i11])) return false;
+  if (max_offset < 1e30 && (g.CentroidOffset(i00) > max_offset || g.CentroidOffset(i10) > max_offset ||
+                            g.CentroidOffset(i01) > max_offset || g.CentroidOffset(i11) > max_offset))
+    return false;
+  const double fx = u.x() - c0, fy = u.y() - r0;
+  const double h00 = g.altitude[i00], h10 = g.altitude[i10], h01 = g.altitude[i01], h11 = g.altitude[i11];
+  *z = (1 - fx) * (1 - fy) * h00 + fx * (1 - fy) * h10 + (1 - fx) * fy * h01 + fx * fy * h11;
+  if (gradient) {
+    // Columns run east, rows south.
+    *gradient = Eigen::Vector2d(((1 - fy) * (h10 - h00) + fy * (h11 - h01)) / g.spec.spacing,
+                                -((1 - fx) * (h01 - h00) + fx * (h11 - h10)) / g.spec.spacing);
+  }
+  return true;
+}
+
+// A similarity about a pivot c: p_ref = c + t + s R (p_model - c); the refinement's parameterisation.
+struct PivotSim {
+  Eigen::Vector3d c = Eigen::Vector3d::Zero(), t = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  double s = 1;
+  Eigen::Vector3d Inverse(const Eigen::Vector3d& p) const { return c + R.transpose() * (p - c - t) / s; }
+  // Left perturbation by d = (dt, dw, ds).
+  PivotSim Perturbed(const Eigen::Matrix<double, 7, 1>& d) const {
+    PivotSim o = *this;
+    o.t += d.head<3>();
+    o.R = RotationFromAngleAxis(d.segment<3>(3)) * R;
+    o.s *= 1 + d[6];
+    return o;
+  }
+  Sim3d ToSim3d() const { return Sim3d(s, Eigen::Quaterniond(R), c + t - s * (R * c)); }
+  static PivotSim From(const Sim3d& sim, const Eigen::Vector3d& c) {
+    PivotSim p;
+    p.c = c;
+    p.s = sim.scale;
+    p.R = sim.rotation.toRotationMatrix();
+    p.t = sim.translation - c + p.s * (p.R * c);
+    return p;
+  }
+};
+
+// Model cells whose points' centroid is further than this fraction of DistThresh from the centre (one-
+// sided support at the data's edge) stay out of the refinement: their mean altitude belongs elsewhere.
+constexpr double kInteriorFraction = 0.25;
+
+// Vertical distance, scaled to the reference, of reference point p from the transformed model surface,
+// and optionally its derivatives by the left perturbation (dt, dw, ds) of PivotSim::Perturbed.
+bool Residual(const AltitudeGrid& model, const PivotSim& T, const Eigen::Vector3d& p, double* r, double max_offset,
+              Eigen::Matrix<double, 7, 1>* jacobian = nullptr) {
+  const Eigen::Vector3d v = p - T.c - T.t;
+  const Eigen::Vector3d q = T.c + T.R.transpose() * v / T.s;
+  double h;
+  Eigen::Vector2d grad;
+  if (!HeightAt(model, q.x(), q.y(), &h, max_offset, jacobian ? &grad : nullptr)) return false;
+  *r = T.s * (q.z() - h);
+  if (jacobian) {
+    // r = s (q_z - h(q_x, q_y)): dr/dq = s (-h_x, -h_y, 1); q = c + R^T v / s with v = p - c - t.
+    const Eigen::RowVector3d dr_dq = T.s * Eigen::RowVector3d(-grad.x(), -grad.y(), 1.0);
+    const Eigen::Matrix3d Rt_s = T.R.transpose() / T.s;
+    Eigen::Matrix3d vx;
+    vx << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
+    jacobian->segment<3>(0) = -(dr_dq * Rt_s).transpose();          // dq/dt = -R^T / s
+    jacobian->segment<3>(3) = (dr_dq * Rt_s * vx).transpose();      // R' = Exp(w) R: dq/dw = R^T [v]x / s
+    (*jacobian)[6] = *r + dr_dq * (-(Rt_s * v));                     // s' = s (1 + ds): r's own factor, and q
+  }
+  return true;
+}
+
+struct RefineOutcome {
+  PivotSim T;
+  int iterations = 0;
+  std::size_t cells = 0;
+  double inlier_fraction = 0, sigma = 0, rms = 0;
+};
+
+// Robust (Cauchy, scale from the MAD) Gauss-Newton over the 7 parameters with an analytic Jacobian and
+// a doubling line search along each step (the robust problem creeps otherwise). `weights` (optional)
+// multiply each point's robust weight (the bootstrap's block multiplicities).
+RefineOutcome Refine(const AltitudeGrid& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
+                     PivotSim T, int iterations, double radius, double max_offset) {
+  using Vec7 = Eigen::Matrix<double, 7, 1>;
+  using Mat7 = Eigen::Matrix<double, 7, 7>;
+  RefineOutcome out;
+  std::vector<double> residual(points.size());
+  auto residuals = [&](const PivotSim& X) {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 8192), [&](const tbb::blocked_range<std::size_t>& range) {
+      for (std::size_t i = range.begin(); i < range.end(); ++i) {
+        double r;
+        residual[i] = (!weights || (*weights)[i] > 0) && Residual(model, X, points[i], &r, max_offset) ? r
+                                                                                                   : std::numeric_limits<double>::quiet_NaN();
+      }
+    });
+  };
+  // Robust cost; points without a residual count as far outliers so that leaving the overlap never pays.
+  auto cost = [&](const PivotSim& X, double c) {
+    residuals(X);
+    const double far = 0.5 * c * c * std::log(1 + 9.0);
+    double sum = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      const double bw = weights ? (*weights)[i] : 1.0;
+      if (!(bw > 0)) continue;
+      const double u = residual[i] / c;
+      sum += bw * (std::isfinite(u) ? 0.5 * c * c * std::log1p(u * u) : far);
+    }
+    return sum;
+  };
+  for (int it = 0; it < iterations; ++it) {
+    residuals(T);
+    std::vector<double> abs_r;
+    abs_r.reserve(points.size());
+    for (double r : residual)
+      if (std::isfinite(r)) abs_r.push_back(std::abs(r));
+    if (abs_r.size() < 50) break;
+    const double cauchy = 2.385 * std::max(1e-3, 1.4826 * Median(abs_r));
+    struct Acc {
+      Mat7 H = Mat7::Zero();
+      Vec7 g = Vec7::Zero();
+    };
+    tbb::enumerable_thread_specific<Acc> accs;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 4096), [&](const tbb::blocked_range<std::size_t>& range) {
+      Acc& a = accs.local();
+      for (std::size_t i = range.begin(); i < range.end(); ++i) {
+        if (!std::isfinite(residual[i])) continue;
+        const double bw = weights ? (*weights)[i] : 1.0;
+        double r;
+        Vec7 J;
+        if (!Residual(model, T, points[i], &r, max_offset, &J)) continue;
+        const double u = r / cauchy;
+        const double w = bw / (1 + u * u);
+        a.H.noalias() += w * J * J.transpose();
+        a.g.noalias() += w * r * J;
+      }
+    });
+    Mat7 H = Mat7::Zero();
+    Vec7 g = Vec7::Zero();
+    for (const Acc& a : accs) H += a.H, g += a.g;
+    H.diagonal() *= 1 + 1e-9;
+    const Vec7 d = -H.ldlt().solve(g);
+    if (!d.allFinite()) break;
+    // Doubling line search: the best of 1, 2, 4, ... steps (or halving when a full step does not help).
+    const double c0 = cost(T, cauchy);
+    double alpha = 1, best = cost(T.Perturbed(d), cauchy);
+    if (best < c0) {
+      for (double a2 = 2; a2 <= 32; a2 *= 2) {
+        const double c2 = cost(T.Perturbed(a2 * d), cauchy);
+        if (!(c2 < best)) break;
+        best = c2, alpha = a2;
+      }
+    } else {
+      for (alpha = 0.5; alpha > 1e-3; alpha *= 0.5)
+        if ((best = cost(T.Perturbed(alpha * d), cauchy)) < c0) break;
+      if (!(best < c0)) break;  // no descent along the step: converged
+    }
+    T = T.Perturbed(alpha * d);
+    out.iterations = it + 1;
+    const double moved = alpha * std::max(d.head<3>().norm(), (d.segment<3>(3).norm() + std::abs(d[6])) * radius);
+    if (moved < 2e-4) break;
+  }
+  // Final statistics.
+  residuals(T);
+  std::vector<double> abs_r;
+  double sum2 = 0;
+  for (double r : residual) {
+    if (!std::isfinite(r)) continue;
+    abs_r.push_back(std::abs(r));
+    sum2 += r * r;
+  }
+  out.T = T;
+  out.cells = abs_r.size();
+  if (!abs_r.empty()) {
+    out.rms = std::sqrt(sum2 / abs_r.size());
+    out.sigma = 1.4826 * Median(abs_r);
+    out.inlier_fraction = double(std::count_if(abs_r.begin(), abs_r.end(), [&](double a) { return a < 3 * out.sigma; })) /
+                          abs_r.size();
+  }
+  return out;
+}
+
+// Reference cells in the mask as 3D points: the weighted centroid of their points, the mean altitude.
+std::vector<Eigen::Vector3d> GridPoints(const AltitudeGrid& g) {
+  std::vector<Eigen::Vector3d> pts;
+  for (int row = 0; row < g.spec.rows; ++row)
+    for (int col = 0; col < g.spec.cols; ++col) {
+      const std::size_t i = g.Index(col, row);
+      if (!g.mask[i]) continue;
+      const Eigen::Vector2d c = g.spec.Centre(col, row);
+      pts.emplace_back(c.x() + g.centroid_dx[i], c.y() + g.centroid_dy[i], g.altitude[i]);
+    }
+  return pts;
+}
+
+// The baseline without decoupling: exhaustive (dx, dy, dz) search of the mean absolute altitude
+// difference on the coarsest level, then +-1 cell in all three per finer level.
+Eigen::Vector3d JointSearch(const std::vector<AltitudeGrid>& ref, const std::vector<AltitudeGrid>& model, double max_offset,
+                            int* evaluations) {
+  auto cost = [&](int level, const Eigen::Vector3d& d) {
+    const AltitudeGrid& r = ref[level];
+    const AltitudeGrid& m = model[level];
+    // Integer cell shifts on a shared lattice: model cell (c, r) lands on reference cell (c + kx, r - ky).
+    const int kx = int(std::lround(d.x() / r.spec.spacing)), ky = int(std::lround(d.y() / r.spec.spacing));
+    const int oc = int(std::lround((m.spec.left - r.spec.left) / r.spec.spacing)) + kx;
+    const int orow = int(std::lround((r.spec.top - m.spec.top) / r.spec.spacing)) - ky;
+    double sum = 0;
+    std::size_t n = 0;
+    for (int row = 0; row < m.spec.rows; ++row) {
+      const int rr = row + orow;
+      if (rr < 0 || rr >= r.spec.rows) continue;
+      for (int col = 0; col < m.spec.cols; ++col) {
+        const int rc = col + oc;
+        if (rc < 0 || rc >= r.spec.cols) continue;
+        const std::size_t mi = m.Index(col, row), ri = r.Index(rc, rr);
+        if (!(m.mask[mi] && r.mask[ri])) continue;
+        sum += std::abs(r.altitude[ri] - m.altitude[mi] - d.z());
+        ++n;
+      }
+    }
+    ++*evaluations;
+    return n >= 200 ? sum / n : std::numeric_limits<double>::infinity();
+  };
+  const int top = int(ref.size()) - 1;
+  const double sp = ref[top].spec.spacing;
+  const int reach = int(std::ceil(max_offset / sp));
+  Eigen::Vector3d best = Eigen::Vector3d::Zero();
+  double best_cost = std::numeric_limits<double>::infinity();
+  for (int iz = -reach; iz <= reach; ++iz)
+    for (int iy = -reach; iy <= reach; ++iy)
+      for (int ix = -reach; ix <= reach; ++ix) {
+        const Eigen::Vector3d d(ix * sp, iy * sp, iz * sp);
+        const double c = cost(top, d);
+        if (c < best_cost) best_cost = c, best = d;
+      }
+  for (int level = top - 1; level >= 0; --level) {
+    const double s = ref[level].spec.spacing;
+    const Eigen::Vector3d centre = best;
+    best_cost = std::numeric_limits<double>::infinity();
+    for (int iz = -2; iz <= 2; ++iz)
+      for (int iy = -1; iy <= 1; ++iy)
+        for (int ix = -1; ix <= 1; ++ix) {
+          const Eigen::Vector3d d = centre + Eigen::Vector3d(ix * s, iy * s, iz * s * 0.5);
+          const double c = cost(level, d);
+          if (c < best_cost) best_cost = c, best = d;
+        }
+  }
+  return best;
+}
+
+// Standard deviation of the altitudes about their least-squares plane: what a horizontal offset can be
+// measured against (a tilted plane offers nothing).
+double PlaneResidualStd(const std::vector<Eigen::Vector3d>& p) {
+  if (p.size() < 4) return 0;
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (const auto& q : p) {
+    const Eigen::Vector3d row(q.x(), q.y(), 1);
+    A += row * row.transpose();
+    b += row * q.z();
+  }
+  const Eigen::Vector3d plane = A.ldlt().solve(b);
+  double s2 = 0;
+  for (const auto& q : p) {
+    const double r = q.z() - plane.dot(Eigen::Vector3d(q.x(), q.y(), 1));
+    s2 += r * r;
+  }
+  return std::sqrt(s2 / p.size());
+}
+
+}  // namespace
+
+void GeoregisterOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("georegister: " + what); };
+  if (!(grid_spacing_m > 0 && grid_spacing_m <= 100)) fail(fmt::format("grid_spacing_m must be in (0, 100], got {}", grid_spacing_m));
+  if (!(dist_thresh_m >= grid_spacing_m / 2 && dist_thresh_m <= 50 * grid_spacing_m))
+    fail(fmt::format("dist_thresh_m must be in [grid_spacing_m / 2, 50 grid_spacing_m], got {}", dist_thresh_m));
+  if (weight != "gaussian" && weight != "linear" && weight != "uniform")
+    fail("weight must be gaussian, linear or uniform, got '" + weight + "'");
+  if (mi_bins < 4 || mi_bins > 256) fail(fmt::format("mi_bins must be in [4, 256], got {}", mi_bins));
+  if (!(max_offset_m >= grid_spacing_m && max_offset_m <= 10000)) fail(fmt::format("max_offset_m must be in [grid_spacing_m, 10000], got {}", max_offset_m));
+  if (!(max_rotation_deg >= 0 && max_rotation_deg <= 45)) fail(fmt::format("max_rotation_deg must be in [0, 45], got {}", max_rotation_deg));
+  if (!(max_scale_error >= 0 && max_scale_error <= 0.2)) fail(fmt::format("max_scale_error must be in [0, 0.2], got {}", max_scale_error));
+  if (candidates < 1 || candidates > 20) fail(fmt::format("candidates must be in [1, 20], got {}", candidates));
+  if (search != "decoupled" && search != "joint") fail("search must be decoupled or joint, got '" + search + "'");
+  if (refine_iterations < 1 || refine_iterations > 200) fail(fmt::format("refine_iterations must be in [1, 200], got {}", refine_iterations));
+  if (bootstrap < 0 || bootstrap > 1000) fail(fmt::format("bootstrap must be in [0, 1000], got {}", bootstrap));
+  if (!(bootstrap_block_m > 0)) fail(fmt::format("bootstrap_block_m must be > 0, got {}", bootstrap_block_m));
+  if (min_overlap_cells < 10) fail(fmt::format("min_overlap_cells must be >= 10, got {}", min_overlap_cells));
+  if (low_overlap_cells < min_overlap_cells) fail("low_overlap_cells must be >= min_overlap_cells");
+  if (!(min_relief_m >= 0)) fail("min_relief_m must be >= 0");
+  if (!(max_uncertainty_m > 0)) fail("max_uncertainty_m must be > 0");
+  if (!(top_surface_cell_m > 0 && top_surface_cell_m <= 10)) fail(fmt::format("top_surface_cell_m must be in (0, 10], got {}", top_surface_cell_m));
+  if (!(top_surface_depth_m > 0)) fail(fmt::format("top_surface_depth_m must be > 0, got {}", top_surface_depth_m));
+}
+
+void OrthoRegisterOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("georegister: ortho." + what); };
+  if (!(max_offset_m > 0 && max_offset_m <= 10000)) fail(fmt::format("max_offset_m must be in (0, 10000], got {}", max_offset_m));
+  if (!(max_rotation_deg >= 0 && max_rotation_deg <= 45)) fail(fmt::format("max_rotation_deg must be in [0, 45], got {}", max_rotation_deg));
+  if (!(max_scale_error >= 0 && max_scale_error <= 0.2)) fail(fmt::format("max_scale_error must be in [0, 0.2], got {}", max_scale_error));
+  if (mi_bins < 4 || mi_bins > 256) fail(fmt::format("mi_bins must be in [4, 256], got {}", mi_bins));
+}
+
+TransformDifference CompareTransforms(const Sim3d& a, const Sim3d& b, const std::vector<Eigen::Vector3d>& points) {
+  TransformDifference d;
+  double h2 = 0, v2 = 0;
+  for (const Eigen::Vector3d& p : points) {
+    const Eigen::Vector3d e = a * p - b * p;
+    const double h = e.head<2>().norm(), v = std::abs(e.z());
+    h2 += h * h;
+    v2 += v * v;
+    d.horizontal_max_m = std::max(d.horizontal_max_m, h);
+    d.vertical_max_m = std::max(d.vertical_max_m, v);
+  }
+  if (!points.empty()) {
+    d.horizontal_rms_m = std::sqrt(h2 / points.size());
+    d.vertical_rms_m = std::sqrt(v2 / points.size());
+  }
+  d.rotation_deg = RotationAngle(a.rotation, b.rotation) * 180 / M_PI;
+  d.scale_error = std::abs(a.scale / b.scale - 1);
+  return d;
+}
+
+GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& model, const PointCloud& reference, int threads) {
+  o.Check();
+  const auto t_start = std::chrono::steady_clock::now();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  GeoregisterResult result;
+  GeoregisterReport& rep = result.report;
+  rep.search = o.search;
+  if (model.size() < 3) throw Error("georegister: the model has fewer than 3 points");
+  if (reference.size() < 3) throw Error("georegister: the reference has fewer than 3 points");
+
+  // One CRS for both; its unit converts to metres.
+  std::string crs = reference.crs_wkt.empty() ? model.crs_wkt : reference.crs_wkt;
+  if (!model.crs_wkt.empty() && !reference.crs_wkt.empty() && model.crs_wkt != reference.crs_wkt) {
+    const CrsDescription a = DescribeCrs(model.crs_wkt), b = DescribeCrs(reference.crs_wkt);
+    if (a.name != b.name || a.metres_per_unit != b.metres_per_unit)
+      throw Error(fmt::format("georegister: the model's CRS ({}) differs from the reference's ({}); reproject one first", a.name, b.name));
+  }
+  if (model.crs_wkt.empty() || reference.crs_wkt.empty())
+    rep.warnings.push_back(crs.empty() ? "neither input states a CRS: coordinates taken as metres"
+                                       : "one input states no CRS: taken to be in the other's");
+  rep.crs_wkt = crs;
+  double mpu = 1;
+  if (!crs.empty()) {
+    const CrsDescription d = DescribeCrs(crs);
+    if (d.type != "projected" && d.type.find("compound") == std::string::npos)
+      throw Error("georegister: the inputs' CRS (" + d.name + ") is not projected; reproject to UTM or a national grid first");
+    mpu = d.metres_per_unit;
+  }
+  rep.metres_per_unit = mpu;
+  rep.model_points = model.size();
+  rep.reference_points = reference.size();
+
+  // Local frame: metres about the centre of the model's bounds within the reference's.
+  const Eigen::AlignedBox3d mb = model.Bounds(), rb = reference.Bounds();
+  const double reach_crs = (o.max_offset_m + o.dist_thresh_m) / mpu;
+  Eigen::AlignedBox2d mb2(mb.min().head<2>(), mb.max().head<2>()), rb2(rb.min().head<2>(), rb.max().head<2>());
+  Eigen::AlignedBox2d search = mb2;
+  search.extend(mb2.min() - Eigen::Vector2d::Constant(reach_crs)).extend(mb2.max() + Eigen::Vector2d::Constant(reach_crs));
+  const Eigen::AlignedBox2d overlap = search.intersection(rb2);
+  if (overlap.isEmpty())
+    throw Error(fmt::format("georegister: the model and the reference do not overlap, even {} m apart", o.max_offset_m));
+  const Eigen::AlignedBox2d core = mb2.intersection(rb2);
+  const Eigen::Vector2d centre = core.isEmpty() ? overlap.center() : core.center();
+  const Eigen::Vector3d origin(std::round(centre.x()), std::round(centre.y()), 0.0);
+  auto to_local = [&](const PointCloud& pc) {
+    std::vector<Eigen::Vector3d> v(pc.size());
+    for (std::size_t i = 0; i < pc.size(); ++i) v[i] = (pc.xyz[i] - origin) * mpu;
+    return v;
+  };
+  std::vector<Eigen::Vector3d> mpts = to_local(model);
+  const std::vector<Eigen::Vector3d> rpts_all = to_local(reference);
+  if (o.top_surface) mpts = TopSurface(mpts, o.top_surface_cell_m, o.top_surface_depth_m);
+  rep.model_top_points = mpts.size();
+  auto local_box = [&](const Eigen::AlignedBox2d& b) {
+    return std::pair<Eigen::Vector2d, Eigen::Vector2d>((b.min() - origin.head<2>()) * mpu, (b.max() - origin.head<2>()) * mpu);
+  };
+
+  // Grids (paper: Altitude, AltitudeStd, Mask) on one lattice.
+  auto t0 = std::chrono::steady_clock::now();
+  const double s = o.grid_spacing_m;
+  const auto [mlo, mhi] = local_box(mb2);
+  const auto [olo, ohi] = local_box(overlap);
+  const GridSpec mspec = GridSpec::Covering(mlo, mhi, s), rspec = GridSpec::Covering(olo, ohi, s);
+  if (double(mspec.size()) > 4e8 || double(rspec.size()) > 4e8)
+    throw Error(fmt::format("georegister: a {} m grid over this area has more than 400 million cells; use a coarser grid_spacing_m", s));
+  arena.execute([&] {
+    result.model_grid = BuildAltitudeGrid(mpts, mspec, o.dist_thresh_m, WeightOf(o.weight));
+    result.reference_grid = BuildAltitudeGrid(rpts_all, rspec, o.dist_thresh_m, WeightOf(o.weight));
+  });
+  rep.model_cells = result.model_grid.valid;
+  rep.reference_cells = result.reference_grid.valid;
+  rep.grid_seconds = Seconds(t0);
+  const AltitudeGrid& mg = result.model_grid;
+  const AltitudeGrid& rg = result.reference_grid;
+  if (rep.model_cells < std::size_t(o.min_overlap_cells) || rep.reference_cells < std::size_t(o.min_overlap_cells))
+    throw Error(fmt::format("georegister: too few grid cells to register ({} model, {} reference within the search area; need {})",
+                            rep.model_cells, rep.reference_cells, o.min_overlap_cells));
+
+  // Pyramids.
+  const int levels = PyramidLevels(s, o.max_offset_m, std::min(rep.model_cells, rep.reference_cells));
+  rep.pyramid_levels = levels;
+  std::vector<AltitudeGrid> mpyr{mg}, rpyr{rg};
+  for (int k = 1; k < levels; ++k) {
+    mpyr.push_back(Downsample(mpyr.back()));
+    rpyr.push_back(Downsample(rpyr.back()));
+  }
+  std::vector<BandGrid> mband, rband;
+  for (int k = 0; k < levels; ++k) {
+    mband.push_back(BandsOf(mpyr[k]));
+    rband.push_back(BandsOf(rpyr[k]));
+  }
+  const Eigen::Vector2d pivot = Eigen::Vector2d::Zero();
+
+  // Horizontal: MI (decoupled from altitude), or the joint baseline.
+  AlignOptions ao;
+  ao.max_offset_m = o.max_offset_m;
+  ao.max_rotation_deg = o.max_rotation_deg;
+  ao.max_scale_error = o.max_scale_error;
+  ao.candidates = o.candidates;
+  ao.bins = o.mi_bins;
+  ao.finest_level = (o.refine && levels > 1) ? 1 : 0;
+  double joint_dz = std::numeric_limits<double>::quiet_NaN();
+  arena.execute([&] {
+    if (o.search == "decoupled") {
+      result.align = AlignMutualInformation(ao, rband, mband, pivot);
+    } else {
+      t0 = std::chrono::steady_clock::now();
+      int evals = 0;
+      const Eigen::Vector3d d = JointSearch(rpyr, mpyr, o.max_offset_m, &evals);
+      result.align.search_seconds = Seconds(t0);
+      result.align.evaluations = evals;
+      result.align.coarsest_level = levels - 1;
+      result.align.coarse_spacing_m = rpyr.back().spec.spacing;
+      result.align.transform.translation = d.head<2>();
+      joint_dz = d.z();
+      // The same local optimisation as the decoupled path, from the joint search's translation.
+      AlignOptions local = ao;
+      local.max_offset_m = std::max(2 * rpyr.back().spec.spacing, s);
+      std::vector<BandGrid> r1(rband.begin(), rband.begin() + std::max(1, levels - 1)),
+          m1(mband.begin(), mband.begin() + std::max(1, levels - 1));
+      // Shift the model bands by the joint estimate, then search a small window around it.
+      const auto t1 = std::chrono::steady_clock::now();
+      for (BandGrid& b : m1) {
+        b.spec.left += d.x();
+        b.spec.top += d.y();
+      }
+      local.finest_level = std::min(ao.finest_level, int(m1.size()) - 1);
+      AlignResult a = AlignMutualInformation(local, r1, m1, pivot);
+      // Undo the shift: the model grid moved by d, so the total translation is d rotated in as well.
+      a.transform.translation += a.transform.scale * Eigen::Rotation2Dd(a.transform.angle).toRotationMatrix() * d.head<2>();
+      a.search_seconds = result.align.search_seconds;
+      a.local_seconds = Seconds(t1);
+      a.evaluations += evals;
+      a.surface.clear();
+      a.surface_side = 0;
+      result.align = a;
+    }
+  });
+  const AlignResult& al = result.align;
+  if (!(al.metric > 0) && o.search == "decoupled")
+    throw Error("georegister: no offset within max_offset_m gives enough overlapping cells between the model and the reference");
+  rep.search_offset_m = al.transform.translation;
+  rep.search_peak_ratio = al.peak_ratio;
+  rep.search_metric = al.metric;
+  rep.search_evaluations = al.evaluations;
+  rep.coarse_spacing_m = al.coarse_spacing_m;
+  rep.horizontal = al.transform;
+  rep.horizontal_metric = al.metric;
+  rep.search_seconds = al.search_seconds;
+  rep.local_seconds = al.local_seconds;
+
+  // Altitude: the median altitude difference over the combined mask (minimises the mean |difference|).
+  t0 = std::chrono::steady_clock::now();
+  const std::vector<Eigen::Vector3d> rcells = GridPoints(rg);
+  std::vector<double> dz, ref_alt;
+  for (const Eigen::Vector3d& p : rcells) {
+    const Eigen::Vector2d q = al.transform.Invert(p.head<2>(), pivot);
+    double h;
+    if (!HeightAt(mg, q.x(), q.y(), &h)) continue;
+    dz.push_back(p.z() - al.transform.scale * h);
+    ref_alt.push_back(p.z());
+  }
+  rep.overlap_cells = dz.size();
+  if (rep.overlap_cells < std::size_t(o.min_overlap_cells))
+    throw Error(fmt::format("georegister: only {} grid cells overlap after the horizontal registration (need {})",
+                            rep.overlap_cells, o.min_overlap_cells));
+  rep.altitude_offset_m = Median(dz);
+  if (std::isfinite(joint_dz)) rep.warnings.push_back(fmt::format("joint search altitude {:.2f} m (median difference {:.2f} m)", joint_dz, rep.altitude_offset_m));
+  rep.relief_m = PlaneResidualStd(rcells);
+  rep.altitude_seconds = Seconds(t0);
+
+  // The pivot for 3D: overlap centre horizontally, the reference's median altitude vertically.
+  const Eigen::Vector3d c3(pivot.x(), pivot.y(), Median(ref_alt));
+  PivotSim T;
+  T.c = c3;
+  T.s = al.transform.scale;
+  T.R = Eigen::AngleAxisd(al.transform.angle, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  // Horizontal part about the 2D pivot (= c3's x, y), altitude from the median difference: with the
+  // scale acting about c3.z, z_ref = c3.z + t.z + s (z_model - c3.z) = s z_model + dz.
+  T.t = Eigen::Vector3d(al.transform.translation.x(), al.transform.translation.y(), rep.altitude_offset_m - c3.z() * (1 - T.s));
+  const double radius = 0.5 * std::hypot(rg.spec.cols * s, rg.spec.rows * s);
+
+  // 7-DOF refinement and its block-bootstrap uncertainty.
+  if (o.refine) {
+    t0 = std::chrono::steady_clock::now();
+    arena.execute([&] {
+      const RefineOutcome ro = Refine(mg, rcells, nullptr, T, o.refine_iterations, radius, kInteriorFraction * o.dist_thresh_m);
+      T = ro.T;
+      rep.refine_iterations = ro.iterations;
+      rep.refine_cells = ro.cells;
+      rep.refine_inlier_fraction = ro.inlier_fraction;
+      rep.refine_sigma_m = ro.sigma;
+      rep.refine_rms_m = ro.rms;
+    });
+    rep.refine_seconds = Seconds(t0);
+  }
+  const Sim3d local = T.ToSim3d();
+  rep.local_ref_from_model = local;
+
+  // Check points for displacement statistics: a sample of the overlap.
+  std::vector<Eigen::Vector3d> check;
+  for (std::size_t i = 0; i < rcells.size(); i += std::max<std::size_t>(1, rcells.size() / 2000)) check.push_back(T.Inverse(rcells[i]));
+  if (o.refine && o.bootstrap > 0) {
+    t0 = std::chrono::steady_clock::now();
+    const double B = o.bootstrap_block_m;
+    std::vector<int> block(rcells.size());
+    const int bcols = int(std::ceil(rg.spec.cols * s / B)) + 1;
+    int nblocks = 0;
+    std::vector<int> id_of;
+    for (std::size_t i = 0; i < rcells.size(); ++i) {
+      // Centroids may sit a little outside the grid: clamp into the block lattice.
+      const int bx = std::clamp(int(std::floor((rcells[i].x() - rg.spec.left) / B)), 0, bcols - 1);
+      const int by = std::max(0, int(std::floor((rg.spec.top - rcells[i].y()) / B)));
+      block[i] = by * bcols + bx;
+      nblocks = std::max(nblocks, block[i] + 1);
+    }
+    std::vector<int> used;
+    {
+      std::vector<char> seen(nblocks, 0);
+      for (int b : block) seen[b] = 1;
+      for (int b = 0; b < nblocks; ++b)
+        if (seen[b]) used.push_back(b);
+    }
+    Rng rng(o.seed);
+    double h2 = 0, v2 = 0, r2 = 0, s2 = 0;
+    std::vector<float> w(rcells.size());
+    std::vector<int> mult(nblocks, 0);
+    arena.execute([&] {
+      for (int k = 0; k < o.bootstrap; ++k) {
+        std::fill(mult.begin(), mult.end(), 0);
+        for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
+        for (std::size_t i = 0; i < rcells.size(); ++i) w[i] = float(mult[block[i]]);
+        const RefineOutcome ro = Refine(mg, rcells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);
+        const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
+        h2 += d.horizontal_rms_m * d.horizontal_rms_m;
+        v2 += d.vertical_rms_m * d.vertical_rms_m;
+        r2 += d.rotation_deg * d.rotation_deg;
+        s2 += d.scale_error * d.scale_error;
+      }
+    });
+    const double n = o.bootstrap;
+    rep.uncertainty.horizontal_rms_m = std::sqrt(h2 / n);
+    rep.uncertainty.vertical_rms_m = std::sqrt(v2 / n);
+    rep.uncertainty.rotation_deg = std::sqrt(r2 / n);
+    rep.uncertainty.scale_error = std::sqrt(s2 / n);
+    rep.bootstrap_samples = o.bootstrap;
+    rep.bootstrap_seconds = Seconds(t0);
+  }
+
+  // Back to CRS units: ref_crs = U^-1 (local (U model_crs)), U(p) = (p - origin) mpu.
+  const Sim3d U(mpu, Eigen::Quaterniond::Identity(), -origin * mpu);
+  rep.ref_from_model = U.Inverse() * local * U;
+  rep.pivot_crs = origin + c3 / mpu;
+
+  // Confidence.
+  auto low = [&](const std::string& why) {
+    rep.low_confidence = true;
+    rep.warnings.push_back(why);
+  };
+  if (rep.overlap_cells < std::size_t(o.low_overlap_cells))
+    low(fmt::format("low confidence: only {} grid cells overlap (fewer than {})", rep.overlap_cells, o.low_overlap_cells));
+  if (rep.relief_m < o.min_relief_m)
+    low(fmt::format("low confidence: the overlap is nearly flat (altitude std about a plane {:.2f} m < {:.2f} m), so the horizontal offset is poorly determined",
+                    rep.relief_m, o.min_relief_m));
+  if (o.search == "decoupled" && al.peak_ratio < 1.05)
+    low(fmt::format("low confidence: the coarse mutual-information peak is not distinct (ratio {:.3f} to the best elsewhere)", al.peak_ratio));
+  if (rep.bootstrap_samples > 0 && rep.uncertainty.horizontal_rms_m > o.max_uncertainty_m)
+    low(fmt::format("low confidence: bootstrap horizontal uncertainty {:.2f} m exceeds {:.2f} m", rep.uncertainty.horizontal_rms_m,
+                    o.max_uncertainty_m));
+  if (o.refine && rep.refine_inlier_fraction < 0.3)
+    low(fmt::format("low confidence: only {:.0f} % of the overlap agrees after refinement", 100 * rep.refine_inlier_fraction));
+  rep.total_seconds = Seconds(t_start);
+  for (const std::string& w : rep.warnings) spdlog::warn("georegister: {}", w);
+  return result;
+}
+
+std::vector<float> ResidualMap(const GeoregisterResult& result) {
+  const AltitudeGrid& rg = result.reference_grid;
+  const Sim3d inv = result.report.local_ref_from_model.Inverse();
+  const double s = result.report.local_ref_from_model.scale;
+  std::vector<float> out(rg.spec.size(), std::numeric_limits<float>::quiet_NaN());
+  for (int row = 0; row < rg.spec.rows; ++row)
+    for (int col = 0; col < rg.spec.cols; ++col) {
+      const std::size_t i = rg.Index(col, row);
+      if (!rg.mask[i]) continue;
+      const Eigen::Vector2d c = rg.spec.Centre(col, row);
+      const Eigen::Vector3d q = inv * Eigen::Vector3d(c.x(), c.y(), rg.altitude[i]);
+      double h;
+      if (HeightAt(result.model_grid, q.x(), q.y(), &h)) out[i] = float(s * (q.z() - h));
+    }
+  return out;
+}
+
+PointCloud SampleSurface(const TriangleMesh& mesh, double spacing) {
+  PointCloud pc;
+  pc.crs_wkt = mesh.crs_wkt;
+  for (const auto& f : mesh.faces) {
+    const Eigen::Vector3d& a = mesh.vertices[f[0]];
+    const Eigen::Vector3d u = mesh.vertices[f[1]] - a, v = mesh.vertices[f[2]] - a;
+    // Spacing as seen from above: a wall facet (little horizontal extent) gets few points, like in LIDAR.
+    const double longest = std::max({u.head<2>().norm(), v.head<2>().norm(), (u - v).head<2>().norm()});
+    if (!std::isfinite(longest)) continue;
+    const int n = std::clamp(int(std::ceil(longest / spacing)), 1, 4096);
+    for (int i = 0; i < n; ++i)
+      for (int j = 0; i + j < n; ++j) {
+        pc.xyz.push_back(a + ((i + 1.0 / 3) * u + (j + 1.0 / 3) * v) / n);
+        if (i + j + 1 < n) pc.xyz.push_back(a + ((i + 2.0 / 3) * u + (j + 2.0 / 3) * v) / n);
+      }
+  }
+  return pc;
+}
+
+void ApplySimilarity(const Sim3d& t, PointCloud* cloud) {
+  for (Eigen::Vector3d& p : cloud->xyz) p = t * p;
+}
+
+void ApplySimilarity(const Sim3d& t, TriangleMesh* mesh) {
+  for (Eigen::Vector3d& p : mesh->vertices) p = t * p;
+  const Eigen::Matrix3f r = t.rotation.toRotationMatrix().cast<float>();
+  for (Eigen::Vector3f& n : mesh->vertex_normals) n = r * n;
+}
+
+namespace {
+nlohmann::ordered_json Vec(const Eigen::VectorXd& v) {
+  nlohmann::ordered_json a = nlohmann::ordered_json::array();
+  for (int i = 0; i < v.size(); ++i) a.push_back(v[i]);
+  return a;
+}
+nlohmann::ordered_json Mat(const Eigen::MatrixXd& m) {
+  nlohmann::ordered_json a = nlohmann::ordered_json::array();
+  for (int r = 0; r < m.rows(); ++r) a.push_back(Vec(m.row(r).transpose()));
+  return a;
+}
+nlohmann::ordered_json DiffJson(const TransformDifference& d) {
+  return {{"horizontal_rms_m", d.horizontal_rms_m}, {"horizontal_max_m", d.horizontal_max_m}, {"vertical_rms_m", d.vertical_rms_m},
+          {"vertical_max_m", d.vertical_max_m}, {"rotation_deg", d.rotation_deg}, {"scale_error", d.scale_error}};
+}
+// Tilts (about east and north) and heading (about up) of a small rotation, degrees.
+Eigen::Vector3d SmallAngles(const Eigen::Quaterniond& q) {
+  const Eigen::AngleAxisd aa(q);
+  return aa.axis() * aa.angle() * 180 / M_PI;
+}
+}  // namespace
+
+nlohmann::ordered_json GeoregisterReport::TransformJson() const {
+  nlohmann::ordered_json j;
+  j["schema"] = "wami.similarity";
+  j["version"] = 1;
+  j["maps"] = "model -> reference: p_ref = scale * rotation * p_model + translation (CRS units); equally p_ref = pivot + translation_at_pivot + scale * rotation * (p_model - pivot)";
+  j["crs"] = crs_wkt;
+  j["metres_per_unit"] = metres_per_unit;
+  j["scale"] = ref_from_model.scale;
+  j["rotation"] = Mat(ref_from_model.rotation.toRotationMatrix());
+  const Eigen::Vector3d ang = SmallAngles(ref_from_model.rotation);
+  j["rotation_deg"] = {{"about_east", ang.x()}, {"about_north", ang.y()}, {"about_up", ang.z()}};
+  j["translation"] = Vec(ref_from_model.translation);
+  j["pivot"] = Vec(pivot_crs);
+  j["translation_at_pivot"] = Vec(ref_from_model * pivot_crs - pivot_crs);
+  j["matrix"] = Mat(ref_from_model.ToMatrix4());
+  j["uncertainty_1sigma"] = DiffJson(uncertainty);
+  j["uncertainty_method"] = bootstrap_samples > 0 ? fmt::format("block bootstrap, {} resamplings", bootstrap_samples) : "none";
+  j["low_confidence"] = low_confidence;
+  return j;
+}
+
+nlohmann::ordered_json GeoregisterReport::ToJson() const {
+  nlohmann::ordered_json j;
+  j["transform"] = TransformJson();
+  j["inputs"] = {{"model_points", model_points}, {"model_top_surface_points", model_top_points}, {"reference_points", reference_points}};
+  j["grids"] = {{"model_cells", model_cells}, {"reference_cells", reference_cells}, {"overlap_cells", overlap_cells},
+                {"relief_m", relief_m}, {"pyramid_levels", pyramid_levels}, {"coarse_spacing_m", coarse_spacing_m}};
+  j["search"] = {{"method", search}, {"offset_m", Vec(search_offset_m)}, {"peak_ratio", std::isfinite(search_peak_ratio) ? search_peak_ratio : 1e9},
+                 {"evaluations", search_evaluations}, {"seconds", search_seconds}};
+  j["horizontal"] = {{"translation_m", Vec(horizontal.translation)}, {"rotation_deg", horizontal.angle * 180 / M_PI},
+                     {"scale", horizontal.scale}, {"mutual_information", horizontal_metric}, {"seconds", local_seconds}};
+  j["altitude"] = {{"offset_m", altitude_offset_m}, {"seconds", altitude_seconds}};
+  j["refine"] = {{"iterations", refine_iterations}, {"cells", refine_cells}, {"inlier_fraction", refine_inlier_fraction},
+                 {"robust_sigma_m", refine_sigma_m}, {"rms_m", refine_rms_m}, {"seconds", refine_seconds}};
+  j["bootstrap"] = {{"samples", bootstrap_samples}, {"seconds", bootstrap_seconds}};
+  j["low_confidence"] = low_confidence;
+  j["warnings"] = warnings;
+  j["seconds"] = {{"grids", grid_seconds}, {"search", search_seconds}, {"local", local_seconds}, {"altitude", altitude_seconds},
+                  {"refine", refine_seconds}, {"bootstrap", bootstrap_seconds}, {"total", total_seconds}};
+  return j;
+}
+
+nlohmann::json TransformCameras(const nlohmann::json& cams, const Sim3d& t) {
+  nlohmann::json out = cams;
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  if (cams.contains("origin")) origin = Eigen::Vector3d(cams["origin"][0].get<double>(), cams["origin"][1].get<double>(), cams["origin"][2].get<double>());
+  // In the file's world frame (CRS - origin): W(p) = t(p + origin) - origin.
+  const Sim3d W = Sim3d(1, Eigen::Quaterniond::Identity(), -origin) * t * Sim3d(1, Eigen::Quaterniond::Identity(), origin);
+  const Eigen::Matrix3d R = W.rotation.toRotationMatrix();
+  for (auto& f : out["frames"]) {
+    const Rigid3d pose = PoseFromJson(f["cam_from_world"]);
+    const Eigen::Vector3d centre = pose.Inverse().translation;
+    const Eigen::Matrix3d cam_R = pose.RotationMatrix() * R.transpose();
+    const Eigen::Vector3d new_centre = W * centre;
+    f["cam_from_world"] = PoseToJson(Rigid3d(cam_R, -cam_R * new_centre));
+  }
+  if (out.contains("terrain_z") && out["terrain_z"].is_number()) {
+    const double z = out["terrain_z"].get<double>();
+    out["terrain_z"] = (W * Eigen::Vector3d(0, 0, z)).z();
+  }
+  out["georegistered"] = true;
+  return out;
+}
+
+}  // namespace wami

@@ -1,0 +1,310 @@
+#include "wami/georegister/georegister.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "wami/core/error.h"
+#include "wami/core/random.h"
+#include "wami/io/cameras_io.h"
+#include "wami/sensor/camera.h"
+
+namespace wami {
+namespace {
+
+// A synthetic town: gently sloping ground and flat-roofed blocks of 6-30 m.
+struct Town {
+  std::vector<Eigen::AlignedBox2d> blocks;
+  std::vector<double> heights;
+  double Height(double x, double y) const {
+    double z = 200 + 0.01 * x - 0.006 * y + 1.5 * std::sin(x / 60) * std::cos(y / 45);
+    for (std::size_t i = 0; i < blocks.size(); ++i)
+      if (blocks[i].contains(Eigen::Vector2d(x, y))) z = std::max(z, 200 + heights[i]);
+    return z;
+  }
+};
+
+Town MakeTown(double half, int n, std::uint64_t seed) {
+  Town t;
+  Rng rng(seed);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector2d c(rng.Uniform(-half, half), rng.Uniform(-half, half));
+    const Eigen::Vector2d h(rng.Uniform(6, 25), rng.Uniform(6, 25));
+    t.blocks.emplace_back(c - h, c + h);
+    t.heights.push_back(rng.Uniform(6, 30));
+  }
+  return t;
+}
+
+// Jittered posts over [-half, half]^2 (plus walls at block edges when `walls`), around `centre`.
+PointCloud Sample(const Town& t, double half, double spacing, double noise, bool walls, std::uint64_t seed,
+                  const Eigen::Vector3d& centre) {
+  PointCloud pc;
+  Rng rng(seed);
+  for (double y = -half; y < half; y += spacing)
+    for (double x = -half; x < half; x += spacing) {
+      const double px = x + rng.Uniform(-0.4, 0.4) * spacing, py = y + rng.Uniform(-0.4, 0.4) * spacing;
+      pc.xyz.push_back(centre + Eigen::Vector3d(px, py, t.Height(px, py) + rng.Normal(noise)));
+    }
+  if (walls)
+    for (const auto& b : t.blocks)
+      for (int side = 0; side < 4; ++side) {
+        const Eigen::Vector2d c[4] = {b.min(), {b.max().x(), b.min().y()}, b.max(), {b.min().x(), b.max().y()}};
+        const Eigen::Vector2d a = c[side], e = c[(side + 1) % 4];
+        for (double s = 0; s < 1; s += spacing / (e - a).norm())
+          for (double z = 0.5; z < 6; z += spacing) {
+            const Eigen::Vector2d p = a + s * (e - a);
+            if (std::abs(p.x()) < half && std::abs(p.y()) < half) pc.xyz.push_back(centre + Eigen::Vector3d(p.x(), p.y(), 200 + z));
+          }
+      }
+  return pc;
+}
+
+Sim3d Planted(double dx, double dy, double dz, double heading_deg, double tilt_deg, double scale, const Eigen::Vector3d& about) {
+  const Eigen::Quaterniond q = Eigen::Quaterniond(Eigen::AngleAxisd(heading_deg * M_PI / 180, Eigen::Vector3d::UnitZ())) *
+                               Eigen::Quaterniond(Eigen::AngleAxisd(tilt_deg * M_PI / 180, Eigen::Vector3d(1, 0.5, 0).normalized()));
+  // about `about`: p' = about + d + s R (p - about)
+  const Sim3d to(1, Eigen::Quaterniond::Identity(), about + Eigen::Vector3d(dx, dy, dz));
+  const Sim3d from(1, Eigen::Quaterniond::Identity(), -about);
+  return to * Sim3d(scale, q, Eigen::Vector3d::Zero()) * from;
+}
+
+std::vector<Eigen::Vector3d> CheckPoints(const PointCloud& pc) {
+  std::vector<Eigen::Vector3d> v;
+  for (std::size_t i = 0; i < pc.size(); i += 97) v.push_back(pc.xyz[i]);
+  return v;
+}
+
+constexpr char kUtm[] = "EPSG:32617";
+const Eigen::Vector3d kCentre(329000, 4425000, 0);
+
+GeoregisterOptions FastOptions() {
+  GeoregisterOptions o;
+  o.bootstrap = 4;
+  return o;
+}
+
+TEST(AltitudeGrid, WeightedMeanStdAndMask) {
+  std::vector<Eigen::Vector3d> pts;
+  for (double y = 0; y < 20; y += 0.25)
+    for (double x = 0; x < 20; x += 0.25) pts.emplace_back(x, y, x < 10 ? 5.0 : 15.0);
+  const GridSpec spec = GridSpec::Covering({-10, 0}, {30, 20}, 1.0);
+  const AltitudeGrid g = BuildAltitudeGrid(pts, spec, 3.0);
+  auto at = [&](double x, double y) {
+    const Eigen::Vector2d u = spec.CellAt({x, y});
+    return g.Index(int(std::lround(u.x())), int(std::lround(u.y())));
+  };
+  EXPECT_NEAR(g.altitude[at(3.5, 10.5)], 5.0, 1e-5);
+  EXPECT_NEAR(g.altitude_std[at(3.5, 10.5)], 0.0, 1e-3);
+  EXPECT_NEAR(g.altitude[at(16.5, 10.5)], 15.0, 1e-5);
+  // At the step the mean lies between and the spread is large.
+  EXPECT_GT(g.altitude_std[at(9.5, 10.5)], 3.0);
+  EXPECT_NEAR(g.altitude[at(9.5, 10.5)] + g.altitude[at(10.5, 10.5)], 20.0, 1.0);
+  EXPECT_LT(g.CentroidOffset(at(3.5, 10.5)), 0.01);
+  EXPECT_GT(g.CentroidOffset(at(-1.5, 10.5)), 1.0);  // one-sided support at the edge
+  // 3 m beyond the last point nothing is in reach.
+  EXPECT_EQ(g.mask[at(-4.5, 10.5)], 0);
+  EXPECT_EQ(g.mask[at(-2.5, 10.5)], 1);
+  EXPECT_TRUE(std::isnan(g.altitude[at(-4.5, 10.5)]));
+  const AltitudeGrid c = Downsample(g);
+  EXPECT_EQ(c.spec.spacing, 2.0);
+  EXPECT_NEAR(c.altitude[c.Index(int((3.0 - c.spec.left) / 2), int((c.spec.top - 11.0) / 2))], 5.0, 1e-5);
+}
+
+TEST(MutualInformation, InvariantToShiftAndReversal) {
+  Rng rng(3);
+  std::vector<float> a(5000), noise(5000);
+  for (std::size_t i = 0; i < a.size(); ++i) a[i] = float(rng.Uniform(0, 10)), noise[i] = float(rng.Uniform(0, 10));
+  auto mi = [&](const std::vector<float>& x, const std::vector<float>& y) {
+    const Binning bx = Binning::FromQuantiles(x, 16), by = Binning::FromQuantiles(y, 16);
+    JointHistogram h(16, 16);
+    for (std::size_t i = 0; i < x.size(); ++i) h.Add(bx.Position(x[i]), by.Position(y[i]));
+    return h.MutualInformation();
+  };
+  std::vector<float> shifted = a, reversed = a;
+  for (float& v : shifted) v += 100;
+  for (float& v : reversed) v = 50 - 2 * v;
+  const double self = mi(a, a);
+  EXPECT_GT(self, 1.5);
+  EXPECT_NEAR(mi(a, shifted), self, 1e-6);
+  EXPECT_NEAR(mi(a, reversed), self, 0.05);
+  EXPECT_LT(mi(a, noise), 0.1);
+}
+
+TEST(NelderMead, FindsMinimumOfQuadratic) {
+  const auto f = [](const Eigen::VectorXd& x) { return (x - Eigen::Vector3d(1, -2, 0.5)).squaredNorm(); };
+  const Eigen::VectorXd x = NelderMead(f, Eigen::Vector3d::Zero(), Eigen::Vector3d::Ones(), 500, 1e-6);
+  EXPECT_NEAR(x[0], 1, 1e-4);
+  EXPECT_NEAR(x[1], -2, 1e-4);
+  EXPECT_NEAR(x[2], 0.5, 1e-4);
+}
+
+// The model (dense, with walls) arrives displaced by a planted similarity; registration recovers it.
+TEST(Georegister, RecoversPlantedSimilarity) {
+  const Town town = MakeTown(150, 45, 11);
+  PointCloud ref = Sample(town, 160, 2.1, 0.1, false, 1, kCentre);
+  PointCloud model = Sample(town, 140, 0.7, 0.15, true, 2, kCentre);
+  ref.crs_wkt = model.crs_wkt = kUtm;
+  const Eigen::Vector3d about = kCentre + Eigen::Vector3d(10, -20, 210);
+  const Sim3d model_from_truth = Planted(24, -17, 6, 1.6, 0.03, 1.004, about);
+  const std::vector<Eigen::Vector3d> check = CheckPoints(model);
+  ApplySimilarity(model_from_truth, &model);
+  const GeoregisterResult r = Georegister(FastOptions(), model, ref, 2);
+  const Sim3d truth = model_from_truth.Inverse();
+  std::vector<Eigen::Vector3d> moved;
+  for (const auto& p : check) moved.push_back(model_from_truth * p);
+  const TransformDifference d = CompareTransforms(r.report.ref_from_model, truth, moved);
+
+  EXPECT_LT(d.horizontal_rms_m, 0.15) << r.report.ToJson().dump(1);
+  EXPECT_LT(d.vertical_rms_m, 0.05);
+  // A 280 m tile whose model has walls (LIDAR has none): heading and scale are the weakest (0.014 deg and
+  // 7e-5 here, 0.04 m at the tile's edge); the 700 m simulator tile is measured in docs/benchmarks.md.
+  EXPECT_LT(d.rotation_deg, 0.03);
+  EXPECT_LT(d.scale_error, 3e-4);
+  EXPECT_FALSE(r.report.low_confidence) << r.report.ToJson().dump(1);
+  // The bootstrap uncertainty is of the order of the actual error, not orders of magnitude off.
+  EXPECT_GT(r.report.uncertainty.horizontal_rms_m, 0.0);
+  EXPECT_LT(r.report.uncertainty.horizontal_rms_m, 0.3);
+  // The coarse search alone is within a few cells.
+  EXPECT_LT((r.report.search_offset_m - Eigen::Vector2d(-24, 17)).norm(), 2.0);  // the inverse of the planted shift
+}
+
+TEST(Georegister, JointSearchBaselineAgrees) {
+  const Town town = MakeTown(150, 45, 12);
+  PointCloud ref = Sample(town, 160, 2.1, 0.1, false, 3, kCentre);
+  PointCloud model = Sample(town, 140, 0.8, 0.15, false, 4, kCentre);
+  const Sim3d model_from_truth = Planted(-13, 9, -4, 0.4, 0, 1.0, kCentre + Eigen::Vector3d(0, 0, 210));
+  const std::vector<Eigen::Vector3d> check = CheckPoints(model);
+  ApplySimilarity(model_from_truth, &model);
+  GeoregisterOptions o = FastOptions();
+  o.search = "joint";
+  o.bootstrap = 0;
+  const GeoregisterResult r = Georegister(o, model, ref, 2);
+  std::vector<Eigen::Vector3d> moved;
+  for (const auto& p : check) moved.push_back(model_from_truth * p);
+  const TransformDifference d = CompareTransforms(r.report.ref_from_model, model_from_truth.Inverse(), moved);
+  EXPECT_LT(d.horizontal_rms_m, 0.2) << r.report.ToJson().dump(1);
+  EXPECT_LT(d.vertical_rms_m, 0.05);
+}
+
+TEST(Georegister, WorksInFeet) {
+  // Oregon Lambert, international feet: the same town with every coordinate in feet.
+  const Town town = MakeTown(150, 45, 13);
+  const double ft = 0.3048;
+  const Eigen::Vector3d centre_ft(4.25e6, 8.7e5, 0);
+  auto to_feet = [&](PointCloud pc) {
+    for (auto& p : pc.xyz) p = p / ft;
+    return pc;
+  };
+  PointCloud ref = to_feet(Sample(town, 160, 2.1, 0.1, false, 5, centre_ft * ft));
+  PointCloud model = to_feet(Sample(town, 140, 0.8, 0.15, false, 6, centre_ft * ft));
+  ref.crs_wkt = model.crs_wkt = "EPSG:2992";
+  const Sim3d model_from_truth = Planted(30 / ft, 12 / ft, 3 / ft, -1.0, 0, 0.998, centre_ft + Eigen::Vector3d(0, 0, 700));
+  const std::vector<Eigen::Vector3d> check = CheckPoints(model);
+  ApplySimilarity(model_from_truth, &model);
+  const GeoregisterResult r = Georegister(FastOptions(), model, ref, 2);
+  EXPECT_NEAR(r.report.metres_per_unit, ft, 1e-9);
+  std::vector<Eigen::Vector3d> moved;
+  for (const auto& p : check) moved.push_back(model_from_truth * p);
+  const TransformDifference d = CompareTransforms(r.report.ref_from_model, model_from_truth.Inverse(), moved);
+  EXPECT_LT(d.horizontal_rms_m * ft, 0.15) << r.report.ToJson().dump(1);  // CRS units -> metres
+  EXPECT_LT(d.vertical_rms_m * ft, 0.05);
+  EXPECT_LT(d.scale_error, 2e-4);
+}
+
+TEST(Georegister, FlatAreaIsLowConfidence) {
+  Town flat;  // no blocks, and a plane without undulation: nothing fixes the horizontal offset
+  PointCloud ref, model;
+  for (double y = -150; y < 150; y += 2)
+    for (double x = -150; x < 150; x += 2) ref.xyz.push_back(kCentre + Eigen::Vector3d(x, y, 200 + 0.01 * x));
+  for (double y = -140; y < 140; y += 0.8)
+    for (double x = -140; x < 140; x += 0.8) model.xyz.push_back(kCentre + Eigen::Vector3d(x + 5, y, 203 + 0.01 * x));
+  ref.crs_wkt = model.crs_wkt = kUtm;
+  const GeoregisterResult r = Georegister(FastOptions(), model, ref, 2);
+  EXPECT_TRUE(r.report.low_confidence);
+  bool flat_warning = false;
+  for (const auto& w : r.report.warnings) flat_warning |= w.find("flat") != std::string::npos;
+  EXPECT_TRUE(flat_warning);
+}
+
+TEST(Georegister, RefusesDisjointOrMismatchedInputs) {
+  const Town town = MakeTown(150, 30, 14);
+  PointCloud ref = Sample(town, 100, 2.1, 0.1, false, 7, kCentre);
+  PointCloud far = Sample(town, 100, 1.0, 0.1, false, 8, kCentre + Eigen::Vector3d(5000, 0, 0));
+  ref.crs_wkt = far.crs_wkt = kUtm;
+  EXPECT_THROW(Georegister(FastOptions(), far, ref, 2), Error);
+  PointCloud other = Sample(town, 100, 1.0, 0.1, false, 9, kCentre);
+  other.crs_wkt = "EPSG:32618";
+  EXPECT_THROW(Georegister(FastOptions(), other, ref, 2), Error);
+  GeoregisterOptions bad;
+  bad.grid_spacing_m = -1;
+  EXPECT_THROW(bad.Check(), InvalidOption);
+  bad = {};
+  bad.search = "sideways";
+  EXPECT_THROW(bad.Check(), InvalidOption);
+}
+
+TEST(Georegister, CamerasMoveWithTheModel) {
+  const Sim3d t = Planted(20, -5, 3, 1.2, 0.05, 1.003, kCentre + Eigen::Vector3d(0, 0, 200));
+  const Camera cam = Camera::Pinhole(640, 480, 2000, 320, 240);
+  const Eigen::Vector3d origin = kCentre + Eigen::Vector3d(0, 0, 200);
+  const Rigid3d pose(Eigen::Matrix3d(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX())), Eigen::Vector3d(10, -4, 1500));
+  nlohmann::json cams = {{"schema", "wami.cameras"}, {"origin", {origin.x(), origin.y(), origin.z()}},
+                         {"frames", {{{"frame", 0}, {"cam_from_world", PoseToJson(pose)}}}}};
+  const nlohmann::json moved = TransformCameras(cams, t);
+  const Rigid3d after = PoseFromJson(moved["frames"][0]["cam_from_world"]);
+  for (const Eigen::Vector3d& x_world : {Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(100, -50, 20), Eigen::Vector3d(-80, 70, -5)}) {
+    const Eigen::Vector3d x_crs = x_world + origin;
+    const Eigen::Vector3d x_crs_moved = t * x_crs;
+    const Eigen::Vector2d before_px = cam.Project(pose * x_world).value();
+    const Eigen::Vector2d after_px = cam.Project(after * (x_crs_moved - origin)).value();
+    EXPECT_LT((before_px - after_px).norm(), 1e-6);
+  }
+}
+
+// A textured model ortho vs a reference photo of another tone curve (reversed) and a planted offset.
+TEST(RegisterOrtho, RecoversOffsetUnderIntensityReversal) {
+  const int n = 600;
+  const double gsd = 0.5;
+  Rng rng(21);
+  cv::Mat scene(n + 200, n + 200, CV_32F);
+  // Smooth random texture: sum of blobs.
+  scene = 0;
+  for (int k = 0; k < 900; ++k) {
+    const cv::Point c(rng.UniformInt(0, scene.cols - 1), rng.UniformInt(0, scene.rows - 1));
+    cv::circle(scene, c, rng.UniformInt(3, 18), cv::Scalar(rng.Uniform(-1, 1)), -1, cv::LINE_AA);
+  }
+  Raster ref, model;
+  const double left = 329000, top = 4426000;
+  ref.bands = {cv::Mat(n + 200, n + 200, CV_8U)};
+  for (int r = 0; r < scene.rows; ++r)
+    for (int c = 0; c < scene.cols; ++c) ref.bands[0].at<uchar>(r, c) = cv::saturate_cast<uchar>(128 - 40 * scene.at<float>(r, c));
+  ref.geo_transform = GeoTransform::NorthUp(left, top, gsd);
+  ref.crs_wkt = kUtm;
+  ref.nodata = {std::nullopt};
+  // Model: the scene shifted by (7.3, -4.6) m, i.e. its pixel (c, r) shows scene (c + 100 - dx/gsd, ...).
+  const double dx = 7.3, dy = -4.6;
+  model.bands = {cv::Mat(n, n, CV_32F)};
+  for (int r = 0; r < n; ++r)
+    for (int c = 0; c < n; ++c) {
+      const double sc = c + 100 - dx / gsd, sr = r + 100 + dy / gsd;
+      cv::Mat patch;
+      cv::getRectSubPix(scene, cv::Size(1, 1), cv::Point2f(float(sc), float(sr)), patch);
+      model.bands[0].at<float>(r, c) = 0.3f * patch.at<float>(0, 0) + 0.5f;
+    }
+  model.geo_transform = GeoTransform::NorthUp(left + 100 * gsd, top - 100 * gsd, gsd);
+  model.crs_wkt = kUtm;
+  model.nodata = {std::nullopt};
+  OrthoRegisterOptions o;
+  o.max_offset_m = 20;
+  const OrthoRegisterReport rep = RegisterOrtho(o, model, ref, 2);
+  // model position p shows scene point p - (dx, dy): the model -> reference map subtracts the offset.
+  EXPECT_NEAR(rep.transform.translation.x(), -dx, 0.25 * gsd) << rep.ToJson().dump(1);
+  EXPECT_NEAR(rep.transform.translation.y(), -dy, 0.25 * gsd);
+  EXPECT_NEAR(rep.transform.angle, 0, 0.002);
+  EXPECT_NEAR(rep.transform.scale, 1, 5e-4);
+}
+
+}  // namespace
+}  // namespace wami
