@@ -1,14 +1,18 @@
 // Georegistration accuracy and speed against known transforms (docs/benchmarks.md, issue #7).
 //
-//   wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--split] [--joint] [name=value ...]
+//   wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--truth-surface DSM] [--split] [--joint]
+//                         [name=value ...]
 //
 // MODEL: cloud or mesh (.ply/.las/.obj); REFERENCE: LIDAR (.las/.ply). Known similarities are planted on
 // the model (up to 30 m, 2 deg, 0.5 % scale, tilts of a few hundredths of a degree) and the registration
 // must undo them. With --truth-cameras (the simulator's truth.json) and --cameras (the calibrated cameras
 // the model was reconstructed with), the model's own frame error is part of the truth: the similarity
-// taking the calibrated camera centres onto the true ones. --split: MODEL is also the source of the
+// taking the calibrated camera centres onto the true ones. --truth-surface (the simulator's truth/dsm.tif,
+// or any dense true surface): the truth is instead the model's best fit to that surface, which also
+// takes in the model's own low-order distortions (tilt, scale) that no registration can see past. --split: MODEL is also the source of the
 // reference (REFERENCE ignored): a random 20 % thinned to one point per 2 m cell becomes the sparse
-// reference, the other 80 % the dense model. --joint: also run the baseline search without decoupling.
+// reference, the other 80 % the dense model. --synthetic SIDE: a synthetic town SIDE metres across
+// (MODEL and REFERENCE ignored), for speed. --joint: also run the baseline search without decoupling.
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -21,6 +25,7 @@
 #include "wami/core/random.h"
 #include "wami/core/statistics.h"
 #include "wami/georegister/georegister.h"
+#include "wami/georegister/test_town.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/las.h"
 #include "wami/io/mesh_io.h"
@@ -76,19 +81,33 @@ int main(int argc, char** argv) {
       return 2;
     }
     GeoregisterOptions options;
-    std::string truth_cams, cams;
+    std::string truth_cams, cams, truth_surface;
     bool split = false, joint = false;
+    double synthetic = 0;
     for (int i = 3; i < argc; ++i) {
       const std::string a = argv[i];
       if (a == "--truth-cameras" && i + 1 < argc) truth_cams = argv[++i];
       else if (a == "--cameras" && i + 1 < argc) cams = argv[++i];
+      else if (a == "--truth-surface" && i + 1 < argc) truth_surface = argv[++i];
       else if (a == "--split") split = true;
+      else if (a == "--synthetic" && i + 1 < argc) synthetic = std::stod(argv[++i]);
       else if (a == "--joint") joint = true;
       else if (!bench::SetOptionArg(options, a)) throw InvalidOption("unknown argument " + a);
     }
-    PointCloud model = ReadPoints(argv[1]);
-    PointCloud reference;
-    if (split) {
+    PointCloud model, reference;
+    if (synthetic > 0) {
+      // A synthetic town SIDE metres across (MODEL and REFERENCE ignored): a 0.5 m model with walls, 2 m LIDAR.
+      const double half = synthetic / 2;
+      const Town town = MakeTown(half, int(synthetic * synthetic / 2000), 5);
+      const Eigen::Vector3d centre(500000, 4400000, 0);
+      model = SampleTown(town, half * 0.95, 0.5, 0.15, true, 1, centre);
+      reference = SampleTown(town, half, 2.0, 0.1, false, 2, centre);
+      model.crs_wkt = reference.crs_wkt = "EPSG:32617";
+    } else {
+      model = ReadPoints(argv[1]);
+    }
+    if (synthetic > 0) {
+    } else if (split) {
       // 20 % of the points, one per 2 m cell, make the sparse reference; the rest the dense model.
       const double mpu = model.crs_wkt.empty() ? 1.0 : DescribeCrs(model.crs_wkt).metres_per_unit;
       const double cell = 2.0 / mpu;
@@ -138,6 +157,26 @@ int main(int argc, char** argv) {
       fmt::print("({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f}\n", sh.x(), sh.y(), sh.z(),
                  RotationAngle(true_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI, true_from_model.scale);
     }
+    if (!truth_surface.empty()) {
+      // The truth is the similarity that best fits the model to the true surface (a dense, noiseless,
+      // complete DSM): a model with its own distortions cannot be registered better than that.
+      GeoregisterOptions o = options;
+      o.bootstrap = 0;
+      const GeoregisterResult fit = Georegister(o, model, ReadPoints(truth_surface));
+      const Eigen::Vector3d mc = model.Bounds().center();
+      const Eigen::Vector3d sh = (fit.report.ref_from_model * mc - mc) * mpu;
+      fmt::print("best fit of the model to the true surface: shift at the model centre ({:.3f}, {:.3f}, {:.3f}) m, rotation {:.4f} deg, scale {:.6f}\n",
+                 sh.x(), sh.y(), sh.z(), RotationAngle(fit.report.ref_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI,
+                 fit.report.ref_from_model.scale);
+      if (!truth_cams.empty()) {
+        std::vector<Eigen::Vector3d> check;
+        for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
+        const TransformDifference d = CompareTransforms(fit.report.ref_from_model, true_from_model, check);
+        fmt::print("  vs the camera-centre estimate: {:.3f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}\n",
+                   d.horizontal_rms_m * mpu, d.vertical_rms_m * mpu, d.rotation_deg, d.scale_error);
+      }
+      true_from_model = fit.report.ref_from_model;
+    }
     fmt::print("model {} points, reference {} points, metres per unit {}\n", model.size(), reference.size(), mpu);
     const std::vector<Plant> plants = {{0, 0, 0, 0, 0, 1},         {30, 0, 5, 0, 0.02, 1.0},     {21, -21, -8, 2.0, 0.02, 1.005},
                                        {-25, 15, 3, -1.5, 0.03, 0.995}, {10, 28, 0, 1.0, -0.02, 1.003}, {-18, -24, 12, -2.0, 0.01, 0.996}};
@@ -166,7 +205,10 @@ int main(int argc, char** argv) {
           std::ostringstream os;
           os << "  error: rotation " << (e.axis() * e.angle() * 180 / M_PI).transpose() << " deg, scale "
              << res.report.ref_from_model.scale / truth.scale - 1 << ", shift at centre " << (res.report.ref_from_model * c - truth * c).transpose() * mpu
-             << " m\n";
+             << " m; refine " << res.report.refine_iterations << " iterations, sigma " << res.report.refine_sigma_m << " m, inliers "
+             << res.report.refine_inlier_fraction << "; MI stage " << res.report.horizontal.translation.transpose() << " "
+             << res.report.horizontal.angle * 180 / M_PI << " deg " << res.report.horizontal.scale << "\n  seconds "
+             << res.report.ToJson()["seconds"].dump() << "\n";
           std::cout << os.str() << std::flush;
         }
         fmt::print("{:<9} {:>6.1f} {:>5.2f} {:>6.3f} | {:>7.3f} {:>7.3f} {:>8.4f} {:>8.1e} | {:>7.3f} {:>7.3f} | {:>6.2f} {:>6.2f} {}\n", "",

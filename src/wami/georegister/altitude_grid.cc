@@ -72,6 +72,11 @@ AltitudeGrid BuildAltitudeGrid(const std::vector<Eigen::Vector3d>& points, const
   const double r2 = dist_thresh * dist_thresh;
   const double sigma = dist_thresh / 2;
   const double inv_2s2 = 1.0 / (2 * sigma * sigma);
+  // Gaussian weights from a table over d^2 (the exp per point and cell dominated the time).
+  constexpr int kTable = 2048;
+  std::vector<double> gauss(kTable + 1);
+  for (int k = 0; k <= kTable; ++k) gauss[k] = std::exp(-(r2 * k / kTable) * inv_2s2);
+  const double to_table = kTable / r2;
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   arena.execute([&] {
     tbb::parallel_for(tbb::blocked_range<int>(0, spec.rows), [&](const tbb::blocked_range<int>& rows) {
@@ -89,7 +94,7 @@ AltitudeGrid BuildAltitudeGrid(const std::vector<Eigen::Vector3d>& points, const
               const double d2 = dx * dx + dy * dy;
               if (d2 >= r2) continue;
               double w = 1;
-              if (weight == CellWeight::kGaussian) w = std::exp(-d2 * inv_2s2);
+              if (weight == CellWeight::kGaussian) w = gauss[int(d2 * to_table)];
               else if (weight == CellWeight::kLinear) w = 1 - std::sqrt(d2) / dist_thresh;
               if (std::isnan(z0)) z0 = p.z();  // sums about a local height keep the variance exact
               const double z = p.z() - z0;

@@ -133,16 +133,18 @@ RefineOutcome Refine(const AltitudeGrid& model, const std::vector<Eigen::Vector3
       }
     });
   };
-  // Robust cost; points without a residual count as far outliers so that leaving the overlap never pays.
+  // Robust cost over the points that have a residual at the current transform; one that loses its
+  // residual at X keeps its current cost, so cells entering or leaving the overlap do not make the cost
+  // jump (they would swamp the smooth change a small step makes).
+  std::vector<double> current;
   auto cost = [&](const PivotSim& X, double c) {
     residuals(X);
-    const double far = 0.5 * c * c * std::log(1 + 9.0);
     double sum = 0;
     for (std::size_t i = 0; i < points.size(); ++i) {
+      if (!std::isfinite(current[i])) continue;
       const double bw = weights ? (*weights)[i] : 1.0;
-      if (!(bw > 0)) continue;
-      const double u = residual[i] / c;
-      sum += bw * (std::isfinite(u) ? 0.5 * c * c * std::log1p(u * u) : far);
+      const double u = (std::isfinite(residual[i]) ? residual[i] : current[i]) / c;
+      sum += bw * 0.5 * c * c * std::log1p(u * u);
     }
     return sum;
   };
@@ -180,6 +182,7 @@ RefineOutcome Refine(const AltitudeGrid& model, const std::vector<Eigen::Vector3
     const Vec7 d = -H.ldlt().solve(g);
     if (!d.allFinite()) break;
     // Doubling line search: the best of 1, 2, 4, ... steps (or halving when a full step does not help).
+    current = residual;
     const double c0 = cost(T, cauchy);
     double alpha = 1, best = cost(T.Perturbed(d), cauchy);
     if (best < c0) {
@@ -322,6 +325,7 @@ void GeoregisterOptions::Check() const {
   if (candidates < 1 || candidates > 20) fail(fmt::format("candidates must be in [1, 20], got {}", candidates));
   if (search != "decoupled" && search != "joint") fail("search must be decoupled or joint, got '" + search + "'");
   if (refine_iterations < 1 || refine_iterations > 200) fail(fmt::format("refine_iterations must be in [1, 200], got {}", refine_iterations));
+  if (refine_max_cells < 1000) fail(fmt::format("refine_max_cells must be >= 1000, got {}", refine_max_cells));
   if (bootstrap < 0 || bootstrap > 1000) fail(fmt::format("bootstrap must be in [0, 1000], got {}", bootstrap));
   if (!(bootstrap_block_m > 0)) fail(fmt::format("bootstrap_block_m must be > 0, got {}", bootstrap_block_m));
   if (min_overlap_cells < 10) fail(fmt::format("min_overlap_cells must be >= 10, got {}", min_overlap_cells));
@@ -409,16 +413,18 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     for (std::size_t i = 0; i < pc.size(); ++i) v[i] = (pc.xyz[i] - origin) * mpu;
     return v;
   };
+  auto t0 = std::chrono::steady_clock::now();
   std::vector<Eigen::Vector3d> mpts = to_local(model);
   const std::vector<Eigen::Vector3d> rpts_all = to_local(reference);
   if (o.top_surface) mpts = TopSurface(mpts, o.top_surface_cell_m, o.top_surface_depth_m);
   rep.model_top_points = mpts.size();
+  rep.prepare_seconds = Seconds(t0);
   auto local_box = [&](const Eigen::AlignedBox2d& b) {
     return std::pair<Eigen::Vector2d, Eigen::Vector2d>((b.min() - origin.head<2>()) * mpu, (b.max() - origin.head<2>()) * mpu);
   };
 
   // Grids (paper: Altitude, AltitudeStd, Mask) on one lattice.
-  auto t0 = std::chrono::steady_clock::now();
+  t0 = std::chrono::steady_clock::now();
   const double s = o.grid_spacing_m;
   const auto [mlo, mhi] = local_box(mb2);
   const auto [olo, ohi] = local_box(overlap);
@@ -439,6 +445,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
                             rep.model_cells, rep.reference_cells, o.min_overlap_cells));
 
   // Pyramids.
+  t0 = std::chrono::steady_clock::now();
   const int levels = PyramidLevels(s, o.max_offset_m, std::min(rep.model_cells, rep.reference_cells));
   rep.pyramid_levels = levels;
   std::vector<AltitudeGrid> mpyr{mg}, rpyr{rg};
@@ -452,6 +459,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     rband.push_back(BandsOf(rpyr[k]));
   }
   const Eigen::Vector2d pivot = Eigen::Vector2d::Zero();
+  rep.pyramid_seconds = Seconds(t0);
 
   // Horizontal: MI (decoupled from altitude), or the joint baseline.
   AlignOptions ao;
@@ -542,11 +550,20 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   T.t = Eigen::Vector3d(al.transform.translation.x(), al.transform.translation.y(), rep.altitude_offset_m - c3.z() * (1 - T.s));
   const double radius = 0.5 * std::hypot(rg.spec.cols * s, rg.spec.rows * s);
 
-  // 7-DOF refinement and its block-bootstrap uncertainty.
+  // 7-DOF refinement and its block-bootstrap uncertainty, over an evenly thinned set of cells (a
+  // pseudo-random subset: a regular stride would alias with the grid's rows).
+  std::vector<Eigen::Vector3d> fit_cells;
+  if (rcells.size() <= std::size_t(o.refine_max_cells)) {
+    fit_cells = rcells;
+  } else {
+    const double keep = double(o.refine_max_cells) / rcells.size();
+    for (std::size_t i = 0; i < rcells.size(); ++i)
+      if (UnitFromBits(Hash(i, 0x7e41)) < keep) fit_cells.push_back(rcells[i]);
+  }
   if (o.refine) {
     t0 = std::chrono::steady_clock::now();
     arena.execute([&] {
-      const RefineOutcome ro = Refine(mg, rcells, nullptr, T, o.refine_iterations, radius, kInteriorFraction * o.dist_thresh_m);
+      const RefineOutcome ro = Refine(mg, fit_cells, nullptr, T, o.refine_iterations, radius, kInteriorFraction * o.dist_thresh_m);
       T = ro.T;
       rep.refine_iterations = ro.iterations;
       rep.refine_cells = ro.cells;
@@ -565,14 +582,14 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   if (o.refine && o.bootstrap > 0) {
     t0 = std::chrono::steady_clock::now();
     const double B = o.bootstrap_block_m;
-    std::vector<int> block(rcells.size());
+    std::vector<int> block(fit_cells.size());
     const int bcols = int(std::ceil(rg.spec.cols * s / B)) + 1;
     int nblocks = 0;
     std::vector<int> id_of;
-    for (std::size_t i = 0; i < rcells.size(); ++i) {
+    for (std::size_t i = 0; i < fit_cells.size(); ++i) {
       // Centroids may sit a little outside the grid: clamp into the block lattice.
-      const int bx = std::clamp(int(std::floor((rcells[i].x() - rg.spec.left) / B)), 0, bcols - 1);
-      const int by = std::max(0, int(std::floor((rg.spec.top - rcells[i].y()) / B)));
+      const int bx = std::clamp(int(std::floor((fit_cells[i].x() - rg.spec.left) / B)), 0, bcols - 1);
+      const int by = std::max(0, int(std::floor((rg.spec.top - fit_cells[i].y()) / B)));
       block[i] = by * bcols + bx;
       nblocks = std::max(nblocks, block[i] + 1);
     }
@@ -585,14 +602,14 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     }
     Rng rng(o.seed);
     double h2 = 0, v2 = 0, r2 = 0, s2 = 0;
-    std::vector<float> w(rcells.size());
+    std::vector<float> w(fit_cells.size());
     std::vector<int> mult(nblocks, 0);
     arena.execute([&] {
       for (int k = 0; k < o.bootstrap; ++k) {
         std::fill(mult.begin(), mult.end(), 0);
         for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
-        for (std::size_t i = 0; i < rcells.size(); ++i) w[i] = float(mult[block[i]]);
-        const RefineOutcome ro = Refine(mg, rcells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);
+        for (std::size_t i = 0; i < fit_cells.size(); ++i) w[i] = float(mult[block[i]]);
+        const RefineOutcome ro = Refine(mg, fit_cells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);
         const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
         h2 += d.horizontal_rms_m * d.horizontal_rms_m;
         v2 += d.vertical_rms_m * d.vertical_rms_m;
@@ -741,7 +758,7 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   j["bootstrap"] = {{"samples", bootstrap_samples}, {"seconds", bootstrap_seconds}};
   j["low_confidence"] = low_confidence;
   j["warnings"] = warnings;
-  j["seconds"] = {{"grids", grid_seconds}, {"search", search_seconds}, {"local", local_seconds}, {"altitude", altitude_seconds},
+  j["seconds"] = {{"prepare", prepare_seconds}, {"grids", grid_seconds}, {"pyramid", pyramid_seconds}, {"search", search_seconds}, {"local", local_seconds}, {"altitude", altitude_seconds},
                   {"refine", refine_seconds}, {"bootstrap", bootstrap_seconds}, {"total", total_seconds}};
   return j;
 }

@@ -37,7 +37,8 @@ struct GeoregisterOptions {
   int candidates = 3;              // peaks of the coarse search followed to the fine levels
   std::string search = "decoupled";  // decoupled (MI in x, y; altitude after) or joint (x, y, z together: the baseline)
   bool refine = true;              // final robust 7-DOF refinement (tilts included) on the grids
-  int refine_iterations = 20;      // most Gauss-Newton iterations of the refinement
+  int refine_iterations = 30;      // most Gauss-Newton iterations of the refinement
+  int refine_max_cells = 200000;   // the refinement uses at most this many reference cells (evenly thinned)
   int bootstrap = 8;               // block-bootstrap resamplings for the uncertainty; 0 = none
   double bootstrap_block_m = 50;   // bootstrap block size
   int min_overlap_cells = 500;     // fewer overlapping cells: an error
@@ -61,6 +62,7 @@ struct GeoregisterOptions {
     v("search", search, "decoupled (MI in x,y then altitude) or joint (x,y,z together; baseline)");
     v("refine", refine, "final robust 7-DOF refinement, tilts included");
     v("refine_iterations", refine_iterations, "most iterations of the refinement");
+    v("refine_max_cells", refine_max_cells, "most reference cells the refinement uses (evenly thinned)");
     v("bootstrap", bootstrap, "block-bootstrap resamplings for the uncertainty (0 = none)");
     v("bootstrap_block_m", bootstrap_block_m, "bootstrap block size, m");
     v("min_overlap_cells", min_overlap_cells, "fewer overlapping cells: error");
@@ -108,7 +110,7 @@ struct GeoregisterReport {
   int bootstrap_samples = 0;
   bool low_confidence = false;
   std::vector<std::string> warnings;
-  double grid_seconds = 0, search_seconds = 0, local_seconds = 0, altitude_seconds = 0, refine_seconds = 0,
+  double prepare_seconds = 0, pyramid_seconds = 0, grid_seconds = 0, search_seconds = 0, local_seconds = 0, altitude_seconds = 0, refine_seconds = 0,
          bootstrap_seconds = 0, total_seconds = 0;
   nlohmann::ordered_json ToJson() const;
   nlohmann::ordered_json TransformJson() const;  // transform.json

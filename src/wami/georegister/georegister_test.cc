@@ -8,58 +8,11 @@
 #include "wami/core/error.h"
 #include "wami/core/random.h"
 #include "wami/io/cameras_io.h"
+#include "wami/georegister/test_town.h"
 #include "wami/sensor/camera.h"
 
 namespace wami {
 namespace {
-
-// A synthetic town: gently sloping ground and flat-roofed blocks of 6-30 m.
-struct Town {
-  std::vector<Eigen::AlignedBox2d> blocks;
-  std::vector<double> heights;
-  double Height(double x, double y) const {
-    double z = 200 + 0.01 * x - 0.006 * y + 1.5 * std::sin(x / 60) * std::cos(y / 45);
-    for (std::size_t i = 0; i < blocks.size(); ++i)
-      if (blocks[i].contains(Eigen::Vector2d(x, y))) z = std::max(z, 200 + heights[i]);
-    return z;
-  }
-};
-
-Town MakeTown(double half, int n, std::uint64_t seed) {
-  Town t;
-  Rng rng(seed);
-  for (int i = 0; i < n; ++i) {
-    const Eigen::Vector2d c(rng.Uniform(-half, half), rng.Uniform(-half, half));
-    const Eigen::Vector2d h(rng.Uniform(6, 25), rng.Uniform(6, 25));
-    t.blocks.emplace_back(c - h, c + h);
-    t.heights.push_back(rng.Uniform(6, 30));
-  }
-  return t;
-}
-
-// Jittered posts over [-half, half]^2 (plus walls at block edges when `walls`), around `centre`.
-PointCloud Sample(const Town& t, double half, double spacing, double noise, bool walls, std::uint64_t seed,
-                  const Eigen::Vector3d& centre) {
-  PointCloud pc;
-  Rng rng(seed);
-  for (double y = -half; y < half; y += spacing)
-    for (double x = -half; x < half; x += spacing) {
-      const double px = x + rng.Uniform(-0.4, 0.4) * spacing, py = y + rng.Uniform(-0.4, 0.4) * spacing;
-      pc.xyz.push_back(centre + Eigen::Vector3d(px, py, t.Height(px, py) + rng.Normal(noise)));
-    }
-  if (walls)
-    for (const auto& b : t.blocks)
-      for (int side = 0; side < 4; ++side) {
-        const Eigen::Vector2d c[4] = {b.min(), {b.max().x(), b.min().y()}, b.max(), {b.min().x(), b.max().y()}};
-        const Eigen::Vector2d a = c[side], e = c[(side + 1) % 4];
-        for (double s = 0; s < 1; s += spacing / (e - a).norm())
-          for (double z = 0.5; z < 6; z += spacing) {
-            const Eigen::Vector2d p = a + s * (e - a);
-            if (std::abs(p.x()) < half && std::abs(p.y()) < half) pc.xyz.push_back(centre + Eigen::Vector3d(p.x(), p.y(), 200 + z));
-          }
-      }
-  return pc;
-}
 
 Sim3d Planted(double dx, double dy, double dz, double heading_deg, double tilt_deg, double scale, const Eigen::Vector3d& about) {
   const Eigen::Quaterniond q = Eigen::Quaterniond(Eigen::AngleAxisd(heading_deg * M_PI / 180, Eigen::Vector3d::UnitZ())) *
@@ -143,8 +96,8 @@ TEST(NelderMead, FindsMinimumOfQuadratic) {
 // The model (dense, with walls) arrives displaced by a planted similarity; registration recovers it.
 TEST(Georegister, RecoversPlantedSimilarity) {
   const Town town = MakeTown(150, 45, 11);
-  PointCloud ref = Sample(town, 160, 2.1, 0.1, false, 1, kCentre);
-  PointCloud model = Sample(town, 140, 0.7, 0.15, true, 2, kCentre);
+  PointCloud ref = SampleTown(town, 160, 2.1, 0.1, false, 1, kCentre);
+  PointCloud model = SampleTown(town, 140, 0.7, 0.15, true, 2, kCentre);
   ref.crs_wkt = model.crs_wkt = kUtm;
   const Eigen::Vector3d about = kCentre + Eigen::Vector3d(10, -20, 210);
   const Sim3d model_from_truth = Planted(24, -17, 6, 1.6, 0.03, 1.004, about);
@@ -172,8 +125,8 @@ TEST(Georegister, RecoversPlantedSimilarity) {
 
 TEST(Georegister, JointSearchBaselineAgrees) {
   const Town town = MakeTown(150, 45, 12);
-  PointCloud ref = Sample(town, 160, 2.1, 0.1, false, 3, kCentre);
-  PointCloud model = Sample(town, 140, 0.8, 0.15, false, 4, kCentre);
+  PointCloud ref = SampleTown(town, 160, 2.1, 0.1, false, 3, kCentre);
+  PointCloud model = SampleTown(town, 140, 0.8, 0.15, false, 4, kCentre);
   const Sim3d model_from_truth = Planted(-13, 9, -4, 0.4, 0, 1.0, kCentre + Eigen::Vector3d(0, 0, 210));
   const std::vector<Eigen::Vector3d> check = CheckPoints(model);
   ApplySimilarity(model_from_truth, &model);
@@ -197,8 +150,8 @@ TEST(Georegister, WorksInFeet) {
     for (auto& p : pc.xyz) p = p / ft;
     return pc;
   };
-  PointCloud ref = to_feet(Sample(town, 160, 2.1, 0.1, false, 5, centre_ft * ft));
-  PointCloud model = to_feet(Sample(town, 140, 0.8, 0.15, false, 6, centre_ft * ft));
+  PointCloud ref = to_feet(SampleTown(town, 160, 2.1, 0.1, false, 5, centre_ft * ft));
+  PointCloud model = to_feet(SampleTown(town, 140, 0.8, 0.15, false, 6, centre_ft * ft));
   ref.crs_wkt = model.crs_wkt = "EPSG:2992";
   const Sim3d model_from_truth = Planted(30 / ft, 12 / ft, 3 / ft, -1.0, 0, 0.998, centre_ft + Eigen::Vector3d(0, 0, 700));
   const std::vector<Eigen::Vector3d> check = CheckPoints(model);
@@ -230,11 +183,11 @@ TEST(Georegister, FlatAreaIsLowConfidence) {
 
 TEST(Georegister, RefusesDisjointOrMismatchedInputs) {
   const Town town = MakeTown(150, 30, 14);
-  PointCloud ref = Sample(town, 100, 2.1, 0.1, false, 7, kCentre);
-  PointCloud far = Sample(town, 100, 1.0, 0.1, false, 8, kCentre + Eigen::Vector3d(5000, 0, 0));
+  PointCloud ref = SampleTown(town, 100, 2.1, 0.1, false, 7, kCentre);
+  PointCloud far = SampleTown(town, 100, 1.0, 0.1, false, 8, kCentre + Eigen::Vector3d(5000, 0, 0));
   ref.crs_wkt = far.crs_wkt = kUtm;
   EXPECT_THROW(Georegister(FastOptions(), far, ref, 2), Error);
-  PointCloud other = Sample(town, 100, 1.0, 0.1, false, 9, kCentre);
+  PointCloud other = SampleTown(town, 100, 1.0, 0.1, false, 9, kCentre);
   other.crs_wkt = "EPSG:32618";
   EXPECT_THROW(Georegister(FastOptions(), other, ref, 2), Error);
   GeoregisterOptions bad;
