@@ -12,8 +12,11 @@
 // takes in the model's own low-order distortions (tilt, scale) that no registration can see past. --split: MODEL is also the source of the
 // reference (REFERENCE ignored): a random 20 % thinned to one point per 2 m cell becomes the sparse
 // reference, the other 80 % the dense model. --synthetic SIDE: a synthetic town SIDE metres across
-// (MODEL and REFERENCE ignored), for speed. --joint: also run the baseline search without decoupling.
+// (MODEL and REFERENCE ignored), for speed. --ortho: MODEL and REFERENCE are orthos (3D-to-2D).
+// --joint: also run the baseline search without decoupling.
 #include <fmt/format.h>
+
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cstdio>
@@ -40,21 +43,7 @@ namespace {
 PointCloud ReadPoints(const std::string& path) {
   const std::string ext = std::filesystem::path(path).extension().string();
   if (ext == ".las") return ReadLas(path);
-  if (ext == ".tif") {  // a DSM: one point per pixel centre
-    const Raster r = ReadRaster(path);
-    cv::Mat z;
-    r.bands[0].convertTo(z, CV_64F);
-    PointCloud pc;
-    pc.crs_wkt = r.crs_wkt;
-    for (int row = 0; row < z.rows; ++row)
-      for (int col = 0; col < z.cols; ++col) {
-        const double h = z.at<double>(row, col);
-        if (!std::isfinite(h) || (r.nodata[0] && h == *r.nodata[0])) continue;
-        const Eigen::Vector2d xy = r.geo_transform->MapFromRaster(col + 0.5, row + 0.5);
-        pc.xyz.emplace_back(xy.x(), xy.y(), h);
-      }
-    return pc;
-  }
+  if (ext == ".tif") return PointsFromRaster(ReadRaster(path));  // a DSM: one point per pixel centre
   if (ext == ".ply" && ReadPlyHeader(path).FaceCount() == 0) return ReadPlyPointCloud(path);
   const TriangleMesh mesh = ReadMesh(path);
   const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
@@ -72,6 +61,60 @@ Sim3d PlantAbout(const Plant& p, const Eigen::Vector3d& c, double mpu) {
          Sim3d(1, Eigen::Quaterniond::Identity(), -c);
 }
 
+// 3D-to-2D: MODEL and REFERENCE are orthos; the model ortho is warped by planted similarities (about its
+// centre) and the registration must return their inverse.
+int EvaluateOrtho(const std::string& model_path, const std::string& reference_path) {
+  const Raster model = ReadRaster(model_path), reference = ReadRaster(reference_path);
+  const auto& gt = model.geo_transform->gt;
+  const double g = gt[1];
+  const Eigen::Vector2d pivot(gt[0] + 0.5 * model.width() * g, gt[3] - 0.5 * model.height() * g);
+  struct P2 {
+    double tx, ty, deg, scale;
+  };
+  const std::vector<P2> plants = {{0, 0, 0, 1}, {12.3, -7.7, 0, 1}, {-25.1, 18.4, 1.5, 1.004}, {20, 20, -2, 0.996}, {-8, -29, 0.7, 1.005}};
+  fmt::print("{:>7} {:>6} {:>6} | {:>8} {:>9} {:>9} {:>8} | {:>6}\n", "plant_m", "deg", "scale", "err_m", "err_px", "rot_deg", "scale_e", "s");
+  std::vector<double> errs;
+  for (const P2& p : plants) {
+    Raster planted = model;
+    cv::Mat src;
+    model.bands[0].convertTo(src, CV_32F);
+    // W in pixel coordinates (columns east, rows south): map CCW is screen CCW with north up.
+    cv::Mat M = cv::getRotationMatrix2D(cv::Point2f(model.width() / 2.0f, model.height() / 2.0f), p.deg, p.scale);
+    M.at<double>(0, 2) += p.tx / g;
+    M.at<double>(1, 2) -= p.ty / g;
+    cv::Mat dst;
+    cv::warpAffine(src, dst, M, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+    planted.bands = {dst};
+    OrthoRegisterOptions o;
+    const OrthoRegisterReport rep = RegisterOrtho(o, planted, reference);
+    // Expected: W^-1 (the unplanted model is taken as registered).
+    const double th = p.deg * M_PI / 180;
+    const Eigen::Rotation2Dd R(th);
+    Similarity2d expected;
+    expected.angle = -th;
+    expected.scale = 1 / p.scale;
+    expected.translation = -(R.inverse() * Eigen::Vector2d(p.tx, p.ty)) / p.scale;
+    // Error: RMS displacement over the model's extent.
+    double e2 = 0;
+    int n = 0;
+    for (double fy = -0.4; fy <= 0.41; fy += 0.2)
+      for (double fx = -0.4; fx <= 0.41; fx += 0.2) {
+        const Eigen::Vector2d q = pivot + Eigen::Vector2d(fx * model.width() * g, fy * model.height() * g);
+        const Eigen::Vector2d a = rep.transform.Apply(q - rep.pivot_crs, Eigen::Vector2d::Zero()) + rep.pivot_crs;
+        const Eigen::Vector2d b = expected.Apply(q - pivot, Eigen::Vector2d::Zero()) + pivot;
+        e2 += (a - b).squaredNorm();
+        ++n;
+      }
+    const double err = std::sqrt(e2 / n);
+    errs.push_back(err);
+    fmt::print("{:>7.1f} {:>6.2f} {:>6.3f} | {:>8.3f} {:>9.3f} {:>9.4f} {:>8.1e} | {:>6.2f} {}\n", std::hypot(p.tx, p.ty), p.deg, p.scale, err,
+               err / rep.reference_pixel_m, std::abs(rep.transform.angle - expected.angle) * 180 / M_PI,
+               std::abs(rep.transform.scale / expected.scale - 1), rep.seconds, rep.low_confidence ? "LOW" : "");
+  }
+  fmt::print("median error {:.3f} m, max {:.3f} m\n", Median(errs), *std::max_element(errs.begin(), errs.end()));
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -82,7 +125,7 @@ int main(int argc, char** argv) {
     }
     GeoregisterOptions options;
     std::string truth_cams, cams, truth_surface;
-    bool split = false, joint = false;
+    bool split = false, joint = false, ortho = false;
     double synthetic = 0;
     for (int i = 3; i < argc; ++i) {
       const std::string a = argv[i];
@@ -90,10 +133,12 @@ int main(int argc, char** argv) {
       else if (a == "--cameras" && i + 1 < argc) cams = argv[++i];
       else if (a == "--truth-surface" && i + 1 < argc) truth_surface = argv[++i];
       else if (a == "--split") split = true;
+      else if (a == "--ortho") ortho = true;
       else if (a == "--synthetic" && i + 1 < argc) synthetic = std::stod(argv[++i]);
       else if (a == "--joint") joint = true;
       else if (!bench::SetOptionArg(options, a)) throw InvalidOption("unknown argument " + a);
     }
+    if (ortho) return EvaluateOrtho(argv[1], argv[2]);
     PointCloud model, reference;
     if (synthetic > 0) {
       // A synthetic town SIDE metres across (MODEL and REFERENCE ignored): a 0.5 m model with walls, 2 m LIDAR.

@@ -10,7 +10,9 @@
 #include <string>
 
 #include "wami/core/testing.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/las.h"
+#include "wami/io/ply.h"
 
 namespace {
 
@@ -322,6 +324,55 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 5d --out " + (bad / "o").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("method"), std::string::npos) << r.err;
+}
+
+TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
+  TempDir sim, out;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 3 --out " + sim.path().string()).exit_code, 0);
+  // The truth surface moved by a known offset stands in for a model in a drifted metadata frame.
+  wami::TriangleMesh mesh = wami::ReadPlyMesh(sim / "truth/mesh_lidar_epoch.ply");
+  for (auto& v : mesh.vertices) v += Eigen::Vector3d(14.0, -9.0, 3.0);
+  wami::WritePlyMesh(out / "model.ply", mesh);
+  Result r = Wami("georegister --model " + (out / "model.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() +
+                  " --cameras " + (sim / "truth/truth.json").string() + " --bootstrap 2 --out " + (out / "g").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(r.out);
+  const auto& t = report["georegister_3d"]["transform"];
+  EXPECT_NEAR(t["translation_at_pivot"][0].get<double>(), -14.0, 0.15) << t.dump(1);
+  EXPECT_NEAR(t["translation_at_pivot"][1].get<double>(), 9.0, 0.15);
+  EXPECT_NEAR(t["translation_at_pivot"][2].get<double>(), -3.0, 0.05);
+  EXPECT_NEAR(t["scale"].get<double>(), 1.0, 5e-4);
+  for (const char* f : {"transform.json", "georegister_report.json", "model_registered.ply", "cameras_registered.json",
+                        "grid_reference.tif", "grid_model.tif", "grids.png", "residual.png", "metric_surface.png"})
+    EXPECT_TRUE(fs::exists(out / "g" / f)) << f;
+  // The registered model lies back on the truth; the cameras moved with it still read as a camera file.
+  const wami::TriangleMesh back = wami::ReadPlyMesh(out / "g/model_registered.ply");
+  const wami::TriangleMesh truth = wami::ReadPlyMesh(sim / "truth/mesh_lidar_epoch.ply");
+  ASSERT_EQ(back.vertices.size(), truth.vertices.size());
+  EXPECT_LT((back.vertices[back.vertices.size() / 2] - truth.vertices[truth.vertices.size() / 2]).norm(), 0.3);
+  const wami::CameraSet cams = wami::ReadCameraSet(out / "g/cameras_registered.json");
+  EXPECT_FALSE(cams.cam_from_world.empty());
+
+  // Bad input: one line naming the file, non-zero exit, no transform written.
+  r = Wami("georegister --model " + (out / "model.ply").string() + " --lidar " + (out / "missing.las").string() + " --out " +
+           (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("missing.las"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(out / "bad" / "transform.json"));
+  for (auto& v : mesh.vertices) v += Eigen::Vector3d(5000.0, 0.0, 0.0);  // nowhere near the LIDAR
+  wami::WritePlyMesh(out / "far.ply", mesh);
+  r = Wami("georegister --model " + (out / "far.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() + " --out " +
+           (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("do not overlap"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out / "bad" / "transform.json"));
+  r = Wami("georegister --model " + (out / "model.ply").string() + " --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  r = Wami("georegister --model " + (out / "model.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() +
+           " --grid_spacing_m -1 --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("grid_spacing_m"), std::string::npos) << r.err;
 }
 
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {

@@ -371,6 +371,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   GeoregisterResult result;
   GeoregisterReport& rep = result.report;
   rep.search = o.search;
+  rep.grid_spacing_m = o.grid_spacing_m;
   if (model.size() < 3) throw Error("georegister: the model has fewer than 3 points");
   if (reference.size() < 3) throw Error("georegister: the reference has fewer than 3 points");
 
@@ -689,6 +690,23 @@ PointCloud SampleSurface(const TriangleMesh& mesh, double spacing) {
   return pc;
 }
 
+PointCloud PointsFromRaster(const Raster& dsm) {
+  if (dsm.bands.empty() || !dsm.geo_transform) throw Error("georegister: the DSM has no bands or no geo-transform");
+  cv::Mat z;
+  dsm.bands[0].convertTo(z, CV_64F);
+  const std::optional<double> nodata = dsm.nodata.empty() ? std::nullopt : dsm.nodata[0];
+  PointCloud pc;
+  pc.crs_wkt = dsm.crs_wkt;
+  for (int row = 0; row < z.rows; ++row)
+    for (int col = 0; col < z.cols; ++col) {
+      const double h = z.at<double>(row, col);
+      if (!std::isfinite(h) || (nodata && h == *nodata)) continue;
+      const Eigen::Vector2d xy = dsm.geo_transform->MapFromRaster(col + 0.5, row + 0.5);
+      pc.xyz.emplace_back(xy.x(), xy.y(), h);
+    }
+  return pc;
+}
+
 void ApplySimilarity(const Sim3d& t, PointCloud* cloud) {
   for (Eigen::Vector3d& p : cloud->xyz) p = t * p;
 }
@@ -747,7 +765,7 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   j["transform"] = TransformJson();
   j["inputs"] = {{"model_points", model_points}, {"model_top_surface_points", model_top_points}, {"reference_points", reference_points}};
   j["grids"] = {{"model_cells", model_cells}, {"reference_cells", reference_cells}, {"overlap_cells", overlap_cells},
-                {"relief_m", relief_m}, {"pyramid_levels", pyramid_levels}, {"coarse_spacing_m", coarse_spacing_m}};
+                {"relief_m", relief_m}, {"spacing_m", grid_spacing_m}, {"pyramid_levels", pyramid_levels}, {"coarse_spacing_m", coarse_spacing_m}};
   j["search"] = {{"method", search}, {"offset_m", Vec(search_offset_m)}, {"peak_ratio", std::isfinite(search_peak_ratio) ? search_peak_ratio : 1e9},
                  {"evaluations", search_evaluations}, {"seconds", search_seconds}};
   j["horizontal"] = {{"translation_m", Vec(horizontal.translation)}, {"rotation_deg", horizontal.angle * 180 / M_PI},

@@ -91,7 +91,7 @@ struct GeoregisterReport {
   std::size_t model_cells = 0, reference_cells = 0, overlap_cells = 0;
   double relief_m = 0;  // robust altitude spread of the reference over the overlap
   int pyramid_levels = 0;
-  double coarse_spacing_m = 0;
+  double grid_spacing_m = 0, coarse_spacing_m = 0;
   std::string search;
   Eigen::Vector2d search_offset_m = Eigen::Vector2d::Zero();  // after the coarse-to-fine translation search
   double search_peak_ratio = 0;
@@ -137,6 +137,9 @@ std::vector<float> ResidualMap(const GeoregisterResult& result);
 // length, so walls get few), one point at each centroid.
 // A mesh's vertices alone are no surface sample: a large flat triangle holds none inside.
 PointCloud SampleSurface(const TriangleMesh& mesh, double spacing);
+
+// A DSM raster (band 0, nodata and NaN skipped) as one point per pixel centre, CRS units.
+PointCloud PointsFromRaster(const Raster& dsm);
 
 // Applies a CRS-unit similarity: points and vertices move, normals rotate.
 void ApplySimilarity(const Sim3d& ref_from_model, PointCloud* cloud);

@@ -256,6 +256,64 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       recon_figures.push_back(*f);
   }
 
+  // Georegistration to the reference LIDAR (and ortho).
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "georegister" || s.summary.empty() || !s.summary.contains("georegister_3d")) continue;
+    const auto& g = s.summary["georegister_3d"];
+    const auto& t = g["transform"];
+    const double mpu = t["metres_per_unit"].get<double>();
+    h << "<h3>Georegistration</h3>\n<table>\n";
+    h << Row("model to reference", fmt::format("shift at the pivot ({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg about up, "
+                                               "tilts {:.4f} / {:.4f} deg, scale {:.6f}{}",
+                                               t["translation_at_pivot"][0].get<double>() * mpu, t["translation_at_pivot"][1].get<double>() * mpu,
+                                               t["translation_at_pivot"][2].get<double>() * mpu, t["rotation_deg"]["about_up"].get<double>(),
+                                               t["rotation_deg"]["about_east"].get<double>(), t["rotation_deg"]["about_north"].get<double>(),
+                                               t["scale"].get<double>(), t["low_confidence"].get<bool>() ? " <b>(low confidence)</b>" : ""))
+      << Row("uncertainty (1-sigma, bootstrap)", fmt::format("{:.2f} m horizontal, {:.2f} m vertical RMS, {:.4f} deg, scale {:.1e}",
+                                                             t["uncertainty_1sigma"]["horizontal_rms_m"].get<double>(),
+                                                             t["uncertainty_1sigma"]["vertical_rms_m"].get<double>(),
+                                                             t["uncertainty_1sigma"]["rotation_deg"].get<double>(),
+                                                             t["uncertainty_1sigma"]["scale_error"].get<double>()))
+      << Row("grids", fmt::format("{} overlapping cells of {:.1f} m, relief {:.1f} m; coarse peak ratio {:.2f}; after refinement "
+                                  "{:.0f} % agree (robust sigma {:.2f} m)",
+                                  Number(g["grids"]["overlap_cells"]), g["grids"]["spacing_m"].get<double>(), g["grids"]["relief_m"].get<double>(),
+                                  g["search"]["peak_ratio"].get<double>(), 100 * g["refine"]["inlier_fraction"].get<double>(),
+                                  g["refine"]["robust_sigma_m"].get<double>()))
+      << Row("time", fmt::format("{:.2f} s (grids {:.2f}, search {:.2f}, refinement {:.2f}, bootstrap {:.2f})",
+                                 g["seconds"]["total"].get<double>(), g["seconds"]["grids"].get<double>(),
+                                 g["seconds"]["search"].get<double>() + g["seconds"]["local"].get<double>(),
+                                 g["seconds"]["refine"].get<double>(), g["seconds"]["bootstrap"].get<double>()));
+    if (s.summary.contains("georegister_2d")) {
+      const auto& o = s.summary["georegister_2d"];
+      h << Row("true ortho to reference ortho", fmt::format("shift ({:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f}; {:.2f} m from the 3D result",
+                                                           o["translation_m"][0].get<double>(), o["translation_m"][1].get<double>(),
+                                                           o["rotation_deg"].get<double>(), o["scale"].get<double>(),
+                                                           o.value("difference_from_3d_m", 0.0)));
+    }
+    if (s.summary.contains("vs_truth")) {
+      const auto& v = s.summary["vs_truth"];
+      h << Row("model frame vs truth", fmt::format("offset ({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f} (the model's best fit to the true DSM)",
+                                                  v["model_frame_offset_m"][0].get<double>(), v["model_frame_offset_m"][1].get<double>(),
+                                                  v["model_frame_offset_m"][2].get<double>(), v["model_frame_rotation_deg"].get<double>(),
+                                                  v["model_frame_scale"].get<double>()))
+        << Row("registration vs truth", fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}{}",
+                                                   v["horizontal_rms_m"].get<double>(), v["vertical_rms_m"].get<double>(),
+                                                   v["rotation_deg"].get<double>(), v["scale_error"].get<double>(),
+                                                   v.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", v["ortho_shift_error_m"].get<double>()) : std::string()));
+    }
+    h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json, grid_reference.tif (altitude, std, residual)");
+    h << "</table>\n";
+    if (auto f = AddPicture(out, out / "georegister" / "metric_surface.png", "georegister_metric",
+                            "Georegistration metric (mutual information of the altitude and altitude-std grids) over the horizontal offset"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "georegister" / "grids.png", "georegister_grids",
+                            "Altitude and AltitudeStd grids of the model and of the reference LIDAR (paper Figure 4)"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "georegister" / "residual.png", "georegister_residual",
+                            "Reference LIDAR minus the registered model (blue: model higher, red: lower)"))
+      recon_figures.push_back(*f);
+  }
+
   // Moving target detection, and against the simulator's movers where there are some.
   for (const StageRecord& s : report.stages) {
     if (s.name != "detect" || s.summary.empty() || !s.summary.contains("detections")) continue;

@@ -20,6 +20,8 @@
 #include "wami/detect/detect.h"
 #include "wami/io/raster_io.h"
 #include "wami/reconstruct/reconstruct.h"
+#include "wami/georegister/georegister.h"
+#include "wami/sensor/geodesy.h"
 #include "wami/texture/texture.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/ply.h"
@@ -45,7 +47,6 @@ struct LaterStage {
   const char* what;
 };
 constexpr LaterStage kLaterStages[] = {
-    {"georegister", "#7", "3D-to-3D against the LIDAR, 3D-to-2D against the reference ortho"},
     {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
 };
 
@@ -98,6 +99,50 @@ void RunRecordedStage(const fs::path& out, bool force, const json& inputs, const
   stage->status = "done";
   WriteFileAtomic(state_path, json{{"fingerprint", fingerprint}, {"inputs", inputs}, {"outputs", outputs},
                                    {"seconds", stage->seconds}}.dump(2) + "\n");
+}
+
+// Status of the named stage so far ("" when it has not run).
+std::string StageStatus(const RunReport& report, const std::string& name) {
+  for (const StageRecord& s : report.stages)
+    if (s.name == name) return s.status;
+  return "";
+}
+
+// Evaluation only: the registration against the model's best fit to the simulator's true surface (a
+// dense DSM; the model's own tilt and scale errors are in that fit, so they do not count against the
+// registration), and the 3D-to-2D result against the same.
+ordered_json GeoregistrationVsTruth(const GeoregisterOptions& options, const GeoregisterRequest& req, const fs::path& truth_dsm,
+                                    const ordered_json& summary) {
+  GeoregisterOptions o = options;
+  o.bootstrap = 0;
+  const TriangleMesh mesh = ReadPlyMesh(req.model);
+  const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
+  const PointCloud model = SampleSurface(mesh, o.grid_spacing_m / 2 / mpu);
+  const GeoregisterResult fit = Georegister(o, model, PointsFromRaster(ReadRaster(truth_dsm)), req.threads);
+  const auto& t = summary["georegister_3d"]["transform"];
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = t["matrix"][r][c].get<double>();
+  const Sim3d estimate = Sim3d::FromMatrix4(m);
+  std::vector<Eigen::Vector3d> check;
+  for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
+  const TransformDifference d = CompareTransforms(estimate, fit.report.ref_from_model, check);
+  const Eigen::Vector3d c = fit.report.pivot_crs;
+  const Eigen::Vector3d datum = (fit.report.ref_from_model * c - c) * mpu;
+  ordered_json j = {{"truth", "the model's best fit to the true DSM"},
+                    {"model_frame_offset_m", {datum.x(), datum.y(), datum.z()}},
+                    {"model_frame_rotation_deg", RotationAngle(fit.report.ref_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
+                    {"model_frame_scale", fit.report.ref_from_model.scale},
+                    {"horizontal_rms_m", d.horizontal_rms_m * mpu}, {"vertical_rms_m", d.vertical_rms_m * mpu},
+                    {"rotation_deg", d.rotation_deg}, {"scale_error", d.scale_error}};
+  if (summary.contains("georegister_2d")) {
+    const Eigen::Vector2d shift2d(summary["georegister_2d"]["translation_m"][0].get<double>(),
+                                  summary["georegister_2d"]["translation_m"][1].get<double>());
+    const Eigen::Vector3d p(summary["georegister_2d"]["pivot"][0].get<double>(), summary["georegister_2d"]["pivot"][1].get<double>(), c.z());
+    const Eigen::Vector2d truth2d = ((fit.report.ref_from_model * p - p) * mpu).head<2>();
+    j["ortho_shift_error_m"] = (shift2d - truth2d).norm();
+  }
+  return j;
 }
 
 // A stage that failed on bad input: recorded in the report (which is still written), and on stderr.
@@ -157,7 +202,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + 4 + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 5 + int(std::size(kLaterStages));
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -259,7 +304,7 @@ RunReport RunPipeline(const RunOptions& options) {
     const TextureOptions to;
     TextureOptions copy = to;
     Announce(++index, total, "texture", fmt::format("{} frames", dataset.frames.size()));
-    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && report.stages.back().status != "failed";
+    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && StageStatus(report, "reconstruct") != "failed";
     if (!have_mesh) {
       stage.status = "skipped";
       stage.note = "no reconstructed mesh";
@@ -297,6 +342,65 @@ RunReport RunPipeline(const RunOptions& options) {
     report.stages.push_back(stage);
   }
 
+  // 6. Georegistration of the model to the dataset's reference LIDAR (and its true ortho to the reference
+  // ortho); the registered mesh and cameras go beside. On a simulation, scored against the model's best
+  // fit to the true surface.
+  {
+    StageRecord stage{"georegister", "", 0, "issue #7: altitude/std grids + mutual information, 7-DOF refinement", ordered_json::object()};
+    const GeoregisterOptions go;
+    const OrthoRegisterOptions oo;
+    GeoregisterOptions copy = go;
+    OrthoRegisterOptions ocopy = oo;
+    Announce(++index, total, "georegister", "model vs reference LIDAR");
+    const auto lidar = dataset.products.find("lidar");
+    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && StageStatus(report, "reconstruct") != "failed";
+    if (!have_mesh) {
+      stage.status = "skipped";
+      stage.note = "no reconstructed mesh";
+    } else if (lidar == dataset.products.end() || !fs::exists(dataset.Resolve(lidar->second))) {
+      stage.status = "skipped";
+      stage.note = "the dataset names no reference LIDAR (products.lidar)";
+    } else {
+      try {
+        GeoregisterRequest req;
+        req.model = out / "reconstruct" / "mesh.ply";
+        req.lidar = dataset.Resolve(lidar->second);
+        req.cameras = out / "calibrate" / "cameras.json";
+        const auto ortho = dataset.products.find("ortho");
+        if (ortho != dataset.products.end() && fs::exists(out / "texture" / "ortho.tif") && fs::exists(dataset.Resolve(ortho->second))) {
+          req.model_ortho = out / "texture" / "ortho.tif";
+          req.reference_ortho = dataset.Resolve(ortho->second);
+        }
+        req.out = out / "georegister";
+        req.threads = options.threads;
+        const json inputs = {{"stage", "georegister"}, {"version", WAMI_VERSION},
+                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
+                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                             {"lidar", {req.lidar.string(), fs::file_size(req.lidar)}},
+                             {"ortho", req.model_ortho.empty() ? "" : req.reference_ortho.string()},
+                             {"options", FieldsToJson(ListFields(copy))}, {"ortho_options", FieldsToJson(ListFields(ocopy))}};
+        RunRecordedStage(out, options.force, inputs,
+                         {"georegister/transform.json", "georegister/georegister_report.json", "georegister/cameras_registered.json",
+                          "georegister/run_summary.json"},
+                         "georegister/run_summary.json",
+                         [&] {
+                           ordered_json summary = RunGeoregister(go, oo, req);
+                           summary.erase("options");
+                           summary.erase("ortho_options");
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif")) {  // evaluation only
+                             summary["vs_truth"] = GeoregistrationVsTruth(go, req, *sim_dir / "truth" / "dsm.tif", summary);
+                           }
+                           WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
+                           return summary;
+                         },
+                         &stage);
+      } catch (const Error& e) {
+        MarkFailed(e, &stage, &report);
+      }
+    }
+    report.stages.push_back(stage);
+  }
+
   // 6. Moving target detection against the textured model; on a simulation, scored against its movers.
   {
     StageRecord stage{"detect", "", 0, "issue #9: 3D change detection against the textured model", ordered_json::object()};
@@ -304,8 +408,8 @@ RunReport RunPipeline(const RunOptions& options) {
     dop.depth_pictures = true;
     DetectOptions copy = dop;
     Announce(++index, total, "detect", fmt::format("{} frames", dataset.frames.size()));
-    const bool have_model = fs::exists(out / "texture" / "texture_model.bin") && report.stages.back().status != "failed" &&
-                            report.stages.back().status != "skipped";
+    const bool have_model = fs::exists(out / "texture" / "texture_model.bin") && StageStatus(report, "texture") != "failed" &&
+                            StageStatus(report, "texture") != "skipped";
     if (!have_model) {
       stage.status = "skipped";
       stage.note = "no texture model";
