@@ -13,18 +13,21 @@
 // reference (REFERENCE ignored): a random 20 % thinned to one point per 2 m cell becomes the sparse
 // reference, the other 80 % the dense model. --synthetic SIDE: a synthetic town SIDE metres across
 // (MODEL and REFERENCE ignored), for speed. --ortho: MODEL and REFERENCE are orthos (3D-to-2D).
-// --joint: also run the baseline search without decoupling.
+// --export DIR: write the 24 m / 2 deg / 0.24 % planted model and the reference as PLY (for another
+// tool's ICP); --compare-matrix FILE: score that tool's 4x4 (applied to the planted model). --joint: also run the baseline search without decoupling.
 #include <fmt/format.h>
 
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <unordered_map>
 #include <sstream>
 
 #include "option_args.h"
+#include "wami/core/error.h"
 #include "wami/core/random.h"
 #include "wami/core/statistics.h"
 #include "wami/georegister/georegister.h"
@@ -124,7 +127,7 @@ int main(int argc, char** argv) {
       return 2;
     }
     GeoregisterOptions options;
-    std::string truth_cams, cams, truth_surface;
+    std::string truth_cams, cams, truth_surface, export_dir, compare_matrix;
     bool split = false, joint = false, ortho = false;
     double synthetic = 0;
     for (int i = 3; i < argc; ++i) {
@@ -134,6 +137,8 @@ int main(int argc, char** argv) {
       else if (a == "--truth-surface" && i + 1 < argc) truth_surface = argv[++i];
       else if (a == "--split") split = true;
       else if (a == "--ortho") ortho = true;
+      else if (a == "--export" && i + 1 < argc) export_dir = argv[++i];
+      else if (a == "--compare-matrix" && i + 1 < argc) compare_matrix = argv[++i];
       else if (a == "--synthetic" && i + 1 < argc) synthetic = std::stod(argv[++i]);
       else if (a == "--joint") joint = true;
       else if (!bench::SetOptionArg(options, a)) throw InvalidOption("unknown argument " + a);
@@ -223,9 +228,43 @@ int main(int argc, char** argv) {
       true_from_model = fit.report.ref_from_model;
     }
     fmt::print("model {} points, reference {} points, metres per unit {}\n", model.size(), reference.size(), mpu);
-    const std::vector<Plant> plants = {{0, 0, 0, 0, 0, 1},         {30, 0, 5, 0, 0.02, 1.0},     {21, -21, -8, 2.0, 0.02, 1.005},
+    const std::vector<Plant> plants = {{17, -17, 2, 2.0, 0, 1.0024}, {0, 0, 0, 0, 0, 1},         {30, 0, 5, 0, 0.02, 1.0},     {21, -21, -8, 2.0, 0.02, 1.005},
                                        {-25, 15, 3, -1.5, 0.03, 0.995}, {10, 28, 0, 1.0, -0.02, 1.003}, {-18, -24, 12, -2.0, 0.01, 0.996}};
     const Eigen::Vector3d centre = model.Bounds().center();
+    // The baseline case: 24 m, 2 deg, 0.24 % scale (CloudCompare's ICP is run on the exported pair).
+    const Plant baseline_case{17, -17, 2, 2.0, 0, 1.0024};
+    if (!export_dir.empty() || !compare_matrix.empty()) {
+      PointCloud moved = model;
+      const Sim3d planted = PlantAbout(baseline_case, centre, mpu);
+      ApplySimilarity(planted, &moved);
+      if (!export_dir.empty()) {
+        std::filesystem::create_directories(export_dir);
+        WritePlyPointCloud(std::filesystem::path(export_dir) / "model_planted.ply", moved);
+        WritePlyPointCloud(std::filesystem::path(export_dir) / "reference.ply", reference);
+        fmt::print("wrote {}/model_planted.ply ({} points) and reference.ply ({} points)\n", export_dir, moved.size(), reference.size());
+        return 0;
+      }
+      // A 4x4 (e.g. CloudCompare's registration matrix, applied to model_planted) against the truth.
+      std::ifstream in(compare_matrix);
+      Eigen::Matrix4d m;
+      for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c)
+          if (!(in >> m(r, c))) throw FileError(compare_matrix, "expected 16 numbers");
+      Eigen::Matrix3d R = m.topLeftCorner<3, 3>();
+      const double scale = std::cbrt(R.determinant());
+      const Eigen::JacobiSVD<Eigen::Matrix3d> svd(R / scale, Eigen::ComputeFullU | Eigen::ComputeFullV);
+      const Sim3d estimate(scale, Eigen::Quaterniond(svd.matrixU() * svd.matrixV().transpose()), m.topRightCorner<3, 1>());
+      std::vector<Eigen::Vector3d> check;
+      for (std::size_t i = 0; i < moved.size(); i += std::max<std::size_t>(1, moved.size() / 5000)) check.push_back(moved.xyz[i]);
+      const Sim3d truth = true_from_model * planted.Inverse();
+      std::vector<double> h;
+      for (const auto& p : check) h.push_back((estimate * p - truth * p).head<2>().norm() * mpu);
+      const TransformDifference d = CompareTransforms(estimate, truth, check);
+      fmt::print("matrix {}: horizontal median {:.3f} m, max {:.3f} m, RMS {:.3f} m; vertical RMS {:.3f} m; rotation {:.4f} deg; scale {:.1e}\n",
+                 compare_matrix, Median(h), *std::max_element(h.begin(), h.end()), d.horizontal_rms_m * mpu, d.vertical_rms_m * mpu,
+                 d.rotation_deg, d.scale_error);
+      return 0;
+    }
     std::vector<std::string> searches{"decoupled"};
     if (joint) searches.push_back("joint");
     for (const std::string& search : searches) {
@@ -243,6 +282,11 @@ int main(int argc, char** argv) {
         std::vector<Eigen::Vector3d> check;
         for (std::size_t i = 0; i < moved.size(); i += std::max<std::size_t>(1, moved.size() / 5000)) check.push_back(moved.xyz[i]);
         const TransformDifference d = CompareTransforms(res.report.ref_from_model, truth, check);
+        std::vector<double> hd;
+        for (const auto& q : check) hd.push_back((res.report.ref_from_model * q - truth * q).head<2>().norm() * mpu);
+        if (&p == &plants.front())
+          fmt::print("  (24 m / 2 deg / 0.24 % case: horizontal median {:.3f} m, max {:.3f} m)\n", Median(hd),
+                     *std::max_element(hd.begin(), hd.end()));
         const auto& rp = res.report;
         if (getenv("EVAL_VERBOSE")) {
           const Eigen::AngleAxisd e(res.report.ref_from_model.rotation * truth.rotation.conjugate());

@@ -128,18 +128,24 @@ std::vector<Eigen::Vector3d> TopSurface(const std::vector<Eigen::Vector3d>& poin
     if (p.allFinite()) lo = lo.cwiseMin(p.head<2>()), hi = hi.cwiseMax(p.head<2>());
   if (!(hi.x() >= lo.x())) return {};
   const GridSpec spec = GridSpec::Covering(lo, hi, cell);
-  std::vector<double> top(spec.size(), -std::numeric_limits<double>::infinity());
-  auto index = [&](const Eigen::Vector3d& p) {
-    const int c = std::min(spec.cols - 1, int((p.x() - spec.left) / cell));
-    const int r = std::min(spec.rows - 1, int((spec.top - p.y()) / cell));
-    return std::size_t(std::max(0, r)) * spec.cols + std::size_t(std::max(0, c));
-  };
-  for (const Eigen::Vector3d& p : points)
-    if (p.allFinite()) top[index(p)] = std::max(top[index(p)], p.z());
+  std::vector<float> top(spec.size(), -std::numeric_limits<float>::infinity());
+  std::vector<std::uint32_t> bucket(points.size());
+  const double inv = 1 / cell;
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    const Eigen::Vector3d& p = points[i];
+    if (!p.allFinite()) {
+      bucket[i] = std::uint32_t(-1);
+      continue;
+    }
+    const int c = std::clamp(int((p.x() - spec.left) * inv), 0, spec.cols - 1);
+    const int r = std::clamp(int((spec.top - p.y()) * inv), 0, spec.rows - 1);
+    bucket[i] = std::uint32_t(std::size_t(r) * spec.cols + c);
+    top[bucket[i]] = std::max(top[bucket[i]], float(p.z()));
+  }
   std::vector<Eigen::Vector3d> out;
   out.reserve(points.size());
-  for (const Eigen::Vector3d& p : points)
-    if (p.allFinite() && p.z() >= top[index(p)] - depth) out.push_back(p);
+  for (std::size_t i = 0; i < points.size(); ++i)
+    if (bucket[i] != std::uint32_t(-1) && points[i].z() >= double(top[bucket[i]]) - depth) out.push_back(points[i]);
   return out;
 }
 

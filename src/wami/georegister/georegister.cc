@@ -411,7 +411,11 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   const Eigen::Vector3d origin(std::round(centre.x()), std::round(centre.y()), 0.0);
   auto to_local = [&](const PointCloud& pc) {
     std::vector<Eigen::Vector3d> v(pc.size());
-    for (std::size_t i = 0; i < pc.size(); ++i) v[i] = (pc.xyz[i] - origin) * mpu;
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pc.size(), 65536), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i < r.end(); ++i) v[i] = (pc.xyz[i] - origin) * mpu;
+      });
+    });
     return v;
   };
   auto t0 = std::chrono::steady_clock::now();
@@ -610,7 +614,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
         std::fill(mult.begin(), mult.end(), 0);
         for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
         for (std::size_t i = 0; i < fit_cells.size(); ++i) w[i] = float(mult[block[i]]);
-        const RefineOutcome ro = Refine(mg, fit_cells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);
+        const RefineOutcome ro = Refine(mg, fit_cells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);  // from the solution
         const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
         h2 += d.horizontal_rms_m * d.horizontal_rms_m;
         v2 += d.vertical_rms_m * d.vertical_rms_m;
