@@ -21,6 +21,7 @@
 #include "wami/pipeline/run.h"
 #include "wami/simulate/simulate.h"
 #include "wami/io/mesh_io.h"
+#include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/georegister/georegister.h"
 #include "wami/texture/texture.h"
 #include "wami/detect/detect.h"
@@ -252,6 +253,19 @@ int main(int argc, char** argv) {
   AddOptionFields(georegister, georegister_options);
   AddOptionFields(georegister, ortho_register_options, "ortho.");
 
+  wami::LidarToMeshOptions evaluate_options;
+  std::string evaluate_mesh, evaluate_lidar, evaluate_out;
+  int evaluate_threads = 0;
+  CLI::App* evaluate = app.add_subcommand(
+      "evaluate", "LIDAR-to-mesh accuracy: every LIDAR point's distance to the mesh (exact, or the paper's 3-nearest-vertex\n"
+                  "facet), statistics, histogram CSV/PNG, error map GeoTIFF/PNG, points with distances as LAS (docs/evaluate.md)");
+  evaluate->allow_config_extras(CLI::config_extras_mode::error);
+  evaluate->add_option("--mesh", evaluate_mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply")->required();
+  evaluate->add_option("--lidar", evaluate_lidar, "reference LIDAR (.las or .ply) in the mesh's CRS")->required();
+  evaluate->add_option("--out", evaluate_out, "output folder")->required();
+  evaluate->add_option("--threads", evaluate_threads, "worker threads, 0 = all cores");
+  AddOptionFields(evaluate, evaluate_options);
+
   CLI::App* render = app.add_subcommand(
       "render", "render the textured model to a camera (expected grey, spread, range, normal, mask) or as a\n"
                 "true ortho GeoTIFF (docs/texture.md)");
@@ -350,6 +364,12 @@ int main(int argc, char** argv) {
       nlohmann::ordered_json summary = wami::RunGeoregister(georegister_options, ortho_register_options, georegister_request);
       summary.erase("options");
       summary.erase("ortho_options");
+      std::cout << summary.dump(2) << "\n";
+      return 0;
+    }
+    if (*evaluate) {
+      nlohmann::ordered_json summary = wami::RunLidarToMesh(evaluate_options, evaluate_mesh, evaluate_lidar, evaluate_out, evaluate_threads);
+      summary.erase("options");
       std::cout << summary.dump(2) << "\n";
       return 0;
     }

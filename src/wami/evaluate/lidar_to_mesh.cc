@@ -1,0 +1,348 @@
+#include "wami/evaluate/lidar_to_mesh.h"
+
+#include <fmt/format.h>
+#include <nanoflann.hpp>
+#include <spdlog/spdlog.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/option_fields.h"
+#include "wami/io/image.h"
+#include "wami/io/las.h"
+#include "wami/io/mesh_io.h"
+#include "wami/io/ply.h"
+#include "wami/io/raster_io.h"
+#include "wami/raycast/ray_scene.h"
+#include "wami/sensor/geodesy.h"
+
+namespace wami {
+
+namespace {
+
+double Quantile(const std::vector<double>& sorted, double q) {
+  if (sorted.empty()) return 0;
+  const double pos = q * double(sorted.size() - 1);
+  const std::size_t i = std::size_t(pos);
+  const double f = pos - double(i);
+  return i + 1 < sorted.size() ? sorted[i] * (1 - f) + sorted[i + 1] * f : sorted[i];
+}
+
+// Mesh vertices for nanoflann.
+struct VertexCloud {
+  const std::vector<Eigen::Vector3f>* v;
+  std::size_t kdtree_get_point_count() const { return v->size(); }
+  float kdtree_get_pt(std::size_t i, std::size_t d) const { return (*v)[i][int(d)]; }
+  template <class B>
+  bool kdtree_get_bbox(B&) const {
+    return false;
+  }
+};
+using VertexTree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, VertexCloud>, VertexCloud, 3>;
+
+}  // namespace
+
+void LidarToMeshOptions::Check() const {
+  auto fail = [](const std::string& what) { throw InvalidOption("evaluate: " + what); };
+  if (method != "exact" && method != "three_nearest") fail("method must be exact or three_nearest, got '" + method + "'");
+  if (!(max_distance_m > 0)) fail(fmt::format("max_distance_m must be > 0, got {}", max_distance_m));
+  if (!(histogram_bin_m > 0)) fail(fmt::format("histogram_bin_m must be > 0, got {}", histogram_bin_m));
+  if (!(histogram_max_m > histogram_bin_m && histogram_max_m / histogram_bin_m <= 100000))
+    fail("histogram_max_m must exceed histogram_bin_m (and hold at most 100000 bins)");
+  if (!(error_map_cell_m > 0)) fail(fmt::format("error_map_cell_m must be > 0, got {}", error_map_cell_m));
+}
+
+DistanceSummary SummariseDistances(std::vector<double> v) {
+  DistanceSummary s;
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  s.count = v.size();
+  if (v.empty()) return s;
+  std::sort(v.begin(), v.end());
+  double sum = 0, sum2 = 0;
+  for (double x : v) sum += x, sum2 += x * x;
+  s.mean = sum / v.size();
+  s.rmse = std::sqrt(sum2 / v.size());
+  s.median = s.p50 = Quantile(v, 0.5);
+  s.p16 = Quantile(v, 0.16);
+  s.p84 = Quantile(v, 0.84);
+  s.p90 = Quantile(v, 0.90);
+  s.p95 = Quantile(v, 0.95);
+  s.max = v.back();
+  return s;
+}
+
+nlohmann::ordered_json DistanceSummary::ToJson() const {
+  return {{"count", count}, {"mean_m", mean}, {"median_m", median}, {"rmse_m", rmse}, {"p16_m", p16}, {"p50_m", p50},
+          {"p84_m", p84}, {"p90_m", p90}, {"p95_m", p95}, {"max_m", max}};
+}
+
+nlohmann::ordered_json LidarToMeshResult::ToJson() const {
+  nlohmann::ordered_json j;
+  j["method"] = method;
+  j["lidar_points"] = lidar_points;
+  j["evaluated"] = evaluated;
+  j["outside_footprint"] = outside_footprint;
+  j["beyond_max_distance"] = beyond_max;
+  j["distance"] = distance.ToJson();
+  j["vertical_difference"] = vertical.ToJson();
+  j["vertical_difference"]["note"] = "LIDAR minus mesh along the vertical; the quantiles are of the signed values";
+  j["vertical_abs"] = vertical_abs.ToJson();
+  j["histogram"] = {{"bin_m", histogram_edges.size() > 1 ? histogram_edges[1] - histogram_edges[0] : 0.0}, {"counts", histogram}};
+  j["seconds"] = seconds;
+  j["points_per_second"] = points_per_second;
+  return j;
+}
+
+LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& mesh, const PointCloud& lidar, int threads) {
+  o.Check();
+  const auto t0 = std::chrono::steady_clock::now();
+  if (mesh.faces.empty()) throw Error("evaluate: the mesh has no triangles");
+  if (lidar.empty()) throw Error("evaluate: the LIDAR cloud is empty");
+  std::string crs = mesh.crs_wkt.empty() ? lidar.crs_wkt : mesh.crs_wkt;
+  if (!mesh.crs_wkt.empty() && !lidar.crs_wkt.empty() && mesh.crs_wkt != lidar.crs_wkt) {
+    const CrsDescription a = DescribeCrs(mesh.crs_wkt), b = DescribeCrs(lidar.crs_wkt);
+    if (a.name != b.name || a.metres_per_unit != b.metres_per_unit)
+      throw Error(fmt::format("evaluate: the mesh's CRS ({}) differs from the LIDAR's ({})", a.name, b.name));
+  }
+  const double mpu = crs.empty() ? 1.0 : DescribeCrs(crs).metres_per_unit;
+  LidarToMeshResult r;
+  r.method = o.method;
+  r.lidar_points = lidar.size();
+  // Local frame in metres about the mesh's centre.
+  const Eigen::Vector3d centre = mesh.Bounds().center();
+  std::vector<Eigen::Vector3f> verts(mesh.vertices.size());
+  for (std::size_t i = 0; i < verts.size(); ++i) verts[i] = ((mesh.vertices[i] - centre) * mpu).cast<float>();
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  std::unique_ptr<RayScene> scene;
+  arena.execute([&] { scene = std::make_unique<RayScene>(verts, mesh.faces, threads > 0 ? threads : 2); });
+  VertexCloud vc{&verts};
+  std::unique_ptr<VertexTree> tree;
+  if (o.method == "three_nearest") {
+    tree = std::make_unique<VertexTree>(3, vc, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+    tree->buildIndex();
+  }
+  const float zmax = scene ? float((mesh.Bounds().max().z() - centre.z()) * mpu + 10) : 0.f;
+  const std::size_t n = lidar.size();
+  std::vector<float> dist(n, std::numeric_limits<float>::quiet_NaN()), dz(n, std::numeric_limits<float>::quiet_NaN());
+  std::vector<std::uint8_t> state(n, 0);  // 0 evaluated, 1 outside footprint, 2 beyond max distance
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4096), [&](const tbb::blocked_range<std::size_t>& range) {
+      for (std::size_t i = range.begin(); i < range.end(); ++i) {
+        const Eigen::Vector3f p = ((lidar.xyz[i] - centre) * mpu).cast<float>();
+        // Vertical difference: the highest mesh surface on the point's vertical line.
+        const RayHit down = scene->Intersect(Eigen::Vector3f(p.x(), p.y(), std::max(zmax, p.z() + 10)), Eigen::Vector3f(0, 0, -1));
+        if (down.valid()) dz[i] = p.z() - (std::max(zmax, p.z() + 10) - down.t);
+        else if (o.footprint_only) {
+          state[i] = 1;
+          continue;
+        }
+        float d = std::numeric_limits<float>::infinity();
+        if (o.method == "exact") {
+          const RayHit h = scene->Closest(p, float(o.max_distance_m));
+          if (h.valid()) d = h.t;
+        } else {
+          std::uint32_t idx[3];
+          float d2[3];
+          if (tree->knnSearch(p.data(), 3, idx, d2) == 3)
+            d = (ClosestPointOnTriangle(p, verts[idx[0]], verts[idx[1]], verts[idx[2]]) - p).norm();
+        }
+        if (!(d <= o.max_distance_m)) {
+          state[i] = 2;
+          continue;
+        }
+        dist[i] = d;
+      }
+    });
+  });
+  std::vector<double> dv, zv, zabs;
+  dv.reserve(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (state[i] == 1) ++r.outside_footprint;
+    else if (state[i] == 2) ++r.beyond_max;
+    else {
+      dv.push_back(dist[i]);
+      r.indices.push_back(std::uint32_t(i));
+      r.distances.push_back(dist[i]);
+      r.dz.push_back(dz[i]);
+      if (std::isfinite(dz[i])) zv.push_back(dz[i]), zabs.push_back(std::abs(dz[i]));
+    }
+  }
+  r.evaluated = dv.size();
+  const int bins = int(std::ceil(o.histogram_max_m / o.histogram_bin_m));
+  r.histogram.assign(bins, 0);
+  for (int k = 0; k <= bins; ++k) r.histogram_edges.push_back(k * o.histogram_bin_m);
+  for (double d : dv) ++r.histogram[std::min(bins - 1, int(d / o.histogram_bin_m))];
+  r.distance = SummariseDistances(dv);
+  r.vertical = SummariseDistances(zv);
+  r.vertical_abs = SummariseDistances(zabs);
+  // Error map: median distance per cell over the evaluated points (CRS units for the raster).
+  {
+    Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = -lo;
+    for (std::size_t i = 0; i < n; ++i)
+      if (state[i] == 0) lo = lo.cwiseMin(lidar.xyz[i].head<2>()), hi = hi.cwiseMax(lidar.xyz[i].head<2>());
+    const double cell = o.error_map_cell_m / mpu;
+    if (r.evaluated > 0) {
+      const int cols = std::max(1, int(std::ceil((hi.x() - lo.x()) / cell))), rows = std::max(1, int(std::ceil((hi.y() - lo.y()) / cell)));
+      if (double(cols) * rows > 1e8) throw Error("evaluate: error_map_cell_m gives more than 100 million cells; use a larger one");
+      std::vector<std::vector<float>> cells(std::size_t(cols) * rows);
+      for (std::size_t i = 0; i < n; ++i) {
+        if (state[i] != 0) continue;
+        const int c = std::min(cols - 1, int((lidar.xyz[i].x() - lo.x()) / cell));
+        const int rr = std::min(rows - 1, int((hi.y() - lidar.xyz[i].y()) / cell));
+        cells[std::size_t(rr) * cols + c].push_back(dist[i]);
+      }
+      cv::Mat m(rows, cols, CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+      for (int rr = 0; rr < rows; ++rr)
+        for (int c = 0; c < cols; ++c) {
+          auto& v = cells[std::size_t(rr) * cols + c];
+          if (v.empty()) continue;
+          std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+          m.at<float>(rr, c) = v[v.size() / 2];
+        }
+      r.error_map.bands = {m};
+      r.error_map.band_names = {"distance_m"};
+      r.error_map.nodata = {std::numeric_limits<double>::quiet_NaN()};
+      r.error_map.geo_transform = GeoTransform::NorthUp(lo.x(), hi.y(), cell);
+      r.error_map.crs_wkt = crs;
+    }
+  }
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  r.points_per_second = r.seconds > 0 ? double(n) / r.seconds : 0;
+  return r;
+}
+
+cv::Mat HistogramPicture(const LidarToMeshResult& r, const std::string& title) {
+  const int W = 760, H = 440, left = 70, right = 20, top = 40, bottom = 60;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  const int bins = int(r.histogram.size());
+  if (bins == 0) return img;
+  const double total = std::max<double>(1, double(r.evaluated));
+  double peak = 0;
+  for (std::size_t c : r.histogram) peak = std::max(peak, double(c) / total);
+  peak = std::max(peak, 1e-6);
+  const double xmax = r.histogram_edges.back();
+  const int pw = W - left - right, ph = H - top - bottom;
+  auto X = [&](double m) { return left + int(std::lround(m / xmax * pw)); };
+  auto Y = [&](double f) { return top + ph - int(std::lround(f / (peak * 1.1) * ph)); };
+  for (int k = 0; k < bins; ++k) {
+    const double f = double(r.histogram[k]) / total;
+    cv::rectangle(img, cv::Point(X(r.histogram_edges[k]) + 1, Y(f)), cv::Point(X(r.histogram_edges[k + 1]) - 1, Y(0)),
+                  cv::Scalar(180, 110, 40), cv::FILLED);
+  }
+  // Axes, ticks and labels.
+  cv::line(img, {left, top + ph}, {left + pw, top + ph}, cv::Scalar(0, 0, 0), 1);
+  cv::line(img, {left, top}, {left, top + ph}, cv::Scalar(0, 0, 0), 1);
+  const double xstep = xmax <= 2 ? 0.25 : (xmax <= 6 ? 0.5 : std::ceil(xmax / 10));
+  for (double x = 0; x <= xmax + 1e-9; x += xstep) {
+    cv::line(img, {X(x), top + ph}, {X(x), top + ph + 5}, cv::Scalar(0, 0, 0), 1);
+    cv::putText(img, fmt::format("{:g}", x), {X(x) - 10, top + ph + 20}, cv::FONT_HERSHEY_SIMPLEX, 0.42, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  }
+  const double ystep = peak * 1.1 / 5;
+  for (int k = 0; k <= 5; ++k) {
+    const double f = k * ystep;
+    cv::line(img, {left - 5, Y(f)}, {left, Y(f)}, cv::Scalar(0, 0, 0), 1);
+    cv::putText(img, fmt::format("{:.1f}%", 100 * f), {4, Y(f) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  }
+  cv::putText(img, "distance from LIDAR point to mesh (m)", {left + pw / 2 - 150, H - 14}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  cv::putText(img, "fraction of points per bin", {left + 6, top - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  cv::putText(img, title, {left + 220, top - 8}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  auto mark = [&](double m, const cv::Scalar& colour, const std::string& label, int dy) {
+    if (m > xmax) return;
+    cv::line(img, {X(m), top}, {X(m), top + ph}, colour, 2);
+    cv::putText(img, label, {X(m) + 4, top + 14 + dy}, cv::FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv::LINE_AA);
+  };
+  mark(r.distance.median, cv::Scalar(30, 140, 30), fmt::format("median {:.2f} m", r.distance.median), 0);
+  mark(r.distance.mean, cv::Scalar(30, 30, 200), fmt::format("mean {:.2f} m", r.distance.mean), 18);
+  return img;
+}
+
+cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& title) {
+  if (map.bands.empty()) return cv::Mat(64, 256, CV_8UC3, cv::Scalar(255, 255, 255));
+  const cv::Mat& v = map.bands[0];
+  cv::Mat u8(v.size(), CV_8U), mask(v.size(), CV_8U);
+  for (int r = 0; r < v.rows; ++r)
+    for (int c = 0; c < v.cols; ++c) {
+      const float x = v.at<float>(r, c);
+      mask.at<uchar>(r, c) = std::isfinite(x) ? 255 : 0;
+      u8.at<uchar>(r, c) = std::isfinite(x) ? cv::saturate_cast<uchar>(255.0 * std::min(1.0, x / max_m)) : 0;
+    }
+  cv::Mat colour;
+  cv::applyColorMap(u8, colour, cv::COLORMAP_TURBO);
+  colour.setTo(cv::Scalar(60, 60, 60), mask == 0);
+  const double f = std::max(1.0, 640.0 / std::max(v.cols, v.rows));
+  cv::Mat big;
+  cv::resize(colour, big, cv::Size(), f, f, cv::INTER_NEAREST);
+  cv::Mat out(big.rows + 70, std::max(big.cols, 520), CV_8UC3, cv::Scalar(255, 255, 255));
+  big.copyTo(out(cv::Rect(0, 30, big.cols, big.rows)));
+  cv::putText(out, title, {6, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  // Colour bar 0 .. max_m.
+  const int y = big.rows + 40;
+  for (int k = 0; k < 256; ++k) {
+    cv::Mat px(1, 1, CV_8U, cv::Scalar(k)), pc;
+    cv::applyColorMap(px, pc, cv::COLORMAP_TURBO);
+    cv::line(out, {10 + k, y}, {10 + k, y + 12}, cv::Scalar(pc.at<cv::Vec3b>(0, 0)), 1);
+  }
+  cv::putText(out, fmt::format("0 .. {:.1f} m; grey: no points", max_m), {275, y + 11}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
+              cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  return out;
+}
+
+nlohmann::ordered_json RunLidarToMesh(const LidarToMeshOptions& options, const std::filesystem::path& mesh_path,
+                                      const std::filesystem::path& lidar_path, const std::filesystem::path& out, int threads) {
+  options.Check();
+  const TriangleMesh mesh = ReadMesh(mesh_path);
+  const std::string ext = lidar_path.extension().string();
+  const PointCloud lidar = ext == ".ply" || ext == ".PLY" ? ReadPlyPointCloud(lidar_path) : ReadLas(lidar_path);
+  LidarToMeshResult r;
+  try {
+    r = LidarToMesh(options, mesh, lidar, threads);
+  } catch (const InvalidOption&) {
+    throw;
+  } catch (const Error& e) {
+    throw Error(fmt::format("{} vs {}: {}", lidar_path.string(), mesh_path.string(), e.what()));
+  }
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
+  spdlog::info("evaluate: {} of {} LIDAR points within the mesh's footprint: median {:.3f} m, mean {:.3f} m, RMSE {:.3f} m ({:.2f} s)",
+               r.evaluated, r.lidar_points, r.distance.median, r.distance.mean, r.distance.rmse, r.seconds);
+  // Histogram CSV.
+  std::string csv = "bin_lo_m,bin_hi_m,count,fraction\n";
+  for (std::size_t k = 0; k < r.histogram.size(); ++k)
+    csv += fmt::format("{:.4f},{:.4f},{},{:.6f}\n", r.histogram_edges[k], r.histogram_edges[k + 1], r.histogram[k],
+                       r.evaluated ? double(r.histogram[k]) / r.evaluated : 0.0);
+  WriteFileAtomic(out / "histogram.csv", csv);
+  WriteImage(out / "histogram.png",
+             HistogramPicture(r, fmt::format("{} points, {}", r.evaluated, options.method == "exact" ? "exact distance" : "3-nearest-vertex facet")));
+  if (!r.error_map.bands.empty()) {
+    WriteGeoTiff(out / "error_map.tif", r.error_map);
+    WriteImage(out / "error_map.png", ErrorMapPicture(r.error_map, std::max(0.5, 2 * r.distance.p90), "LIDAR-to-mesh distance"));
+  }
+  // The evaluated points with their distances, for CloudCompare or QGIS.
+  PointCloud pts;
+  pts.crs_wkt = lidar.crs_wkt;
+  ScalarField fd{"distance", r.distances}, fz{"dz", r.dz};
+  for (std::uint32_t i : r.indices) pts.xyz.push_back(lidar.xyz[i]);
+  pts.scalars = {fd, fz};
+  WriteLas(out / "lidar_distances.las", pts);
+  nlohmann::ordered_json j;
+  j["schema"] = "wami.evaluate_report";
+  j["version"] = 1;
+  LidarToMeshOptions copy = options;
+  j["options"] = FieldsToJson(ListFields(copy));
+  j["inputs"] = {{"mesh", mesh_path.string()}, {"lidar", lidar_path.string()}, {"mesh_triangles", mesh.faces.size()}};
+  j["lidar_to_mesh"] = r.ToJson();
+  j["outputs"] = {"histogram.csv", "histogram.png", "error_map.tif", "error_map.png", "lidar_distances.las"};
+  WriteFileAtomic(out / "evaluate_report.json", j.dump(2) + "\n");
+  return j;
+}
+
+}  // namespace wami
