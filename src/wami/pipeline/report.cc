@@ -314,6 +314,30 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       recon_figures.push_back(*f);
   }
 
+  // Accuracy against the reference LIDAR (paper Figure 5).
+  for (const StageRecord& s : report.stages) {
+    if (s.name != "evaluate" || s.summary.empty() || !s.summary.contains("lidar_to_mesh")) continue;
+    const auto& l = s.summary["lidar_to_mesh"];
+    const auto& d = l["distance"];
+    h << "<h3>Mesh against the reference LIDAR</h3>\n<table>\n";
+    h << Row("LIDAR points", fmt::format("{} of {} within the mesh's footprint ({} mesh{})", Number(l["evaluated"]), Number(l["lidar_points"]),
+                                         s.summary.value("mesh_registered", false) ? "georegistered" : "not georegistered",
+                                         s.summary.value("mesh_registered", false) ? "" : ": the datum offset counts"))
+      << Row("distance to the mesh", fmt::format("median {:.2f} m, mean {:.2f} m, RMSE {:.2f} m (the paper: 0.74 / 1.26 m on CLIF 2006)",
+                                                d["median_m"].get<double>(), d["mean_m"].get<double>(), d["rmse_m"].get<double>()))
+      << Row("percentiles", fmt::format("16 % {:.2f}, 50 % {:.2f}, 84 % {:.2f}, 90 % {:.2f}, 95 % {:.2f} m", d["p16_m"].get<double>(),
+                                        d["p50_m"].get<double>(), d["p84_m"].get<double>(), d["p90_m"].get<double>(), d["p95_m"].get<double>()))
+      << Row("vertical (LIDAR - mesh)", fmt::format("median {:+.2f} m, |median| {:.2f} m, 90 % within {:.2f} m",
+                                                    l["vertical_difference"]["median_m"].get<double>(), l["vertical_abs"]["median_m"].get<double>(),
+                                                    l["vertical_abs"]["p90_m"].get<double>()))
+      << Row("files", "evaluate/histogram.csv, error_map.tif, lidar_distances.las (distance and dz per point)");
+    h << "</table>\n";
+    if (auto f = AddPicture(out, out / "evaluate" / "histogram.png", "lidar_histogram", "Distances from the LIDAR points to the mesh (paper Figure 5)"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "evaluate" / "error_map.png", "lidar_error_map", "Median LIDAR-to-mesh distance per 2 m cell"))
+      recon_figures.push_back(*f);
+  }
+
   // Moving target detection, and against the simulator's movers where there are some.
   for (const StageRecord& s : report.stages) {
     if (s.name != "detect" || s.summary.empty() || !s.summary.contains("detections")) continue;
@@ -370,11 +394,16 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
   for (const Figure& f : figures) h << FigureHtml(f);
   h << "</div>\n";
 
-  // What is still to come.
-  h << "<h2>Still to come</h2>\n<ul>\n";
-  for (const StageRecord& s : report.stages)
-    if (s.status == "not built yet") h << "<li><b>" << HtmlEscape(s.name) << "</b>: " << HtmlEscape(s.note) << "</li>\n";
-  h << "</ul>\n</body></html>\n";
+  // What is still to come, if anything.
+  bool later = false;
+  for (const StageRecord& s : report.stages) later |= s.status == "not built yet";
+  if (later) {
+    h << "<h2>Still to come</h2>\n<ul>\n";
+    for (const StageRecord& s : report.stages)
+      if (s.status == "not built yet") h << "<li><b>" << HtmlEscape(s.name) << "</b>: " << HtmlEscape(s.note) << "</li>\n";
+    h << "</ul>\n";
+  }
+  h << "</body></html>\n";
 
   const fs::path path = out / "report.html";
   WriteFileAtomic(path, h.str());

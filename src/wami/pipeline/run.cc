@@ -17,6 +17,7 @@
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/evaluate/texture_eval.h"
 #include "wami/evaluate/detection_eval.h"
+#include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/detect/detect.h"
 #include "wami/io/raster_io.h"
 #include "wami/reconstruct/reconstruct.h"
@@ -40,15 +41,6 @@ using nlohmann::ordered_json;
 
 namespace {
 
-// The stages still to come, in the order `wami run` will chain them.
-struct LaterStage {
-  const char* name;
-  const char* issue;
-  const char* what;
-};
-constexpr LaterStage kLaterStages[] = {
-    {"evaluate", "#8", "LIDAR-to-mesh distances and every metric against truth"},
-};
 
 double PeakMemoryMb() {
   rusage usage{};
@@ -202,7 +194,7 @@ RunReport RunPipeline(const RunOptions& options) {
   fs::create_directories(out / "run_state", ec);
   if (ec) throw FileError(out.string(), "cannot create the output folder: " + ec.message());
   RunReport report;
-  const int total = (options.preset.empty() ? 1 : 2) + 5 + int(std::size(kLaterStages));
+  const int total = (options.preset.empty() ? 1 : 2) + 6;
   int index = 0;
 
   // 1. The collection: simulated (and kept with its truth under out/sim), or the user's.
@@ -448,11 +440,44 @@ RunReport RunPipeline(const RunOptions& options) {
     report.stages.push_back(stage);
   }
 
-  // 7. The stages still to come are listed, so the report says what it will show.
-  for (const LaterStage& later : kLaterStages) {
-    Announce(++index, total, later.name, std::string("not built yet (issue ") + later.issue + ")");
-    report.stages.push_back({later.name, "not built yet", 0, std::string("issue ") + later.issue + ": " + later.what,
-                             ordered_json::object()});
+  // 7. Accuracy against the reference LIDAR: every LIDAR point's distance to the (registered) mesh.
+  {
+    StageRecord stage{"evaluate", "", 0, "issue #8: LIDAR-to-mesh distances (exact), histogram, error map", ordered_json::object()};
+    const LidarToMeshOptions eo;
+    LidarToMeshOptions copy = eo;
+    Announce(++index, total, "evaluate", "LIDAR-to-mesh distances");
+    const auto lidar = dataset.products.find("lidar");
+    const bool registered = StageStatus(report, "georegister") == "done" || StageStatus(report, "georegister") == "up to date";
+    const fs::path mesh = registered ? out / "georegister" / "model_registered.ply" : out / "reconstruct" / "mesh.ply";
+    if (!fs::exists(mesh) || StageStatus(report, "reconstruct") == "failed") {
+      stage.status = "skipped";
+      stage.note = "no reconstructed mesh";
+    } else if (lidar == dataset.products.end() || !fs::exists(dataset.Resolve(lidar->second))) {
+      stage.status = "skipped";
+      stage.note = "the dataset names no reference LIDAR (products.lidar)";
+    } else {
+      try {
+        const fs::path lidar_path = dataset.Resolve(lidar->second);
+        const json inputs = {{"stage", "evaluate"}, {"version", WAMI_VERSION},
+                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
+                             {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
+                             {"options", FieldsToJson(ListFields(copy))}};
+        RunRecordedStage(out, options.force, inputs,
+                         {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
+                         "evaluate/run_summary.json",
+                         [&] {
+                           ordered_json summary = RunLidarToMesh(eo, mesh, lidar_path, out / "evaluate", options.threads);
+                           summary.erase("options");
+                           summary["mesh_registered"] = registered;
+                           WriteFileAtomic(out / "evaluate" / "run_summary.json", summary.dump(2) + "\n");
+                           return summary;
+                         },
+                         &stage);
+      } catch (const Error& e) {
+        MarkFailed(e, &stage, &report);
+      }
+    }
+    report.stages.push_back(stage);
   }
 
   report.total_seconds = Seconds(t0);

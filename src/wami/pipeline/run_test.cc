@@ -37,7 +37,12 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "calibrate").status, "done");
   EXPECT_EQ(Stage(first, "reconstruct").status, "done");
   EXPECT_EQ(Stage(first, "texture").status, "done");
-  EXPECT_EQ(Stage(first, "georegister").status, "not built yet");
+  EXPECT_EQ(Stage(first, "georegister").status, "done");
+  EXPECT_TRUE(fs::exists(dir / "georegister/transform.json"));
+  EXPECT_TRUE(Stage(first, "georegister").summary["vs_truth"].contains("horizontal_rms_m"));
+  EXPECT_EQ(Stage(first, "evaluate").status, "done");
+  EXPECT_TRUE(Stage(first, "evaluate").summary["mesh_registered"].get<bool>());
+  EXPECT_GT(Stage(first, "evaluate").summary["lidar_to_mesh"]["evaluated"].get<int>(), 100);
   EXPECT_TRUE(fs::exists(dir / "calibrate/cameras.json"));
   EXPECT_TRUE(fs::exists(dir / "reconstruct/mesh.ply"));
   EXPECT_GT(Stage(first, "reconstruct").summary["points"].get<int>(), 1000);
@@ -62,7 +67,8 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
     EXPECT_NO_THROW(ReadImage(dir / file)) << file;
     ++images;
   }
-  EXPECT_GE(images, 12);  // with the DEM, mesh view, textured view, true ortho, a detection overlay and its depth map
+  EXPECT_GE(images, 17);  // with the DEM, mesh view, textured view, true ortho, georegistration grids, metric surface and
+                          // residual, the LIDAR histogram and error map, a detection overlay and its depth map
   EXPECT_EQ(html.find("<script"), std::string::npos);
 
   // Again: the simulation is up to date and its files are untouched.
@@ -72,6 +78,8 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(second, "reconstruct").status, "up to date");
   EXPECT_EQ(Stage(second, "texture").status, "up to date");
   EXPECT_EQ(Stage(second, "detect").status, "up to date");
+  EXPECT_EQ(Stage(second, "georegister").status, "up to date");
+  EXPECT_EQ(Stage(second, "evaluate").status, "up to date");
   EXPECT_EQ(fs::last_write_time(dir / "sim/frames/frame_000000.png"), frame_time);
   EXPECT_EQ(Stage(second, "simulate").summary["frames"], 8);
 
