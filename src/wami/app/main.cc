@@ -254,14 +254,16 @@ int main(int argc, char** argv) {
   AddOptionFields(georegister, ortho_register_options, "ortho.");
 
   wami::LidarToMeshOptions evaluate_options;
-  std::string evaluate_mesh, evaluate_lidar, evaluate_out;
+  std::string evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_out;
   int evaluate_threads = 0;
   CLI::App* evaluate = app.add_subcommand(
       "evaluate", "LIDAR-to-mesh accuracy: every LIDAR point's distance to the mesh (exact, or the paper's 3-nearest-vertex\n"
                   "facet), statistics, histogram CSV/PNG, error map GeoTIFF/PNG, points with distances as LAS (docs/evaluate.md)");
   evaluate->allow_config_extras(CLI::config_extras_mode::error);
-  evaluate->add_option("--mesh", evaluate_mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply")->required();
-  evaluate->add_option("--lidar", evaluate_lidar, "reference LIDAR (.las or .ply) in the mesh's CRS")->required();
+  evaluate->add_option("--mesh", evaluate_mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply");
+  evaluate->add_option("--lidar", evaluate_lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
+  evaluate->add_option("--cameras", evaluate_cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
+  evaluate->add_option("--truth-cameras", evaluate_truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
   evaluate->add_option("--out", evaluate_out, "output folder")->required();
   evaluate->add_option("--threads", evaluate_threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);
@@ -368,7 +370,9 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*evaluate) {
-      nlohmann::ordered_json summary = wami::RunLidarToMesh(evaluate_options, evaluate_mesh, evaluate_lidar, evaluate_out, evaluate_threads);
+      const wami::EvaluateRequest request{evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_out,
+                                          evaluate_threads};
+      nlohmann::ordered_json summary = wami::RunEvaluate(evaluate_options, request);
       summary.erase("options");
       std::cout << summary.dump(2) << "\n";
       return 0;

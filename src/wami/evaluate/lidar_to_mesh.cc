@@ -15,6 +15,8 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
+#include "wami/evaluate/camera_eval.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
 #include "wami/io/mesh_io.h"
@@ -295,53 +297,97 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
   return out;
 }
 
-nlohmann::ordered_json RunLidarToMesh(const LidarToMeshOptions& options, const std::filesystem::path& mesh_path,
-                                      const std::filesystem::path& lidar_path, const std::filesystem::path& out, int threads) {
+nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const EvaluateRequest& req) {
   options.Check();
-  const TriangleMesh mesh = ReadMesh(mesh_path);
-  const std::string ext = lidar_path.extension().string();
-  const PointCloud lidar = ext == ".ply" || ext == ".PLY" ? ReadPlyPointCloud(lidar_path) : ReadLas(lidar_path);
-  LidarToMeshResult r;
-  try {
-    r = LidarToMesh(options, mesh, lidar, threads);
-  } catch (const InvalidOption&) {
-    throw;
-  } catch (const Error& e) {
-    throw Error(fmt::format("{} vs {}: {}", lidar_path.string(), mesh_path.string(), e.what()));
-  }
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
-  spdlog::info("evaluate: {} of {} LIDAR points within the mesh's footprint: median {:.3f} m, mean {:.3f} m, RMSE {:.3f} m ({:.2f} s)",
-               r.evaluated, r.lidar_points, r.distance.median, r.distance.mean, r.distance.rmse, r.seconds);
-  // Histogram CSV.
-  std::string csv = "bin_lo_m,bin_hi_m,count,fraction\n";
-  for (std::size_t k = 0; k < r.histogram.size(); ++k)
-    csv += fmt::format("{:.4f},{:.4f},{},{:.6f}\n", r.histogram_edges[k], r.histogram_edges[k + 1], r.histogram[k],
-                       r.evaluated ? double(r.histogram[k]) / r.evaluated : 0.0);
-  WriteFileAtomic(out / "histogram.csv", csv);
-  WriteImage(out / "histogram.png",
-             HistogramPicture(r, fmt::format("{} points, {}", r.evaluated, options.method == "exact" ? "exact distance" : "3-nearest-vertex facet")));
-  if (!r.error_map.bands.empty()) {
-    WriteGeoTiff(out / "error_map.tif", r.error_map);
-    WriteImage(out / "error_map.png", ErrorMapPicture(r.error_map, std::max(0.5, 2 * r.distance.p90), "LIDAR-to-mesh distance"));
-  }
-  // The evaluated points with their distances, for CloudCompare or QGIS.
-  PointCloud pts;
-  pts.crs_wkt = lidar.crs_wkt;
-  ScalarField fd{"distance", r.distances}, fz{"dz", r.dz};
-  for (std::uint32_t i : r.indices) pts.xyz.push_back(lidar.xyz[i]);
-  pts.scalars = {fd, fz};
-  WriteLas(out / "lidar_distances.las", pts);
+  const bool lidar_pair = !req.mesh.empty() && !req.lidar.empty(), camera_pair = !req.cameras.empty() && !req.truth_cameras.empty();
+  if (req.mesh.empty() != req.lidar.empty()) throw InvalidOption("evaluate: --mesh and --lidar go together");
+  if (req.cameras.empty() != req.truth_cameras.empty()) throw InvalidOption("evaluate: --cameras and --truth-cameras go together");
+  if (!lidar_pair && !camera_pair) throw InvalidOption("evaluate: give --mesh with --lidar, or --cameras with --truth-cameras (or both)");
   nlohmann::ordered_json j;
   j["schema"] = "wami.evaluate_report";
   j["version"] = 1;
   LidarToMeshOptions copy = options;
   j["options"] = FieldsToJson(ListFields(copy));
-  j["inputs"] = {{"mesh", mesh_path.string()}, {"lidar", lidar_path.string()}, {"mesh_triangles", mesh.faces.size()}};
-  j["lidar_to_mesh"] = r.ToJson();
-  j["outputs"] = {"histogram.csv", "histogram.png", "error_map.tif", "error_map.png", "lidar_distances.las"};
-  WriteFileAtomic(out / "evaluate_report.json", j.dump(2) + "\n");
+  nlohmann::ordered_json outputs = nlohmann::ordered_json::array();
+  std::error_code ec;
+  std::filesystem::create_directories(req.out, ec);
+  if (ec) throw FileError(req.out.string(), "cannot create the folder: " + ec.message());
+  if (camera_pair) {
+    const CameraSet est = ReadCameraSet(req.cameras), truth = ReadCameraSet(req.truth_cameras);
+    auto mount = [](const std::filesystem::path& p) -> std::optional<Eigen::Matrix3d> {
+      try {
+        const auto doc = nlohmann::json::parse(ReadFileText(p));
+        if (doc.contains("body_from_camera")) return Matrix3FromJson(doc["body_from_camera"]);
+      } catch (const std::exception&) {
+      }
+      return std::nullopt;
+    };
+    // Points on the true surface: the truth mesh's vertices beside the truth file (every n-th, ~3000).
+    std::vector<Eigen::Vector3d> points;
+    const std::filesystem::path truth_mesh = req.truth_cameras.parent_path() / "mesh.ply";
+    if (std::filesystem::exists(truth_mesh)) {
+      const TriangleMesh m = ReadPlyMesh(truth_mesh);
+      for (std::size_t i = 0; i < m.vertices.size(); i += std::max<std::size_t>(1, m.vertices.size() / 3000)) points.push_back(m.vertices[i]);
+    }
+    try {
+      j["cameras"] = EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras)).ToJson();
+    } catch (const InvalidOption&) {
+      throw;
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} vs {}: {}", req.cameras.string(), req.truth_cameras.string(), e.what()));
+    }
+    j["inputs"]["cameras"] = req.cameras.string();
+    j["inputs"]["truth_cameras"] = req.truth_cameras.string();
+    spdlog::info("evaluate: {} cameras: relative registration median {:.3f} px, centres {:.2f} m ({:.2f} m after a similarity), attitude {:.4f} deg",
+                 j["cameras"]["frames"].get<std::size_t>(), j["cameras"]["relative_registration_px"]["median_m"].get<double>(),
+                 j["cameras"]["centre_error_m"]["median_m"].get<double>(), j["cameras"]["centre_error_after_similarity_m"]["median_m"].get<double>(),
+                 j["cameras"]["attitude_error_deg"]["median_m"].get<double>());
+  }
+  if (lidar_pair) {
+    const TriangleMesh mesh = ReadMesh(req.mesh);
+    const std::string ext = req.lidar.extension().string();
+    const PointCloud lidar = ext == ".ply" || ext == ".PLY" ? ReadPlyPointCloud(req.lidar) : ReadLas(req.lidar);
+    LidarToMeshResult r;
+    try {
+      r = LidarToMesh(options, mesh, lidar, req.threads);
+    } catch (const InvalidOption&) {
+      throw;
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} vs {}: {}", req.lidar.string(), req.mesh.string(), e.what()));
+    }
+    spdlog::info("evaluate: {} of {} LIDAR points within the mesh's footprint: median {:.3f} m, mean {:.3f} m, RMSE {:.3f} m ({:.2f} s)",
+                 r.evaluated, r.lidar_points, r.distance.median, r.distance.mean, r.distance.rmse, r.seconds);
+    std::string csv = "bin_lo_m,bin_hi_m,count,fraction\n";
+    for (std::size_t k = 0; k < r.histogram.size(); ++k)
+      csv += fmt::format("{:.4f},{:.4f},{},{:.6f}\n", r.histogram_edges[k], r.histogram_edges[k + 1], r.histogram[k],
+                         r.evaluated ? double(r.histogram[k]) / r.evaluated : 0.0);
+    WriteFileAtomic(req.out / "histogram.csv", csv);
+    WriteImage(req.out / "histogram.png",
+               HistogramPicture(r, fmt::format("{} points, {}", r.evaluated, options.method == "exact" ? "exact distance" : "3-nearest-vertex facet")));
+    outputs.push_back("histogram.csv");
+    outputs.push_back("histogram.png");
+    if (!r.error_map.bands.empty()) {
+      WriteGeoTiff(req.out / "error_map.tif", r.error_map);
+      WriteImage(req.out / "error_map.png", ErrorMapPicture(r.error_map, std::max(0.5, 2 * r.distance.p90), "LIDAR-to-mesh distance"));
+      outputs.push_back("error_map.tif");
+      outputs.push_back("error_map.png");
+    }
+    // The evaluated points with their distances, for CloudCompare or QGIS.
+    PointCloud pts;
+    pts.crs_wkt = lidar.crs_wkt;
+    for (std::uint32_t i : r.indices) pts.xyz.push_back(lidar.xyz[i]);
+    pts.scalars = {ScalarField{"distance", r.distances}, ScalarField{"dz", r.dz}};
+    if (!pts.empty()) {
+      WriteLas(req.out / "lidar_distances.las", pts);
+      outputs.push_back("lidar_distances.las");
+    }
+    j["inputs"]["mesh"] = req.mesh.string();
+    j["inputs"]["lidar"] = req.lidar.string();
+    j["inputs"]["mesh_triangles"] = mesh.faces.size();
+    j["lidar_to_mesh"] = r.ToJson();
+  }
+  j["outputs"] = outputs;
+  WriteFileAtomic(req.out / "evaluate_report.json", j.dump(2) + "\n");
   return j;
 }
 

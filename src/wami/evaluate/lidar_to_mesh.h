@@ -70,10 +70,16 @@ cv::Mat HistogramPicture(const LidarToMeshResult& result, const std::string& tit
 // Error map picture: Turbo colours from 0 to `max_m`, a colour bar and a caption.
 cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& title);
 
-// `wami evaluate`: reads the mesh and the LIDAR, writes evaluate_report.json, histogram.csv,
-// histogram.png, error_map.tif, error_map.png and lidar_distances.las (the evaluated points with
-// extra-bytes fields "distance" and "dz", metres) into `out`.
-nlohmann::ordered_json RunLidarToMesh(const LidarToMeshOptions& options, const std::filesystem::path& mesh,
-                                      const std::filesystem::path& lidar, const std::filesystem::path& out, int threads = 0);
+// `wami evaluate`: with a mesh and a LIDAR, writes histogram.csv, histogram.png, error_map.tif,
+// error_map.png and lidar_distances.las (the evaluated points with extra-bytes fields "distance" and
+// "dz", metres); with cameras and the simulator's truth cameras, their accuracy (camera_eval.h, points
+// from the truth mesh beside the truth file); evaluate_report.json last, into `out`.
+struct EvaluateRequest {
+  std::filesystem::path mesh, lidar;             // LIDAR-to-mesh, when both are given
+  std::filesystem::path cameras, truth_cameras;  // cameras against truth, when both are given
+  std::filesystem::path out;
+  int threads = 0;
+};
+nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const EvaluateRequest& request);
 
 }  // namespace wami

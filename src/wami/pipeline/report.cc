@@ -331,6 +331,16 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                     l["vertical_difference"]["median_m"].get<double>(), l["vertical_abs"]["median_m"].get<double>(),
                                                     l["vertical_abs"]["p90_m"].get<double>()))
       << Row("files", "evaluate/histogram.csv, error_map.tif, lidar_distances.las (distance and dz per point)");
+    if (s.summary.contains("cameras")) {
+      const auto& c = s.summary["cameras"];
+      h << Row("calibrated cameras vs truth",
+               fmt::format("relative registration median {:.2f} px (90 % {:.2f} px); centres {:.2f} m median ({:.2f} m after a similarity); "
+                           "attitude {:.3f} deg median; focal {:+.3f} %{}",
+                           c["relative_registration_px"]["median_m"].get<double>(), c["relative_registration_px"]["p90_m"].get<double>(),
+                           c["centre_error_m"]["median_m"].get<double>(), c["centre_error_after_similarity_m"]["median_m"].get<double>(),
+                           c["attitude_error_deg"]["median_m"].get<double>(), c["focal_error_percent"].get<double>(),
+                           c.contains("boresight_error_deg") ? fmt::format("; boresight {:.3f} deg", c["boresight_error_deg"].get<double>()) : std::string()));
+    }
     h << "</table>\n";
     if (auto f = AddPicture(out, out / "evaluate" / "histogram.png", "lidar_histogram", "Distances from the LIDAR points to the mesh (paper Figure 5)"))
       recon_figures.push_back(*f);

@@ -461,12 +461,19 @@ RunReport RunPipeline(const RunOptions& options) {
         const json inputs = {{"stage", "evaluate"}, {"version", WAMI_VERSION},
                              {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
                              {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
+                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
                              {"options", FieldsToJson(ListFields(copy))}};
         RunRecordedStage(out, options.force, inputs,
                          {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
                          "evaluate/run_summary.json",
                          [&] {
-                           ordered_json summary = RunLidarToMesh(eo, mesh, lidar_path, out / "evaluate", options.threads);
+                           EvaluateRequest req{mesh, lidar_path, {}, {}, out / "evaluate", options.threads};
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "truth.json")) {  // evaluation only
+                             // The calibration's own accuracy (the registered cameras carry the model's registration error too).
+                             req.cameras = out / "calibrate" / "cameras.json";
+                             req.truth_cameras = *sim_dir / "truth" / "truth.json";
+                           }
+                           ordered_json summary = RunEvaluate(eo, req);
                            summary.erase("options");
                            summary["mesh_registered"] = registered;
                            WriteFileAtomic(out / "evaluate" / "run_summary.json", summary.dump(2) + "\n");

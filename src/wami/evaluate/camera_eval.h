@@ -1,0 +1,38 @@
+// Calibrated cameras against simulator truth (evaluation only): camera centre and attitude errors, the
+// intrinsics and boresight against the true ones, and the relative registration error: truth points
+// projected through the estimated cameras (after the best 7-DOF alignment of the estimated frame to the
+// true one, from the camera centres) against their projection through the true cameras, in pixels.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <vector>
+
+#include "wami/evaluate/lidar_to_mesh.h"
+#include "wami/geometry/rigid3.h"
+#include "wami/io/cameras_io.h"
+
+namespace wami {
+
+struct CameraAccuracy {
+  std::size_t frames = 0;
+  DistanceSummary centre_error_m;          // |estimated - true centre|, as the files hold them
+  DistanceSummary centre_error_aligned_m;  // the same after the best similarity
+  Sim3d true_from_estimated;               // that similarity (CRS units)
+  DistanceSummary attitude_error_deg;      // rotation angle between estimated and true orientation
+  DistanceSummary relative_registration_px;  // per projected point and frame, after the alignment
+  double focal_error_fraction = 0;         // estimated / true - 1
+  Eigen::Vector2d principal_point_error_px = Eigen::Vector2d::Zero();
+  double k1_error = 0, k2_error = 0;
+  std::optional<double> boresight_error_deg;
+  nlohmann::ordered_json ToJson() const;
+};
+
+// `truth_points`: CRS coordinates of points on the true surface (e.g. truth mesh vertices). Frames in
+// only one of the sets are ignored; throws wami::Error when fewer than 3 frames are shared.
+// `estimated_mount` / `true_mount`: body_from_camera of each, when known (for the boresight).
+CameraAccuracy EvaluateCameras(const CameraSet& estimated, const CameraSet& truth, const std::vector<Eigen::Vector3d>& truth_points,
+                               const std::optional<Eigen::Matrix3d>& estimated_mount = std::nullopt,
+                               const std::optional<Eigen::Matrix3d>& true_mount = std::nullopt);
+
+}  // namespace wami
