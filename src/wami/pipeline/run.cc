@@ -462,7 +462,7 @@ RunReport RunPipeline(const RunOptions& options) {
                              {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
                              {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
                              {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"options", FieldsToJson(ListFields(copy))}};
+                             {"scored_cameras", "calibrate/cameras.json"}, {"options", FieldsToJson(ListFields(copy))}};
         RunRecordedStage(out, options.force, inputs,
                          {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
                          "evaluate/run_summary.json",
