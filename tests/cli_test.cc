@@ -375,6 +375,43 @@ TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
   EXPECT_NE(r.err.find("grid_spacing_m"), std::string::npos) << r.err;
 }
 
+TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
+  TempDir sim, out;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 3 --out " + sim.path().string()).exit_code, 0);
+  // The LIDAR against the surface it was sampled from: distances are its 0.1 m range noise.
+  Result r = Wami("evaluate --mesh " + (sim / "truth/mesh_lidar_epoch.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() +
+                  " --cameras " + (sim / "truth/truth.json").string() + " --truth-cameras " + (sim / "truth/truth.json").string() +
+                  " --out " + (out / "e").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto report = nlohmann::json::parse(r.out);
+  const auto& d = report["lidar_to_mesh"]["distance"];
+  EXPECT_GT(report["lidar_to_mesh"]["evaluated"].get<int>(), 10000);
+  EXPECT_LT(d["median_m"].get<double>(), 0.1);
+  EXPECT_GT(d["median_m"].get<double>(), 0.03);
+  EXPECT_LT(report["cameras"]["relative_registration_px"]["max_m"].get<double>(), 1e-6);  // truth against itself
+  for (const char* f : {"evaluate_report.json", "histogram.csv", "histogram.png", "error_map.tif", "error_map.png", "lidar_distances.las"})
+    EXPECT_TRUE(fs::exists(out / "e" / f)) << f;
+  const std::string csv = wami::testing::ReadBytes(out / "e/histogram.csv");
+  EXPECT_EQ(csv.rfind("bin_lo_m,bin_hi_m,count,fraction\n", 0), 0u);
+  EXPECT_EQ(Lines(csv), 51);
+  const wami::PointCloud pts = wami::ReadLas(out / "e/lidar_distances.las");
+  ASSERT_NE(pts.FindScalar("distance"), nullptr);
+  EXPECT_EQ(pts.size(), report["lidar_to_mesh"]["evaluated"].get<std::size_t>());
+
+  r = Wami("evaluate --mesh " + (out / "nothing.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() + " --out " +
+           (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("nothing.ply"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(out / "bad" / "evaluate_report.json"));
+  r = Wami("evaluate --mesh " + (sim / "truth/mesh.ply").string() + " --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  r = Wami("evaluate --mesh " + (sim / "truth/mesh.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() +
+           " --method guess --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("method"), std::string::npos) << r.err;
+}
+
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {
   TempDir dir;
   Result r = Wami("run --out " + (dir / "o").string());
