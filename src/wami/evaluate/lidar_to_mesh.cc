@@ -107,12 +107,7 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
   const auto t0 = std::chrono::steady_clock::now();
   if (mesh.faces.empty()) throw Error("evaluate: the mesh has no triangles");
   if (lidar.empty()) throw Error("evaluate: the LIDAR cloud is empty");
-  std::string crs = mesh.crs_wkt.empty() ? lidar.crs_wkt : mesh.crs_wkt;
-  if (!mesh.crs_wkt.empty() && !lidar.crs_wkt.empty() && mesh.crs_wkt != lidar.crs_wkt) {
-    const CrsDescription a = DescribeCrs(mesh.crs_wkt), b = DescribeCrs(lidar.crs_wkt);
-    if (a.name != b.name || a.metres_per_unit != b.metres_per_unit)
-      throw Error(fmt::format("evaluate: the mesh's CRS ({}) differs from the LIDAR's ({})", a.name, b.name));
-  }
+  const std::string crs = CommonCrs(mesh.crs_wkt, "mesh", lidar.crs_wkt, "LIDAR", "evaluate");
   const double mpu = crs.empty() ? 1.0 : DescribeCrs(crs).metres_per_unit;
   LidarToMeshResult r;
   r.method = o.method;

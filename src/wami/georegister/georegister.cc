@@ -376,12 +376,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   if (reference.size() < 3) throw Error("georegister: the reference has fewer than 3 points");
 
   // One CRS for both; its unit converts to metres.
-  std::string crs = reference.crs_wkt.empty() ? model.crs_wkt : reference.crs_wkt;
-  if (!model.crs_wkt.empty() && !reference.crs_wkt.empty() && model.crs_wkt != reference.crs_wkt) {
-    const CrsDescription a = DescribeCrs(model.crs_wkt), b = DescribeCrs(reference.crs_wkt);
-    if (a.name != b.name || a.metres_per_unit != b.metres_per_unit)
-      throw Error(fmt::format("georegister: the model's CRS ({}) differs from the reference's ({}); reproject one first", a.name, b.name));
-  }
+  const std::string crs = CommonCrs(reference.crs_wkt, "reference", model.crs_wkt, "model", "georegister");
   if (model.crs_wkt.empty() || reference.crs_wkt.empty())
     rep.warnings.push_back(crs.empty() ? "neither input states a CRS: coordinates taken as metres"
                                        : "one input states no CRS: taken to be in the other's");

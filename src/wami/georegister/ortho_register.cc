@@ -59,13 +59,8 @@ OrthoRegisterReport RegisterOrtho(const OrthoRegisterOptions& o, const Raster& m
   OrthoRegisterReport rep;
   if (model_ortho.bands.empty()) throw Error("georegister: the model ortho has no bands");
   if (reference.bands.empty()) throw Error("georegister: the reference ortho has no bands");
-  std::string crs = reference.crs_wkt.empty() ? model_ortho.crs_wkt : reference.crs_wkt;
+  const std::string crs = CommonCrs(reference.crs_wkt, "reference ortho", model_ortho.crs_wkt, "model ortho", "georegister");
   if (reference.crs_wkt.empty()) rep.warnings.push_back("the reference ortho states no CRS: taken to be the model's");
-  if (!model_ortho.crs_wkt.empty() && !reference.crs_wkt.empty() && model_ortho.crs_wkt != reference.crs_wkt) {
-    const CrsDescription a = DescribeCrs(model_ortho.crs_wkt), b = DescribeCrs(reference.crs_wkt);
-    if (a.name != b.name || a.metres_per_unit != b.metres_per_unit)
-      throw Error(fmt::format("georegister: the model ortho's CRS ({}) differs from the reference ortho's ({})", a.name, b.name));
-  }
   rep.metres_per_unit = crs.empty() ? 1.0 : DescribeCrs(crs).metres_per_unit;
   const double mpu = rep.metres_per_unit;
   // Pivot: the centre of the model ortho (CRS units).

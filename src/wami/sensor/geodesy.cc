@@ -263,4 +263,14 @@ CrsDescription DescribeCrs(const std::string& definition) {
   return d;
 }
 
+std::string CommonCrs(const std::string& a, const std::string& a_name, const std::string& b, const std::string& b_name,
+                      const std::string& stage) {
+  if (!a.empty() && !b.empty() && a != b) {
+    const CrsDescription da = DescribeCrs(a), db = DescribeCrs(b);
+    if (da.name != db.name || da.metres_per_unit != db.metres_per_unit)
+      throw Error(stage + ": the " + a_name + "'s CRS (" + da.name + ") differs from the " + b_name + "'s (" + db.name + "); reproject one first");
+  }
+  return a.empty() ? b : a;
+}
+
 }  // namespace wami

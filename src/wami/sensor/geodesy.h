@@ -105,4 +105,10 @@ struct CrsDescription {
 // Throws wami::Error with PROJ's reason when `definition` is not a CRS.
 CrsDescription DescribeCrs(const std::string& definition);
 
+// The CRS two inputs share: `a` when given, else `b` (empty when neither says). Throws wami::Error
+// "<stage>: the <a_name>'s CRS (..) differs from the <b_name>'s (..)" when both are given and are not the
+// same CRS (the same name and unit; the same WKT need not be written alike).
+std::string CommonCrs(const std::string& a, const std::string& a_name, const std::string& b, const std::string& b_name,
+                      const std::string& stage);
+
 }  // namespace wami
