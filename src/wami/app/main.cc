@@ -254,7 +254,8 @@ int main(int argc, char** argv) {
   AddOptionFields(georegister, ortho_register_options, "ortho.");
 
   wami::LidarToMeshOptions evaluate_options;
-  std::string evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_out;
+  std::string evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_dem, evaluate_truth_dsm,
+      evaluate_truth_classes, evaluate_transform, evaluate_out;
   int evaluate_threads = 0;
   CLI::App* evaluate = app.add_subcommand(
       "evaluate", "LIDAR-to-mesh accuracy: every LIDAR point's distance to the mesh (exact, or the paper's 3-nearest-vertex\n"
@@ -264,6 +265,10 @@ int main(int argc, char** argv) {
   evaluate->add_option("--lidar", evaluate_lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
   evaluate->add_option("--cameras", evaluate_cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
   evaluate->add_option("--truth-cameras", evaluate_truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
+  evaluate->add_option("--dem", evaluate_dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
+  evaluate->add_option("--truth-dsm", evaluate_truth_dsm, "the simulator's truth/dsm.tif");
+  evaluate->add_option("--truth-classes", evaluate_truth_classes, "the simulator's truth/classes.tif (per-class statistics)");
+  evaluate->add_option("--transform", evaluate_transform, "wami georegister's transform.json, applied to the DEM first");
   evaluate->add_option("--out", evaluate_out, "output folder")->required();
   evaluate->add_option("--threads", evaluate_threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);
@@ -370,8 +375,17 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*evaluate) {
-      const wami::EvaluateRequest request{evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_out,
-                                          evaluate_threads};
+      wami::EvaluateRequest request;
+      request.mesh = evaluate_mesh;
+      request.lidar = evaluate_lidar;
+      request.cameras = evaluate_cameras;
+      request.truth_cameras = evaluate_truth_cameras;
+      request.dem = evaluate_dem;
+      request.truth_dsm = evaluate_truth_dsm;
+      request.truth_classes = evaluate_truth_classes;
+      request.transform = evaluate_transform;
+      request.out = evaluate_out;
+      request.threads = evaluate_threads;
       nlohmann::ordered_json summary = wami::RunEvaluate(evaluate_options, request);
       summary.erase("options");
       std::cout << summary.dump(2) << "\n";

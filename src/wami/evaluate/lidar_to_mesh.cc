@@ -16,6 +16,8 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/camera_eval.h"
+#include "wami/evaluate/dem_eval.h"
+#include "wami/io/quicklook.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
@@ -297,7 +299,10 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   const bool lidar_pair = !req.mesh.empty() && !req.lidar.empty(), camera_pair = !req.cameras.empty() && !req.truth_cameras.empty();
   if (req.mesh.empty() != req.lidar.empty()) throw InvalidOption("evaluate: --mesh and --lidar go together");
   if (req.cameras.empty() != req.truth_cameras.empty()) throw InvalidOption("evaluate: --cameras and --truth-cameras go together");
-  if (!lidar_pair && !camera_pair) throw InvalidOption("evaluate: give --mesh with --lidar, or --cameras with --truth-cameras (or both)");
+  const bool dem_pair = !req.dem.empty() && !req.truth_dsm.empty();
+  if (req.dem.empty() != req.truth_dsm.empty()) throw InvalidOption("evaluate: --dem and --truth-dsm go together");
+  if (!lidar_pair && !camera_pair && !dem_pair)
+    throw InvalidOption("evaluate: give --mesh with --lidar, --cameras with --truth-cameras, or --dem with --truth-dsm");
   nlohmann::ordered_json j;
   j["schema"] = "wami.evaluate_report";
   j["version"] = 1;
@@ -337,6 +342,41 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
                  j["cameras"]["frames"].get<std::size_t>(), j["cameras"]["relative_registration_px"]["median_m"].get<double>(),
                  j["cameras"]["centre_error_m"]["median_m"].get<double>(), j["cameras"]["centre_error_after_similarity_m"]["median_m"].get<double>(),
                  j["cameras"]["attitude_error_deg"]["median_m"].get<double>());
+  }
+  if (dem_pair) {
+    std::optional<Sim3d> t;
+    if (!req.transform.empty()) {
+      try {
+        const auto doc = nlohmann::json::parse(ReadFileText(req.transform));
+        Eigen::Matrix4d m;
+        for (int r = 0; r < 4; ++r)
+          for (int c = 0; c < 4; ++c) m(r, c) = doc.at("matrix").at(r).at(c).get<double>();
+        t = Sim3d::FromMatrix4(m);
+      } catch (const std::exception& e) {
+        throw FileError(req.transform.string(), std::string("not a wami.similarity transform: ") + e.what());
+      }
+    }
+    const Raster dem = ReadRaster(req.dem), truth = ReadRaster(req.truth_dsm);
+    std::optional<Raster> classes;
+    if (!req.truth_classes.empty()) classes = ReadRaster(req.truth_classes);
+    DemAccuracy d;
+    try {
+      d = EvaluateDem(dem, truth, classes ? &*classes : nullptr, t);
+    } catch (const InvalidOption&) {
+      throw;
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} vs {}: {}", req.dem.string(), req.truth_dsm.string(), e.what()));
+    }
+    WriteGeoTiff(req.out / "dem_error.tif", d.error_map);
+    WriteImage(req.out / "dem_error.png", ColourSigned(d.error_map.bands[0], 2.0));
+    outputs.push_back("dem_error.tif");
+    outputs.push_back("dem_error.png");
+    j["dem"] = d.ToJson();
+    j["dem"]["georegistered"] = t.has_value();
+    j["inputs"]["dem"] = req.dem.string();
+    j["inputs"]["truth_dsm"] = req.truth_dsm.string();
+    spdlog::info("evaluate: DEM vs truth: median |error| {:.2f} m, RMSE {:.2f} m over {} cells", d.abs_error.median, d.abs_error.rmse,
+                 d.abs_error.count);
   }
   if (lidar_pair) {
     const TriangleMesh mesh = ReadMesh(req.mesh);

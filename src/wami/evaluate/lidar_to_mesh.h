@@ -73,10 +73,14 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
 // `wami evaluate`: with a mesh and a LIDAR, writes histogram.csv, histogram.png, error_map.tif,
 // error_map.png and lidar_distances.las (the evaluated points with extra-bytes fields "distance" and
 // "dz", metres); with cameras and the simulator's truth cameras, their accuracy (camera_eval.h, points
-// from the truth mesh beside the truth file); evaluate_report.json last, into `out`.
+// from the truth mesh beside the truth file); with a DEM and the true DSM, dem_error.tif/png and
+// statistics per class (dem_eval.h); evaluate_report.json last, into `out`.
 struct EvaluateRequest {
   std::filesystem::path mesh, lidar;             // LIDAR-to-mesh, when both are given
   std::filesystem::path cameras, truth_cameras;  // cameras against truth, when both are given
+  std::filesystem::path dem, truth_dsm;          // DEM against the true DSM, when both are given
+  std::filesystem::path truth_classes;           // optional: surface classes on the true DSM's grid
+  std::filesystem::path transform;               // optional: transform.json (wami georegister) applied to the DEM
   std::filesystem::path out;
   int threads = 0;
 };

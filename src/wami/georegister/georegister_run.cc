@@ -77,23 +77,6 @@ cv::Mat GridMat(const std::vector<float>& v, const GridSpec& spec) {
   return cv::Mat(spec.rows, spec.cols, CV_32F, const_cast<float*>(v.data())).clone();
 }
 
-// Blue (negative) - white - red (positive), +-range; NaN dark grey.
-cv::Mat DivergingPicture(const cv::Mat& v, double range) {
-  cv::Mat out(v.size(), CV_8UC3);
-  for (int r = 0; r < v.rows; ++r)
-    for (int c = 0; c < v.cols; ++c) {
-      const float x = v.at<float>(r, c);
-      if (!std::isfinite(x)) {
-        out.at<cv::Vec3b>(r, c) = {50, 50, 50};
-        continue;
-      }
-      const double t = std::clamp(x / range, -1.0, 1.0);
-      const auto k = uchar(255 * (1 - std::abs(t)));
-      out.at<cv::Vec3b>(r, c) = t > 0 ? cv::Vec3b(k, k, 255) : cv::Vec3b(255, k, k);
-    }
-  return out;
-}
-
 cv::Mat Panel(const cv::Mat& picture, const std::string& caption, int width) {
   cv::Mat scaled;
   const double f = double(width) / picture.cols;
@@ -230,7 +213,7 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
                     Panel(ColourHeights(GridMat(r.reference_grid.altitude_std, r.reference_grid.spec), sp, false), "reference AltitudeStd", w))});
     WriteImage(req.out / "grids.png", grids);
     WriteImage(req.out / "residual.png",
-               Panel(DivergingPicture(GridMat(residual, r.reference_grid.spec), 2.0),
+               Panel(ColourSigned(GridMat(residual, r.reference_grid.spec), 2.0),
                      "reference - registered model altitude, -2 (blue) .. +2 m (red)", std::max(w, std::min(900, r.reference_grid.spec.cols))));
     if (r.align.surface_side > 0) WriteImage(req.out / "metric_surface.png", MetricSurfacePicture(r.align, g.search_offset_m));
   }

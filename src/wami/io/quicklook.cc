@@ -110,4 +110,20 @@ cv::Mat RasteriseMaxHeight(const PointCloud& cloud, double gsd_m, int max_side) 
   return filled;
 }
 
+cv::Mat ColourSigned(const cv::Mat& v, double range) {
+  cv::Mat out(v.size(), CV_8UC3);
+  for (int r = 0; r < v.rows; ++r)
+    for (int c = 0; c < v.cols; ++c) {
+      const float x = v.at<float>(r, c);
+      if (!std::isfinite(x)) {
+        out.at<cv::Vec3b>(r, c) = {50, 50, 50};
+        continue;
+      }
+      const double t = std::clamp(x / range, -1.0, 1.0);
+      const auto k = uchar(255 * (1 - std::abs(t)));
+      out.at<cv::Vec3b>(r, c) = t > 0 ? cv::Vec3b(k, k, 255) : cv::Vec3b(255, k, k);
+    }
+  return out;
+}
+
 }  // namespace wami

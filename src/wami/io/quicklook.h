@@ -15,6 +15,8 @@ namespace wami {
 cv::Mat ColourHeights(const cv::Mat& heights, double gsd_m, bool shade = true);
 // Band 0 of a DEM raster (its nodata value left black), coloured and shaded as above at its own cell size.
 cv::Mat ColourDem(const Raster& dem);
+// Signed values (CV_32F) from blue (-range) through white (0) to red (+range); NaN dark grey.
+cv::Mat ColourSigned(const cv::Mat& values, double range);
 // Grey hillshade of a height raster (CV_32F), sun from the north-west at 45 deg.
 cv::Mat Hillshade(const cv::Mat& heights, double gsd_m);
 // The highest point per cell of a north-up grid of `gsd_m` over the cloud's bounds (at most

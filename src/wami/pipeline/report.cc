@@ -331,6 +331,17 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                     l["vertical_difference"]["median_m"].get<double>(), l["vertical_abs"]["median_m"].get<double>(),
                                                     l["vertical_abs"]["p90_m"].get<double>()))
       << Row("files", "evaluate/histogram.csv, error_map.tif, lidar_distances.las (distance and dz per point)");
+    if (s.summary.contains("dem")) {
+      const auto& dm = s.summary["dem"];
+      std::string classes;
+      if (dm.contains("by_class"))
+        for (auto it = dm["by_class"].begin(); it != dm["by_class"].end(); ++it)
+          classes += fmt::format("{}{} {:.2f}", classes.empty() ? "" : ", ", it.key(), (*it)["median_m"].get<double>());
+      h << Row(std::string("DEM vs true DSM") + (dm.value("georegistered", false) ? " (georegistered)" : ""),
+               fmt::format("median |error| {:.2f} m, RMSE {:.2f} m, signed median {:+.2f} m; by class (median |error|, m): {}",
+                           dm["abs_error"]["median_m"].get<double>(), dm["abs_error"]["rmse_m"].get<double>(),
+                           dm["signed_error"]["median_m"].get<double>(), classes));
+    }
     if (s.summary.contains("cameras")) {
       const auto& c = s.summary["cameras"];
       h << Row("calibrated cameras vs truth",
@@ -345,6 +356,9 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     if (auto f = AddPicture(out, out / "evaluate" / "histogram.png", "lidar_histogram", "Distances from the LIDAR points to the mesh (paper Figure 5)"))
       recon_figures.push_back(*f);
     if (auto f = AddPicture(out, out / "evaluate" / "error_map.png", "lidar_error_map", "Median LIDAR-to-mesh distance per 2 m cell"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "evaluate" / "dem_error.png", "dem_error",
+                            "DEM minus the true DSM, -2 (blue) .. +2 m (red); grey: no DEM"))
       recon_figures.push_back(*f);
   }
 

@@ -462,16 +462,27 @@ RunReport RunPipeline(const RunOptions& options) {
                              {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
                              {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
                              {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"scored_cameras", "calibrate/cameras.json"}, {"options", FieldsToJson(ListFields(copy))}};
+                             {"scored_cameras", "calibrate/cameras.json"}, {"dem", "reconstruct/dem.tif"},
+                             {"options", FieldsToJson(ListFields(copy))}};
         RunRecordedStage(out, options.force, inputs,
                          {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
                          "evaluate/run_summary.json",
                          [&] {
-                           EvaluateRequest req{mesh, lidar_path, {}, {}, out / "evaluate", options.threads};
+                           EvaluateRequest req;
+                           req.mesh = mesh;
+                           req.lidar = lidar_path;
+                           req.out = out / "evaluate";
+                           req.threads = options.threads;
                            if (sim_dir && fs::exists(*sim_dir / "truth" / "truth.json")) {  // evaluation only
                              // The calibration's own accuracy (the registered cameras carry the model's registration error too).
                              req.cameras = out / "calibrate" / "cameras.json";
                              req.truth_cameras = *sim_dir / "truth" / "truth.json";
+                           }
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif") && fs::exists(out / "reconstruct" / "dem.tif")) {
+                             req.dem = out / "reconstruct" / "dem.tif";
+                             req.truth_dsm = *sim_dir / "truth" / "dsm.tif";
+                             if (fs::exists(*sim_dir / "truth" / "classes.tif")) req.truth_classes = *sim_dir / "truth" / "classes.tif";
+                             if (registered) req.transform = out / "georegister" / "transform.json";
                            }
                            ordered_json summary = RunEvaluate(eo, req);
                            summary.erase("options");
