@@ -93,6 +93,23 @@ void RunRecordedStage(const fs::path& out, bool force, const json& inputs, const
                                    {"seconds", stage->seconds}}.dump(2) + "\n");
 }
 
+// The texture stage's true ortho against the truth ortho, when it has one.
+std::optional<ordered_json> TrueOrthoVsTruth(const RunReport& report) {
+  for (const StageRecord& s : report.stages)
+    if (s.name == "texture" && s.summary.contains("true_ortho_vs_truth")) return s.summary["true_ortho_vs_truth"];
+  return std::nullopt;
+}
+
+// Fingerprints of the named stages' recorded state (empty for a stage that has none).
+json StageFingerprints(const fs::path& out, const std::vector<std::string>& names) {
+  json j = json::object();
+  for (const std::string& n : names) {
+    const std::optional<json> state = ReadState(out / "run_state" / (n + ".json"));
+    j[n] = state && state->contains("fingerprint") ? (*state)["fingerprint"] : json("");
+  }
+  return j;
+}
+
 // Status of the named stage so far ("" when it has not run).
 std::string StageStatus(const RunReport& report, const std::string& name) {
   for (const StageRecord& s : report.stages)
@@ -463,6 +480,7 @@ RunReport RunPipeline(const RunOptions& options) {
                              {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
                              {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
                              {"scored_cameras", "calibrate/cameras.json"}, {"dem", "reconstruct/dem.tif"},
+                             {"stages", StageFingerprints(out, {"reconstruct", "texture", "georegister", "detect"})},
                              {"options", FieldsToJson(ListFields(copy))}};
         RunRecordedStage(out, options.force, inputs,
                          {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
@@ -485,6 +503,11 @@ RunReport RunPipeline(const RunOptions& options) {
                              if (registered) req.transform = out / "georegister" / "transform.json";
                            }
                            ordered_json summary = RunEvaluate(eo, req);
+                           // One place for every score against truth: the other stages' own, gathered.
+                           for (const StageRecord& st : report.stages)
+                             if (st.summary.contains("vs_truth")) summary["stages_vs_truth"][st.name] = st.summary["vs_truth"];
+                           if (TrueOrthoVsTruth(report)) summary["stages_vs_truth"]["texture"] = *TrueOrthoVsTruth(report);
+                           WriteFileAtomic(out / "evaluate" / "evaluate_report.json", summary.dump(2) + "\n");
                            summary.erase("options");
                            summary["mesh_registered"] = registered;
                            WriteFileAtomic(out / "evaluate" / "run_summary.json", summary.dump(2) + "\n");
