@@ -1,20 +1,24 @@
 // Georegistration accuracy and speed against known transforms (docs/benchmarks.md, issue #7).
 //
-//   wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--truth-surface DSM] [--split] [--joint]
-//                         [name=value ...]
+//   wami_eval_georegister MODEL REFERENCE [--truth-cameras T --cameras C] [--truth-surface DSM] [--split]
+//                         [--synthetic SIDE] [--ortho] [--export DIR] [--compare-matrix FILE] [--joint] [name=value ...]
 //
-// MODEL: cloud or mesh (.ply/.las/.obj); REFERENCE: LIDAR (.las/.ply). Known similarities are planted on
-// the model (up to 30 m, 2 deg, 0.5 % scale, tilts of a few hundredths of a degree) and the registration
-// must undo them. With --truth-cameras (the simulator's truth.json) and --cameras (the calibrated cameras
-// the model was reconstructed with), the model's own frame error is part of the truth: the similarity
-// taking the calibrated camera centres onto the true ones. --truth-surface (the simulator's truth/dsm.tif,
-// or any dense true surface): the truth is instead the model's best fit to that surface, which also
-// takes in the model's own low-order distortions (tilt, scale) that no registration can see past. --split: MODEL is also the source of the
-// reference (REFERENCE ignored): a random 20 % thinned to one point per 2 m cell becomes the sparse
-// reference, the other 80 % the dense model. --synthetic SIDE: a synthetic town SIDE metres across
-// (MODEL and REFERENCE ignored), for speed. --ortho: MODEL and REFERENCE are orthos (3D-to-2D).
-// --export DIR: write the 24 m / 2 deg / 0.24 % planted model and the reference as PLY (for another
-// tool's ICP); --compare-matrix FILE: score that tool's 4x4 (applied to the planted model). --joint: also run the baseline search without decoupling.
+// MODEL: cloud or mesh (.ply/.las/.obj) or DSM (.tif); REFERENCE: LIDAR (.las/.ply) or DSM. Known
+// similarities are planted on the model (up to 30 m, 2 deg, 0.5 % scale, tilts of a few hundredths of a
+// degree) and the registration must undo them.
+//   --truth-cameras T --cameras C: the simulator's truth.json and the calibrated cameras the model was
+//       reconstructed with; the model's frame error (calibrated camera centres onto the true ones) is
+//       part of the truth.
+//   --truth-surface DSM: the truth is instead the model's best fit to that dense true surface, which also
+//       takes in the model's own low-order distortions (tilt, scale) that no registration can see past.
+//   --split: MODEL is also the source of the reference (REFERENCE ignored): a random 20 % thinned to one
+//       point per 2 m cell becomes the sparse reference, the other 80 % the dense model.
+//   --synthetic SIDE: a synthetic town SIDE metres across (MODEL and REFERENCE ignored), for speed.
+//   --ortho: MODEL and REFERENCE are orthos (3D-to-2D).
+//   --export DIR: write the 24 m / 2 deg / 0.24 % planted model and the reference as PLY (for another
+//       tool's ICP); --compare-matrix FILE: score that tool's 4x4 (applied to the planted model).
+//   --joint: also run the baseline search without decoupling.
+// EVAL_VERBOSE=1 in the environment prints each case's error components and stage times.
 #include <fmt/format.h>
 
 #include <opencv2/imgproc.hpp>
@@ -161,7 +165,6 @@ int main(int argc, char** argv) {
       // 20 % of the points, one per 2 m cell, make the sparse reference; the rest the dense model.
       const double mpu = model.crs_wkt.empty() ? 1.0 : DescribeCrs(model.crs_wkt).metres_per_unit;
       const double cell = 2.0 / mpu;
-      std::vector<char> taken;
       std::unordered_map<std::int64_t, char> used;
       PointCloud dense;
       dense.crs_wkt = reference.crs_wkt = model.crs_wkt;
