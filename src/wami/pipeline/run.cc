@@ -110,6 +110,9 @@ json StageFingerprints(const fs::path& out, const std::vector<std::string>& name
   return j;
 }
 
+// The georegistration's model -> reference similarity (CRS units) when that stage has one.
+std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report);
+
 // Status of the named stage so far ("" when it has not run).
 std::string StageStatus(const RunReport& report, const std::string& name) {
   for (const StageRecord& s : report.stages)
@@ -152,6 +155,20 @@ ordered_json GeoregistrationVsTruth(const GeoregisterOptions& options, const Geo
     j["ortho_shift_error_m"] = (shift2d - truth2d).norm();
   }
   return j;
+}
+
+std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report) {
+  const std::string status = StageStatus(report, "georegister");
+  if ((status != "done" && status != "up to date") || !fs::exists(out / "georegister" / "transform.json")) return std::nullopt;
+  try {
+    const json t = json::parse(ReadFileText(out / "georegister" / "transform.json"));
+    Eigen::Matrix4d m;
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) m(r, c) = t.at("matrix").at(r).at(c).get<double>();
+    return Sim3d::FromMatrix4(m);
+  } catch (const std::exception&) {
+    return std::nullopt;  // an unreadable transform: positions stay in the model's frame
+  }
 }
 
 // A stage that failed on bad input: recorded in the report (which is still written), and on stderr.
@@ -427,6 +444,7 @@ RunReport RunPipeline(const RunOptions& options) {
         const json inputs = {{"stage", "detect"}, {"version", WAMI_VERSION},
                              {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
                              {"model", Fingerprint(json::parse(ReadFileText(out / "run_state" / "texture.json")))},
+                             {"registration", StageFingerprints(out, {"georegister"})},
                              {"options", FieldsToJson(ListFields(copy))}};
         RunRecordedStage(out, options.force, inputs,
                          {"detect/detections.geojson", "detect/detections.csv", "detect/run_summary.json"},
@@ -434,9 +452,15 @@ RunReport RunPipeline(const RunOptions& options) {
                          [&] {
                            const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
                            TexturedModel model = LoadTexturedModel(out / "texture" / "texture_model.bin", 8, options.threads);
-                           const DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
+                           DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
+                           // Positions on the reference's datum when the model was georegistered (the frame's
+                           // GPS datum offset, metres, would be in them otherwise).
+                           const std::optional<Sim3d> registration = RegistrationOf(out, report);
+                           if (registration)
+                             for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
                            WriteDetections(out / "detect", dataset, r);
                            ordered_json summary = r.report.ToJson();
+                           summary["positions_georegistered"] = registration.has_value();
                            summary.erase("frames");  // per frame: detect/detect_report.json
                            if (sim_dir && fs::exists(*sim_dir / "truth" / "movers.csv")) {  // evaluation only
                              std::vector<std::int64_t> frames;

@@ -53,6 +53,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "detect").status, "done");
   EXPECT_TRUE(fs::exists(dir / "detect/detections.geojson"));
   EXPECT_TRUE(Stage(first, "detect").summary["vs_truth"].contains("pd_vehicle"));
+  EXPECT_TRUE(Stage(first, "detect").summary["positions_georegistered"].get<bool>());
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
