@@ -237,40 +237,36 @@ int main(int argc, char** argv) {
   wami::GeoregisterOptions georegister_options;
   wami::OrthoRegisterOptions ortho_register_options;
   wami::GeoregisterRequest georegister_request;
-  std::string georegister_model, georegister_lidar, georegister_cameras, georegister_model_ortho, georegister_reference_ortho,
-      georegister_out;
   CLI::App* georegister = app.add_subcommand(
       "georegister", "register a model (cloud or mesh) to LIDAR: altitude/std grids, mutual information coarse to fine,\n"
                      "altitude, robust 7-DOF refinement; and/or its true ortho to a reference orthophoto (docs/georegister.md)");
   georegister->allow_config_extras(CLI::config_extras_mode::error);
-  georegister->add_option("--model", georegister_model, "model to register: .ply/.las cloud or .ply/.obj mesh (wami reconstruct's)");
-  georegister->add_option("--lidar", georegister_lidar, "reference LIDAR (.las or .ply) in a projected CRS");
-  georegister->add_option("--cameras", georegister_cameras, "camera file (wami.cameras) to move with the model");
-  georegister->add_option("--model-ortho", georegister_model_ortho, "the model's true ortho GeoTIFF (wami texture's ortho.tif) for 3D-to-2D");
-  georegister->add_option("--reference-ortho", georegister_reference_ortho, "reference orthophoto (GeoTIFF, or JPEG/PNG with a world file)");
-  georegister->add_option("--out", georegister_out, "output folder")->required();
+  georegister->add_option("--model", georegister_request.model, "model to register: .ply/.las cloud or .ply/.obj mesh (wami reconstruct's)");
+  georegister->add_option("--lidar", georegister_request.lidar, "reference LIDAR (.las or .ply) in a projected CRS");
+  georegister->add_option("--cameras", georegister_request.cameras, "camera file (wami.cameras) to move with the model");
+  georegister->add_option("--model-ortho", georegister_request.model_ortho, "the model's true ortho GeoTIFF (wami texture's ortho.tif) for 3D-to-2D");
+  georegister->add_option("--reference-ortho", georegister_request.reference_ortho, "reference orthophoto (GeoTIFF, or JPEG/PNG with a world file)");
+  georegister->add_option("--out", georegister_request.out, "output folder")->required();
   georegister->add_option("--threads", georegister_request.threads, "worker threads, 0 = all cores");
   AddOptionFields(georegister, georegister_options);
   AddOptionFields(georegister, ortho_register_options, "ortho.");
 
   wami::LidarToMeshOptions evaluate_options;
-  std::string evaluate_mesh, evaluate_lidar, evaluate_cameras, evaluate_truth_cameras, evaluate_dem, evaluate_truth_dsm,
-      evaluate_truth_classes, evaluate_transform, evaluate_out;
-  int evaluate_threads = 0;
+  wami::EvaluateRequest evaluate_request;
   CLI::App* evaluate = app.add_subcommand(
       "evaluate", "LIDAR-to-mesh accuracy: every LIDAR point's distance to the mesh (exact, or the paper's 3-nearest-vertex\n"
                   "facet), statistics, histogram CSV/PNG, error map GeoTIFF/PNG, points with distances as LAS (docs/evaluate.md)");
   evaluate->allow_config_extras(CLI::config_extras_mode::error);
-  evaluate->add_option("--mesh", evaluate_mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply");
-  evaluate->add_option("--lidar", evaluate_lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
-  evaluate->add_option("--cameras", evaluate_cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
-  evaluate->add_option("--truth-cameras", evaluate_truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
-  evaluate->add_option("--dem", evaluate_dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
-  evaluate->add_option("--truth-dsm", evaluate_truth_dsm, "the simulator's truth/dsm.tif");
-  evaluate->add_option("--truth-classes", evaluate_truth_classes, "the simulator's truth/classes.tif (per-class statistics)");
-  evaluate->add_option("--transform", evaluate_transform, "wami georegister's transform.json, applied to the DEM first");
-  evaluate->add_option("--out", evaluate_out, "output folder")->required();
-  evaluate->add_option("--threads", evaluate_threads, "worker threads, 0 = all cores");
+  evaluate->add_option("--mesh", evaluate_request.mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply");
+  evaluate->add_option("--lidar", evaluate_request.lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
+  evaluate->add_option("--cameras", evaluate_request.cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
+  evaluate->add_option("--truth-cameras", evaluate_request.truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
+  evaluate->add_option("--dem", evaluate_request.dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
+  evaluate->add_option("--truth-dsm", evaluate_request.truth_dsm, "the simulator's truth/dsm.tif");
+  evaluate->add_option("--truth-classes", evaluate_request.truth_classes, "the simulator's truth/classes.tif (per-class statistics)");
+  evaluate->add_option("--transform", evaluate_request.transform, "wami georegister's transform.json, applied to the DEM first");
+  evaluate->add_option("--out", evaluate_request.out, "output folder")->required();
+  evaluate->add_option("--threads", evaluate_request.threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);
 
   CLI::App* render = app.add_subcommand(
@@ -362,12 +358,6 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*georegister) {
-      georegister_request.model = georegister_model;
-      georegister_request.lidar = georegister_lidar;
-      georegister_request.cameras = georegister_cameras;
-      georegister_request.model_ortho = georegister_model_ortho;
-      georegister_request.reference_ortho = georegister_reference_ortho;
-      georegister_request.out = georegister_out;
       nlohmann::ordered_json summary = wami::RunGeoregister(georegister_options, ortho_register_options, georegister_request);
       summary.erase("options");
       summary.erase("ortho_options");
@@ -375,18 +365,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*evaluate) {
-      wami::EvaluateRequest request;
-      request.mesh = evaluate_mesh;
-      request.lidar = evaluate_lidar;
-      request.cameras = evaluate_cameras;
-      request.truth_cameras = evaluate_truth_cameras;
-      request.dem = evaluate_dem;
-      request.truth_dsm = evaluate_truth_dsm;
-      request.truth_classes = evaluate_truth_classes;
-      request.transform = evaluate_transform;
-      request.out = evaluate_out;
-      request.threads = evaluate_threads;
-      nlohmann::ordered_json summary = wami::RunEvaluate(evaluate_options, request);
+      nlohmann::ordered_json summary = wami::RunEvaluate(evaluate_options, evaluate_request);
       summary.erase("options");
       std::cout << summary.dump(2) << "\n";
       return 0;

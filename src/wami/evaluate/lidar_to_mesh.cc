@@ -17,6 +17,7 @@
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/camera_eval.h"
 #include "wami/evaluate/dem_eval.h"
+#include "wami/georegister/georegister.h"
 #include "wami/io/quicklook.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
@@ -127,7 +128,7 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
     tree = std::make_unique<VertexTree>(3, vc, nanoflann::KDTreeSingleIndexAdaptorParams(16));
     tree->buildIndex();
   }
-  const float zmax = scene ? float((mesh.Bounds().max().z() - centre.z()) * mpu + 10) : 0.f;
+  const float zmax = float((mesh.Bounds().max().z() - centre.z()) * mpu + 10);
   const std::size_t n = lidar.size();
   std::vector<float> dist(n, std::numeric_limits<float>::quiet_NaN()), dz(n, std::numeric_limits<float>::quiet_NaN());
   std::vector<std::uint8_t> state(n, 0);  // 0 evaluated, 1 outside footprint, 2 beyond max distance
@@ -345,17 +346,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   }
   if (dem_pair) {
     std::optional<Sim3d> t;
-    if (!req.transform.empty()) {
-      try {
-        const auto doc = nlohmann::json::parse(ReadFileText(req.transform));
-        Eigen::Matrix4d m;
-        for (int r = 0; r < 4; ++r)
-          for (int c = 0; c < 4; ++c) m(r, c) = doc.at("matrix").at(r).at(c).get<double>();
-        t = Sim3d::FromMatrix4(m);
-      } catch (const std::exception& e) {
-        throw FileError(req.transform.string(), std::string("not a wami.similarity transform: ") + e.what());
-      }
-    }
+    if (!req.transform.empty()) t = ReadSimilarity(req.transform);
     const Raster dem = ReadRaster(req.dem), truth = ReadRaster(req.truth_dsm);
     std::optional<Raster> classes;
     if (!req.truth_classes.empty()) classes = ReadRaster(req.truth_classes);

@@ -13,6 +13,7 @@
 #include <limits>
 
 #include "wami/core/error.h"
+#include "wami/core/file_util.h"
 #include <spdlog/spdlog.h>
 #include "wami/io/cameras_io.h"
 #include "wami/core/random.h"
@@ -693,13 +694,13 @@ PointCloud PointsFromRaster(const Raster& dsm) {
   if (dsm.bands.empty() || !dsm.geo_transform) throw Error("georegister: the DSM has no bands or no geo-transform");
   cv::Mat z;
   dsm.bands[0].convertTo(z, CV_64F);
-  const std::optional<double> nodata = dsm.nodata.empty() ? std::nullopt : dsm.nodata[0];
+  const double nodata = !dsm.nodata.empty() && dsm.nodata[0] ? *dsm.nodata[0] : std::numeric_limits<double>::quiet_NaN();
   PointCloud pc;
   pc.crs_wkt = dsm.crs_wkt;
   for (int row = 0; row < z.rows; ++row)
     for (int col = 0; col < z.cols; ++col) {
       const double h = z.at<double>(row, col);
-      if (!std::isfinite(h) || (nodata && h == *nodata)) continue;
+      if (!std::isfinite(h) || h == nodata) continue;  // a NaN nodata equals nothing
       const Eigen::Vector2d xy = dsm.geo_transform->MapFromRaster(col + 0.5, row + 0.5);
       pc.xyz.emplace_back(xy.x(), xy.y(), h);
     }
@@ -757,6 +758,27 @@ nlohmann::ordered_json GeoregisterReport::TransformJson() const {
   j["uncertainty_method"] = bootstrap_samples > 0 ? fmt::format("block bootstrap, {} resamplings", bootstrap_samples) : "none";
   j["low_confidence"] = low_confidence;
   return j;
+}
+
+Sim3d SimilarityFromJson(const nlohmann::json& t) {
+  try {
+    Eigen::Matrix4d m;
+    for (int r = 0; r < 4; ++r)
+      for (int c = 0; c < 4; ++c) m(r, c) = t.at("matrix").at(r).at(c).get<double>();
+    return Sim3d::FromMatrix4(m);
+  } catch (const std::exception& e) {
+    throw Error(std::string("not a wami.similarity transform: ") + e.what());
+  }
+}
+
+Sim3d ReadSimilarity(const std::filesystem::path& path) {
+  try {
+    return SimilarityFromJson(nlohmann::json::parse(ReadFileText(path)));
+  } catch (const FileError&) {
+    throw;
+  } catch (const std::exception& e) {
+    throw FileError(path.string(), e.what());
+  }
 }
 
 nlohmann::ordered_json GeoregisterReport::ToJson() const {

@@ -128,6 +128,12 @@ struct GeoregisterResult {
 GeoregisterResult Georegister(const GeoregisterOptions& options, const PointCloud& model, const PointCloud& reference,
                               int threads = 0);
 
+// The similarity of a transform.json document (its "matrix"); throws wami::Error when it is missing or
+// is not a positive scale times a rotation.
+Sim3d SimilarityFromJson(const nlohmann::json& transform);
+// transform.json read from a file; throws FileError naming it.
+Sim3d ReadSimilarity(const std::filesystem::path& path);
+
 // Per reference-grid cell: the reference altitude minus the registered model's surface below it (metres,
 // NaN where either is missing): the residual map after registration.
 std::vector<float> ResidualMap(const GeoregisterResult& result);

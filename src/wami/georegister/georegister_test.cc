@@ -198,6 +198,15 @@ TEST(Georegister, RefusesDisjointOrMismatchedInputs) {
   EXPECT_THROW(bad.Check(), InvalidOption);
 }
 
+TEST(Georegister, TransformFileRoundTrips) {
+  GeoregisterReport rep;
+  rep.ref_from_model = Planted(20, -5, 3, 1.2, 0.05, 1.003, kCentre);
+  const Sim3d back = SimilarityFromJson(nlohmann::json::parse(rep.TransformJson().dump()));
+  EXPECT_LT((back.ToMatrix4() - rep.ref_from_model.ToMatrix4()).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_THROW(SimilarityFromJson(nlohmann::json{{"matrix", {{1, 0}}}}), Error);
+  EXPECT_THROW(SimilarityFromJson(nlohmann::json::object()), Error);
+}
+
 TEST(Georegister, CamerasMoveWithTheModel) {
   const Sim3d t = Planted(20, -5, 3, 1.2, 0.05, 1.003, kCentre + Eigen::Vector3d(0, 0, 200));
   const Camera cam = Camera::Pinhole(640, 480, 2000, 320, 240);

@@ -131,11 +131,7 @@ ordered_json GeoregistrationVsTruth(const GeoregisterOptions& options, const Geo
   const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
   const PointCloud model = SampleSurface(mesh, o.grid_spacing_m / 2 / mpu);
   const GeoregisterResult fit = Georegister(o, model, PointsFromRaster(ReadRaster(truth_dsm)), req.threads);
-  const auto& t = summary["georegister_3d"]["transform"];
-  Eigen::Matrix4d m;
-  for (int r = 0; r < 4; ++r)
-    for (int c = 0; c < 4; ++c) m(r, c) = t["matrix"][r][c].get<double>();
-  const Sim3d estimate = Sim3d::FromMatrix4(m);
+  const Sim3d estimate = SimilarityFromJson(summary["georegister_3d"]["transform"]);
   std::vector<Eigen::Vector3d> check;
   for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
   const TransformDifference d = CompareTransforms(estimate, fit.report.ref_from_model, check);
@@ -161,12 +157,8 @@ std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report
   const std::string status = StageStatus(report, "georegister");
   if ((status != "done" && status != "up to date") || !fs::exists(out / "georegister" / "transform.json")) return std::nullopt;
   try {
-    const json t = json::parse(ReadFileText(out / "georegister" / "transform.json"));
-    Eigen::Matrix4d m;
-    for (int r = 0; r < 4; ++r)
-      for (int c = 0; c < 4; ++c) m(r, c) = t.at("matrix").at(r).at(c).get<double>();
-    return Sim3d::FromMatrix4(m);
-  } catch (const std::exception&) {
+    return ReadSimilarity(out / "georegister" / "transform.json");
+  } catch (const Error&) {
     return std::nullopt;  // an unreadable transform: positions stay in the model's frame
   }
 }
