@@ -410,6 +410,17 @@ TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
            " --method guess --out " + (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("method"), std::string::npos) << r.err;
+  // Depth maps go with a truth mesh; a folder without maps is named.
+  r = Wami("evaluate --depth-maps " + out.path().string() + " --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--truth-mesh"), std::string::npos) << r.err;
+  fs::create_directories(out / "nomaps");
+  r = Wami("evaluate --depth-maps " + (out / "nomaps").string() + " --truth-mesh " + (sim / "truth/mesh.ply").string() + " --out " +
+           (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("nomaps"), std::string::npos) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_FALSE(fs::exists(out / "bad" / "evaluate_report.json"));
 }
 
 TEST(CliRun, BadInputExitsNonZeroWithOneLine) {

@@ -255,7 +255,8 @@ int main(int argc, char** argv) {
   wami::EvaluateRequest evaluate_request;
   CLI::App* evaluate = app.add_subcommand(
       "evaluate", "LIDAR-to-mesh accuracy: every LIDAR point's distance to the mesh (exact, or the paper's 3-nearest-vertex\n"
-                  "facet), statistics, histogram CSV/PNG, error map GeoTIFF/PNG, points with distances as LAS (docs/evaluate.md)");
+                  "facet), statistics, histogram CSV/PNG, error map GeoTIFF/PNG, points with distances as LAS; against simulator\n"
+                  "truth: cameras, DEM, depth uncertainty's calibration (docs/evaluate.md)");
   evaluate->allow_config_extras(CLI::config_extras_mode::error);
   evaluate->add_option("--mesh", evaluate_request.mesh, "mesh (PLY/OBJ), e.g. wami georegister's model_registered.ply");
   evaluate->add_option("--lidar", evaluate_request.lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
@@ -264,7 +265,9 @@ int main(int argc, char** argv) {
   evaluate->add_option("--dem", evaluate_request.dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
   evaluate->add_option("--truth-dsm", evaluate_request.truth_dsm, "the simulator's truth/dsm.tif");
   evaluate->add_option("--truth-classes", evaluate_request.truth_classes, "the simulator's truth/classes.tif (per-class statistics)");
-  evaluate->add_option("--transform", evaluate_request.transform, "wami georegister's transform.json, applied to the DEM first");
+  evaluate->add_option("--depth-maps", evaluate_request.depth_maps, "wami reconstruct's depth/ folder: its uncertainty's calibration against --truth-mesh");
+  evaluate->add_option("--truth-mesh", evaluate_request.truth_mesh, "the simulator's truth/mesh.ply");
+  evaluate->add_option("--transform", evaluate_request.transform, "wami georegister's transform.json, applied to the DEM and depth maps first");
   evaluate->add_option("--out", evaluate_request.out, "output folder")->required();
   evaluate->add_option("--threads", evaluate_request.threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);

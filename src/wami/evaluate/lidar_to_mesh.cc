@@ -17,6 +17,7 @@
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/camera_eval.h"
 #include "wami/evaluate/dem_eval.h"
+#include "wami/evaluate/reconstruction_eval.h"
 #include "wami/georegister/georegister.h"
 #include "wami/io/quicklook.h"
 #include "wami/io/cameras_io.h"
@@ -83,6 +84,28 @@ DistanceSummary SummariseDistances(std::vector<double> v) {
   return s;
 }
 
+std::string AsprsClassName(int code) {
+  switch (code) {
+    case 0: return "never_classified";
+    case 1: return "unclassified";
+    case 2: return "ground";
+    case 3: return "low_vegetation";
+    case 4: return "medium_vegetation";
+    case 5: return "high_vegetation";
+    case 6: return "building";
+    case 7: return "low_noise";
+    case 9: return "water";
+    case 10: return "rail";
+    case 11: return "road_surface";
+    case 13: return "wire_guard";
+    case 14: return "wire_conductor";
+    case 15: return "transmission_tower";
+    case 17: return "bridge_deck";
+    case 18: return "high_noise";
+    default: return fmt::format("class_{}", code);
+  }
+}
+
 nlohmann::ordered_json DistanceSummary::ToJson() const {
   return {{"count", count}, {"mean_m", mean}, {"median_m", median}, {"rmse_m", rmse}, {"p16_m", p16}, {"p50_m", p50},
           {"p84_m", p84}, {"p90_m", p90}, {"p95_m", p95}, {"max_m", max}};
@@ -99,6 +122,10 @@ nlohmann::ordered_json LidarToMeshResult::ToJson() const {
   j["vertical_difference"] = vertical.ToJson();
   j["vertical_difference"]["note"] = "LIDAR minus mesh along the vertical; the quantiles are of the signed values";
   j["vertical_abs"] = vertical_abs.ToJson();
+  if (!by_class.empty()) {
+    j["distance_by_class"] = nlohmann::ordered_json::object();
+    for (const auto& [name, d] : by_class) j["distance_by_class"][name] = d.ToJson();
+  }
   j["histogram"] = {{"bin_m", histogram_edges.size() > 1 ? histogram_edges[1] - histogram_edges[0] : 0.0}, {"counts", histogram}};
   j["seconds"] = seconds;
   j["points_per_second"] = points_per_second;
@@ -182,6 +209,11 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
   r.distance = SummariseDistances(dv);
   r.vertical = SummariseDistances(zv);
   r.vertical_abs = SummariseDistances(zabs);
+  if (lidar.classification.size() == n) {
+    std::map<int, std::vector<double>> per_class;
+    for (std::size_t k = 0; k < r.indices.size(); ++k) per_class[lidar.classification[r.indices[k]]].push_back(r.distances[k]);
+    for (auto& [code, v] : per_class) r.by_class[AsprsClassName(code)] = SummariseDistances(std::move(v));
+  }
   // Error map: median distance per cell over the evaluated points (CRS units for the raster).
   {
     Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = -lo;
@@ -302,8 +334,11 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   if (req.cameras.empty() != req.truth_cameras.empty()) throw InvalidOption("evaluate: --cameras and --truth-cameras go together");
   const bool dem_pair = !req.dem.empty() && !req.truth_dsm.empty();
   if (req.dem.empty() != req.truth_dsm.empty()) throw InvalidOption("evaluate: --dem and --truth-dsm go together");
-  if (!lidar_pair && !camera_pair && !dem_pair)
-    throw InvalidOption("evaluate: give --mesh with --lidar, --cameras with --truth-cameras, or --dem with --truth-dsm");
+  const bool depth_pair = !req.depth_maps.empty() && !req.truth_mesh.empty();
+  if (req.depth_maps.empty() != req.truth_mesh.empty()) throw InvalidOption("evaluate: --depth-maps and --truth-mesh go together");
+  if (!lidar_pair && !camera_pair && !dem_pair && !depth_pair)
+    throw InvalidOption(
+        "evaluate: give --mesh with --lidar, --cameras with --truth-cameras, --dem with --truth-dsm, or --depth-maps with --truth-mesh");
   nlohmann::ordered_json j;
   j["schema"] = "wami.evaluate_report";
   j["version"] = 1;
@@ -369,6 +404,25 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     spdlog::info("evaluate: DEM vs truth: median |error| {:.2f} m, RMSE {:.2f} m over {} cells", d.abs_error.median, d.abs_error.rmse,
                  d.abs_error.count);
   }
+  if (depth_pair) {
+    std::optional<Sim3d> t;
+    if (!req.transform.empty()) t = ReadSimilarity(req.transform);
+    UncertaintyCalibration u;
+    tbb::task_arena arena(req.threads > 0 ? req.threads : tbb::task_arena::automatic);
+    arena.execute([&] { u = EvaluateUncertainty(req.depth_maps, req.truth_mesh, t); });
+    j["uncertainty"] = u.ToJson();
+    j["inputs"]["depth_maps"] = req.depth_maps.string();
+    j["inputs"]["truth_mesh"] = req.truth_mesh.string();
+    WriteImage(req.out / "uncertainty_calibration.png",
+               CalibrationPicture(u.pooled, &u.confident, fmt::format("depth uncertainty vs truth, {} maps{}", u.per_map.size(),
+                                                        t ? ", georegistered" : "")));
+    outputs.push_back("uncertainty_calibration.png");
+    spdlog::info("evaluate: depth uncertainty over {} maps, {} px: {:.1f} % of true depths inside the 90 % intervals, "
+                 "LE90 {:.1f} %, CE90 {:.1f} %, median |error|/std {:.2f}; the {} px with LE90 <= {:g} m: {:.1f} %, LE90 {:.1f} %",
+                 u.per_map.size(), u.pooled.pixels, 100 * u.pooled.inside_depth_interval, 100 * u.pooled.inside_le90,
+                 100 * u.pooled.inside_ce90, u.pooled.median_normalised_error, u.confident.pixels, u.confident_le90_m,
+                 100 * u.confident.inside_depth_interval, 100 * u.confident.inside_le90);
+  }
   if (lidar_pair) {
     const TriangleMesh mesh = ReadMesh(req.mesh);
     const std::string ext = req.lidar.extension().string();
@@ -402,6 +456,8 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     PointCloud pts;
     pts.crs_wkt = lidar.crs_wkt;
     for (std::uint32_t i : r.indices) pts.xyz.push_back(lidar.xyz[i]);
+    if (lidar.classification.size() == lidar.size())
+      for (std::uint32_t i : r.indices) pts.classification.push_back(lidar.classification[i]);
     pts.scalars = {ScalarField{"distance", r.distances}, ScalarField{"dz", r.dz}};
     if (!pts.empty()) {
       WriteLas(req.out / "lidar_distances.las", pts);

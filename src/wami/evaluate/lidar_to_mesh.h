@@ -10,6 +10,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
@@ -52,6 +53,7 @@ struct LidarToMeshResult {
   DistanceSummary distance;          // unsigned minimum distance, m
   DistanceSummary vertical;          // signed vertical difference (LIDAR - mesh), m: its statistics
   DistanceSummary vertical_abs;      // |vertical difference|
+  std::map<std::string, DistanceSummary> by_class;  // distance per ASPRS class of the LIDAR ("ground", "building", ...)
   std::vector<double> histogram_edges;   // bin edges, m
   std::vector<std::size_t> histogram;    // counts per bin
   Raster error_map;                  // median distance per cell (float32, NaN nodata), CRS units
@@ -61,6 +63,9 @@ struct LidarToMeshResult {
   double seconds = 0, points_per_second = 0;
   nlohmann::ordered_json ToJson() const;
 };
+
+// Name of an ASPRS LAS classification code ("ground", "building", "high_vegetation", ..., "class_N").
+std::string AsprsClassName(int code);
 
 // Throws wami::Error for an empty mesh or cloud, or mismatched CRSs.
 LidarToMeshResult LidarToMesh(const LidarToMeshOptions& options, const TriangleMesh& mesh, const PointCloud& lidar, int threads = 0);
@@ -74,13 +79,15 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
 // error_map.png and lidar_distances.las (the evaluated points with extra-bytes fields "distance" and
 // "dz", metres); with cameras and the simulator's truth cameras, their accuracy (camera_eval.h, points
 // from the truth mesh beside the truth file); with a DEM and the true DSM, dem_error.tif/png and
-// statistics per class (dem_eval.h); evaluate_report.json last, into `out`.
+// statistics per class (dem_eval.h); with reconstruct's depth maps and the truth mesh, how often the
+// truth falls in their predicted intervals (uncertainty_calibration.png); evaluate_report.json last.
 struct EvaluateRequest {
   std::filesystem::path mesh, lidar;             // LIDAR-to-mesh, when both are given
   std::filesystem::path cameras, truth_cameras;  // cameras against truth, when both are given
   std::filesystem::path dem, truth_dsm;          // DEM against the true DSM, when both are given
   std::filesystem::path truth_classes;           // optional: surface classes on the true DSM's grid
-  std::filesystem::path transform;               // optional: transform.json (wami georegister) applied to the DEM
+  std::filesystem::path depth_maps, truth_mesh;  // the uncertainty's calibration: reconstruct's depth/ against the truth mesh
+  std::filesystem::path transform;               // optional: transform.json (wami georegister) applied to the DEM and depth maps
   std::filesystem::path out;
   int threads = 0;
 };

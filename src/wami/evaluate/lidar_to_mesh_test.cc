@@ -34,10 +34,14 @@ TEST(LidarToMesh, DistancesStatisticsHistogramAndFootprint) {
   std::vector<double> truth;
   for (int k = 0; k < 2000; ++k) {
     const double h = rng.Uniform(-1.5, 1.5);
-    lidar.xyz.push_back(kOrigin + Eigen::Vector3d(rng.Uniform(1, 19), rng.Uniform(1, 19), 100 + h));
-    truth.push_back(std::abs(h));
+    // Ground points within 1.5 m, "building" points (class 6) within 0.5 m.
+    const bool building = k % 4 == 0;
+    lidar.xyz.push_back(kOrigin + Eigen::Vector3d(rng.Uniform(1, 19), rng.Uniform(1, 19), 100 + (building ? h / 3 : h)));
+    lidar.classification.push_back(building ? 6 : 2);
+    truth.push_back(std::abs(building ? h / 3 : h));
   }
   lidar.xyz.push_back(kOrigin + Eigen::Vector3d(40, 40, 100));  // outside the footprint
+  lidar.classification.push_back(2);
   LidarToMeshOptions o;
   o.histogram_bin_m = 0.5;
   o.histogram_max_m = 2;
@@ -50,14 +54,22 @@ TEST(LidarToMesh, DistancesStatisticsHistogramAndFootprint) {
   }
   const DistanceSummary expect = SummariseDistances(truth);
   EXPECT_NEAR(r.distance.median, expect.median, 1e-4);
-  EXPECT_NEAR(r.distance.mean, 0.75, 0.05);  // |U(-1.5, 1.5)|
-  EXPECT_NEAR(r.distance.p90, 1.35, 0.05);
+  EXPECT_NEAR(r.distance.mean, 0.75 * 0.75 + 0.25 * 0.25, 0.05);  // |U(-1.5, 1.5)| and |U(-0.5, 0.5)|
+  ASSERT_EQ(r.by_class.size(), 2u);
+  EXPECT_EQ(r.by_class.at("ground").count, 1500u);
+  EXPECT_EQ(r.by_class.at("building").count, 500u);
+  EXPECT_NEAR(r.by_class.at("ground").mean, 0.75, 0.05);
+  EXPECT_NEAR(r.by_class.at("building").mean, 0.25, 0.02);
+  EXPECT_NEAR(r.by_class.at("building").p90, 0.45, 0.03);
+  EXPECT_EQ(r.ToJson()["distance_by_class"]["building"]["count"], 500u);
+  EXPECT_EQ(AsprsClassName(5), "high_vegetation");
+  EXPECT_EQ(AsprsClassName(64), "class_64");
   EXPECT_NEAR(r.vertical.median, 0.0, 0.1);  // signed: symmetric about 0
   ASSERT_EQ(r.histogram.size(), 4u);
   std::size_t total = 0;
   for (std::size_t c : r.histogram) total += c;
   EXPECT_EQ(total, 2000u);
-  EXPECT_NEAR(double(r.histogram[0]) / 2000, 1.0 / 3, 0.05);
+  EXPECT_NEAR(double(r.histogram[0]) / 2000, 0.75 / 3 + 0.25, 0.05);
   EXPECT_FALSE(r.error_map.bands.empty());
 }
 

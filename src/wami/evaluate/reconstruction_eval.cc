@@ -4,12 +4,20 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <limits>
 #include <numeric>
+#include <opencv2/imgproc.hpp>
+
+#include "spdlog/fmt/fmt.h"
 
 #include "wami/core/error.h"
 #include "wami/core/random.h"
+#include "wami/core/statistics.h"
 #include "wami/io/ply.h"
+#include "wami/reconstruct/depth_map_io.h"
+#include "wami/sensor/geodesy.h"
 
 namespace wami {
 
@@ -149,56 +157,236 @@ MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint
   return acc;
 }
 
+const std::array<double, 6> kCoverageLevels = {0.5, 0.68, 0.8, 0.9, 0.95, 0.99};
+
 nlohmann::ordered_json DepthAccuracy::ToJson() const {
-  return {{"pixels", pixels}, {"height_error", height_error.ToJson()}, {"inside_depth_interval_90", inside_depth_interval},
-          {"inside_le90", inside_le90}, {"inside_ce90", inside_ce90}};
+  nlohmann::ordered_json j = {{"pixels", pixels}, {"height_error", height_error.ToJson()},
+                              {"inside_depth_interval_90", inside_depth_interval}, {"inside_le90", inside_le90},
+                              {"inside_ce90", inside_ce90}, {"median_normalised_error", median_normalised_error}};
+  nlohmann::ordered_json curve = nlohmann::ordered_json::array();
+  for (std::size_t k = 0; k < kCoverageLevels.size(); ++k)
+    curve.push_back({{"nominal", kCoverageLevels[k]}, {"observed", gaussian_coverage[k]}});
+  j["gaussian_coverage"] = curve;
+  nlohmann::ordered_json bins = nlohmann::ordered_json::array();
+  for (const Le90Bin& b : by_le90)
+    bins.push_back({{"le90_from_m", b.lo_m}, {"le90_to_m", b.hi_m}, {"pixels", b.pixels}, {"p90_height_error_m", b.p90_error_m},
+                    {"inside_le90", b.inside_le90}});
+  j["by_predicted_le90"] = bins;
+  j["note"] = "observed: share of true depths within the predicted interval (ideal = nominal); the Gaussian intervals are "
+              "mode +- z * depth_std, the 90 % ones the posterior's own quantiles; normalised error |error| / depth_std "
+              "has median 0.674 when calibrated";
+  return j;
 }
 
-DepthAccuracy EvaluateDepthMap(const DepthMap& m, const RayScene& truth, int stride) {
-  DepthAccuracy acc;
-  const Eigen::Matrix3d k_inv = m.K.inverse();
-  const Rigid3d world_from_cam = m.cam_from_world.Inverse();
-  const Eigen::Matrix3d rot = world_from_cam.RotationMatrix();
-  const Eigen::Vector3f centre = world_from_cam.translation.cast<float>();
+DepthAccuracy EvaluateDepthMaps(const std::vector<const DepthMap*>& maps, const RayScene& truth, int stride, double max_le90_m) {
+  WAMI_CHECK(stride >= 1);
+  // Two-sided Gaussian quantiles of kCoverageLevels.
+  const std::array<double, 6> z = {0.6745, 0.9945, 1.2816, 1.6449, 1.9600, 2.5758};
   struct Row {
-    std::vector<float> err;
+    std::vector<float> err, normalised, le90;
     std::size_t in_depth = 0, in_le = 0, in_ce = 0;
+    std::array<std::size_t, 6> in_gauss{};
   };
-  std::vector<Row> rows(m.height);
-  tbb::parallel_for(tbb::blocked_range<int>(0, m.height), [&](const tbb::blocked_range<int>& range) {
-    for (int v = range.begin(); v < range.end(); ++v) {
-      if (v % stride) continue;
-      for (int u = 0; u < m.width; u += stride) {
-        const std::size_t pix = std::size_t(v) * m.width + u;
-        if (!(m.depth[pix] > 0)) continue;
-        const Eigen::Vector3d q = k_inv * Eigen::Vector3d(u, v, 1);
-        const Eigen::Vector3d dir = rot * q;  // world metres per metre of depth
-        const RayHit hit = truth.Intersect(centre, dir.normalized().cast<float>());
-        if (!hit.valid()) continue;
-        const double true_depth = hit.t / dir.norm();
-        const double dd = m.depth[pix] - true_depth;
-        Row& r = rows[v];
-        r.err.push_back(float(std::abs(dd * dir.z())));
-        r.in_depth += true_depth >= m.depth_lo[pix] && true_depth <= m.depth_hi[pix];
-        r.in_le += std::abs(dd * dir.z()) <= m.le90[pix];
-        r.in_ce += std::abs(dd) * dir.head<2>().norm() <= m.ce90[pix];
-      }
-    }
-  });
-  std::vector<float> all;
+  std::vector<float> all, normalised, le90;
   std::size_t in_depth = 0, in_le = 0, in_ce = 0;
-  for (const Row& r : rows) {
-    all.insert(all.end(), r.err.begin(), r.err.end());
-    in_depth += r.in_depth, in_le += r.in_le, in_ce += r.in_ce;
+  std::array<std::size_t, 6> in_gauss{};
+  for (const DepthMap* mp : maps) {
+    const DepthMap& m = *mp;
+    const Eigen::Matrix3d k_inv = m.K.inverse();
+    const Rigid3d world_from_cam = m.cam_from_world.Inverse();
+    const Eigen::Matrix3d rot = world_from_cam.RotationMatrix();
+    const Eigen::Vector3f centre = world_from_cam.translation.cast<float>();
+    std::vector<Row> rows(m.height);
+    tbb::parallel_for(tbb::blocked_range<int>(0, m.height), [&](const tbb::blocked_range<int>& range) {
+      for (int v = range.begin(); v < range.end(); ++v) {
+        if (v % stride) continue;
+        for (int u = 0; u < m.width; u += stride) {
+          const std::size_t pix = std::size_t(v) * m.width + u;
+          if (!(m.depth[pix] > 0) || !(m.le90[pix] <= max_le90_m)) continue;
+          const Eigen::Vector3d dir = rot * (k_inv * Eigen::Vector3d(u, v, 1));  // world metres per metre of depth
+          const RayHit hit = truth.Intersect(centre, dir.normalized().cast<float>());
+          if (!hit.valid()) continue;
+          const double true_depth = hit.t / dir.norm();
+          const double dd = m.depth[pix] - true_depth;
+          Row& r = rows[v];
+          r.err.push_back(float(std::abs(dd * dir.z())));
+          r.le90.push_back(m.le90[pix]);
+          r.in_depth += true_depth >= m.depth_lo[pix] && true_depth <= m.depth_hi[pix];
+          r.in_le += std::abs(dd * dir.z()) <= m.le90[pix];
+          r.in_ce += std::abs(dd) * dir.head<2>().norm() <= m.ce90[pix];
+          if (m.depth_std.size() == m.depth.size() && m.depth_std[pix] > 0) {
+            const double t = std::abs(dd) / m.depth_std[pix];
+            r.normalised.push_back(float(t));
+            for (std::size_t k = 0; k < z.size(); ++k) r.in_gauss[k] += t <= z[k];
+          }
+        }
+      }
+    });
+    for (const Row& r : rows) {
+      all.insert(all.end(), r.err.begin(), r.err.end());
+      normalised.insert(normalised.end(), r.normalised.begin(), r.normalised.end());
+      le90.insert(le90.end(), r.le90.begin(), r.le90.end());
+      in_depth += r.in_depth, in_le += r.in_le, in_ce += r.in_ce;
+      for (std::size_t k = 0; k < z.size(); ++k) in_gauss[k] += r.in_gauss[k];
+    }
   }
+  DepthAccuracy acc;
   acc.pixels = all.size();
   if (acc.pixels) {
     acc.inside_depth_interval = double(in_depth) / double(acc.pixels);
     acc.inside_le90 = double(in_le) / double(acc.pixels);
     acc.inside_ce90 = double(in_ce) / double(acc.pixels);
   }
+  if (!normalised.empty()) {
+    for (std::size_t k = 0; k < z.size(); ++k) acc.gaussian_coverage[k] = double(in_gauss[k]) / double(normalised.size());
+    acc.median_normalised_error = Median(normalised);
+  }
+  const double edges[] = {0, 0.5, 1, 2, 5, 10, 25, std::numeric_limits<double>::infinity()};
+  for (int b = 0; b + 1 < int(std::size(edges)); ++b) {
+    std::vector<float> errors;
+    std::size_t inside = 0;
+    for (std::size_t i = 0; i < all.size(); ++i)
+      if (le90[i] >= edges[b] && le90[i] < edges[b + 1]) errors.push_back(all[i]), inside += all[i] <= le90[i];
+    if (errors.empty()) continue;
+    DepthAccuracy::Le90Bin bin{edges[b], edges[b + 1], errors.size(), 0, double(inside) / double(errors.size())};
+    bin.p90_error_m = Summarise(std::move(errors)).p90;
+    acc.by_le90.push_back(bin);
+  }
   acc.height_error = Summarise(std::move(all));
   return acc;
+}
+
+DepthAccuracy EvaluateDepthMap(const DepthMap& m, const RayScene& truth, int stride) { return EvaluateDepthMaps({&m}, truth, stride); }
+
+cv::Mat CalibrationPicture(const DepthAccuracy& acc, const DepthAccuracy* confident, const std::string& title) {
+  const int W = 520, H = 520, left = 70, right = 170, top = 40, bottom = 60;
+  const int pw = W - left - right, ph = H - top - bottom;
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto P = [&](double nominal, double observed) {
+    return cv::Point(left + int(std::lround(nominal * pw)), top + ph - int(std::lround(std::clamp(observed, 0.0, 1.0) * ph)));
+  };
+  const cv::Scalar black(0, 0, 0), grey(170, 170, 170), blue(180, 110, 40), red(40, 40, 200);
+  for (int k = 0; k <= 10; ++k) {
+    cv::line(img, P(k / 10.0, 0), P(k / 10.0, 1), cv::Scalar(235, 235, 235), 1);
+    cv::line(img, P(0, k / 10.0), P(1, k / 10.0), cv::Scalar(235, 235, 235), 1);
+  }
+  cv::rectangle(img, P(0, 1), P(1, 0), black, 1);
+  cv::line(img, P(0, 0), P(1, 1), grey, 1, cv::LINE_AA);
+  for (int k = 0; k <= 5; ++k) {
+    const double f = k / 5.0;
+    cv::putText(img, fmt::format("{:.1f}", f), P(f, 0) + cv::Point(-10, 18), cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+    cv::putText(img, fmt::format("{:.1f}", f), P(0, f) + cv::Point(-30, 4), cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  }
+  cv::putText(img, "nominal coverage", {left + pw / 2 - 60, H - 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  cv::putText(img, "observed", {6, top - 10}, cv::FONT_HERSHEY_SIMPLEX, 0.45, black, 1, cv::LINE_AA);
+  cv::putText(img, title, {left, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, black, 1, cv::LINE_AA);
+  const cv::Scalar orange(30, 140, 240);
+  auto curve = [&](const DepthAccuracy& a, const cv::Scalar& colour) {
+    cv::Point prev = P(0, 0);
+    for (std::size_t k = 0; k < kCoverageLevels.size(); ++k) {
+      const cv::Point q = P(kCoverageLevels[k], a.gaussian_coverage[k]);
+      cv::line(img, prev, q, colour, 2, cv::LINE_AA);
+      cv::circle(img, q, 4, colour, cv::FILLED, cv::LINE_AA);
+      prev = q;
+    }
+  };
+  curve(acc, blue);
+  if (confident && confident->pixels > 0) curve(*confident, orange);
+  const std::pair<const char*, double> marks[] = {
+      {"depth 5-95 %", acc.inside_depth_interval}, {"LE90", acc.inside_le90}, {"CE90", acc.inside_ce90}};
+  int y = top + 10;
+  cv::circle(img, {W - right + 18, y - 4}, 4, blue, cv::FILLED, cv::LINE_AA);
+  cv::putText(img, "+-z std (Gaussian)", {W - right + 28, y}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  for (const auto& [name, value] : marks) {
+    y += 22;
+    cv::drawMarker(img, P(0.9, value), red, cv::MARKER_TILTED_CROSS, 9, 2, cv::LINE_AA);
+    cv::drawMarker(img, {W - right + 18, y - 4}, red, cv::MARKER_TILTED_CROSS, 7, 1, cv::LINE_AA);
+    cv::putText(img, fmt::format("{} {:.1f} %", name, 100 * value), {W - right + 28, y}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1,
+                cv::LINE_AA);
+  }
+  cv::putText(img, fmt::format("{} px", acc.pixels), {W - right + 28, y + 30}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  cv::putText(img, fmt::format("|err|/std med {:.2f}", acc.median_normalised_error), {W - right + 28, y + 50},
+              cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  cv::putText(img, "(0.67 if calibrated)", {W - right + 28, y + 68}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  if (confident && confident->pixels > 0) {
+    y += 110;
+    cv::circle(img, {W - right + 18, y - 4}, 4, orange, cv::FILLED, cv::LINE_AA);
+    cv::putText(img, "confident pixels", {W - right + 28, y}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+    cv::putText(img, fmt::format("{} px, 90 %: {:.1f} %", confident->pixels, 100 * confident->inside_depth_interval),
+                {W - right + 28, y + 18}, cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+    cv::putText(img, fmt::format("|err|/std med {:.2f}", confident->median_normalised_error), {W - right + 28, y + 36},
+                cv::FONT_HERSHEY_SIMPLEX, 0.4, black, 1, cv::LINE_AA);
+  }
+  return img;
+}
+
+nlohmann::ordered_json UncertaintyCalibration::ToJson() const {
+  nlohmann::ordered_json j;
+  j["georegistered"] = georegistered;
+  j["pooled"] = pooled.ToJson();
+  j["confident"] = confident.ToJson();
+  j["confident"].erase("note");
+  j["confident"]["le90_at_most_m"] = confident_le90_m;
+  j["per_map"] = nlohmann::ordered_json::array();
+  for (const auto& [frame, acc] : per_map) {
+    nlohmann::ordered_json e = {{"frame_id", frame}};
+    e.update(acc.ToJson());
+    e.erase("note");
+    j["per_map"].push_back(e);
+  }
+  return j;
+}
+
+UncertaintyCalibration EvaluateUncertainty(const std::filesystem::path& depth_dir, const std::filesystem::path& truth_mesh,
+                                           const std::optional<Sim3d>& reference_from_model, int stride,
+                                           double confident_le90_m) {
+  std::vector<std::filesystem::path> files;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(depth_dir, ec))
+    if (e.path().extension() == ".json" && e.path().stem().string().rfind("frame_", 0) == 0) files.push_back(e.path());
+  if (ec) throw FileError(depth_dir.string(), "cannot list the folder: " + ec.message());
+  if (files.empty()) throw FileError(depth_dir.string(), "no depth maps here (frame_N.json beside frame_N.tif, from wami reconstruct)");
+  std::sort(files.begin(), files.end());
+  std::vector<StoredDepthMap> stored;
+  for (const auto& f : files) stored.push_back(ReadDepthMap(f));
+  const Eigen::Vector3d origin = stored[0].world_origin;
+  for (std::size_t i = 1; i < stored.size(); ++i)
+    if ((stored[i].world_origin - origin).norm() > 1e-6)
+      throw FileError(files[i].string(), "its world origin differs from the folder's other depth maps");
+  const TruthSurface truth = ReadTruthSurface(truth_mesh, origin);
+  CommonCrs(stored[0].crs_wkt, files[0].string(), truth.mesh.crs_wkt, truth_mesh.string(), "evaluate");
+  std::vector<Eigen::Vector3f> v(truth.mesh.vertices.size());
+  for (std::size_t i = 0; i < v.size(); ++i) v[i] = truth.mesh.vertices[i].cast<float>();
+  const RayScene scene(v, truth.mesh.faces);
+  UncertaintyCalibration u;
+  u.georegistered = reference_from_model.has_value();
+  // The similarity in the world frame (CRS minus origin): x -> S(x + o) - o.
+  std::optional<Sim3d> world;
+  if (reference_from_model)
+    world = Sim3d(reference_from_model->scale, reference_from_model->rotation, *reference_from_model * origin - origin);
+  std::vector<DepthMap> maps;
+  for (StoredDepthMap& s : stored) maps.push_back(world ? MoveDepthMap(s.map, *world) : std::move(s.map));
+  std::vector<const DepthMap*> all;
+  for (const DepthMap& m : maps) {
+    all.push_back(&m);
+    u.per_map.emplace_back(m.frame_id, EvaluateDepthMap(m, scene, stride));
+  }
+  u.pooled = EvaluateDepthMaps(all, scene, stride);
+  u.confident = EvaluateDepthMaps(all, scene, stride, confident_le90_m);
+  u.confident_le90_m = confident_le90_m;
+  return u;
+}
+
+DepthMap MoveDepthMap(const DepthMap& m, const Sim3d& new_from_old) {
+  DepthMap out = m;
+  // world_from_cam' = new_from_old * world_from_cam with the scale taken out of the pose into the depths.
+  const Rigid3d world_from_cam = m.cam_from_world.Inverse();
+  const Rigid3d moved(new_from_old.rotation * world_from_cam.rotation, new_from_old * world_from_cam.translation);
+  out.cam_from_world = moved.Inverse();
+  const float s = float(new_from_old.scale);
+  for (auto* f : {&out.depth, &out.depth_mean, &out.depth_std, &out.depth_lo, &out.depth_hi, &out.le90, &out.ce90})
+    for (float& x : *f) x *= s;
+  return out;
 }
 
 }  // namespace wami

@@ -11,11 +11,16 @@
 // World frame: the dataset's (CRS - origin), metres.
 #pragma once
 
+#include <array>
+#include <limits>
 #include <map>
+#include <optional>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
+#include "wami/geometry/rigid3.h"
 #include "wami/raycast/ray_scene.h"
 #include "wami/reconstruct/depth_filter.h"
 #include "wami/reconstruct/surface.h"
@@ -53,10 +58,51 @@ struct DepthAccuracy {
   double inside_depth_interval = 0;       // fraction of true depths within [depth_lo, depth_hi]
   double inside_le90 = 0;                 // fraction with |dz| <= le90
   double inside_ce90 = 0;                 // fraction with horizontal error <= ce90
+  std::array<double, 6> gaussian_coverage{};  // at kCoverageLevels: fraction with |depth error| <= z * depth_std
+  double median_normalised_error = 0;     // median |depth error| / depth_std (0.674 when calibrated)
+  // Calibration against sharpness: pixels binned by their predicted LE90.
+  struct Le90Bin {
+    double lo_m = 0, hi_m = 0;           // predicted LE90 range
+    std::size_t pixels = 0;
+    double p90_error_m = 0;              // observed 90th percentile of |height error| (ideal: within the range)
+    double inside_le90 = 0;              // share with |height error| <= its LE90 (ideal: 0.9)
+  };
+  std::vector<Le90Bin> by_le90;
   nlohmann::ordered_json ToJson() const;
 };
-// `stride` subsamples the pixels. Only pixels passing `keep` (if given) count.
+// Nominal coverages of DepthAccuracy::gaussian_coverage.
+extern const std::array<double, 6> kCoverageLevels;
+// `stride` subsamples the pixels; EvaluateDepthMaps pools the pixels of every map.
 DepthAccuracy EvaluateDepthMap(const DepthMap& map, const RayScene& truth, int stride = 2);
+// Only pixels with LE90 <= `max_le90_m` count (the fusion's cut keeps those).
+DepthAccuracy EvaluateDepthMaps(const std::vector<const DepthMap*>& maps, const RayScene& truth, int stride = 2,
+                                double max_le90_m = std::numeric_limits<double>::infinity());
+
+// Reliability picture: observed against nominal coverage (the diagonal is perfect calibration), with the
+// posterior's 90 % quantile, LE90 and CE90 intervals marked.
+// `confident` (optional) is drawn as a second curve.
+cv::Mat CalibrationPicture(const DepthAccuracy& accuracy, const DepthAccuracy* confident, const std::string& title);
+
+// The map seen in another world frame (e.g. a georegistration's reference_from_model, in the world
+// frame): the camera moves with the similarity and every depth and error scales with it.
+DepthMap MoveDepthMap(const DepthMap& map, const Sim3d& new_from_old);
+
+// The uncertainty's calibration of a run: every depth map in `depth_dir` (reconstruct's depth/, see
+// reconstruct/depth_map_io.h) against the truth mesh (a simulator's truth/mesh.ply, CRS coordinates),
+// optionally moved first by a georegistration (reference_from_model, CRS units) so that a calibration's
+// datum error does not count as depth error. Throws wami::FileError for a folder without maps, maps of
+// different world origins, or a CRS mismatch.
+struct UncertaintyCalibration {
+  DepthAccuracy pooled;
+  DepthAccuracy confident;  // the pixels with LE90 <= confident_le90_m
+  double confident_le90_m = 0;
+  std::vector<std::pair<std::int64_t, DepthAccuracy>> per_map;  // frame id, accuracy
+  bool georegistered = false;
+  nlohmann::ordered_json ToJson() const;
+};
+UncertaintyCalibration EvaluateUncertainty(const std::filesystem::path& depth_dir, const std::filesystem::path& truth_mesh,
+                                           const std::optional<Sim3d>& reference_from_model, int stride = 2,
+                                           double confident_le90_m = 3.0);
 
 const char* SurfaceClassName(int code);
 

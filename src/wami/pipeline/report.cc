@@ -331,6 +331,27 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                     l["vertical_difference"]["median_m"].get<double>(), l["vertical_abs"]["median_m"].get<double>(),
                                                     l["vertical_abs"]["p90_m"].get<double>()))
       << Row("files", "evaluate/histogram.csv, error_map.tif, lidar_distances.las (distance and dz per point)");
+    if (l.contains("distance_by_class")) {
+      std::string classes;
+      for (auto it = l["distance_by_class"].begin(); it != l["distance_by_class"].end(); ++it)
+        classes += fmt::format("{}{} {:.2f} m ({} pts)", classes.empty() ? "" : ", ", it.key(), (*it)["median_m"].get<double>(),
+                               Number((*it)["count"]));
+      h << Row("by LIDAR class (median)", classes);
+    }
+    if (s.summary.contains("uncertainty")) {
+      const auto& u = s.summary["uncertainty"]["pooled"];
+      h << Row(std::string("depth uncertainty vs truth") + (s.summary["uncertainty"].value("georegistered", false) ? " (georegistered)" : ""),
+               fmt::format("{:.1f} % of true depths inside the predicted 90 % intervals, LE90 holds {:.1f} %, CE90 {:.1f} %; "
+                           "median |error| / sigma {:.2f} (0.67 if calibrated), over {} pixels",
+                           100 * u["inside_depth_interval_90"].get<double>(), 100 * u["inside_le90"].get<double>(),
+                           100 * u["inside_ce90"].get<double>(), u["median_normalised_error"].get<double>(), Number(u["pixels"])));
+      std::string bins;
+      for (const auto& b : u.value("by_predicted_le90", ordered_json::array()))
+        bins += fmt::format("{}{:g}-{} m: {} px, LE90 holds {:.0f} %", bins.empty() ? "" : "; ", b["le90_from_m"].get<double>(),
+                            b["le90_to_m"].is_null() ? std::string("") : fmt::format("{:g}", b["le90_to_m"].get<double>()),
+                            Number(b["pixels"]), 100 * b["inside_le90"].get<double>());
+      if (!bins.empty()) h << Row("by predicted LE90 (ideal: 90 % each)", bins);
+    }
     if (s.summary.contains("dem")) {
       const auto& dm = s.summary["dem"];
       std::string classes;
@@ -359,6 +380,9 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       recon_figures.push_back(*f);
     if (auto f = AddPicture(out, out / "evaluate" / "dem_error.png", "dem_error",
                             "DEM minus the true DSM, -2 (blue) .. +2 m (red); grey: no DEM"))
+      recon_figures.push_back(*f);
+    if (auto f = AddPicture(out, out / "evaluate" / "uncertainty_calibration.png", "uncertainty_calibration",
+                            "How often the truth falls inside the depth maps' predicted intervals (diagonal: calibrated)"))
       recon_figures.push_back(*f);
   }
 

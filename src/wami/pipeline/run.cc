@@ -288,7 +288,8 @@ RunReport RunPipeline(const RunOptions& options) {
     StageRecord stage{"reconstruct", "", 0, "issue #5: particle-filter depth, fusion, mesh, DEM, DTED", ordered_json::object()};
     const ReconstructOptions ro;
     ReconstructOptions copy = ro;
-    const json inputs = {{"stage", "reconstruct"}, {"version", WAMI_VERSION},
+    // depth_maps 2: the maps carry their camera and every uncertainty band (older runs reconstruct again).
+    const json inputs = {{"stage", "reconstruct"}, {"version", WAMI_VERSION}, {"depth_maps", 2},
                          {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
                          {"options", FieldsToJson(ListFields(copy))}};
     Announce(++index, total, "reconstruct", fmt::format("{} reference frames", ro.references));
@@ -516,6 +517,11 @@ RunReport RunPipeline(const RunOptions& options) {
                              req.dem = out / "reconstruct" / "dem.tif";
                              req.truth_dsm = *sim_dir / "truth" / "dsm.tif";
                              if (fs::exists(*sim_dir / "truth" / "classes.tif")) req.truth_classes = *sim_dir / "truth" / "classes.tif";
+                             if (registered) req.transform = out / "georegister" / "transform.json";
+                           }
+                           if (sim_dir && fs::exists(*sim_dir / "truth" / "mesh.ply") && fs::is_directory(out / "reconstruct" / "depth")) {
+                             req.depth_maps = out / "reconstruct" / "depth";
+                             req.truth_mesh = *sim_dir / "truth" / "mesh.ply";
                              if (registered) req.transform = out / "georegister" / "transform.json";
                            }
                            ordered_json summary = RunEvaluate(eo, req);

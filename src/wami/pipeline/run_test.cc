@@ -43,6 +43,13 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "evaluate").status, "done");
   EXPECT_TRUE(Stage(first, "evaluate").summary["mesh_registered"].get<bool>());
   EXPECT_GT(Stage(first, "evaluate").summary["lidar_to_mesh"]["evaluated"].get<int>(), 100);
+  // The depth maps' uncertainty against the truth, after the georegistration: neither vacuous nor void.
+  const auto& uncertainty = Stage(first, "evaluate").summary["uncertainty"];
+  EXPECT_TRUE(uncertainty["georegistered"].get<bool>());
+  EXPECT_GT(uncertainty["pooled"]["pixels"].get<int>(), 1000);
+  EXPECT_GT(uncertainty["pooled"]["inside_depth_interval_90"].get<double>(), 0.3);
+  EXPECT_TRUE(fs::exists(dir / "evaluate" / "uncertainty_calibration.png"));
+  EXPECT_TRUE(Stage(first, "evaluate").summary["lidar_to_mesh"].contains("distance_by_class"));
   EXPECT_TRUE(fs::exists(dir / "calibrate/cameras.json"));
   EXPECT_TRUE(fs::exists(dir / "reconstruct/mesh.ply"));
   EXPECT_GT(Stage(first, "reconstruct").summary["points"].get<int>(), 1000);

@@ -18,6 +18,7 @@
 #include "wami/io/obj.h"
 #include "wami/io/ply.h"
 #include "wami/io/raster_io.h"
+#include "wami/reconstruct/depth_map_io.h"
 #include "wami/sensor/geodesy.h"
 #include "wami/sensor/stare.h"
 
@@ -256,21 +257,8 @@ void WriteReconstruction(const std::filesystem::path& out, const ReconstructOpti
       spdlog::warn("reconstruct: no DTED tile: {}", e.what());
     }
   }
-  // Per reference: depth (posterior mode, m) and its vertical 90 % error, float32, not georeferenced.
-  for (const DepthMap& m : result.depth_maps) {
-    Raster r = Raster::Make(m.width, m.height, CV_32F, 2, -9999.0);
-    for (int v = 0; v < m.height; ++v)
-      for (int u = 0; u < m.width; ++u) {
-        const std::size_t pix = std::size_t(v) * m.width + u;
-        if (m.depth[pix] > 0) {
-          r.bands[0].at<float>(v, u) = m.depth[pix];
-          r.bands[1].at<float>(v, u) = m.le90[pix];
-        }
-      }
-    r.nodata = {-9999.0, -9999.0};
-    r.band_names = {"depth", "le90"};
-    WriteGeoTiff(out / "depth" / fmt::format("frame_{:06d}.tif", m.frame_id), r);
-  }
+  // Per reference: the posterior's mode and its uncertainty, with the camera that reads them.
+  for (const DepthMap& m : result.depth_maps) WriteDepthMap(out / "depth", m, origin, wkt);
   WriteFileAtomic(out / "reconstruct_report.json", result.report.ToJson().dump(2) + "\n");
 }
 

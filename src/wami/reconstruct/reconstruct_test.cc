@@ -16,6 +16,7 @@
 #include "wami/io/las.h"
 #include "wami/io/ply.h"
 #include "wami/io/raster_io.h"
+#include "wami/reconstruct/depth_map_io.h"
 #include "wami/sensor/geodesy.h"
 #include "wami/sensor/stare.h"
 #include "wami/simulate/simulate.h"
@@ -168,6 +169,65 @@ TEST_F(SimulatedArc, ReconstructionWritesEveryProductInTheCrs) {
   EXPECT_EQ(ReadRasterInfo(out / r.report.dted_file).driver, "DTED");
   EXPECT_TRUE(std::filesystem::exists(out / "reconstruct_report.json"));
   EXPECT_TRUE(std::filesystem::exists(out / "mesh.obj"));
+
+  // Depth maps come back with their camera and every uncertainty band.
+  const DepthMap& m0 = r.depth_maps[0];
+  const StoredDepthMap back = ReadDepthMap(out / "depth" / fmt::format("frame_{:06d}.tif", m0.frame_id));
+  EXPECT_EQ(back.map.frame_id, m0.frame_id);
+  EXPECT_TRUE(back.map.K.isApprox(m0.K));
+  EXPECT_LT((back.map.cam_from_world.translation - m0.cam_from_world.translation).norm(), 1e-9);
+  EXPECT_TRUE((back.world_origin - dataset_->origin).isZero());
+  std::size_t same = 0, valid = 0;
+  for (std::size_t i = 0; i < m0.depth.size(); ++i) {
+    if (!(m0.depth[i] > 0)) continue;
+    ++valid;
+    same += back.map.depth[i] == m0.depth[i] && back.map.depth_hi[i] == m0.depth_hi[i] && back.map.depth_std[i] == m0.depth_std[i] &&
+            back.map.ce90[i] == m0.ce90[i];
+  }
+  EXPECT_GT(valid, 1000u);
+  EXPECT_EQ(same, valid);
+
+  // The uncertainty's calibration from the files equals the in-memory one; after a planted similarity of
+  // the truth it holds only when the similarity is given.
+  const std::filesystem::path truth_ply = dir_->path() / "truth" / "mesh.ply";
+  std::vector<const DepthMap*> maps;
+  for (const DepthMap& m : r.depth_maps) maps.push_back(&m);
+  const RayScene scene = TruthScene();
+  const DepthAccuracy direct = EvaluateDepthMaps(maps, scene, 2);
+  const UncertaintyCalibration from_files = EvaluateUncertainty(out / "depth", truth_ply, std::nullopt, 2);
+  EXPECT_EQ(from_files.per_map.size(), 3u);
+  EXPECT_EQ(from_files.pooled.pixels, direct.pixels);
+  EXPECT_NEAR(from_files.pooled.inside_depth_interval, direct.inside_depth_interval, 1e-9);
+  EXPECT_GT(direct.inside_depth_interval, 0.7);
+  EXPECT_GT(direct.gaussian_coverage[3], 0.5);
+  EXPECT_LE(direct.gaussian_coverage[0], direct.gaussian_coverage[5]);
+  const Sim3d moved(1.002, Eigen::Quaterniond(Eigen::AngleAxisd(0.01, Eigen::Vector3d(0.2, 0.3, 1).normalized())),
+                    Eigen::Vector3d(30, -20, 5));
+  TriangleMesh truth_moved = ReadPlyMesh(truth_ply);
+  for (auto& v : truth_moved.vertices) v = moved * v;
+  WritePlyMesh(out / "truth_moved.ply", truth_moved);
+  const UncertaintyCalibration with = EvaluateUncertainty(out / "depth", out / "truth_moved.ply", moved, 2);
+  const UncertaintyCalibration without = EvaluateUncertainty(out / "depth", out / "truth_moved.ply", std::nullopt, 2);
+  std::printf("90 %% intervals hold %.3f of true depths (Gaussian 90 %%: %.3f, |err|/std median %.2f); moved truth: %.3f with the "
+              "similarity, %.3f without\n", direct.inside_depth_interval, direct.gaussian_coverage[3], direct.median_normalised_error,
+              with.pooled.inside_depth_interval, without.pooled.inside_depth_interval);
+  EXPECT_TRUE(with.georegistered);
+  EXPECT_NEAR(with.pooled.inside_depth_interval, direct.inside_depth_interval, 0.02);
+  EXPECT_NEAR(with.pooled.height_error.median, 1.002 * direct.height_error.median, 0.05);
+  EXPECT_LT(without.pooled.inside_depth_interval, direct.inside_depth_interval - 0.3);
+
+  // A TIFF without its JSON, or a folder without maps, is refused naming the file.
+  std::filesystem::remove(out / "depth" / fmt::format("frame_{:06d}.json", m0.frame_id));
+  auto expect_file_error = [](auto&& call, const std::string& needle) {
+    try {
+      call();
+      ADD_FAILURE() << "no FileError for " << needle;
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  expect_file_error([&] { ReadDepthMap(out / "depth" / fmt::format("frame_{:06d}.tif", m0.frame_id)); }, "needs its JSON");
+  expect_file_error([&] { EvaluateUncertainty(out.path(), truth_ply, std::nullopt); }, "no depth maps");
 }
 
 TEST_F(SimulatedArc, FramesWithoutCamerasAreSkippedAndLoneReferencesReported) {
