@@ -352,6 +352,19 @@ TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
   EXPECT_LT((back.vertices[back.vertices.size() / 2] - truth.vertices[truth.vertices.size() / 2]).norm(), 0.3);
   const wami::CameraSet cams = wami::ReadCameraSet(out / "g/cameras_registered.json");
   EXPECT_FALSE(cams.cam_from_world.empty());
+  // Scored against the simulator's truth: the model frame's offset is the planted one, the registration's error small.
+  r = Wami("evaluate --model " + (out / "model.ply").string() + " --transform " + (out / "g/transform.json").string() + " --truth-dsm " +
+           (sim / "truth/dsm.tif").string() + " --out " + (out / "e").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto scored = nlohmann::json::parse(r.out)["georegistration"];
+  EXPECT_NEAR(scored["model_frame_offset_m"][0].get<double>(), -14.0, 0.3) << scored.dump(1);
+  EXPECT_NEAR(scored["model_frame_offset_m"][1].get<double>(), 9.0, 0.3);
+  EXPECT_LT(scored["horizontal_rms_m"].get<double>(), 0.3);
+  EXPECT_LT(scored["vertical_rms_m"].get<double>(), 0.1);
+  r = Wami("evaluate --model " + (out / "model.ply").string() + " --truth-dsm " + (sim / "truth/dsm.tif").string() + " --out " +
+           (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--transform"), std::string::npos) << r.err;
 
   // Bad input: one line naming the file, non-zero exit, no transform written.
   r = Wami("georegister --model " + (out / "model.ply").string() + " --lidar " + (out / "missing.las").string() + " --out " +

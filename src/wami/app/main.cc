@@ -268,6 +268,9 @@ int main(int argc, char** argv) {
   evaluate->add_option("--depth-maps", evaluate_request.depth_maps, "wami reconstruct's depth/ folder: its uncertainty's calibration against --truth-mesh");
   evaluate->add_option("--truth-mesh", evaluate_request.truth_mesh, "the simulator's truth/mesh.ply");
   evaluate->add_option("--transform", evaluate_request.transform, "wami georegister's transform.json, applied to the DEM and depth maps first");
+  evaluate->add_option("--model", evaluate_request.model, "the unregistered model (wami reconstruct's mesh.ply): scores --transform against --truth-dsm");
+  evaluate->add_option("--detections", evaluate_request.detections, "wami detect's output folder (detections.csv, detect_report.json)");
+  evaluate->add_option("--truth-movers", evaluate_request.truth_movers, "the simulator's truth/movers.csv (its collection around it)");
   evaluate->add_option("--out", evaluate_request.out, "output folder")->required();
   evaluate->add_option("--threads", evaluate_request.threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);

@@ -222,6 +222,36 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   return result;
 }
 
+namespace {
+constexpr const char* kDetectionsHeader = "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity";
+}  // namespace
+
+std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
+  std::istringstream in(ReadFileText(path));
+  std::string line;
+  std::getline(in, line);
+  if (line.rfind(kDetectionsHeader, 0) != 0) throw FileError(path.string(), "not a wami detections.csv (unexpected header)");
+  std::vector<Detection> out;
+  for (int row = 2; std::getline(in, line); ++row) {
+    if (line.empty()) continue;
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
+    if (f.size() != 15) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 15", row, f.size()));
+    try {
+      Detection d;
+      d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];
+      d.world = Eigen::Vector3d(std::stod(f[8]), std::stod(f[9]), std::stod(f[10])) - origin;
+      d.area_m2 = std::stod(f[11]), d.length_m = std::stod(f[12]), d.width_m = std::stod(f[13]);
+      d.bright = f[14] == "bright";
+      out.push_back(d);
+    } catch (const std::exception&) {
+      throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
+    }
+  }
+  return out;
+}
+
 void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const DetectResult& result) {
   std::error_code ec;
   std::filesystem::create_directories(out, ec);
@@ -229,7 +259,7 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
   const ProjectedCrs crs(ds.crs);
   nlohmann::ordered_json features = nlohmann::ordered_json::array();
   std::ostringstream csv;
-  csv << "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity\n";
+  csv << kDetectionsHeader << "\n";
   for (const Detection& d : result.detections) {
     const Eigen::Vector3d p = d.world + ds.origin;
     const Geodetic g = crs.GeodeticFromProjected(p);

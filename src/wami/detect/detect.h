@@ -104,6 +104,9 @@ DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const 
 // class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity), detections.csv (same columns) and
 // detect_report.json, each written atomically.
 void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
+// The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
+// `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.
+std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin);
 
 // Red crosshairs on the frame (larger for vehicles), as in the paper's Figure 6.
 cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections);

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "wami/core/error.h"
+#include "wami/core/testing.h"
 #include "wami/detect/baseline2d.h"
 #include "wami/detect/change.h"
 #include "wami/detect/detect.h"
@@ -154,6 +155,40 @@ TEST(StationaryFilter, DropsWhatStoodAtTheSamePlaceAWhileAgo) {
   std::vector<Detection> f3 = {at(10.2, 0.1), at(0.35, 0)};
   EXPECT_EQ(filter.Apply(3.2, &f3), 2);
   EXPECT_TRUE(f3.empty());
+}
+
+TEST(Detections, CsvComesBackAsWritten) {
+  ::wami::testing::TempDir dir;
+  Dataset ds;
+  ds.crs = "EPSG:32617";
+  ds.origin = Eigen::Vector3d(329000, 4425000, 200);
+  DetectResult r;
+  Detection a;
+  a.frame = 17, a.u = 100.25, a.v = 50.5, a.score = 9.5, a.cls = "vehicle", a.world = {12.5, -3.25, 1.5};
+  a.area_m2 = 8.5, a.length_m = 4.25, a.width_m = 2.0, a.bright = false;
+  Detection b = a;
+  b.frame = 18, b.cls = "dismount", b.bright = true;
+  r.detections = {a, b};
+  WriteDetections(dir.path(), ds, r);
+  const std::vector<Detection> back = ReadDetectionsCsv(dir / "detections.csv", ds.origin);
+  ASSERT_EQ(back.size(), 2u);
+  EXPECT_EQ(back[0].frame, 17);
+  EXPECT_DOUBLE_EQ(back[0].u, 100.25);
+  EXPECT_EQ(back[0].cls, "vehicle");
+  EXPECT_FALSE(back[0].bright);
+  EXPECT_TRUE(back[1].bright);
+  EXPECT_LT((back[0].world - a.world).norm(), 1e-3);
+  EXPECT_DOUBLE_EQ(back[0].length_m, 4.25);
+  ::wami::testing::WriteBytes(dir / "bad.csv", "frame,u,v\n1,2,3\n");
+  EXPECT_THROW(ReadDetectionsCsv(dir / "bad.csv", ds.origin), FileError);
+  std::string text = ::wami::testing::ReadBytes(dir / "detections.csv");
+  ::wami::testing::WriteBytes(dir / "short.csv", text + "19,1,2\n");
+  try {
+    ReadDetectionsCsv(dir / "short.csv", ds.origin);
+    ADD_FAILURE() << "a short row was accepted";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("row 4"), std::string::npos) << e.what();
+  }
 }
 
 TEST(DetectOptions, CheckNamesTheBadField) {

@@ -29,7 +29,7 @@ std::vector<TruthMover> ReadMoversCsv(const std::filesystem::path& path) {
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() < 11) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 16", row, f.size()));
+    if (f.size() < 11) throw FileError(path.string(), fmt::format("row {}: {} fields, expected at least 11", row, f.size()));
     try {
       TruthMover m;
       m.frame = std::stoll(f[0]), m.id = std::stoi(f[1]), m.cls = f[2];

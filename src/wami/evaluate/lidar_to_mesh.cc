@@ -15,12 +15,16 @@
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
+#include "wami/detect/detect.h"
 #include "wami/evaluate/camera_eval.h"
 #include "wami/evaluate/dem_eval.h"
+#include "wami/evaluate/detection_eval.h"
+#include "wami/evaluate/georegister_eval.h"
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/georegister/georegister.h"
 #include "wami/io/quicklook.h"
 #include "wami/io/cameras_io.h"
+#include "wami/io/dataset_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
 #include "wami/io/mesh_io.h"
@@ -333,12 +337,20 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   if (req.mesh.empty() != req.lidar.empty()) throw InvalidOption("evaluate: --mesh and --lidar go together");
   if (req.cameras.empty() != req.truth_cameras.empty()) throw InvalidOption("evaluate: --cameras and --truth-cameras go together");
   const bool dem_pair = !req.dem.empty() && !req.truth_dsm.empty();
-  if (req.dem.empty() != req.truth_dsm.empty()) throw InvalidOption("evaluate: --dem and --truth-dsm go together");
+  if (!req.dem.empty() && req.truth_dsm.empty()) throw InvalidOption("evaluate: --dem needs --truth-dsm");
+  if (req.dem.empty() && !req.truth_dsm.empty() && req.model.empty())
+    throw InvalidOption("evaluate: --truth-dsm goes with --dem or with --model and --transform");
   const bool depth_pair = !req.depth_maps.empty() && !req.truth_mesh.empty();
   if (req.depth_maps.empty() != req.truth_mesh.empty()) throw InvalidOption("evaluate: --depth-maps and --truth-mesh go together");
-  if (!lidar_pair && !camera_pair && !dem_pair && !depth_pair)
+  const bool georegistration = !req.model.empty();
+  if (georegistration && (req.transform.empty() || req.truth_dsm.empty()))
+    throw InvalidOption("evaluate: --model goes with --transform and --truth-dsm (the registration to score, and the truth)");
+  const bool detection_pair = !req.detections.empty() && !req.truth_movers.empty();
+  if (req.detections.empty() != req.truth_movers.empty()) throw InvalidOption("evaluate: --detections and --truth-movers go together");
+  if (!lidar_pair && !camera_pair && !dem_pair && !depth_pair && !georegistration && !detection_pair)
     throw InvalidOption(
-        "evaluate: give --mesh with --lidar, --cameras with --truth-cameras, --dem with --truth-dsm, or --depth-maps with --truth-mesh");
+        "evaluate: give --mesh with --lidar, --cameras with --truth-cameras, --dem with --truth-dsm, --depth-maps with --truth-mesh, "
+        "--model with --transform and --truth-dsm, or --detections with --truth-movers");
   nlohmann::ordered_json j;
   j["schema"] = "wami.evaluate_report";
   j["version"] = 1;
@@ -403,6 +415,40 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     j["inputs"]["truth_dsm"] = req.truth_dsm.string();
     spdlog::info("evaluate: DEM vs truth: median |error| {:.2f} m, RMSE {:.2f} m over {} cells", d.abs_error.median, d.abs_error.rmse,
                  d.abs_error.count);
+  }
+  if (georegistration) {
+    try {
+      j["georegistration"] = EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm,
+                                                     std::nullopt, req.threads);
+    } catch (const InvalidOption&) {
+      throw;
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} vs {}: {}", req.model.string(), req.truth_dsm.string(), e.what()));
+    }
+    j["inputs"]["model"] = req.model.string();
+    const auto& g = j["georegistration"];
+    spdlog::info("evaluate: georegistration vs truth: {:.3f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale error {:.1e}",
+                 g["horizontal_rms_m"].get<double>(), g["vertical_rms_m"].get<double>(), g["rotation_deg"].get<double>(),
+                 g["scale_error"].get<double>());
+  }
+  if (detection_pair) {
+    // The collection and its truth lie around the movers file (SIM/truth/movers.csv).
+    const std::filesystem::path truth_dir = req.truth_movers.parent_path(), sim = truth_dir.parent_path();
+    const Dataset ds = ReadDataset(sim);
+    const std::filesystem::path report = req.detections / "detect_report.json";
+    std::vector<std::int64_t> frames;
+    try {
+      const auto doc = nlohmann::json::parse(ReadFileText(report));
+      for (const auto& f : doc.at("frames"))
+        if (!f.contains("skipped")) frames.push_back(f.at("frame").get<std::int64_t>());
+    } catch (const nlohmann::json::exception& e) {
+      throw FileError(report.string(), std::string("not a wami detect report: ") + e.what());
+    }
+    const Raster dsm = std::filesystem::exists(truth_dir / "dsm.tif") ? ReadRaster(truth_dir / "dsm.tif") : Raster();
+    j["detections"] = ScoreDetections(ReadDetectionsCsv(req.detections / "detections.csv", ds.origin), ReadMoversCsv(req.truth_movers),
+                                      ReadCameraSet(truth_dir / "truth.json"), ds, frames, dsm);
+    j["inputs"]["detections"] = req.detections.string();
+    j["inputs"]["truth_movers"] = req.truth_movers.string();
   }
   if (depth_pair) {
     std::optional<Sim3d> t;

@@ -80,7 +80,9 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
 // "dz", metres); with cameras and the simulator's truth cameras, their accuracy (camera_eval.h, points
 // from the truth mesh beside the truth file); with a DEM and the true DSM, dem_error.tif/png and
 // statistics per class (dem_eval.h); with reconstruct's depth maps and the truth mesh, how often the
-// truth falls in their predicted intervals (uncertainty_calibration.png); evaluate_report.json last.
+// truth falls in their predicted intervals (uncertainty_calibration.png); with the unregistered model, a
+// transform and the true DSM, the georegistration's error (georegister_eval.h); with a detect folder and
+// the simulator's movers, the detection scores (detection_eval.h); evaluate_report.json last.
 struct EvaluateRequest {
   std::filesystem::path mesh, lidar;             // LIDAR-to-mesh, when both are given
   std::filesystem::path cameras, truth_cameras;  // cameras against truth, when both are given
@@ -88,6 +90,8 @@ struct EvaluateRequest {
   std::filesystem::path truth_classes;           // optional: surface classes on the true DSM's grid
   std::filesystem::path depth_maps, truth_mesh;  // the uncertainty's calibration: reconstruct's depth/ against the truth mesh
   std::filesystem::path transform;               // optional: transform.json (wami georegister) applied to the DEM and depth maps
+  std::filesystem::path model;                   // the unregistered model: scores `transform` against `truth_dsm`
+  std::filesystem::path detections, truth_movers;  // wami detect's folder against the simulator's truth/movers.csv
   std::filesystem::path out;
   int threads = 0;
 };

@@ -17,6 +17,7 @@
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/evaluate/texture_eval.h"
 #include "wami/evaluate/detection_eval.h"
+#include "wami/evaluate/georegister_eval.h"
 #include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/detect/detect.h"
 #include "wami/io/raster_io.h"
@@ -118,39 +119,6 @@ std::string StageStatus(const RunReport& report, const std::string& name) {
   for (const StageRecord& s : report.stages)
     if (s.name == name) return s.status;
   return "";
-}
-
-// Evaluation only: the registration against the model's best fit to the simulator's true surface (a
-// dense DSM; the model's own tilt and scale errors are in that fit, so they do not count against the
-// registration), and the 3D-to-2D result against the same.
-ordered_json GeoregistrationVsTruth(const GeoregisterOptions& options, const GeoregisterRequest& req, const fs::path& truth_dsm,
-                                    const ordered_json& summary) {
-  GeoregisterOptions o = options;
-  o.bootstrap = 0;
-  const TriangleMesh mesh = ReadPlyMesh(req.model);
-  const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
-  const PointCloud model = SampleSurface(mesh, o.grid_spacing_m / 2 / mpu);
-  const GeoregisterResult fit = Georegister(o, model, PointsFromRaster(ReadRaster(truth_dsm)), req.threads);
-  const Sim3d estimate = SimilarityFromJson(summary["georegister_3d"]["transform"]);
-  std::vector<Eigen::Vector3d> check;
-  for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
-  const TransformDifference d = CompareTransforms(estimate, fit.report.ref_from_model, check);
-  const Eigen::Vector3d c = fit.report.pivot_crs;
-  const Eigen::Vector3d datum = (fit.report.ref_from_model * c - c) * mpu;
-  ordered_json j = {{"truth", "the model's best fit to the true DSM"},
-                    {"model_frame_offset_m", {datum.x(), datum.y(), datum.z()}},
-                    {"model_frame_rotation_deg", RotationAngle(fit.report.ref_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
-                    {"model_frame_scale", fit.report.ref_from_model.scale},
-                    {"horizontal_rms_m", d.horizontal_rms_m * mpu}, {"vertical_rms_m", d.vertical_rms_m * mpu},
-                    {"rotation_deg", d.rotation_deg}, {"scale_error", d.scale_error}};
-  if (summary.contains("georegister_2d")) {
-    const Eigen::Vector2d shift2d(summary["georegister_2d"]["translation_m"][0].get<double>(),
-                                  summary["georegister_2d"]["translation_m"][1].get<double>());
-    const Eigen::Vector3d p(summary["georegister_2d"]["pivot"][0].get<double>(), summary["georegister_2d"]["pivot"][1].get<double>(), c.z());
-    const Eigen::Vector2d truth2d = ((fit.report.ref_from_model * p - p) * mpu).head<2>();
-    j["ortho_shift_error_m"] = (shift2d - truth2d).norm();
-  }
-  return j;
 }
 
 std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report) {
@@ -407,7 +375,14 @@ RunReport RunPipeline(const RunOptions& options) {
                            summary.erase("options");
                            summary.erase("ortho_options");
                            if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif")) {  // evaluation only
-                             summary["vs_truth"] = GeoregistrationVsTruth(go, req, *sim_dir / "truth" / "dsm.tif", summary);
+                             std::optional<OrthoShift> ortho;
+                             if (summary.contains("georegister_2d")) {
+                               const auto& g = summary["georegister_2d"];
+                               ortho = OrthoShift{{g["translation_m"][0].get<double>(), g["translation_m"][1].get<double>()},
+                                                  {g["pivot"][0].get<double>(), g["pivot"][1].get<double>(), 0.0}};
+                             }
+                             summary["vs_truth"] = EvaluateGeoregistration(go, req.model, SimilarityFromJson(summary["georegister_3d"]["transform"]),
+                                                                           *sim_dir / "truth" / "dsm.tif", ortho, req.threads);
                            }
                            WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
                            return summary;

@@ -1,0 +1,43 @@
+#include "wami/evaluate/georegister_eval.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "wami/io/mesh_io.h"
+#include "wami/io/raster_io.h"
+#include "wami/sensor/geodesy.h"
+
+namespace wami {
+
+nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options, const std::filesystem::path& model_mesh,
+                                               const Sim3d& estimate, const std::filesystem::path& truth_dsm,
+                                               const std::optional<OrthoShift>& ortho, int threads) {
+  GeoregisterOptions o = options;
+  o.bootstrap = 0;
+  const TriangleMesh mesh = ReadMesh(model_mesh);
+  const double mpu = mesh.crs_wkt.empty() ? 1.0 : DescribeCrs(mesh.crs_wkt).metres_per_unit;
+  const PointCloud model = SampleSurface(mesh, o.grid_spacing_m / 2 / mpu);
+  const GeoregisterResult fit = Georegister(o, model, PointsFromRaster(ReadRaster(truth_dsm)), threads);
+  std::vector<Eigen::Vector3d> check;
+  for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
+  const TransformDifference d = CompareTransforms(estimate, fit.report.ref_from_model, check);
+  const Eigen::Vector3d c = fit.report.pivot_crs;
+  const Eigen::Vector3d datum = (fit.report.ref_from_model * c - c) * mpu;
+  nlohmann::ordered_json j = {
+      {"truth", "the model's best fit to the true DSM"},
+      {"model_frame_offset_m", {datum.x(), datum.y(), datum.z()}},
+      {"model_frame_rotation_deg", RotationAngle(fit.report.ref_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
+      {"model_frame_scale", fit.report.ref_from_model.scale},
+      {"horizontal_rms_m", d.horizontal_rms_m * mpu},
+      {"vertical_rms_m", d.vertical_rms_m * mpu},
+      {"rotation_deg", d.rotation_deg},
+      {"scale_error", d.scale_error}};
+  if (ortho) {
+    const Eigen::Vector3d p(ortho->pivot.x(), ortho->pivot.y(), c.z());
+    const Eigen::Vector2d truth2d = ((fit.report.ref_from_model * p - p) * mpu).head<2>();
+    j["ortho_shift_error_m"] = (ortho->translation_m - truth2d).norm();
+  }
+  return j;
+}
+
+}  // namespace wami
