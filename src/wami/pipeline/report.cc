@@ -347,9 +347,18 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                            100 * u["inside_ce90"].get<double>(), u["median_normalised_error"].get<double>(), Number(u["pixels"])));
       std::string bins;
       for (const auto& b : u.value("by_predicted_le90", ordered_json::array()))
-        bins += fmt::format("{}{:g}-{} m: {} px, LE90 holds {:.0f} %", bins.empty() ? "" : "; ", b["le90_from_m"].get<double>(),
-                            b["le90_to_m"].is_null() ? std::string("") : fmt::format("{:g}", b["le90_to_m"].get<double>()),
+        bins += fmt::format("{}{} m: {} px, LE90 holds {:.0f} %", bins.empty() ? "" : "; ",
+                            b["le90_to_m"].is_number()
+                                ? fmt::format("{:g}-{:g}", b["le90_from_m"].get<double>(), b["le90_to_m"].get<double>())
+                                : fmt::format("{:g} and more", b["le90_from_m"].get<double>()),
                             Number(b["pixels"]), 100 * b["inside_le90"].get<double>());
+      if (s.summary["uncertainty"].contains("confident")) {
+        const auto& c = s.summary["uncertainty"]["confident"];
+        h << Row(fmt::format("confident pixels (LE90 <= {:g} m, what fusion keeps)", c["le90_at_most_m"].get<double>()),
+                 fmt::format("{:.1f} % inside the 90 % intervals, LE90 holds {:.1f} %, median |error| / sigma {:.2f}, over {} pixels",
+                             100 * c["inside_depth_interval_90"].get<double>(), 100 * c["inside_le90"].get<double>(),
+                             c["median_normalised_error"].get<double>(), Number(c["pixels"])));
+      }
       if (!bins.empty()) h << Row("by predicted LE90 (ideal: 90 % each)", bins);
     }
     if (s.summary.contains("dem")) {
