@@ -121,9 +121,14 @@ std::string StageStatus(const RunReport& report, const std::string& name) {
   return "";
 }
 
+// Whether the named stage's outputs are current in this run (done now or up to date).
+bool Produced(const RunReport& report, const std::string& name) {
+  const std::string status = StageStatus(report, name);
+  return status == "done" || status == "up to date";
+}
+
 std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report) {
-  const std::string status = StageStatus(report, "georegister");
-  if ((status != "done" && status != "up to date") || !fs::exists(out / "georegister" / "transform.json")) return std::nullopt;
+  if (!Produced(report, "georegister") || !fs::exists(out / "georegister" / "transform.json")) return std::nullopt;
   try {
     return ReadSimilarity(out / "georegister" / "transform.json");
   } catch (const Error&) {
@@ -137,6 +142,31 @@ void MarkFailed(const Error& e, StageRecord* stage, RunReport* report) {
   stage->note = e.what();
   report->failures.push_back(stage->name + ": " + std::string(e.what()));
   std::fprintf(stderr, "wami run: stage %s failed: %s\n", stage->name.c_str(), e.what());
+}
+
+// One stage of the run: skipped when `skip_note` says why it cannot run; otherwise `body` (which calls
+// RunRecordedStage) runs, and bad input (wami::Error) marks the stage failed instead of ending the run.
+// The record joins the report in every case.
+void RunStage(StageRecord stage, const std::string& skip_note, const std::function<void(StageRecord*)>& body, RunReport* report) {
+  if (!skip_note.empty()) {
+    stage.status = "skipped";
+    stage.note = skip_note;
+  } else {
+    try {
+      body(&stage);
+    } catch (const Error& e) {
+      MarkFailed(e, &stage, report);
+    }
+  }
+  report->stages.push_back(std::move(stage));
+}
+
+// Why the LIDAR stages cannot run on this dataset ("" when they can).
+std::string NoLidarNote(const Dataset& dataset) {
+  const auto lidar = dataset.products.find("lidar");
+  if (lidar == dataset.products.end() || !fs::exists(dataset.Resolve(lidar->second)))
+    return "the dataset names no reference LIDAR (products.lidar)";
+  return "";
 }
 
 void Announce(int index, int total, const std::string& stage, const std::string& what) {
@@ -240,15 +270,16 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"search_radius_m", co.matching.search_radius_m}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
-    RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
-                     "calibrate/calibrate_report.json",
-                     [&] {
-                       const CalibrateResult r = Calibrate(co, dataset);
-                       WriteCalibration(out / "calibrate", dataset, r);
-                       return r.ToJson();
-                     },
-                     &stage);
-    report.stages.push_back(stage);
+    RunStage(stage, "", [&](StageRecord* st) {
+      RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
+                       "calibrate/calibrate_report.json",
+                       [&] {
+                         const CalibrateResult r = Calibrate(co, dataset);
+                         WriteCalibration(out / "calibrate", dataset, r);
+                         return r.ToJson();
+                       },
+                       st);
+    }, &report);
   }
 
   // 4. Dense reconstruction from the calibrated cameras; on a simulated collection, scored against its truth.
@@ -256,33 +287,30 @@ RunReport RunPipeline(const RunOptions& options) {
     StageRecord stage{"reconstruct", "", 0, "issue #5: particle-filter depth, fusion, mesh, DEM, DTED", ordered_json::object()};
     const ReconstructOptions ro;
     ReconstructOptions copy = ro;
-    // depth_maps 2: the maps carry their camera and every uncertainty band (older runs reconstruct again).
-    const json inputs = {{"stage", "reconstruct"}, {"version", WAMI_VERSION}, {"depth_maps", 2},
-                         {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                         {"options", FieldsToJson(ListFields(copy))}};
     Announce(++index, total, "reconstruct", fmt::format("{} reference frames", ro.references));
     // A reconstruction that finds nothing to keep fails its stage; the report is still written.
-    try {
+    RunStage(stage, Produced(report, "calibrate") ? "" : "no calibrated cameras", [&](StageRecord* st) {
+      // depth_maps 2: the maps carry their camera and every uncertainty band (older runs reconstruct again).
+      const json inputs = {{"stage", "reconstruct"}, {"version", WAMI_VERSION}, {"depth_maps", 2},
+                           {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                           {"options", FieldsToJson(ListFields(copy))}};
       RunRecordedStage(out, options.force, inputs,
-                     {"reconstruct/mesh.ply", "reconstruct/dem.tif", "reconstruct/cloud.las", "reconstruct/run_summary.json"},
-                     "reconstruct/run_summary.json",
-                     [&] {
-                       const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
-                       ReconstructResult r = Reconstruct(ro, dataset, cams, options.threads);
-                       WriteReconstruction(out / "reconstruct", ro, dataset, r);
-                       ordered_json summary = r.report.ToJson();
-                       if (sim_dir) {  // evaluation only: the stage itself never saw the truth
-                         const TruthSurface truth = ReadTruthSurface(*sim_dir / "truth" / "mesh.ply", dataset.origin);
-                         summary["vs_truth"] = EvaluateMesh(r.mesh, r.grid, truth).ToJson();
-                       }
-                       WriteFileAtomic(out / "reconstruct" / "run_summary.json", summary.dump(2) + "\n");
-                       return summary;
-                     },
-                     &stage);
-    } catch (const Error& e) {
-      MarkFailed(e, &stage, &report);
-    }
-    report.stages.push_back(stage);
+                       {"reconstruct/mesh.ply", "reconstruct/dem.tif", "reconstruct/cloud.las", "reconstruct/run_summary.json"},
+                       "reconstruct/run_summary.json",
+                       [&] {
+                         const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                         ReconstructResult r = Reconstruct(ro, dataset, cams, options.threads);
+                         WriteReconstruction(out / "reconstruct", ro, dataset, r);
+                         ordered_json summary = r.report.ToJson();
+                         if (sim_dir) {  // evaluation only: the stage itself never saw the truth
+                           const TruthSurface truth = ReadTruthSurface(*sim_dir / "truth" / "mesh.ply", dataset.origin);
+                           summary["vs_truth"] = EvaluateMesh(r.mesh, r.grid, truth).ToJson();
+                         }
+                         WriteFileAtomic(out / "reconstruct" / "run_summary.json", summary.dump(2) + "\n");
+                         return summary;
+                       },
+                       st);
+    }, &report);
   }
 
   // 5. The statistical texture model of the mesh from every frame; true ortho and pictures.
@@ -291,42 +319,34 @@ RunReport RunPipeline(const RunOptions& options) {
     const TextureOptions to;
     TextureOptions copy = to;
     Announce(++index, total, "texture", fmt::format("{} frames", dataset.frames.size()));
-    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && StageStatus(report, "reconstruct") != "failed";
-    if (!have_mesh) {
-      stage.status = "skipped";
-      stage.note = "no reconstructed mesh";
-    } else {
-      try {
-        const json inputs = {{"stage", "texture"}, {"version", WAMI_VERSION},
-                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
-                             {"options", FieldsToJson(ListFields(copy))}};
-        RunRecordedStage(out, options.force, inputs,
-                         {"texture/texture_model.bin", "texture/ortho.tif", "texture/oblique.png", "texture/run_summary.json"},
-                         "texture/run_summary.json",
-                         [&] {
-                           const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
-                           TextureReport tr;
-                           const TexturedModel textured =
-                               BuildTexture(to, dataset, cams, ReadPlyMesh(out / "reconstruct" / "mesh.ply"), nullptr, &tr, options.threads);
-                           WriteTexture(out / "texture", to, textured, tr, options.threads);
-                           ordered_json summary = tr.ToJson();
-                           summary.erase("frames");  // per frame: texture/texture_report.json
-                           summary["frames_added"] = tr.frames.size();
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "ortho.tif")) {  // evaluation only
-                             tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
-                             summary["true_ortho_vs_truth"] = EvaluateTrueOrtho(textured, *sim_dir / "truth" / "ortho.tif",
-                                                                                *sim_dir / "truth" / "classes.tif", arena);
-                           }
-                           WriteFileAtomic(out / "texture" / "run_summary.json", summary.dump(2) + "\n");
-                           return summary;
-                         },
-                         &stage);
-      } catch (const Error& e) {
-        MarkFailed(e, &stage, &report);
-      }
-    }
-    report.stages.push_back(stage);
+    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && Produced(report, "reconstruct");
+    RunStage(stage, have_mesh ? "" : "no reconstructed mesh", [&](StageRecord* st) {
+      const json inputs = {{"stage", "texture"}, {"version", WAMI_VERSION},
+                           {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                           {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
+                           {"options", FieldsToJson(ListFields(copy))}};
+      RunRecordedStage(out, options.force, inputs,
+                       {"texture/texture_model.bin", "texture/ortho.tif", "texture/oblique.png", "texture/run_summary.json"},
+                       "texture/run_summary.json",
+                       [&] {
+                         const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                         TextureReport tr;
+                         const TexturedModel textured =
+                             BuildTexture(to, dataset, cams, ReadPlyMesh(out / "reconstruct" / "mesh.ply"), nullptr, &tr, options.threads);
+                         WriteTexture(out / "texture", to, textured, tr, options.threads);
+                         ordered_json summary = tr.ToJson();
+                         summary.erase("frames");  // per frame: texture/texture_report.json
+                         summary["frames_added"] = tr.frames.size();
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "ortho.tif")) {  // evaluation only
+                           tbb::task_arena arena(options.threads > 0 ? options.threads : tbb::task_arena::automatic);
+                           summary["true_ortho_vs_truth"] = EvaluateTrueOrtho(textured, *sim_dir / "truth" / "ortho.tif",
+                                                                              *sim_dir / "truth" / "classes.tif", arena);
+                         }
+                         WriteFileAtomic(out / "texture" / "run_summary.json", summary.dump(2) + "\n");
+                         return summary;
+                       },
+                       st);
+    }, &report);
   }
 
   // 6. Georegistration of the model to the dataset's reference LIDAR (and its true ortho to the reference
@@ -339,60 +359,48 @@ RunReport RunPipeline(const RunOptions& options) {
     GeoregisterOptions copy = go;
     OrthoRegisterOptions ocopy = oo;
     Announce(++index, total, "georegister", "model vs reference LIDAR");
-    const auto lidar = dataset.products.find("lidar");
-    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && StageStatus(report, "reconstruct") != "failed";
-    if (!have_mesh) {
-      stage.status = "skipped";
-      stage.note = "no reconstructed mesh";
-    } else if (lidar == dataset.products.end() || !fs::exists(dataset.Resolve(lidar->second))) {
-      stage.status = "skipped";
-      stage.note = "the dataset names no reference LIDAR (products.lidar)";
-    } else {
-      try {
-        GeoregisterRequest req;
-        req.model = out / "reconstruct" / "mesh.ply";
-        req.lidar = dataset.Resolve(lidar->second);
-        req.cameras = out / "calibrate" / "cameras.json";
-        const auto ortho = dataset.products.find("ortho");
-        if (ortho != dataset.products.end() && fs::exists(out / "texture" / "ortho.tif") && fs::exists(dataset.Resolve(ortho->second))) {
-          req.model_ortho = out / "texture" / "ortho.tif";
-          req.reference_ortho = dataset.Resolve(ortho->second);
-        }
-        req.out = out / "georegister";
-        req.threads = options.threads;
-        const json inputs = {{"stage", "georegister"}, {"version", WAMI_VERSION},
-                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
-                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"lidar", {req.lidar.string(), fs::file_size(req.lidar)}},
-                             {"ortho", req.model_ortho.empty() ? "" : req.reference_ortho.string()},
-                             {"options", FieldsToJson(ListFields(copy))}, {"ortho_options", FieldsToJson(ListFields(ocopy))}};
-        RunRecordedStage(out, options.force, inputs,
-                         {"georegister/transform.json", "georegister/georegister_report.json", "georegister/cameras_registered.json",
-                          "georegister/run_summary.json"},
-                         "georegister/run_summary.json",
-                         [&] {
-                           ordered_json summary = RunGeoregister(go, oo, req);
-                           summary.erase("options");
-                           summary.erase("ortho_options");
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif")) {  // evaluation only
-                             std::optional<OrthoShift> ortho;
-                             if (summary.contains("georegister_2d")) {
-                               const auto& g = summary["georegister_2d"];
-                               ortho = OrthoShift{{g["translation_m"][0].get<double>(), g["translation_m"][1].get<double>()},
-                                                  {g["pivot"][0].get<double>(), g["pivot"][1].get<double>(), 0.0}};
-                             }
-                             summary["vs_truth"] = EvaluateGeoregistration(go, req.model, SimilarityFromJson(summary["georegister_3d"]["transform"]),
-                                                                           *sim_dir / "truth" / "dsm.tif", ortho, req.threads);
-                           }
-                           WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
-                           return summary;
-                         },
-                         &stage);
-      } catch (const Error& e) {
-        MarkFailed(e, &stage, &report);
+    const bool have_mesh = fs::exists(out / "reconstruct" / "mesh.ply") && Produced(report, "reconstruct");
+    RunStage(stage, have_mesh ? NoLidarNote(dataset) : "no reconstructed mesh", [&](StageRecord* st) {
+      GeoregisterRequest req;
+      req.model = out / "reconstruct" / "mesh.ply";
+      req.lidar = dataset.Resolve(dataset.products.at("lidar"));
+      req.cameras = out / "calibrate" / "cameras.json";
+      const auto ortho = dataset.products.find("ortho");
+      if (ortho != dataset.products.end() && fs::exists(out / "texture" / "ortho.tif") && fs::exists(dataset.Resolve(ortho->second))) {
+        req.model_ortho = out / "texture" / "ortho.tif";
+        req.reference_ortho = dataset.Resolve(ortho->second);
       }
-    }
-    report.stages.push_back(stage);
+      req.out = out / "georegister";
+      req.threads = options.threads;
+      const json inputs = {{"stage", "georegister"}, {"version", WAMI_VERSION},
+                           {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / "reconstruct.json")))},
+                           {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                           {"lidar", {req.lidar.string(), fs::file_size(req.lidar)}},
+                           {"ortho", req.model_ortho.empty() ? "" : req.reference_ortho.string()},
+                           {"options", FieldsToJson(ListFields(copy))}, {"ortho_options", FieldsToJson(ListFields(ocopy))}};
+      RunRecordedStage(out, options.force, inputs,
+                       {"georegister/transform.json", "georegister/georegister_report.json", "georegister/cameras_registered.json",
+                        "georegister/run_summary.json"},
+                       "georegister/run_summary.json",
+                       [&] {
+                         ordered_json summary = RunGeoregister(go, oo, req);
+                         summary.erase("options");
+                         summary.erase("ortho_options");
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif")) {  // evaluation only
+                           std::optional<OrthoShift> ortho;
+                           if (summary.contains("georegister_2d")) {
+                             const auto& g = summary["georegister_2d"];
+                             ortho = OrthoShift{{g["translation_m"][0].get<double>(), g["translation_m"][1].get<double>()},
+                                                {g["pivot"][0].get<double>(), g["pivot"][1].get<double>(), 0.0}};
+                           }
+                           summary["vs_truth"] = EvaluateGeoregistration(go, req.model, SimilarityFromJson(summary["georegister_3d"]["transform"]),
+                                                                         *sim_dir / "truth" / "dsm.tif", ortho, req.threads);
+                         }
+                         WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
+                         return summary;
+                       },
+                       st);
+    }, &report);
   }
 
   // 6. Moving target detection against the textured model; on a simulation, scored against its movers.
@@ -402,51 +410,42 @@ RunReport RunPipeline(const RunOptions& options) {
     dop.depth_pictures = true;
     DetectOptions copy = dop;
     Announce(++index, total, "detect", fmt::format("{} frames", dataset.frames.size()));
-    const bool have_model = fs::exists(out / "texture" / "texture_model.bin") && StageStatus(report, "texture") != "failed" &&
-                            StageStatus(report, "texture") != "skipped";
-    if (!have_model) {
-      stage.status = "skipped";
-      stage.note = "no texture model";
-    } else {
-      try {
-        const json inputs = {{"stage", "detect"}, {"version", WAMI_VERSION},
-                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"model", Fingerprint(json::parse(ReadFileText(out / "run_state" / "texture.json")))},
-                             {"registration", StageFingerprints(out, {"georegister"})},
-                             {"options", FieldsToJson(ListFields(copy))}};
-        RunRecordedStage(out, options.force, inputs,
-                         {"detect/detections.geojson", "detect/detections.csv", "detect/run_summary.json"},
-                         "detect/run_summary.json",
-                         [&] {
-                           const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
-                           TexturedModel model = LoadTexturedModel(out / "texture" / "texture_model.bin", 8, options.threads);
-                           DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
-                           // Positions on the reference's datum when the model was georegistered (the frame's
-                           // GPS datum offset, metres, would be in them otherwise).
-                           const std::optional<Sim3d> registration = RegistrationOf(out, report);
-                           if (registration)
-                             for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
-                           WriteDetections(out / "detect", dataset, r);
-                           ordered_json summary = r.report.ToJson();
-                           summary["positions_georegistered"] = registration.has_value();
-                           summary.erase("frames");  // per frame: detect/detect_report.json
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "movers.csv")) {  // evaluation only
-                             std::vector<std::int64_t> frames;
-                             for (const FrameReport& f : r.report.frames)
-                               if (f.skipped.empty()) frames.push_back(f.frame);
-                             summary["vs_truth"] = ScoreDetections(r.detections, ReadMoversCsv(*sim_dir / "truth" / "movers.csv"),
-                                                                   ReadCameraSet(*sim_dir / "truth" / "truth.json"), dataset, frames,
-                                                                   ReadRaster(*sim_dir / "truth" / "dsm.tif"));
-                           }
-                           WriteFileAtomic(out / "detect" / "run_summary.json", summary.dump(2) + "\n");
-                           return summary;
-                         },
-                         &stage);
-      } catch (const Error& e) {
-        MarkFailed(e, &stage, &report);
-      }
-    }
-    report.stages.push_back(stage);
+    const bool have_model = fs::exists(out / "texture" / "texture_model.bin") && Produced(report, "texture");
+    RunStage(stage, have_model ? "" : "no texture model", [&](StageRecord* st) {
+      const json inputs = {{"stage", "detect"}, {"version", WAMI_VERSION},
+                           {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                           {"model", Fingerprint(json::parse(ReadFileText(out / "run_state" / "texture.json")))},
+                           {"registration", StageFingerprints(out, {"georegister"})},
+                           {"options", FieldsToJson(ListFields(copy))}};
+      RunRecordedStage(out, options.force, inputs,
+                       {"detect/detections.geojson", "detect/detections.csv", "detect/run_summary.json"},
+                       "detect/run_summary.json",
+                       [&] {
+                         const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
+                         TexturedModel model = LoadTexturedModel(out / "texture" / "texture_model.bin", 8, options.threads);
+                         DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
+                         // Positions on the reference's datum when the model was georegistered (the frame's
+                         // GPS datum offset, metres, would be in them otherwise).
+                         const std::optional<Sim3d> registration = RegistrationOf(out, report);
+                         if (registration)
+                           for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
+                         WriteDetections(out / "detect", dataset, r);
+                         ordered_json summary = r.report.ToJson();
+                         summary["positions_georegistered"] = registration.has_value();
+                         summary.erase("frames");  // per frame: detect/detect_report.json
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "movers.csv")) {  // evaluation only
+                           std::vector<std::int64_t> frames;
+                           for (const FrameReport& f : r.report.frames)
+                             if (f.skipped.empty()) frames.push_back(f.frame);
+                           summary["vs_truth"] = ScoreDetections(r.detections, ReadMoversCsv(*sim_dir / "truth" / "movers.csv"),
+                                                                 ReadCameraSet(*sim_dir / "truth" / "truth.json"), dataset, frames,
+                                                                 ReadRaster(*sim_dir / "truth" / "dsm.tif"));
+                         }
+                         WriteFileAtomic(out / "detect" / "run_summary.json", summary.dump(2) + "\n");
+                         return summary;
+                       },
+                       st);
+    }, &report);
   }
 
   // 7. Accuracy against the reference LIDAR: every LIDAR point's distance to the (registered) mesh.
@@ -455,67 +454,56 @@ RunReport RunPipeline(const RunOptions& options) {
     const LidarToMeshOptions eo;
     LidarToMeshOptions copy = eo;
     Announce(++index, total, "evaluate", "LIDAR-to-mesh distances");
-    const auto lidar = dataset.products.find("lidar");
-    const bool registered = StageStatus(report, "georegister") == "done" || StageStatus(report, "georegister") == "up to date";
+    const bool registered = Produced(report, "georegister");
     const fs::path mesh = registered ? out / "georegister" / "model_registered.ply" : out / "reconstruct" / "mesh.ply";
-    if (!fs::exists(mesh) || StageStatus(report, "reconstruct") == "failed") {
-      stage.status = "skipped";
-      stage.note = "no reconstructed mesh";
-    } else if (lidar == dataset.products.end() || !fs::exists(dataset.Resolve(lidar->second))) {
-      stage.status = "skipped";
-      stage.note = "the dataset names no reference LIDAR (products.lidar)";
-    } else {
-      try {
-        const fs::path lidar_path = dataset.Resolve(lidar->second);
-        const json inputs = {{"stage", "evaluate"}, {"version", WAMI_VERSION},
-                             {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
-                             {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
-                             {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
-                             {"scored_cameras", "calibrate/cameras.json"}, {"dem", "reconstruct/dem.tif"},
-                             {"stages", StageFingerprints(out, {"reconstruct", "texture", "georegister", "detect"})},
-                             {"options", FieldsToJson(ListFields(copy))}};
-        RunRecordedStage(out, options.force, inputs,
-                         {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
-                         "evaluate/run_summary.json",
-                         [&] {
-                           EvaluateRequest req;
-                           req.mesh = mesh;
-                           req.lidar = lidar_path;
-                           req.out = out / "evaluate";
-                           req.threads = options.threads;
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "truth.json")) {  // evaluation only
-                             // The calibration's own accuracy (the registered cameras carry the model's registration error too).
-                             req.cameras = out / "calibrate" / "cameras.json";
-                             req.truth_cameras = *sim_dir / "truth" / "truth.json";
-                           }
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif") && fs::exists(out / "reconstruct" / "dem.tif")) {
-                             req.dem = out / "reconstruct" / "dem.tif";
-                             req.truth_dsm = *sim_dir / "truth" / "dsm.tif";
-                             if (fs::exists(*sim_dir / "truth" / "classes.tif")) req.truth_classes = *sim_dir / "truth" / "classes.tif";
-                             if (registered) req.transform = out / "georegister" / "transform.json";
-                           }
-                           if (sim_dir && fs::exists(*sim_dir / "truth" / "mesh.ply") && fs::is_directory(out / "reconstruct" / "depth")) {
-                             req.depth_maps = out / "reconstruct" / "depth";
-                             req.truth_mesh = *sim_dir / "truth" / "mesh.ply";
-                             if (registered) req.transform = out / "georegister" / "transform.json";
-                           }
-                           ordered_json summary = RunEvaluate(eo, req);
-                           // One place for every score against truth: the other stages' own, gathered.
-                           for (const StageRecord& st : report.stages)
-                             if (st.summary.contains("vs_truth")) summary["stages_vs_truth"][st.name] = st.summary["vs_truth"];
-                           if (TrueOrthoVsTruth(report)) summary["stages_vs_truth"]["texture"] = *TrueOrthoVsTruth(report);
-                           WriteFileAtomic(out / "evaluate" / "evaluate_report.json", summary.dump(2) + "\n");
-                           summary.erase("options");
-                           summary["mesh_registered"] = registered;
-                           WriteFileAtomic(out / "evaluate" / "run_summary.json", summary.dump(2) + "\n");
-                           return summary;
-                         },
-                         &stage);
-      } catch (const Error& e) {
-        MarkFailed(e, &stage, &report);
-      }
-    }
-    report.stages.push_back(stage);
+    const bool have_mesh = fs::exists(mesh) && Produced(report, "reconstruct");
+    RunStage(stage, have_mesh ? NoLidarNote(dataset) : "no reconstructed mesh", [&](StageRecord* st) {
+      const fs::path lidar_path = dataset.Resolve(dataset.products.at("lidar"));
+      const json inputs = {{"stage", "evaluate"}, {"version", WAMI_VERSION},
+                           {"mesh", Fingerprint(json::parse(ReadFileText(out / "run_state" / (registered ? "georegister.json" : "reconstruct.json"))))},
+                           {"registered", registered}, {"lidar", {lidar_path.string(), fs::file_size(lidar_path)}},
+                           {"cameras", Fingerprint(json::parse(ReadFileText(out / "calibrate" / "cameras.json")))},
+                           {"scored_cameras", "calibrate/cameras.json"}, {"dem", "reconstruct/dem.tif"},
+                           {"stages", StageFingerprints(out, {"reconstruct", "texture", "georegister", "detect"})},
+                           {"options", FieldsToJson(ListFields(copy))}};
+      RunRecordedStage(out, options.force, inputs,
+                       {"evaluate/evaluate_report.json", "evaluate/histogram.png", "evaluate/run_summary.json"},
+                       "evaluate/run_summary.json",
+                       [&] {
+                         EvaluateRequest req;
+                         req.mesh = mesh;
+                         req.lidar = lidar_path;
+                         req.out = out / "evaluate";
+                         req.threads = options.threads;
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "truth.json")) {  // evaluation only
+                           // The calibration's own accuracy (the registered cameras carry the model's registration error too).
+                           req.cameras = out / "calibrate" / "cameras.json";
+                           req.truth_cameras = *sim_dir / "truth" / "truth.json";
+                         }
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif") && fs::exists(out / "reconstruct" / "dem.tif")) {
+                           req.dem = out / "reconstruct" / "dem.tif";
+                           req.truth_dsm = *sim_dir / "truth" / "dsm.tif";
+                           if (fs::exists(*sim_dir / "truth" / "classes.tif")) req.truth_classes = *sim_dir / "truth" / "classes.tif";
+                           if (registered) req.transform = out / "georegister" / "transform.json";
+                         }
+                         if (sim_dir && fs::exists(*sim_dir / "truth" / "mesh.ply") && fs::is_directory(out / "reconstruct" / "depth")) {
+                           req.depth_maps = out / "reconstruct" / "depth";
+                           req.truth_mesh = *sim_dir / "truth" / "mesh.ply";
+                           if (registered) req.transform = out / "georegister" / "transform.json";
+                         }
+                         ordered_json summary = RunEvaluate(eo, req);
+                         // One place for every score against truth: the other stages' own, gathered.
+                         for (const StageRecord& st : report.stages)
+                           if (st.summary.contains("vs_truth")) summary["stages_vs_truth"][st.name] = st.summary["vs_truth"];
+                         if (TrueOrthoVsTruth(report)) summary["stages_vs_truth"]["texture"] = *TrueOrthoVsTruth(report);
+                         WriteFileAtomic(out / "evaluate" / "evaluate_report.json", summary.dump(2) + "\n");
+                         summary.erase("options");
+                         summary["mesh_registered"] = registered;
+                         WriteFileAtomic(out / "evaluate" / "run_summary.json", summary.dump(2) + "\n");
+                         return summary;
+                       },
+                       st);
+    }, &report);
   }
 
   report.total_seconds = Seconds(t0);
