@@ -37,14 +37,6 @@ namespace wami {
 
 namespace {
 
-double Quantile(const std::vector<double>& sorted, double q) {
-  if (sorted.empty()) return 0;
-  const double pos = q * double(sorted.size() - 1);
-  const std::size_t i = std::size_t(pos);
-  const double f = pos - double(i);
-  return i + 1 < sorted.size() ? sorted[i] * (1 - f) + sorted[i + 1] * f : sorted[i];
-}
-
 // Mesh vertices for nanoflann.
 struct VertexCloud {
   const std::vector<Eigen::Vector3f>* v;
@@ -74,17 +66,38 @@ DistanceSummary SummariseDistances(std::vector<double> v) {
   v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
   s.count = v.size();
   if (v.empty()) return s;
-  std::sort(v.begin(), v.end());
   double sum = 0, sum2 = 0;
-  for (double x : v) sum += x, sum2 += x * x;
+  s.max = v[0];
+  for (double x : v) sum += x, sum2 += x * x, s.max = std::max(s.max, x);
   s.mean = sum / v.size();
   s.rmse = std::sqrt(sum2 / v.size());
-  s.median = s.p50 = Quantile(v, 0.5);
-  s.p16 = Quantile(v, 0.16);
-  s.p84 = Quantile(v, 0.84);
-  s.p90 = Quantile(v, 0.90);
-  s.p95 = Quantile(v, 0.95);
-  s.max = v.back();
+  // Interpolated quantiles from the order statistics they need, selected in increasing rank (each
+  // selection partitions what is left: linear time, where a sort of millions of distances is not).
+  const double qs[] = {0.16, 0.5, 0.84, 0.90, 0.95};
+  std::vector<std::size_t> ranks;
+  for (double q : qs) {
+    const std::size_t i = std::size_t(q * double(v.size() - 1));
+    ranks.push_back(i);
+    if (i + 1 < v.size()) ranks.push_back(i + 1);
+  }
+  std::sort(ranks.begin(), ranks.end());
+  ranks.erase(std::unique(ranks.begin(), ranks.end()), ranks.end());
+  std::size_t from = 0;  // v[0, from) holds the ranks placed so far, each in its place
+  for (std::size_t r : ranks) {
+    std::nth_element(v.begin() + from, v.begin() + r, v.end());
+    from = r + 1;
+  }
+  auto quantile = [&](double q) {
+    const double pos = q * double(v.size() - 1);
+    const std::size_t i = std::size_t(pos);
+    const double f = pos - double(i);
+    return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v[i];
+  };
+  s.p16 = quantile(0.16);
+  s.median = s.p50 = quantile(0.5);
+  s.p84 = quantile(0.84);
+  s.p90 = quantile(0.90);
+  s.p95 = quantile(0.95);
   return s;
 }
 
@@ -152,7 +165,9 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
   for (std::size_t i = 0; i < verts.size(); ++i) verts[i] = ((mesh.vertices[i] - centre) * mpu).cast<float>();
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   std::unique_ptr<RayScene> scene;
-  arena.execute([&] { scene = std::make_unique<RayScene>(verts, mesh.faces, threads > 0 ? threads : 2); });
+  arena.execute([&] {
+    scene = std::make_unique<RayScene>(verts, mesh.faces, threads > 0 ? threads : 2, RayScene::BuildQuality::kMedium);
+  });
   VertexCloud vc{&verts};
   std::unique_ptr<VertexTree> tree;
   if (o.method == "three_nearest") {
@@ -176,7 +191,11 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
         }
         float d = std::numeric_limits<float>::infinity();
         if (o.method == "exact") {
-          const RayHit h = scene->Closest(p, float(o.max_distance_m));
+          // The surface point on the vertical line bounds the search sphere (the result is unchanged,
+          // the BVH traversal much shorter than from max_distance_m).
+          const float bound = std::isfinite(dz[i]) ? std::min(float(o.max_distance_m), std::abs(dz[i]) * 1.0001f + 1e-3f)
+                                                   : float(o.max_distance_m);
+          const RayHit h = scene->Closest(p, bound);
           if (h.valid()) d = h.t;
         } else {
           std::uint32_t idx[3];
@@ -227,21 +246,29 @@ LidarToMeshResult LidarToMesh(const LidarToMeshOptions& o, const TriangleMesh& m
     if (r.evaluated > 0) {
       const int cols = std::max(1, int(std::ceil((hi.x() - lo.x()) / cell))), rows = std::max(1, int(std::ceil((hi.y() - lo.y()) / cell)));
       if (double(cols) * rows > 1e8) throw Error("evaluate: error_map_cell_m gives more than 100 million cells; use a larger one");
-      std::vector<std::vector<float>> cells(std::size_t(cols) * rows);
+      // The distances grouped by cell (a counting sort: two flat arrays, not a vector per cell).
+      const std::size_t ncells = std::size_t(cols) * rows;
+      std::vector<std::uint32_t> cell_of(n), start(ncells + 1, 0);
       for (std::size_t i = 0; i < n; ++i) {
         if (state[i] != 0) continue;
         const int c = std::min(cols - 1, int((lidar.xyz[i].x() - lo.x()) / cell));
         const int rr = std::min(rows - 1, int((hi.y() - lidar.xyz[i].y()) / cell));
-        cells[std::size_t(rr) * cols + c].push_back(dist[i]);
+        cell_of[i] = std::uint32_t(std::size_t(rr) * cols + c);
+        ++start[cell_of[i] + 1];
       }
+      for (std::size_t k = 0; k < ncells; ++k) start[k + 1] += start[k];
+      std::vector<float> grouped(start[ncells]);
+      std::vector<std::uint32_t> fill(start.begin(), start.end() - 1);
+      for (std::size_t i = 0; i < n; ++i)
+        if (state[i] == 0) grouped[fill[cell_of[i]]++] = dist[i];
       cv::Mat m(rows, cols, CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
-      for (int rr = 0; rr < rows; ++rr)
-        for (int c = 0; c < cols; ++c) {
-          auto& v = cells[std::size_t(rr) * cols + c];
-          if (v.empty()) continue;
-          std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-          m.at<float>(rr, c) = v[v.size() / 2];
-        }
+      for (std::size_t k = 0; k < ncells; ++k) {
+        if (start[k] == start[k + 1]) continue;
+        const auto first = grouped.begin() + start[k], last = grouped.begin() + start[k + 1];
+        const auto mid = first + (last - first) / 2;
+        std::nth_element(first, mid, last);
+        m.at<float>(int(k / cols), int(k % cols)) = *mid;
+      }
       r.error_map.bands = {m};
       r.error_map.band_names = {"distance_m"};
       r.error_map.nodata = {std::numeric_limits<double>::quiet_NaN()};

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include "wami/core/error.h"
 #include "wami/core/random.h"
 
@@ -71,6 +73,29 @@ TEST(LidarToMesh, DistancesStatisticsHistogramAndFootprint) {
   EXPECT_EQ(total, 2000u);
   EXPECT_NEAR(double(r.histogram[0]) / 2000, 0.75 / 3 + 0.25, 0.05);
   EXPECT_FALSE(r.error_map.bands.empty());
+}
+
+TEST(SummariseDistances, InterpolatedQuantilesOfShuffledValues) {
+  std::vector<double> v;
+  for (int k = 1; k <= 101; ++k) v.push_back(k);
+  std::vector<double> shuffled;
+  for (int k = 0; k < 101; ++k) shuffled.push_back(v[(k * 37) % 101]);  // 37 and 101 coprime: a permutation
+  shuffled.push_back(std::numeric_limits<double>::quiet_NaN());          // not counted
+  const DistanceSummary s = SummariseDistances(shuffled);
+  EXPECT_EQ(s.count, 101u);
+  EXPECT_DOUBLE_EQ(s.p16, 17);
+  EXPECT_DOUBLE_EQ(s.median, 51);
+  EXPECT_DOUBLE_EQ(s.p84, 85);
+  EXPECT_DOUBLE_EQ(s.p90, 91);
+  EXPECT_DOUBLE_EQ(s.p95, 96);
+  EXPECT_DOUBLE_EQ(s.max, 101);
+  EXPECT_DOUBLE_EQ(s.mean, 51);
+  // Between order statistics: linear interpolation.
+  const DistanceSummary two = SummariseDistances({0.0, 10.0});
+  EXPECT_DOUBLE_EQ(two.median, 5.0);
+  EXPECT_DOUBLE_EQ(two.p90, 9.0);
+  EXPECT_DOUBLE_EQ(SummariseDistances({3.0}).p95, 3.0);
+  EXPECT_EQ(SummariseDistances({}).count, 0u);
 }
 
 TEST(LidarToMesh, ExactVersusThreeNearestOnASlope) {

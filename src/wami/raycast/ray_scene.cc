@@ -29,13 +29,13 @@ void PrepareRays(RTCRay16* r) {
 }  // namespace
 
 RayScene::RayScene(const std::vector<Eigen::Vector3f>& vertices,
-                   const std::vector<std::array<std::uint32_t, 3>>& triangles, int build_threads) {
+                   const std::vector<std::array<std::uint32_t, 3>>& triangles, int build_threads, BuildQuality quality) {
   // No "threads=" in the device config: with TBB, Embree turns that into a process-wide limit on TBB's
   // parallelism. The build runs in an arena of `build_threads` instead (Embree's TBB tasks join it).
   device_ = rtcNewDevice("");
   if (!device_) throw Error("Embree could not create a device");
   scene_ = rtcNewScene(device_);
-  rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_HIGH);
+  rtcSetSceneBuildQuality(scene_, quality == BuildQuality::kHigh ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
   triangle_count_ = triangles.size();
   if (!triangles.empty()) {
     for (const auto& t : triangles)

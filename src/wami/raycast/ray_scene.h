@@ -29,9 +29,12 @@ struct RayHit {
 
 class RayScene {
  public:
+  // How much the BVH build invests: kHigh (spatial splits) pays off over many queries (rendering many
+  // frames), kMedium builds about twice as fast for one pass of queries.
+  enum class BuildQuality { kMedium, kHigh };
   // Builds the BVH. Triangles index `vertices`; degenerate triangles are never hit.
   RayScene(const std::vector<Eigen::Vector3f>& vertices, const std::vector<std::array<std::uint32_t, 3>>& triangles,
-           int build_threads = 1);
+           int build_threads = 1, BuildQuality quality = BuildQuality::kHigh);
   ~RayScene();
   RayScene(const RayScene&) = delete;
   RayScene& operator=(const RayScene&) = delete;

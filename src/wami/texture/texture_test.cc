@@ -220,7 +220,9 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
   ASSERT_EQ(a.size(), b.size());
   for (std::size_t i = 0; i < a.size(); i += 13) {
     EXPECT_EQ(a.texels[i].state, b.texels[i].state);
-    if (a.texels[i].state != kTexelUnknown) EXPECT_EQ(a.texels[i].median, b.texels[i].median);
+    if (a.texels[i].state != kTexelUnknown) {
+      EXPECT_EQ(a.texels[i].median, b.texels[i].median);
+    }
   }
   const std::string bytes = testing::ReadBytes(dir / "m.bin");
   testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
