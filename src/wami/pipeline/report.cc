@@ -218,6 +218,15 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       if (auto f = AddPicture(out, out / "reconstruct" / "mesh_view.png", "mesh_view",
                               "Reconstructed mesh seen from the south-south-west, 40 deg up"))
         recon_figures.push_back(*f);
+      std::vector<fs::path> depth_pictures;
+      std::error_code ec;
+      for (const auto& e : fs::directory_iterator(out / "reconstruct" / "depth", ec))
+        if (e.path().extension() == ".png") depth_pictures.push_back(e.path());
+      std::sort(depth_pictures.begin(), depth_pictures.end());
+      if (!depth_pictures.empty())
+        if (auto f = AddPicture(out, depth_pictures.front(), "reconstruct_depth",
+                                "A reference frame's depth map (posterior mode) and its vertical 90 % error"))
+          recon_figures.push_back(*f);
     } catch (const Error&) {
       // Products missing or unreadable: the pictures are left out.
     }

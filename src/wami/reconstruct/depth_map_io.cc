@@ -2,11 +2,16 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
+#include <limits>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/io/cameras_io.h"
+#include "wami/io/image.h"
+#include "wami/io/quicklook.h"
 #include "wami/io/raster_io.h"
 
 namespace wami {
@@ -24,6 +29,38 @@ auto& Field(Map& m, int band) {
 }
 
 }  // namespace
+
+cv::Mat DepthMapPicture(const DepthMap& m, double le90_max_m) {
+  cv::Mat neg_depth(m.height, m.width, CV_32F), le(m.height, m.width, CV_8U);
+  cv::Mat valid(m.height, m.width, CV_8U, cv::Scalar(0));
+  for (int v = 0; v < m.height; ++v)
+    for (int u = 0; u < m.width; ++u) {
+      const std::size_t pix = std::size_t(v) * m.width + u;
+      const bool ok = m.depth[pix] > 0;
+      neg_depth.at<float>(v, u) = ok ? -m.depth[pix] : std::numeric_limits<float>::quiet_NaN();
+      le.at<std::uint8_t>(v, u) = ok ? std::uint8_t(std::clamp(m.le90[pix] / le90_max_m, 0.0, 1.0) * 255) : 0;
+      valid.at<std::uint8_t>(v, u) = ok ? (m.le90[pix] > le90_max_m ? 2 : 1) : 0;
+    }
+  const cv::Mat depth_colour = ColourHeights(neg_depth, 1.0, false);
+  cv::Mat le_colour;
+  cv::applyColorMap(le, le_colour, cv::COLORMAP_TURBO);
+  for (int v = 0; v < m.height; ++v)
+    for (int u = 0; u < m.width; ++u) {
+      const std::uint8_t k = valid.at<std::uint8_t>(v, u);
+      if (k == 0) le_colour.at<cv::Vec3b>(v, u) = cv::Vec3b(0, 0, 0);
+      if (k == 2) le_colour.at<cv::Vec3b>(v, u) = cv::Vec3b(255, 255, 255);
+    }
+  const int bar = 28;
+  cv::Mat out(m.height + bar, 2 * m.width + 8, CV_8UC3, cv::Scalar(255, 255, 255));
+  depth_colour.copyTo(out(cv::Rect(0, bar, m.width, m.height)));
+  le_colour.copyTo(out(cv::Rect(m.width + 8, bar, m.width, m.height)));
+  const double font = std::clamp(m.width / 900.0, 0.4, 0.8);
+  cv::putText(out, fmt::format("frame {}: depth (red near, blue far)", m.frame_id), {4, bar - 8}, cv::FONT_HERSHEY_SIMPLEX, font,
+              cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  cv::putText(out, fmt::format("LE90, 0 (blue) .. {:g} m (red); white beyond", le90_max_m), {m.width + 12, bar - 8},
+              cv::FONT_HERSHEY_SIMPLEX, font, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  return out;
+}
 
 void WriteDepthMap(const std::filesystem::path& folder, const DepthMap& map, const Eigen::Vector3d& world_origin,
                    const std::string& crs_wkt) {
@@ -55,6 +92,7 @@ void WriteDepthMap(const std::filesystem::path& folder, const DepthMap& map, con
   j["bands"] = kBands;
   j["units"] = "metres (camera z for depth, depth_lo/hi the 5 and 95 % quantiles; le90 vertical, ce90 horizontal 90 % errors)";
   WriteFileAtomic(folder / (stem + ".json"), j.dump(2) + "\n");
+  WriteImage(folder / (stem + ".png"), DepthMapPicture(map));
 }
 
 StoredDepthMap ReadDepthMap(const std::filesystem::path& path) {

@@ -6,15 +6,21 @@
 
 #include <Eigen/Core>
 #include <filesystem>
+#include <opencv2/core.hpp>
 #include <string>
 
 #include "wami/reconstruct/depth_filter.h"
 
 namespace wami {
 
-// Writes `<folder>/frame_<id>.tif` then its `.json` (each through a temporary name).
+// Writes `<folder>/frame_<id>.tif` then its `.json` (each through a temporary name), and the picture
+// `frame_<id>.png`.
 void WriteDepthMap(const std::filesystem::path& folder, const DepthMap& map, const Eigen::Vector3d& world_origin,
                    const std::string& crs_wkt);
+
+// A picture for people: the posterior's mode (red near, blue far; black where the filter has no
+// estimate) beside its LE90 (Turbo, 0 .. `le90_max_m`; white beyond), each captioned.
+cv::Mat DepthMapPicture(const DepthMap& map, double le90_max_m = 5.0);
 
 struct StoredDepthMap {
   DepthMap map;                     // depth_mean and evidence are not stored: empty

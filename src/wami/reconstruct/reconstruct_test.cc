@@ -186,6 +186,8 @@ TEST_F(SimulatedArc, ReconstructionWritesEveryProductInTheCrs) {
   }
   EXPECT_GT(valid, 1000u);
   EXPECT_EQ(same, valid);
+  const cv::Mat picture = ReadImage(out / "depth" / fmt::format("frame_{:06d}.png", m0.frame_id));
+  EXPECT_EQ(picture.cols, 2 * m0.width + 8);
 
   // The uncertainty's calibration from the files equals the in-memory one; after a planted similarity of
   // the truth it holds only when the similarity is given.
