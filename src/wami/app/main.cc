@@ -188,6 +188,10 @@ int main(int argc, char** argv) {
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
+  calibrate->add_flag("!--interpolate-between-keyframes", calibrate_options.resect_between_keyframes,
+                      "frames between keyframes keep the interpolated camera (no resection against the tie points)");
+  calibrate->add_option("--min-resection-points", calibrate_options.min_resection_points,
+                        "fewest 2D-3D correspondences a frame between keyframes is resected from");
 
   wami::ReconstructOptions reconstruct_options;
   std::string reconstruct_dataset, reconstruct_cameras, reconstruct_out;

@@ -173,6 +173,74 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
   return summary;
 }
 
+ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& model, const Eigen::Vector3d& attitude_prior,
+                             const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector2d>& pixels,
+                             BundleFrame* frame) {
+  options.Check();
+  WAMI_CHECK(points.size() == pixels.size());
+  ResectionSummary summary;
+  summary.observations = int(points.size());
+  double intr[5] = {model.intrinsics.fx(), model.intrinsics.cx(), model.intrinsics.cy(),
+                    model.intrinsics.params[camera_param::kK1], model.intrinsics.params[camera_param::kK2]};
+  Eigen::Vector3d boresight = model.boresight;
+  std::vector<Eigen::Vector3d> fixed_points = points;
+  const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
+  auto residuals = [&] {
+    std::vector<double> r;
+    const Eigen::Matrix3d world_from_cam =
+        frame->world_from_body_ins * RotationFromAngleAxis(frame->attitude_correction) * body_from_camera;
+    const Rigid3d cam(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * frame->centre);
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      const auto px = model.intrinsics.Project(cam * points[i]);
+      r.push_back(px ? (*px - pixels[i]).norm() : 1e6);
+    }
+    return r;
+  };
+  std::vector<bool> keep(points.size(), true);
+  {
+    const std::vector<double> r = residuals();
+    summary.initial_rms_px = Rms(r);
+  }
+  for (int pass = 0; pass < 2; ++pass) {
+    ceres::Problem problem;
+    const double scale = pass == 0 ? options.coarse_loss_px : options.fine_loss_px;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      if (!keep[i]) continue;
+      auto* cost = new ceres::AutoDiffCostFunction<Reprojection, 2, 5, 3, 3, 3, 3>(
+          new Reprojection(frame->world_from_body_ins, model.body_from_camera_nominal, pixels[i]));
+      problem.AddResidualBlock(cost, new ceres::HuberLoss(scale), intr, boresight.data(), frame->attitude_correction.data(),
+                               frame->centre.data(), fixed_points[i].data());
+      problem.SetParameterBlockConstant(fixed_points[i].data());
+    }
+    if (!problem.HasParameterBlock(intr)) break;
+    problem.SetParameterBlockConstant(intr);
+    problem.SetParameterBlockConstant(boresight.data());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(frame->gps_centre, frame->gps_sigma_m)), nullptr,
+                             frame->centre.data());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(attitude_prior, frame->attitude_sigma_rad)),
+                             nullptr, frame->attitude_correction.data());
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::DENSE_QR;
+    so.max_num_iterations = options.max_iterations;
+    so.num_threads = 1;
+    so.logging_type = ceres::SILENT;
+    ceres::Solver::Summary s;
+    ceres::Solve(so, &problem, &s);
+    if (pass == 0) {
+      const std::vector<double> r = residuals();
+      for (std::size_t i = 0; i < r.size(); ++i)
+        if (r[i] > options.outlier_px) keep[i] = false;
+    }
+  }
+  std::vector<double> kept;
+  const std::vector<double> r = residuals();
+  for (std::size_t i = 0; i < r.size(); ++i)
+    if (keep[i]) kept.push_back(r[i]);
+  summary.kept = int(kept.size());
+  summary.final_rms_px = Rms(kept);
+  return summary;
+}
+
 std::optional<Eigen::Vector3d> TriangulateRays(const std::vector<Eigen::Vector3d>& centres,
                                                const std::vector<Eigen::Vector3d>& directions) {
   Eigen::Matrix3d a = Eigen::Matrix3d::Zero();

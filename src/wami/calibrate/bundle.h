@@ -71,6 +71,19 @@ struct BundleSummary {
 
 BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* problem);
 
+// One frame's pose against fixed world points (the adjusted tie points), with the model's intrinsics
+// and boresight fixed: `frame`'s attitude correction and centre are refined from their current values,
+// under the priors N(attitude_prior, frame->attitude_sigma_rad) and N(frame->gps_centre,
+// frame->gps_sigma_m). Two passes (coarse then fine Huber scale, observations beyond outlier_px dropped
+// between them), as AdjustBundle.
+struct ResectionSummary {
+  int observations = 0, kept = 0;
+  double initial_rms_px = 0, final_rms_px = 0;  // over the kept observations
+};
+ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& model, const Eigen::Vector3d& attitude_prior,
+                             const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector2d>& pixels,
+                             BundleFrame* frame);
+
 // Least-squares point closest to the rays of the cameras; nullopt when the rays are (nearly) parallel.
 std::optional<Eigen::Vector3d> TriangulateRays(const std::vector<Eigen::Vector3d>& centres,
                                                const std::vector<Eigen::Vector3d>& directions);

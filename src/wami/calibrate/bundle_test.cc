@@ -8,6 +8,7 @@
 #include "wami/calibrate/import_clif.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/core/file_util.h"
+#include "wami/core/random.h"
 #include "wami/core/testing.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
@@ -24,6 +25,55 @@ TEST(TriangulateRays, MeetsAtThePoint) {
   ASSERT_TRUE(p.has_value());
   EXPECT_NEAR((*p - x).norm(), 0, 1e-9);
   EXPECT_FALSE(TriangulateRays({{0, 0, 0}, {1, 0, 0}}, {{1, 0, 0}, {1, 0, 0}}).has_value());
+}
+
+// A frame looking down from 2.5 km at points spread over 600 m: the resection finds its pose from a
+// start 8 m and 0.1 deg off, through 15 % outliers, with the priors barely holding it.
+TEST(ResectFrame, RecoversThePoseThroughOutliers) {
+  BundleProblem model;
+  model.intrinsics = Camera::Pinhole(1000, 800, 5000, 499.5, 399.5);
+  model.intrinsics.params[camera_param::kK1] = -0.2;
+  // Camera z down: body = camera rotated 180 deg about x.
+  model.body_from_camera_nominal = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  model.boresight = Eigen::Vector3d(0.002, -0.001, 0.0005);
+  BundleFrame truth;
+  truth.world_from_body_ins = Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  truth.attitude_correction = Eigen::Vector3d(0.001, -0.0015, 0.0008);
+  truth.centre = Eigen::Vector3d(40, -25, 2500);
+  model.frames = {truth};
+  const Rigid3d true_pose = model.CamFromWorld(0);
+  Rng rng(11);
+  std::vector<Eigen::Vector3d> points;
+  std::vector<Eigen::Vector2d> pixels;
+  while (points.size() < 400) {
+    const Eigen::Vector3d x(rng.Uniform(-300, 300), rng.Uniform(-250, 250), rng.Uniform(0, 30));
+    const auto px = model.intrinsics.Project(true_pose * x);
+    if (!px || !model.intrinsics.InImage(*px)) continue;
+    const bool outlier = points.size() % 7 == 0;
+    points.push_back(x);
+    pixels.push_back(*px + (outlier ? Eigen::Vector2d(rng.Uniform(-40, 40), rng.Uniform(-40, 40))
+                                    : Eigen::Vector2d(rng.Normal(0.3), rng.Normal(0.3))));
+  }
+  BundleFrame start = truth;
+  start.attitude_correction += Eigen::Vector3d(0.0015, 0.001, -0.001);
+  start.centre += Eigen::Vector3d(6, -5, 3);
+  start.gps_centre = start.centre;
+  start.gps_sigma_m = 50;
+  start.attitude_sigma_rad = 0.05;
+  BundleOptions bo;
+  const ResectionSummary r = ResectFrame(bo, model, start.attitude_correction, points, pixels, &start);
+  EXPECT_GT(r.initial_rms_px, 10);
+  EXPECT_LT(r.final_rms_px, 0.6);  // 0.3 px per axis: 0.42 px RMS, and the few outliers that fell near
+  EXPECT_GE(r.kept, 330);
+  EXPECT_LE(r.kept, 345);  // the 58 outliers dropped
+  model.frames = {start};
+  const Rigid3d got = model.CamFromWorld(0);
+  // What matters: the points project where the true camera has them.
+  double worst = 0;
+  for (std::size_t i = 0; i < points.size(); i += 5)
+    worst = std::max(worst, (*model.intrinsics.Project(got * points[i]) - *model.intrinsics.Project(true_pose * points[i])).norm());
+  EXPECT_LT(worst, 0.3);
+  EXPECT_LT((start.centre - truth.centre).norm(), 3.0);  // depth along a narrow view is the weak direction
 }
 
 // A full orbit of 12 simulated frames: calibration must remove the metadata's errors (0.5 % focal,

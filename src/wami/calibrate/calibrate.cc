@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include <tbb/parallel_for.h>
+
 #include <chrono>
 #include <map>
 #include <numeric>
@@ -9,6 +11,7 @@
 #include "spdlog/spdlog.h"
 #include "wami/calibrate/navigation.h"
 #include "wami/core/error.h"
+#include "wami/core/progress.h"
 #include "wami/core/statistics.h"
 #include "wami/core/file_util.h"
 #include "wami/io/cameras_io.h"
@@ -26,6 +29,7 @@ void CalibrateOptions::Check() const {
   bundle.Check();
   if (!(gps_sigma_m >= 0) || !(attitude_sigma_deg >= 0)) throw InvalidOption("calibrate: prior sigmas must be >= 0");
   if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
+  if (min_resection_points < 6) throw InvalidOption(fmt::format("calibrate: min_resection_points must be >= 6, got {}", min_resection_points));
 }
 
 namespace {
@@ -98,6 +102,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   Camera intrinsics = camera->intrinsics;
   BundleProblem previous;
   CalibrateResult previous_result;
+  // The accepted pass's keyframe features and, per feature, its tie point (-1: none), for the frames
+  // between keyframes.
+  std::vector<GroundFeatures> kept_features;
+  std::vector<std::vector<int>> kept_point_of;
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass.
@@ -132,6 +140,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     // Tracks: one feature per keyframe at most; triangulated from the current cameras.
     bp.points.clear();
     bp.observations.clear();
+    std::vector<std::vector<int>> point_of(n);
+    for (int i = 0; i < n; ++i) point_of[i].assign(features[i].size(), -1);
     std::map<int, std::vector<std::pair<int, int>>> groups;  // root -> (keyframe, feature)
     for (int i = 0; i < n; ++i)
       for (int a = 0; a < int(features[i].size()); ++a) groups[uf.Find(offset[i] + a)].push_back({i, a});
@@ -159,7 +169,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       }
       const int p = int(bp.points.size());
       bp.points.push_back(*x);
-      for (const auto& [i, a] : members) bp.observations.push_back({i, p, features[i].pixel[a]});
+      for (const auto& [i, a] : members) {
+        bp.observations.push_back({i, p, features[i].pixel[a]});
+        point_of[i][a] = p;
+      }
     }
     if (pass > 0 && bp.observations.size() < previous.observations.size() / 2) {
       // The refined cameras found much less than the last pass: keep the last pass.
@@ -184,6 +197,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     intrinsics = bp.intrinsics;
     previous = bp;
     previous_result = result;
+    kept_features = std::move(features);
+    kept_point_of = std::move(point_of);
   }
   result.bundle.initial_rms_px = metadata_rms;
   // The terrain the tracks found (the automatically computed terrain model's first term): later stages'
@@ -195,11 +210,13 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
-  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
 
   // Every frame: keyframes from the adjustment; the others from their metadata with the corrections of
-  // the neighbouring keyframes interpolated in time.
+  // the neighbouring keyframes interpolated in time, then resected against the tie points.
   result.cam_from_world.resize(ds.frames.size());
+  std::vector<int> between;
+  std::vector<BundleFrame> start(ds.frames.size());
+  std::vector<std::pair<int, int>> neighbours(ds.frames.size());
   for (int k = 0; k < int(ds.frames.size()); ++k) {
     const FrameRecord& f = ds.frames[k];
     if (!f.gps_ins) continue;
@@ -207,15 +224,75 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1), lo = std::max(0, hi - 1);
     const double t0 = ds.frames[result.keyframes[lo]].time_s, t1 = ds.frames[result.keyframes[hi]].time_s;
     const double w = t1 > t0 ? std::clamp((f.time_s - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
-    const Eigen::Vector3d delta = (1 - w) * bp.frames[lo].attitude_correction + w * bp.frames[hi].attitude_correction;
-    const Eigen::Vector3d shift = (1 - w) * (bp.frames[lo].centre - bp.frames[lo].gps_centre) +
-                                  w * (bp.frames[hi].centre - bp.frames[hi].gps_centre);
     const GpsInsRecord& nav = *f.gps_ins;
-    const Eigen::Matrix3d world_from_cam =
-        WorldFromBodyIns(nav, crs) * RotationFromAngleAxis(delta) * result.body_from_camera;
-    const Eigen::Vector3d centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin + shift;
-    result.cam_from_world[k] = Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * centre);
+    BundleFrame& bf = start[k];
+    bf.world_from_body_ins = WorldFromBodyIns(nav, crs);
+    bf.attitude_correction = (1 - w) * bp.frames[lo].attitude_correction + w * bp.frames[hi].attitude_correction;
+    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin +
+                    (1 - w) * (bp.frames[lo].centre - bp.frames[lo].gps_centre) + w * (bp.frames[hi].centre - bp.frames[hi].gps_centre);
+    bf.centre = bf.gps_centre;
+    bf.gps_sigma_m = bp.frames[lo].gps_sigma_m;
+    bf.attitude_sigma_rad = bp.frames[lo].attitude_sigma_rad;
+    neighbours[k] = {lo, hi};
+    BundleProblem one;
+    one.body_from_camera_nominal = bp.body_from_camera_nominal;
+    one.boresight = bp.boresight;
+    one.frames = {bf};
+    result.cam_from_world[k] = one.CamFromWorld(0);
+    if (it == result.keyframes.end() || *it != k) between.push_back(k);
   }
+  result.between_frames = int(between.size());
+  if (options.resect_between_keyframes && !between.empty() && !kept_features.empty()) {
+    const auto t_resect = std::chrono::steady_clock::now();
+    MatchOptions mo = options.matching;
+    mo.search_radius_m = options.bootstrap_radius_m;
+    std::vector<ResectionSummary> outcome(ds.frames.size());
+    std::vector<char> used(ds.frames.size(), 0);
+    Progress progress("calibrate: frames between keyframes", std::int64_t(between.size()), "frames");
+    tbb::parallel_for(std::size_t(0), between.size(), [&](std::size_t b) {
+      const int k = between[b];
+      const GroundFeatures mine =
+          DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
+      std::vector<Eigen::Vector3d> points;
+      std::vector<Eigen::Vector2d> pixels;
+      std::vector<int> taken(bp.points.size(), 0);
+      for (int key : {neighbours[k].first, neighbours[k].second}) {
+        const PairMatches m = MatchGroundFeatures(mine, kept_features[key], mo);
+        for (const auto& [a, f] : m.matches) {
+          const int p = kept_point_of[key][f];
+          if (p < 0 || taken[p]++) continue;
+          points.push_back(bp.points[p]);
+          pixels.push_back(mine.pixel[a]);
+        }
+        if (neighbours[k].first == neighbours[k].second) break;
+      }
+      if (int(points.size()) >= options.min_resection_points) {
+        BundleFrame bf = start[k];
+        const ResectionSummary r = ResectFrame(options.bundle, bp, start[k].attitude_correction, points, pixels, &bf);
+        outcome[k] = r;
+        if (r.kept >= options.min_resection_points && r.final_rms_px <= options.bundle.outlier_px) {
+          BundleProblem one;
+          one.body_from_camera_nominal = bp.body_from_camera_nominal;
+          one.boresight = bp.boresight;
+          one.frames = {bf};
+          result.cam_from_world[k] = one.CamFromWorld(0);
+          used[k] = 1;
+        }
+      }
+      progress.Advance();
+    });
+    progress.Finish();
+    std::vector<double> counts, rms;
+    for (int k : between)
+      if (used[k]) ++result.resected, counts.push_back(outcome[k].kept), rms.push_back(outcome[k].final_rms_px);
+    if (!counts.empty()) result.resection_median_points = Median(counts), result.resection_median_rms_px = Median(rms);
+    result.resection_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_resect).count();
+    spdlog::info("calibrate: {} of {} frames between keyframes resected against the tie points (median {:.0f} points, {:.2f} px RMS), "
+                 "the rest interpolated; {:.1f} s",
+                 result.resected, result.between_frames, result.resection_median_points, result.resection_median_rms_px,
+                 result.resection_seconds);
+  }
+  result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return result;
 }
 
@@ -230,6 +307,8 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["loop_closing_pairs"] = loop_pairs;
   j["matches"] = matches;
   j["tracks"] = tracks;
+  j["between_keyframes"] = {{"frames", between_frames}, {"resected", resected}, {"median_points", resection_median_points},
+                            {"median_rms_px", resection_median_rms_px}, {"seconds", resection_seconds}};
   j["bundle"] = {{"initial_rms_px", bundle.initial_rms_px}, {"final_rms_px", bundle.final_rms_px},
                  {"observations", bundle.observations}, {"dropped", bundle.dropped}, {"iterations", bundle.iterations},
                  {"converged", bundle.converged}, {"seconds", bundle.seconds}};

@@ -5,10 +5,12 @@
 // keyframes whose footprints overlap is matched in the metadata's search window and verified; matches
 // are chained into tracks across the whole orbit (so the last keyframes close the loop on the first);
 // points are triangulated; and one bundle adjustment refines keyframe poses, shared intrinsics (focal,
-// principal point, k1, k2) and the boresight under GPS/INS priors. Frames between keyframes get the
-// metadata camera corrected by the interpolated keyframe corrections.
-// Not yet: recursive SfM at the full frame rate between keyframes, bootstrap iterations with a terrain
-// model (issue #4).
+// principal point, k1, k2) and the boresight under GPS/INS priors. Frames between keyframes start from
+// the metadata camera corrected by the interpolated keyframe corrections; their own perspective-corrected
+// features, matched to the neighbouring keyframes' tracked features, tie them to the adjusted points and
+// their pose is resected (under the same GPS/INS priors about that start).
+// Not yet: tracks at the full frame rate between keyframes (the resection uses the keyframes' points
+// only), bootstrap iterations with a dense terrain model (issue #4).
 #pragma once
 
 #include <filesystem>
@@ -37,6 +39,8 @@ struct CalibrateOptions {
   int min_track_length = 2;
   int bootstrap_iterations = 2;       // passes of warp -> match -> adjust, each with the cameras of the last
   double bootstrap_radius_m = 20;     // matching window of the passes after the first
+  bool resect_between_keyframes = true;  // frames between keyframes: pose against the adjusted tie points (else interpolated)
+  int min_resection_points = 15;      // fewer 2D-3D correspondences: the frame keeps the interpolated camera
   void Check() const;
 };
 
@@ -47,6 +51,9 @@ struct CalibrateResult {
   Eigen::Matrix3d body_from_camera = Eigen::Matrix3d::Identity();
   BundleSummary bundle;
   int features = 0, pairs_tried = 0, pairs_matched = 0, matches = 0, tracks = 0, loop_pairs = 0;
+  int between_frames = 0, resected = 0;       // frames between keyframes, and those resected
+  double resection_median_points = 0, resection_median_rms_px = 0;
+  double resection_seconds = 0;
   double ground_z = 0;       // the terrain plane used
   double terrain_z = std::numeric_limits<double>::quiet_NaN();  // median height of the adjusted tie points
   double seconds = 0;

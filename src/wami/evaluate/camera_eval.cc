@@ -4,7 +4,10 @@
 
 #include <cmath>
 
+#include <Eigen/Dense>
+
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 
 namespace wami {
 
@@ -13,12 +16,13 @@ CameraAccuracy EvaluateCameras(const CameraSet& est, const CameraSet& truth, con
   CameraAccuracy a;
   struct Pair {
     Rigid3d est_cw, true_cw;  // cam_from_world in CRS units (origin folded in)
+    std::int64_t frame = 0;
   };
   std::vector<Pair> pairs;
   for (const auto& [frame, pose] : est.cam_from_world) {
     const auto it = truth.cam_from_world.find(frame);
     if (it == truth.cam_from_world.end()) continue;
-    pairs.push_back({est.InWorldAt(pose, Eigen::Vector3d::Zero()), truth.InWorldAt(it->second, Eigen::Vector3d::Zero())});
+    pairs.push_back({est.InWorldAt(pose, Eigen::Vector3d::Zero()), truth.InWorldAt(it->second, Eigen::Vector3d::Zero()), frame});
   }
   if (pairs.size() < 3) throw Error(fmt::format("evaluate: only {} frames have both an estimated and a true camera (need 3)", pairs.size()));
   a.frames = pairs.size();
@@ -41,18 +45,84 @@ CameraAccuracy EvaluateCameras(const CameraSet& est, const CameraSet& truth, con
   a.centre_error_aligned_m = SummariseDistances(aligned);
   a.attitude_error_deg = SummariseDistances(att);
   // Relative registration: a truth point X seen by the true camera at u; the estimated camera sees the
-  // same point where the estimated frame has it, S^-1 X.
-  const Sim3d est_from_true = a.true_from_estimated.Inverse();
-  std::vector<double> px;
-  for (const Pair& p : pairs)
+  // same point where the estimated frame has it, S^-1 X. S is the similarity that best explains the
+  // images (least squares over these reprojections), started from the centres' similarity: centre
+  // errors that the attitudes compensate (the GPS prior pulls centres, the images the pointing) are not
+  // registration errors. The centres' similarity alone is reported too.
+  struct Seen {
+    std::size_t pair;
+    Eigen::Vector3d X;
+    Eigen::Vector2d u;
+  };
+  std::vector<Seen> seen;
+  for (std::size_t i = 0; i < pairs.size(); ++i)
     for (const Eigen::Vector3d& X : points) {
-      const auto ut = truth.intrinsics.Project(p.true_cw * X);
-      if (!ut || !truth.intrinsics.InImage(*ut)) continue;
-      const auto ue = est.intrinsics.Project(p.est_cw * (est_from_true * X));
-      if (!ue) continue;
-      px.push_back((*ue - *ut).norm());
+      const auto ut = truth.intrinsics.Project(pairs[i].true_cw * X);
+      if (ut && truth.intrinsics.InImage(*ut)) seen.push_back({i, X, *ut});
     }
-  a.relative_registration_px = SummariseDistances(px);
+  const Sim3d centres_est_from_true = a.true_from_estimated.Inverse();
+  auto registration = [&](const Sim3d& est_from_true, std::vector<std::pair<std::int64_t, double>>* per_frame) {
+    std::vector<double> px;
+    std::vector<std::vector<double>> by_pair(pairs.size());
+    for (const Seen& v : seen) {
+      const auto ue = est.intrinsics.Project(pairs[v.pair].est_cw * (est_from_true * v.X));
+      if (!ue) continue;
+      px.push_back((*ue - v.u).norm());
+      by_pair[v.pair].push_back(px.back());
+    }
+    if (per_frame)
+      for (std::size_t i = 0; i < pairs.size(); ++i)
+        if (!by_pair[i].empty()) per_frame->emplace_back(pairs[i].frame, Median(by_pair[i]));
+    return px;
+  };
+  a.relative_registration_centres_px = SummariseDistances(registration(centres_est_from_true, nullptr));
+  // Gauss-Newton with a Huber weight over a subsample, 7 parameters about the points' centroid in the
+  // estimated frame: translation (CRS units), rotation (angle-axis), log scale.
+  std::vector<const Seen*> sample;
+  for (std::size_t k = 0; k < seen.size(); k += std::max<std::size_t>(1, seen.size() / 20000)) sample.push_back(&seen[k]);
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const Seen* v : sample) centroid += centres_est_from_true * v->X;
+  if (!sample.empty()) centroid /= double(sample.size());
+  auto similarity = [&](const Eigen::Matrix<double, 7, 1>& x) {
+    const Sim3d delta(std::exp(x[6]), Eigen::Quaterniond(RotationFromAngleAxis(x.segment<3>(3))), Eigen::Vector3d::Zero());
+    return Sim3d(1, Eigen::Quaterniond::Identity(), centroid + x.head<3>()) * delta *
+           Sim3d(1, Eigen::Quaterniond::Identity(), -centroid) * centres_est_from_true;
+  };
+  auto residuals = [&](const Eigen::Matrix<double, 7, 1>& x) {
+    const Sim3d s = similarity(x);
+    Eigen::VectorXd r(2 * sample.size());
+    for (std::size_t k = 0; k < sample.size(); ++k) {
+      const auto ue = est.intrinsics.Project(pairs[sample[k]->pair].est_cw * (s * sample[k]->X));
+      r.segment<2>(2 * k) = ue ? Eigen::Vector2d(*ue - sample[k]->u) : Eigen::Vector2d::Zero();
+    }
+    return r;
+  };
+  Eigen::Matrix<double, 7, 1> x = Eigen::Matrix<double, 7, 1>::Zero();
+  if (sample.size() >= 10) {
+    const double steps[7] = {1e-3, 1e-3, 1e-3, 1e-7, 1e-7, 1e-7, 1e-7};
+    for (int iter = 0; iter < 10; ++iter) {
+      const Eigen::VectorXd r = residuals(x);
+      Eigen::VectorXd w(r.size());
+      for (Eigen::Index k = 0; k + 1 < r.size(); k += 2) {
+        const double n = r.segment<2>(k).norm();
+        w[k] = w[k + 1] = n > 2.0 ? 2.0 / n : 1.0;  // Huber at 2 px
+      }
+      Eigen::MatrixXd J(r.size(), 7);
+      for (int c = 0; c < 7; ++c) {
+        Eigen::Matrix<double, 7, 1> xp = x;
+        xp[c] += steps[c];
+        J.col(c) = (residuals(xp) - r) / steps[c];
+      }
+      const Eigen::MatrixXd Jw = w.asDiagonal() * J;
+      const Eigen::Matrix<double, 7, 1> dx = (Jw.transpose() * J).ldlt().solve(-(Jw.transpose() * r));
+      if (!dx.allFinite()) break;
+      x += dx;
+      if (dx.head<3>().norm() < 1e-5 && dx.tail<4>().norm() < 1e-9) break;
+    }
+  }
+  const Sim3d est_from_true = similarity(x);
+  a.true_from_estimated_images = est_from_true.Inverse();
+  a.relative_registration_px = SummariseDistances(registration(est_from_true, &a.frame_registration_px));
   a.focal_error_fraction = est.intrinsics.fx() / truth.intrinsics.fx() - 1;
   a.principal_point_error_px = {est.intrinsics.cx() - truth.intrinsics.cx(), est.intrinsics.cy() - truth.intrinsics.cy()};
   a.k1_error = est.intrinsics.params[camera_param::kK1] - truth.intrinsics.params[camera_param::kK1];
@@ -70,7 +140,12 @@ nlohmann::ordered_json CameraAccuracy::ToJson() const {
                                   {"scale", true_from_estimated.scale}};
   j["attitude_error_deg"] = attitude_error_deg.ToJson();
   j["relative_registration_px"] = relative_registration_px.ToJson();
-  j["relative_registration_px"]["note"] = "truth points through the estimated vs the true cameras after the best 7-DOF alignment";
+  j["relative_registration_px"]["note"] =
+      "truth points through the estimated vs the true cameras after the 7-DOF alignment that best explains the images";
+  j["relative_registration_centres_aligned_px"] = relative_registration_centres_px.ToJson();
+  j["relative_registration_centres_aligned_px"]["note"] = "the same after the camera centres' best similarity";
+  j["relative_registration_per_frame_px"] = nlohmann::ordered_json::array();
+  for (const auto& [frame, median] : frame_registration_px) j["relative_registration_per_frame_px"].push_back({{"frame", frame}, {"median_px", median}});
   j["focal_error_percent"] = 100 * focal_error_fraction;
   j["principal_point_error_px"] = {principal_point_error_px.x(), principal_point_error_px.y()};
   j["k1_error"] = k1_error;

@@ -20,7 +20,10 @@ struct CameraAccuracy {
   DistanceSummary centre_error_aligned_m;  // the same after the best similarity
   Sim3d true_from_estimated;               // that similarity (CRS units)
   DistanceSummary attitude_error_deg;      // rotation angle between estimated and true orientation
-  DistanceSummary relative_registration_px;  // per projected point and frame, after the alignment
+  DistanceSummary relative_registration_px;  // per projected point and frame, after the alignment that best explains the images
+  DistanceSummary relative_registration_centres_px;  // the same after the centres' similarity
+  Sim3d true_from_estimated_images;        // that best alignment
+  std::vector<std::pair<std::int64_t, double>> frame_registration_px;  // per frame: (id, median of its points)
   double focal_error_fraction = 0;         // estimated / true - 1
   Eigen::Vector2d principal_point_error_px = Eigen::Vector2d::Zero();
   double k1_error = 0, k2_error = 0;
