@@ -212,6 +212,11 @@ TEST(CalibrateReal, Clif2007FindsTheMountAndFitsTheFrames) {
   EXPECT_GT(std::abs(image_x.x()), std::cos(DegToRad(15))); // image x along the fuselage
   EXPECT_GT(r.intrinsics.fx(), 3400);
   EXPECT_LT(r.intrinsics.fx(), 3900);
+  // Frames between the keyframes: those that match their keyframes' tie points are resected, and fit them.
+  std::printf("  between keyframes: %d of %d resected, median %.0f points at %.2f px RMS\n", r.resected, r.between_frames,
+              r.resection_median_points, r.resection_median_rms_px);
+  EXPECT_GT(r.resected, r.between_frames / 5);
+  EXPECT_LT(r.resection_median_rms_px, 0.5);
 }
 
 }  // namespace

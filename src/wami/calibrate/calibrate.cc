@@ -29,6 +29,8 @@ void CalibrateOptions::Check() const {
   bundle.Check();
   if (!(gps_sigma_m >= 0) || !(attitude_sigma_deg >= 0)) throw InvalidOption("calibrate: prior sigmas must be >= 0");
   if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
+  if (!(resection_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: resection_radius_m must be > 0, got {}", resection_radius_m));
+  if (resection_rounds < 1) throw InvalidOption(fmt::format("calibrate: resection_rounds must be >= 1, got {}", resection_rounds));
   if (min_resection_points < 6) throw InvalidOption(fmt::format("calibrate: min_resection_points must be >= 6, got {}", min_resection_points));
 }
 
@@ -211,86 +213,129 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
 
-  // Every frame: keyframes from the adjustment; the others from their metadata with the corrections of
-  // the neighbouring keyframes interpolated in time, then resected against the tie points.
-  result.cam_from_world.resize(ds.frames.size());
-  std::vector<int> between;
-  std::vector<BundleFrame> start(ds.frames.size());
-  std::vector<std::pair<int, int>> neighbours(ds.frames.size());
-  for (int k = 0; k < int(ds.frames.size()); ++k) {
-    const FrameRecord& f = ds.frames[k];
-    if (!f.gps_ins) continue;
-    const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
-    const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1), lo = std::max(0, hi - 1);
-    const double t0 = ds.frames[result.keyframes[lo]].time_s, t1 = ds.frames[result.keyframes[hi]].time_s;
-    const double w = t1 > t0 ? std::clamp((f.time_s - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
-    const GpsInsRecord& nav = *f.gps_ins;
-    BundleFrame& bf = start[k];
-    bf.world_from_body_ins = WorldFromBodyIns(nav, crs);
-    bf.attitude_correction = (1 - w) * bp.frames[lo].attitude_correction + w * bp.frames[hi].attitude_correction;
-    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin +
-                    (1 - w) * (bp.frames[lo].centre - bp.frames[lo].gps_centre) + w * (bp.frames[hi].centre - bp.frames[hi].gps_centre);
-    bf.centre = bf.gps_centre;
-    bf.gps_sigma_m = bp.frames[lo].gps_sigma_m;
-    bf.attitude_sigma_rad = bp.frames[lo].attitude_sigma_rad;
-    neighbours[k] = {lo, hi};
+  // Every frame: keyframes from the adjustment; the others start from their metadata with the
+  // corrections (attitude; centre minus GPS) of the nearest frames on either side that have a camera of
+  // their own, interpolated in time, and are then resected against the tie points. Round after round
+  // the frames resected become anchors for the rest, so the resection walks outwards from the keyframes.
+  const int frames = int(ds.frames.size());
+  result.cam_from_world.resize(frames);
+  std::vector<char> anchored(frames, 0);
+  std::vector<Eigen::Vector3d> anchor_delta(frames, Eigen::Vector3d::Zero()), anchor_shift(frames, Eigen::Vector3d::Zero());
+  std::vector<Eigen::Vector3d> gps(frames, Eigen::Vector3d::Zero());
+  for (int k = 0; k < frames; ++k)
+    if (ds.frames[k].gps_ins) gps[k] = crs.ProjectedFromGeodetic(ds.frames[k].gps_ins->position) - ds.origin;
+  for (int i = 0; i < n; ++i) {
+    const int k = result.keyframes[i];
+    anchored[k] = 1;
+    anchor_delta[k] = bp.frames[i].attitude_correction;
+    anchor_shift[k] = bp.frames[i].centre - bp.frames[i].gps_centre;
+  }
+  auto camera_of = [&](const BundleFrame& bf) {
     BundleProblem one;
     one.body_from_camera_nominal = bp.body_from_camera_nominal;
     one.boresight = bp.boresight;
     one.frames = {bf};
-    result.cam_from_world[k] = one.CamFromWorld(0);
-    if (it == result.keyframes.end() || *it != k) between.push_back(k);
+    return one.CamFromWorld(0);
+  };
+  // The start of frame k (a frame with GPS/INS) from its nearest anchors.
+  std::vector<BundleFrame> start(frames);
+  auto set_start = [&](int k) {
+    int lo = k, hi = k;
+    while (lo >= 0 && !anchored[lo]) --lo;
+    while (hi < frames && !anchored[hi]) ++hi;
+    if (lo < 0) lo = hi;
+    if (hi >= frames) hi = lo;
+    const double t0 = ds.frames[lo].time_s, t1 = ds.frames[hi].time_s;
+    const double w = t1 > t0 ? std::clamp((ds.frames[k].time_s - t0) / (t1 - t0), 0.0, 1.0) : 0.0;
+    BundleFrame& bf = start[k];
+    bf.world_from_body_ins = WorldFromBodyIns(*ds.frames[k].gps_ins, crs);
+    bf.attitude_correction = (1 - w) * anchor_delta[lo] + w * anchor_delta[hi];
+    bf.gps_centre = gps[k] + (1 - w) * anchor_shift[lo] + w * anchor_shift[hi];
+    bf.centre = bf.gps_centre;
+    bf.gps_sigma_m = bp.frames[0].gps_sigma_m;
+    bf.attitude_sigma_rad = bp.frames[0].attitude_sigma_rad;
+    result.cam_from_world[k] = camera_of(bf);
+  };
+  std::vector<int> pending;             // frames between keyframes, with GPS/INS
+  std::vector<std::pair<int, int>> neighbours(frames);  // their keyframes (indices into result.keyframes)
+  for (int i = 0; i < n; ++i) result.cam_from_world[result.keyframes[i]] = bp.CamFromWorld(i);
+  for (int k = 0; k < frames; ++k) {
+    if (!ds.frames[k].gps_ins || anchored[k]) continue;
+    const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
+    const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1);
+    neighbours[k] = {std::max(0, hi - 1), hi};
+    set_start(k);
+    pending.push_back(k);
   }
-  result.between_frames = int(between.size());
-  if (options.resect_between_keyframes && !between.empty() && !kept_features.empty()) {
+  result.between_frames = int(pending.size());
+  if (options.resect_between_keyframes && !pending.empty() && !kept_features.empty()) {
     const auto t_resect = std::chrono::steady_clock::now();
     MatchOptions mo = options.matching;
-    mo.search_radius_m = options.bootstrap_radius_m;
-    std::vector<ResectionSummary> outcome(ds.frames.size());
-    std::vector<char> used(ds.frames.size(), 0);
-    Progress progress("calibrate: frames between keyframes", std::int64_t(between.size()), "frames");
-    tbb::parallel_for(std::size_t(0), between.size(), [&](std::size_t b) {
-      const int k = between[b];
-      const GroundFeatures mine =
-          DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
-      std::vector<Eigen::Vector3d> points;
-      std::vector<Eigen::Vector2d> pixels;
-      std::vector<int> taken(bp.points.size(), 0);
-      for (int key : {neighbours[k].first, neighbours[k].second}) {
-        const PairMatches m = MatchGroundFeatures(mine, kept_features[key], mo);
-        for (const auto& [a, f] : m.matches) {
-          const int p = kept_point_of[key][f];
-          if (p < 0 || taken[p]++) continue;
-          points.push_back(bp.points[p]);
-          pixels.push_back(mine.pixel[a]);
+    mo.search_radius_m = options.resection_radius_m;
+    std::vector<ResectionSummary> outcome(frames);
+    for (int round = 0; round < options.resection_rounds && !pending.empty(); ++round) {
+      if (round > 0)
+        for (int k : pending) set_start(k);
+      std::vector<char> resected(frames, 0);
+      std::vector<BundleFrame> solved(frames);
+      Progress progress(fmt::format("calibrate: frames between keyframes, round {}", round + 1), std::int64_t(pending.size()), "frames");
+      tbb::parallel_for(std::size_t(0), pending.size(), [&](std::size_t b) {
+        const int k = pending[b];
+        const GroundFeatures mine =
+            DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
+        std::vector<Eigen::Vector3d> points;
+        std::vector<Eigen::Vector2d> pixels;
+        std::vector<char> taken(bp.points.size(), 0);
+        for (int key : {neighbours[k].first, neighbours[k].second}) {
+          const PairMatches m = MatchGroundFeatures(mine, kept_features[key], mo);
+          for (const auto& [a, f] : m.matches) {
+            const int p = kept_point_of[key][f];
+            if (p < 0 || taken[p]) continue;
+            taken[p] = 1;
+            points.push_back(bp.points[p]);
+            pixels.push_back(mine.pixel[a]);
+          }
+          if (neighbours[k].first == neighbours[k].second) break;
         }
-        if (neighbours[k].first == neighbours[k].second) break;
-      }
-      if (int(points.size()) >= options.min_resection_points) {
-        BundleFrame bf = start[k];
-        const ResectionSummary r = ResectFrame(options.bundle, bp, start[k].attitude_correction, points, pixels, &bf);
-        outcome[k] = r;
-        if (r.kept >= options.min_resection_points && r.final_rms_px <= options.bundle.outlier_px) {
-          BundleProblem one;
-          one.body_from_camera_nominal = bp.body_from_camera_nominal;
-          one.boresight = bp.boresight;
-          one.frames = {bf};
-          result.cam_from_world[k] = one.CamFromWorld(0);
-          used[k] = 1;
+        if (int(points.size()) >= options.min_resection_points) {
+          BundleFrame bf = start[k];
+          const ResectionSummary r = ResectFrame(options.bundle, bp, start[k].attitude_correction, points, pixels, &bf);
+          if (r.kept >= options.min_resection_points && r.final_rms_px <= options.bundle.outlier_px) {
+            outcome[k] = r;
+            solved[k] = bf;
+            resected[k] = 1;
+          }
         }
+        progress.Advance();
+      });
+      progress.Finish();
+      std::vector<int> left;
+      for (int k : pending) {
+        if (!resected[k]) {
+          left.push_back(k);
+          continue;
+        }
+        result.cam_from_world[k] = camera_of(solved[k]);
+        anchored[k] = 1;
+        anchor_delta[k] = solved[k].attitude_correction;
+        anchor_shift[k] = solved[k].centre - gps[k];
+        ++result.resected;
       }
-      progress.Advance();
-    });
-    progress.Finish();
+      spdlog::info("calibrate: round {}: {} of {} frames resected", round + 1, pending.size() - left.size(), pending.size());
+      const bool worth_another = left.size() < 0.95 * double(pending.size());  // a round that adds little ends them
+      pending = std::move(left);
+      if (!worth_another) break;
+    }
+    for (int k : pending) set_start(k);  // the rest: interpolated between the nearest anchors
     std::vector<double> counts, rms;
-    for (int k : between)
-      if (used[k]) ++result.resected, counts.push_back(outcome[k].kept), rms.push_back(outcome[k].final_rms_px);
+    for (int k = 0; k < frames; ++k)
+      if (outcome[k].kept > 0) counts.push_back(outcome[k].kept), rms.push_back(outcome[k].final_rms_px);
     if (!counts.empty()) result.resection_median_points = Median(counts), result.resection_median_rms_px = Median(rms);
     result.resection_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_resect).count();
     spdlog::info("calibrate: {} of {} frames between keyframes resected against the tie points (median {:.0f} points, {:.2f} px RMS), "
-                 "the rest interpolated; {:.1f} s",
+                 "{} interpolated; {:.1f} s",
                  result.resected, result.between_frames, result.resection_median_points, result.resection_median_rms_px,
-                 result.resection_seconds);
+                 pending.size(), result.resection_seconds);
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return result;

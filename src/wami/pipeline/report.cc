@@ -148,6 +148,13 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                      Number(s.summary["bundle"]["final_rms_px"]) + " px")
       << Row("focal", fmt::format("{:.1f} px", s.summary["intrinsics"]["params"][0].get<double>()))
       << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
+    if (s.summary.contains("between_keyframes")) {
+      const auto& b = s.summary["between_keyframes"];
+      h << Row("frames between keyframes", fmt::format("{} of {} resected against the tie points (median {:.0f} points, {:.2f} px RMS), "
+                                                       "the rest interpolated",
+                                                       Number(b["resected"]), Number(b["frames"]), b["median_points"].get<double>(),
+                                                       b["median_rms_px"].get<double>()));
+    }
     if (sim_dir) {
       try {
         const auto truth = ordered_json::parse(ReadFileText(*sim_dir / "truth" / "truth.json"));

@@ -269,7 +269,8 @@ RunReport RunPipeline(const RunOptions& options) {
     const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"search_radius_m", co.matching.search_radius_m}, {"resect_between_keyframes", co.resect_between_keyframes},
-                         {"min_resection_points", co.min_resection_points}};
+                         {"min_resection_points", co.min_resection_points}, {"resection_radius_m", co.resection_radius_m},
+                         {"resection_rounds", co.resection_rounds}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},

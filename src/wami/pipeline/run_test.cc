@@ -35,6 +35,10 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "simulate").status, "done");
   EXPECT_EQ(Stage(first, "dataset").status, "done");
   EXPECT_EQ(Stage(first, "calibrate").status, "done");
+  // Frames between keyframes get cameras of their own, and the cameras register the images.
+  const auto& between = Stage(first, "calibrate").summary["between_keyframes"];
+  EXPECT_GT(between["frames"].get<int>(), 0);
+  EXPECT_EQ(between["resected"].get<int>(), between["frames"].get<int>()) << between.dump();
   EXPECT_EQ(Stage(first, "reconstruct").status, "done");
   EXPECT_EQ(Stage(first, "texture").status, "done");
   EXPECT_EQ(Stage(first, "georegister").status, "done");
@@ -43,6 +47,11 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "evaluate").status, "done");
   EXPECT_TRUE(Stage(first, "evaluate").summary["mesh_registered"].get<bool>());
   EXPECT_GT(Stage(first, "evaluate").summary["lidar_to_mesh"]["evaluated"].get<int>(), 100);
+  const auto& cams = Stage(first, "evaluate").summary["cameras"];
+  std::printf("tiny run: relative registration %.3f px median (%.3f px after the centres' similarity)\n",
+              cams["relative_registration_px"]["median_m"].get<double>(),
+              cams["relative_registration_centres_aligned_px"]["median_m"].get<double>());
+  EXPECT_LT(cams["relative_registration_px"]["median_m"].get<double>(), 0.5);
   // The depth maps' uncertainty against the truth, after the georegistration: neither vacuous nor void.
   const auto& uncertainty = Stage(first, "evaluate").summary["uncertainty"];
   EXPECT_TRUE(uncertainty["georegistered"].get<bool>());
