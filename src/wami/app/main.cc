@@ -192,6 +192,8 @@ int main(int argc, char** argv) {
                       "frames between keyframes keep the interpolated camera (no resection against the tie points)");
   calibrate->add_option("--min-resection-points", calibrate_options.min_resection_points,
                         "fewest 2D-3D correspondences a frame between keyframes is resected from");
+  calibrate->add_flag("!--no-wide-retry", calibrate_options.resection_wide_retry,
+                      "a frame between keyframes that finds too few tie points keeps the interpolated camera (no second, wide try)");
   calibrate->add_option("--resection-radius", calibrate_options.resection_radius_m,
                         "matching window of the frames between keyframes around their start camera, m");
 

@@ -195,6 +195,7 @@ TEST(CalibrateReal, Clif2007FindsTheMountAndFitsTheFrames) {
   CalibrateOptions co;
   co.keyframe_interval_s = 20;
   co.bundle.threads = 2;
+  co.resection_wide_retry = false;  // 127 instead of 70 resected, but 2 more minutes (docs/calibrate.md)
   const CalibrateResult r = Calibrate(co, ds);
   const Eigen::Matrix3d& m = r.body_from_camera;
   const Eigen::Vector3d axis = m.col(2), image_x = m.col(0);

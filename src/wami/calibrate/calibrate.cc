@@ -257,13 +257,16 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     result.cam_from_world[k] = camera_of(bf);
   };
   std::vector<int> pending;             // frames between keyframes, with GPS/INS
-  std::vector<std::pair<int, int>> neighbours(frames);  // their keyframes (indices into result.keyframes)
+  std::vector<std::vector<int>> neighbours(frames);  // their keyframes, nearest in time first (indices into result.keyframes)
   for (int i = 0; i < n; ++i) result.cam_from_world[result.keyframes[i]] = bp.CamFromWorld(i);
   for (int k = 0; k < frames; ++k) {
     if (!ds.frames[k].gps_ins || anchored[k]) continue;
     const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
     const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1);
-    neighbours[k] = {std::max(0, hi - 1), hi};
+    // The keyframes on either side, then the next ones out (for the wide second try).
+    for (int key : {hi - 1, hi, hi - 2, hi + 1})
+      if (key >= 0 && key < n && std::find(neighbours[k].begin(), neighbours[k].end(), key) == neighbours[k].end())
+        neighbours[k].push_back(key);
     set_start(k);
     pending.push_back(k);
   }
@@ -272,6 +275,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     const auto t_resect = std::chrono::steady_clock::now();
     MatchOptions mo = options.matching;
     mo.search_radius_m = options.resection_radius_m;
+    MatchOptions wide = options.matching;
+    wide.search_radius_m = first_radius;
     std::vector<ResectionSummary> outcome(frames);
     for (int round = 0; round < options.resection_rounds && !pending.empty(); ++round) {
       if (round > 0)
@@ -286,16 +291,27 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         std::vector<Eigen::Vector3d> points;
         std::vector<Eigen::Vector2d> pixels;
         std::vector<char> taken(bp.points.size(), 0);
-        for (int key : {neighbours[k].first, neighbours[k].second}) {
-          const PairMatches m = MatchGroundFeatures(mine, kept_features[key], mo);
-          for (const auto& [a, f] : m.matches) {
-            const int p = kept_point_of[key][f];
-            if (p < 0 || taken[p]) continue;
-            taken[p] = 1;
-            points.push_back(bp.points[p]);
-            pixels.push_back(mine.pixel[a]);
+        auto match = [&](const MatchOptions& window, std::size_t keyframes) {
+          for (std::size_t j = 0; j < std::min(keyframes, neighbours[k].size()); ++j) {
+            const int key = neighbours[k][j];
+            const PairMatches m = MatchGroundFeatures(mine, kept_features[key], window);
+            for (const auto& [a, f] : m.matches) {
+              const int p = kept_point_of[key][f];
+              if (p < 0 || taken[p]) continue;
+              taken[p] = 1;
+              points.push_back(bp.points[p]);
+              pixels.push_back(mine.pixel[a]);
+            }
           }
-          if (neighbours[k].first == neighbours[k].second) break;
+        };
+        match(mo, 2);
+        // Too few: the start may be farther off than the window (the metadata's own spread), or the two
+        // keyframes hold few tie points here: the first pass's window over four keyframes.
+        if (options.resection_wide_retry && int(points.size()) < options.min_resection_points &&
+            wide.search_radius_m > mo.search_radius_m) {
+          points.clear(), pixels.clear();
+          std::fill(taken.begin(), taken.end(), 0);
+          match(wide, 4);
         }
         if (int(points.size()) >= options.min_resection_points) {
           BundleFrame bf = start[k];

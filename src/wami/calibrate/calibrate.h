@@ -42,6 +42,7 @@ struct CalibrateOptions {
   bool resect_between_keyframes = true;  // frames between keyframes: pose against the adjusted tie points (else interpolated)
   int min_resection_points = 15;      // fewer 2D-3D correspondences: the frame keeps the interpolated camera
   double resection_radius_m = 60;     // matching window of the frames between keyframes around their start camera
+  bool resection_wide_retry = true;   // a frame that finds too few: again in the first pass's window over four keyframes
   int resection_rounds = 1;           // rounds: the frames resected in one start the rest of the next (CLIF 2007: round 2 adds 0-1 %)
   void Check() const;
 };

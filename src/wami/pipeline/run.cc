@@ -270,7 +270,7 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"search_radius_m", co.matching.search_radius_m}, {"resect_between_keyframes", co.resect_between_keyframes},
                          {"min_resection_points", co.min_resection_points}, {"resection_radius_m", co.resection_radius_m},
-                         {"resection_rounds", co.resection_rounds}};
+                         {"resection_rounds", co.resection_rounds}, {"resection_wide_retry", co.resection_wide_retry}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
