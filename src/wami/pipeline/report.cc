@@ -391,9 +391,12 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     if (s.summary.contains("cameras")) {
       const auto& c = s.summary["cameras"];
       h << Row("calibrated cameras vs truth",
-               fmt::format("relative registration median {:.2f} px (90 % {:.2f} px); centres {:.2f} m median ({:.2f} m after a similarity); "
-                           "attitude {:.3f} deg median; focal {:+.3f} %{}",
+               fmt::format("relative registration median {:.2f} px (90 % {:.2f} px; {:.2f} px aligned by the centres alone); centres "
+                           "{:.2f} m median ({:.2f} m after a similarity); attitude {:.3f} deg median; focal {:+.3f} %{}",
                            c["relative_registration_px"]["median_m"].get<double>(), c["relative_registration_px"]["p90_m"].get<double>(),
+                           c.contains("relative_registration_centres_aligned_px")
+                               ? c["relative_registration_centres_aligned_px"]["median_m"].get<double>()
+                               : c["relative_registration_px"]["median_m"].get<double>(),
                            c["centre_error_m"]["median_m"].get<double>(), c["centre_error_after_similarity_m"]["median_m"].get<double>(),
                            c["attitude_error_deg"]["median_m"].get<double>(), c["focal_error_percent"].get<double>(),
                            c.contains("boresight_error_deg") ? fmt::format("; boresight {:.3f} deg", c["boresight_error_deg"].get<double>()) : std::string()));
