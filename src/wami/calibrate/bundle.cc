@@ -82,11 +82,12 @@ void BundleOptions::Check() const {
 
 Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return RotationFromAngleAxis(boresight) * body_from_camera_nominal; }
 
-Rigid3d BundleProblem::CamFromWorld(int k) const {
-  const BundleFrame& f = frames[k];
-  const Eigen::Matrix3d world_from_cam = f.world_from_body_ins * RotationFromAngleAxis(f.attitude_correction) * BodyFromCamera();
+Rigid3d CamFromWorld(const BundleFrame& f, const Eigen::Matrix3d& body_from_camera) {
+  const Eigen::Matrix3d world_from_cam = f.world_from_body_ins * RotationFromAngleAxis(f.attitude_correction) * body_from_camera;
   return Rigid3d(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * f.centre);
 }
+
+Rigid3d BundleProblem::CamFromWorld(int k) const { return wami::CamFromWorld(frames[k], BodyFromCamera()); }
 
 std::vector<double> BundleProblem::ResidualsPx() const {
   std::vector<double> out;
@@ -187,9 +188,7 @@ ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& 
   const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
   auto residuals = [&] {
     std::vector<double> r;
-    const Eigen::Matrix3d world_from_cam =
-        frame->world_from_body_ins * RotationFromAngleAxis(frame->attitude_correction) * body_from_camera;
-    const Rigid3d cam(Eigen::Matrix3d(world_from_cam.transpose()), -world_from_cam.transpose() * frame->centre);
+    const Rigid3d cam = CamFromWorld(*frame, body_from_camera);
     for (std::size_t i = 0; i < points.size(); ++i) {
       const auto px = model.intrinsics.Project(cam * points[i]);
       r.push_back(px ? (*px - pixels[i]).norm() : 1e6);

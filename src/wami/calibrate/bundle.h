@@ -28,6 +28,10 @@ struct BundleFrame {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();               // C_k, estimated
 };
 
+// The camera of a frame whose sensor sits at `body_from_camera` in its body: world_from_camera =
+// A * Exp(delta) * body_from_camera, centred at C.
+Rigid3d CamFromWorld(const BundleFrame& frame, const Eigen::Matrix3d& body_from_camera);
+
 struct BundleObservation {
   int frame = 0, point = 0;
   Eigen::Vector2d pixel = Eigen::Vector2d::Zero();

@@ -230,13 +230,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     anchor_delta[k] = bp.frames[i].attitude_correction;
     anchor_shift[k] = bp.frames[i].centre - bp.frames[i].gps_centre;
   }
-  auto camera_of = [&](const BundleFrame& bf) {
-    BundleProblem one;
-    one.body_from_camera_nominal = bp.body_from_camera_nominal;
-    one.boresight = bp.boresight;
-    one.frames = {bf};
-    return one.CamFromWorld(0);
-  };
+
   // The start of frame k (a frame with GPS/INS) from its nearest anchors.
   std::vector<BundleFrame> start(frames);
   auto set_start = [&](int k) {
@@ -254,7 +248,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     bf.centre = bf.gps_centre;
     bf.gps_sigma_m = bp.frames[0].gps_sigma_m;
     bf.attitude_sigma_rad = bp.frames[0].attitude_sigma_rad;
-    result.cam_from_world[k] = camera_of(bf);
+    result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
   };
   std::vector<int> pending;             // frames between keyframes, with GPS/INS
   std::vector<std::vector<int>> neighbours(frames);  // their keyframes, nearest in time first (indices into result.keyframes)
@@ -331,7 +325,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
           left.push_back(k);
           continue;
         }
-        result.cam_from_world[k] = camera_of(solved[k]);
+        result.cam_from_world[k] = CamFromWorld(solved[k], result.body_from_camera);
         anchored[k] = 1;
         anchor_delta[k] = solved[k].attitude_correction;
         anchor_shift[k] = solved[k].centre - gps[k];
