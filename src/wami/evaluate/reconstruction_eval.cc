@@ -178,58 +178,69 @@ nlohmann::ordered_json DepthAccuracy::ToJson() const {
   return j;
 }
 
-DepthAccuracy EvaluateDepthMaps(const std::vector<const DepthMap*>& maps, const RayScene& truth, int stride, double max_le90_m) {
+namespace {
+
+// One pixel of a depth map against the truth: its vertical error, predicted LE90, |depth error| /
+// depth_std (NaN without a std), and whether the truth fell inside its depth interval, LE90 and CE90.
+struct PixelCheck {
+  float error_m = 0, le90 = 0, normalised = 0;
+  bool in_depth = false, in_le = false, in_ce = false;
+};
+
+// Every `stride`-th pixel with an estimate whose ray meets the truth (one ray cast each).
+std::vector<PixelCheck> CheckPixels(const DepthMap& m, const RayScene& truth, int stride) {
   WAMI_CHECK(stride >= 1);
+  const Eigen::Matrix3d k_inv = m.K.inverse();
+  const Rigid3d world_from_cam = m.cam_from_world.Inverse();
+  const Eigen::Matrix3d rot = world_from_cam.RotationMatrix();
+  const Eigen::Vector3f centre = world_from_cam.translation.cast<float>();
+  const bool have_std = m.depth_std.size() == m.depth.size();
+  std::vector<std::vector<PixelCheck>> rows(m.height);
+  tbb::parallel_for(tbb::blocked_range<int>(0, m.height), [&](const tbb::blocked_range<int>& range) {
+    for (int v = range.begin(); v < range.end(); ++v) {
+      if (v % stride) continue;
+      for (int u = 0; u < m.width; u += stride) {
+        const std::size_t pix = std::size_t(v) * m.width + u;
+        if (!(m.depth[pix] > 0)) continue;
+        const Eigen::Vector3d dir = rot * (k_inv * Eigen::Vector3d(u, v, 1));  // world metres per metre of depth
+        const RayHit hit = truth.Intersect(centre, dir.normalized().cast<float>());
+        if (!hit.valid()) continue;
+        const double true_depth = hit.t / dir.norm();
+        const double dd = m.depth[pix] - true_depth;
+        PixelCheck c;
+        c.error_m = float(std::abs(dd * dir.z()));
+        c.le90 = m.le90[pix];
+        c.normalised = have_std && m.depth_std[pix] > 0 ? float(std::abs(dd) / m.depth_std[pix]) : std::numeric_limits<float>::quiet_NaN();
+        c.in_depth = true_depth >= m.depth_lo[pix] && true_depth <= m.depth_hi[pix];
+        c.in_le = std::abs(dd * dir.z()) <= m.le90[pix];
+        c.in_ce = std::abs(dd) * dir.head<2>().norm() <= m.ce90[pix];
+        rows[v].push_back(c);
+      }
+    }
+  });
+  std::vector<PixelCheck> out;
+  for (const auto& r : rows) out.insert(out.end(), r.begin(), r.end());
+  return out;
+}
+
+// The statistics of the checked pixels with LE90 <= `max_le90_m`, pooled over the sets.
+DepthAccuracy SummarisePixels(const std::vector<const std::vector<PixelCheck>*>& sets, double max_le90_m) {
   // Two-sided Gaussian quantiles of kCoverageLevels.
   const std::array<double, 6> z = {0.6745, 0.9945, 1.2816, 1.6449, 1.9600, 2.5758};
-  struct Row {
-    std::vector<float> err, normalised, le90;
-    std::size_t in_depth = 0, in_le = 0, in_ce = 0;
-    std::array<std::size_t, 6> in_gauss{};
-  };
   std::vector<float> all, normalised, le90;
   std::size_t in_depth = 0, in_le = 0, in_ce = 0;
   std::array<std::size_t, 6> in_gauss{};
-  for (const DepthMap* mp : maps) {
-    const DepthMap& m = *mp;
-    const Eigen::Matrix3d k_inv = m.K.inverse();
-    const Rigid3d world_from_cam = m.cam_from_world.Inverse();
-    const Eigen::Matrix3d rot = world_from_cam.RotationMatrix();
-    const Eigen::Vector3f centre = world_from_cam.translation.cast<float>();
-    std::vector<Row> rows(m.height);
-    tbb::parallel_for(tbb::blocked_range<int>(0, m.height), [&](const tbb::blocked_range<int>& range) {
-      for (int v = range.begin(); v < range.end(); ++v) {
-        if (v % stride) continue;
-        for (int u = 0; u < m.width; u += stride) {
-          const std::size_t pix = std::size_t(v) * m.width + u;
-          if (!(m.depth[pix] > 0) || !(m.le90[pix] <= max_le90_m)) continue;
-          const Eigen::Vector3d dir = rot * (k_inv * Eigen::Vector3d(u, v, 1));  // world metres per metre of depth
-          const RayHit hit = truth.Intersect(centre, dir.normalized().cast<float>());
-          if (!hit.valid()) continue;
-          const double true_depth = hit.t / dir.norm();
-          const double dd = m.depth[pix] - true_depth;
-          Row& r = rows[v];
-          r.err.push_back(float(std::abs(dd * dir.z())));
-          r.le90.push_back(m.le90[pix]);
-          r.in_depth += true_depth >= m.depth_lo[pix] && true_depth <= m.depth_hi[pix];
-          r.in_le += std::abs(dd * dir.z()) <= m.le90[pix];
-          r.in_ce += std::abs(dd) * dir.head<2>().norm() <= m.ce90[pix];
-          if (m.depth_std.size() == m.depth.size() && m.depth_std[pix] > 0) {
-            const double t = std::abs(dd) / m.depth_std[pix];
-            r.normalised.push_back(float(t));
-            for (std::size_t k = 0; k < z.size(); ++k) r.in_gauss[k] += t <= z[k];
-          }
-        }
+  for (const auto* set : sets)
+    for (const PixelCheck& c : *set) {
+      if (!(c.le90 <= max_le90_m)) continue;
+      all.push_back(c.error_m);
+      le90.push_back(c.le90);
+      in_depth += c.in_depth, in_le += c.in_le, in_ce += c.in_ce;
+      if (std::isfinite(c.normalised)) {
+        normalised.push_back(c.normalised);
+        for (std::size_t k = 0; k < z.size(); ++k) in_gauss[k] += c.normalised <= z[k];
       }
-    });
-    for (const Row& r : rows) {
-      all.insert(all.end(), r.err.begin(), r.err.end());
-      normalised.insert(normalised.end(), r.normalised.begin(), r.normalised.end());
-      le90.insert(le90.end(), r.le90.begin(), r.le90.end());
-      in_depth += r.in_depth, in_le += r.in_le, in_ce += r.in_ce;
-      for (std::size_t k = 0; k < z.size(); ++k) in_gauss[k] += r.in_gauss[k];
     }
-  }
   DepthAccuracy acc;
   acc.pixels = all.size();
   if (acc.pixels) {
@@ -254,6 +265,16 @@ DepthAccuracy EvaluateDepthMaps(const std::vector<const DepthMap*>& maps, const 
   }
   acc.height_error = Summarise(std::move(all));
   return acc;
+}
+
+}  // namespace
+
+DepthAccuracy EvaluateDepthMaps(const std::vector<const DepthMap*>& maps, const RayScene& truth, int stride, double max_le90_m) {
+  std::vector<std::vector<PixelCheck>> checks;
+  for (const DepthMap* m : maps) checks.push_back(CheckPixels(*m, truth, stride));
+  std::vector<const std::vector<PixelCheck>*> sets;
+  for (const auto& c : checks) sets.push_back(&c);
+  return SummarisePixels(sets, max_le90_m);
 }
 
 DepthAccuracy EvaluateDepthMap(const DepthMap& m, const RayScene& truth, int stride) { return EvaluateDepthMaps({&m}, truth, stride); }
@@ -364,15 +385,17 @@ UncertaintyCalibration EvaluateUncertainty(const std::filesystem::path& depth_di
   std::optional<Sim3d> world;
   if (reference_from_model)
     world = Sim3d(reference_from_model->scale, reference_from_model->rotation, *reference_from_model * origin - origin);
-  std::vector<DepthMap> maps;
-  for (StoredDepthMap& s : stored) maps.push_back(world ? MoveDepthMap(s.map, *world) : std::move(s.map));
-  std::vector<const DepthMap*> all;
-  for (const DepthMap& m : maps) {
-    all.push_back(&m);
-    u.per_map.emplace_back(m.frame_id, EvaluateDepthMap(m, scene, stride));
+  // Each pixel is checked once; per map, pooled and confident are summaries of the same checks.
+  std::vector<std::vector<PixelCheck>> checks;
+  for (const StoredDepthMap& s : stored) checks.push_back(CheckPixels(world ? MoveDepthMap(s.map, *world) : s.map, scene, stride));
+  std::vector<const std::vector<PixelCheck>*> all;
+  const double any = std::numeric_limits<double>::infinity();
+  for (std::size_t i = 0; i < checks.size(); ++i) {
+    all.push_back(&checks[i]);
+    u.per_map.emplace_back(stored[i].map.frame_id, SummarisePixels({&checks[i]}, any));
   }
-  u.pooled = EvaluateDepthMaps(all, scene, stride);
-  u.confident = EvaluateDepthMaps(all, scene, stride, confident_le90_m);
+  u.pooled = SummarisePixels(all, any);
+  u.confident = SummarisePixels(all, confident_le90_m);
   u.confident_le90_m = confident_le90_m;
   return u;
 }
