@@ -196,6 +196,10 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
 
   // Reconstruction, and against the simulator's truth where there is one.
   std::vector<Figure> recon_figures;
+  // A stage's picture, when its file is there.
+  auto recon_figure = [&](const fs::path& source, const std::string& name, const std::string& caption) {
+    if (auto f = AddPicture(out, source, name, caption)) recon_figures.push_back(*f);
+  };
   for (const StageRecord& s : report.stages) {
     if (s.name != "reconstruct" || s.summary.empty() || !s.summary.contains("points")) continue;
     h << "<h3>Reconstruction</h3>\n<table>\n";
@@ -217,23 +221,19 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     h << "</table>\n";
     try {
       WriteImage(out / "reconstruct" / "dem_quicklook.png", ColourDem(ReadRaster(out / "reconstruct" / "dem.tif")));
-      if (auto f = AddPicture(out, out / "reconstruct" / "dem_quicklook.png", "dem",
-                              "Reconstructed DEM, height-coloured with hillshade"))
-        recon_figures.push_back(*f);
+      recon_figure(out / "reconstruct" / "dem_quicklook.png", "dem", "Reconstructed DEM, height-coloured with hillshade");
       const TriangleMesh mesh = ReadPlyMesh(out / "reconstruct" / "mesh.ply");
       WriteImage(out / "reconstruct" / "mesh_view.png", RenderMeshView(mesh, 210, 40, 900));
-      if (auto f = AddPicture(out, out / "reconstruct" / "mesh_view.png", "mesh_view",
-                              "Reconstructed mesh seen from the south-south-west, 40 deg up"))
-        recon_figures.push_back(*f);
+      recon_figure(out / "reconstruct" / "mesh_view.png", "mesh_view",
+                   "Reconstructed mesh seen from the south-south-west, 40 deg up");
       std::vector<fs::path> depth_pictures;
       std::error_code ec;
       for (const auto& e : fs::directory_iterator(out / "reconstruct" / "depth", ec))
         if (e.path().extension() == ".png") depth_pictures.push_back(e.path());
       std::sort(depth_pictures.begin(), depth_pictures.end());
       if (!depth_pictures.empty())
-        if (auto f = AddPicture(out, depth_pictures.front(), "reconstruct_depth",
-                                "A reference frame's depth map (posterior mode) and its vertical 90 % error"))
-          recon_figures.push_back(*f);
+        recon_figure(depth_pictures.front(), "reconstruct_depth",
+                     "A reference frame's depth map (posterior mode) and its vertical 90 % error");
     } catch (const Error&) {
       // Products missing or unreadable: the pictures are left out.
     }
@@ -265,11 +265,9 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                    (*it)["median_spread_grey"].get<double>(), (*it)["median_abs_error_grey"].get<double>()));
     }
     h << "</table>\n";
-    if (auto f = AddPicture(out, out / "texture" / "oblique.png", "texture_oblique",
-                            "Textured model (expected grey level per texel) from the south-south-west, 45 deg up"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "texture" / "ortho.png", "texture_ortho", "True orthophoto rendered from the textured model"))
-      recon_figures.push_back(*f);
+    recon_figure(out / "texture" / "oblique.png", "texture_oblique",
+                 "Textured model (expected grey level per texel) from the south-south-west, 45 deg up");
+    recon_figure(out / "texture" / "ortho.png", "texture_ortho", "True orthophoto rendered from the textured model");
   }
 
   // Georegistration to the reference LIDAR (and ortho).
@@ -319,15 +317,12 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     }
     h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json, grid_reference.tif (altitude, std, residual)");
     h << "</table>\n";
-    if (auto f = AddPicture(out, out / "georegister" / "metric_surface.png", "georegister_metric",
-                            "Georegistration metric (mutual information of the altitude and altitude-std grids) over the horizontal offset"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "georegister" / "grids.png", "georegister_grids",
-                            "Altitude and AltitudeStd grids of the model and of the reference LIDAR (paper Figure 4)"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "georegister" / "residual.png", "georegister_residual",
-                            "Reference LIDAR minus the registered model (blue: model higher, red: lower)"))
-      recon_figures.push_back(*f);
+    recon_figure(out / "georegister" / "metric_surface.png", "georegister_metric",
+                 "Georegistration metric (mutual information of the altitude and altitude-std grids) over the horizontal offset");
+    recon_figure(out / "georegister" / "grids.png", "georegister_grids",
+                 "Altitude and AltitudeStd grids of the model and of the reference LIDAR (paper Figure 4)");
+    recon_figure(out / "georegister" / "residual.png", "georegister_residual",
+                 "Reference LIDAR minus the registered model (blue: model higher, red: lower)");
   }
 
   // Accuracy against the reference LIDAR (paper Figure 5).
@@ -402,16 +397,13 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                            c.contains("boresight_error_deg") ? fmt::format("; boresight {:.3f} deg", c["boresight_error_deg"].get<double>()) : std::string()));
     }
     h << "</table>\n";
-    if (auto f = AddPicture(out, out / "evaluate" / "histogram.png", "lidar_histogram", "Distances from the LIDAR points to the mesh (paper Figure 5)"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "evaluate" / "error_map.png", "lidar_error_map", "Median LIDAR-to-mesh distance per 2 m cell"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "evaluate" / "dem_error.png", "dem_error",
-                            "DEM minus the true DSM, -2 (blue) .. +2 m (red); grey: no DEM"))
-      recon_figures.push_back(*f);
-    if (auto f = AddPicture(out, out / "evaluate" / "uncertainty_calibration.png", "uncertainty_calibration",
-                            "How often the truth falls inside the depth maps' predicted intervals (diagonal: calibrated)"))
-      recon_figures.push_back(*f);
+    recon_figure(out / "evaluate" / "histogram.png", "lidar_histogram",
+                 "Distances from the LIDAR points to the mesh (paper Figure 5)");
+    recon_figure(out / "evaluate" / "error_map.png", "lidar_error_map", "Median LIDAR-to-mesh distance per 2 m cell");
+    recon_figure(out / "evaluate" / "dem_error.png", "dem_error",
+                 "DEM minus the true DSM, -2 (blue) .. +2 m (red); grey: no DEM");
+    recon_figure(out / "evaluate" / "uncertainty_calibration.png", "uncertainty_calibration",
+                 "How often the truth falls inside the depth maps' predicted intervals (diagonal: calibrated)");
   }
 
   // Moving target detection, and against the simulator's movers where there are some.
@@ -441,11 +433,9 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     std::sort(overlays.begin(), overlays.end());
     if (!overlays.empty()) {
       const std::string id = overlays.front().stem().string().substr(6);
-      if (auto f = AddPicture(out, overlays.front(), "detect_overlay", "Detections (red crosshairs) on frame " + id))
-        recon_figures.push_back(*f);
-      if (auto f = AddPicture(out, out / "detect" / "overlays" / ("depth_" + id + ".png"), "detect_depth",
-                              "Depth map of the model from frame " + id + "'s camera (red near, blue far)"))
-        recon_figures.push_back(*f);
+      recon_figure(overlays.front(), "detect_overlay", "Detections (red crosshairs) on frame " + id);
+      recon_figure(out / "detect" / "overlays" / ("depth_" + id + ".png"), "detect_depth",
+                   "Depth map of the model from frame " + id + "'s camera (red near, blue far)");
     }
   }
 
