@@ -358,6 +358,20 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
   return out;
 }
 
+namespace {
+// Runs `score`; a failure other than a bad option is said of the two files compared.
+template <class F>
+auto ScorePair(const std::filesystem::path& a, const std::filesystem::path& b, F&& score) {
+  try {
+    return score();
+  } catch (const InvalidOption&) {
+    throw;
+  } catch (const Error& e) {
+    throw Error(fmt::format("{} vs {}: {}", a.string(), b.string(), e.what()));
+  }
+}
+}  // namespace
+
 nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const EvaluateRequest& req) {
   options.Check();
   const bool lidar_pair = !req.mesh.empty() && !req.lidar.empty(), camera_pair = !req.cameras.empty() && !req.truth_cameras.empty();
@@ -404,13 +418,9 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       const TriangleMesh m = ReadPlyMesh(truth_mesh);
       for (std::size_t i = 0; i < m.vertices.size(); i += std::max<std::size_t>(1, m.vertices.size() / 3000)) points.push_back(m.vertices[i]);
     }
-    try {
-      j["cameras"] = EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras)).ToJson();
-    } catch (const InvalidOption&) {
-      throw;
-    } catch (const Error& e) {
-      throw Error(fmt::format("{} vs {}: {}", req.cameras.string(), req.truth_cameras.string(), e.what()));
-    }
+    j["cameras"] = ScorePair(req.cameras, req.truth_cameras, [&] {
+      return EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras)).ToJson();
+    });
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["truth_cameras"] = req.truth_cameras.string();
     spdlog::info("evaluate: {} cameras: relative registration median {:.3f} px, centres {:.2f} m ({:.2f} m after a similarity), attitude {:.4f} deg",
@@ -424,14 +434,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     const Raster dem = ReadRaster(req.dem), truth = ReadRaster(req.truth_dsm);
     std::optional<Raster> classes;
     if (!req.truth_classes.empty()) classes = ReadRaster(req.truth_classes);
-    DemAccuracy d;
-    try {
-      d = EvaluateDem(dem, truth, classes ? &*classes : nullptr, t);
-    } catch (const InvalidOption&) {
-      throw;
-    } catch (const Error& e) {
-      throw Error(fmt::format("{} vs {}: {}", req.dem.string(), req.truth_dsm.string(), e.what()));
-    }
+    const DemAccuracy d = ScorePair(req.dem, req.truth_dsm, [&] { return EvaluateDem(dem, truth, classes ? &*classes : nullptr, t); });
     WriteGeoTiff(req.out / "dem_error.tif", d.error_map);
     WriteImage(req.out / "dem_error.png", ColourSigned(d.error_map.bands[0], 2.0));
     outputs.push_back("dem_error.tif");
@@ -444,14 +447,10 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
                  d.abs_error.count);
   }
   if (georegistration) {
-    try {
-      j["georegistration"] = EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm,
-                                                     std::nullopt, req.threads);
-    } catch (const InvalidOption&) {
-      throw;
-    } catch (const Error& e) {
-      throw Error(fmt::format("{} vs {}: {}", req.model.string(), req.truth_dsm.string(), e.what()));
-    }
+    j["georegistration"] = ScorePair(req.model, req.truth_dsm, [&] {
+      return EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm, std::nullopt,
+                                     req.threads);
+    });
     j["inputs"]["model"] = req.model.string();
     const auto& g = j["georegistration"];
     spdlog::info("evaluate: georegistration vs truth: {:.3f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale error {:.1e}",
@@ -500,14 +499,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     const TriangleMesh mesh = ReadMesh(req.mesh);
     const std::string ext = req.lidar.extension().string();
     const PointCloud lidar = ext == ".ply" || ext == ".PLY" ? ReadPlyPointCloud(req.lidar) : ReadLas(req.lidar);
-    LidarToMeshResult r;
-    try {
-      r = LidarToMesh(options, mesh, lidar, req.threads);
-    } catch (const InvalidOption&) {
-      throw;
-    } catch (const Error& e) {
-      throw Error(fmt::format("{} vs {}: {}", req.lidar.string(), req.mesh.string(), e.what()));
-    }
+    const LidarToMeshResult r = ScorePair(req.lidar, req.mesh, [&] { return LidarToMesh(options, mesh, lidar, req.threads); });
     spdlog::info("evaluate: {} of {} LIDAR points within the mesh's footprint: median {:.3f} m, mean {:.3f} m, RMSE {:.3f} m ({:.2f} s)",
                  r.evaluated, r.lidar_points, r.distance.median, r.distance.mean, r.distance.rmse, r.seconds);
     std::string csv = "bin_lo_m,bin_hi_m,count,fraction\n";
