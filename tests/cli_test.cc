@@ -394,7 +394,7 @@ TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
   // The LIDAR against the surface it was sampled from: distances are its 0.1 m range noise.
   Result r = Wami("evaluate --mesh " + (sim / "truth/mesh_lidar_epoch.ply").string() + " --lidar " + (sim / "reference/lidar.las").string() +
                   " --cameras " + (sim / "truth/truth.json").string() + " --truth-cameras " + (sim / "truth/truth.json").string() +
-                  " --out " + (out / "e").string());
+                  " --dataset " + sim.path().string() + " --out " + (out / "e").string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto report = nlohmann::json::parse(r.out);
   const auto& d = report["lidar_to_mesh"]["distance"];
@@ -402,6 +402,12 @@ TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
   EXPECT_LT(d["median_m"].get<double>(), 0.1);
   EXPECT_GT(d["median_m"].get<double>(), 0.03);
   EXPECT_LT(report["cameras"]["relative_registration_px"]["max_m"].get<double>(), 1e-6);  // truth against itself
+  // The true centres against the simulated GPS fixes: their noise (and bias), metres, not hundreds.
+  const auto& gps = report["cameras_vs_gps"];
+  EXPECT_EQ(gps["frames"].get<int>(), 3);
+  EXPECT_EQ(gps["per_frame"].size(), 3u);
+  EXPECT_LT(gps["about_mean_m"]["rmse_m"].get<double>(), 10.0);
+  EXPECT_LE(gps["after_similarity_m"]["rmse_m"].get<double>(), gps["about_mean_m"]["rmse_m"].get<double>() + 1e-9);
   for (const char* f : {"evaluate_report.json", "histogram.csv", "histogram.png", "error_map.tif", "error_map.png", "lidar_distances.las"})
     EXPECT_TRUE(fs::exists(out / "e" / f)) << f;
   const std::string csv = wami::testing::ReadBytes(out / "e/histogram.csv");
@@ -423,6 +429,9 @@ TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
            " --method guess --out " + (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("method"), std::string::npos) << r.err;
+  r = Wami("evaluate --dataset " + sim.path().string() + " --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--cameras"), std::string::npos) << r.err;
   // Depth maps go with a truth mesh; a folder without maps is named.
   r = Wami("evaluate --depth-maps " + out.path().string() + " --out " + (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);

@@ -196,6 +196,10 @@ int main(int argc, char** argv) {
                       "a frame between keyframes that finds too few tie points keeps the interpolated camera (no second, wide try)");
   calibrate->add_option("--resection-radius", calibrate_options.resection_radius_m,
                         "matching window of the frames between keyframes around their start camera, m");
+  calibrate->add_flag("!--no-tracking", calibrate_options.track_between_keyframes,
+                      "frames the resection leaves keep the interpolated camera (no tracking through consecutive frames)");
+  calibrate->add_option("--track-anchors", calibrate_options.track_anchors,
+                        "solved frames on either side of a stretch of frames left by the resection that anchor its tracking");
 
   wami::ReconstructOptions reconstruct_options;
   std::string reconstruct_dataset, reconstruct_cameras, reconstruct_out;
@@ -270,6 +274,7 @@ int main(int argc, char** argv) {
   evaluate->add_option("--lidar", evaluate_request.lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
   evaluate->add_option("--cameras", evaluate_request.cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
   evaluate->add_option("--truth-cameras", evaluate_request.truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
+  evaluate->add_option("--dataset", evaluate_request.dataset, "dataset folder or dataset.json: --cameras' centres against its GPS fixes");
   evaluate->add_option("--dem", evaluate_request.dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
   evaluate->add_option("--truth-dsm", evaluate_request.truth_dsm, "the simulator's truth/dsm.tif");
   evaluate->add_option("--truth-classes", evaluate_request.truth_classes, "the simulator's truth/classes.tif (per-class statistics)");

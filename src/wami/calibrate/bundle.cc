@@ -123,10 +123,15 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
     }
     for (BundleFrame& f : bp->frames) {
       if (!problem.HasParameterBlock(f.centre.data())) continue;
+      if (f.fixed) {
+        problem.SetParameterBlockConstant(f.centre.data());
+        problem.SetParameterBlockConstant(f.attitude_correction.data());
+        continue;
+      }
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(f.gps_centre, f.gps_sigma_m)),
                                nullptr, f.centre.data());
       problem.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(Eigen::Vector3d::Zero(), f.attitude_sigma_rad)), nullptr,
+          new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(f.attitude_prior, f.attitude_sigma_rad)), nullptr,
           f.attitude_correction.data());
     }
     if (problem.HasParameterBlock(intr) && options.refine_distortion)

@@ -26,6 +26,8 @@ struct BundleFrame {
   double attitude_sigma_rad = 0.005;
   Eigen::Vector3d attitude_correction = Eigen::Vector3d::Zero();  // delta_k (angle-axis), estimated
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();               // C_k, estimated
+  Eigen::Vector3d attitude_prior = Eigen::Vector3d::Zero();       // mean of delta_k's prior (0: the INS as recorded)
+  bool fixed = false;  // held at its current pose (a camera already solved), no priors
 };
 
 // The camera of a frame whose sensor sits at `body_from_camera` in its body: world_from_camera =
@@ -73,6 +75,8 @@ struct BundleSummary {
   double seconds = 0;
 };
 
+// Refines the free frames, the points and (as the options say) the intrinsics and boresight; frames
+// marked `fixed` anchor the solution where they are (a local adjustment next to solved cameras).
 BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* problem);
 
 // One frame's pose against fixed world points (the adjusted tie points), with the model's intrinsics

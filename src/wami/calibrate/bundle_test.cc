@@ -76,6 +76,116 @@ TEST(ResectFrame, RecoversThePoseThroughOutliers) {
   EXPECT_LT((start.centre - truth.centre).norm(), 3.0);  // depth along a narrow view is the weak direction
 }
 
+// A stretch of frames between solved ones (the tracking between keyframes): seven frames 40 m apart
+// along a straight line, the two at either end held at their true poses, the three in the middle
+// starting 8 m and 0.1 deg off under loose priors; each point is tracked over four consecutive frames
+// only. The local adjustment must leave the held frames and the intrinsics alone and bring the middle
+// frames back to where the images put them.
+TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
+  BundleProblem bp;
+  bp.intrinsics = Camera::Pinhole(1000, 800, 5000, 499.5, 399.5);
+  bp.body_from_camera_nominal = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  std::vector<BundleFrame> truth(7);
+  for (int k = 0; k < 7; ++k) {
+    truth[k].world_from_body_ins = Eigen::AngleAxisd(0.01 * k, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    truth[k].attitude_correction = Eigen::Vector3d(0.001, -0.0005 * k, 0.0003);
+    truth[k].centre = Eigen::Vector3d(40.0 * k - 120, 5, 2500);
+  }
+  bp.frames = truth;
+  std::vector<Rigid3d> true_pose;
+  for (int k = 0; k < 7; ++k) true_pose.push_back(bp.CamFromWorld(k));
+  Rng rng(5);
+  std::vector<Eigen::Vector3d> true_points;
+  for (int first = 0; first + 4 <= 7; ++first)
+    for (int n = 0; n < 120; ++n) {
+      const Eigen::Vector3d x(rng.Uniform(-250, 250), rng.Uniform(-200, 200), rng.Uniform(0, 30));
+      std::vector<BundleObservation> obs;
+      for (int k = first; k < first + 4; ++k) {
+        const auto px = bp.intrinsics.Project(true_pose[k] * x);
+        if (px && bp.intrinsics.InImage(*px))
+          obs.push_back({k, int(true_points.size()), *px + Eigen::Vector2d(rng.Normal(0.3), rng.Normal(0.3))});
+      }
+      if (obs.size() < 2) continue;
+      true_points.push_back(x);
+      bp.points.push_back(x + Eigen::Vector3d(rng.Normal(3), rng.Normal(3), rng.Normal(3)));
+      bp.observations.insert(bp.observations.end(), obs.begin(), obs.end());
+    }
+  for (int k = 0; k < 7; ++k) {
+    BundleFrame& f = bp.frames[k];
+    f.fixed = k < 2 || k > 4;
+    if (f.fixed) continue;
+    f.attitude_correction += Eigen::Vector3d(0.0015, 0.001, -0.001);
+    f.centre += Eigen::Vector3d(6, -5, 3);
+    f.gps_centre = f.centre;
+    f.attitude_prior = f.attitude_correction;
+    f.gps_sigma_m = 50;
+    f.attitude_sigma_rad = 0.05;
+  }
+  BundleOptions bo;
+  bo.refine_focal = bo.refine_principal_point = bo.refine_distortion = bo.refine_boresight = false;
+  const Camera intrinsics = bp.intrinsics;
+  const BundleSummary s = AdjustBundle(bo, &bp);
+  EXPECT_GT(s.initial_rms_px, 5);
+  EXPECT_LT(s.final_rms_px, 0.6);
+  EXPECT_EQ(bp.intrinsics.params, intrinsics.params);
+  EXPECT_EQ(bp.boresight, Eigen::Vector3d::Zero());
+  for (int k = 0; k < 7; ++k) {
+    if (bp.frames[k].fixed) {
+      EXPECT_EQ(bp.frames[k].centre, truth[k].centre) << k;
+      EXPECT_EQ(bp.frames[k].attitude_correction, truth[k].attitude_correction) << k;
+      continue;
+    }
+    const Rigid3d got = bp.CamFromWorld(k);
+    double worst = 0;
+    for (std::size_t i = 0; i < true_points.size(); i += 3) {
+      const auto a = bp.intrinsics.Project(got * true_points[i]), b = bp.intrinsics.Project(true_pose[k] * true_points[i]);
+      if (a && b && bp.intrinsics.InImage(*b)) worst = std::max(worst, (*a - *b).norm());
+    }
+    EXPECT_LT(worst, 0.5) << "frame " << k;
+  }
+}
+
+// Registration error of estimated cameras: truth ground points (where the true camera's rays through a
+// grid of pixels meet the plane z = 200) projected by the estimated and the true cameras, after the best
+// similarity between estimated and true camera centres and aim points (the absolute datum is the GPS's to
+// fix, and later the georegistration's), in pixels: median and worst, over every frame or those listed.
+std::pair<double, double> RegistrationPx(const nlohmann::json& truth, const std::vector<Rigid3d>& poses, const Camera& cam,
+                                         const std::vector<int>& only = {}) {
+  const int frames = int(poses.size());
+  std::vector<Rigid3d> truth_poses;
+  Eigen::Matrix3Xd est_c(3, 2 * frames), true_c(3, 2 * frames);
+  auto centre = [](const Rigid3d& t) { return Eigen::Vector3d(-(t.RotationMatrix().transpose() * t.translation)); };
+  auto axis = [](const Rigid3d& t) { return Eigen::Vector3d(t.RotationMatrix().row(2).transpose()); };
+  for (int k = 0; k < frames; ++k) {
+    truth_poses.push_back(PoseFromJson(truth["frames"][k]["cam_from_world"]));
+    est_c.col(k) = centre(poses[k]);
+    true_c.col(k) = centre(truth_poses[k]);
+    // With the aim points (the optical axis at the true range to the plane) beside the centres, so that a
+    // short arc of an orbit fixes the alignment's rotation too.
+    const double range = (200.0 - true_c(2, k)) / axis(truth_poses[k]).z();
+    est_c.col(frames + k) = est_c.col(k) + range * axis(poses[k]);
+    true_c.col(frames + k) = true_c.col(k) + range * axis(truth_poses[k]);
+  }
+  Camera true_cam = cam;
+  for (int i = 0; i < 9; ++i) true_cam.params[i] = truth["camera"]["params"][i];
+  const Sim3d true_from_est = Sim3d::Align(est_c, true_c, true);
+  std::vector<double> errors;
+  for (int k = 0; k < frames; ++k) {
+    if (!only.empty() && std::find(only.begin(), only.end(), k) == only.end()) continue;
+    for (double u = 40; u < cam.width; u += 80)
+      for (double v = 40; v < cam.height; v += 80) {
+        const Eigen::Matrix3d twc = truth_poses[k].RotationMatrix().transpose();
+        const Eigen::Vector3d tc = true_c.col(k), d = twc * true_cam.Unproject({u, v});
+        const Eigen::Vector3d x_true = tc + d * ((200.0 - tc.z()) / d.z());
+        const Eigen::Vector3d x_est = true_from_est.Inverse() * x_true;
+        const auto px = cam.Project(poses[k] * x_est);
+        errors.push_back(px ? (*px - Eigen::Vector2d(u, v)).norm() : 1e9);
+      }
+  }
+  std::sort(errors.begin(), errors.end());
+  return {errors[errors.size() / 2], errors.back()};
+}
+
 // A full orbit of 12 simulated frames: calibration must remove the metadata's errors (0.5 % focal,
 // k1, 0.29 deg boresight, INS noise and drift) down to what the imagery supports.
 TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
@@ -122,47 +232,19 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   // the residual after the 4 x 3 px principal point offset (0.07 deg) is absorbed by attitude.
   EXPECT_LT(boresight_error, nominal_error);
 
-  // Registration error: truth ground points projected by the estimated and the true cameras, after the
-  // best similarity between estimated and true camera centres (the absolute datum is the GPS's to fix,
-  // and later the georegistration's), in pixels. The metadata cameras, aligned the same way, for scale.
+  // The metadata cameras, aligned the same way, for scale.
   const ProjectedCrs crs(ds.crs);
-  std::vector<Rigid3d> truth_poses, meta_poses;
-  Eigen::Matrix3Xd est_c(3, ds.frames.size()), meta_c(3, ds.frames.size()), true_c(3, ds.frames.size());
-  for (int k = 0; k < int(ds.frames.size()); ++k) {
-    truth_poses.push_back(PoseFromJson(truth["frames"][k]["cam_from_world"]));
-    meta_poses.push_back(CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin));
-    auto centre = [](const Rigid3d& t) { return Eigen::Vector3d(-(t.RotationMatrix().transpose() * t.translation)); };
-    est_c.col(k) = centre(r.cam_from_world[k]);
-    meta_c.col(k) = centre(meta_poses[k]);
-    true_c.col(k) = centre(truth_poses[k]);
-  }
-  Camera true_cam = ds.cameras[0].intrinsics;
-  for (int i = 0; i < 9; ++i) true_cam.params[i] = truth["camera"]["params"][i];
-  auto registration_px = [&](const std::vector<Rigid3d>& poses, const Camera& cam, const Eigen::Matrix3Xd& centres) {
-    const Sim3d true_from_est = Sim3d::Align(centres, true_c, true);
-    std::vector<double> errors;
-    for (int k = 0; k < int(poses.size()); ++k) {
-      for (double u = 40; u < cam.width; u += 80)
-        for (double v = 40; v < cam.height; v += 80) {
-          // A truth point: where the true camera's ray through (u, v) meets the ground plane z = 200.
-          const Eigen::Matrix3d twc = truth_poses[k].RotationMatrix().transpose();
-          const Eigen::Vector3d tc = true_c.col(k), d = twc * true_cam.Unproject({u, v});
-          const Eigen::Vector3d x_true = tc + d * ((200.0 - tc.z()) / d.z());
-          const Eigen::Vector3d x_est = true_from_est.Inverse() * x_true;
-          const auto px = cam.Project(poses[k] * x_est);
-          errors.push_back(px ? (*px - Eigen::Vector2d(u, v)).norm() : 1e9);
-        }
-    }
-    std::sort(errors.begin(), errors.end());
-    return std::pair<double, double>(errors[errors.size() / 2], errors.back());
-  };
-  const auto [cal_median, cal_max] = registration_px(r.cam_from_world, r.intrinsics, est_c);
-  const auto [meta_median, meta_max] = registration_px(meta_poses, ds.cameras[0].intrinsics, meta_c);
+  std::vector<Rigid3d> meta_poses;
+  for (const FrameRecord& f : ds.frames)
+    meta_poses.push_back(CamFromWorldFromNavigation(*f.gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin));
+  const auto [cal_median, cal_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics);
+  const auto [meta_median, meta_max] = RegistrationPx(truth, meta_poses, ds.cameras[0].intrinsics);
   std::printf("  registration error (px): calibrated median %.2f max %.2f; metadata median %.1f max %.1f\n", cal_median,
               cal_max, meta_median, meta_max);
-  // Measured: median 1.42, max 2.31 px; the per-frame GPS noise (0.5 m, ~0.8 px) is not all removed.
-  EXPECT_LT(cal_median, 2.0);
-  EXPECT_LT(cal_max, 4.0);
+  // Measured: median 0.73, max 1.22 px (aligned by the centres alone: 1.75, 2.52 px: the per-frame GPS
+  // noise, 0.5 m, ~0.8 px, is in the centres and their attitudes compensate it).
+  EXPECT_LT(cal_median, 1.2);
+  EXPECT_LT(cal_max, 2.0);
   EXPECT_GT(meta_median, 10 * cal_median);
 
   // The written cameras read back (JSON, KRTD, COLMAP) as what was estimated.
@@ -175,6 +257,57 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_LT((krtd.cam_from_world.translation - r.cam_from_world[5].translation).norm(), 1e-3);
   EXPECT_NEAR(krtd.intrinsics.fx(), r.intrinsics.fx(), 1e-6);
   EXPECT_NE(ReadFileText(dir / "cal/colmap/images.txt").find("frames/frame_000011.png"), std::string::npos);
+}
+
+// A full orbit of 36 frames with a keyframe every 3rd: the resection is starved (a window of 1 mm finds
+// no tie point), so every frame between keyframes must get its camera from the tracking through
+// consecutive frames (the last two, after the last keyframe, anchored on one side only), and be
+// registered as well as the keyframes.
+TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
+  testing::TempDir dir;
+  SimulateOptions o = SimulateOptions::Preset("test");
+  o.sensor.width = 640;
+  o.sensor.height = 480;
+  o.sensor.focal_px = 4000;
+  o.orbit.frames = 36;
+  o.orbit.frame_rate_hz = 36 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
+  Simulate(o, dir.path(), 2, false);
+  const Dataset ds = ReadDataset(dir.path());
+  const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
+  CalibrateOptions co;
+  co.keyframe_interval_s = 2.99 / o.orbit.frame_rate_hz;
+  co.ground_z = 200;
+  co.features.max_features = 3000;
+  co.bundle.threads = 2;
+  co.resection_radius_m = 1e-3;
+  co.resection_wide_retry = false;
+  const CalibrateResult r = Calibrate(co, ds);
+  ASSERT_EQ(r.keyframes.size(), 12u);
+  EXPECT_EQ(r.resected, 0);
+  EXPECT_EQ(r.tracked, 24);
+  std::vector<int> keyframes, tracked;
+  for (int k = 0; k < 36; ++k) {
+    EXPECT_EQ(r.source[k], k % 3 == 0 ? CameraSource::kKeyframe : CameraSource::kTracked) << k;
+    (k % 3 == 0 ? keyframes : tracked).push_back(k);
+  }
+  EXPECT_LT(r.tracking_median_rms_px, 0.6);
+  const auto [key_median, key_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, keyframes);
+  const auto [track_median, track_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, tracked);
+  const auto [end_median, end_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, {34, 35});
+  std::printf("  registration error (px): keyframes median %.2f max %.2f; tracked median %.2f max %.2f (after the last keyframe: "
+              "median %.2f max %.2f)\n", key_median, key_max, track_median, track_max, end_median, end_max);
+  // Measured: keyframes median 1.96 / max 2.47 px, tracked 1.97 / 2.49, the two after the last keyframe
+  // 1.99 / 2.28; the interpolated cameras instead (--no-tracking): 2.09 / 4.79.
+  EXPECT_LT(track_median, 1.2 * key_median + 0.2);
+  EXPECT_LT(track_max, 1.3 * key_max);
+  EXPECT_LT(end_max, 1.3 * key_max);
+  WriteCalibration(dir / "cal", ds, r);
+  const auto cams = nlohmann::json::parse(ReadFileText(dir / "cal/cameras.json"));
+  EXPECT_EQ(cams["frames"][3]["source"], "keyframe");
+  EXPECT_EQ(cams["frames"][4]["source"], "tracked");
+  const auto report = nlohmann::json::parse(ReadFileText(dir / "cal/calibrate_report.json"));
+  EXPECT_EQ(report["between_keyframes"]["tracked"], 24);
+  EXPECT_EQ(report["between_keyframes"]["interpolated"], 0);
 }
 
 // The real CLIF 2007 sample: imported (feet), then calibrated from its frames and POS alone. Its camera 0
@@ -218,6 +351,15 @@ TEST(CalibrateReal, Clif2007FindsTheMountAndFitsTheFrames) {
               r.resection_median_points, r.resection_median_rms_px);
   EXPECT_GT(r.resected, r.between_frames / 5);
   EXPECT_LT(r.resection_median_rms_px, 0.5);
+  // The rest are tracked through consecutive frames from the resected ones: issue #4 asks for >= 95 % of
+  // the 250 frames with a camera of their own.
+  const int own = int(std::count_if(r.source.begin(), r.source.end(), [](CameraSource s) {
+    return s == CameraSource::kKeyframe || s == CameraSource::kResected || s == CameraSource::kTracked;
+  }));
+  std::printf("  tracked: %d in %d stretches, median %.0f points at %.2f px RMS; %d of %zu frames with a camera of their own\n",
+              r.tracked, r.stretches, r.tracking_median_points, r.tracking_median_rms_px, own, r.source.size());
+  EXPECT_GE(own, int(0.95 * double(r.source.size())));
+  EXPECT_LT(r.tracking_median_rms_px, 0.5);
 }
 
 }  // namespace

@@ -32,6 +32,11 @@ void CalibrateOptions::Check() const {
   if (!(resection_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: resection_radius_m must be > 0, got {}", resection_radius_m));
   if (resection_rounds < 1) throw InvalidOption(fmt::format("calibrate: resection_rounds must be >= 1, got {}", resection_rounds));
   if (min_resection_points < 6) throw InvalidOption(fmt::format("calibrate: min_resection_points must be >= 6, got {}", min_resection_points));
+  if (track_anchors < 1) throw InvalidOption(fmt::format("calibrate: track_anchors must be >= 1, got {}", track_anchors));
+  if (!(track_max_shift_sigma > 0))
+    throw InvalidOption(fmt::format("calibrate: track_max_shift_sigma must be > 0, got {}", track_max_shift_sigma));
+  if (!(track_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: track_radius_m must be > 0, got {}", track_radius_m));
+  if (track_span < 1) throw InvalidOption(fmt::format("calibrate: track_span must be >= 1, got {}", track_span));
 }
 
 namespace {
@@ -43,7 +48,116 @@ struct UnionFind {
   void Join(int a, int b) { parent[Find(a)] = Find(b); }
 };
 
+// A stretch of frames the resection left, with the solved frames on either side: every frame matched
+// to its next `span` frames, the matches chained into tracks, and one local bundle adjustment of the
+// stretch's poses (under their GPS/INS priors about `start`) and the tracks' points, with the solved
+// frames (`start[i].fixed`) held where they are and the intrinsics and boresight as the full-orbit
+// adjustment left them. What each frame of the stretch got: its pose, the observations it kept and their
+// RMS (frames the adjustment does not tie to the solved ones: kept == 0).
+struct StretchFrame {
+  BundleFrame solved;
+  int kept = 0;
+  double rms_px = 0;
+};
+
+std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Dataset& ds, const BundleProblem& model,
+                                       const GroundFeatureOptions& fo, const MatchOptions& mo, const std::vector<int>& window,
+                                       const std::vector<BundleFrame>& start) {
+  const int w = int(window.size());
+  std::vector<StretchFrame> out(w);
+  const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
+  std::vector<GroundFeatures> features(w);
+  tbb::parallel_for(0, w, [&](int i) {
+    features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[window[i]].image)), model.intrinsics,
+                                       CamFromWorld(start[i], body_from_camera), fo);
+  });
+  std::vector<std::pair<int, int>> pairs;
+  for (int i = 0; i < w; ++i)
+    for (int j = i + 1; j < std::min(w, i + 1 + options.track_span); ++j) pairs.emplace_back(i, j);
+  std::vector<PairMatches> matches(pairs.size());
+  tbb::parallel_for(std::size_t(0), pairs.size(), [&](std::size_t p) {
+    matches[p] = MatchGroundFeatures(features[pairs[p].first], features[pairs[p].second], mo);
+  });
+  std::vector<int> offset(w + 1, 0);
+  for (int i = 0; i < w; ++i) offset[i + 1] = offset[i] + int(features[i].size());
+  UnionFind uf(offset[w]);
+  for (std::size_t p = 0; p < pairs.size(); ++p)
+    for (const auto& [a, b] : matches[p].matches) uf.Join(offset[pairs[p].first] + a, offset[pairs[p].second] + b);
+  std::map<int, std::vector<std::pair<int, int>>> groups;  // root -> (window frame, feature)
+  for (int i = 0; i < w; ++i)
+    for (int a = 0; a < int(features[i].size()); ++a) groups[uf.Find(offset[i] + a)].push_back({i, a});
+
+  BundleProblem local;
+  local.intrinsics = model.intrinsics;
+  local.body_from_camera_nominal = model.body_from_camera_nominal;
+  local.boresight = model.boresight;
+  local.frames = start;
+  std::vector<Rigid3d> cams(w);
+  for (int i = 0; i < w; ++i) cams[i] = CamFromWorld(start[i], body_from_camera);
+  for (const auto& [root, members] : groups) {
+    if (members.size() < 2) continue;
+    std::vector<char> seen(w, 0);
+    bool conflict = false, free = false;
+    for (const auto& [i, a] : members) conflict |= seen[i]++ > 0, free |= !start[i].fixed;
+    if (conflict || !free) continue;
+    std::vector<Eigen::Vector3d> centres, dirs;
+    for (const auto& [i, a] : members) {
+      const Eigen::Matrix3d wc = cams[i].RotationMatrix().transpose();
+      centres.push_back(-(wc * cams[i].translation));
+      dirs.push_back(wc * model.intrinsics.Unproject(features[i].pixel[a]));
+    }
+    const auto x = TriangulateRays(centres, dirs);
+    if (!x) continue;
+    bool behind = false;  // near-parallel rays of a wrong match can meet behind a camera
+    for (const auto& [i, a] : members) behind |= (cams[i] * *x).z() <= 0;
+    if (behind) continue;
+    const int p = int(local.points.size());
+    local.points.push_back(*x);
+    for (const auto& [i, a] : members) local.observations.push_back({i, p, features[i].pixel[a]});
+  }
+  if (int(local.observations.size()) < 2 * options.min_resection_points) return out;
+  BundleOptions bo = options.bundle;
+  bo.refine_focal = bo.refine_principal_point = bo.refine_distortion = bo.refine_boresight = false;
+  bo.threads = 1;
+  AdjustBundle(bo, &local);
+
+  // Kept: within outlier_px. The stretch counts only where enough of its points are also seen, and
+  // explained, by a solved frame: otherwise its poses float on their priors.
+  const std::vector<double> r = local.ResidualsPx();
+  std::vector<char> seen_fixed(local.points.size(), 0), seen_free(local.points.size(), 0);
+  std::vector<double> sum2(w, 0);
+  for (std::size_t o = 0; o < r.size(); ++o) {
+    if (r[o] > options.bundle.outlier_px) continue;
+    const BundleObservation& ob = local.observations[o];
+    (start[ob.frame].fixed ? seen_fixed : seen_free)[ob.point] = 1;
+    ++out[ob.frame].kept;
+    sum2[ob.frame] += r[o] * r[o];
+  }
+  int tied = 0;
+  for (std::size_t p = 0; p < local.points.size(); ++p) tied += seen_fixed[p] && seen_free[p];
+  for (int i = 0; i < w; ++i) {
+    if (start[i].fixed || tied < options.min_resection_points) {
+      out[i].kept = 0;
+      continue;
+    }
+    out[i].solved = local.frames[i];
+    out[i].rms_px = out[i].kept > 0 ? std::sqrt(sum2[i] / out[i].kept) : 0;
+  }
+  return out;
+}
+
 }  // namespace
+
+const char* CameraSourceName(CameraSource source) {
+  switch (source) {
+    case CameraSource::kKeyframe: return "keyframe";
+    case CameraSource::kResected: return "resected";
+    case CameraSource::kTracked: return "tracked";
+    case CameraSource::kInterpolated: return "interpolated";
+    case CameraSource::kNone: break;
+  }
+  return "none";
+}
 
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   options.Check();
@@ -219,6 +333,24 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   // the frames resected become anchors for the rest, so the resection walks outwards from the keyframes.
   const int frames = int(ds.frames.size());
   result.cam_from_world.resize(frames);
+  result.source.assign(frames, CameraSource::kNone);
+  result.frame_points.assign(frames, 0);
+  result.frame_rms_px.assign(frames, 0.0);
+  {
+    const std::vector<double> r = bp.ResidualsPx();
+    std::vector<double> sum2(n, 0);
+    for (std::size_t o = 0; o < r.size(); ++o) {
+      if (r[o] > options.bundle.outlier_px) continue;
+      const int k = result.keyframes[bp.observations[o].frame];
+      ++result.frame_points[k];
+      sum2[bp.observations[o].frame] += r[o] * r[o];
+    }
+    for (int i = 0; i < n; ++i) {
+      const int k = result.keyframes[i];
+      if (result.frame_points[k] > 0) result.frame_rms_px[k] = std::sqrt(sum2[i] / result.frame_points[k]);
+    }
+  }
+  std::vector<BundleFrame> state(frames);  // the frames with a camera of their own: as solved
   std::vector<char> anchored(frames, 0);
   std::vector<Eigen::Vector3d> anchor_delta(frames, Eigen::Vector3d::Zero()), anchor_shift(frames, Eigen::Vector3d::Zero());
   std::vector<Eigen::Vector3d> gps(frames, Eigen::Vector3d::Zero());
@@ -227,9 +359,19 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   for (int i = 0; i < n; ++i) {
     const int k = result.keyframes[i];
     anchored[k] = 1;
+    result.source[k] = CameraSource::kKeyframe;
+    state[k] = bp.frames[i];
     anchor_delta[k] = bp.frames[i].attitude_correction;
     anchor_shift[k] = bp.frames[i].centre - bp.frames[i].gps_centre;
   }
+  // A keyframe that kept fewer tie points than a resection needs holds only its GPS/INS: no anchor for
+  // the frames around it, and tracked with them (it keeps its adjusted camera if that fails).
+  std::vector<int> weak_keyframes;
+  for (int i = 0; i < n; ++i)
+    if (result.frame_points[result.keyframes[i]] < options.min_resection_points) weak_keyframes.push_back(result.keyframes[i]);
+  if (n - int(weak_keyframes.size()) < 2) weak_keyframes.clear();  // nothing better to anchor on
+  for (int k : weak_keyframes) anchored[k] = 0;
+  result.weak_keyframes = int(weak_keyframes.size());
 
   // The start of frame k (a frame with GPS/INS) from its nearest anchors.
   std::vector<BundleFrame> start(frames);
@@ -254,7 +396,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<std::vector<int>> neighbours(frames);  // their keyframes, nearest in time first (indices into result.keyframes)
   for (int i = 0; i < n; ++i) result.cam_from_world[result.keyframes[i]] = bp.CamFromWorld(i);
   for (int k = 0; k < frames; ++k) {
-    if (!ds.frames[k].gps_ins || anchored[k]) continue;
+    if (!ds.frames[k].gps_ins || anchored[k] || result.source[k] == CameraSource::kKeyframe) continue;
     const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
     const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1);
     // The keyframes on either side, then the next ones out (for the wide second try).
@@ -263,6 +405,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         neighbours[k].push_back(key);
     set_start(k);
     pending.push_back(k);
+    result.source[k] = CameraSource::kInterpolated;
   }
   result.between_frames = int(pending.size());
   if (options.resect_between_keyframes && !pending.empty() && !kept_features.empty()) {
@@ -326,6 +469,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
           continue;
         }
         result.cam_from_world[k] = CamFromWorld(solved[k], result.body_from_camera);
+        result.source[k] = CameraSource::kResected;
+        result.frame_points[k] = outcome[k].kept;
+        result.frame_rms_px[k] = outcome[k].final_rms_px;
+        state[k] = solved[k];
         anchored[k] = 1;
         anchor_delta[k] = solved[k].attitude_correction;
         anchor_shift[k] = solved[k].centre - gps[k];
@@ -336,7 +483,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       pending = std::move(left);
       if (!worth_another) break;
     }
-    for (int k : pending) set_start(k);  // the rest: interpolated between the nearest anchors
     std::vector<double> counts, rms;
     for (int k = 0; k < frames; ++k)
       if (outcome[k].kept > 0) counts.push_back(outcome[k].kept), rms.push_back(outcome[k].final_rms_px);
@@ -346,6 +492,132 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                  "{} interpolated; {:.1f} s",
                  result.resected, result.between_frames, result.resection_median_points, result.resection_median_rms_px,
                  pending.size(), result.resection_seconds);
+  }
+  const bool tracking = options.resect_between_keyframes && options.track_between_keyframes;
+  if (tracking) {
+    pending.insert(pending.end(), weak_keyframes.begin(), weak_keyframes.end());
+    std::sort(pending.begin(), pending.end());
+  }
+  if (tracking && !pending.empty()) {
+    // Stretches of frames the resection left: tracked through consecutive frames from the solved ones.
+    const auto t_track = std::chrono::steady_clock::now();
+    MatchOptions mo = options.matching;
+    mo.search_radius_m = options.track_radius_m;
+    std::vector<double> counts, rms;
+    Progress progress("calibrate: tracking the frames left", std::int64_t(pending.size()), "frames");
+    // Stretches with solved frames on both sides first; then the rest (at the ends of the collection, or
+    // whose first try failed), anchored also by what the first phase tracked: one solved frame alone
+    // leaves the stretch's scale to the GPS prior. Within a phase every stretch sees the cameras solved
+    // before it began, whatever the order.
+    std::vector<char> counted(frames, 0);
+    double max_shift = 0;  // of the frames taken, in GPS sigmas
+    for (int phase = 0; phase < 2 && !pending.empty(); ++phase) {
+      for (int k : pending) set_start(k);
+      std::vector<std::pair<int, int>> runs;  // first, last frame
+      for (int k : pending) {
+        if (!runs.empty() && runs.back().second == k - 1) runs.back().second = k;
+        else runs.emplace_back(k, k);
+      }
+      for (const auto& [first, last] : runs) {
+        std::vector<int> window;
+        for (int k = first - 1; k >= 0 && anchored[k] && int(window.size()) < options.track_anchors; --k) window.push_back(k);
+        std::reverse(window.begin(), window.end());
+        const int before = int(window.size());
+        for (int k = first; k <= last; ++k) window.push_back(k);
+        const int through = int(window.size());
+        for (int k = last + 1; k < frames && anchored[k] && int(window.size()) - through < options.track_anchors; ++k)
+          window.push_back(k);
+        const bool both_sides = before > 0 && int(window.size()) > through;
+        if (phase == 0 && !both_sides) continue;
+        for (int k = first; k <= last; ++k)
+          if (!counted[k]) counted[k] = 1, progress.Advance();
+        if (int(window.size()) == last - first + 1) continue;  // no solved frame next to it
+        std::vector<BundleFrame> begin;
+        for (int k : window) {
+          BundleFrame bf = anchored[k] ? state[k] : start[k];
+          bf.fixed = anchored[k];
+          bf.attitude_prior = bf.attitude_correction;
+          begin.push_back(bf);
+        }
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin);
+        ++result.stretches;
+        for (std::size_t i = 0; i < window.size(); ++i) {
+          const int k = window[i];
+          if (anchored[k] || got[i].kept < options.min_resection_points || got[i].rms_px > options.bundle.outlier_px) continue;
+          // A centre pulled far beyond its GPS prior: the tracks and the anchors disagree (a wrong track
+          // or a badly placed anchor), so the frame is not taken.
+          const double shift = (got[i].solved.centre - begin[i].gps_centre).norm();
+          if (shift > options.track_max_shift_sigma * begin[i].gps_sigma_m) {
+            ++result.tracking_rejected;
+            spdlog::warn("calibrate: frame {} tracked {:.1f} m from its GPS prior ({:.1f} m sigma): kept interpolated", k, shift,
+                         begin[i].gps_sigma_m);
+            continue;
+          }
+          max_shift = std::max(max_shift, shift / begin[i].gps_sigma_m);
+          BundleFrame bf = got[i].solved;
+          bf.fixed = false;
+          result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
+          result.source[k] = CameraSource::kTracked;
+          result.frame_points[k] = got[i].kept;
+          result.frame_rms_px[k] = got[i].rms_px;
+          state[k] = bf;
+          ++result.tracked;
+          counts.push_back(got[i].kept);
+          rms.push_back(got[i].rms_px);
+        }
+      }
+      std::vector<int> left;
+      for (int k : pending) {
+        if (result.source[k] != CameraSource::kTracked) {
+          left.push_back(k);
+          continue;
+        }
+        anchored[k] = 1;
+        anchor_delta[k] = state[k].attitude_correction;
+        anchor_shift[k] = state[k].centre - gps[k];
+      }
+      pending = std::move(left);
+    }
+    progress.Finish();
+    if (!counts.empty()) result.tracking_median_points = Median(counts), result.tracking_median_rms_px = Median(rms);
+    result.tracking_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
+    spdlog::info("calibrate: {} stretches of frames left by the resection ({} weak keyframes among them); {} of their frames tracked "
+                 "(median {:.0f} points, {:.2f} px RMS, centres within {:.1f} GPS sigmas of their priors), {} rejected, {} left; {:.1f} s",
+                 result.stretches, result.weak_keyframes, result.tracked, result.tracking_median_points, result.tracking_median_rms_px,
+                 max_shift, result.tracking_rejected, pending.size(), result.tracking_seconds);
+  }
+  // The rest: interpolated between the nearest anchors; a weak keyframe keeps its adjusted camera.
+  for (int i = 0; i < n; ++i) {
+    const int k = result.keyframes[i];
+    if (result.source[k] == CameraSource::kKeyframe) result.cam_from_world[k] = bp.CamFromWorld(i);
+  }
+  for (int k : pending)
+    if (result.source[k] != CameraSource::kKeyframe) set_start(k);
+  // Centres against the GPS.
+  std::vector<int> own;
+  for (int k = 0; k < frames; ++k)
+    if (result.source[k] == CameraSource::kKeyframe || result.source[k] == CameraSource::kResected ||
+        result.source[k] == CameraSource::kTracked)
+      own.push_back(k);
+  if (own.size() >= 3) {
+    Eigen::Matrix3Xd centres(3, own.size()), fixes(3, own.size());
+    for (std::size_t i = 0; i < own.size(); ++i) {
+      const Rigid3d& c = result.cam_from_world[own[i]];
+      centres.col(i) = -(c.RotationMatrix().transpose() * c.translation);
+      fixes.col(i) = gps[own[i]];
+    }
+    result.gps_offset_m = (centres - fixes).rowwise().mean();
+    const Eigen::Matrix3Xd about = (centres - fixes).colwise() - result.gps_offset_m;
+    result.gps_rms_m = std::sqrt(about.colwise().squaredNorm().mean());
+    result.gps_max_m = about.colwise().norm().maxCoeff();
+    const Sim3d fit = Sim3d::Align(centres, fixes, true);
+    double s2 = 0;
+    for (std::size_t i = 0; i < own.size(); ++i) s2 += (fit * Eigen::Vector3d(centres.col(i)) - fixes.col(i)).squaredNorm();
+    result.gps_rms_after_similarity_m = std::sqrt(s2 / double(own.size()));
+    spdlog::info("calibrate: camera centres - GPS: mean ({:.1f}, {:.1f}, {:.1f}) m, {:.2f} m RMS about it (max {:.2f}), "
+                 "{:.2f} m RMS after the best similarity",
+                 result.gps_offset_m.x(), result.gps_offset_m.y(), result.gps_offset_m.z(), result.gps_rms_m, result.gps_max_m,
+                 result.gps_rms_after_similarity_m);
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
   return result;
@@ -362,12 +634,29 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["loop_closing_pairs"] = loop_pairs;
   j["matches"] = matches;
   j["tracks"] = tracks;
+  std::vector<int> interpolated;
+  for (std::size_t k = 0; k < source.size(); ++k)
+    if (source[k] == CameraSource::kInterpolated) interpolated.push_back(int(k));
   j["between_keyframes"] = {{"frames", between_frames}, {"resected", resected}, {"median_points", resection_median_points},
-                            {"median_rms_px", resection_median_rms_px}, {"seconds", resection_seconds}};
+                            {"median_rms_px", resection_median_rms_px}, {"seconds", resection_seconds},
+                            {"stretches_tracked", stretches}, {"tracked", tracked}, {"tracked_median_points", tracking_median_points},
+                            {"tracked_median_rms_px", tracking_median_rms_px}, {"tracking_seconds", tracking_seconds},
+                            {"weak_keyframes", weak_keyframes}, {"tracking_rejected", tracking_rejected},
+                            {"interpolated", interpolated.size()}, {"interpolated_frames", interpolated}};
+  j["centres_vs_gps"] = {{"mean_offset_m", {gps_offset_m.x(), gps_offset_m.y(), gps_offset_m.z()}},
+                          {"rms_about_mean_m", gps_rms_m}, {"max_about_mean_m", gps_max_m},
+                          {"rms_after_similarity_m", gps_rms_after_similarity_m},
+                          {"note", "frames with a camera of their own: keyframes, resected, tracked"}};
   j["bundle"] = {{"initial_rms_px", bundle.initial_rms_px}, {"final_rms_px", bundle.final_rms_px},
                  {"observations", bundle.observations}, {"dropped", bundle.dropped}, {"iterations", bundle.iterations},
                  {"converged", bundle.converged}, {"seconds", bundle.seconds}};
   j["intrinsics"] = CameraToJson(intrinsics);
+  nlohmann::ordered_json per_frame = nlohmann::ordered_json::array();
+  for (std::size_t k = 0; k < source.size(); ++k)
+    if (source[k] != CameraSource::kNone)
+      per_frame.push_back({{"frame", k}, {"source", CameraSourceName(source[k])}, {"points", frame_points[k]},
+                           {"rms_px", frame_rms_px[k]}});
+  j["frames"] = per_frame;
   j["seconds"] = seconds;
   return j;
 }
@@ -389,6 +678,7 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
     if (!ds.frames[k].gps_ins) continue;
     const bool key = std::binary_search(r.keyframes.begin(), r.keyframes.end(), int(k));
     frames.push_back({{"frame", ds.frames[k].id}, {"image", ds.frames[k].image}, {"keyframe", key},
+                      {"source", k < r.source.size() ? CameraSourceName(r.source[k]) : "interpolated"},
                       {"cam_from_world", PoseToJson(r.cam_from_world[k])}});
     colmap.emplace_back(ds.frames[k].image, r.cam_from_world[k]);
   }

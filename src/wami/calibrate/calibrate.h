@@ -9,8 +9,10 @@
 // the metadata camera corrected by the interpolated keyframe corrections; their own perspective-corrected
 // features, matched to the neighbouring keyframes' tracked features, tie them to the adjusted points and
 // their pose is resected (under the same GPS/INS priors about that start).
-// Not yet: tracks at the full frame rate between keyframes (the resection uses the keyframes' points
-// only), bootstrap iterations with a dense terrain model (issue #4).
+// Frames that find too few tie points (consecutive runs of them: stretches) are tracked at the full
+// frame rate: each matched to its next frames and to the solved frames on either side, and one local
+// bundle adjustment solves the stretch's poses and points with the solved cameras held fixed.
+// Not yet: bootstrap iterations with a dense terrain model (issue #4).
 #pragma once
 
 #include <filesystem>
@@ -44,12 +46,22 @@ struct CalibrateOptions {
   double resection_radius_m = 60;     // matching window of the frames between keyframes around their start camera
   bool resection_wide_retry = true;   // a frame that finds too few: again in the first pass's window over four keyframes
   int resection_rounds = 1;           // rounds: the frames resected in one start the rest of the next (CLIF 2007: round 2 adds 0-1 %)
+  bool track_between_keyframes = true;  // frames the resection leaves: tracked through consecutive frames, local bundle
+  int track_anchors = 3;              // solved frames on either side of such a stretch that anchor its local bundle
+  int track_span = 2;                 // each frame of a stretch is matched to the next this many frames
+  double track_radius_m = 60;         // matching window between the frames of a stretch, around their start cameras
+  double track_max_shift_sigma = 5;   // a tracked centre this many GPS sigmas from its prior is not taken
   void Check() const;
 };
+
+// Where a frame's camera came from, best first.
+enum class CameraSource { kNone, kKeyframe, kResected, kTracked, kInterpolated };
+const char* CameraSourceName(CameraSource source);  // "none", "keyframe", "resected", "tracked", "interpolated"
 
 struct CalibrateResult {
   std::vector<int> keyframes;          // frame indices
   std::vector<Rigid3d> cam_from_world; // every frame
+  std::vector<CameraSource> source;    // every frame (kNone: no GPS/INS, no camera)
   Camera intrinsics;
   Eigen::Matrix3d body_from_camera = Eigen::Matrix3d::Identity();
   BundleSummary bundle;
@@ -57,6 +69,17 @@ struct CalibrateResult {
   int between_frames = 0, resected = 0;       // frames between keyframes, and those resected
   double resection_median_points = 0, resection_median_rms_px = 0;
   double resection_seconds = 0;
+  int stretches = 0, tracked = 0;             // runs of consecutive frames the resection left, and their frames tracked
+  int weak_keyframes = 0;                     // keyframes with fewer tie points than a resection needs: tracked too
+  int tracking_rejected = 0;                  // tracked frames not taken: centre beyond track_max_shift_sigma
+  double tracking_median_points = 0, tracking_median_rms_px = 0, tracking_seconds = 0;
+  std::vector<int> frame_points;       // every frame: observations its camera was solved from (kept), 0 if none
+  std::vector<double> frame_rms_px;    // every frame: their reprojection RMS
+  // Camera centres against the GPS, over the frames with a camera of their own: the mean of centre - GPS
+  // (the GPS bias the imagery found, and datum), the RMS about it, and the RMS after the best similarity
+  // (what a free network such as COLMAP's can be compared with).
+  Eigen::Vector3d gps_offset_m = Eigen::Vector3d::Zero();
+  double gps_rms_m = 0, gps_max_m = 0, gps_rms_after_similarity_m = 0;
   double ground_z = 0;       // the terrain plane used
   double terrain_z = std::numeric_limits<double>::quiet_NaN();  // median height of the adjusted tie points
   double seconds = 0;

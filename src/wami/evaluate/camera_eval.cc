@@ -8,6 +8,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/statistics.h"
+#include "wami/sensor/geodesy.h"
 
 namespace wami {
 
@@ -151,6 +152,58 @@ nlohmann::ordered_json CameraAccuracy::ToJson() const {
   j["k1_error"] = k1_error;
   j["k2_error"] = k2_error;
   if (boresight_error_deg) j["boresight_error_deg"] = *boresight_error_deg;
+  return j;
+}
+
+GpsAgreement EvaluateCentresAgainstGps(const CameraSet& estimated, const Dataset& dataset) {
+  const ProjectedCrs crs(dataset.crs);
+  std::vector<Eigen::Vector3d> centres, fixes;
+  std::vector<std::int64_t> ids;
+  for (const FrameRecord& f : dataset.frames) {
+    const auto it = estimated.cam_from_world.find(f.id);
+    if (!f.gps_ins || it == estimated.cam_from_world.end()) continue;
+    ids.push_back(f.id);
+    const Rigid3d& c = it->second;
+    centres.push_back(-(c.RotationMatrix().transpose() * c.translation) + estimated.origin);
+    fixes.push_back(crs.ProjectedFromGeodetic(f.gps_ins->position));
+  }
+  if (centres.size() < 3)
+    throw Error(fmt::format("only {} frames have both a camera and a GPS fix; need 3", centres.size()));
+  GpsAgreement g;
+  g.frames = centres.size();
+  Eigen::Matrix3Xd src(3, centres.size()), dst(3, centres.size());
+  for (std::size_t i = 0; i < centres.size(); ++i) {
+    src.col(i) = centres[i] - fixes[0];  // about one fix, for the precision of CRS coordinates
+    dst.col(i) = fixes[i] - fixes[0];
+  }
+  g.mean_offset_m = (src - dst).rowwise().mean();
+  std::vector<double> about, after;
+  const Sim3d s = Sim3d::Align(src, dst, true);
+  for (std::size_t i = 0; i < centres.size(); ++i) {
+    about.push_back((src.col(i) - dst.col(i) - g.mean_offset_m).norm());
+    g.per_frame.emplace_back(ids[i], src.col(i) - dst.col(i) - g.mean_offset_m);
+    after.push_back((s * Eigen::Vector3d(src.col(i)) - dst.col(i)).norm());
+  }
+  g.about_mean_m = SummariseDistances(about);
+  g.after_similarity_m = SummariseDistances(after);
+  // Back to CRS coordinates: fix0 + S(x - fix0) = S(x) + fix0 - s R fix0.
+  g.gps_from_estimated = s;
+  g.gps_from_estimated.translation += fixes[0] - s.scale * (s.rotation * fixes[0]);
+  return g;
+}
+
+nlohmann::ordered_json GpsAgreement::ToJson() const {
+  nlohmann::ordered_json j;
+  j["frames"] = frames;
+  j["mean_offset_m"] = {mean_offset_m.x(), mean_offset_m.y(), mean_offset_m.z()};
+  j["about_mean_m"] = about_mean_m.ToJson();
+  j["after_similarity_m"] = after_similarity_m.ToJson();
+  j["similarity_scale"] = gps_from_estimated.scale;
+  j["similarity_rotation_deg"] = RadToDeg(Eigen::AngleAxisd(gps_from_estimated.rotation).angle());
+  nlohmann::ordered_json pf = nlohmann::ordered_json::array();
+  for (const auto& [id, d] : per_frame) pf.push_back({{"frame", id}, {"about_mean_m", {d.x(), d.y(), d.z()}}});
+  j["per_frame"] = pf;
+  j["note"] = "camera centres against the dataset's GPS fixes, matched by frame id";
   return j;
 }
 

@@ -11,6 +11,7 @@
 #include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/geometry/rigid3.h"
 #include "wami/io/cameras_io.h"
+#include "wami/scene/dataset.h"
 
 namespace wami {
 
@@ -37,5 +38,22 @@ struct CameraAccuracy {
 CameraAccuracy EvaluateCameras(const CameraSet& estimated, const CameraSet& truth, const std::vector<Eigen::Vector3d>& truth_points,
                                const std::optional<Eigen::Matrix3d>& estimated_mount = std::nullopt,
                                const std::optional<Eigen::Matrix3d>& true_mount = std::nullopt);
+
+// Camera centres against the dataset's GPS fixes (real collections have no truth; the GPS is what a
+// calibration must stay consistent with, to within its noise). Frames matched by id; GPS projected into
+// the dataset's CRS. The mean offset is what the imagery moved the whole collection by (GPS bias, and
+// for a free network such as COLMAP's, meaningless); the spread about it and after the best similarity
+// are comparable across tools.
+struct GpsAgreement {
+  std::size_t frames = 0;
+  Eigen::Vector3d mean_offset_m = Eigen::Vector3d::Zero();  // mean of centre - GPS, CRS axes
+  DistanceSummary about_mean_m;       // |centre - GPS - mean offset|
+  DistanceSummary after_similarity_m; // |S(centre) - GPS| after the best similarity S
+  Sim3d gps_from_estimated;           // S (CRS units)
+  std::vector<std::pair<std::int64_t, Eigen::Vector3d>> per_frame;  // (id, centre - GPS - mean offset), m
+  nlohmann::ordered_json ToJson() const;
+};
+// Throws wami::Error when fewer than 3 frames have both a camera and a GPS fix.
+GpsAgreement EvaluateCentresAgainstGps(const CameraSet& estimated, const Dataset& dataset);
 
 }  // namespace wami

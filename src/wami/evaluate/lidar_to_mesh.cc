@@ -376,7 +376,11 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   options.Check();
   const bool lidar_pair = !req.mesh.empty() && !req.lidar.empty(), camera_pair = !req.cameras.empty() && !req.truth_cameras.empty();
   if (req.mesh.empty() != req.lidar.empty()) throw InvalidOption("evaluate: --mesh and --lidar go together");
-  if (req.cameras.empty() != req.truth_cameras.empty()) throw InvalidOption("evaluate: --cameras and --truth-cameras go together");
+  const bool gps_pair = !req.cameras.empty() && !req.dataset.empty();
+  if (!req.truth_cameras.empty() && req.cameras.empty()) throw InvalidOption("evaluate: --truth-cameras needs --cameras");
+  if (!req.dataset.empty() && req.cameras.empty()) throw InvalidOption("evaluate: --dataset needs --cameras (their centres against its GPS)");
+  if (!req.cameras.empty() && !camera_pair && !gps_pair)
+    throw InvalidOption("evaluate: --cameras goes with --truth-cameras (simulator truth) or --dataset (its GPS)");
   const bool dem_pair = !req.dem.empty() && !req.truth_dsm.empty();
   if (!req.dem.empty() && req.truth_dsm.empty()) throw InvalidOption("evaluate: --dem needs --truth-dsm");
   if (req.dem.empty() && !req.truth_dsm.empty() && req.model.empty())
@@ -388,9 +392,9 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     throw InvalidOption("evaluate: --model goes with --transform and --truth-dsm (the registration to score, and the truth)");
   const bool detection_pair = !req.detections.empty() && !req.truth_movers.empty();
   if (req.detections.empty() != req.truth_movers.empty()) throw InvalidOption("evaluate: --detections and --truth-movers go together");
-  if (!lidar_pair && !camera_pair && !dem_pair && !depth_pair && !georegistration && !detection_pair)
+  if (!lidar_pair && !camera_pair && !gps_pair && !dem_pair && !depth_pair && !georegistration && !detection_pair)
     throw InvalidOption(
-        "evaluate: give --mesh with --lidar, --cameras with --truth-cameras, --dem with --truth-dsm, --depth-maps with --truth-mesh, "
+        "evaluate: give --mesh with --lidar, --cameras with --truth-cameras or --dataset, --dem with --truth-dsm, --depth-maps with --truth-mesh, "
         "--model with --transform and --truth-dsm, or --detections with --truth-movers");
   nlohmann::ordered_json j;
   j["schema"] = "wami.evaluate_report";
@@ -427,6 +431,16 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
                  j["cameras"]["frames"].get<std::size_t>(), j["cameras"]["relative_registration_px"]["median_m"].get<double>(),
                  j["cameras"]["centre_error_m"]["median_m"].get<double>(), j["cameras"]["centre_error_after_similarity_m"]["median_m"].get<double>(),
                  j["cameras"]["attitude_error_deg"]["median_m"].get<double>());
+  }
+  if (gps_pair) {
+    const CameraSet est = ReadCameraSet(req.cameras);
+    const Dataset ds = ReadDataset(req.dataset);
+    j["cameras_vs_gps"] = ScorePair(req.cameras, req.dataset, [&] { return EvaluateCentresAgainstGps(est, ds).ToJson(); });
+    j["inputs"]["cameras"] = req.cameras.string();
+    j["inputs"]["dataset"] = req.dataset.string();
+    spdlog::info("evaluate: {} camera centres vs the GPS: {:.2f} m RMS about the mean offset, {:.2f} m RMS after the best similarity",
+                 j["cameras_vs_gps"]["frames"].get<std::size_t>(), j["cameras_vs_gps"]["about_mean_m"]["rmse_m"].get<double>(),
+                 j["cameras_vs_gps"]["after_similarity_m"]["rmse_m"].get<double>());
   }
   if (dem_pair) {
     std::optional<Sim3d> t;

@@ -150,10 +150,21 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
     if (s.summary.contains("between_keyframes")) {
       const auto& b = s.summary["between_keyframes"];
-      h << Row("frames between keyframes", fmt::format("{} of {} resected against the tie points (median {:.0f} points, {:.2f} px RMS), "
-                                                       "the rest interpolated",
+      h << Row("frames between keyframes", fmt::format("{} of {} resected against the tie points (median {:.0f} points, {:.2f} px RMS)",
                                                        Number(b["resected"]), Number(b["frames"]), b["median_points"].get<double>(),
                                                        b["median_rms_px"].get<double>()));
+      if (s.summary.contains("centres_vs_gps")) {
+        const auto& g = s.summary["centres_vs_gps"];
+        h << Row("camera centres vs GPS", fmt::format("{:.2f} m RMS about a mean offset of ({:.1f}, {:.1f}, {:.1f}) m (worst {:.2f} m)",
+                                                      g["rms_about_mean_m"].get<double>(), g["mean_offset_m"][0].get<double>(),
+                                                      g["mean_offset_m"][1].get<double>(), g["mean_offset_m"][2].get<double>(),
+                                                      g["max_about_mean_m"].get<double>()));
+      }
+      if (b.contains("tracked"))
+        h << Row("frames the resection left", fmt::format("{} tracked through consecutive frames (median {:.0f} points, {:.2f} px RMS), "
+                                                          "{} interpolated",
+                                                          Number(b["tracked"]), b["tracked_median_points"].get<double>(),
+                                                          b["tracked_median_rms_px"].get<double>(), Number(b["interpolated"])));
     }
     if (sim_dir) {
       try {

@@ -262,7 +262,7 @@ RunReport RunPipeline(const RunOptions& options) {
 
   // 3. Calibration.
   {
-    StageRecord stage{"calibrate", "", 0, "issue #4: first version (keyframes, no recursive SfM between them yet)",
+    StageRecord stage{"calibrate", "", 0, "issue #4: keyframes adjusted, the frames between resected or tracked",
                       ordered_json::object()};
     CalibrateOptions co;
     co.bundle.threads = options.threads > 0 ? options.threads : 2;
@@ -270,7 +270,10 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"search_radius_m", co.matching.search_radius_m}, {"resect_between_keyframes", co.resect_between_keyframes},
                          {"min_resection_points", co.min_resection_points}, {"resection_radius_m", co.resection_radius_m},
-                         {"resection_rounds", co.resection_rounds}, {"resection_wide_retry", co.resection_wide_retry}};
+                         {"resection_rounds", co.resection_rounds}, {"resection_wide_retry", co.resection_wide_retry},
+                         {"track_between_keyframes", co.track_between_keyframes}, {"track_anchors", co.track_anchors},
+                         {"track_span", co.track_span}, {"track_radius_m", co.track_radius_m},
+                         {"track_max_shift_sigma", co.track_max_shift_sigma}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
