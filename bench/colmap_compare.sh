@@ -10,6 +10,7 @@
 # `wami evaluate`: against the simulator's truth when TRUTH_JSON (truth/truth.json) is given (relative
 # registration after the alignment that best explains the images), and always against the dataset's GPS
 # (centres after the best similarity). Prints one table; OUT keeps every log, model and report.
+# WAMI_OPTS and COLMAP_MAPPER_OPTS pass further options to `wami calibrate` and `colmap mapper`.
 # COLMAP comes from Debian (`apt-get install colmap`); the script installs it when run as root.
 set -euo pipefail
 if [ $# -lt 2 ]; then sed -n 2,14p "$0"; exit 2; fi
@@ -18,6 +19,7 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 WAMI=${WAMI:-$HERE/../build/bin/wami}
 THREADS=${THREADS:-$(nproc)}
 OVERLAP=${OVERLAP:-10}
+COLMAP_MAPPER_OPTS=${COLMAP_MAPPER_OPTS:-}  # e.g. "--Mapper.init_min_tri_angle 4" (default 16 deg) for short arcs
 [ -f "$DATASET/dataset.json" ] || { echo "colmap_compare: $DATASET/dataset.json: not a wami dataset" >&2; exit 1; }
 [ -x "$WAMI" ] || { echo "colmap_compare: $WAMI: not built (make build)" >&2; exit 1; }
 if ! command -v colmap >/dev/null; then
@@ -30,7 +32,7 @@ elapsed() { python3 -c "print(f'{$2 - $1:.1f}')"; }
 
 # wami
 t0=$(seconds)
-"$WAMI" calibrate "$DATASET" --out "$OUT/wami" --threads "$THREADS" > "$OUT/wami.log" 2>&1
+"$WAMI" calibrate "$DATASET" --out "$OUT/wami" --threads "$THREADS" ${WAMI_OPTS:-} > "$OUT/wami.log" 2>&1
 t1=$(seconds); WAMI_S=$(elapsed "$t0" "$t1")
 
 # COLMAP: the frames in dataset order, named as the dataset names them.
@@ -38,8 +40,8 @@ python3 - "$DATASET/dataset.json" "$OUT/images.txt" "$OUT/camera_params" <<'PY'
 import json, sys
 ds = json.load(open(sys.argv[1]))
 open(sys.argv[2], 'w').write(''.join(f['image'] + '\n' for f in sorted(ds['frames'], key=lambda f: f['time_s'])))
-p = ds['cameras'][0]['intrinsics']['params']  # fx fy cx cy k1 k2 ...: COLMAP RADIAL f, cx, cy, k1, k2 (+0.5 px)
-open(sys.argv[3], 'w').write(f'{p[0]},{p[2] + 0.5},{p[3] + 0.5},{p[4]},{p[5]}')
+c = ds['cameras'][0]  # the nominal camera: COLMAP RADIAL f, cx, cy, k1, k2 (pixel centres +0.5)
+open(sys.argv[3], 'w').write(f"{c['fx']},{c['cx'] + 0.5},{c['cy'] + 0.5},{c.get('k1', 0)},{c.get('k2', 0)}")
 PY
 rm -rf "$OUT/colmap"; mkdir -p "$OUT/colmap/sparse"
 DB="$OUT/colmap/database.db"
@@ -52,21 +54,26 @@ colmap sequential_matcher --database_path "$DB" --SequentialMatching.overlap "$O
   --SiftMatching.use_gpu 0 --SiftMatching.num_threads "$THREADS" > "$OUT/colmap_match.log" 2>&1
 t4=$(seconds)
 colmap mapper --database_path "$DB" --image_path "$DATASET" --output_path "$OUT/colmap/sparse" \
-  --Mapper.num_threads "$THREADS" > "$OUT/colmap_map.log" 2>&1
+  --Mapper.num_threads "$THREADS" $COLMAP_MAPPER_OPTS > "$OUT/colmap_map.log" 2>&1 || true  # no model: reported below
 t5=$(seconds)
 # The largest model (COLMAP may split the sequence).
 BEST=""; BEST_N=0
-for m in "$OUT"/colmap/sparse/*/; do
+for m in $(find "$OUT/colmap/sparse" -mindepth 1 -maxdepth 1 -type d | sort); do
   colmap model_converter --input_path "$m" --output_path "$m" --output_type TXT > /dev/null 2>&1
   n=$(grep -vc '^#' "$m/images.txt" || true)
   if [ "$n" -gt "$BEST_N" ]; then BEST=$m; BEST_N=$n; fi
 done
-[ -n "$BEST" ] || { echo "colmap_compare: COLMAP built no model (see $OUT/colmap_map.log)" >&2; exit 1; }
-MODELS=$(ls -d "$OUT"/colmap/sparse/*/ | wc -l)
-python3 "$HERE/colmap_to_wami.py" "$BEST" "$DATASET/dataset.json" "$OUT/colmap_cameras.json"
+MODELS=$(find "$OUT/colmap/sparse" -mindepth 1 -maxdepth 1 -type d | wc -l)
+WHO=wami
+if [ -n "$BEST" ]; then
+  python3 "$HERE/colmap_to_wami.py" "$BEST" "$DATASET/dataset.json" "$OUT/colmap_cameras.json"
+  WHO="wami colmap"
+else
+  echo "colmap_compare: COLMAP built no model (see $OUT/colmap_map.log)" >&2
+fi
 
 # Score both the same way.
-for who in wami colmap; do
+for who in $WHO; do
   cams="$OUT/wami/cameras.json"; [ $who = colmap ] && cams="$OUT/colmap_cameras.json"
   "$WAMI" evaluate --cameras "$cams" --dataset "$DATASET" ${TRUTH:+--truth-cameras "$TRUTH"} --out "$OUT/eval_$who" > "$OUT/eval_$who.log" 2>&1
 done
@@ -75,7 +82,11 @@ import json, sys
 out, wami_s, ext, match, mapping, models = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5]), sys.argv[6]
 colmap_s = ext + match + mapping
 rows = []
+import os
 for who, secs in (('wami calibrate', wami_s), ('COLMAP 3.8', colmap_s)):
+    if not who.startswith('wami') and not os.path.exists(f'{out}/eval_colmap/evaluate_report.json'):
+        rows.append((who, 0, secs, None, None, None, None))
+        continue
     e = json.load(open(f'{out}/eval_{"wami" if who.startswith("wami") else "colmap"}/evaluate_report.json'))
     g = e['cameras_vs_gps']
     c = e.get('cameras', {})
@@ -85,6 +96,9 @@ for who, secs in (('wami calibrate', wami_s), ('COLMAP 3.8', colmap_s)):
     rows.append((who, g['frames'], secs, reg, g['after_similarity_m']['rmse_m'], f, c.get('focal_error_percent')))
 print(f'\n{"":16} {"frames":>7} {"time s":>8} {"rel. reg. median/RMS px":>24} {"centres-GPS RMS m":>18} {"focal px":>9} {"focal err":>9}')
 for who, n, secs, reg, gps, f, fe in rows:
+    if gps is None:
+        print(f'{who:16} {0:7d} {secs:8.0f}   no model: no image pair could be registered (colmap_map.log)')
+        continue
     r = f'{reg["median_m"]:.3f} / {reg["rmse_m"]:.3f}' if reg else '(no truth)'
     print(f'{who:16} {n:7d} {secs:8.0f} {r:>24} {gps:18.2f} {f:9.1f} {"" if fe is None else f"{fe:+.3f} %":>9}')
 print(f'COLMAP: extract {ext:.0f} s, match {match:.0f} s, map {mapping:.0f} s, {models} model(s); wami/COLMAP time {wami_s / colmap_s:.3f}')

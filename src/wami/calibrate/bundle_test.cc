@@ -186,17 +186,23 @@ std::pair<double, double> RegistrationPx(const nlohmann::json& truth, const std:
   return {errors[errors.size() / 2], errors.back()};
 }
 
-// A full orbit of 12 simulated frames: calibration must remove the metadata's errors (0.5 % focal,
-// k1, 0.29 deg boresight, INS noise and drift) down to what the imagery supports.
-TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
-  testing::TempDir dir;
+// The test preset at 640 x 480 (focal 4000 px, ~0.65 m GSD), `frames` frames spread over one orbit.
+SimulateOptions SimulateOrbit(const std::filesystem::path& dir, int frames) {
   SimulateOptions o = SimulateOptions::Preset("test");
   o.sensor.width = 640;
   o.sensor.height = 480;
   o.sensor.focal_px = 4000;
-  o.orbit.frames = 12;
-  o.orbit.frame_rate_hz = 12 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
-  Simulate(o, dir.path(), 2, false);
+  o.orbit.frames = frames;
+  o.orbit.frame_rate_hz = frames / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
+  Simulate(o, dir, 2, false);
+  return o;
+}
+
+// A full orbit of 12 simulated frames: calibration must remove the metadata's errors (0.5 % focal,
+// k1, 0.29 deg boresight, INS noise and drift) down to what the imagery supports.
+TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
+  testing::TempDir dir;
+  SimulateOrbit(dir.path(), 12);
   const Dataset ds = ReadDataset(dir.path());
   const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
   CalibrateOptions co;
@@ -265,13 +271,7 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
 // registered as well as the keyframes.
 TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   testing::TempDir dir;
-  SimulateOptions o = SimulateOptions::Preset("test");
-  o.sensor.width = 640;
-  o.sensor.height = 480;
-  o.sensor.focal_px = 4000;
-  o.orbit.frames = 36;
-  o.orbit.frame_rate_hz = 36 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
-  Simulate(o, dir.path(), 2, false);
+  const SimulateOptions o = SimulateOrbit(dir.path(), 36);
   const Dataset ds = ReadDataset(dir.path());
   const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
   CalibrateOptions co;
