@@ -150,10 +150,11 @@ TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
 // similarity between estimated and true camera centres and aim points (the absolute datum is the GPS's to
 // fix, and later the georegistration's), in pixels: median and worst, over every frame or those listed.
 std::pair<double, double> RegistrationPx(const nlohmann::json& truth, const std::vector<Rigid3d>& poses, const Camera& cam,
-                                         const std::vector<int>& only = {}) {
+                                         const std::vector<int>& only = {}, const std::vector<int>& without = {}) {
   const int frames = int(poses.size());
   std::vector<Rigid3d> truth_poses;
   Eigen::Matrix3Xd est_c(3, 2 * frames), true_c(3, 2 * frames);
+  auto skipped = [&](int k) { return std::find(without.begin(), without.end(), k) != without.end(); };
   auto centre = [](const Rigid3d& t) { return Eigen::Vector3d(-(t.RotationMatrix().transpose() * t.translation)); };
   auto axis = [](const Rigid3d& t) { return Eigen::Vector3d(t.RotationMatrix().row(2).transpose()); };
   for (int k = 0; k < frames; ++k) {
@@ -165,13 +166,14 @@ std::pair<double, double> RegistrationPx(const nlohmann::json& truth, const std:
     const double range = (200.0 - true_c(2, k)) / axis(truth_poses[k]).z();
     est_c.col(frames + k) = est_c.col(k) + range * axis(poses[k]);
     true_c.col(frames + k) = true_c.col(k) + range * axis(truth_poses[k]);
+    if (skipped(k)) est_c.col(k) = true_c.col(k), est_c.col(frames + k) = true_c.col(frames + k);  // no pull on the fit
   }
   Camera true_cam = cam;
   for (int i = 0; i < 9; ++i) true_cam.params[i] = truth["camera"]["params"][i];
   const Sim3d true_from_est = Sim3d::Align(est_c, true_c, true);
   std::vector<double> errors;
   for (int k = 0; k < frames; ++k) {
-    if (!only.empty() && std::find(only.begin(), only.end(), k) == only.end()) continue;
+    if ((!only.empty() && std::find(only.begin(), only.end(), k) == only.end()) || skipped(k)) continue;
     for (double u = 40; u < cam.width; u += 80)
       for (double v = 40; v < cam.height; v += 80) {
         const Eigen::Matrix3d twc = truth_poses[k].RotationMatrix().transpose();
@@ -267,13 +269,15 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
 
 // A full orbit of 36 frames with a keyframe every 3rd: the resection is starved (a window of 1 mm finds
 // no tie point), so every frame between keyframes must get its camera from the tracking through
-// consecutive frames (the last two, after the last keyframe, anchored on one side only), and be
-// registered as well as the keyframes.
+// consecutive frames (the last, after the last keyframe, anchored on one side only), and be registered
+// as well as the keyframes. Two frames do not read (7, between keyframes; 33, due as a keyframe): they
+// are skipped and listed, frame 34 becomes the keyframe, and the tracking matches past them.
 TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   testing::TempDir dir;
   const SimulateOptions o = SimulateOrbit(dir.path(), 36);
   const Dataset ds = ReadDataset(dir.path());
   const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
+  for (int k : {7, 33}) WriteFileAtomic(ds.Resolve(ds.frames[k].image), "not an image");
   CalibrateOptions co;
   co.keyframe_interval_s = 2.99 / o.orbit.frame_rate_hz;
   co.ground_z = 200;
@@ -283,31 +287,45 @@ TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   co.resection_wide_retry = false;
   const CalibrateResult r = Calibrate(co, ds);
   ASSERT_EQ(r.keyframes.size(), 12u);
+  EXPECT_EQ(r.keyframes.back(), 34);
   EXPECT_EQ(r.resected, 0);
-  EXPECT_EQ(r.tracked, 24);
+  EXPECT_EQ(r.tracked, 22);
   std::vector<int> keyframes, tracked;
   for (int k = 0; k < 36; ++k) {
-    EXPECT_EQ(r.source[k], k % 3 == 0 ? CameraSource::kKeyframe : CameraSource::kTracked) << k;
-    (k % 3 == 0 ? keyframes : tracked).push_back(k);
+    if (k == 7 || k == 33) {
+      EXPECT_EQ(r.source[k], CameraSource::kNone) << k;
+      EXPECT_NE(r.unreadable[k].find(ds.frames[k].image), std::string::npos) << r.unreadable[k];
+      continue;
+    }
+    const bool key = (k % 3 == 0 && k < 33) || k == 34;
+    EXPECT_EQ(r.source[k], key ? CameraSource::kKeyframe : CameraSource::kTracked) << k;
+    (key ? keyframes : tracked).push_back(k);
   }
   EXPECT_LT(r.tracking_median_rms_px, 0.6);
-  const auto [key_median, key_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, keyframes);
-  const auto [track_median, track_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, tracked);
-  const auto [end_median, end_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, {34, 35});
+  const auto [key_median, key_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, keyframes, {7, 33});
+  const auto [track_median, track_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, tracked, {7, 33});
+  const auto [end_median, end_max] = RegistrationPx(truth, r.cam_from_world, r.intrinsics, {35}, {7, 33});
   std::printf("  registration error (px): keyframes median %.2f max %.2f; tracked median %.2f max %.2f (after the last keyframe: "
               "median %.2f max %.2f)\n", key_median, key_max, track_median, track_max, end_median, end_max);
-  // Measured: keyframes median 1.96 / max 2.47 px, tracked 1.97 / 2.49, the two after the last keyframe
-  // 1.99 / 2.28; the interpolated cameras instead (--no-tracking): 2.09 / 4.79.
+  // Measured: keyframes median 1.51 / max 2.34 px, tracked 1.52 / 2.35, the one after the last keyframe
+  // 1.43 / 2.19 (3.08 / 3.84 while the unreadable frame 33 stopped its walk to more anchors). With every
+  // frame readable: keyframes 1.96 / 2.47, tracked 1.97 / 2.49, interpolated instead (--no-tracking)
+  // 2.09 / 4.79.
   EXPECT_LT(track_median, 1.2 * key_median + 0.2);
   EXPECT_LT(track_max, 1.3 * key_max);
   EXPECT_LT(end_max, 1.3 * key_max);
   WriteCalibration(dir / "cal", ds, r);
   const auto cams = nlohmann::json::parse(ReadFileText(dir / "cal/cameras.json"));
+  ASSERT_EQ(cams["frames"].size(), 34u);  // the two unreadable frames have no camera
   EXPECT_EQ(cams["frames"][3]["source"], "keyframe");
   EXPECT_EQ(cams["frames"][4]["source"], "tracked");
+  EXPECT_EQ(cams["frames"][7]["frame"], 8);
   const auto report = nlohmann::json::parse(ReadFileText(dir / "cal/calibrate_report.json"));
-  EXPECT_EQ(report["between_keyframes"]["tracked"], 24);
+  EXPECT_EQ(report["between_keyframes"]["tracked"], 22);
   EXPECT_EQ(report["between_keyframes"]["interpolated"], 0);
+  ASSERT_EQ(report["skipped_frames"].size(), 2u);
+  EXPECT_EQ(report["skipped_frames"][0]["frame"], 7);
+  EXPECT_NE(report["skipped_frames"][1]["reason"].get<std::string>().find("frame_000033"), std::string::npos);
 }
 
 // The real CLIF 2007 sample: imported (feet), then calibrated from its frames and POS alone. Its camera 0

@@ -62,14 +62,18 @@ struct StretchFrame {
 
 std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Dataset& ds, const BundleProblem& model,
                                        const GroundFeatureOptions& fo, const MatchOptions& mo, const std::vector<int>& window,
-                                       const std::vector<BundleFrame>& start) {
+                                       const std::vector<BundleFrame>& start, std::vector<std::string>* unreadable) {
   const int w = int(window.size());
   std::vector<StretchFrame> out(w);
   const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
   std::vector<GroundFeatures> features(w);
   tbb::parallel_for(0, w, [&](int i) {
-    features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[window[i]].image)), model.intrinsics,
-                                       CamFromWorld(start[i], body_from_camera), fo);
+    try {
+      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[window[i]].image)), model.intrinsics,
+                                         CamFromWorld(start[i], body_from_camera), fo);
+    } catch (const std::exception& e) {
+      (*unreadable)[i] = e.what();  // no features: the frame takes no part, its neighbours match past it
+    }
   });
   std::vector<std::pair<int, int>> pairs;
   for (int i = 0; i < w; ++i)
@@ -168,11 +172,20 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (!camera) throw Error("calibrate: frame 0 has no camera record");
   const Eigen::Matrix3d mount = camera->mount.BodyFromCamera();
 
-  // Keyframes.
+  // Keyframes: frames with GPS/INS whose image reads (an unreadable one passes the turn to the next).
+  result.source.assign(ds.frames.size(), CameraSource::kNone);
+  result.unreadable.assign(ds.frames.size(), std::string());
   double last = -1e300;
   for (int k = 0; k < int(ds.frames.size()); ++k) {
     if (!ds.frames[k].gps_ins) continue;
     if (ds.frames[k].time_s - last >= options.keyframe_interval_s - 1e-9) {
+      try {
+        ReadImage(ds.Resolve(ds.frames[k].image));
+      } catch (const std::exception& e) {
+        result.unreadable[k] = e.what();
+        spdlog::warn("calibrate: frame {} skipped: {}", ds.frames[k].id, e.what());
+        continue;
+      }
       result.keyframes.push_back(k);
       last = ds.frames[k].time_s;
     }
@@ -333,7 +346,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   // the frames resected become anchors for the rest, so the resection walks outwards from the keyframes.
   const int frames = int(ds.frames.size());
   result.cam_from_world.resize(frames);
-  result.source.assign(frames, CameraSource::kNone);
   result.frame_points.assign(frames, 0);
   result.frame_rms_px.assign(frames, 0.0);
   {
@@ -396,7 +408,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<std::vector<int>> neighbours(frames);  // their keyframes, nearest in time first (indices into result.keyframes)
   for (int i = 0; i < n; ++i) result.cam_from_world[result.keyframes[i]] = bp.CamFromWorld(i);
   for (int k = 0; k < frames; ++k) {
-    if (!ds.frames[k].gps_ins || anchored[k] || result.source[k] == CameraSource::kKeyframe) continue;
+    if (!ds.frames[k].gps_ins || anchored[k] || result.source[k] == CameraSource::kKeyframe || !result.unreadable[k].empty()) continue;
     const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
     const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1);
     // The keyframes on either side, then the next ones out (for the wide second try).
@@ -423,8 +435,14 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       Progress progress(fmt::format("calibrate: frames between keyframes, round {}", round + 1), std::int64_t(pending.size()), "frames");
       tbb::parallel_for(std::size_t(0), pending.size(), [&](std::size_t b) {
         const int k = pending[b];
-        const GroundFeatures mine =
-            DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
+        GroundFeatures mine;
+        try {
+          mine = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
+        } catch (const std::exception& e) {
+          result.unreadable[k] = e.what();  // one frame per task: no race
+          progress.Advance();
+          return;
+        }
         std::vector<Eigen::Vector3d> points;
         std::vector<Eigen::Vector2d> pixels;
         std::vector<char> taken(bp.points.size(), 0);
@@ -519,14 +537,22 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         else runs.emplace_back(k, k);
       }
       for (const auto& [first, last] : runs) {
+        // The solved frames next to the stretch (past frames whose image does not read).
         std::vector<int> window;
-        for (int k = first - 1; k >= 0 && anchored[k] && int(window.size()) < options.track_anchors; --k) window.push_back(k);
+        for (int k = first - 1; k >= 0 && int(window.size()) < options.track_anchors; --k) {
+          if (!result.unreadable[k].empty()) continue;
+          if (!anchored[k]) break;
+          window.push_back(k);
+        }
         std::reverse(window.begin(), window.end());
         const int before = int(window.size());
         for (int k = first; k <= last; ++k) window.push_back(k);
         const int through = int(window.size());
-        for (int k = last + 1; k < frames && anchored[k] && int(window.size()) - through < options.track_anchors; ++k)
+        for (int k = last + 1; k < frames && int(window.size()) - through < options.track_anchors; ++k) {
+          if (!result.unreadable[k].empty()) continue;
+          if (!anchored[k]) break;
           window.push_back(k);
+        }
         const bool both_sides = before > 0 && int(window.size()) > through;
         if (phase == 0 && !both_sides) continue;
         for (int k = first; k <= last; ++k)
@@ -539,7 +565,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
           bf.attitude_prior = bf.attitude_correction;
           begin.push_back(bf);
         }
-        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin);
+        std::vector<std::string> bad(window.size());
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, &bad);
+        for (std::size_t i = 0; i < window.size(); ++i)
+          if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
         ++result.stretches;
         for (std::size_t i = 0; i < window.size(); ++i) {
           const int k = window[i];
@@ -586,7 +615,14 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                  result.stretches, result.weak_keyframes, result.tracked, result.tracking_median_points, result.tracking_median_rms_px,
                  max_shift, result.tracking_rejected, pending.size(), result.tracking_seconds);
   }
-  // The rest: interpolated between the nearest anchors; a weak keyframe keeps its adjusted camera.
+  // Frames whose image does not read get no camera (listed in the report); the rest are interpolated
+  // between the nearest anchors; a weak keyframe keeps its adjusted camera.
+  for (int k = 0; k < frames; ++k)
+    if (!result.unreadable[k].empty()) {
+      spdlog::warn("calibrate: frame {} skipped: {}", ds.frames[k].id, result.unreadable[k]);
+      result.source[k] = CameraSource::kNone;
+    }
+  pending.erase(std::remove_if(pending.begin(), pending.end(), [&](int k) { return !result.unreadable[k].empty(); }), pending.end());
   for (int i = 0; i < n; ++i) {
     const int k = result.keyframes[i];
     if (result.source[k] == CameraSource::kKeyframe) result.cam_from_world[k] = bp.CamFromWorld(i);
@@ -657,6 +693,11 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
       per_frame.push_back({{"frame", k}, {"source", CameraSourceName(source[k])}, {"points", frame_points[k]},
                            {"rms_px", frame_rms_px[k]}});
   j["frames"] = per_frame;
+  nlohmann::ordered_json skipped = nlohmann::ordered_json::array();
+  for (std::size_t k = 0; k < source.size(); ++k)
+    if (!unreadable[k].empty()) skipped.push_back({{"frame", k}, {"reason", unreadable[k]}});
+    else if (source[k] == CameraSource::kNone) skipped.push_back({{"frame", k}, {"reason", "no GPS/INS record"}});
+  j["skipped_frames"] = skipped;
   j["seconds"] = seconds;
   return j;
 }
@@ -675,7 +716,7 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
   nlohmann::ordered_json frames = nlohmann::ordered_json::array();
   std::vector<std::pair<std::string, Rigid3d>> colmap;
   for (std::size_t k = 0; k < ds.frames.size(); ++k) {
-    if (!ds.frames[k].gps_ins) continue;
+    if (!ds.frames[k].gps_ins || (k < r.source.size() && r.source[k] == CameraSource::kNone)) continue;
     const bool key = std::binary_search(r.keyframes.begin(), r.keyframes.end(), int(k));
     frames.push_back({{"frame", ds.frames[k].id}, {"image", ds.frames[k].image}, {"keyframe", key},
                       {"source", k < r.source.size() ? CameraSourceName(r.source[k]) : "interpolated"},

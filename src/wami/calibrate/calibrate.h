@@ -18,6 +18,7 @@
 #include <filesystem>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <string>
 #include <vector>
 
 #include "wami/calibrate/bundle.h"
@@ -61,7 +62,8 @@ const char* CameraSourceName(CameraSource source);  // "none", "keyframe", "rese
 struct CalibrateResult {
   std::vector<int> keyframes;          // frame indices
   std::vector<Rigid3d> cam_from_world; // every frame
-  std::vector<CameraSource> source;    // every frame (kNone: no GPS/INS, no camera)
+  std::vector<CameraSource> source;    // every frame (kNone: no GPS/INS or an unreadable image: no camera)
+  std::vector<std::string> unreadable; // every frame: why its image could not be used (empty: it could)
   Camera intrinsics;
   Eigen::Matrix3d body_from_camera = Eigen::Matrix3d::Identity();
   BundleSummary bundle;
