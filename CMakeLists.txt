@@ -67,7 +67,9 @@ function(wami_test name)
   target_compile_definitions(${name} PRIVATE
     WAMI_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data"
     WAMI_BINARY="${CMAKE_BINARY_DIR}/bin/wami")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  # 600 s: the real-data calibration test (CLIF 2007, every frame resected or tracked) takes ~4 min beside
+  # the others on 2 cores; a safety net, not a benchmark.
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
 add_subdirectory(src/wami/core)
