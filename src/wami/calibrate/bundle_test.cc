@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <numeric>
 
 #include "wami/calibrate/calibrate.h"
 #include "wami/calibrate/import_clif.h"
@@ -217,6 +218,13 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_GT(r.tracks, 500);
   EXPECT_GT(r.loop_pairs, 0);
   EXPECT_LT(r.bundle.final_rms_px, 0.8);
+  // The loop closes: tie points seen at the orbit's start and again at its end fit like the rest.
+  std::printf("  loop closure: %d tracks, %d observations at %.2f px RMS; track length median %.0f, max %d\n", r.loop_tracks,
+              r.loop_observations, r.loop_rms_px, r.track_length_median, r.track_length_max);
+  EXPECT_GT(r.loop_tracks, 10);
+  EXPECT_LT(r.loop_rms_px, 1.0);
+  EXPECT_GE(r.track_length_max, 3);
+  EXPECT_EQ(std::accumulate(r.track_length_histogram.begin(), r.track_length_histogram.end(), 0), r.tracks);
 
   const double true_focal = truth["camera"]["params"][0];
   const double true_k1 = truth["camera"]["params"][4];
@@ -323,6 +331,8 @@ TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   const auto report = nlohmann::json::parse(ReadFileText(dir / "cal/calibrate_report.json"));
   EXPECT_EQ(report["between_keyframes"]["tracked"], 22);
   EXPECT_EQ(report["between_keyframes"]["interpolated"], 0);
+  EXPECT_GT(report["stage_seconds"]["tracking"].get<double>(), 0);
+  EXPECT_GT(report["loop_closure"]["tracks"].get<int>(), 0);
   ASSERT_EQ(report["skipped_frames"].size(), 2u);
   EXPECT_EQ(report["skipped_frames"][0]["frame"], 7);
   EXPECT_NE(report["skipped_frames"][1]["reason"].get<std::string>().find("frame_000033"), std::string::npos);

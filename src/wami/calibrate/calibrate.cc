@@ -236,14 +236,18 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<GroundFeatures> kept_features;
   std::vector<std::vector<int>> kept_point_of;
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
+  double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // over every pass
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass.
     std::vector<GroundFeatures> features(n);
     result.features = 0;
+    auto t_stage = std::chrono::steady_clock::now();
     for (int i = 0; i < n; ++i) {
       features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], fo);
       result.features += int(features[i].size());
     }
+    features_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_stage).count();
+    t_stage = std::chrono::steady_clock::now();
     MatchOptions mo = options.matching;
     mo.search_radius_m = first_radius;
     if (pass > 0)
@@ -266,6 +270,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         if (j - i > n / 2) ++result.loop_pairs;
         for (const auto& [a, b] : m.matches) uf.Join(offset[i] + a, offset[j] + b);
       }
+    matching_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_stage).count();
     // Tracks: one feature per keyframe at most; triangulated from the current cameras.
     bp.points.clear();
     bp.observations.clear();
@@ -318,6 +323,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                  pass + 1, n, result.features, result.pairs_matched, result.pairs_tried, result.loop_pairs, result.matches,
                  result.tracks);
     result.bundle = AdjustBundle(options.bundle, &bp);
+    bundle_seconds += result.bundle.seconds;
     if (pass == 0) metadata_rms = result.bundle.initial_rms_px;
     spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
                  pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
@@ -330,6 +336,26 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     kept_point_of = std::move(point_of);
   }
   result.bundle.initial_rms_px = metadata_rms;
+  result.features_seconds = features_seconds, result.matching_seconds = matching_seconds, result.bundle_seconds = bundle_seconds;
+  {
+    // Track lengths, and the loop closure: the tracks whose keyframes lie more than half the orbit apart
+    // (seen at its start and again at its end), with their reprojection RMS.
+    std::vector<int> length(bp.points.size(), 0), lo(bp.points.size(), n), hi(bp.points.size(), -1);
+    for (const BundleObservation& o : bp.observations)
+      ++length[o.point], lo[o.point] = std::min(lo[o.point], o.frame), hi[o.point] = std::max(hi[o.point], o.frame);
+    result.track_length_histogram.assign(11, 0);
+    for (int l : length) ++result.track_length_histogram[std::min(l, 10)];
+    std::vector<double> lengths(length.begin(), length.end());
+    if (!lengths.empty()) result.track_length_median = Median(lengths), result.track_length_max = *std::max_element(length.begin(), length.end());
+    const std::vector<double> r = bp.ResidualsPx();
+    double sum2 = 0;
+    std::vector<char> loop(bp.points.size(), 0);
+    for (std::size_t p = 0; p < bp.points.size(); ++p) loop[p] = hi[p] - lo[p] > n / 2;
+    for (std::size_t o = 0; o < r.size(); ++o)
+      if (loop[bp.observations[o].point] && r[o] <= options.bundle.outlier_px) sum2 += r[o] * r[o], ++result.loop_observations;
+    result.loop_tracks = int(std::count(loop.begin(), loop.end(), 1));
+    result.loop_rms_px = result.loop_observations > 0 ? std::sqrt(sum2 / result.loop_observations) : 0;
+  }
   // The terrain the tracks found (the automatically computed terrain model's first term): later stages'
   // prior, better than the stare plane when the camera does not stare (one camera of an array).
   if (!bp.points.empty()) {
@@ -679,6 +705,15 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
                             {"tracked_median_rms_px", tracking_median_rms_px}, {"tracking_seconds", tracking_seconds},
                             {"weak_keyframes", weak_keyframes}, {"tracking_rejected", tracking_rejected},
                             {"interpolated", interpolated.size()}, {"interpolated_frames", interpolated}};
+  nlohmann::ordered_json histogram = nlohmann::ordered_json::object();
+  for (std::size_t l = 2; l < track_length_histogram.size(); ++l)
+    histogram[l + 1 < track_length_histogram.size() ? std::to_string(l) : std::to_string(l) + "+"] = track_length_histogram[l];
+  j["track_lengths"] = {{"median", track_length_median}, {"max", track_length_max}, {"histogram", histogram},
+                        {"note", "keyframes per tie point in the full-orbit adjustment"}};
+  j["loop_closure"] = {{"tracks", loop_tracks}, {"observations", loop_observations}, {"rms_px", loop_rms_px},
+                       {"note", "tie points seen by keyframes more than half the orbit apart, their reprojection RMS"}};
+  j["stage_seconds"] = {{"features", features_seconds}, {"matching", matching_seconds}, {"bundle", bundle_seconds},
+                        {"between_keyframes", resection_seconds}, {"tracking", tracking_seconds}, {"total", seconds}};
   j["centres_vs_gps"] = {{"mean_offset_m", {gps_offset_m.x(), gps_offset_m.y(), gps_offset_m.z()}},
                           {"rms_about_mean_m", gps_rms_m}, {"max_about_mean_m", gps_max_m},
                           {"rms_after_similarity_m", gps_rms_after_similarity_m},

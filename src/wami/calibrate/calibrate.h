@@ -84,6 +84,12 @@ struct CalibrateResult {
   double gps_rms_m = 0, gps_max_m = 0, gps_rms_after_similarity_m = 0;
   double ground_z = 0;       // the terrain plane used
   double terrain_z = std::numeric_limits<double>::quiet_NaN();  // median height of the adjusted tie points
+  std::vector<int> track_length_histogram;  // tie points by keyframes seeing them (index = count, the last: that many or more)
+  double track_length_median = 0;
+  int track_length_max = 0;
+  int loop_tracks = 0, loop_observations = 0;  // tie points seen by keyframes more than half the orbit apart
+  double loop_rms_px = 0;                      // their reprojection RMS: how well the loop closes
+  double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // keyframe stages, every pass
   double seconds = 0;
   nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };

@@ -153,6 +153,11 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       h << Row("frames between keyframes", fmt::format("{} of {} resected against the tie points (median {:.0f} points, {:.2f} px RMS)",
                                                        Number(b["resected"]), Number(b["frames"]), b["median_points"].get<double>(),
                                                        b["median_rms_px"].get<double>()));
+      if (s.summary.contains("loop_closure")) {
+        const auto& l = s.summary["loop_closure"];
+        h << Row("loop closure", fmt::format("{} tie points seen more than half the orbit apart, {:.2f} px RMS",
+                                             Number(l["tracks"]), l["rms_px"].get<double>()));
+      }
       if (s.summary.contains("centres_vs_gps")) {
         const auto& g = s.summary["centres_vs_gps"];
         h << Row("camera centres vs GPS", fmt::format("{:.2f} m RMS about a mean offset of ({:.1f}, {:.1f}, {:.1f}) m (worst {:.2f} m)",
