@@ -48,6 +48,19 @@ struct UnionFind {
   void Join(int a, int b) { parent[Find(a)] = Find(b); }
 };
 
+// Per frame of `bp`: the observations within `outlier_px` and their reprojection RMS.
+struct FrameFit {
+  std::vector<int> kept;
+  std::vector<double> rms_px;
+};
+FrameFit FitPerFrame(const BundleProblem& bp, const std::vector<double>& residuals, double outlier_px) {
+  FrameFit fit{std::vector<int>(bp.frames.size(), 0), std::vector<double>(bp.frames.size(), 0.0)};
+  for (std::size_t o = 0; o < residuals.size(); ++o)
+    if (residuals[o] <= outlier_px) ++fit.kept[bp.observations[o].frame], fit.rms_px[bp.observations[o].frame] += residuals[o] * residuals[o];
+  for (std::size_t i = 0; i < bp.frames.size(); ++i) fit.rms_px[i] = fit.kept[i] > 0 ? std::sqrt(fit.rms_px[i] / fit.kept[i]) : 0;
+  return fit;
+}
+
 // A stretch of frames the resection left, with the solved frames on either side: every frame matched
 // to its next `span` frames, the matches chained into tracks, and one local bundle adjustment of the
 // stretch's poses (under their GPS/INS priors about `start`) and the tracks' points, with the solved
@@ -68,6 +81,7 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
   const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
   std::vector<GroundFeatures> features(w);
   tbb::parallel_for(0, w, [&](int i) {
+    if (!(*unreadable)[i].empty()) return;  // known not to read: not tried again
     try {
       features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[window[i]].image)), model.intrinsics,
                                          CamFromWorld(start[i], body_from_camera), fo);
@@ -129,23 +143,18 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
   // explained, by a solved frame: otherwise its poses float on their priors.
   const std::vector<double> r = local.ResidualsPx();
   std::vector<char> seen_fixed(local.points.size(), 0), seen_free(local.points.size(), 0);
-  std::vector<double> sum2(w, 0);
   for (std::size_t o = 0; o < r.size(); ++o) {
     if (r[o] > options.bundle.outlier_px) continue;
     const BundleObservation& ob = local.observations[o];
     (start[ob.frame].fixed ? seen_fixed : seen_free)[ob.point] = 1;
-    ++out[ob.frame].kept;
-    sum2[ob.frame] += r[o] * r[o];
   }
   int tied = 0;
   for (std::size_t p = 0; p < local.points.size(); ++p) tied += seen_fixed[p] && seen_free[p];
+  if (tied < options.min_resection_points) return out;
+  const FrameFit fit = FitPerFrame(local, r, options.bundle.outlier_px);
   for (int i = 0; i < w; ++i) {
-    if (start[i].fixed || tied < options.min_resection_points) {
-      out[i].kept = 0;
-      continue;
-    }
-    out[i].solved = local.frames[i];
-    out[i].rms_px = out[i].kept > 0 ? std::sqrt(sum2[i] / out[i].kept) : 0;
+    if (start[i].fixed) continue;
+    out[i] = {local.frames[i], fit.kept[i], fit.rms_px[i]};
   }
   return out;
 }
@@ -337,6 +346,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   result.bundle.initial_rms_px = metadata_rms;
   result.features_seconds = features_seconds, result.matching_seconds = matching_seconds, result.bundle_seconds = bundle_seconds;
+  const std::vector<double> keyframe_residuals = bp.ResidualsPx();
   {
     // Track lengths, and the loop closure: the tracks whose keyframes lie more than half the orbit apart
     // (seen at its start and again at its end), with their reprojection RMS.
@@ -347,7 +357,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     for (int l : length) ++result.track_length_histogram[std::min(l, 10)];
     std::vector<double> lengths(length.begin(), length.end());
     if (!lengths.empty()) result.track_length_median = Median(lengths), result.track_length_max = *std::max_element(length.begin(), length.end());
-    const std::vector<double> r = bp.ResidualsPx();
+    const std::vector<double>& r = keyframe_residuals;
     double sum2 = 0;
     std::vector<char> loop(bp.points.size(), 0);
     for (std::size_t p = 0; p < bp.points.size(); ++p) loop[p] = hi[p] - lo[p] > n / 2;
@@ -375,18 +385,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   result.frame_points.assign(frames, 0);
   result.frame_rms_px.assign(frames, 0.0);
   {
-    const std::vector<double> r = bp.ResidualsPx();
-    std::vector<double> sum2(n, 0);
-    for (std::size_t o = 0; o < r.size(); ++o) {
-      if (r[o] > options.bundle.outlier_px) continue;
-      const int k = result.keyframes[bp.observations[o].frame];
-      ++result.frame_points[k];
-      sum2[bp.observations[o].frame] += r[o] * r[o];
-    }
-    for (int i = 0; i < n; ++i) {
-      const int k = result.keyframes[i];
-      if (result.frame_points[k] > 0) result.frame_rms_px[k] = std::sqrt(sum2[i] / result.frame_points[k]);
-    }
+    const FrameFit fit = FitPerFrame(bp, keyframe_residuals, options.bundle.outlier_px);
+    for (int i = 0; i < n; ++i) result.frame_points[result.keyframes[i]] = fit.kept[i], result.frame_rms_px[result.keyframes[i]] = fit.rms_px[i];
   }
   std::vector<BundleFrame> state(frames);  // the frames with a camera of their own: as solved
   std::vector<char> anchored(frames, 0);
@@ -434,7 +434,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<std::vector<int>> neighbours(frames);  // their keyframes, nearest in time first (indices into result.keyframes)
   for (int i = 0; i < n; ++i) result.cam_from_world[result.keyframes[i]] = bp.CamFromWorld(i);
   for (int k = 0; k < frames; ++k) {
-    if (!ds.frames[k].gps_ins || anchored[k] || result.source[k] == CameraSource::kKeyframe || !result.unreadable[k].empty()) continue;
+    if (!ds.frames[k].gps_ins || result.source[k] == CameraSource::kKeyframe || !result.unreadable[k].empty()) continue;
     const auto it = std::lower_bound(result.keyframes.begin(), result.keyframes.end(), k);
     const int hi = std::min<int>(int(it - result.keyframes.begin()), n - 1);
     // The keyframes on either side, then the next ones out (for the wide second try).
@@ -563,27 +563,25 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         else runs.emplace_back(k, k);
       }
       for (const auto& [first, last] : runs) {
-        // The solved frames next to the stretch (past frames whose image does not read).
-        std::vector<int> window;
-        for (int k = first - 1; k >= 0 && int(window.size()) < options.track_anchors; --k) {
-          if (!result.unreadable[k].empty()) continue;
-          if (!anchored[k]) break;
-          window.push_back(k);
-        }
-        std::reverse(window.begin(), window.end());
-        const int before = int(window.size());
+        // The solved frames next to the stretch (past frames whose image does not read), nearest first.
+        auto anchors_from = [&](int k, int step) {
+          std::vector<int> found;
+          for (; k >= 0 && k < frames && int(found.size()) < options.track_anchors; k += step) {
+            if (!result.unreadable[k].empty()) continue;
+            if (!anchored[k]) break;
+            found.push_back(k);
+          }
+          return found;
+        };
+        const std::vector<int> before = anchors_from(first - 1, -1), after = anchors_from(last + 1, +1);
+        std::vector<int> window(before.rbegin(), before.rend());
         for (int k = first; k <= last; ++k) window.push_back(k);
-        const int through = int(window.size());
-        for (int k = last + 1; k < frames && int(window.size()) - through < options.track_anchors; ++k) {
-          if (!result.unreadable[k].empty()) continue;
-          if (!anchored[k]) break;
-          window.push_back(k);
-        }
-        const bool both_sides = before > 0 && int(window.size()) > through;
+        window.insert(window.end(), after.begin(), after.end());
+        const bool both_sides = !before.empty() && !after.empty();
         if (phase == 0 && !both_sides) continue;
         for (int k = first; k <= last; ++k)
           if (!counted[k]) counted[k] = 1, progress.Advance();
-        if (int(window.size()) == last - first + 1) continue;  // no solved frame next to it
+        if (before.empty() && after.empty()) continue;  // no solved frame next to it
         std::vector<BundleFrame> begin;
         for (int k : window) {
           BundleFrame bf = anchored[k] ? state[k] : start[k];
@@ -591,7 +589,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
           bf.attitude_prior = bf.attitude_correction;
           begin.push_back(bf);
         }
-        std::vector<std::string> bad(window.size());
+        std::vector<std::string> bad;
+        for (int k : window) bad.push_back(result.unreadable[k]);
         const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
