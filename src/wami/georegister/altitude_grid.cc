@@ -1,12 +1,20 @@
 #include "wami/georegister/altitude_grid.h"
 
+#include "wami/core/error.h"
+#include "wami/core/random.h"
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
+#include <bit>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <memory>
 
 namespace wami {
 
@@ -23,13 +31,36 @@ GridSpec GridSpec::Covering(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi
 namespace {
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
 
-// Points sorted into the buckets of a grid that is `spec` widened by `margin` cells on every side.
+// Points sorted into the buckets of a grid that is `spec` widened by `margin` cells on every side, as
+// arrays (four floats per point, so a cell's loop runs four points at a time): east and north of the
+// centre of the spec cell the bucket stands for (exact to well under a millimetre however large the
+// grid), altitude above the cloud's reference height, and the bucket's column.
 struct Buckets {
   int margin = 0, cols = 0, rows = 0;
-  std::vector<std::uint32_t> start;  // (cols * rows + 1) offsets into xyz
-  std::vector<Eigen::Vector3d> xyz;
+  double z_ref = 0;                  // subtracted from every altitude (keeps float altitudes exact)
+  std::vector<std::uint32_t> start;  // (cols * rows + 1) offsets into the arrays
+  // Uninitialised storage: the scatter writes every entry once (zero-filling 16 bytes a point first
+  // cost a fifth of the time), and the kLanes entries of padding past the last point are zeroed.
+  std::unique_ptr<float[]> u, v, z, col;
 };
+
+constexpr int kLanes = 4;
+typedef float Lanes __attribute__((vector_size(4 * kLanes)));
+typedef std::int32_t LaneMask __attribute__((vector_size(4 * kLanes)));
+
+Lanes Load(const std::unique_ptr<float[]>& a, std::size_t i) {
+  Lanes l;
+  std::memcpy(&l, a.get() + i, sizeof l);
+  return l;
+}
+
+float Sum(Lanes l) {
+  float s = 0;
+  for (int k = 0; k < kLanes; ++k) s += l[k];
+  return s;
+}
 
 Buckets Bucket(const std::vector<Eigen::Vector3d>& points, const GridSpec& spec, int margin) {
   Buckets b;
@@ -37,23 +68,151 @@ Buckets Bucket(const std::vector<Eigen::Vector3d>& points, const GridSpec& spec,
   b.cols = spec.cols + 2 * margin;
   b.rows = spec.rows + 2 * margin;
   const std::size_t n = std::size_t(b.cols) * b.rows;
-  std::vector<std::int64_t> bucket(points.size(), -1);
-  std::vector<std::uint32_t> count(n + 1, 0);
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    const Eigen::Vector3d& p = points[i];
-    if (!p.allFinite()) continue;
-    const int c = int(std::floor((p.x() - spec.left) / spec.spacing)) + margin;
-    const int r = int(std::floor((spec.top - p.y()) / spec.spacing)) + margin;
-    if (c < 0 || r < 0 || c >= b.cols || r >= b.rows) continue;
-    bucket[i] = std::int64_t(r) * b.cols + c;
-    ++count[bucket[i] + 1];
+  WAMI_CHECK(n < kNone);
+  {
+    // The median altitude of a sample chosen by the points' values, not their positions in the input, so
+    // the reference (and with it every float) is the same in any order.
+    auto bits = [](double v) { return std::bit_cast<std::uint64_t>(v); };
+    std::vector<double> sample;
+    for (const Eigen::Vector3d& p : points) {
+      if (!p.allFinite()) continue;
+      if (Mix64(bits(p.z())) % 997 == 0) sample.push_back(p.z());
+    }
+    if (sample.size() < 16) {  // a small cloud: all its points
+      sample.clear();
+      for (const Eigen::Vector3d& p : points)
+        if (p.allFinite()) sample.push_back(p.z());
+    }
+    if (!sample.empty()) {
+      std::nth_element(sample.begin(), sample.begin() + sample.size() / 2, sample.end());
+      b.z_ref = sample[sample.size() / 2];
+    }
   }
+  auto bucket_of = [&](const Eigen::Vector3d& p) {
+    if (!p.allFinite()) return kNone;
+    const double fc = std::floor((p.x() - spec.left) / spec.spacing) + margin;
+    const double fr = std::floor((spec.top - p.y()) / spec.spacing) + margin;
+    if (!(fc >= 0 && fr >= 0 && fc < b.cols && fr < b.rows)) return kNone;
+    return std::uint32_t(std::size_t(fr) * b.cols + std::size_t(fc));
+  };
+  // Counting sort, parallel: counts by atomic increments, offsets, a scatter by atomic cursors, and each
+  // bucket's points sorted by value (so a cell's sums depend neither on the thread schedule nor on the
+  // input order).
+  std::vector<std::uint32_t> count(n + 1, 0);
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 1 << 15), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+      const std::uint32_t k = bucket_of(points[i]);
+      if (k != kNone) std::atomic_ref<std::uint32_t>(count[k + 1]).fetch_add(1, std::memory_order_relaxed);
+    }
+  });
   for (std::size_t k = 1; k <= n; ++k) count[k] += count[k - 1];
   b.start = count;
-  b.xyz.resize(count[n]);
-  for (std::size_t i = 0; i < points.size(); ++i)
-    if (bucket[i] >= 0) b.xyz[count[bucket[i]]++] = points[i];
+  const std::size_t total = count[n];
+  for (auto* a : {&b.u, &b.v, &b.z, &b.col}) {
+    a->reset(new float[total + kLanes]);
+    std::fill(a->get() + total, a->get() + total + kLanes, 0.0f);
+  }
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 1 << 15), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+      const std::uint32_t k = bucket_of(points[i]);
+      if (k == kNone) continue;
+      const int bc = int(k % std::uint32_t(b.cols)), br = int(k / std::uint32_t(b.cols));
+      const Eigen::Vector3d& p = points[i];
+      const std::uint32_t j = std::atomic_ref<std::uint32_t>(count[k]).fetch_add(1, std::memory_order_relaxed);
+      b.u[j] = float(p.x() - (spec.left + (bc - margin + 0.5) * spec.spacing));
+      b.v[j] = float(p.y() - (spec.top - (br - margin + 0.5) * spec.spacing));
+      b.z[j] = float(p.z() - b.z_ref);
+      b.col[j] = float(bc);
+    }
+  });
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+    auto less = [&](std::uint32_t x, std::uint32_t y) {
+      return b.u[x] < b.u[y] || (b.u[x] == b.u[y] && (b.v[x] < b.v[y] || (b.v[x] == b.v[y] && b.z[x] < b.z[y])));
+    };
+    for (std::size_t k = r.begin(); k < r.end(); ++k)  // insertion sort: buckets hold a few points
+      for (std::uint32_t e = b.start[k] + 1; e < b.start[k + 1]; ++e)
+        for (std::uint32_t f = e; f > b.start[k] && less(f, f - 1); --f) {
+          std::swap(b.u[f], b.u[f - 1]);
+          std::swap(b.v[f], b.v[f - 1]);
+          std::swap(b.z[f], b.z[f - 1]);
+        }
+  });
   return b;
+}
+
+// exp(-x) for x in [0, 2] (the Gaussian weight within the threshold) to ~1e-5: (p(x / 4))^4 with p the
+// degree-6 Taylor polynomial of exp(-y). Finite for larger x (those lanes are masked).
+Lanes ExpNeg(Lanes x) {
+  const Lanes y = x * 0.25f;
+  Lanes p = Lanes{} + 1.0f / 720;
+  p = p * -y + 1.0f / 120;
+  p = p * -y + 1.0f / 24;
+  p = p * -y + 1.0f / 6;
+  p = p * -y + 0.5f;
+  p = p * -y + 1.0f;
+  p = p * -y + 1.0f;
+  p = p * p;
+  return p * p;
+}
+
+// Each cell from the points of its (2 m + 1)^2 window of buckets: one run of points per window row,
+// four points at a time, their weights masked to zero at and beyond the threshold. Sums about a height
+// of the cell's own (a point of its centre bucket where it has one) keep the float variance exact.
+void FillCells(const Buckets& b, const GridSpec& spec, double dist_thresh, CellWeight weight, AltitudeGrid* g) {
+  const int m = b.margin;
+  const float s = float(spec.spacing), r2 = float(dist_thresh * dist_thresh);
+  const float k = float(1 / (2 * (dist_thresh / 2) * (dist_thresh / 2))), inv_r = float(1 / dist_thresh);
+  Lanes lane_index;
+  for (int l = 0; l < kLanes; ++l) lane_index[l] = float(l);
+  tbb::parallel_for(tbb::blocked_range<int>(0, spec.rows), [&](const tbb::blocked_range<int>& rows) {
+    for (int row = rows.begin(); row < rows.end(); ++row) {
+      for (int col = 0; col < spec.cols; ++col) {
+        const std::size_t centre = std::size_t(row + m) * b.cols + col + m;
+        std::uint32_t z0_at = b.start[centre] < b.start[centre + 1] ? b.start[centre] : kNone;
+        for (int i = 0; i <= 2 * m && z0_at == kNone; ++i) {
+          const std::size_t base = std::size_t(row + i) * b.cols + col;
+          if (b.start[base] < b.start[base + 2 * m + 1]) z0_at = b.start[base];
+        }
+        if (z0_at == kNone) continue;
+        const float z0 = b.z[z0_at], cell_col = float(col + m);
+        Lanes sw = {}, swx = {}, swy = {}, swz = {}, swzz = {};
+        // Window row i holds spec row row + i - m, whose centres lie (i - m) s south of this cell's.
+        for (int i = 0; i <= 2 * m; ++i) {
+          const std::size_t base = std::size_t(row + i) * b.cols + col;
+          const float oy = float(-(i - m)) * s;
+          const std::uint32_t begin = b.start[base], end = b.start[base + 2 * m + 1];
+          for (std::uint32_t e = begin; e < end; e += kLanes) {
+            const Lanes dx = Load(b.u, e) + (Load(b.col, e) - cell_col) * s, dy = Load(b.v, e) + oy;
+            const Lanes d2 = dx * dx + dy * dy, z = Load(b.z, e) - z0;
+            const LaneMask in = (d2 < r2) & (lane_index < float(end - e));
+            Lanes w;
+            if (weight == CellWeight::kGaussian) {
+              w = ExpNeg(d2 * k);
+            } else if (weight == CellWeight::kLinear) {
+              for (int l = 0; l < kLanes; ++l) w[l] = 1 - std::sqrt(std::max(0.0f, d2[l])) * inv_r;
+            } else {
+              w = Lanes{} + 1.0f;
+            }
+            w = (Lanes)((LaneMask)w & in);
+            sw += w;
+            swx += w * dx;
+            swy += w * dy;
+            swz += w * z;
+            swzz += w * z * z;
+          }
+        }
+        const double tw = Sum(sw);
+        if (!(tw > 0)) continue;
+        const std::size_t c = g->Index(col, row);
+        const double mean = Sum(swz) / tw;
+        g->altitude[c] = float(b.z_ref + z0 + mean);
+        g->altitude_std[c] = float(std::sqrt(std::max(0.0, Sum(swzz) / tw - mean * mean)));
+        g->mask[c] = 1;
+        g->centroid_dx[c] = float(Sum(swx) / tw);
+        g->centroid_dy[c] = float(Sum(swy) / tw);
+      }
+    }
+  });
 }
 
 }  // namespace
@@ -68,84 +227,70 @@ AltitudeGrid BuildAltitudeGrid(const std::vector<Eigen::Vector3d>& points, const
   g.centroid_dx.assign(spec.size(), 0.0f);
   g.centroid_dy.assign(spec.size(), 0.0f);
   const int margin = int(std::ceil(dist_thresh / spec.spacing));
-  const Buckets b = Bucket(points, spec, margin);
-  const double r2 = dist_thresh * dist_thresh;
-  const double sigma = dist_thresh / 2;
-  const double inv_2s2 = 1.0 / (2 * sigma * sigma);
-  // Gaussian weights from a table over d^2 (the exp per point and cell dominated the time).
-  constexpr int kTable = 2048;
-  std::vector<double> gauss(kTable + 1);
-  for (int k = 0; k <= kTable; ++k) gauss[k] = std::exp(-(r2 * k / kTable) * inv_2s2);
-  const double to_table = kTable / r2;
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-  arena.execute([&] {
-    tbb::parallel_for(tbb::blocked_range<int>(0, spec.rows), [&](const tbb::blocked_range<int>& rows) {
-      for (int row = rows.begin(); row < rows.end(); ++row) {
-        for (int col = 0; col < spec.cols; ++col) {
-          const Eigen::Vector2d c = spec.Centre(col, row);
-          double sw = 0, swz = 0, swzz = 0, swx = 0, swy = 0, z0 = std::numeric_limits<double>::quiet_NaN();
-          // Bucket (col, row) of the widened grid is spec cell (col - margin, row - margin).
-          for (int br = row; br <= row + 2 * margin; ++br) {
-            const std::size_t base = std::size_t(br) * b.cols;
-            const std::uint32_t begin = b.start[base + col], end = b.start[base + col + 2 * margin + 1];
-            for (std::uint32_t k = begin; k < end; ++k) {
-              const Eigen::Vector3d& p = b.xyz[k];
-              const double dx = p.x() - c.x(), dy = p.y() - c.y();
-              const double d2 = dx * dx + dy * dy;
-              if (d2 >= r2) continue;
-              double w = 1;
-              if (weight == CellWeight::kGaussian) w = gauss[int(d2 * to_table)];
-              else if (weight == CellWeight::kLinear) w = 1 - std::sqrt(d2) / dist_thresh;
-              if (std::isnan(z0)) z0 = p.z();  // sums about a local height keep the variance exact
-              const double z = p.z() - z0;
-              sw += w;
-              swx += w * dx;
-              swy += w * dy;
-              swz += w * z;
-              swzz += w * z * z;
-            }
-          }
-          if (!(sw > 0)) continue;
-          const std::size_t i = g.Index(col, row);
-          const double mean = swz / sw;
-          g.altitude[i] = float(z0 + mean);
-          g.altitude_std[i] = float(std::sqrt(std::max(0.0, swzz / sw - mean * mean)));
-          g.mask[i] = 1;
-          g.centroid_dx[i] = float(swx / sw);
-          g.centroid_dy[i] = float(swy / sw);
-        }
-      }
-    });
-  });
+  arena.execute([&] { FillCells(Bucket(points, spec, margin), spec, dist_thresh, weight, &g); });
   g.valid = std::size_t(std::count(g.mask.begin(), g.mask.end(), 1));
   return g;
 }
 
-std::vector<Eigen::Vector3d> TopSurface(const std::vector<Eigen::Vector3d>& points, double cell, double depth) {
-  if (points.empty()) return {};
-  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
-  for (const Eigen::Vector3d& p : points)
-    if (p.allFinite()) lo = lo.cwiseMin(p.head<2>()), hi = hi.cwiseMax(p.head<2>());
+std::vector<Eigen::Vector3d> TopSurface(const std::vector<Eigen::Vector3d>& input, double cell, double depth, const Eigen::Vector3d& origin,
+                                        double scale) {
+  if (input.empty()) return {};
+  // The points as the output has them (mapping on the fly spares a full-size copy of the input).
+  auto point = [&](std::size_t i) -> Eigen::Vector3d { return (input[i] - origin) * scale; };
+  const std::size_t count = input.size();
+  using Box = std::pair<Eigen::Vector2d, Eigen::Vector2d>;
+  const Box empty(Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()),
+                  Eigen::Vector2d::Constant(-std::numeric_limits<double>::infinity()));
+  const Box box = tbb::parallel_reduce(
+      tbb::blocked_range<std::size_t>(0, count, 1 << 15), empty,
+      [&](const tbb::blocked_range<std::size_t>& r, Box b) {
+        for (std::size_t i = r.begin(); i < r.end(); ++i) {
+          const Eigen::Vector3d p = point(i);
+          if (p.allFinite()) b.first = b.first.cwiseMin(p.head<2>()), b.second = b.second.cwiseMax(p.head<2>());
+        }
+        return b;
+      },
+      [](const Box& a, const Box& b) { return Box(a.first.cwiseMin(b.first), a.second.cwiseMax(b.second)); });
+  const Eigen::Vector2d lo = box.first, hi = box.second;
   if (!(hi.x() >= lo.x())) return {};
   const GridSpec spec = GridSpec::Covering(lo, hi, cell);
   std::vector<float> top(spec.size(), -std::numeric_limits<float>::infinity());
-  std::vector<std::uint32_t> bucket(points.size());
   const double inv = 1 / cell;
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    const Eigen::Vector3d& p = points[i];
-    if (!p.allFinite()) {
-      bucket[i] = std::uint32_t(-1);
-      continue;
-    }
+  auto bucket_of = [&](const Eigen::Vector3d& p) {
     const int c = std::clamp(int((p.x() - spec.left) * inv), 0, spec.cols - 1);
     const int r = std::clamp(int((spec.top - p.y()) * inv), 0, spec.rows - 1);
-    bucket[i] = std::uint32_t(std::size_t(r) * spec.cols + c);
-    top[bucket[i]] = std::max(top[bucket[i]], float(p.z()));
-  }
-  std::vector<Eigen::Vector3d> out;
-  out.reserve(points.size());
-  for (std::size_t i = 0; i < points.size(); ++i)
-    if (bucket[i] != std::uint32_t(-1) && points[i].z() >= double(top[bucket[i]]) - depth) out.push_back(points[i]);
+    return std::size_t(r) * spec.cols + c;
+  };
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, count, 1 << 15), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i) {
+      const Eigen::Vector3d p = point(i);
+      if (!p.allFinite()) continue;
+      std::atomic_ref<float> t(top[bucket_of(p)]);
+      const float z = float(p.z());
+      float seen = t.load(std::memory_order_relaxed);
+      while (z > seen && !t.compare_exchange_weak(seen, z, std::memory_order_relaxed)) {
+      }
+    }
+  });
+  // Kept points in input order: fixed chunks counted, then written in parallel at their offsets.
+  auto kept = [&](const Eigen::Vector3d& p) { return p.allFinite() && p.z() >= double(top[bucket_of(p)]) - depth; };
+  const std::size_t chunk = 1 << 16, chunks = (count + chunk - 1) / chunk;
+  std::vector<std::size_t> offset(chunks + 1, 0);
+  tbb::parallel_for(std::size_t(0), chunks, [&](std::size_t k) {
+    const std::size_t end = std::min(count, (k + 1) * chunk);
+    for (std::size_t i = k * chunk; i < end; ++i) offset[k + 1] += kept(point(i));
+  });
+  for (std::size_t k = 0; k < chunks; ++k) offset[k + 1] += offset[k];
+  std::vector<Eigen::Vector3d> out(offset[chunks]);
+  tbb::parallel_for(std::size_t(0), chunks, [&](std::size_t k) {
+    const std::size_t end = std::min(count, (k + 1) * chunk);
+    std::size_t j = offset[k];
+    for (std::size_t i = k * chunk; i < end; ++i) {
+      const Eigen::Vector3d p = point(i);
+      if (kept(p)) out[j++] = p;
+    }
+  });
   return out;
 }
 
@@ -161,7 +306,7 @@ AltitudeGrid Downsample(const AltitudeGrid& fine) {
   g.centroid_dx.assign(g.spec.size(), 0.0f);
   g.centroid_dy.assign(g.spec.size(), 0.0f);
   const double q = fine.spec.spacing / 2;  // a child's centre from its parent's
-  for (int row = 0; row < g.spec.rows; ++row)
+  tbb::parallel_for(0, g.spec.rows, [&](int row) {
     for (int col = 0; col < g.spec.cols; ++col) {
       double n = 0, sz = 0, szz = 0, svar = 0, sx = 0, sy = 0;
       for (int dr = 0; dr < 2; ++dr)
@@ -187,6 +332,7 @@ AltitudeGrid Downsample(const AltitudeGrid& fine) {
       g.centroid_dx[i] = float(sx / n);
       g.centroid_dy[i] = float(sy / n);
     }
+  });
   g.valid = std::size_t(std::count(g.mask.begin(), g.mask.end(), 1));
   return g;
 }

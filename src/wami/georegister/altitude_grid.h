@@ -34,7 +34,8 @@ struct AltitudeGrid {
   // sit on one side, and the mean altitude belongs there rather than at the centre.
   std::vector<float> centroid_dx, centroid_dy;
   std::size_t valid = 0;            // cells in the mask
-  double CentroidOffset(std::size_t i) const { return std::hypot(centroid_dx[i], centroid_dy[i]); }
+  double CentroidOffset(std::size_t i) const { return std::sqrt(CentroidOffset2(i)); }
+  double CentroidOffset2(std::size_t i) const { return double(centroid_dx[i]) * centroid_dx[i] + double(centroid_dy[i]) * centroid_dy[i]; }
   bool In(int col, int row) const { return col >= 0 && row >= 0 && col < spec.cols && row < spec.rows; }
   std::size_t Index(int col, int row) const { return std::size_t(row) * spec.cols + col; }
 };
@@ -54,7 +55,10 @@ AltitudeGrid BuildAltitudeGrid(const std::vector<Eigen::Vector3d>& points, const
 // The points a LIDAR would see from above: those within `depth` of the highest point of their `cell` x
 // `cell` bucket. Drops the wall points a reconstruction from oblique views holds (LIDAR has none), which
 // would otherwise pull the mean altitude down along every roof edge.
-std::vector<Eigen::Vector3d> TopSurface(const std::vector<Eigen::Vector3d>& points, double cell, double depth);
+// The points are first mapped to (p - origin) * scale (e.g. CRS units to local metres), and `cell` and
+// `depth` are in the mapped units; the output holds the mapped points, in input order.
+std::vector<Eigen::Vector3d> TopSurface(const std::vector<Eigen::Vector3d>& points, double cell, double depth,
+                                        const Eigen::Vector3d& origin = Eigen::Vector3d::Zero(), double scale = 1);
 
 // The next pyramid level: 2 x 2 cells into one; altitude the mean of the children in the mask, std
 // that of their union (mean child variance plus the variance of the child means), centroid their mean.

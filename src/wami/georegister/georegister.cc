@@ -2,14 +2,15 @@
 
 #include <fmt/format.h>
 #include <tbb/blocked_range.h>
-#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 #include <tbb/task_arena.h>
 
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
 
 #include "wami/core/error.h"
@@ -34,25 +35,38 @@ CellWeight WeightOf(const std::string& name) {
   return CellWeight::kUniform;
 }
 
-// Bilinear altitude of a height grid at a local position, and its gradient (d/dx, d/dy); false unless
-// the four cells are in the mask (and, when `max_offset` is given, their points' centroids lie within it
-// of the cell centres).
-bool HeightAt(const AltitudeGrid& g, double x, double y, double* z, double max_offset = 1e30, Eigen::Vector2d* gradient = nullptr) {
-  const Eigen::Vector2d u = g.spec.CellAt({x, y});
-  const int c0 = int(std::floor(u.x())), r0 = int(std::floor(u.y()));
-  if (c0 < 0 || r0 < 0 || c0 + 1 >= g.spec.cols || r0 + 1 >= g.spec.rows) return false;
-  const std::size_t i00 = g.Index(c0, r0), i10 = i00 + 1, i01 = i00 + g.spec.cols, i11 = i01 + 1;
-  if (!(g.mask[i00] && g.mask[i10] && g.mask[i01] && g.mask[i11])) return false;
-  if (max_offset < 1e30 && (g.CentroidOffset(i00) > max_offset || g.CentroidOffset(i10) > max_offset ||
-                            g.CentroidOffset(i01) > max_offset || g.CentroidOffset(i11) > max_offset))
-    return false;
-  const double fx = u.x() - c0, fy = u.y() - r0;
-  const double h00 = g.altitude[i00], h10 = g.altitude[i10], h01 = g.altitude[i01], h11 = g.altitude[i11];
+// The heights a bilinear lookup may use: a grid's altitude where it is in the mask (and, when
+// `max_offset` is given, where its points' centroid lies within that of the cell centre), NaN elsewhere.
+// One float array, so the refinement's lookups touch a quarter of the memory of the grid's own arrays.
+struct HeightField {
+  GridSpec spec;
+  std::vector<float> z;
+};
+
+HeightField HeightsOf(const AltitudeGrid& g, double max_offset = std::numeric_limits<double>::infinity()) {
+  HeightField f{g.spec, std::vector<float>(g.spec.size(), std::numeric_limits<float>::quiet_NaN())};
+  const double m2 = max_offset * max_offset;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, f.z.size(), 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t i = r.begin(); i < r.end(); ++i)
+      if (g.mask[i] && g.CentroidOffset2(i) <= m2) f.z[i] = g.altitude[i];
+  });
+  return f;
+}
+
+// Bilinear height at a local position, and its gradient (d/dx, d/dy); false unless all four cells have one.
+bool HeightAt(const HeightField& f, double x, double y, double* z, Eigen::Vector2d* gradient = nullptr) {
+  const Eigen::Vector2d u = f.spec.CellAt({x, y});
+  const double fc = std::floor(u.x()), fr = std::floor(u.y());
+  if (!(fc >= 0 && fr >= 0 && fc + 1 < f.spec.cols && fr + 1 < f.spec.rows)) return false;
+  const std::size_t i00 = std::size_t(fr) * f.spec.cols + std::size_t(fc), i01 = i00 + f.spec.cols;
+  const double h00 = f.z[i00], h10 = f.z[i00 + 1], h01 = f.z[i01], h11 = f.z[i01 + 1];
+  if (std::isnan(h00 + h10 + h01 + h11)) return false;
+  const double fx = u.x() - fc, fy = u.y() - fr;
   *z = (1 - fx) * (1 - fy) * h00 + fx * (1 - fy) * h10 + (1 - fx) * fy * h01 + fx * fy * h11;
   if (gradient) {
     // Columns run east, rows south.
-    *gradient = Eigen::Vector2d(((1 - fy) * (h10 - h00) + fy * (h11 - h01)) / g.spec.spacing,
-                                -((1 - fx) * (h01 - h00) + fx * (h11 - h10)) / g.spec.spacing);
+    *gradient = Eigen::Vector2d(((1 - fy) * (h10 - h00) + fy * (h11 - h01)) / f.spec.spacing,
+                                -((1 - fx) * (h01 - h00) + fx * (h11 - h10)) / f.spec.spacing);
   }
   return true;
 }
@@ -88,13 +102,13 @@ constexpr double kInteriorFraction = 0.25;
 
 // Vertical distance, scaled to the reference, of reference point p from the transformed model surface,
 // and optionally its derivatives by the left perturbation (dt, dw, ds) of PivotSim::Perturbed.
-bool Residual(const AltitudeGrid& model, const PivotSim& T, const Eigen::Vector3d& p, double* r, double max_offset,
+bool Residual(const HeightField& model, const PivotSim& T, const Eigen::Vector3d& p, double* r,
               Eigen::Matrix<double, 7, 1>* jacobian = nullptr) {
   const Eigen::Vector3d v = p - T.c - T.t;
   const Eigen::Vector3d q = T.c + T.R.transpose() * v / T.s;
   double h;
   Eigen::Vector2d grad;
-  if (!HeightAt(model, q.x(), q.y(), &h, max_offset, jacobian ? &grad : nullptr)) return false;
+  if (!HeightAt(model, q.x(), q.y(), &h, jacobian ? &grad : nullptr)) return false;
   *r = T.s * (q.z() - h);
   if (jacobian) {
     // r = s (q_z - h(q_x, q_y)): dr/dq = s (-h_x, -h_y, 1); q = c + R^T v / s with v = p - c - t.
@@ -109,6 +123,53 @@ bool Residual(const AltitudeGrid& model, const PivotSim& T, const Eigen::Vector3
   return true;
 }
 
+using Vec7 = Eigen::Matrix<double, 7, 1>;
+using Mat7 = Eigen::Matrix<double, 7, 7>;
+
+// Residual of every point at X (NaN where it has none, or where its `weights` entry is 0) and, when
+// `jacobian` is given, its derivatives.
+void Linearise(const HeightField& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights, const PivotSim& X,
+               std::vector<double>* residual, std::vector<Vec7>* jacobian) {
+  residual->resize(points.size());
+  if (jacobian) jacobian->resize(points.size());
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 8192), [&](const tbb::blocked_range<std::size_t>& range) {
+    for (std::size_t i = range.begin(); i < range.end(); ++i) {
+      double r;
+      const bool ok = (!weights || (*weights)[i] > 0) && Residual(model, X, points[i], &r, jacobian ? &(*jacobian)[i] : nullptr);
+      (*residual)[i] = ok ? r : std::numeric_limits<double>::quiet_NaN();
+    }
+  });
+}
+
+// Cauchy scale from the MAD of the finite residuals; NaN when fewer than 50 have one.
+double CauchyScale(const std::vector<double>& residual) {
+  std::vector<double> abs_r;
+  abs_r.reserve(residual.size());
+  for (double r : residual)
+    if (std::isfinite(r)) abs_r.push_back(std::abs(r));
+  if (abs_r.size() < 50) return std::numeric_limits<double>::quiet_NaN();
+  return 2.385 * std::max(1e-3, 1.4826 * Median(abs_r));
+}
+
+// Normal equations of the robustly weighted Gauss-Newton step.
+struct NormalEquations {
+  Mat7 H = Mat7::Zero();
+  Vec7 g = Vec7::Zero();
+  void Add(const Vec7& J, double r, double w) {
+    H.noalias() += w * J * J.transpose();
+    g.noalias() += w * r * J;
+  }
+  NormalEquations& operator+=(const NormalEquations& o) {
+    H += o.H, g += o.g;
+    return *this;
+  }
+};
+
+double CauchyWeight(double r, double cauchy) {
+  const double u = r / cauchy;
+  return 1 / (1 + u * u);
+}
+
 struct RefineOutcome {
   PivotSim T;
   int iterations = 0;
@@ -118,92 +179,73 @@ struct RefineOutcome {
 
 // Robust (Cauchy, scale from the MAD) Gauss-Newton over the 7 parameters with an analytic Jacobian and
 // a doubling line search along each step (the robust problem creeps otherwise). `weights` (optional)
-// multiply each point's robust weight (the bootstrap's block multiplicities).
-RefineOutcome Refine(const AltitudeGrid& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
-                     PivotSim T, int iterations, double radius, double max_offset) {
-  using Vec7 = Eigen::Matrix<double, 7, 1>;
-  using Mat7 = Eigen::Matrix<double, 7, 7>;
+// multiply each point's robust weight. One pass over the points linearises at each accepted transform;
+// the line search's trials evaluate residuals only. Sums are reduced in a fixed order, so the result
+// does not depend on the thread schedule.
+RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
+                     PivotSim T, int iterations, double radius, double tolerance) {
   RefineOutcome out;
-  std::vector<double> residual(points.size());
-  auto residuals = [&](const PivotSim& X) {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 8192), [&](const tbb::blocked_range<std::size_t>& range) {
-      for (std::size_t i = range.begin(); i < range.end(); ++i) {
-        double r;
-        residual[i] = (!weights || (*weights)[i] > 0) && Residual(model, X, points[i], &r, max_offset) ? r
-                                                                                                   : std::numeric_limits<double>::quiet_NaN();
-      }
-    });
-  };
+  const std::size_t n = points.size();
+  std::vector<double> residual, trial;
+  std::vector<Vec7> jacobian;
+  auto weight_of = [&](std::size_t i) { return weights ? double((*weights)[i]) : 1.0; };
   // Robust cost over the points that have a residual at the current transform; one that loses its
-  // residual at X keeps its current cost, so cells entering or leaving the overlap do not make the cost
-  // jump (they would swamp the smooth change a small step makes).
-  std::vector<double> current;
-  auto cost = [&](const PivotSim& X, double c) {
-    residuals(X);
-    double sum = 0;
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      if (!std::isfinite(current[i])) continue;
-      const double bw = weights ? (*weights)[i] : 1.0;
-      const double u = (std::isfinite(residual[i]) ? residual[i] : current[i]) / c;
-      sum += bw * 0.5 * c * c * std::log1p(u * u);
-    }
-    return sum;
+  // residual at a trial keeps its current cost, so cells entering or leaving the overlap do not make the
+  // cost jump (they would swamp the smooth change a small step makes).
+  auto cost = [&](const std::vector<double>& at, double c) {
+    return tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<std::size_t>(0, n, 8192), 0.0,
+        [&](const tbb::blocked_range<std::size_t>& range, double sum) {
+          for (std::size_t i = range.begin(); i < range.end(); ++i) {
+            if (!std::isfinite(residual[i])) continue;
+            const double u = (std::isfinite(at[i]) ? at[i] : residual[i]) / c;
+            sum += weight_of(i) * 0.5 * c * c * std::log1p(u * u);
+          }
+          return sum;
+        },
+        std::plus<double>());
   };
+  Linearise(model, points, weights, T, &residual, &jacobian);
   for (int it = 0; it < iterations; ++it) {
-    residuals(T);
-    std::vector<double> abs_r;
-    abs_r.reserve(points.size());
-    for (double r : residual)
-      if (std::isfinite(r)) abs_r.push_back(std::abs(r));
-    if (abs_r.size() < 50) break;
-    const double cauchy = 2.385 * std::max(1e-3, 1.4826 * Median(abs_r));
-    struct Acc {
-      Mat7 H = Mat7::Zero();
-      Vec7 g = Vec7::Zero();
-    };
-    tbb::enumerable_thread_specific<Acc> accs;
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 4096), [&](const tbb::blocked_range<std::size_t>& range) {
-      Acc& a = accs.local();
-      for (std::size_t i = range.begin(); i < range.end(); ++i) {
-        if (!std::isfinite(residual[i])) continue;
-        const double bw = weights ? (*weights)[i] : 1.0;
-        double r;
-        Vec7 J;
-        if (!Residual(model, T, points[i], &r, max_offset, &J)) continue;
-        const double u = r / cauchy;
-        const double w = bw / (1 + u * u);
-        a.H.noalias() += w * J * J.transpose();
-        a.g.noalias() += w * r * J;
-      }
-    });
-    Mat7 H = Mat7::Zero();
-    Vec7 g = Vec7::Zero();
-    for (const Acc& a : accs) H += a.H, g += a.g;
+    const double cauchy = CauchyScale(residual);
+    if (!std::isfinite(cauchy)) break;
+    const NormalEquations ne = tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<std::size_t>(0, n, 8192), NormalEquations(),
+        [&](const tbb::blocked_range<std::size_t>& range, NormalEquations a) {
+          for (std::size_t i = range.begin(); i < range.end(); ++i)
+            if (std::isfinite(residual[i])) a.Add(jacobian[i], residual[i], weight_of(i) * CauchyWeight(residual[i], cauchy));
+          return a;
+        },
+        [](NormalEquations a, const NormalEquations& b) { return a += b; });
+    Mat7 H = ne.H;
     H.diagonal() *= 1 + 1e-9;
-    const Vec7 d = -H.ldlt().solve(g);
+    const Vec7 d = -H.ldlt().solve(ne.g);
     if (!d.allFinite()) break;
     // Doubling line search: the best of 1, 2, 4, ... steps (or halving when a full step does not help).
-    current = residual;
-    const double c0 = cost(T, cauchy);
-    double alpha = 1, best = cost(T.Perturbed(d), cauchy);
+    auto trial_cost = [&](double a) {
+      Linearise(model, points, weights, T.Perturbed(a * d), &trial, nullptr);
+      return cost(trial, cauchy);
+    };
+    const double c0 = cost(residual, cauchy);
+    double alpha = 1, best = trial_cost(1);
     if (best < c0) {
       for (double a2 = 2; a2 <= 32; a2 *= 2) {
-        const double c2 = cost(T.Perturbed(a2 * d), cauchy);
+        const double c2 = trial_cost(a2);
         if (!(c2 < best)) break;
         best = c2, alpha = a2;
       }
     } else {
       for (alpha = 0.5; alpha > 1e-3; alpha *= 0.5)
-        if ((best = cost(T.Perturbed(alpha * d), cauchy)) < c0) break;
+        if ((best = trial_cost(alpha)) < c0) break;
       if (!(best < c0)) break;  // no descent along the step: converged
     }
     T = T.Perturbed(alpha * d);
     out.iterations = it + 1;
+    Linearise(model, points, weights, T, &residual, &jacobian);
     const double moved = alpha * std::max(d.head<3>().norm(), (d.segment<3>(3).norm() + std::abs(d[6])) * radius);
-    if (moved < 2e-4) break;
+    if (moved < tolerance) break;
   }
   // Final statistics.
-  residuals(T);
   std::vector<double> abs_r;
   double sum2 = 0;
   for (double r : residual) {
@@ -224,24 +266,31 @@ RefineOutcome Refine(const AltitudeGrid& model, const std::vector<Eigen::Vector3
 
 // Reference cells in the mask as 3D points: the weighted centroid of their points, the mean altitude.
 std::vector<Eigen::Vector3d> GridPoints(const AltitudeGrid& g) {
-  std::vector<Eigen::Vector3d> pts;
-  for (int row = 0; row < g.spec.rows; ++row)
+  std::vector<std::size_t> offset(g.spec.rows + 1, 0);
+  tbb::parallel_for(0, g.spec.rows, [&](int row) {
+    offset[row + 1] = std::size_t(std::count(g.mask.begin() + g.Index(0, row), g.mask.begin() + g.Index(0, row) + g.spec.cols, 1));
+  });
+  for (int row = 0; row < g.spec.rows; ++row) offset[row + 1] += offset[row];
+  std::vector<Eigen::Vector3d> pts(offset[g.spec.rows]);
+  tbb::parallel_for(0, g.spec.rows, [&](int row) {
+    std::size_t k = offset[row];
     for (int col = 0; col < g.spec.cols; ++col) {
       const std::size_t i = g.Index(col, row);
       if (!g.mask[i]) continue;
       const Eigen::Vector2d c = g.spec.Centre(col, row);
-      pts.emplace_back(c.x() + g.centroid_dx[i], c.y() + g.centroid_dy[i], g.altitude[i]);
+      pts[k++] = Eigen::Vector3d(c.x() + g.centroid_dx[i], c.y() + g.centroid_dy[i], g.altitude[i]);
     }
+  });
   return pts;
 }
 
 // The baseline without decoupling: exhaustive (dx, dy, dz) search of the mean absolute altitude
 // difference on the coarsest level, then +-1 cell in all three per finer level.
-Eigen::Vector3d JointSearch(const std::vector<AltitudeGrid>& ref, const std::vector<AltitudeGrid>& model, double max_offset,
+Eigen::Vector3d JointSearch(const std::vector<const AltitudeGrid*>& ref, const std::vector<const AltitudeGrid*>& model, double max_offset,
                             int* evaluations) {
   auto cost = [&](int level, const Eigen::Vector3d& d) {
-    const AltitudeGrid& r = ref[level];
-    const AltitudeGrid& m = model[level];
+    const AltitudeGrid& r = *ref[level];
+    const AltitudeGrid& m = *model[level];
     // Integer cell shifts on a shared lattice: model cell (c, r) lands on reference cell (c + kx, r - ky).
     const int kx = int(std::lround(d.x() / r.spec.spacing)), ky = int(std::lround(d.y() / r.spec.spacing));
     const int oc = int(std::lround((m.spec.left - r.spec.left) / r.spec.spacing)) + kx;
@@ -264,7 +313,7 @@ Eigen::Vector3d JointSearch(const std::vector<AltitudeGrid>& ref, const std::vec
     return n >= 200 ? sum / n : std::numeric_limits<double>::infinity();
   };
   const int top = int(ref.size()) - 1;
-  const double sp = ref[top].spec.spacing;
+  const double sp = ref[top]->spec.spacing;
   const int reach = int(std::ceil(max_offset / sp));
   Eigen::Vector3d best = Eigen::Vector3d::Zero();
   double best_cost = std::numeric_limits<double>::infinity();
@@ -276,7 +325,7 @@ Eigen::Vector3d JointSearch(const std::vector<AltitudeGrid>& ref, const std::vec
         if (c < best_cost) best_cost = c, best = d;
       }
   for (int level = top - 1; level >= 0; --level) {
-    const double s = ref[level].spec.spacing;
+    const double s = ref[level]->spec.spacing;
     const Eigen::Vector3d centre = best;
     best_cost = std::numeric_limits<double>::infinity();
     for (int iz = -2; iz <= 2; ++iz)
@@ -326,6 +375,7 @@ void GeoregisterOptions::Check() const {
   if (candidates < 1 || candidates > 20) fail(fmt::format("candidates must be in [1, 20], got {}", candidates));
   if (search != "decoupled" && search != "joint") fail("search must be decoupled or joint, got '" + search + "'");
   if (refine_iterations < 1 || refine_iterations > 200) fail(fmt::format("refine_iterations must be in [1, 200], got {}", refine_iterations));
+  if (!(refine_tolerance_m > 0 && refine_tolerance_m <= 1)) fail(fmt::format("refine_tolerance_m must be in (0, 1], got {}", refine_tolerance_m));
   if (refine_max_cells < 1000) fail(fmt::format("refine_max_cells must be >= 1000, got {}", refine_max_cells));
   if (bootstrap < 0 || bootstrap > 1000) fail(fmt::format("bootstrap must be in [0, 1000], got {}", bootstrap));
   if (!(bootstrap_block_m > 0)) fail(fmt::format("bootstrap_block_m must be > 0, got {}", bootstrap_block_m));
@@ -415,9 +465,10 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     return v;
   };
   auto t0 = std::chrono::steady_clock::now();
-  std::vector<Eigen::Vector3d> mpts = to_local(model);
+  const std::vector<Eigen::Vector3d> mpts =
+      o.top_surface ? arena.execute([&] { return TopSurface(model.xyz, o.top_surface_cell_m, o.top_surface_depth_m, origin, mpu); })
+                    : to_local(model);
   const std::vector<Eigen::Vector3d> rpts_all = to_local(reference);
-  if (o.top_surface) mpts = TopSurface(mpts, o.top_surface_cell_m, o.top_surface_depth_m);
   rep.model_top_points = mpts.size();
   rep.prepare_seconds = Seconds(t0);
   auto local_box = [&](const Eigen::AlignedBox2d& b) {
@@ -449,15 +500,21 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   t0 = std::chrono::steady_clock::now();
   const int levels = PyramidLevels(s, o.max_offset_m, std::min(rep.model_cells, rep.reference_cells));
   rep.pyramid_levels = levels;
-  std::vector<AltitudeGrid> mpyr{mg}, rpyr{rg};
-  for (int k = 1; k < levels; ++k) {
-    mpyr.push_back(Downsample(mpyr.back()));
-    rpyr.push_back(Downsample(rpyr.back()));
-  }
+  // Levels 1.. are new grids; level 0 is the grids themselves (not copied).
+  std::vector<AltitudeGrid> mcoarse, rcoarse;
+  mcoarse.reserve(levels);
+  rcoarse.reserve(levels);
+  std::vector<const AltitudeGrid*> mpyr{&mg}, rpyr{&rg};
+  arena.execute([&] {
+    for (int k = 1; k < levels; ++k) {
+      mpyr.push_back(&mcoarse.emplace_back(Downsample(*mpyr.back())));
+      rpyr.push_back(&rcoarse.emplace_back(Downsample(*rpyr.back())));
+    }
+  });
   std::vector<BandGrid> mband, rband;
   for (int k = 0; k < levels; ++k) {
-    mband.push_back(BandsOf(mpyr[k]));
-    rband.push_back(BandsOf(rpyr[k]));
+    mband.push_back(BandsOf(*mpyr[k]));
+    rband.push_back(BandsOf(*rpyr[k]));
   }
   const Eigen::Vector2d pivot = Eigen::Vector2d::Zero();
   rep.pyramid_seconds = Seconds(t0);
@@ -481,12 +538,12 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
       result.align.search_seconds = Seconds(t0);
       result.align.evaluations = evals;
       result.align.coarsest_level = levels - 1;
-      result.align.coarse_spacing_m = rpyr.back().spec.spacing;
+      result.align.coarse_spacing_m = rpyr.back()->spec.spacing;
       result.align.transform.translation = d.head<2>();
       joint_dz = d.z();
       // The same local optimisation as the decoupled path, from the joint search's translation.
       AlignOptions local = ao;
-      local.max_offset_m = std::max(2 * rpyr.back().spec.spacing, s);
+      local.max_offset_m = std::max(2 * rpyr.back()->spec.spacing, s);
       std::vector<BandGrid> r1(rband.begin(), rband.begin() + std::max(1, levels - 1)),
           m1(mband.begin(), mband.begin() + std::max(1, levels - 1));
       // Shift the model bands by the joint estimate, then search a small window around it.
@@ -522,15 +579,26 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
 
   // Altitude: the median altitude difference over the combined mask (minimises the mean |difference|).
   t0 = std::chrono::steady_clock::now();
-  const std::vector<Eigen::Vector3d> rcells = GridPoints(rg);
+  const std::vector<Eigen::Vector3d> rcells = arena.execute([&] { return GridPoints(rg); });
+  const HeightField model_heights = arena.execute([&] { return HeightsOf(mg); });
+  // The inverse similarity as an affine map (its sine and cosine once, not per cell).
+  const Eigen::Vector2d q0 = al.transform.Invert(Eigen::Vector2d::Zero(), pivot);
+  const Eigen::Vector2d qx = al.transform.Invert(Eigen::Vector2d::UnitX(), pivot) - q0, qy = al.transform.Invert(Eigen::Vector2d::UnitY(), pivot) - q0;
+  std::vector<double> dz_all(rcells.size());
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, rcells.size(), 1 << 14), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        const Eigen::Vector2d q = q0 + rcells[i].x() * qx + rcells[i].y() * qy;
+        double h;
+        dz_all[i] = HeightAt(model_heights, q.x(), q.y(), &h) ? rcells[i].z() - al.transform.scale * h : std::numeric_limits<double>::quiet_NaN();
+      }
+    });
+  });
   std::vector<double> dz, ref_alt;
-  for (const Eigen::Vector3d& p : rcells) {
-    const Eigen::Vector2d q = al.transform.Invert(p.head<2>(), pivot);
-    double h;
-    if (!HeightAt(mg, q.x(), q.y(), &h)) continue;
-    dz.push_back(p.z() - al.transform.scale * h);
-    ref_alt.push_back(p.z());
-  }
+  dz.reserve(rcells.size());
+  ref_alt.reserve(rcells.size());
+  for (std::size_t i = 0; i < rcells.size(); ++i)
+    if (!std::isnan(dz_all[i])) dz.push_back(dz_all[i]), ref_alt.push_back(rcells[i].z());
   rep.overlap_cells = dz.size();
   if (rep.overlap_cells < std::size_t(o.min_overlap_cells))
     throw Error(fmt::format("georegister: only {} grid cells overlap after the horizontal registration (need {})",
@@ -561,10 +629,11 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     for (std::size_t i = 0; i < rcells.size(); ++i)
       if (UnitFromBits(Hash(i, 0x7e41)) < keep) fit_cells.push_back(rcells[i]);
   }
+  const HeightField interior = o.refine ? arena.execute([&] { return HeightsOf(mg, kInteriorFraction * o.dist_thresh_m); }) : HeightField{};
   if (o.refine) {
     t0 = std::chrono::steady_clock::now();
     arena.execute([&] {
-      const RefineOutcome ro = Refine(mg, fit_cells, nullptr, T, o.refine_iterations, radius, kInteriorFraction * o.dist_thresh_m);
+      const RefineOutcome ro = Refine(interior, fit_cells, nullptr, T, o.refine_iterations, radius, o.refine_tolerance_m);
       T = ro.T;
       rep.refine_iterations = ro.iterations;
       rep.refine_cells = ro.cells;
@@ -610,7 +679,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
         std::fill(mult.begin(), mult.end(), 0);
         for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
         for (std::size_t i = 0; i < fit_cells.size(); ++i) w[i] = float(mult[block[i]]);
-        const RefineOutcome ro = Refine(mg, fit_cells, &w, T, 3, radius, kInteriorFraction * o.dist_thresh_m);  // from the solution
+        const RefineOutcome ro = Refine(interior, fit_cells, &w, T, 3, radius, o.refine_tolerance_m);  // from the solution
         const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
         h2 += d.horizontal_rms_m * d.horizontal_rms_m;
         v2 += d.vertical_rms_m * d.vertical_rms_m;
@@ -659,6 +728,7 @@ std::vector<float> ResidualMap(const GeoregisterResult& result) {
   const Sim3d inv = result.report.local_ref_from_model.Inverse();
   const double s = result.report.local_ref_from_model.scale;
   std::vector<float> out(rg.spec.size(), std::numeric_limits<float>::quiet_NaN());
+  const HeightField heights = HeightsOf(result.model_grid);
   for (int row = 0; row < rg.spec.rows; ++row)
     for (int col = 0; col < rg.spec.cols; ++col) {
       const std::size_t i = rg.Index(col, row);
@@ -666,7 +736,7 @@ std::vector<float> ResidualMap(const GeoregisterResult& result) {
       const Eigen::Vector2d c = rg.spec.Centre(col, row);
       const Eigen::Vector3d q = inv * Eigen::Vector3d(c.x(), c.y(), rg.altitude[i]);
       double h;
-      if (HeightAt(result.model_grid, q.x(), q.y(), &h)) out[i] = float(s * (q.z() - h));
+      if (HeightAt(heights, q.x(), q.y(), &h)) out[i] = float(s * (q.z() - h));
     }
   return out;
 }

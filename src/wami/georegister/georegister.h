@@ -39,6 +39,7 @@ struct GeoregisterOptions {
   bool refine = true;              // final robust 7-DOF refinement (tilts included) on the grids
   int refine_iterations = 30;      // most Gauss-Newton iterations of the refinement
   int refine_max_cells = 200000;   // the refinement uses at most this many reference cells (evenly thinned)
+  double refine_tolerance_m = 1e-3;  // the refinement stops when an iteration moves the model less than this
   int bootstrap = 8;               // block-bootstrap resamplings for the uncertainty; 0 = none
   double bootstrap_block_m = 50;   // bootstrap block size
   int min_overlap_cells = 500;     // fewer overlapping cells: an error
@@ -63,6 +64,7 @@ struct GeoregisterOptions {
     v("refine", refine, "final robust 7-DOF refinement, tilts included");
     v("refine_iterations", refine_iterations, "most iterations of the refinement");
     v("refine_max_cells", refine_max_cells, "most reference cells the refinement uses (evenly thinned)");
+    v("refine_tolerance_m", refine_tolerance_m, "the refinement stops when an iteration moves the model less than this, m");
     v("bootstrap", bootstrap, "block-bootstrap resamplings for the uncertainty (0 = none)");
     v("bootstrap_block_m", bootstrap_block_m, "bootstrap block size, m");
     v("min_overlap_cells", min_overlap_cells, "fewer overlapping cells: error");
