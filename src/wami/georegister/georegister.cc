@@ -41,10 +41,11 @@ CellWeight WeightOf(const std::string& name) {
 struct HeightField {
   GridSpec spec;
   std::vector<float> z;
+  double inv_spacing = 1;
 };
 
 HeightField HeightsOf(const AltitudeGrid& g, double max_offset = std::numeric_limits<double>::infinity()) {
-  HeightField f{g.spec, std::vector<float>(g.spec.size(), std::numeric_limits<float>::quiet_NaN())};
+  HeightField f{g.spec, std::vector<float>(g.spec.size(), std::numeric_limits<float>::quiet_NaN()), 1 / g.spec.spacing};
   const double m2 = max_offset * max_offset;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, f.z.size(), 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i)
@@ -55,7 +56,7 @@ HeightField HeightsOf(const AltitudeGrid& g, double max_offset = std::numeric_li
 
 // Bilinear height at a local position, and its gradient (d/dx, d/dy); false unless all four cells have one.
 bool HeightAt(const HeightField& f, double x, double y, double* z, Eigen::Vector2d* gradient = nullptr) {
-  const Eigen::Vector2d u = f.spec.CellAt({x, y});
+  const Eigen::Vector2d u((x - f.spec.left) * f.inv_spacing - 0.5, (f.spec.top - y) * f.inv_spacing - 0.5);  // GridSpec::CellAt
   const double fc = std::floor(u.x()), fr = std::floor(u.y());
   if (!(fc >= 0 && fr >= 0 && fc + 1 < f.spec.cols && fr + 1 < f.spec.rows)) return false;
   const std::size_t i00 = std::size_t(fr) * f.spec.cols + std::size_t(fc), i01 = i00 + f.spec.cols;
@@ -102,18 +103,25 @@ constexpr double kInteriorFraction = 0.25;
 
 // Vertical distance, scaled to the reference, of reference point p from the transformed model surface,
 // and optionally its derivatives by the left perturbation (dt, dw, ds) of PivotSim::Perturbed.
-bool Residual(const HeightField& model, const PivotSim& T, const Eigen::Vector3d& p, double* r,
+// A PivotSim's inverse as used per point: q = c + R^T (p - c - t) / s = M p + b.
+struct InverseMap {
+  Eigen::Matrix3d M;  // R^T / s
+  Eigen::Vector3d b;
+  explicit InverseMap(const PivotSim& T) : M(T.R.transpose() / T.s), b(T.c - M * (T.c + T.t)) {}
+};
+
+bool Residual(const HeightField& model, const PivotSim& T, const InverseMap& inv, const Eigen::Vector3d& p, double* r,
               Eigen::Matrix<double, 7, 1>* jacobian = nullptr) {
-  const Eigen::Vector3d v = p - T.c - T.t;
-  const Eigen::Vector3d q = T.c + T.R.transpose() * v / T.s;
+  const Eigen::Vector3d q = inv.M * p + inv.b;
   double h;
   Eigen::Vector2d grad;
   if (!HeightAt(model, q.x(), q.y(), &h, jacobian ? &grad : nullptr)) return false;
   *r = T.s * (q.z() - h);
   if (jacobian) {
     // r = s (q_z - h(q_x, q_y)): dr/dq = s (-h_x, -h_y, 1); q = c + R^T v / s with v = p - c - t.
+    const Eigen::Vector3d v = p - T.c - T.t;
     const Eigen::RowVector3d dr_dq = T.s * Eigen::RowVector3d(-grad.x(), -grad.y(), 1.0);
-    const Eigen::Matrix3d Rt_s = T.R.transpose() / T.s;
+    const Eigen::Matrix3d& Rt_s = inv.M;
     Eigen::Matrix3d vx;
     vx << 0, -v.z(), v.y(), v.z(), 0, -v.x(), -v.y(), v.x(), 0;
     jacobian->segment<3>(0) = -(dr_dq * Rt_s).transpose();          // dq/dt = -R^T / s
@@ -132,21 +140,25 @@ void Linearise(const HeightField& model, const std::vector<Eigen::Vector3d>& poi
                std::vector<double>* residual, std::vector<Vec7>* jacobian) {
   residual->resize(points.size());
   if (jacobian) jacobian->resize(points.size());
+  const InverseMap inv(X);
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, points.size(), 8192), [&](const tbb::blocked_range<std::size_t>& range) {
     for (std::size_t i = range.begin(); i < range.end(); ++i) {
       double r;
-      const bool ok = (!weights || (*weights)[i] > 0) && Residual(model, X, points[i], &r, jacobian ? &(*jacobian)[i] : nullptr);
+      const bool ok = (!weights || (*weights)[i] > 0) && Residual(model, X, inv, points[i], &r, jacobian ? &(*jacobian)[i] : nullptr);
       (*residual)[i] = ok ? r : std::numeric_limits<double>::quiet_NaN();
     }
   });
 }
 
-// Cauchy scale from the MAD of the finite residuals; NaN when fewer than 50 have one.
+// Cauchy scale from the MAD of the finite residuals; NaN when fewer than 50 have one. The median of at
+// most about 50 000 of them (evenly strided): as precise as the scale needs, and the serial median of
+// every residual was a tenth of the refinement's time.
 double CauchyScale(const std::vector<double>& residual) {
   std::vector<double> abs_r;
-  abs_r.reserve(residual.size());
-  for (double r : residual)
-    if (std::isfinite(r)) abs_r.push_back(std::abs(r));
+  const std::size_t stride = std::max<std::size_t>(1, residual.size() / 50000);
+  abs_r.reserve(residual.size() / stride + 1);
+  for (std::size_t i = 0; i < residual.size(); i += stride)
+    if (std::isfinite(residual[i])) abs_r.push_back(std::abs(residual[i]));
   if (abs_r.size() < 50) return std::numeric_limits<double>::quiet_NaN();
   return 2.385 * std::max(1e-3, 1.4826 * Median(abs_r));
 }
