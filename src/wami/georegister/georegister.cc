@@ -606,12 +606,15 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
       }
     });
   });
+  // The medians of at most about 200 000 overlapping cells, evenly strided (their precision is well
+  // under the refinement's, which re-estimates the altitude).
+  rep.overlap_cells = std::size_t(std::count_if(dz_all.begin(), dz_all.end(), [](double d) { return !std::isnan(d); }));
+  const std::size_t stride = std::max<std::size_t>(1, rep.overlap_cells / 200000);
   std::vector<double> dz, ref_alt;
-  dz.reserve(rcells.size());
-  ref_alt.reserve(rcells.size());
-  for (std::size_t i = 0; i < rcells.size(); ++i)
-    if (!std::isnan(dz_all[i])) dz.push_back(dz_all[i]), ref_alt.push_back(rcells[i].z());
-  rep.overlap_cells = dz.size();
+  dz.reserve(rep.overlap_cells / stride + 1);
+  ref_alt.reserve(rep.overlap_cells / stride + 1);
+  for (std::size_t i = 0, j = 0; i < rcells.size(); ++i)
+    if (!std::isnan(dz_all[i]) && j++ % stride == 0) dz.push_back(dz_all[i]), ref_alt.push_back(rcells[i].z());
   if (rep.overlap_cells < std::size_t(o.min_overlap_cells))
     throw Error(fmt::format("georegister: only {} grid cells overlap after the horizontal registration (need {})",
                             rep.overlap_cells, o.min_overlap_cells));
