@@ -311,7 +311,7 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
       const double mi = metric(t, &overlap);
       return overlap >= std::size_t(o.min_cells) ? -mi : 0.0;
     };
-    const Eigen::VectorXd x = NelderMead(cost, Eigen::VectorXd::Zero(n), Eigen::VectorXd::Constant(n, 0.75), 60 * n, 0.02,
+    const Eigen::VectorXd x = NelderMead(cost, Eigen::VectorXd::Zero(n), Eigen::VectorXd::Constant(n, 0.75), 60 * n, o.tolerance_cells,
                                          &result.evaluations);
     const Similarity2d t = unpack(x);
     *mi_out = metric(t, overlap_out);

@@ -46,6 +46,7 @@ struct AlignOptions {
   double max_scale_error = 0.01;  // bound of |scale - 1|
   int candidates = 3;             // peaks of the coarse search followed to the fine levels
   int finest_level = 0;           // the local optimisation stops at this pyramid level
+  double tolerance_cells = 0.02;  // each level's Nelder-Mead stops when its simplex is this small, in that level's cells
   bool similarity = true;         // false: translation only
   int bins = 32;                  // histogram bins per band
   int min_cells = 200;            // overlap below this at a level: that level is skipped

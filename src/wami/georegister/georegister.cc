@@ -539,6 +539,10 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   ao.candidates = o.candidates;
   ao.bins = o.mi_bins;
   ao.finest_level = (o.refine && levels > 1) ? 1 : 0;
+  // With the refinement to follow, the MI stage need only come within its reach: a tenth of a cell
+  // (0.2 m at 2 m) instead of a fiftieth halves the evaluations at the finest level, and the final
+  // errors are the same (docs/benchmarks.md).
+  ao.tolerance_cells = o.refine ? 0.1 : 0.02;
   double joint_dz = std::numeric_limits<double>::quiet_NaN();
   arena.execute([&] {
     if (o.search == "decoupled") {
