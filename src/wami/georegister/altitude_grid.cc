@@ -1,7 +1,6 @@
 #include "wami/georegister/altitude_grid.h"
 
 #include "wami/core/error.h"
-#include "wami/core/random.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -10,7 +9,6 @@
 
 #include <algorithm>
 #include <atomic>
-#include <bit>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -36,10 +34,10 @@ constexpr std::uint32_t kNone = std::numeric_limits<std::uint32_t>::max();
 // Points sorted into the buckets of a grid that is `spec` widened by `margin` cells on every side, as
 // arrays (four floats per point, so a cell's loop runs four points at a time): east and north of the
 // centre of the spec cell the bucket stands for (exact to well under a millimetre however large the
-// grid), altitude above the cloud's reference height, and the bucket's column.
+// grid), altitude (a float: 0.5 mm steps at 9 km; the sums run about a height of each cell's own), and
+// the bucket's column.
 struct Buckets {
   int margin = 0, cols = 0, rows = 0;
-  double z_ref = 0;                  // subtracted from every altitude (keeps float altitudes exact)
   std::vector<std::uint32_t> start;  // (cols * rows + 1) offsets into the arrays
   // Uninitialised storage: the scatter writes every entry once (zero-filling 16 bytes a point first
   // cost a fifth of the time), and the kLanes entries of padding past the last point are zeroed.
@@ -69,29 +67,11 @@ Buckets Bucket(const std::vector<Eigen::Vector3d>& points, const GridSpec& spec,
   b.rows = spec.rows + 2 * margin;
   const std::size_t n = std::size_t(b.cols) * b.rows;
   WAMI_CHECK(n < kNone);
-  {
-    // The median altitude of a sample chosen by the points' values, not their positions in the input, so
-    // the reference (and with it every float) is the same in any order.
-    auto bits = [](double v) { return std::bit_cast<std::uint64_t>(v); };
-    std::vector<double> sample;
-    for (const Eigen::Vector3d& p : points) {
-      if (!p.allFinite()) continue;
-      if (Mix64(bits(p.z())) % 997 == 0) sample.push_back(p.z());
-    }
-    if (sample.size() < 16) {  // a small cloud: all its points
-      sample.clear();
-      for (const Eigen::Vector3d& p : points)
-        if (p.allFinite()) sample.push_back(p.z());
-    }
-    if (!sample.empty()) {
-      std::nth_element(sample.begin(), sample.begin() + sample.size() / 2, sample.end());
-      b.z_ref = sample[sample.size() / 2];
-    }
-  }
+  const double inv = 1 / spec.spacing;
   auto bucket_of = [&](const Eigen::Vector3d& p) {
     if (!p.allFinite()) return kNone;
-    const double fc = std::floor((p.x() - spec.left) / spec.spacing) + margin;
-    const double fr = std::floor((spec.top - p.y()) / spec.spacing) + margin;
+    const double fc = std::floor((p.x() - spec.left) * inv) + margin;
+    const double fr = std::floor((spec.top - p.y()) * inv) + margin;
     if (!(fc >= 0 && fr >= 0 && fc < b.cols && fr < b.rows)) return kNone;
     return std::uint32_t(std::size_t(fr) * b.cols + std::size_t(fc));
   };
@@ -121,7 +101,7 @@ Buckets Bucket(const std::vector<Eigen::Vector3d>& points, const GridSpec& spec,
       const std::uint32_t j = std::atomic_ref<std::uint32_t>(count[k]).fetch_add(1, std::memory_order_relaxed);
       b.u[j] = float(p.x() - (spec.left + (bc - margin + 0.5) * spec.spacing));
       b.v[j] = float(p.y() - (spec.top - (br - margin + 0.5) * spec.spacing));
-      b.z[j] = float(p.z() - b.z_ref);
+      b.z[j] = float(p.z());
       b.col[j] = float(bc);
     }
   });
@@ -167,11 +147,25 @@ void FillCells(const Buckets& b, const GridSpec& spec, double dist_thresh, CellW
   tbb::parallel_for(tbb::blocked_range<int>(0, spec.rows), [&](const tbb::blocked_range<int>& rows) {
     for (int row = rows.begin(); row < rows.end(); ++row) {
       for (int col = 0; col < spec.cols; ++col) {
+        // The reference height: a point within the threshold, searched from the centre row outwards (a
+        // point beyond it, as on a roof by a street cell, would leave the variance to cancellation).
         const std::size_t centre = std::size_t(row + m) * b.cols + col + m;
-        std::uint32_t z0_at = b.start[centre] < b.start[centre + 1] ? b.start[centre] : kNone;
-        for (int i = 0; i <= 2 * m && z0_at == kNone; ++i) {
+        std::uint32_t z0_at = kNone;
+        if (b.start[centre] < b.start[centre + 1]) {
+          const std::uint32_t e = b.start[centre];
+          if (b.u[e] * b.u[e] + b.v[e] * b.v[e] < r2) z0_at = e;  // the usual case
+        }
+        for (int d = 0; d <= 2 * m && z0_at == kNone; ++d) {
+          const int i = m + (d % 2 ? (d + 1) / 2 : -d / 2);
           const std::size_t base = std::size_t(row + i) * b.cols + col;
-          if (b.start[base] < b.start[base + 2 * m + 1]) z0_at = b.start[base];
+          const float oy = float(-(i - m)) * s;
+          for (std::uint32_t e = b.start[base], end = b.start[base + 2 * m + 1]; e < end; ++e) {
+            const float dx = b.u[e] + (b.col[e] - float(col + m)) * s, dy = b.v[e] + oy;
+            if (dx * dx + dy * dy < r2) {
+              z0_at = e;
+              break;
+            }
+          }
         }
         if (z0_at == kNone) continue;
         const float z0 = b.z[z0_at], cell_col = float(col + m);
@@ -205,7 +199,7 @@ void FillCells(const Buckets& b, const GridSpec& spec, double dist_thresh, CellW
         if (!(tw > 0)) continue;
         const std::size_t c = g->Index(col, row);
         const double mean = Sum(swz) / tw;
-        g->altitude[c] = float(b.z_ref + z0 + mean);
+        g->altitude[c] = float(double(z0) + mean);
         g->altitude_std[c] = float(std::sqrt(std::max(0.0, Sum(swzz) / tw - mean * mean)));
         g->mask[c] = 1;
         g->centroid_dx[c] = float(Sum(swx) / tw);
