@@ -3,11 +3,13 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <functional>
 #include <numeric>
 
 #include "wami/calibrate/calibrate.h"
 #include "wami/calibrate/import_clif.h"
 #include "wami/calibrate/navigation.h"
+#include "wami/core/error.h"
 #include "wami/core/file_util.h"
 #include "wami/core/random.h"
 #include "wami/core/testing.h"
@@ -275,6 +277,29 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_NE(ReadFileText(dir / "cal/colmap/images.txt").find("frames/frame_000011.png"), std::string::npos);
 }
 
+TEST(CalibrateOptions, EachBoundIsChecked) {
+  EXPECT_NO_THROW(CalibrateOptions().Check());
+  auto rejects = [](const char* field, const std::function<void(CalibrateOptions&)>& set) {
+    CalibrateOptions o;
+    set(o);
+    try {
+      o.Check();
+      ADD_FAILURE() << field << ": accepted";
+    } catch (const InvalidOption& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
+  rejects("keyframe_interval_s", [](CalibrateOptions& o) { o.keyframe_interval_s = -1; });
+  rejects("resection_radius_m", [](CalibrateOptions& o) { o.resection_radius_m = 0; });
+  rejects("resection_rounds", [](CalibrateOptions& o) { o.resection_rounds = 0; });
+  rejects("min_resection_points", [](CalibrateOptions& o) { o.min_resection_points = 5; });
+  rejects("track_anchors", [](CalibrateOptions& o) { o.track_anchors = 0; });
+  rejects("track_max_shift_sigma", [](CalibrateOptions& o) { o.track_max_shift_sigma = 0; });
+  rejects("track_radius_m", [](CalibrateOptions& o) { o.track_radius_m = -5; });
+  rejects("track_span", [](CalibrateOptions& o) { o.track_span = 0; });
+  rejects("min_track_length", [](CalibrateOptions& o) { o.min_track_length = 1; });
+}
+
 // A full orbit of 36 frames with a keyframe every 3rd: the resection is starved (a window of 1 mm finds
 // no tie point), so every frame between keyframes must get its camera from the tracking through
 // consecutive frames (the last, after the last keyframe, anchored on one side only), and be registered
@@ -283,7 +308,8 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
 TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   testing::TempDir dir;
   const SimulateOptions o = SimulateOrbit(dir.path(), 36);
-  const Dataset ds = ReadDataset(dir.path());
+  Dataset ds = ReadDataset(dir.path());
+  for (FrameRecord& f : ds.frames) f.id += 1000;  // ids are not indices: outputs must name frames by id
   const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
   for (int k : {7, 33}) WriteFileAtomic(ds.Resolve(ds.frames[k].image), "not an image");
   CalibrateOptions co;
@@ -327,14 +353,15 @@ TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   ASSERT_EQ(cams["frames"].size(), 34u);  // the two unreadable frames have no camera
   EXPECT_EQ(cams["frames"][3]["source"], "keyframe");
   EXPECT_EQ(cams["frames"][4]["source"], "tracked");
-  EXPECT_EQ(cams["frames"][7]["frame"], 8);
+  EXPECT_EQ(cams["frames"][7]["frame"], 1008);
   const auto report = nlohmann::json::parse(ReadFileText(dir / "cal/calibrate_report.json"));
   EXPECT_EQ(report["between_keyframes"]["tracked"], 22);
   EXPECT_EQ(report["between_keyframes"]["interpolated"], 0);
   EXPECT_GT(report["stage_seconds"]["tracking"].get<double>(), 0);
   EXPECT_GT(report["loop_closure"]["tracks"].get<int>(), 0);
   ASSERT_EQ(report["skipped_frames"].size(), 2u);
-  EXPECT_EQ(report["skipped_frames"][0]["frame"], 7);
+  EXPECT_EQ(report["skipped_frames"][0]["frame"], 1007);
+  EXPECT_EQ(report["frames"][7]["frame"], 1008);
   EXPECT_NE(report["skipped_frames"][1]["reason"].get<std::string>().find("frame_000033"), std::string::npos);
 }
 

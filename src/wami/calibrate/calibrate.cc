@@ -1,5 +1,7 @@
 #include "wami/calibrate/calibrate.h"
 
+#include "wami/geometry/point_sets.h"
+
 #include <fmt/format.h>
 
 #include <tbb/parallel_for.h>
@@ -183,6 +185,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
 
   // Keyframes: frames with GPS/INS whose image reads (an unreadable one passes the turn to the next).
   result.source.assign(ds.frames.size(), CameraSource::kNone);
+  for (const FrameRecord& f : ds.frames) result.frame_ids.push_back(f.id);
   result.unreadable.assign(ds.frames.size(), std::string());
   double last = -1e300;
   for (int k = 0; k < int(ds.frames.size()); ++k) {
@@ -667,14 +670,11 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       centres.col(i) = -(c.RotationMatrix().transpose() * c.translation);
       fixes.col(i) = gps[own[i]];
     }
-    result.gps_offset_m = (centres - fixes).rowwise().mean();
-    const Eigen::Matrix3Xd about = (centres - fixes).colwise() - result.gps_offset_m;
-    result.gps_rms_m = std::sqrt(about.colwise().squaredNorm().mean());
-    result.gps_max_m = about.colwise().norm().maxCoeff();
-    const Sim3d fit = Sim3d::Align(centres, fixes, true);
-    double s2 = 0;
-    for (std::size_t i = 0; i < own.size(); ++i) s2 += (fit * Eigen::Vector3d(centres.col(i)) - fixes.col(i)).squaredNorm();
-    result.gps_rms_after_similarity_m = std::sqrt(s2 / double(own.size()));
+    const PointSetAgreement g = ComparePointSets(centres, fixes);
+    result.gps_offset_m = g.mean_offset;
+    result.gps_rms_m = g.RmsAboutMean();
+    result.gps_max_m = g.MaxAboutMean();
+    result.gps_rms_after_similarity_m = g.RmsAfterSimilarity();
     spdlog::info("calibrate: camera centres - GPS: mean ({:.1f}, {:.1f}, {:.1f}) m, {:.2f} m RMS about it (max {:.2f}), "
                  "{:.2f} m RMS after the best similarity",
                  result.gps_offset_m.x(), result.gps_offset_m.y(), result.gps_offset_m.z(), result.gps_rms_m, result.gps_max_m,
@@ -695,9 +695,11 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["loop_closing_pairs"] = loop_pairs;
   j["matches"] = matches;
   j["tracks"] = tracks;
-  std::vector<int> interpolated;
+  // Frames named by their dataset id, as cameras.json names them.
+  auto id = [&](std::size_t k) { return k < frame_ids.size() ? frame_ids[k] : std::int64_t(k); };
+  std::vector<std::int64_t> interpolated;
   for (std::size_t k = 0; k < source.size(); ++k)
-    if (source[k] == CameraSource::kInterpolated) interpolated.push_back(int(k));
+    if (source[k] == CameraSource::kInterpolated) interpolated.push_back(id(k));
   j["between_keyframes"] = {{"frames", between_frames}, {"resected", resected}, {"median_points", resection_median_points},
                             {"median_rms_px", resection_median_rms_px}, {"seconds", resection_seconds},
                             {"stretches_tracked", stretches}, {"tracked", tracked}, {"tracked_median_points", tracking_median_points},
@@ -724,13 +726,13 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   nlohmann::ordered_json per_frame = nlohmann::ordered_json::array();
   for (std::size_t k = 0; k < source.size(); ++k)
     if (source[k] != CameraSource::kNone)
-      per_frame.push_back({{"frame", k}, {"source", CameraSourceName(source[k])}, {"points", frame_points[k]},
+      per_frame.push_back({{"frame", id(k)}, {"source", CameraSourceName(source[k])}, {"points", frame_points[k]},
                            {"rms_px", frame_rms_px[k]}});
   j["frames"] = per_frame;
   nlohmann::ordered_json skipped = nlohmann::ordered_json::array();
   for (std::size_t k = 0; k < source.size(); ++k)
-    if (!unreadable[k].empty()) skipped.push_back({{"frame", k}, {"reason", unreadable[k]}});
-    else if (source[k] == CameraSource::kNone) skipped.push_back({{"frame", k}, {"reason", "no GPS/INS record"}});
+    if (!unreadable[k].empty()) skipped.push_back({{"frame", id(k)}, {"reason", unreadable[k]}});
+    else if (source[k] == CameraSource::kNone) skipped.push_back({{"frame", id(k)}, {"reason", "no GPS/INS record"}});
   j["skipped_frames"] = skipped;
   j["seconds"] = seconds;
   return j;

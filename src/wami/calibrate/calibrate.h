@@ -60,6 +60,7 @@ enum class CameraSource { kNone, kKeyframe, kResected, kTracked, kInterpolated }
 const char* CameraSourceName(CameraSource source);  // "none", "keyframe", "resected", "tracked", "interpolated"
 
 struct CalibrateResult {
+  std::vector<std::int64_t> frame_ids; // every frame: its dataset id (the report's "frame", as in cameras.json)
   std::vector<int> keyframes;          // frame indices
   std::vector<Rigid3d> cam_from_world; // every frame
   std::vector<CameraSource> source;    // every frame (kNone: no GPS/INS or an unreadable image: no camera)

@@ -1,5 +1,7 @@
 #include "wami/evaluate/camera_eval.h"
 
+#include "wami/geometry/point_sets.h"
+
 #include <fmt/format.h>
 
 #include <cmath>
@@ -169,26 +171,20 @@ GpsAgreement EvaluateCentresAgainstGps(const CameraSet& estimated, const Dataset
   }
   if (centres.size() < 3)
     throw Error(fmt::format("only {} frames have both a camera and a GPS fix; need 3", centres.size()));
+  Eigen::Matrix3Xd a(3, centres.size()), b(3, centres.size());
+  for (std::size_t i = 0; i < centres.size(); ++i) a.col(i) = centres[i], b.col(i) = fixes[i];
+  const PointSetAgreement agreement = ComparePointSets(a, b);
   GpsAgreement g;
   g.frames = centres.size();
-  Eigen::Matrix3Xd src(3, centres.size()), dst(3, centres.size());
+  g.mean_offset_m = agreement.mean_offset;
+  std::vector<double> about;
   for (std::size_t i = 0; i < centres.size(); ++i) {
-    src.col(i) = centres[i] - fixes[0];  // about one fix, for the precision of CRS coordinates
-    dst.col(i) = fixes[i] - fixes[0];
-  }
-  g.mean_offset_m = (src - dst).rowwise().mean();
-  std::vector<double> about, after;
-  const Sim3d s = Sim3d::Align(src, dst, true);
-  for (std::size_t i = 0; i < centres.size(); ++i) {
-    about.push_back((src.col(i) - dst.col(i) - g.mean_offset_m).norm());
-    g.per_frame.emplace_back(ids[i], src.col(i) - dst.col(i) - g.mean_offset_m);
-    after.push_back((s * Eigen::Vector3d(src.col(i)) - dst.col(i)).norm());
+    about.push_back(agreement.about_mean[i].norm());
+    g.per_frame.emplace_back(ids[i], agreement.about_mean[i]);
   }
   g.about_mean_m = SummariseDistances(about);
-  g.after_similarity_m = SummariseDistances(after);
-  // Back to CRS coordinates: fix0 + S(x - fix0) = S(x) + fix0 - s R fix0.
-  g.gps_from_estimated = s;
-  g.gps_from_estimated.translation += fixes[0] - s.scale * (s.rotation * fixes[0]);
+  g.after_similarity_m = SummariseDistances(agreement.after_similarity);
+  g.gps_from_estimated = agreement.b_from_a;
   return g;
 }
 

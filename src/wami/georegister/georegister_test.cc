@@ -196,6 +196,9 @@ TEST(Georegister, RefusesDisjointOrMismatchedInputs) {
   bad = {};
   bad.search = "sideways";
   EXPECT_THROW(bad.Check(), InvalidOption);
+  bad = {};
+  bad.refine_tolerance_m = 0;
+  EXPECT_THROW(bad.Check(), InvalidOption);
 }
 
 TEST(Georegister, TransformFileRoundTrips) {
