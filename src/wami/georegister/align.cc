@@ -71,14 +71,20 @@ Eigen::Vector2d Similarity2d::Invert(const Eigen::Vector2d& p, const Eigen::Vect
 }
 
 MiMetric::MiMetric(const BandGrid& reference, const BandGrid& model, const std::vector<Binning>& ref_bins,
-                   const std::vector<Binning>& model_bins, const Eigen::Vector2d& pivot)
+                   const std::vector<Binning>& model_bins, const Eigen::Vector2d& pivot, std::size_t max_samples)
     : ref_(reference), model_(model), ref_bins_(ref_bins), model_bins_(model_bins), pivot_(pivot) {
   const GridSpec& rs = ref_.spec;
   ref_positions_.resize(ref_.bands.size());
+  double keep = 1;
+  if (max_samples > 0) {
+    const std::size_t cells = std::size_t(std::count(ref_.mask.begin(), ref_.mask.end(), 1));
+    if (cells > max_samples) keep = double(max_samples) / double(cells);
+  }
   for (int row = 0; row < rs.rows; ++row)
     for (int col = 0; col < rs.cols; ++col) {
       const std::size_t i = std::size_t(row) * rs.cols + col;
       if (!ref_.mask[i]) continue;
+      if (keep < 1 && UnitFromBits(Hash(i, 0x5a3e)) >= keep) continue;
       // Jitter towards the neighbours that exist: +-0.5 cell when the 2 x 2 block is in the mask.
       const std::uint64_t h = Hash(i, 0x6d69);
       float jx = float(UnitFromBits(h) - 0.5), jy = float(UnitFromBits(Mix64(h)) - 0.5);
@@ -291,7 +297,7 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
   const double radius = 0.5 * std::hypot(rs0.cols * rs0.spacing, rs0.rows * rs0.spacing);
   const double max_rot = o.max_rotation_deg * M_PI / 180;
   auto optimise = [&](Similarity2d start, int level, double* mi_out, std::size_t* overlap_out) {
-    const MiMetric metric(ref_pyr[level], model_pyr[level], ref_bins, model_bins, pivot);
+    const MiMetric metric(ref_pyr[level], model_pyr[level], ref_bins, model_bins, pivot, o.max_samples);
     const double s = ref_pyr[level].spec.spacing;
     const int n = o.similarity ? 4 : 2;
     auto unpack = [&](const Eigen::VectorXd& x) {

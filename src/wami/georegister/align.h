@@ -47,6 +47,7 @@ struct AlignOptions {
   int candidates = 3;             // peaks of the coarse search followed to the fine levels
   int finest_level = 0;           // the local optimisation stops at this pyramid level
   double tolerance_cells = 0.02;  // each level's Nelder-Mead stops when its simplex is this small, in that level's cells
+  std::size_t max_samples = 0;    // the local optimisation's MI from at most about this many reference cells (0: all)
   bool similarity = true;         // false: translation only
   int bins = 32;                  // histogram bins per band
   int min_cells = 200;            // overlap below this at a level: that level is skipped
@@ -71,8 +72,10 @@ struct AlignResult {
 // values (so an additive shift of a band, e.g. altitude, does not change the metric).
 class MiMetric {
  public:
+  // `max_samples` > 0: at most about that many reference cells take part, chosen by a hash of their
+  // index (an even, fixed subset: MI from a sample of the overlap, as Mattes MI samples).
   MiMetric(const BandGrid& reference, const BandGrid& model, const std::vector<Binning>& ref_bins,
-           const std::vector<Binning>& model_bins, const Eigen::Vector2d& pivot);
+           const std::vector<Binning>& model_bins, const Eigen::Vector2d& pivot, std::size_t max_samples = 0);
   // Summed MI of the bands; *overlap receives the cells that took part.
   double operator()(const Similarity2d& t, std::size_t* overlap = nullptr) const;
 

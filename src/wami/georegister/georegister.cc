@@ -543,6 +543,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   // (0.2 m at 2 m) instead of a fiftieth halves the evaluations at the finest level, and the final
   // errors are the same (docs/benchmarks.md).
   ao.tolerance_cells = o.refine ? 0.1 : 0.02;
+  ao.max_samples = o.refine ? 100000 : 0;  // likewise: MI from 100 000 cells of the overlap is as good a start
   double joint_dz = std::numeric_limits<double>::quiet_NaN();
   arena.execute([&] {
     if (o.search == "decoupled") {
