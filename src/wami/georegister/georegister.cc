@@ -194,12 +194,20 @@ struct RefineOutcome {
 // multiply each point's robust weight. One pass over the points linearises at each accepted transform;
 // the line search's trials evaluate residuals only. Sums are reduced in a fixed order, so the result
 // does not depend on the thread schedule.
+// The residuals and Jacobians of all points at one transform, unweighted: the bootstrap's refits all
+// start from the solution, and share its linearisation instead of each making it again.
+struct Linearisation {
+  std::vector<double> residual;
+  std::vector<Vec7> jacobian;
+};
+
 RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
-                     PivotSim T, int iterations, double radius, double tolerance) {
+                     PivotSim T, int iterations, double radius, double tolerance, const Linearisation* at_start = nullptr) {
   RefineOutcome out;
   const std::size_t n = points.size();
   std::vector<double> residual, trial;
   std::vector<Vec7> jacobian;
+  const std::vector<Vec7>* J = &jacobian;  // the Jacobians at T
   auto weight_of = [&](std::size_t i) { return weights ? double((*weights)[i]) : 1.0; };
   // Robust cost over the points that have a residual at the current transform; one that loses its
   // residual at a trial keeps its current cost, so cells entering or leaving the overlap do not make the
@@ -217,7 +225,15 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
         },
         std::plus<double>());
   };
-  Linearise(model, points, weights, T, &residual, &jacobian);
+  if (at_start) {
+    residual = at_start->residual;
+    if (weights)
+      for (std::size_t i = 0; i < n; ++i)
+        if (!((*weights)[i] > 0)) residual[i] = std::numeric_limits<double>::quiet_NaN();
+    J = &at_start->jacobian;
+  } else {
+    Linearise(model, points, weights, T, &residual, &jacobian);
+  }
   for (int it = 0; it < iterations; ++it) {
     const double cauchy = CauchyScale(residual);
     if (!std::isfinite(cauchy)) break;
@@ -225,7 +241,7 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
         tbb::blocked_range<std::size_t>(0, n, 8192), NormalEquations(),
         [&](const tbb::blocked_range<std::size_t>& range, NormalEquations a) {
           for (std::size_t i = range.begin(); i < range.end(); ++i)
-            if (std::isfinite(residual[i])) a.Add(jacobian[i], residual[i], weight_of(i) * CauchyWeight(residual[i], cauchy));
+            if (std::isfinite(residual[i])) a.Add((*J)[i], residual[i], weight_of(i) * CauchyWeight(residual[i], cauchy));
           return a;
         },
         [](NormalEquations a, const NormalEquations& b) { return a += b; });
@@ -254,6 +270,7 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
     T = T.Perturbed(alpha * d);
     out.iterations = it + 1;
     Linearise(model, points, weights, T, &residual, &jacobian);
+    J = &jacobian;
     const double moved = alpha * std::max(d.head<3>().norm(), (d.segment<3>(3).norm() + std::abs(d[6])) * radius);
     if (moved < tolerance) break;
   }
@@ -694,12 +711,14 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     double h2 = 0, v2 = 0, r2 = 0, s2 = 0;
     std::vector<float> w(fit_cells.size());
     std::vector<int> mult(nblocks, 0);
+    Linearisation at_solution;
+    arena.execute([&] { Linearise(interior, fit_cells, nullptr, T, &at_solution.residual, &at_solution.jacobian); });
     arena.execute([&] {
       for (int k = 0; k < o.bootstrap; ++k) {
         std::fill(mult.begin(), mult.end(), 0);
         for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
         for (std::size_t i = 0; i < fit_cells.size(); ++i) w[i] = float(mult[block[i]]);
-        const RefineOutcome ro = Refine(interior, fit_cells, &w, T, 3, radius, o.refine_tolerance_m);  // from the solution
+        const RefineOutcome ro = Refine(interior, fit_cells, &w, T, 3, radius, o.refine_tolerance_m, &at_solution);  // from the solution
         const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
         h2 += d.horizontal_rms_m * d.horizontal_rms_m;
         v2 += d.vertical_rms_m * d.vertical_rms_m;
