@@ -109,7 +109,8 @@ Buckets Bucket(const std::vector<Eigen::Vector3d>& points, const GridSpec& spec,
     auto less = [&](std::uint32_t x, std::uint32_t y) {
       return b.u[x] < b.u[y] || (b.u[x] == b.u[y] && (b.v[x] < b.v[y] || (b.v[x] == b.v[y] && b.z[x] < b.z[y])));
     };
-    for (std::size_t k = r.begin(); k < r.end(); ++k)  // insertion sort: buckets hold a few points
+    // Insertion sort (buckets hold a few points); col is the bucket's, the same for all of them.
+    for (std::size_t k = r.begin(); k < r.end(); ++k)
       for (std::uint32_t e = b.start[k] + 1; e < b.start[k + 1]; ++e)
         for (std::uint32_t f = e; f > b.start[k] && less(f, f - 1); --f) {
           std::swap(b.u[f], b.u[f - 1]);
@@ -136,8 +137,8 @@ Lanes ExpNeg(Lanes x) {
 }
 
 // Each cell from the points of its (2 m + 1)^2 window of buckets: one run of points per window row,
-// four points at a time, their weights masked to zero at and beyond the threshold. Sums about a height
-// of the cell's own (a point of its centre bucket where it has one) keep the float variance exact.
+// four points at a time, their weights masked to zero at and beyond the threshold. Sums about the
+// height of one of the cell's own points (within its threshold) keep the float variance exact.
 void FillCells(const Buckets& b, const GridSpec& spec, double dist_thresh, CellWeight weight, AltitudeGrid* g) {
   const int m = b.margin;
   const float s = float(spec.spacing), r2 = float(dist_thresh * dist_thresh);
@@ -179,7 +180,7 @@ void FillCells(const Buckets& b, const GridSpec& spec, double dist_thresh, CellW
             const Lanes dx = Load(b.u, e) + (Load(b.col, e) - cell_col) * s, dy = Load(b.v, e) + oy;
             const Lanes d2 = dx * dx + dy * dy, z = Load(b.z, e) - z0;
             const LaneMask in = (d2 < r2) & (lane_index < float(end - e));
-            Lanes w;
+            Lanes w = {};
             if (weight == CellWeight::kGaussian) {
               w = ExpNeg(d2 * k);
             } else if (weight == CellWeight::kLinear) {

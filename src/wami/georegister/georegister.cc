@@ -101,8 +101,6 @@ struct PivotSim {
 // sided support at the data's edge) stay out of the refinement: their mean altitude belongs elsewhere.
 constexpr double kInteriorFraction = 0.25;
 
-// Vertical distance, scaled to the reference, of reference point p from the transformed model surface,
-// and optionally its derivatives by the left perturbation (dt, dw, ds) of PivotSim::Perturbed.
 // A PivotSim's inverse as used per point: q = c + R^T (p - c - t) / s = M p + b.
 struct InverseMap {
   Eigen::Matrix3d M;  // R^T / s
@@ -110,6 +108,8 @@ struct InverseMap {
   explicit InverseMap(const PivotSim& T) : M(T.R.transpose() / T.s), b(T.c - M * (T.c + T.t)) {}
 };
 
+// Vertical distance, scaled to the reference, of reference point p from the transformed model surface,
+// and optionally its derivatives by the left perturbation (dt, dw, ds) of PivotSim::Perturbed.
 bool Residual(const HeightField& model, const PivotSim& T, const InverseMap& inv, const Eigen::Vector3d& p, double* r,
               Eigen::Matrix<double, 7, 1>* jacobian = nullptr) {
   const Eigen::Vector3d q = inv.M * p + inv.b;
@@ -189,20 +189,23 @@ struct RefineOutcome {
   double inlier_fraction = 0, sigma = 0, rms = 0;
 };
 
-// Robust (Cauchy, scale from the MAD) Gauss-Newton over the 7 parameters with an analytic Jacobian and
-// a doubling line search along each step (the robust problem creeps otherwise). `weights` (optional)
-// multiply each point's robust weight. One pass over the points linearises at each accepted transform;
-// the line search's trials evaluate residuals only. Sums are reduced in a fixed order, so the result
-// does not depend on the thread schedule.
 // The residuals and Jacobians of all points at one transform, unweighted: the bootstrap's refits all
-// start from the solution, and share its linearisation instead of each making it again.
+// start from the solution, and share the linearisation the fit ended with instead of each making it again.
 struct Linearisation {
   std::vector<double> residual;
   std::vector<Vec7> jacobian;
 };
 
+// Robust (Cauchy, scale from the MAD) Gauss-Newton over the 7 parameters with an analytic Jacobian and
+// a doubling line search along each step (the robust problem creeps otherwise). `weights` (optional)
+// multiply each point's robust weight. One pass over the points linearises at each accepted transform;
+// the line search's trials evaluate residuals only. Sums are reduced in a fixed order, so the result
+// does not depend on the thread schedule. `at_start`: the linearisation at T, unweighted (not made
+// again); `at_end` (only without weights): receives the linearisation at the result.
 RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
-                     PivotSim T, int iterations, double radius, double tolerance, const Linearisation* at_start = nullptr) {
+                     PivotSim T, int iterations, double radius, double tolerance, const Linearisation* at_start = nullptr,
+                     Linearisation* at_end = nullptr) {
+  WAMI_CHECK(!(at_end && weights));
   RefineOutcome out;
   const std::size_t n = points.size();
   std::vector<double> residual, trial;
@@ -269,10 +272,16 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
     }
     T = T.Perturbed(alpha * d);
     out.iterations = it + 1;
-    Linearise(model, points, weights, T, &residual, &jacobian);
-    J = &jacobian;
     const double moved = alpha * std::max(d.head<3>().norm(), (d.segment<3>(3).norm() + std::abs(d[6])) * radius);
-    if (moved < tolerance) break;
+    const bool last = moved < tolerance || it + 1 == iterations;
+    // The last step's Jacobians are needed only when handed out.
+    Linearise(model, points, weights, T, &residual, last && !at_end ? nullptr : &jacobian);
+    J = &jacobian;
+    if (last) break;
+  }
+  if (at_end) {
+    at_end->residual = residual;
+    at_end->jacobian = J == &jacobian ? std::move(jacobian) : *J;
   }
   // Final statistics.
   std::vector<double> abs_r;
@@ -667,10 +676,12 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
       if (UnitFromBits(Hash(i, 0x7e41)) < keep) fit_cells.push_back(rcells[i]);
   }
   const HeightField interior = o.refine ? arena.execute([&] { return HeightsOf(mg, kInteriorFraction * o.dist_thresh_m); }) : HeightField{};
+  Linearisation at_solution;  // the refinement's last, where the bootstrap's refits start
   if (o.refine) {
     t0 = std::chrono::steady_clock::now();
     arena.execute([&] {
-      const RefineOutcome ro = Refine(interior, fit_cells, nullptr, T, o.refine_iterations, radius, o.refine_tolerance_m);
+      const RefineOutcome ro =
+          Refine(interior, fit_cells, nullptr, T, o.refine_iterations, radius, o.refine_tolerance_m, nullptr, &at_solution);
       T = ro.T;
       rep.refine_iterations = ro.iterations;
       rep.refine_cells = ro.cells;
@@ -692,7 +703,6 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     std::vector<int> block(fit_cells.size());
     const int bcols = int(std::ceil(rg.spec.cols * s / B)) + 1;
     int nblocks = 0;
-    std::vector<int> id_of;
     for (std::size_t i = 0; i < fit_cells.size(); ++i) {
       // Centroids may sit a little outside the grid: clamp into the block lattice.
       const int bx = std::clamp(int(std::floor((fit_cells[i].x() - rg.spec.left) / B)), 0, bcols - 1);
@@ -711,8 +721,6 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     double h2 = 0, v2 = 0, r2 = 0, s2 = 0;
     std::vector<float> w(fit_cells.size());
     std::vector<int> mult(nblocks, 0);
-    Linearisation at_solution;
-    arena.execute([&] { Linearise(interior, fit_cells, nullptr, T, &at_solution.residual, &at_solution.jacobian); });
     arena.execute([&] {
       for (int k = 0; k < o.bootstrap; ++k) {
         std::fill(mult.begin(), mult.end(), 0);
