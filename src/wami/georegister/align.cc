@@ -296,8 +296,7 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
   const GridSpec& rs0 = ref_pyr[0].spec;
   const double radius = 0.5 * std::hypot(rs0.cols * rs0.spacing, rs0.rows * rs0.spacing);
   const double max_rot = o.max_rotation_deg * M_PI / 180;
-  auto optimise = [&](Similarity2d start, int level, double* mi_out, std::size_t* overlap_out) {
-    const MiMetric metric(ref_pyr[level], model_pyr[level], ref_bins, model_bins, pivot, o.max_samples);
+  auto optimise = [&](const MiMetric& metric, Similarity2d start, int level, double* mi_out, std::size_t* overlap_out) {
     const double s = ref_pyr[level].spec.spacing;
     const int n = o.similarity ? 4 : 2;
     auto unpack = [&](const Eigen::VectorXd& x) {
@@ -340,7 +339,8 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
       std::sort(cands.begin(), cands.end(), [](const Candidate& a, const Candidate& b) { return a.mi > b.mi; });
       cands.resize(1);
     }
-    for (Candidate& c : cands) c.t = optimise(c.t, level, &c.mi, &c.overlap);
+    const MiMetric metric(ref_pyr[level], model_pyr[level], ref_bins, model_bins, pivot, o.max_samples);  // one for the candidates
+    for (Candidate& c : cands) c.t = optimise(metric, c.t, level, &c.mi, &c.overlap);
   }
   result.transform = cands[0].t;
   result.metric = cands[0].mi;
