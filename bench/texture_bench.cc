@@ -25,7 +25,7 @@ Fixture* g_fixture = nullptr;
 void BM_RenderCamera(benchmark::State& state) {
   Fixture& f = *g_fixture;
   tbb::task_arena arena(int(state.range(0)));
-  const RenderLayers layers{true, state.range(1) != 0};
+  const RenderLayers layers{true, state.range(1) != 0, state.range(2) != 0};
   for (auto _ : state) {
     RenderedView v = RenderPerspective(*f.textured.scene, f.textured.surface(), *f.rays, f.pose, layers, arena);
     benchmark::DoNotOptimize(v.expected.data);
@@ -33,7 +33,8 @@ void BM_RenderCamera(benchmark::State& state) {
   const Camera& c = f.rays->camera();
   state.counters["Mpx/s"] = benchmark::Counter(double(c.width) * c.height * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
 }
-BENCHMARK(BM_RenderCamera)->ArgNames({"threads", "normals"})->Args({1, 0})->Args({2, 0})->Args({2, 1})->UseRealTime()->Unit(benchmark::kMillisecond);
+// quantiles 1 is what `wami detect` renders (q05/q95 beside the median and spread).
+BENCHMARK(BM_RenderCamera)->ArgNames({"threads", "normals", "quantiles"})->Args({1, 0, 0})->Args({2, 0, 0})->Args({2, 1, 0})->Args({2, 0, 1})->UseRealTime()->Unit(benchmark::kMillisecond);
 
 void BM_RenderOrtho(benchmark::State& state) {
   Fixture& f = *g_fixture;

@@ -34,7 +34,7 @@ void ModelChangeOptions::Check() const {
   if (neighbourhood_px < 0 || neighbourhood_px > 5) fail(fmt::format("model.neighbourhood_px must be in [0, 5], got {}", neighbourhood_px));
   if (!(spread_floor_grey > 0 && spread_floor_grey < 100)) fail("model.spread_floor_grey must be in (0, 100)");
   if (!(filled_spread_factor >= 1 && filled_spread_factor < 100)) fail("model.filled_spread_factor must be in [1, 100)");
-  if (fit_stride < 1) fail("model.fit_stride must be >= 1");
+  if (fit_samples < 200) fail(fmt::format("model.fit_samples must be >= 200, got {}", fit_samples));
 }
 
 ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& o) {
@@ -43,8 +43,9 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   const int rows = frame_grey.rows, cols = frame_grey.cols;
   ModelChange out;
   std::vector<float> xs, ys;
-  for (int r = 0; r < rows; r += o.fit_stride)
-    for (int c = 0; c < cols; c += o.fit_stride)
+  const int stride = std::max(1, int(std::sqrt(double(rows) * cols / o.fit_samples)));
+  for (int r = stride / 2; r < rows; r += stride)
+    for (int c = stride / 2; c < cols; c += stride)
       if (view.mask.at<std::uint8_t>(r, c) == kTexelObserved)
         xs.push_back(view.expected.at<float>(r, c)), ys.push_back(frame_grey.at<float>(r, c));
   if (xs.size() >= 200) {
@@ -52,53 +53,56 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
     if (fit.ok && fit.gain > 0.2 && fit.gain < 5) out.gain = fit.gain, out.offset = fit.offset, out.fit_sigma = fit.sigma, out.normalised = true;
   }
   const float g = float(out.gain), b = float(out.offset);
-  cv::Mat predicted(rows, cols, CV_32F);
+  // Predictions padded by n pixels each way. Where there is none (and beyond the frame) the padding
+  // holds kFar, which is never the closest, so the loops below need no bounds or NaN tests and vectorise.
+  constexpr float kFar = 1e30f;
+  const int n = o.neighbourhood_px;
+  const int pw = cols + 2 * n;
+  std::vector<float> padded(std::size_t(rows + 2 * n) * std::size_t(pw), kFar);
   // Rows in parallel, in the caller's task arena.
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
-  for (int r = rr.begin(); r != rr.end(); ++r) {
-    const float* e = view.expected.ptr<float>(r);
-    const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
-    float* p = predicted.ptr<float>(r);
-    for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kNaN;
-  }
+    for (int r = rr.begin(); r != rr.end(); ++r) {
+      const float* e = view.expected.ptr<float>(r);
+      const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
+      float* p = padded.data() + std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
+    }
   });
   out.z.create(rows, cols, CV_32F);
-  const int n = o.neighbourhood_px;
   const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
-  for (int r = rr.begin(); r != rr.end(); ++r) {
-    const float* obs = frame_grey.ptr<float>(r);
-    const float* pc = predicted.ptr<float>(r);
-    const float* e = view.expected.ptr<float>(r);
-    const float* sp = view.spread.ptr<float>(r);
-    const float* lo = view.q05.ptr<float>(r);
-    const float* hi = view.q95.ptr<float>(r);
-    const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
-    float* z = out.z.ptr<float>(r);
-    for (int c = 0; c < cols; ++c) {
-      if (std::isnan(pc[c])) {
-        z[c] = kNaN;
-        continue;
-      }
-      // The deviation from the closest prediction nearby.
-      float best = obs[c] - pc[c];
-      for (int dr = -n; dr <= n; ++dr) {
-        const int rr = r + dr;
-        if (rr < 0 || rr >= rows) continue;
-        const float* prow = predicted.ptr<float>(rr);
+    std::vector<float> best(static_cast<std::size_t>(cols));
+    for (int r = rr.begin(); r != rr.end(); ++r) {
+      const float* obs = frame_grey.ptr<float>(r);
+      const float* centre = padded.data() + std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      // The deviation from the closest prediction nearby (the centre's wins ties).
+      for (int c = 0; c < cols; ++c) best[std::size_t(c)] = obs[c] - centre[c];
+      for (int dr = -n; dr <= n; ++dr)
         for (int dc = -n; dc <= n; ++dc) {
-          const int cc = c + dc;
-          if (cc < 0 || cc >= cols || std::isnan(prow[cc])) continue;
-          const float d = obs[c] - prow[cc];
-          if (std::abs(d) < std::abs(best)) best = d;
+          if (dr == 0 && dc == 0) continue;
+          const float* p = centre + std::ptrdiff_t(dr) * pw + dc;
+          for (int c = 0; c < cols; ++c) {
+            const float d = obs[c] - p[c];
+            best[std::size_t(c)] = std::abs(d) < std::abs(best[std::size_t(c)]) ? d : best[std::size_t(c)];
+          }
         }
+      const float* e = view.expected.ptr<float>(r);
+      const float* sp = view.spread.ptr<float>(r);
+      const float* lo = view.q05.ptr<float>(r);
+      const float* hi = view.q95.ptr<float>(r);
+      const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
+      float* z = out.z.ptr<float>(r);
+      for (int c = 0; c < cols; ++c) {
+        const float dev = best[std::size_t(c)];
+        // The texel's own tail on the deviation's side, at least its spread and the floor (NaNs ignored).
+        const float tail = dev > 0 ? (hi[c] - e[c]) * inv_z : (e[c] - lo[c]) * inv_z;
+        float sigma = floor;
+        sigma = sp[c] > sigma ? sp[c] : sigma;
+        sigma = tail > sigma ? tail : sigma;
+        sigma *= m[c] == kTexelFilled ? g * filled : g;
+        z[c] = centre[c] == kFar ? kNaN : dev / sigma;
       }
-      float sigma = best > 0 ? std::max(sp[c], (hi[c] - e[c]) * inv_z) : std::max(sp[c], (e[c] - lo[c]) * inv_z);
-      sigma = g * std::max(floor, std::isnan(sigma) ? floor : sigma);
-      if (m[c] == kTexelFilled) sigma *= filled;
-      z[c] = best / sigma;
     }
-  }
   });
   return out;
 }

@@ -63,7 +63,7 @@ struct ModelChangeOptions {
   int neighbourhood_px = 1;      // residual against the closest prediction within +-n px: absorbs model misregistration
   double spread_floor_grey = 1.5; // sigma never below this (grey levels of the model)
   double filled_spread_factor = 3; // texels filled from neighbours are trusted this much less
-  int fit_stride = 3;            // every n-th pixel (each way) feeds the frame's gain/offset fit
+  int fit_samples = 20000;       // about this many evenly strided pixels feed the frame's gain/offset fit (2 unknowns)
   void Check() const;
 };
 

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -184,7 +185,9 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       fr.gain = change.gain, fr.offset = change.offset, fr.normalised = change.normalised;
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, options.blobs, rec.id, &fr.blobs);
       range = view.range;
-      if (cv::countNonZero(view.mask == kTexelObserved) == 0) fr.skipped = "outside the model";
+      bool sees_model = false;
+      for (int r = 0; r < view.mask.rows && !sees_model; ++r) sees_model = std::memchr(view.mask.ptr(r), kTexelObserved, std::size_t(view.mask.cols));
+      if (!sees_model) fr.skipped = "outside the model";
     } else {
       const Baseline2dFrame b = baseline.Push(grey8);
       if (b.z.empty()) fr.skipped = b.inliers == 0 && processed > 0 ? "registration lost; history restarted" : "background history filling";

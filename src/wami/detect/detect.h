@@ -59,7 +59,7 @@ struct DetectOptions {
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
-    v("model.fit_stride", model.fit_stride, "3d: pixel stride of the gain/offset fit");
+    v("model.fit_samples", model.fit_samples, "3d: about this many evenly strided pixels feed the gain/offset fit");
     v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
     v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");
     v("baseline.ransac_px", baseline.ransac_px, "2d: homography RANSAC threshold, px");
