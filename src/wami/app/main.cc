@@ -1,5 +1,6 @@
 // The single `wami` binary: one dispatcher, one thin subcommand per stage.
 #include <CLI/CLI.hpp>
+#include <malloc.h>
 #include <cstdio>
 #include <iostream>
 #include <map>
@@ -120,6 +121,14 @@ struct SimulateCommand {
 }  // namespace
 
 int main(int argc, char** argv) {
+#ifdef __GLIBC__
+  // Frame-sized buffers (a few MB, made and freed every frame) are kept in the heap and not handed back
+  // to the kernel after each frame: glibc's adaptive thresholds otherwise map and fault them in anew,
+  // which cost detection up to 40 % of its time beside a 1 GB texture model. Blocks above 64 MB (models,
+  // rasters) are still mapped on their own and returned when freed.
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 128 << 20);
+#endif
   CLI::App app{"wami: wide-area motion imagery exploitation (calibrate, reconstruct, texture, georegister,\n"
                "evaluate, detect). Every subcommand's options can also come from --config FILE.json.",
                "wami"};
