@@ -2,8 +2,13 @@
 // the same frames, Pd per class, false alarms per frame per km^2, near tall structures, an ROC over the
 // blob threshold, and the time per frame.
 //   build/bin/wami_eval_detect SIM_DIR TEXTURE_DIR CAMERAS [detect option=value ...]
-// Detection runs at blobs.threshold 4 here (the ROC's lowest point). Prints log lines, then
-// one JSON object. WAMI_EVAL_DUMP=DIR writes the overlays there.
+// The per-frame detector runs once, at blobs.threshold 4 (the ROC's lowest point), with neither the
+// stationary test nor tracking; then, for each ROC threshold, the candidates above it go through the
+// stationary test and the mover tracker as `wami detect` would run them (the given options), and are
+// scored: `roc` with tracking, `roc_untracked` with the stationary test alone (as before tracking).
+// Prints log lines, then one JSON object. WAMI_EVAL_DUMP=DIR writes the overlays there;
+// candidates=DIR/METHOD reads the candidates from DIR/METHOD/detections.csv (and WAMI_EVAL_SAVE=DIR
+// writes them there), to tune the tracker without detecting again.
 #include <spdlog/spdlog.h>
 
 #include <cstdio>
@@ -16,6 +21,7 @@
 #include "wami/evaluate/detection_eval.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/raster_io.h"
+#include "wami/core/file_util.h"
 #include "wami/detect/detect.h"
 
 int main(int argc, char** argv) {
@@ -36,9 +42,14 @@ int main(int argc, char** argv) {
     options.overlay_every = 0;
     options.blobs.max_blobs = 100000;  // score every blob, however noisy the method
     std::vector<std::string> methods = {"3d", "2d"};
+    std::string candidates_dir;
     for (int i = 4; i < argc; ++i) {
       const std::string a = argv[i];
       const auto eq = a.find('=');
+      if (eq != std::string::npos && a.substr(0, eq) == "candidates") {
+        candidates_dir = a.substr(eq + 1);
+        continue;
+      }
       if (eq != std::string::npos && a.substr(0, eq) == "methods") {
         methods.clear();
         for (std::size_t p = eq + 1; p < a.size();) {
@@ -51,19 +62,57 @@ int main(int argc, char** argv) {
       if (!bench::SetOptionArg(options, a)) throw Error("options are name=value: " + a);
     }
     const char* dump = std::getenv("WAMI_EVAL_DUMP");
+    const char* save = std::getenv("WAMI_EVAL_SAVE");
+    std::map<std::int64_t, double> all_times;
+    for (const FrameRecord& f : ds.frames) all_times[f.id] = f.time_s;
     nlohmann::ordered_json out;
     for (const std::string& method : methods) {
       DetectOptions o = options;
       o.method = method;
+      o.track.enabled = false, o.stationary_lookback_s = 0;
       if (dump) o.overlay_every = 10;
-      const DetectResult r = Detect(o, ds, cams, &model, dump ? std::filesystem::path(dump) / method : std::filesystem::path(), 0);
+      DetectResult r;
       std::vector<std::int64_t> frames;
-      for (const FrameReport& f : r.report.frames)
-        if (f.skipped.empty()) frames.push_back(f.frame);
-      nlohmann::ordered_json s = ScoreDetections(r.detections, movers, truth, ds, frames, dsm);
+      if (!candidates_dir.empty()) {
+        const std::filesystem::path dir = std::filesystem::path(candidates_dir) / method;
+        r.detections = ReadDetectionsCsv(dir / "detections.csv", ds.origin);
+        const nlohmann::json rep = nlohmann::json::parse(ReadFileText(dir / "detect_report.json"));
+        for (const auto& f : rep["frames"])
+          if (!f.contains("skipped")) frames.push_back(f["frame"].get<std::int64_t>());
+      } else {
+        r = Detect(o, ds, cams, &model, dump ? std::filesystem::path(dump) / method : std::filesystem::path(), 0);
+        for (const FrameReport& f : r.report.frames)
+          if (f.skipped.empty()) frames.push_back(f.frame);
+        if (save) WriteDetections(std::filesystem::path(save) / method, ds, r);
+      }
+      std::map<std::int64_t, double> times;
+      for (std::int64_t f : frames) times[f] = all_times.at(f);
+      DetectionScoreOptions score_options;
+      const std::vector<double> thresholds = score_options.roc_thresholds;
+      score_options.roc_thresholds.clear();
+      nlohmann::ordered_json roc = nlohmann::ordered_json::array(), roc_untracked = nlohmann::ordered_json::array();
+      for (double threshold : thresholds) {
+        for (bool tracked : {true, false}) {
+          DetectOptions c = options;
+          c.track.enabled = tracked && options.track.enabled;
+          c.blobs.threshold = threshold;
+          std::vector<Detection> above;  // what the detector would give at this threshold
+          for (const Detection& d : r.detections)
+            if (d.score >= threshold) above.push_back(d);
+          const std::vector<Detection> reported = ConfirmMovers(c, above, times);
+          nlohmann::ordered_json s = ScoreDetections(reported, movers, truth, ds, frames, dsm, score_options);
+          s["threshold"] = threshold;
+          for (const char* k : {"roc", "match_radius_m", "frames", "mean_footprint_km2"}) s.erase(k);
+          (tracked ? roc : roc_untracked).push_back(s);
+        }
+      }
+      nlohmann::ordered_json s;
+      s["frames"] = frames.size();
       s["megapixels_per_second"] = r.report.megapixels_per_second;
       s["seconds_per_frame"] = frames.empty() ? 0 : r.report.seconds / double(frames.size());
       s["render_seconds_per_frame"] = frames.empty() ? 0 : r.report.render_seconds / double(frames.size());
+      s["roc"] = roc;
+      s["roc_untracked"] = roc_untracked;
       out[method] = s;
     }
     std::cout << out.dump(2) << "\n";

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string>
 
@@ -297,8 +298,18 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     const double lon = f["geometry"]["coordinates"][0], lat = f["geometry"]["coordinates"][1];
     EXPECT_NEAR(lat, 39.98, 0.1);  // the simulator's city near Columbus
     EXPECT_NEAR(lon, -83.0, 0.1);
-    for (const char* k : {"frame", "u", "v", "score", "class"}) EXPECT_TRUE(f["properties"].contains(k)) << k;
+    for (const char* k : {"frame", "u", "v", "score", "class", "track"}) EXPECT_TRUE(f["properties"].contains(k)) << k;
   }
+  // Mover tracks: one LineString each, and every reported detection on one of them.
+  const auto tracks = nlohmann::json::parse(wami::testing::ReadBytes(out / "tracks.geojson"));
+  EXPECT_EQ(tracks["type"], "FeatureCollection");
+  EXPECT_EQ(tracks["features"].size(), summary["tracks"].get<std::size_t>());
+  std::set<std::int64_t> track_ids;
+  for (const auto& t : tracks["features"]) {
+    EXPECT_EQ(t["geometry"]["type"], "LineString");
+    track_ids.insert(t["properties"]["id"].get<std::int64_t>());
+  }
+  for (const auto& f : geojson["features"]) EXPECT_EQ(track_ids.count(f["properties"]["track"].get<std::int64_t>()), 1u);
   const std::string csv = wami::testing::ReadBytes(out / "detections.csv");
   EXPECT_EQ(csv.rfind("frame,u,v,score,class,", 0), 0u);
   EXPECT_EQ(Lines(csv), 1 + int(summary["detections"].get<int>()));

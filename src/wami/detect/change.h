@@ -21,7 +21,7 @@
 namespace wami {
 
 struct BlobOptions {
-  double threshold = 10.0;         // a blob's score, sqrt(sum of z^2 over its pixels), must reach this
+  double threshold = 20.0;         // a blob's score, sqrt(sum of z^2 over its pixels), must reach this
   double grow_threshold = 3.0;     // |z| of the pixels that make up blobs
   int merge_gap_px = 1;            // blobs closer than this many pixels merge
   double suppress_radius_m = 3.0;  // a blob within this of a stronger one is the same target (its shadow, a split)
@@ -44,6 +44,7 @@ struct Detection {
   double area_m2 = 0, length_m = 0, width_m = 0;
   int pixels = 0;
   bool bright = true;           // brighter than the background (else darker)
+  std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked
 };
 
 struct BlobStats {

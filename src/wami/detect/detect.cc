@@ -8,6 +8,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <deque>
+#include <map>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -29,6 +31,7 @@ void DetectOptions::Check() const {
   if (!(stationary_lookback_s >= 0 && stationary_lookback_s < 3600)) throw InvalidOption("detect: stationary_lookback_s must be in [0, 3600)");
   if (!(stationary_radius_m > 0 && stationary_radius_m < 100)) throw InvalidOption("detect: stationary_radius_m must be in (0, 100)");
   blobs.Check();
+  track.Check();
   model.Check();
   baseline.Check();
 }
@@ -40,6 +43,8 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["detections"] = detections;
   j["vehicles"] = vehicles;
   j["dismounts"] = dismounts;
+  j["candidates"] = candidates;
+  j["tracks"] = tracks;
   j["seconds"] = seconds;
   j["render_seconds"] = render_seconds;
   j["megapixels"] = megapixels;
@@ -48,7 +53,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -102,6 +107,37 @@ cv::Mat DepthPicture(const cv::Mat& range) {
   return colour;
 }
 
+MoverConfirmation::MoverConfirmation(const DetectOptions& options)
+    : stationary_on_(options.stationary_lookback_s > 0),
+      stationary_(options.stationary_lookback_s, options.stationary_radius_m),
+      tracker_(options.track) {}
+
+std::vector<Detection> MoverConfirmation::Push(double time_s, std::vector<Detection> candidates, int* stationary) {
+  const int dropped = stationary_on_ ? stationary_.Apply(time_s, &candidates) : 0;
+  if (stationary) *stationary = dropped;
+  return tracker_.Push(time_s, std::move(candidates));
+}
+
+std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::vector<Detection>& candidates,
+                                     const std::map<std::int64_t, double>& frame_times, std::vector<Track>* tracks) {
+  std::map<std::int64_t, std::vector<Detection>> by_frame;
+  for (const Detection& d : candidates)
+    if (frame_times.count(d.frame)) by_frame[d.frame].push_back(d);
+  std::vector<std::pair<double, std::int64_t>> order;
+  for (const auto& [frame, t] : frame_times) order.emplace_back(t, frame);
+  std::sort(order.begin(), order.end());
+  MoverConfirmation confirm(options);
+  std::vector<Detection> out;
+  for (const auto& [t, frame] : order) {
+    auto it = by_frame.find(frame);
+    std::vector<Detection> r = confirm.Push(t, it == by_frame.end() ? std::vector<Detection>{} : std::move(it->second));
+    out.insert(out.end(), r.begin(), r.end());
+  }
+  std::stable_sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
+  if (tracks) *tracks = confirm.ConfirmedTracks();
+  return out;
+}
+
 DetectResult Detect(const DetectOptions& options, const Dataset& ds, const CameraSet& cameras, TexturedModel* model,
                     const std::filesystem::path& out, int threads) {
   options.Check();
@@ -144,7 +180,22 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
   int learned_since_stats = 0;
-  StationaryFilter stationary(options.stationary_lookback_s, options.stationary_radius_m);
+  MoverConfirmation confirm(options);
+  // Overlays wait until the tracks through their frame can have been confirmed.
+  const int overlay_delay = options.track.enabled ? options.track.confirm_hits - 1 + options.track.max_missed_frames : 0;
+  struct PendingOverlay {
+    std::int64_t frame;
+    int queued_at;  // `processed` when it was queued
+    cv::Mat grey;
+  };
+  std::deque<PendingOverlay> pending_overlays;
+  std::map<std::int64_t, std::size_t> frame_report;  // frame id -> index in rep.frames
+  auto write_overlay = [&](std::int64_t frame, const cv::Mat& grey) {
+    std::vector<Detection> of_frame;
+    for (const Detection& d : result.detections)
+      if (d.frame == frame) of_frame.push_back(d);
+    WriteImage(out / "overlays" / fmt::format("frame_{}.png", frame), OverlayPicture(grey, of_frame));
+  };
   Progress progress("detect", std::int64_t((frames.size() + options.frame_step - 1) / options.frame_step), "frames");
   int processed = 0;
   for (std::size_t k = 0; k < frames.size(); k += std::size_t(options.frame_step)) {
@@ -199,26 +250,40 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
     for (Detection& d : dets) d.world += to_dataset;
-    if (options.stationary_lookback_s > 0) fr.stationary = stationary.Apply(rec.time_s, &dets);
-    for (const Detection& d : dets) ++(d.cls == "vehicle" ? fr.vehicles : fr.dismounts);
-    fr.detections = int(dets.size());
+    fr.candidates = int(dets.size());
+    rep.candidates += dets.size();
+    const auto t_track = std::chrono::steady_clock::now();
+    dets = confirm.Push(rec.time_s, std::move(dets), &fr.stationary);
+    fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));
     if (fr.skipped.empty()) {
       rep.seconds += fr.seconds, rep.render_seconds += fr.render_seconds;
       rep.megapixels += grey8.total() / 1e6;
     }
+    result.detections.insert(result.detections.end(), dets.begin(), dets.end());
     if (!out.empty() && options.overlay_every > 0 && processed % options.overlay_every == 0 && fr.skipped.empty()) {
-      WriteImage(out / "overlays" / fmt::format("frame_{}.png", rec.id), OverlayPicture(grey8, dets));
+      pending_overlays.push_back({rec.id, processed, grey8.clone()});
       if (three_d && options.depth_pictures) WriteImage(out / "overlays" / fmt::format("depth_{}.png", rec.id), DepthPicture(range));
     }
+    while (!pending_overlays.empty() && processed - pending_overlays.front().queued_at >= overlay_delay) {
+      write_overlay(pending_overlays.front().frame, pending_overlays.front().grey);
+      pending_overlays.pop_front();
+    }
     ++processed;
-    rep.detections += dets.size();
-    rep.vehicles += std::size_t(fr.vehicles), rep.dismounts += std::size_t(fr.dismounts);
-    result.detections.insert(result.detections.end(), dets.begin(), dets.end());
+    frame_report[rec.id] = rep.frames.size();
     rep.frames.push_back(fr);
     progress.Advance();
   }
   progress.Finish();
+  std::stable_sort(result.detections.begin(), result.detections.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
+  for (const PendingOverlay& p : pending_overlays) write_overlay(p.frame, p.grey);
+  result.tracks = confirm.ConfirmedTracks();
+  rep.tracks = result.tracks.size();
+  for (const Detection& d : result.detections) {
+    FrameReport& f = rep.frames[frame_report.at(d.frame)];
+    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts);
+    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts);
+  }
   rep.megapixels_per_second = rep.seconds > 0 ? rep.megapixels / rep.seconds : 0;
   spdlog::info("detect ({}): {} detections ({} vehicles, {} dismounts) in {} frames, {:.1f} Mpx/s", rep.method,
                rep.detections, rep.vehicles, rep.dismounts, processed, rep.megapixels_per_second);
@@ -226,7 +291,9 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
 }
 
 namespace {
+// Files written before tracking have no `track` column; they still read.
 constexpr const char* kDetectionsHeader = "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity";
+constexpr const char* kTrackColumn = ",track";
 }  // namespace
 
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
@@ -240,13 +307,14 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() != 15) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 15", row, f.size()));
+    if (f.size() != 15 && f.size() != 16) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 16", row, f.size()));
     try {
       Detection d;
       d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];
       d.world = Eigen::Vector3d(std::stod(f[8]), std::stod(f[9]), std::stod(f[10])) - origin;
       d.area_m2 = std::stod(f[11]), d.length_m = std::stod(f[12]), d.width_m = std::stod(f[13]);
       d.bright = f[14] == "bright";
+      if (f.size() == 16) d.track = std::stoll(f[15]);
       out.push_back(d);
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
@@ -262,7 +330,7 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
   const ProjectedCrs crs(ds.crs);
   nlohmann::ordered_json features = nlohmann::ordered_json::array();
   std::ostringstream csv;
-  csv << kDetectionsHeader << "\n";
+  csv << kDetectionsHeader << kTrackColumn << "\n";
   for (const Detection& d : result.detections) {
     const Eigen::Vector3d p = d.world + ds.origin;
     const Geodetic g = crs.GeodeticFromProjected(p);
@@ -273,13 +341,30 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
                         {"properties",
                          {{"frame", d.frame}, {"u", d.u}, {"v", d.v}, {"score", d.score}, {"class", d.cls},
                           {"x", p.x()}, {"y", p.y()}, {"z", p.z()}, {"area_m2", d.area_m2}, {"length_m", d.length_m},
-                          {"width_m", d.width_m}, {"polarity", polarity}}}});
-    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{}\n", d.frame, d.u,
-                       d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity);
+                          {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}}}});
+    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{}\n", d.frame, d.u,
+                       d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity, d.track);
   }
   const nlohmann::ordered_json geojson = {{"type", "FeatureCollection"}, {"name", "wami detections"}, {"features", features}};
   WriteFileAtomic(out / "detections.geojson", geojson.dump(1) + "\n");
   WriteFileAtomic(out / "detections.csv", csv.str());
+  nlohmann::ordered_json lines = nlohmann::ordered_json::array();
+  for (const Track& t : result.tracks) {
+    nlohmann::ordered_json coords = nlohmann::ordered_json::array();
+    for (const Eigen::Vector3d& q : t.points) {
+      const Geodetic g = crs.GeodeticFromProjected(q + ds.origin);
+      coords.push_back({RadToDeg(g.lon), RadToDeg(g.lat), g.height});
+    }
+    if (coords.size() == 1) coords.push_back(coords[0]);  // a LineString needs two positions
+    lines.push_back({{"type", "Feature"},
+                     {"geometry", {{"type", "LineString"}, {"coordinates", coords}}},
+                     {"properties",
+                      {{"id", t.id}, {"class", t.cls}, {"speed_mps", t.speed_mps}, {"heading_deg", t.heading_deg},
+                       {"first_frame", t.frames.front()}, {"last_frame", t.frames.back()}, {"detections", t.frames.size()},
+                       {"mean_score", t.mean_score}}}});
+  }
+  const nlohmann::ordered_json tracks = {{"type", "FeatureCollection"}, {"name", "wami mover tracks"}, {"features", lines}};
+  WriteFileAtomic(out / "tracks.geojson", tracks.dump(1) + "\n");
   WriteFileAtomic(out / "detect_report.json", result.report.ToJson().dump(2) + "\n");
 }
 

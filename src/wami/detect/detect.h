@@ -13,12 +13,14 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "wami/detect/baseline2d.h"
 #include "wami/detect/change.h"
+#include "wami/detect/track.h"
 #include "wami/io/cameras_io.h"
 #include "wami/scene/dataset.h"
 #include "wami/texture/texture.h"
@@ -31,9 +33,10 @@ struct DetectOptions {
   bool learn = false;           // 3d: add each frame to the model after detecting it (the background keeps learning)
   int overlay_every = 10;       // an overlay picture every n-th processed frame; 0 = none
   bool depth_pictures = false;  // 3d: a depth-map picture beside each overlay
-  double stationary_lookback_s = 2.0;  // a detection also found this long ago within stationary_radius_m is not moving (0 = off)
+  double stationary_lookback_s = 0;    // a detection also found this long ago within stationary_radius_m is not moving (0 = off; the tracker tests motion better)
   double stationary_radius_m = 1.0;
   BlobOptions blobs;
+  TrackOptions track;
   ModelChangeOptions model;
   Baseline2dOptions baseline;
   template <class V>
@@ -56,6 +59,16 @@ struct DetectOptions {
     v("blobs.max_dismount_area_m2", blobs.max_dismount_area_m2, "largest dismount blob, m^2");
     v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
     v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
+    v("track.enabled", track.enabled, "report only detections on confirmed moving tracks (false: every detection)");
+    v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover");
+    v("track.max_missed_frames", track.max_missed_frames, "a track ends after this many frames in a row without a detection");
+    v("track.vehicle_gate_m", track.vehicle_gate_m, "a detection joins a vehicle's track within this of its predicted position, m");
+    v("track.dismount_gate_m", track.dismount_gate_m, "the same for a dismount's track, m");
+    v("track.vehicle_max_speed_mps", track.vehicle_max_speed_mps, "reach of a track's second detection, m/s");
+    v("track.dismount_max_speed_mps", track.dismount_max_speed_mps, "the same after a dismount-like first detection; faster tracks are vehicles, m/s");
+    v("track.min_speed_mps", track.min_speed_mps, "slower tracks are stationary changes, not movers, m/s");
+    v("track.min_travel_m", track.min_travel_m, "tracks whose fitted motion covers less ground are not movers, m");
+    v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
@@ -71,12 +84,13 @@ struct DetectOptions {
 
 struct FrameReport {
   std::int64_t frame = 0;
-  int detections = 0, vehicles = 0, dismounts = 0;
+  int detections = 0, vehicles = 0, dismounts = 0;  // reported: on confirmed mover tracks (all of them when not tracking)
+  int candidates = 0;   // the frame's detections before tracking
   int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
   BlobStats blobs;
   double gain = 1, offset = 0;
   bool normalised = false;
-  double seconds = 0, render_seconds = 0;
+  double seconds = 0, render_seconds = 0;  // detection (render, change, blobs, tracking; not reading or learning); its render
   std::string skipped;  // why nothing was detected in it ("" when processed)
 };
 
@@ -85,15 +99,35 @@ struct DetectReport {
   std::vector<FrameReport> frames;
   std::vector<std::string> warnings;
   std::size_t detections = 0, vehicles = 0, dismounts = 0;
+  std::size_t candidates = 0, tracks = 0;  // before tracking; confirmed mover tracks
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
   nlohmann::ordered_json ToJson() const;
 };
 
 struct DetectResult {
-  std::vector<Detection> detections;
+  std::vector<Detection> detections;  // ordered by frame
+  std::vector<Track> tracks;          // confirmed mover tracks
   DetectReport report;
 };
+
+// What follows the per-frame detector, frame by frame in time order: the stationary test, then the
+// mover tracker. Detect runs it as frames arrive; scoring runs it again over saved candidates.
+class MoverConfirmation {
+ public:
+  explicit MoverConfirmation(const DetectOptions& options);
+  // The frame's candidates in, reported detections out (earlier frames' included, see MoverTracker).
+  std::vector<Detection> Push(double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
+  std::vector<Track> ConfirmedTracks() const { return tracker_.ConfirmedTracks(); }
+
+ private:
+  bool stationary_on_;
+  StationaryFilter stationary_;
+  MoverTracker tracker_;
+};
+// Batch form over the candidates of many frames: ordered by frame; frames missing from frame_times dropped.
+std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::vector<Detection>& candidates,
+                                     const std::map<std::int64_t, double>& frame_times, std::vector<Track>* tracks = nullptr);
 
 // Streams the frames in order. `model` is required for the 3D method (and updated when options.learn).
 // Overlays go under out/overlays when out is not empty.
@@ -101,8 +135,9 @@ DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const 
                     TexturedModel* model, const std::filesystem::path& out, int threads = 0);
 
 // detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,
-// class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity), detections.csv (same columns) and
-// detect_report.json, each written atomically.
+// class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity, track), detections.csv (same
+// columns), tracks.geojson (one LineString per confirmed track: id, class, speed_mps, heading_deg,
+// first_frame, last_frame, detections, mean_score) and detect_report.json, each written atomically.
 void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
 // The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.

@@ -49,7 +49,9 @@ TEST(Detect, TheModelFindsTheVehicleWhereTheTowerFoolsThe2dBaseline) {
   ASSERT_TRUE(change.normalised);
   EXPECT_NEAR(change.gain, s.col.gains[12] / s.col.gains[0], 0.03);
   BlobStats stats3d;
-  const std::vector<Detection> dets3d = ExtractBlobs(change.z, view.range, s.col.grid, s.col.poses[12], 0.0, {}, 12, &stats3d);
+  BlobOptions per_frame;  // the per-frame detector alone, before tracking confirms movers, at a low threshold
+  per_frame.threshold = 10;
+  const std::vector<Detection> dets3d = ExtractBlobs(change.z, view.range, s.col.grid, s.col.poses[12], 0.0, per_frame, 12, &stats3d);
   int hits = 0, near_tower = 0;
   for (const Detection& d : dets3d) {
     if (PixelDistance(d, s.col, 12, Stare::Vehicle(12)) < 4) {
@@ -78,7 +80,7 @@ TEST(Detect, TheModelFindsTheVehicleWhereTheTowerFoolsThe2dBaseline) {
   ASSERT_FALSE(b.z.empty());
   EXPECT_GT(b.inliers, 50);
   BlobStats st2;
-  const std::vector<Detection> dets2d = ExtractBlobs(b.z, cv::Mat(), s.col.grid, s.col.poses[12], 0.0, {}, 12, &st2);
+  const std::vector<Detection> dets2d = ExtractBlobs(b.z, cv::Mat(), s.col.grid, s.col.poses[12], 0.0, per_frame, 12, &st2);
   int hits2d = 0, near_tower2d = 0;
   for (const Detection& d : dets2d) {
     if (PixelDistance(d, s.col, 12, Stare::Vehicle(12)) < 4) ++hits2d;
@@ -109,7 +111,9 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   for (int r = 0; r < 200; ++r)
     for (int c = 0; c < 200; ++c) range.at<float>(r, c) = float(1000 * std::hypot(1.0, (c - 99.5) / 1000, (r - 99.5) / 1000));
   BlobStats stats;
-  const std::vector<Detection> d = ExtractBlobs(z, range, rays, pose, 0.0, {}, 7, &stats);
+  BlobOptions o;
+  o.threshold = 10;
+  const std::vector<Detection> d = ExtractBlobs(z, range, rays, pose, 0.0, o, 7, &stats);
   ASSERT_EQ(d.size(), 2u);
   const Detection& vehicle = d[0].cls == "vehicle" ? d[0] : d[1];
   const Detection& dismount = d[0].cls == "vehicle" ? d[1] : d[0];
@@ -127,7 +131,7 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   EXPECT_EQ(dismount.frame, 7);
   EXPECT_EQ(stats.rejected_large, 1);
   // Without a range, the ground plane places them.
-  const std::vector<Detection> plane = ExtractBlobs(z, cv::Mat(), rays, pose, 10.0, {}, 7);
+  const std::vector<Detection> plane = ExtractBlobs(z, cv::Mat(), rays, pose, 10.0, o, 7);
   ASSERT_EQ(plane.size(), 2u);
   EXPECT_NEAR(plane[0].world.z(), 10.0, 1e-6);
 }

@@ -423,7 +423,7 @@ RunReport RunPipeline(const RunOptions& options) {
                            {"registration", StageFingerprints(out, {"georegister"})},
                            {"options", FieldsToJson(ListFields(copy))}};
       RunRecordedStage(out, options.force, inputs,
-                       {"detect/detections.geojson", "detect/detections.csv", "detect/run_summary.json"},
+                       {"detect/detections.geojson", "detect/detections.csv", "detect/tracks.geojson", "detect/run_summary.json"},
                        "detect/run_summary.json",
                        [&] {
                          const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
@@ -432,8 +432,11 @@ RunReport RunPipeline(const RunOptions& options) {
                          // Positions on the reference's datum when the model was georegistered (the frame's
                          // GPS datum offset, metres, would be in them otherwise).
                          const std::optional<Sim3d> registration = RegistrationOf(out, report);
-                         if (registration)
+                         if (registration) {
                            for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
+                           for (Track& t : r.tracks)
+                             for (Eigen::Vector3d& p : t.points) p = *registration * (p + dataset.origin) - dataset.origin;
+                         }
                          WriteDetections(out / "detect", dataset, r);
                          ordered_json summary = r.report.ToJson();
                          summary["positions_georegistered"] = registration.has_value();

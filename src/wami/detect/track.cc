@@ -1,0 +1,253 @@
+#include "wami/detect/track.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "wami/core/error.h"
+
+namespace wami {
+
+void TrackOptions::Check() const {
+  if (confirm_hits < 2 || confirm_hits > 50) throw InvalidOption(fmt::format("track: confirm_hits must be in [2, 50], got {}", confirm_hits));
+  if (max_missed_frames < 0 || max_missed_frames > 50) throw InvalidOption(fmt::format("track: max_missed_frames must be in [0, 50], got {}", max_missed_frames));
+  if (!(vehicle_gate_m > 0 && vehicle_gate_m <= 100)) throw InvalidOption(fmt::format("track: vehicle_gate_m must be in (0, 100], got {}", vehicle_gate_m));
+  if (!(dismount_gate_m > 0 && dismount_gate_m <= 100)) throw InvalidOption(fmt::format("track: dismount_gate_m must be in (0, 100], got {}", dismount_gate_m));
+  if (!(vehicle_max_speed_mps > 0 && vehicle_max_speed_mps <= 500)) throw InvalidOption(fmt::format("track: vehicle_max_speed_mps must be in (0, 500], got {}", vehicle_max_speed_mps));
+  if (!(dismount_max_speed_mps > 0 && dismount_max_speed_mps <= vehicle_max_speed_mps))
+    throw InvalidOption(fmt::format("track: dismount_max_speed_mps must be in (0, vehicle_max_speed_mps], got {}", dismount_max_speed_mps));
+  if (!(min_speed_mps >= 0 && min_speed_mps < dismount_max_speed_mps)) throw InvalidOption(fmt::format("track: min_speed_mps must be in [0, dismount_max_speed_mps), got {}", min_speed_mps));
+  if (!(min_travel_m >= 0 && min_travel_m <= 1000)) throw InvalidOption(fmt::format("track: min_travel_m must be in [0, 1000], got {}", min_travel_m));
+  if (fit_hits < 2 || fit_hits > 1000) throw InvalidOption(fmt::format("track: fit_hits must be in [2, 1000], got {}", fit_hits));
+}
+
+namespace {
+
+constexpr int kMotionHits = 8;  // latest positions the moving test fits
+constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+
+// Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
+struct LineFit {
+  Eigen::Vector2d a = Eigen::Vector2d::Zero(), b = Eigen::Vector2d::Zero();
+  double t0 = 0;
+};
+
+// Over `count` samples: time(i) in seconds, point(i) the ground position.
+template <class Time, class Point>
+LineFit FitLine(std::size_t count, Time time, Point point) {
+  LineFit f;
+  for (std::size_t i = 0; i < count; ++i) f.t0 += time(i) / double(count), f.a += point(i) / double(count);
+  double stt = 0;
+  Eigen::Vector2d stp = Eigen::Vector2d::Zero();
+  for (std::size_t i = 0; i < count; ++i) {
+    const double dt = time(i) - f.t0;
+    stt += dt * dt, stp += dt * (point(i) - f.a);
+  }
+  if (stt > 1e-12) f.b = stp / stt;
+  return f;
+}
+
+// Through the last n hits.
+template <class Hits>
+LineFit FitLine(const Hits& hits, std::size_t n) {
+  const std::size_t first = hits.size() > n ? hits.size() - n : 0;
+  return FitLine(
+      hits.size() - first, [&](std::size_t i) { return hits[first + i].time_s; },
+      [&](std::size_t i) -> Eigen::Vector2d { return hits[first + i].det.world.template head<2>(); });
+}
+
+}  // namespace
+
+MoverTracker::MoverTracker(const TrackOptions& options) : options_(options) { options_.Check(); }
+
+Eigen::Vector2d MoverTracker::Predict(const State& s, double time_s, Eigen::Vector2d* velocity) const {
+  if (s.hits.size() < 2) {
+    if (velocity) velocity->setZero();
+    return s.hits.back().det.world.head<2>();
+  }
+  const LineFit f = FitLine(s.hits, std::size_t(options_.fit_hits));
+  if (velocity) *velocity = f.b;
+  return f.a + f.b * (time_s - f.t0);
+}
+
+std::string MoverTracker::ClassOf(const State& s) const {
+  Eigen::Vector2d v;
+  Predict(s, s.hits.back().time_s, &v);
+  if (v.norm() > options_.dismount_max_speed_mps) return "vehicle";
+  int vehicles = 0;
+  for (const Hit& h : s.hits) vehicles += h.det.cls == "vehicle";
+  return 2 * vehicles >= int(s.hits.size()) ? "vehicle" : "dismount";
+}
+
+bool MoverTracker::Moving(const State& s) const {
+  // Over a longer window than the prediction's: a blob that jitters in place must not pass for motion.
+  const std::size_t n = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
+  const std::size_t first = s.hits.size() - n;
+  const LineFit f = FitLine(s.hits, n);
+  const double span = s.hits.back().time_s - s.hits[first].time_s;
+  std::vector<double> lengths;
+  double residual2 = 0;
+  for (std::size_t i = first; i < s.hits.size(); ++i) {
+    lengths.push_back(s.hits[i].det.length_m);
+    residual2 += (s.hits[i].det.world.head<2>() - f.a - f.b * (s.hits[i].time_s - f.t0)).squaredNorm() / double(n);
+  }
+  std::nth_element(lengths.begin(), lengths.begin() + lengths.size() / 2, lengths.end());
+  // A big blob's centroid wanders more with its shape, so it must travel further: half its length.
+  const double travel = std::max(options_.min_travel_m, 0.5 * lengths[lengths.size() / 2]);
+  // Motion is a straight line: a track that jumped onto another blob is not moving, it is confused.
+  const double gate = ClassOf(s) == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m;
+  return f.b.norm() >= options_.min_speed_mps && f.b.norm() * span >= travel && residual2 <= gate * gate;
+}
+
+std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {
+  std::vector<Detection> reported;
+  if (!options_.enabled) return detections;
+  // Candidate pairs: tracks with a velocity first (tight gate about the prediction), nearest first;
+  // then single detections, whose gate is how far the fastest mover of their class gets.
+  struct Pair {
+    int rank;  // 0: track with a velocity, 1: a single detection
+    double dist;
+    std::size_t track, det;
+  };
+  std::vector<Pair> pairs;
+  for (std::size_t i = 0; i < live_.size(); ++i) {
+    const State& s = live_[i];
+    const Eigen::Vector2d p = Predict(s, time_s);
+    const double dt = time_s - s.hits.back().time_s;
+    const bool single = s.hits.size() == 1;
+    const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
+    const double gate_m = single ? (s.hits.back().det.cls == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m)
+                                 : (ClassOf(s) == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m);
+    const double gate = single ? gate_m + max_speed * dt : gate_m;
+    for (std::size_t j = 0; j < detections.size(); ++j) {
+      const double d = (detections[j].world.head<2>() - p).norm();
+      if (d <= gate) pairs.push_back({single ? 1 : 0, d, i, j});
+    }
+  }
+  std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.rank != b.rank ? a.rank < b.rank : a.dist < b.dist; });
+  std::vector<char> det_taken(detections.size(), 0), track_taken(live_.size(), 0);
+  std::vector<State> spawned;
+  for (const Pair& p : pairs) {
+    if (det_taken[p.det] || track_taken[p.track]) continue;
+    if (p.rank == 0) {
+      // An established track takes the detection.
+      track_taken[p.track] = 1, det_taken[p.det] = 1;
+      live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det)});
+      live_[p.track].missed = 0;
+    } else {
+      // A single detection is a hypothesis for every unclaimed detection in its gate: each pair starts a
+      // two-detection track, and the straight line decides later which (if any) was the mover.
+      State s = live_[p.track];
+      s.id = next_id_++;
+      s.hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det)});
+      s.missed = 0;
+      spawned.push_back(std::move(s));
+    }
+  }
+  // Every detection no established track took also starts a track of its own.
+  for (std::size_t j = 0; j < detections.size(); ++j)
+    if (!det_taken[j]) {
+      State s;
+      s.id = next_id_++;
+      s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j)});
+      spawned.push_back(std::move(s));
+    }
+  next_uid_ += std::int64_t(detections.size());
+  for (std::size_t i = 0; i < live_.size(); ++i)
+    if (!track_taken[i]) ++live_[i].missed;
+  for (State& s : spawned) live_.push_back(std::move(s));
+
+  // Confirmation; a confirmed track's detections are its own, so hypotheses sharing any of them end.
+  std::set<std::int64_t> claimed;
+  std::vector<std::size_t> order(live_.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  // Longest tracks first: they win the detections they share with shorter hypotheses.
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    if (live_[a].confirmed != live_[b].confirmed) return live_[a].confirmed;
+    return live_[a].hits.size() > live_[b].hits.size();
+  });
+  std::vector<char> drop(live_.size(), 0);
+  for (std::size_t i : order) {
+    State& s = live_[i];
+    const bool shares = std::any_of(s.hits.begin(), s.hits.end(), [&](const Hit& h) { return claimed.count(h.uid) > 0; });
+    if (shares && !s.confirmed) {
+      drop[i] = 1;
+      continue;
+    }
+    const bool updated = s.missed == 0 && s.hits.back().time_s == time_s;
+    if (!s.confirmed && updated && int(s.hits.size()) >= options_.confirm_hits && Moving(s)) {
+      s.confirmed = true;
+      const std::string cls = ClassOf(s);
+      // Its earlier positions are reported only as far back as the motion was tested: a long
+      // stationary past is a parked car's, not this mover's.
+      const std::size_t n = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
+      for (auto it = s.hits.end() - std::ptrdiff_t(n); it != s.hits.end(); ++it) {
+        const Hit& h = *it;
+        Detection d = h.det;
+        d.track = s.id, d.cls = cls;
+        reported.push_back(d);
+      }
+    } else if (s.confirmed && updated && Moving(s)) {
+      // A stopped mover is no moving target until it moves again (nor is the change it may drift onto).
+      Detection d = s.hits.back().det;
+      d.track = s.id, d.cls = ClassOf(s);
+      reported.push_back(d);
+    }
+    if (s.confirmed)
+      for (const Hit& h : s.hits) claimed.insert(h.uid);
+  }
+  // Memory stays bounded however long a parked car's change or a mover lasts.
+  for (State& s : live_)
+    while (s.hits.size() > kKeptHits) {
+      if (s.confirmed) {
+        const Hit& h = s.hits.front();
+        s.past.frames.push_back(h.det.frame), s.past.points.push_back(h.det.world), s.past.times_s.push_back(h.time_s);
+        s.past.mean_score += h.det.score;  // a sum until ConfirmedTracks
+      }
+      s.hits.erase(s.hits.begin());
+    }
+  // End tracks that missed too long, and the hypotheses that lost their detections.
+  std::vector<State> keep;
+  for (std::size_t i = 0; i < live_.size(); ++i) {
+    State& s = live_[i];
+    if (drop[i]) continue;
+    // A single detection only waits for its partner while the partner can still be in reach.
+    const int max_missed = s.hits.size() == 1 ? std::min(options_.max_missed_frames, 1) : options_.max_missed_frames;
+    if (s.missed > max_missed) {
+      if (s.confirmed) ended_confirmed_.push_back(std::move(s));
+      continue;
+    }
+    keep.push_back(std::move(s));
+  }
+  live_ = std::move(keep);
+  std::sort(reported.begin(), reported.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
+  return reported;
+}
+
+std::vector<Track> MoverTracker::ConfirmedTracks() const {
+  std::vector<Track> out;
+  auto add = [&](const State& s) {
+    Track t = s.past;
+    t.id = s.id;
+    t.cls = ClassOf(s);
+    for (const Hit& h : s.hits) {
+      t.frames.push_back(h.det.frame), t.points.push_back(h.det.world), t.times_s.push_back(h.time_s);
+      t.mean_score += h.det.score;
+    }
+    t.mean_score /= double(t.frames.size());
+    const LineFit f = FitLine(
+        t.frames.size(), [&](std::size_t i) { return t.times_s[i]; }, [&](std::size_t i) -> Eigen::Vector2d { return t.points[i].head<2>(); });
+    t.speed_mps = f.b.norm();
+    t.heading_deg = std::fmod(std::atan2(f.b.x(), f.b.y()) * 180.0 / M_PI + 360.0, 360.0);
+    out.push_back(std::move(t));
+  };
+  for (const State& s : ended_confirmed_) add(s);
+  for (const State& s : live_)
+    if (s.confirmed) add(s);
+  std::sort(out.begin(), out.end(), [](const Track& a, const Track& b) { return a.id < b.id; });
+  return out;
+}
+
+}  // namespace wami

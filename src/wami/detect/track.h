@@ -1,0 +1,85 @@
+// Tracking of detections across frames, and the confirmation of movers: a change becomes a reported
+// mover only once it has been found on `confirm_hits` frames along a consistent constant-velocity path
+// at a speed of at least `min_speed_mps`. Noise, misregistered edges and glints rarely line up along
+// such a path, and parked or stopped cars (changes since the model learned the scene) do not move, so
+// most false alarms of the per-frame detector die here; a real mover's earlier detections are reported
+// when its track is confirmed (a latency of confirm_hits - 1 frames).
+//
+// Association, per frame: every live track predicts where it is now (its last position, or a straight
+// line fitted to its recent positions over time); detections within the gate of a prediction are
+// assigned one to one, tracks with a velocity before new ones, nearest first; the others start tracks.
+//
+// Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
+// times are the frames' time_s, seconds.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "wami/detect/change.h"
+
+namespace wami {
+
+struct TrackOptions {
+  bool enabled = true;                 // report only detections on confirmed, moving tracks (false: every detection)
+  int confirm_hits = 4;                // detections a track needs before it is reported as a mover
+  int max_missed_frames = 2;           // a track ends after this many frames in a row without a detection
+  double vehicle_gate_m = 3.0;         // a detection joins a vehicle's track within this of its predicted position
+  double dismount_gate_m = 1.5;        // the same for a dismount (a blob's centroid wanders less)
+  double vehicle_max_speed_mps = 30;   // how far a track's second detection may be from its first
+  double dismount_max_speed_mps = 3;   // the same when the first detection looks like a dismount
+  double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers
+  double min_travel_m = 1.0;           // ... and so are tracks whose fitted motion (over their last 8 positions) covers less ground than this or half the blob's length
+  int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
+  void Check() const;                  // throws InvalidOption naming the field
+};
+
+// A confirmed track, for tracks.geojson.
+struct Track {
+  std::int64_t id = 0;
+  std::string cls;                     // "vehicle" or "dismount": a dismount cannot outrun dismount_max_speed_mps
+  std::vector<std::int64_t> frames;    // frame ids of its detections, in order
+  std::vector<Eigen::Vector3d> points; // their world positions
+  std::vector<double> times_s;
+  double speed_mps = 0, heading_deg = 0;  // of the straight-line fit over its whole life; heading clockwise from north (+y)
+  double mean_score = 0;
+};
+
+// Streaming (detect.h's ConfirmMovers is the batch form): Push each frame's detections in time order; it returns the detections it now reports (the
+// frame's own detections on confirmed tracks, and the earlier detections of tracks confirmed by this
+// frame), each with its track id and the track's class.
+class MoverTracker {
+ public:
+  explicit MoverTracker(const TrackOptions& options);
+  std::vector<Detection> Push(double time_s, std::vector<Detection> detections);
+  // Every confirmed track so far (live and ended), ordered by id.
+  std::vector<Track> ConfirmedTracks() const;
+  int live_tracks() const { return int(live_.size()); }
+
+ private:
+  struct Hit {
+    Detection det;
+    double time_s = 0;
+    std::int64_t uid = 0;  // which pushed detection (hypotheses may share one)
+  };
+  struct State {
+    std::int64_t id = 0;
+    std::vector<Hit> hits;  // the latest detections
+    int missed = 0;  // frames in a row without a detection
+    bool confirmed = false;
+    Track past;      // a confirmed track's path beyond the detections it keeps whole
+  };
+  Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
+  std::string ClassOf(const State& s) const;
+  bool Moving(const State& s) const;
+  TrackOptions options_;
+  std::int64_t next_id_ = 0, next_uid_ = 0;
+  std::vector<State> live_;
+  std::vector<State> ended_confirmed_;
+};
+
+}  // namespace wami

@@ -1,0 +1,148 @@
+#include "wami/detect/track.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+#include <set>
+
+#include "wami/core/error.h"
+#include "wami/detect/detect.h"
+
+namespace wami {
+namespace {
+
+Detection At(std::int64_t frame, double x, double y, const char* cls = "vehicle", double score = 20) {
+  Detection d;
+  d.frame = frame, d.world = Eigen::Vector3d(x, y, 0), d.cls = cls, d.score = score;
+  return d;
+}
+
+// 2 Hz frames over a 300 m square: a car at 10 m/s (its blobs sized like dismounts every other frame,
+// and missed on frame 5), a walker at 1.2 m/s, a parked car's change jittering by 0.3 m, and 60 clutter
+// blobs a frame at random places.
+struct Scene {
+  std::vector<Detection> detections;
+  std::map<std::int64_t, double> times;
+  static constexpr int kFrames = 12;
+  Scene() {
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<double> where(0, 300), jitter(-0.3, 0.3);
+    for (int k = 0; k < kFrames; ++k) {
+      const double t = 100 + 0.5 * k;
+      times[k] = t;
+      if (k != 5) detections.push_back(At(k, 20 + 10 * (t - 100) + jitter(rng), 150 + jitter(rng), k % 2 ? "dismount" : "vehicle"));
+      detections.push_back(At(k, 200 + jitter(rng) * 0.3, 50 + 1.2 * (t - 100) + jitter(rng) * 0.3, "dismount"));
+      detections.push_back(At(k, 250 + jitter(rng), 250 + jitter(rng)));
+      for (int n = 0; n < 60; ++n) detections.push_back(At(k, where(rng), where(rng), n % 2 ? "vehicle" : "dismount", 12));
+    }
+  }
+};
+
+bool IsCar(const Detection& d) { return std::abs(d.world.y() - 150) < 1 && d.world.x() < 150; }
+bool IsWalker(const Detection& d) { return std::abs(d.world.x() - 200) < 1 && d.world.y() > 49 && d.world.y() < 58; }
+
+TEST(Track, ConfirmsTheMoversAndNothingElse) {
+  const Scene s;
+  std::vector<Track> tracks;
+  DetectOptions o;
+  o.stationary_lookback_s = 0;  // the tracker alone
+  const std::vector<Detection> out = ConfirmMovers(o, s.detections, s.times, &tracks);
+  int car = 0, walker = 0, other = 0;
+  std::set<std::int64_t> car_tracks;
+  for (const Detection& d : out) {
+    if (IsCar(d)) {
+      ++car, car_tracks.insert(d.track);
+      EXPECT_EQ(d.cls, "vehicle");  // 10 m/s: no dismount, whatever its blobs look like
+    } else if (IsWalker(d)) {
+      ++walker;
+      EXPECT_EQ(d.cls, "dismount");
+    } else {
+      ++other;
+    }
+    EXPECT_GE(d.track, 0);
+  }
+  // Every detection of both, the first ones included (reported when their track is confirmed), across
+  // the car's missed frame; no parked car, and of the 720 clutter blobs at most about 1 % on a chance
+  // straight line (this seed makes one such track, of 4 blobs 1 s apart).
+  EXPECT_EQ(car, Scene::kFrames - 1);
+  EXPECT_EQ(walker, Scene::kFrames);
+  EXPECT_EQ(car_tracks.size(), 1u);
+  EXPECT_LE(other, 8);
+  ASSERT_GE(tracks.size(), 2u);
+  bool found_car = false;
+  for (const Track& t : tracks)
+    if (t.id == *car_tracks.begin()) {
+      found_car = true;
+      EXPECT_NEAR(t.speed_mps, 10, 0.3);
+      EXPECT_NEAR(t.heading_deg, 90, 2);  // east
+      EXPECT_EQ(t.frames.size(), std::size_t(Scene::kFrames - 1));
+    }
+  EXPECT_TRUE(found_car);
+}
+
+TEST(Track, StreamingReportsAMoverOnceItsTrackIsConfirmed) {
+  MoverTracker tracker({});
+  std::size_t reported = 0;
+  for (int k = 0; k < 5; ++k) {
+    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 10.0 * k, 0)});
+    if (k < 3) {
+      EXPECT_TRUE(r.empty()) << k;
+    } else if (k == 3) {
+      EXPECT_EQ(r.size(), 4u);  // frames 0 to 3 at once
+    } else {
+      EXPECT_EQ(r.size(), 1u);
+    }
+    reported += r.size();
+  }
+  EXPECT_EQ(reported, 5u);
+}
+
+TEST(Track, ALongTrackKeepsItsWholePath) {
+  MoverTracker tracker({});
+  std::size_t reported = 0;
+  for (int k = 0; k < 500; ++k) reported += tracker.Push(0.5 * k, {At(k, 2.0 * k, 0, "dismount"), At(k, -50, -50)}).size();
+  EXPECT_EQ(reported, 500u);
+  const std::vector<Track> tracks = tracker.ConfirmedTracks();
+  ASSERT_EQ(tracks.size(), 1u);
+  EXPECT_EQ(tracks[0].frames.size(), 500u);
+  EXPECT_EQ(tracks[0].frames.front(), 0);
+  EXPECT_EQ(tracks[0].frames.back(), 499);
+  EXPECT_NEAR(tracks[0].speed_mps, 4.0, 1e-9);
+  EXPECT_EQ(tracks[0].cls, "vehicle");  // 4 m/s: faster than anyone walks
+  EXPECT_NEAR(tracks[0].mean_score, 20, 1e-9);
+}
+
+TEST(Track, AStationaryChangeIsNoMover) {
+  MoverTracker tracker({});
+  std::mt19937 rng(3);
+  std::normal_distribution<double> jitter(0, 0.25);
+  for (int k = 0; k < 40; ++k) EXPECT_TRUE(tracker.Push(0.5 * k, {At(k, 5 + jitter(rng), 5 + jitter(rng))}).empty()) << k;
+}
+
+TEST(Track, DisabledReportsEveryDetection) {
+  DetectOptions o;
+  o.track.enabled = false, o.stationary_lookback_s = 0;
+  const Scene s;
+  EXPECT_EQ(ConfirmMovers(o, s.detections, s.times).size(), s.detections.size());
+}
+
+TEST(Track, EachBoundIsChecked) {
+  auto bad = [](auto set) {
+    TrackOptions o;
+    set(o);
+    EXPECT_THROW(o.Check(), InvalidOption);
+  };
+  EXPECT_NO_THROW(TrackOptions{}.Check());
+  bad([](TrackOptions& o) { o.confirm_hits = 1; });
+  bad([](TrackOptions& o) { o.max_missed_frames = -1; });
+  bad([](TrackOptions& o) { o.vehicle_gate_m = 0; });
+  bad([](TrackOptions& o) { o.dismount_gate_m = 0; });
+  bad([](TrackOptions& o) { o.vehicle_max_speed_mps = 0; });
+  bad([](TrackOptions& o) { o.dismount_max_speed_mps = 40; });
+  bad([](TrackOptions& o) { o.min_speed_mps = 5; });
+  bad([](TrackOptions& o) { o.min_travel_m = -1; });
+  bad([](TrackOptions& o) { o.fit_hits = 1; });
+}
+
+}  // namespace
+}  // namespace wami
