@@ -182,7 +182,7 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
   int learned_since_stats = 0;
   MoverConfirmation confirm(options);
   // Overlays wait until the tracks through their frame can have been confirmed.
-  const int overlay_delay = options.track.enabled ? options.track.confirm_hits - 1 + options.track.max_missed_frames : 0;
+  const int overlay_delay = MoverTracker::MaxReportDelayFrames(options.track);
   struct PendingOverlay {
     std::int64_t frame;
     int queued_at;  // `processed` when it was queued

@@ -60,7 +60,8 @@ struct DetectOptions {
     v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
     v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
     v("track.enabled", track.enabled, "report only detections on confirmed moving tracks (false: every detection)");
-    v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover");
+    v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover ...");
+    v("track.confirm_frames", track.confirm_frames, "... within this many latest frames");
     v("track.max_missed_frames", track.max_missed_frames, "a track ends after this many frames in a row without a detection");
     v("track.vehicle_gate_m", track.vehicle_gate_m, "a detection joins a vehicle's track within this of its predicted position, m");
     v("track.dismount_gate_m", track.dismount_gate_m, "the same for a dismount's track, m");

@@ -12,6 +12,7 @@ namespace wami {
 
 void TrackOptions::Check() const {
   if (confirm_hits < 2 || confirm_hits > 50) throw InvalidOption(fmt::format("track: confirm_hits must be in [2, 50], got {}", confirm_hits));
+  if (confirm_frames < confirm_hits || confirm_frames > 1000) throw InvalidOption(fmt::format("track: confirm_frames must be in [confirm_hits, 1000], got {}", confirm_frames));
   if (max_missed_frames < 0 || max_missed_frames > 50) throw InvalidOption(fmt::format("track: max_missed_frames must be in [0, 50], got {}", max_missed_frames));
   if (!(vehicle_gate_m > 0 && vehicle_gate_m <= 100)) throw InvalidOption(fmt::format("track: vehicle_gate_m must be in (0, 100], got {}", vehicle_gate_m));
   if (!(dismount_gate_m > 0 && dismount_gate_m <= 100)) throw InvalidOption(fmt::format("track: dismount_gate_m must be in (0, 100], got {}", dismount_gate_m));
@@ -104,6 +105,7 @@ bool MoverTracker::Moving(const State& s) const {
 std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {
   std::vector<Detection> reported;
   if (!options_.enabled) return detections;
+  const std::int64_t push = pushes_++;
   // Candidate pairs: tracks with a velocity first (tight gate about the prediction), nearest first;
   // then single detections, whose gate is how far the fastest mover of their class gets.
   struct Pair {
@@ -134,14 +136,14 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     if (p.rank == 0) {
       // An established track takes the detection.
       track_taken[p.track] = 1, det_taken[p.det] = 1;
-      live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det)});
+      live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
       live_[p.track].missed = 0;
     } else {
       // A single detection is a hypothesis for every unclaimed detection in its gate: each pair starts a
       // two-detection track, and the straight line decides later which (if any) was the mover.
       State s = live_[p.track];
       s.id = next_id_++;
-      s.hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det)});
+      s.hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
       s.missed = 0;
       spawned.push_back(std::move(s));
     }
@@ -151,7 +153,7 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     if (!det_taken[j]) {
       State s;
       s.id = next_id_++;
-      s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j)});
+      s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});
       spawned.push_back(std::move(s));
     }
   next_uid_ += std::int64_t(detections.size());
@@ -177,7 +179,9 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       continue;
     }
     const bool updated = s.missed == 0 && s.hits.back().time_s == time_s;
-    if (!s.confirmed && updated && int(s.hits.size()) >= options_.confirm_hits && Moving(s)) {
+    const bool dense = int(s.hits.size()) >= options_.confirm_hits &&
+                       push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames;
+    if (!s.confirmed && updated && dense && Moving(s)) {
       s.confirmed = true;
       const std::string cls = ClassOf(s);
       // Its earlier positions are reported only as far back as the motion was tested: a long
@@ -224,6 +228,11 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
   live_ = std::move(keep);
   std::sort(reported.begin(), reported.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
   return reported;
+}
+
+int MoverTracker::MaxReportDelayFrames(const TrackOptions& options) {
+  if (!options.enabled) return 0;
+  return std::max(options.confirm_frames, std::max(options.fit_hits, kMotionHits)) * (options.max_missed_frames + 1);
 }
 
 std::vector<Track> MoverTracker::ConfirmedTracks() const {

@@ -26,7 +26,8 @@ namespace wami {
 
 struct TrackOptions {
   bool enabled = true;                 // report only detections on confirmed, moving tracks (false: every detection)
-  int confirm_hits = 4;                // detections a track needs before it is reported as a mover
+  int confirm_hits = 5;                // detections a track needs before it is reported as a mover ...
+  int confirm_frames = 5;              // ... within this many latest frames (a chance line through clutter has gaps)
   int max_missed_frames = 2;           // a track ends after this many frames in a row without a detection
   double vehicle_gate_m = 3.0;         // a detection joins a vehicle's track within this of its predicted position
   double dismount_gate_m = 1.5;        // the same for a dismount (a blob's centroid wanders less)
@@ -56,6 +57,9 @@ class MoverTracker {
  public:
   explicit MoverTracker(const TrackOptions& options);
   std::vector<Detection> Push(double time_s, std::vector<Detection> detections);
+  // At most how many frames after a detection's own frame it is reported (a confirmed track reports its
+  // latest positions, up to 8, which its gaps of up to max_missed_frames spread out).
+  static int MaxReportDelayFrames(const TrackOptions& options);
   // Every confirmed track so far (live and ended), ordered by id.
   std::vector<Track> ConfirmedTracks() const;
   int live_tracks() const { return int(live_.size()); }
@@ -65,6 +69,7 @@ class MoverTracker {
     Detection det;
     double time_s = 0;
     std::int64_t uid = 0;  // which pushed detection (hypotheses may share one)
+    std::int64_t push = 0;  // which Push call (frame) it came with
   };
   struct State {
     std::int64_t id = 0;
@@ -77,7 +82,7 @@ class MoverTracker {
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
   TrackOptions options_;
-  std::int64_t next_id_ = 0, next_uid_ = 0;
+  std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
   std::vector<State> ended_confirmed_;
 };

@@ -83,18 +83,18 @@ TEST(Track, ConfirmsTheMoversAndNothingElse) {
 TEST(Track, StreamingReportsAMoverOnceItsTrackIsConfirmed) {
   MoverTracker tracker({});
   std::size_t reported = 0;
-  for (int k = 0; k < 5; ++k) {
+  for (int k = 0; k < 7; ++k) {
     const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 10.0 * k, 0)});
-    if (k < 3) {
+    if (k < 4) {
       EXPECT_TRUE(r.empty()) << k;
-    } else if (k == 3) {
-      EXPECT_EQ(r.size(), 4u);  // frames 0 to 3 at once
+    } else if (k == 4) {
+      EXPECT_EQ(r.size(), 5u);  // frames 0 to 4 at once
     } else {
       EXPECT_EQ(r.size(), 1u);
     }
     reported += r.size();
   }
-  EXPECT_EQ(reported, 5u);
+  EXPECT_EQ(reported, 7u);
 }
 
 TEST(Track, ALongTrackKeepsItsWholePath) {
@@ -110,6 +110,20 @@ TEST(Track, ALongTrackKeepsItsWholePath) {
   EXPECT_NEAR(tracks[0].speed_mps, 4.0, 1e-9);
   EXPECT_EQ(tracks[0].cls, "vehicle");  // 4 m/s: faster than anyone walks
   EXPECT_NEAR(tracks[0].mean_score, 20, 1e-9);
+}
+
+TEST(Track, AStraightLineWithGapsIsNoMover) {
+  // What a chance alignment of clutter looks like: on a line, but found on only some frames.
+  const std::set<int> found = {0, 2, 3, 5, 6, 8, 9, 11, 12, 14};
+  auto frame = [&](int k) { return found.count(k) ? std::vector<Detection>{At(k, 10.0 * k, 0)} : std::vector<Detection>{}; };
+  MoverTracker tracker({});
+  for (int k = 0; k < 15; ++k) EXPECT_TRUE(tracker.Push(0.5 * k, frame(k)).empty()) << k;
+  TrackOptions lenient;
+  lenient.confirm_frames = 8;  // 5 detections in 8 frames is enough for this one
+  MoverTracker lenient_tracker(lenient);
+  std::size_t reported = 0;
+  for (int k = 0; k < 15; ++k) reported += lenient_tracker.Push(0.5 * k, frame(k)).size();
+  EXPECT_GT(reported, 0u);
 }
 
 TEST(Track, AStationaryChangeIsNoMover) {
@@ -135,6 +149,7 @@ TEST(Track, EachBoundIsChecked) {
   EXPECT_NO_THROW(TrackOptions{}.Check());
   bad([](TrackOptions& o) { o.confirm_hits = 1; });
   bad([](TrackOptions& o) { o.max_missed_frames = -1; });
+  bad([](TrackOptions& o) { o.confirm_frames = 3; });
   bad([](TrackOptions& o) { o.vehicle_gate_m = 0; });
   bad([](TrackOptions& o) { o.dismount_gate_m = 0; });
   bad([](TrackOptions& o) { o.vehicle_max_speed_mps = 0; });
