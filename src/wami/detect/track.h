@@ -1,22 +1,22 @@
 // Tracking of detections across frames, and the confirmation of movers: a change becomes a reported
-// mover only once it has been found on `confirm_hits` frames along a consistent constant-velocity path
-// at a speed of at least `min_speed_mps`. Noise, misregistered edges and glints rarely line up along
-// such a path, and parked or stopped cars (changes since the model learned the scene) do not move, so
-// most false alarms of the per-frame detector die here; a real mover's earlier detections are reported
-// when its track is confirmed (a latency of confirm_hits - 1 frames).
+// mover only once it has been found on `confirm_hits` of the latest `confirm_frames` frames along a
+// straight constant-velocity path at a speed of at least `min_speed_mps`. Noise, misregistered edges
+// and glints rarely line up along such a path on consecutive frames, and parked or stopped cars
+// (changes since the model learned the scene) do not move, so most false alarms of the per-frame
+// detector die here; a real mover's earlier detections are reported when its track is confirmed (a
+// latency of about confirm_frames - 1 frames).
 //
 // Association, per frame: every live track predicts where it is now (its last position, or a straight
 // line fitted to its recent positions over time); detections within the gate of a prediction are
-// assigned one to one, tracks with a velocity before new ones, nearest first; the others start tracks.
+// assigned one to one, tracks with a velocity before new ones, nearest first; a lone detection pairs
+// with every detection in its reach (each pair a hypothesis), and the others start tracks.
 //
 // Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
-// times are the frames' time_s, seconds.
+// times are the frames' time_s, seconds. Every frame must be pushed, with or without detections.
 #pragma once
 
 #include <Eigen/Core>
 #include <cstdint>
-#include <map>
-#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -34,7 +34,7 @@ struct TrackOptions {
   double vehicle_max_speed_mps = 30;   // how far a track's second detection may be from its first
   double dismount_max_speed_mps = 3;   // the same when the first detection looks like a dismount
   double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers
-  double min_travel_m = 1.0;           // ... and so are tracks whose fitted motion (over their last 8 positions) covers less ground than this or half the blob's length
+  double min_travel_m = 1.0;           // ... and tracks whose motion over their last 8 positions covers less than this (or half the blob's length)
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
   void Check() const;                  // throws InvalidOption naming the field
 };
@@ -50,9 +50,9 @@ struct Track {
   double mean_score = 0;
 };
 
-// Streaming (detect.h's ConfirmMovers is the batch form): Push each frame's detections in time order; it returns the detections it now reports (the
-// frame's own detections on confirmed tracks, and the earlier detections of tracks confirmed by this
-// frame), each with its track id and the track's class.
+// Streaming (detect.h's ConfirmMovers is the batch form): Push each frame's detections in time order;
+// it returns the detections it now reports (the frame's own detections on confirmed tracks, and the
+// earlier detections of tracks confirmed by this frame), each with its track id and the track's class.
 class MoverTracker {
  public:
   explicit MoverTracker(const TrackOptions& options);
