@@ -187,8 +187,17 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       // Its earlier positions are reported only as far back as the motion was tested: a long
       // stationary past is a parked car's, not this mover's.
       const std::size_t n = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
-      for (auto it = s.hits.end() - std::ptrdiff_t(n); it != s.hits.end(); ++it) {
-        const Hit& h = *it;
+      std::vector<Hit> report(s.hits.end() - std::ptrdiff_t(n), s.hits.end());
+      // A track broken by a jump of the mover's blob (a shadow, an occlusion) is taken back in.
+      if (const std::ptrdiff_t before = Predecessor(s, claimed); before >= 0) {
+        std::vector<Hit> earlier;
+        for (const Hit& h : ended_unconfirmed_[std::size_t(before)].hits)
+          if (std::none_of(s.hits.begin(), s.hits.end(), [&](const Hit& x) { return x.uid == h.uid; })) earlier.push_back(h);
+        s.hits.insert(s.hits.begin(), earlier.begin(), earlier.end());
+        report.insert(report.begin(), earlier.begin(), earlier.end());
+        ended_unconfirmed_.erase(ended_unconfirmed_.begin() + before);  // continued once only
+      }
+      for (const Hit& h : report) {
         Detection d = h.det;
         d.track = s.id, d.cls = cls;
         reported.push_back(d);
@@ -221,13 +230,43 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     const int max_missed = s.hits.size() == 1 ? std::min(options_.max_missed_frames, 1) : options_.max_missed_frames;
     if (s.missed > max_missed) {
       if (s.confirmed) ended_confirmed_.push_back(std::move(s));
+      else if (s.hits.size() >= 3 && Moving(s)) ended_unconfirmed_.push_back(std::move(s));
       continue;
     }
     keep.push_back(std::move(s));
   }
   live_ = std::move(keep);
+  // A broken track waits as long as its continuation needs to be confirmed.
+  std::erase_if(ended_unconfirmed_, [&](const State& s) {
+    return push - s.hits.back().push > std::int64_t(options_.confirm_frames + 2 * (options_.max_missed_frames + 1));
+  });
   std::sort(reported.begin(), reported.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
   return reported;
+}
+
+std::ptrdiff_t MoverTracker::Predecessor(const State& s, const std::set<std::int64_t>& claimed) const {
+  const Hit& first = s.hits.front();
+  Eigen::Vector2d v;
+  Predict(s, first.time_s, &v);
+  std::ptrdiff_t best = -1;
+  double best_dist = 0;
+  for (std::size_t i = 0; i < ended_unconfirmed_.size(); ++i) {
+    const State& e = ended_unconfirmed_[i];
+    if (std::any_of(e.hits.begin(), e.hits.end(), [&](const Hit& h) { return claimed.count(h.uid) > 0; })) continue;
+    const std::int64_t gap = first.push - e.hits.back().push;
+    if (gap < 1 || gap > options_.max_missed_frames + 1) continue;
+    Eigen::Vector2d ve;
+    const Eigen::Vector2d p = Predict(e, first.time_s, &ve);
+    // The same motion: the line reaches the new track's start within two gates, at a similar velocity.
+    const double dist = (p - first.det.world.head<2>()).norm();
+    if (dist > 2 * Gate(s) || (ve - v).norm() > 0.5 * std::max(v.norm(), 1.0)) continue;
+    if (best < 0 || dist < best_dist) best = std::ptrdiff_t(i), best_dist = dist;
+  }
+  return best;
+}
+
+double MoverTracker::Gate(const State& s) const {
+  return ClassOf(s) == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m;
 }
 
 int MoverTracker::MaxReportDelayFrames(const TrackOptions& options) {

@@ -9,14 +9,17 @@
 // Association, per frame: every live track predicts where it is now (its last position, or a straight
 // line fitted to its recent positions over time); detections within the gate of a prediction are
 // assigned one to one, tracks with a velocity before new ones, nearest first; a lone detection pairs
-// with every detection in its reach (each pair a hypothesis), and the others start tracks.
+// with every detection in its reach (each pair a hypothesis), and the others start tracks. A track that
+// ended unconfirmed is taken back in by a confirmed track that continues its line (a blob that jumped).
 //
 // Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
 // times are the frames' time_s, seconds. Every frame must be pushed, with or without detections.
 #pragma once
 
 #include <Eigen/Core>
+#include <cstddef>
 #include <cstdint>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -81,10 +84,17 @@ class MoverTracker {
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
+  double Gate(const State& s) const;  // its class's gate
   TrackOptions options_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
   std::vector<State> ended_confirmed_;
+  std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's
+                                          // track broken by a jump of its blob, which a later confirmed track may continue
+  // The recently ended track (index in ended_unconfirmed_) that `s` continues: its line reaches s's
+  // first detection at a similar velocity, and no confirmed track (`claimed` detections) holds any of
+  // its detections. -1 when none.
+  std::ptrdiff_t Predecessor(const State& s, const std::set<std::int64_t>& claimed) const;
 };
 
 }  // namespace wami

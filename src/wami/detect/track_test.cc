@@ -112,6 +112,22 @@ TEST(Track, ALongTrackKeepsItsWholePath) {
   EXPECT_NEAR(tracks[0].mean_score, 20, 1e-9);
 }
 
+TEST(Track, ATrackBrokenByAJumpOfTheBlobIsTakenBackIn) {
+  // A car at 4 m/s whose blob jumps 4.5 m ahead from frame 4 on (its shadow, an occlusion): the first
+  // track ends unconfirmed after 4 frames, the second is confirmed and takes the first back in.
+  MoverTracker tracker({});
+  std::vector<Detection> all;
+  for (int k = 0; k < 12; ++k) {
+    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 2.0 * k + (k >= 4 ? 4.5 : 0.0), 0)});
+    all.insert(all.end(), r.begin(), r.end());
+  }
+  ASSERT_EQ(all.size(), 12u);
+  std::set<std::int64_t> frames, tracks;
+  for (const Detection& d : all) frames.insert(d.frame), tracks.insert(d.track);
+  EXPECT_EQ(frames.size(), 12u);
+  EXPECT_EQ(tracks.size(), 1u);
+}
+
 TEST(Track, AStraightLineWithGapsIsNoMover) {
   // What a chance alignment of clutter looks like: on a line, but found on only some frames.
   const std::set<int> found = {0, 2, 3, 5, 6, 8, 9, 11, 12, 14};
