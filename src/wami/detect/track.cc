@@ -98,7 +98,7 @@ bool MoverTracker::Moving(const State& s) const {
   // A big blob's centroid wanders more with its shape, so it must travel further: half its length.
   const double travel = std::max(options_.min_travel_m, 0.5 * lengths[lengths.size() / 2]);
   // Motion is a straight line: a track that jumped onto another blob is not moving, it is confused.
-  const double gate = ClassOf(s) == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m;
+  const double gate = Gate(s);
   return f.b.norm() >= options_.min_speed_mps && f.b.norm() * span >= travel && residual2 <= gate * gate;
 }
 
@@ -120,9 +120,7 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     const double dt = time_s - s.hits.back().time_s;
     const bool single = s.hits.size() == 1;
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
-    const double gate_m = single ? (s.hits.back().det.cls == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m)
-                                 : (ClassOf(s) == "dismount" ? options_.dismount_gate_m : options_.vehicle_gate_m);
-    const double gate = single ? gate_m + max_speed * dt : gate_m;
+    const double gate = single ? Gate(s) + max_speed * dt : Gate(s);
     for (std::size_t j = 0; j < detections.size(); ++j) {
       const double d = (detections[j].world.head<2>() - p).norm();
       if (d <= gate) pairs.push_back({single ? 1 : 0, d, i, j});

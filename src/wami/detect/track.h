@@ -84,7 +84,7 @@ class MoverTracker {
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
-  double Gate(const State& s) const;  // its class's gate
+  double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
   TrackOptions options_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
