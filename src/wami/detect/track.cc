@@ -184,13 +184,16 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       const std::string cls = ClassOf(s);
       // Its earlier positions are reported only as far back as the motion was tested: a long
       // stationary past is a parked car's, not this mover's.
-      const std::size_t n = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
+      const std::size_t window = std::size_t(std::max(options_.fit_hits, kMotionHits));
+      const std::size_t n = std::min(s.hits.size(), window);
       std::vector<Hit> report(s.hits.end() - std::ptrdiff_t(n), s.hits.end());
-      // A track broken by a jump of the mover's blob (a shadow, an occlusion) is taken back in.
+      // A track broken by a jump of the mover's blob (a shadow, an occlusion) is taken back in, as far
+      // back as its own motion was tested (the same rule).
       if (const std::ptrdiff_t before = Predecessor(s, claimed); before >= 0) {
+        const std::vector<Hit>& prior = ended_unconfirmed_[std::size_t(before)].hits;
         std::vector<Hit> earlier;
-        for (const Hit& h : ended_unconfirmed_[std::size_t(before)].hits)
-          if (std::none_of(s.hits.begin(), s.hits.end(), [&](const Hit& x) { return x.uid == h.uid; })) earlier.push_back(h);
+        for (auto it = prior.end() - std::ptrdiff_t(std::min(prior.size(), window)); it != prior.end(); ++it)
+          if (std::none_of(s.hits.begin(), s.hits.end(), [&](const Hit& x) { return x.uid == it->uid; })) earlier.push_back(*it);
         s.hits.insert(s.hits.begin(), earlier.begin(), earlier.end());
         report.insert(report.begin(), earlier.begin(), earlier.end());
         ended_unconfirmed_.erase(ended_unconfirmed_.begin() + before);  // continued once only
@@ -269,7 +272,11 @@ double MoverTracker::Gate(const State& s) const {
 
 int MoverTracker::MaxReportDelayFrames(const TrackOptions& options) {
   if (!options.enabled) return 0;
-  return std::max(options.confirm_frames, std::max(options.fit_hits, kMotionHits)) * (options.max_missed_frames + 1);
+  // At confirmation: the track's reported window and, before a gap of up to max_missed_frames + 1
+  // frames, that of the track it takes back in; each window's positions up to max_missed_frames + 1
+  // frames apart.
+  const int window = std::max(options.confirm_frames, std::max(options.fit_hits, kMotionHits));
+  return 2 * window * (options.max_missed_frames + 1);
 }
 
 std::vector<Track> MoverTracker::ConfirmedTracks() const {

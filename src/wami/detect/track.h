@@ -61,7 +61,8 @@ class MoverTracker {
   explicit MoverTracker(const TrackOptions& options);
   std::vector<Detection> Push(double time_s, std::vector<Detection> detections);
   // At most how many frames after a detection's own frame it is reported (a confirmed track reports its
-  // latest positions, up to 8, which its gaps of up to max_missed_frames spread out).
+  // latest positions, up to 8, and those of the broken track it takes back in, which their gaps of up to
+  // max_missed_frames spread out).
   static int MaxReportDelayFrames(const TrackOptions& options);
   // Every confirmed track so far (live and ended), ordered by id.
   std::vector<Track> ConfirmedTracks() const;

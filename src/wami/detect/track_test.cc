@@ -119,6 +119,7 @@ TEST(Track, ATrackBrokenByAJumpOfTheBlobIsTakenBackIn) {
   std::vector<Detection> all;
   for (int k = 0; k < 12; ++k) {
     const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 2.0 * k + (k >= 4 ? 4.5 : 0.0), 0)});
+    for (const Detection& d : r) EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
     all.insert(all.end(), r.begin(), r.end());
   }
   ASSERT_EQ(all.size(), 12u);
