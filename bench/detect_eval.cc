@@ -3,9 +3,10 @@
 // blob threshold, and the time per frame.
 //   build/bin/wami_eval_detect SIM_DIR TEXTURE_DIR CAMERAS [detect option=value ...]
 // The per-frame detector runs once, at blobs.threshold 4 (the ROC's lowest point), with neither the
-// stationary test nor tracking; then, for each ROC threshold, the candidates above it go through the
-// stationary test and the mover tracker as `wami detect` would run them (the given options), and are
-// scored: `roc` with tracking, `roc_untracked` with the stationary test alone (as before tracking).
+// stationary test nor tracking; then, for each ROC threshold, the candidates above it go through what
+// `wami detect` runs after the detector with the given options (the stationary test when
+// stationary_lookback_s is set, the mover tracker), and are scored: `roc` with tracking,
+// `roc_untracked` without it.
 // Prints log lines, then one JSON object. WAMI_EVAL_DUMP=DIR writes the overlays there;
 // candidates=DIR/METHOD reads the candidates from DIR/METHOD/detections.csv (and WAMI_EVAL_SAVE=DIR
 // writes them there), to tune the tracker without detecting again.
@@ -17,11 +18,11 @@
 
 #include "option_args.h"
 #include "wami/core/error.h"
+#include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/detection_eval.h"
 #include "wami/io/dataset_io.h"
 #include "wami/io/raster_io.h"
-#include "wami/core/file_util.h"
 #include "wami/detect/detect.h"
 
 int main(int argc, char** argv) {
@@ -92,13 +93,12 @@ int main(int argc, char** argv) {
       score_options.roc_thresholds.clear();
       nlohmann::ordered_json roc = nlohmann::ordered_json::array(), roc_untracked = nlohmann::ordered_json::array();
       for (double threshold : thresholds) {
+        std::vector<Detection> above;  // what the detector would give at this threshold
+        for (const Detection& d : r.detections)
+          if (d.score >= threshold) above.push_back(d);
         for (bool tracked : {true, false}) {
           DetectOptions c = options;
           c.track.enabled = tracked && options.track.enabled;
-          c.blobs.threshold = threshold;
-          std::vector<Detection> above;  // what the detector would give at this threshold
-          for (const Detection& d : r.detections)
-            if (d.score >= threshold) above.push_back(d);
           const std::vector<Detection> reported = ConfirmMovers(c, above, times);
           nlohmann::ordered_json s = ScoreDetections(reported, movers, truth, ds, frames, dsm, score_options);
           s["threshold"] = threshold;

@@ -307,7 +307,7 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() != 15 && f.size() != 16) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 16", row, f.size()));
+    if (f.size() != 15 && f.size() != 16) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 16 (15 before tracking)", row, f.size()));
     try {
       Detection d;
       d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];

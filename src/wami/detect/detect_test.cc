@@ -2,6 +2,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "wami/core/error.h"
 #include "wami/core/testing.h"
@@ -170,9 +171,14 @@ TEST(Detections, CsvComesBackAsWritten) {
   Detection a;
   a.frame = 17, a.u = 100.25, a.v = 50.5, a.score = 9.5, a.cls = "vehicle", a.world = {12.5, -3.25, 1.5};
   a.area_m2 = 8.5, a.length_m = 4.25, a.width_m = 2.0, a.bright = false;
+  a.track = 7;
   Detection b = a;
-  b.frame = 18, b.cls = "dismount", b.bright = true;
+  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1;
   r.detections = {a, b};
+  Track t;
+  t.id = 7, t.cls = "vehicle", t.frames = {16, 17}, t.points = {{10.5, -3.25, 1.5}, {12.5, -3.25, 1.5}}, t.times_s = {1, 1.5};
+  t.speed_mps = 4, t.heading_deg = 90, t.mean_score = 9.5;
+  r.tracks = {t};
   WriteDetections(dir.path(), ds, r);
   const std::vector<Detection> back = ReadDetectionsCsv(dir / "detections.csv", ds.origin);
   ASSERT_EQ(back.size(), 2u);
@@ -183,6 +189,34 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_TRUE(back[1].bright);
   EXPECT_LT((back[0].world - a.world).norm(), 1e-3);
   EXPECT_DOUBLE_EQ(back[0].length_m, 4.25);
+  EXPECT_EQ(back[0].track, 7);
+  EXPECT_EQ(back[1].track, -1);
+  // One LineString per track, in WGS84 near the dataset, with its properties.
+  const auto tracks = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "tracks.geojson"));
+  ASSERT_EQ(tracks["features"].size(), 1u);
+  const auto& line = tracks["features"][0];
+  EXPECT_EQ(line["geometry"]["type"], "LineString");
+  ASSERT_EQ(line["geometry"]["coordinates"].size(), 2u);
+  EXPECT_NEAR(line["geometry"]["coordinates"][0][1].get<double>(), 39.97, 0.05);
+  EXPECT_GT(line["geometry"]["coordinates"][1][0].get<double>(), line["geometry"]["coordinates"][0][0].get<double>());  // east
+  EXPECT_EQ(line["properties"]["id"], 7);
+  EXPECT_EQ(line["properties"]["first_frame"], 16);
+  EXPECT_EQ(line["properties"]["last_frame"], 17);
+  EXPECT_EQ(line["properties"]["detections"], 2);
+  // A file written before tracking (15 columns) still reads, untracked.
+  std::string rows = ::wami::testing::ReadBytes(dir / "detections.csv");
+  std::string old;
+  for (std::size_t p = 0; p < rows.size();) {
+    const std::size_t e = rows.find('\n', p);
+    const std::string l = rows.substr(p, e - p);
+    old += l.substr(0, l.rfind(',')) + "\n";
+    p = e + 1;
+  }
+  ::wami::testing::WriteBytes(dir / "old.csv", old);
+  const std::vector<Detection> before_tracking = ReadDetectionsCsv(dir / "old.csv", ds.origin);
+  ASSERT_EQ(before_tracking.size(), 2u);
+  EXPECT_EQ(before_tracking[0].track, -1);
+  EXPECT_EQ(before_tracking[0].frame, 17);
   ::wami::testing::WriteBytes(dir / "bad.csv", "frame,u,v\n1,2,3\n");
   EXPECT_THROW(ReadDetectionsCsv(dir / "bad.csv", ds.origin), FileError);
   std::string text = ::wami::testing::ReadBytes(dir / "detections.csv");
@@ -212,6 +246,14 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   o.method = "2d";
   o.learn = true;
   EXPECT_THROW(o.Check(), InvalidOption);
+  o = DetectOptions();
+  o.track.confirm_frames = 2;  // fewer than confirm_hits
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("confirm_frames"), std::string::npos);
+  }
 }
 
 }  // namespace
