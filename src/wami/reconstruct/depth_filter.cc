@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <numeric>
@@ -32,6 +33,30 @@ double SilvermanFactor(int n) { return std::pow(4.0 / (3.0 * n), 0.2); }
   const float top = p[0] + fx * (p[1] - p[0]);
   const float bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
   return top + fy * (bottom - top);
+}
+
+// exp(x) for x < 88 (log-weights and kernel terms; 0 below -87), to 5e-6 relative: the library's exp was a tenth of
+// the filter's time. 2^k by the exponent bits, e^y for |y| <= ln(2)/2 by its Taylor series to y^6.
+[[gnu::always_inline]] inline float FastExp(float x) {
+  x = std::max(x, -87.0f);
+  const float k = std::floor(x * 1.44269504f + 0.5f);
+  const float y = x - k * 0.693147181f;
+  float p = 1.0f / 720;
+  p = p * y + 1.0f / 120;
+  p = p * y + 1.0f / 24;
+  p = p * y + 1.0f / 6;
+  p = p * y + 0.5f;
+  p = p * y + 1.0f;
+  p = p * y + 1.0f;
+  return p * std::bit_cast<float>(std::int32_t(int(k) + 127) << 23);
+}
+
+// A draw of zero mean and unit variance for the resampling jitter: the sum of four uniforms (Irwin-Hall,
+// near Gaussian within +-3.5 sigma) from one 64-bit draw, instead of Box-Muller's log, cos and sqrt.
+[[gnu::always_inline]] inline float KernelNoise(Rng& rng) {
+  const std::uint64_t bits = rng.Bits();
+  const float sum = float((bits & 0xffff) + ((bits >> 16) & 0xffff) + ((bits >> 32) & 0xffff) + (bits >> 48));
+  return (sum * (1.0f / 65536) - 2.0f) * 1.7320508f;
 }
 
 }  // namespace
@@ -209,7 +234,35 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
   const Eigen::Matrix3d hg = frame.K * (r_rel + t_rel * up_cam_.transpose() / plane_dist) * k_inv;  // ground homography
 
   const int r = o_.patch_radius, s = o_.patch_stride_px;
-  const float* img = frame.image.ptr<float>();
+  const Eigen::Matrix3d ref_from_frame = hg.inverse();  // new-frame pixel -> reference pixel of its ground point
+  const Eigen::Vector3d q0 = ref_from_frame * h0;
+  // The frame resampled onto the reference's grid through the ground homography, over the area any
+  // pixel's prior depth range can reach: the box of the image corners' rays between the prior's lowest
+  // and highest points (the rays of the other pixels lie within their hull), at most 1024 px beyond the
+  // reference. Depths that land outside it count as outside the frame.
+  {
+    const double cap = 1024;
+    double x_min = 0, x_max = w - 1, y_min = 0, y_max = h - 1;
+    for (const int cu : {margin_, w - 1 - margin_})
+      for (const int cv : {margin_, h - 1 - margin_}) {
+        const std::size_t pix = std::size_t(cv) * w + cu;
+        if (!(z_hi_[pix] > 0)) continue;
+        const Eigen::Vector3d a = ref_from_frame * (m * Eigen::Vector3d(cu, cv, 1));
+        for (const float z : {z_lo_[pix], z_hi_[pix]}) {
+          const Eigen::Vector3d q = a * z + q0;
+          if (!(q.z() > 1e-9)) {
+            x_min = -cap, x_max = w - 1 + cap, y_min = -cap, y_max = h - 1 + cap;
+            continue;
+          }
+          x_min = std::min(x_min, q.x() / q.z()), x_max = std::max(x_max, q.x() / q.z());
+          y_min = std::min(y_min, q.y() / q.z()), y_max = std::max(y_max, q.y() / q.z());
+        }
+      }
+    const int pad = r * s + 2;
+    const int x0 = int(std::floor(std::max(x_min, -cap))) - pad, x1 = int(std::ceil(std::min(x_max, w - 1 + cap))) + pad;
+    const int y0 = int(std::floor(std::max(y_min, -cap))) - pad, y1 = int(std::ceil(std::min(y_max, h - 1 + cap))) + pad;
+    warped_.Build(frame.image, hg, x0, y0, x1 - x0 + 1, y1 - y0 + 1, s, r);
+  }
   const float eps = float(o_.outlier_probability);
   const float inv_scale = float(1.0 / o_.ncc_scale);
   const float log_out = std::log(eps);
@@ -229,8 +282,10 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
   std::vector<std::uint8_t> needs(std::size_t(w) * h, 0);
   std::atomic<std::int64_t> informed{0}, resampled{0}, dense{0};
   tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
-    std::vector<float> ox(taps), oy(taps), ll(n), wts(n), prior(std::max(dense_max, n));
-    std::vector<double> post(std::max(dense_max, n));
+    const int most = std::max(dense_max, n);
+    std::vector<float> ll(n), wts(n), prior(most), zs(most), grid_ll(most), qx(most), qy(most), ncc(most);
+    std::vector<int> slot(most);
+    std::vector<double> post(most);
     std::int64_t informed_local = 0, resampled_local = 0, dense_local = 0;
     for (int v = rows.begin(); v < rows.end(); ++v) {
       for (int u = margin_; u < w - margin_; ++u) {
@@ -242,55 +297,55 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           const Eigen::Vector3d p(u, v, 1);
           const Eigen::Vector3d md = m * p;
           const Eigen::Vector3d g = hg * p;
+          if (!(g.z() > 1e-9)) continue;  // the ground plane is behind the new camera: nothing to learn
+          // Half extent of the patch in the new frame, by the ground's local affinity there.
           float max_x = 0, max_y = 0;
-          if (g.z() > 1e-9) {
+          {
             const double gx = g.x() / g.z(), gy = g.y() / g.z();
             const double j00 = (hg(0, 0) - gx * hg(2, 0)) / g.z(), j01 = (hg(0, 1) - gx * hg(2, 1)) / g.z();
             const double j10 = (hg(1, 0) - gy * hg(2, 0)) / g.z(), j11 = (hg(1, 1) - gy * hg(2, 1)) / g.z();
-            int t = 0;
-            for (int j = -r; j <= r; ++j)
-              for (int i = -r; i <= r; ++i, ++t) {
-                ox[t] = float(j00 * i * s + j01 * j * s);
-                oy[t] = float(j10 * i * s + j11 * j * s);
-                max_x = std::max(max_x, std::abs(ox[t]));
-                max_y = std::max(max_y, std::abs(oy[t]));
-              }
-          } else {
-            continue;  // the ground plane is behind the new camera: nothing to learn
+            max_x = float(r * s * (std::abs(j00) + std::abs(j01)));
+            max_y = float(r * s * (std::abs(j10) + std::abs(j11)));
           }
           const float* ref_patch = &patch_[pix * taps];
           const float* ref_support = &support_[pix * taps];
           const float mx = float(md.x()), my = float(md.y()), mz = float(md.z());
           const float hx0 = float(h0.x()), hy0 = float(h0.y()), hz0 = float(h0.z());
+          const Eigen::Vector3d qd = ref_from_frame * md;  // reference-grid position per metre of depth
+          const float qax = float(qd.x()), qay = float(qd.y()), qaz = float(qd.z());
+          const float qbx = float(q0.x()), qby = float(q0.y()), qbz = float(q0.z());
           const float lo_x = max_x, hi_x = float(fw - 1) - max_x - 1e-3f;
           const float lo_y = max_y, hi_y = float(fh - 1) - max_y - 1e-3f;
-          // Log-likelihood of depth z; `inside` counts projections inside the frame.
           auto pixel_of = [&](float z, float* px, float* py) {
             const float hz = hz0 + z * mz;
             if (!(hz > 1e-6f)) return false;
             *px = (hx0 + z * mx) / hz, *py = (hy0 + z * my) / hz;
             return true;
           };
-          auto loglik = [&](float z, int* inside) {
-            float px, py;
-            if (!pixel_of(z, &px, &py)) return log_out;
-            if (!(px >= lo_x && px <= hi_x && py >= lo_y && py <= hi_y)) return log_out;
-            ++*inside;
-            float sum = 0, sum2 = 0, cross = 0;
-            for (int t = 0; t < taps; ++t) {
-              const float sample = Bilinear(img, fw, px + ox[t], py + oy[t]);
-              const float ws = ref_support[t] * sample;
-              sum += ws;
-              sum2 += ws * sample;
-              cross += ref_patch[t] * sample;
+          // Log-likelihoods of `count` depths; `inside` counts those whose patch lies inside the frame.
+          auto logliks = [&](const float* z, int count, float* out, int* inside) {
+            int held = 0;
+            for (int k = 0; k < count; ++k) {
+              out[k] = log_out;
+              float px, py;
+              if (!pixel_of(z[k], &px, &py)) continue;
+              if (!(px >= lo_x && px <= hi_x && py >= lo_y && py <= hi_y)) continue;
+              const float qz = qbz + z[k] * qaz;
+              if (!(qz > 1e-6f)) continue;
+              const float gx = (qbx + z[k] * qax) / qz, gy = (qby + z[k] * qay) / qz;
+              if (!warped_.Holds(gx, gy)) continue;
+              qx[held] = gx, qy[held] = gy, slot[held++] = k;
             }
-            const float var_n = sum2 - sum * sum / float(taps) + noise_taps;
-            // Log-likelihood from a table over ZNCC in [-1, 1] (linear between entries): two
-            // transcendental calls per particle were a third of the update.
-            const float t = std::clamp((cross / std::sqrt(var_n) + 1.0f) * float(kLikelihoodTable - 1) * 0.5f, 0.0f,
-                                       float(kLikelihoodTable - 1) - 1e-3f);
-            const int i0 = int(t);
-            return table[i0] + (t - float(i0)) * (table[i0 + 1] - table[i0]);
+            *inside += held;
+            warped_.Correlate(ref_patch, ref_support, noise_taps, qx.data(), qy.data(), held, ncc.data());
+            for (int i = 0; i < held; ++i) {
+              // Log-likelihood from a table over ZNCC in [-1, 1] (linear between entries): two
+              // transcendental calls per particle were a third of the update.
+              const float t = std::clamp((ncc[i] + 1.0f) * float(kLikelihoodTable - 1) * 0.5f, 0.0f,
+                                         float(kLikelihoodTable - 1) - 1e-3f);
+              const int i0 = int(t);
+              out[slot[i]] = table[i0] + (t - float(i0)) * (table[i0 + 1] - table[i0]);
+            }
           };
           // How far apart the particles land in this frame: sparser than it resolves -> dense proposal.
           float z_min = std::numeric_limits<float>::infinity(), z_max = -z_min;
@@ -327,22 +382,34 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             if (frames_ > 0) {
               const float sigma_cells = bandwidth / dz;
               const int reach = std::min(grid, int(std::ceil(3 * sigma_cells)));
+              const float sigma = std::max(sigma_cells, 0.5f);
+              const float step_ratio = FastExp(-1.0f / (sigma * sigma));
               for (int k = 0; k < n; ++k) {
-                const float wk = std::exp(logw[k]);
+                if (!(logw[k] > -12.0f)) continue;  // as good as no weight (as for the span above)
+                const float wk = FastExp(logw[k]);
                 const float c = (depth[k] - a) / dz - 0.5f;
                 const int c0 = int(std::lround(c));
-                for (int g2 = std::max(0, c0 - reach); g2 <= std::min(grid - 1, c0 + reach); ++g2) {
-                  const float d = (float(g2) - c) / std::max(sigma_cells, 0.5f);
-                  prior[g2] += wk * std::exp(-0.5f * d * d);
+                const int first = std::max(0, c0 - reach), last = std::min(grid - 1, c0 + reach);
+                // The Gaussian along the cells by recurrence, exp(-d^2/2) from one cell to the next:
+                // its ratio falls by exp(-1/sigma^2) a cell (three exps a particle instead of one a cell).
+                const float d = (float(first) - c) / sigma;
+                float kernel = wk * FastExp(-0.5f * d * d);
+                float ratio = FastExp(-d / sigma - 0.5f / (sigma * sigma));
+                for (int g2 = first; g2 <= last; ++g2) {
+                  prior[g2] += kernel;
+                  kernel *= ratio;
+                  ratio *= step_ratio;
                 }
               }
             }
-            double total = 0;
+            int live = 0;
+            for (int g2 = 0; g2 < grid; ++g2)
+              if (prior[g2] > 0) zs[live++] = a + (float(g2) + 0.5f) * dz;
             int inside_grid = 0;
-            for (int g2 = 0; g2 < grid; ++g2) {
-              const float z = a + (float(g2) + 0.5f) * dz;
-              post[g2] = total += prior[g2] > 0 ? double(prior[g2]) * std::exp(double(loglik(z, &inside_grid))) : 0.0;
-            }
+            logliks(zs.data(), live, grid_ll.data(), &inside_grid);
+            double total = 0;
+            for (int g2 = 0, k = 0; g2 < grid; ++g2)
+              post[g2] = total += prior[g2] > 0 ? double(prior[g2]) * FastExp(grid_ll[k++]) : 0.0;
             inside = inside_grid * n / grid;
             if (total > 0) {
               // Systematic draws from the grid posterior, uniform within a cell.
@@ -361,7 +428,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             }
             ++dense_local;
           } else {
-            for (int k = 0; k < n; ++k) ll[k] = loglik(depth[k], &inside);
+            logliks(depth, n, ll.data(), &inside);
           }
           if (inside * 2 >= n) {
             ++informed_local;
@@ -372,7 +439,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           double sw = 0, sw2 = 0, swz = 0;
           for (int k = 0; k < n; ++k) {
             logw[k] = std::max(kLogFloor, logw[k] - max_lw);
-            wts[k] = std::exp(logw[k]);
+            wts[k] = FastExp(logw[k]);
             weight_[pix * n + k] = wts[k];
             sw += wts[k];
             sw2 += double(wts[k]) * wts[k];
@@ -453,7 +520,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
         int idx = 0;
         for (int k = 0; k < own; ++k, pos += step) {
           while (idx < n - 1 && cdf[idx] < pos) ++idx;
-          out_z[k] = float(in_z[idx] + own_jitter * rng.Normal());
+          out_z[k] = float(in_z[idx] + own_jitter * KernelNoise(rng));
         }
         const float intensity = img[pix];
         for (int k = own; k < n; ++k) {
@@ -468,7 +535,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
             // Similar intensity (likely the same surface), and a tighter posterior than this pixel's own:
             // unresolved pixels (roof interiors) pull from the resolved ones (their textured edges).
             const double confidence = spread_[cand] <= spread_[pix] ? 1.0 : spread_[pix] / spread_[cand];
-            if (rng.Uniform() < confidence * std::exp(-std::abs(img[cand] - intensity) * inv_dn)) {
+            if (rng.Uniform() < confidence * FastExp(-std::abs(img[cand] - intensity) * float(inv_dn))) {
               q = cand;
               break;
             }
@@ -484,7 +551,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
           }
           const double z = double(qz[j]) * rise_[q] / rise_[pix];
           const double jitter = std::max(o_.min_jitter_m, silverman * spread_[q]);
-          out_z[k] = float(z + jitter * rng.Normal());
+          out_z[k] = float(z + jitter * KernelNoise(rng));
         }
         for (int k = 0; k < n; ++k) {
           out_z[k] = std::clamp(out_z[k], z_lo_[pix], z_hi_[pix]);

@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "wami/geometry/rigid3.h"
+#include "wami/reconstruct/patch_ncc.h"
 #include "wami/sensor/camera.h"
 
 namespace wami {
@@ -155,6 +156,7 @@ class DepthFilter {
   std::vector<float> spread_;              // per pixel: weighted depth std (refreshed each update)
   std::vector<std::uint8_t> evidence_;
   std::vector<float> dense_span_;          // per pixel: parallax span (px) of its last dense proposal
+  WarpedFrame warped_;                     // the frame being taken in, on the reference's grid
 };
 
 }  // namespace wami
