@@ -2,7 +2,9 @@
 // truth (docs/benchmarks.md). Usage:
 //   wami_eval_reconstruct SIM_DIR [CAMERAS_JSON] [option=value ...]
 // CAMERAS_JSON defaults to the truth cameras (SIM_DIR/truth/truth.json); options are reconstruct's
-// (e.g. references=4 filter.particles=24). Prints one JSON object.
+// (e.g. references=4 filter.particles=24). Prints one JSON object. With cloud=CLOUD.ply (a `wami
+// reconstruct` cloud of the same collection) the filter and fusion are skipped: only the surface options
+// (surface.*) are applied to that cloud and its mesh scored, to study the gridding alone.
 #include <iostream>
 
 #include "option_args.h"
@@ -10,6 +12,8 @@
 #include "wami/core/option_fields.h"
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/io/dataset_io.h"
+#include "wami/io/ply.h"
+#include "wami/reconstruct/surface.h"
 #include "wami/reconstruct/reconstruct.h"
 
 int main(int argc, char** argv) {
@@ -21,11 +25,22 @@ int main(int argc, char** argv) {
     const std::filesystem::path sim = argv[1];
     std::filesystem::path cameras_path = sim / "truth" / "truth.json";
     wami::ReconstructOptions options;
-    for (int i = 2; i < argc; ++i)
-      if (!wami::bench::SetOptionArg(options, argv[i])) cameras_path = argv[i];
+    std::filesystem::path cloud_path;
+    for (int i = 2; i < argc; ++i) {
+      const std::string arg = argv[i];
+      if (arg.rfind("cloud=", 0) == 0) cloud_path = arg.substr(6);
+      else if (!wami::bench::SetOptionArg(options, argv[i])) cameras_path = argv[i];
+    }
     const wami::Dataset ds = wami::ReadDataset(sim);
-    const wami::CameraSet cams = wami::ReadCameraSet(cameras_path);
-    wami::ReconstructResult r = wami::Reconstruct(options, ds, cams, 0);
+    wami::ReconstructResult r;
+    if (cloud_path.empty()) {
+      r = wami::Reconstruct(options, ds, wami::ReadCameraSet(cameras_path), 0);
+    } else {
+      r.cloud = wami::ReadPlyPointCloud(cloud_path);
+      for (auto& p : r.cloud.xyz) p -= ds.origin;  // the world frame, as the stage grids it
+      r.grid = wami::GridCloud(options.surface, r.cloud);
+      r.mesh = wami::MeshFromGrid(r.grid);
+    }
     const wami::TruthSurface truth = wami::ReadTruthSurface(sim / "truth" / "mesh.ply", ds.origin);
     std::vector<Eigen::Vector3f> v(truth.mesh.vertices.size());
     for (std::size_t i = 0; i < v.size(); ++i) v[i] = truth.mesh.vertices[i].cast<float>();

@@ -287,6 +287,31 @@ TEST(Surface, GridsATwoLevelCloudIntoStepsWithSteepFacets) {
   EXPECT_FLOAT_EQ(dem.bands[0].at<float>(3, 37), -9999.0f);
 }
 
+// A hole beside a wall (ground the building hides from the views) takes the ground's height, not the
+// roof's, and a hole inside the roof still takes the roof's.
+TEST(Surface, HolesBesideAStepTakeItsLowerSide) {
+  PointCloud cloud;
+  for (double x = 0.25; x < 30; x += 0.5)
+    for (double y = 0.25; y < 20; y += 0.5) {
+      const bool roof = x >= 10 && x < 20;
+      if (x >= 6 && x < 10) continue;             // 4 m of hidden ground west of the wall
+      if (x >= 14 && x < 16 && y >= 8 && y < 12) continue;  // a 2 x 4 m hole in the roof
+      cloud.xyz.emplace_back(x, y, roof ? 25.0 : 3.0);
+    }
+  SurfaceOptions o;
+  const HeightGrid g = GridCloud(o, cloud);
+  ASSERT_EQ(g.cols, 30);
+  for (int col = 6; col < 10; ++col) {
+    EXPECT_NEAR(g.at(col, 10), 3.0f, 1e-4) << "hidden ground, column " << col;
+  }
+  EXPECT_NEAR(g.at(14, 10), 25.0f, 1e-4);
+  EXPECT_NEAR(g.at(15, 10), 25.0f, 1e-4);
+  // The plain mean of the neighbours (a step far below fill_step_m) is kept on gentle ground.
+  o.fill_step_m = 100;
+  const HeightGrid mixed = GridCloud(o, cloud);
+  EXPECT_GT(mixed.at(9, 10), 3.5f);  // without the rule, the roof leaks into the hidden ground
+}
+
 TEST(Surface, DtedTileCarriesTheDemHeights) {
   testing::TempDir dir;
   PointCloud cloud;

@@ -17,6 +17,7 @@ void SurfaceOptions::Check() const {
   if (!(spacing_m > 0)) fail(fmt::format("spacing_m must be > 0, got {}", spacing_m));
   if (min_points < 1) fail("min_points must be >= 1");
   if (fill_cells < 0) fail("fill_cells must be >= 0");
+  if (!(fill_step_m > 0)) fail("fill_step_m must be > 0");
   if (!(upper_quantile >= 0 && upper_quantile <= 1)) fail("upper_quantile must be in [0, 1]");
 }
 
@@ -84,7 +85,53 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
     g.count[cell] = std::uint16_t(std::min<std::uint32_t>(e - b, 65535));
   }
 
-  // Fill holes from their edges: a cell with at least 3 known neighbours takes their mean.
+  // Fill holes from their edges: a cell with at least 3 known neighbours takes their mean. Holes beside a
+  // step are mostly ground that walls hide from the views, so a hole takes the lower side: only neighbours
+  // within `fill_step_m` of the lowest measured cell on the same hole's edge within `fill_cells` count, and
+  // a cell whose neighbours are all on the upper side waits for the lower side's front (or stays a hole).
+  // "The same hole" (4-connected) keeps a hole inside a roof from looking at the ground beyond the roof.
+  const int reach = o.fill_cells;
+  std::vector<float> lowest(cells, std::numeric_limits<float>::infinity());
+  if (reach > 0) {
+    std::vector<int> hole(cells, -1), edge_of(cells, -1);
+    int holes = 0;
+    std::vector<std::size_t> queue;
+    const int dr4[4] = {-1, 1, 0, 0}, dc4[4] = {0, 0, -1, 1};
+    for (std::size_t start = 0; start < cells; ++start) {
+      if (!std::isnan(g.height[start]) || hole[start] >= 0) continue;
+      hole[start] = holes;
+      queue.assign(1, start);
+      while (!queue.empty()) {
+        const std::size_t cell = queue.back();
+        queue.pop_back();
+        const int r = int(cell / g.cols), c = int(cell % g.cols);
+        for (int k = 0; k < 4; ++k) {
+          const int rr = r + dr4[k], cc = c + dc4[k];
+          if (rr < 0 || cc < 0 || rr >= g.rows || cc >= g.cols) continue;
+          const std::size_t n = std::size_t(rr) * g.cols + cc;
+          if (!std::isnan(g.height[n])) {
+            edge_of[n] = holes;  // a measured cell on this hole's edge (the last hole, where it borders several)
+          } else if (hole[n] < 0) {
+            hole[n] = holes;
+            queue.push_back(n);
+          }
+        }
+      }
+      ++holes;
+    }
+    for (int r = 0; r < g.rows; ++r)
+      for (int c = 0; c < g.cols; ++c) {
+        const std::size_t cell = std::size_t(r) * g.cols + c;
+        if (hole[cell] < 0) continue;
+        float m = std::numeric_limits<float>::infinity();
+        for (int rr = std::max(0, r - reach); rr <= std::min(g.rows - 1, r + reach); ++rr)
+          for (int cc = std::max(0, c - reach); cc <= std::min(g.cols - 1, c + reach); ++cc) {
+            const std::size_t n = std::size_t(rr) * g.cols + cc;
+            if (edge_of[n] == hole[cell]) m = std::min(m, g.height[n]);
+          }
+        lowest[cell] = m;
+      }
+  }
   for (int pass = 0; pass < o.fill_cells; ++pass) {
     std::vector<float> h = g.height, l = g.le90;
     bool changed = false;
@@ -92,20 +139,23 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
       for (int c = 0; c < g.cols; ++c) {
         const std::size_t cell = std::size_t(r) * g.cols + c;
         if (!std::isnan(g.height[cell])) continue;
+        const float ceiling = lowest[cell] + float(o.fill_step_m);
         double sum = 0, worst = 0;
-        int known = 0;
+        int known = 0, lower = 0;
         for (int dr = -1; dr <= 1; ++dr)
           for (int dc = -1; dc <= 1; ++dc) {
             const int rr = r + dr, cc = c + dc;
             if ((dr == 0 && dc == 0) || rr < 0 || cc < 0 || rr >= g.rows || cc >= g.cols) continue;
             const std::size_t n = std::size_t(rr) * g.cols + cc;
             if (std::isnan(g.height[n])) continue;
+            ++known;
+            if (!(g.height[n] <= ceiling)) continue;
             sum += g.height[n];
             if (!std::isnan(g.le90[n])) worst = std::max(worst, double(g.le90[n]));
-            ++known;
+            ++lower;
           }
-        if (known >= 3) {
-          h[cell] = float(sum / known);
+        if (known >= 3 && lower > 0) {
+          h[cell] = float(sum / lower);
           // An interpolated height is less certain than the heights it comes from: one cell spacing per
           // cell away from the measured edge.
           l[cell] = le90 ? float(worst + g.spacing) : nan;

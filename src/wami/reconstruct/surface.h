@@ -17,13 +17,15 @@ namespace wami {
 struct SurfaceOptions {
   double spacing_m = 1.0;      // mesh vertex and DEM cell spacing
   int min_points = 1;          // points a cell needs to get a height of its own
-  int fill_cells = 3;          // holes are filled from their edges up to this many cells in
+  int fill_cells = 6;          // holes are filled from their edges up to this many cells in
+  double fill_step_m = 2.0;    // a hole by a step takes its lower side: neighbours this far above the lowest count no more
   double upper_quantile = 0.5; // height of a cell: this weighted quantile of its points' heights (0.5: median)
   template <class V>
   void VisitFields(V& v) {
     v("spacing_m", spacing_m, "mesh vertex and DEM cell spacing, m");
     v("min_points", min_points, "points a cell needs to get a height of its own");
     v("fill_cells", fill_cells, "holes are filled from their edges up to this many cells in");
+    v("fill_step_m", fill_step_m, "a hole by a step takes its lower side: neighbours this far above the lowest measured cell nearby count no more, m");
     v("upper_quantile", upper_quantile, "a cell's height: this weighted quantile of its points' heights");
   }
   void Check() const;
