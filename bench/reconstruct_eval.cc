@@ -57,6 +57,14 @@ int main(int argc, char** argv) {
       maps.push_back(e);
     }
     j["depth_maps_vs_truth"] = maps;
+    // Pooled over the maps: every pixel, and the confident ones the fusion keeps (LE90 <= fusion.max_le90_m).
+    std::vector<const wami::DepthMap*> all;
+    for (const auto& m : r.depth_maps) all.push_back(&m);
+    if (!all.empty()) {
+      j["depth_maps_pooled"] = wami::EvaluateDepthMaps(all, truth_scene, 2).ToJson();
+      j["depth_maps_pooled_confident"] =
+          wami::EvaluateDepthMaps(all, truth_scene, 2, options.fusion.max_le90_m).ToJson();
+    }
     std::cout << j.dump(2) << "\n";
   } catch (const std::exception& e) {
     std::cerr << "wami_eval_reconstruct: " << e.what() << "\n";

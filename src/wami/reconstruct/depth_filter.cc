@@ -21,6 +21,7 @@ namespace wami {
 namespace {
 
 constexpr float kLogFloor = -80.0f;
+constexpr int kDraws = 2;  // particles a pixel offers its neighbours' resampling per frame
 constexpr int kLikelihoodTable = 257;  // log-weights below this are as good as zero (and stay normal floats)
 
 // Silverman's rule for a 1-D Gaussian kernel over n equally weighted samples: h = (4 / 3n)^(1/5) sigma.
@@ -154,6 +155,7 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
   spread_.assign(pixels, 0.0f);
   evidence_.assign(pixels, 0);
   dense_span_.assign(pixels, 0.0f);
+  draw_height_.assign(pixels * kDraws, 0.0f);
 
   const float* img = ref_.image.ptr<float>();
   const double min_var = o_.min_texture_dn * o_.min_texture_dn;
@@ -213,6 +215,7 @@ DepthFilter::DepthFilter(const DepthFilterOptions& options, MatchView reference,
           const double z = (ground_z_ + height - centre_.z()) / rise;
           depth_[pix * n_ + k] = float(std::clamp(z, double(z_lo_[pix]), double(z_hi_[pix])));
         }
+        for (int d = 0; d < kDraws; ++d) draw_height_[pix * kDraws + d] = depth_[pix * n_ + d * n_ / 2] * rise_[pix];
       }
     }
   });
@@ -281,6 +284,19 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
   const float dense_regrowth = 1.5f;
   std::vector<std::uint8_t> needs(std::size_t(w) * h, 0);
   std::atomic<std::int64_t> informed{0}, resampled{0}, dense{0};
+  // One of a pixel's particles drawn by its weights (`total` their sum): what its neighbours' resampling
+  // takes from it, kept in one compact array so those scattered reads stay in cache.
+  const std::uint64_t draw_seed = Hash(seed_, std::uint64_t(frames_), 0xd7a3);
+  auto DrawByWeight = [&](const float* depth, const float* weights, double total, std::size_t pix, float rise) {
+    const std::uint64_t bits = Hash(draw_seed, pix);
+    for (int d = 0; d < kDraws; ++d) {
+      double target = double((bits >> (32 * d)) & 0xffffffffu) * 0x1.0p-32 * total;
+      int k = 0;
+      for (; k < n - 1; ++k)
+        if ((target -= weights[k]) < 0) break;
+      draw_height_[pix * kDraws + d] = depth[k] * rise;
+    }
+  };
   tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
     const int most = std::max(dense_max, n);
     std::vector<float> ll(n), wts(n), prior(most), zs(most), grid_ll(most), qx(most), qy(most), ncc(most);
@@ -451,6 +467,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           spread_[pix] = float(std::sqrt(var / sw));
           weight_sum_[pix] = float(sw);
           if (sw * sw < ess_limit * sw2) needs[pix] = 1;
+          DrawByWeight(depth, wts.data(), sw, pix, rise_[pix]);
         } else {
           // No texture: no evidence of its own; the spatial prior (its neighbours) refills it.
           double sw = 0, swz = 0, swz2 = 0;
@@ -461,6 +478,7 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
           const double mean = swz / sw;
           spread_[pix] = float(std::sqrt(std::max(0.0, swz2 / sw - mean * mean)));
           needs[pix] = 2;
+          DrawByWeight(depth, &weight_[pix * n], sw, pix, rise_[pix]);
         }
         resampled_local += needs[pix] != 0;
       }
@@ -526,30 +544,39 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
         for (int k = own; k < n; ++k) {
           std::size_t q = pix;
           for (int attempt = 0; attempt < 4; ++attempt) {
-            const int dir = int(rng.Bits() % 8);
-            const int dist = 1 << int(rng.Bits() % std::uint64_t(levels));
+            // Direction, distance and the acceptance draw from one 64-bit draw (3 bits, 32 bits scaled to
+            // the levels without a division, 24 bits).
+            const std::uint64_t bits = rng.Bits();
+            const int dir = int(bits & 7);
+            const int dist = 1 << int(((bits >> 3) & 0xffffffffu) * std::uint64_t(levels) >> 32);
+            const float accept = float(bits >> 40) * 0x1.0p-24f;
             const int qu = u + kDx[dir] * dist, qv = v + kDy[dir] * dist;
             if (qu < 0 || qv < 0 || qu >= w || qv >= h) continue;
             const std::size_t cand = std::size_t(qv) * w + qu;
             if (!(z_hi_[cand] > 0)) continue;
             // Similar intensity (likely the same surface), and a tighter posterior than this pixel's own:
             // unresolved pixels (roof interiors) pull from the resolved ones (their textured edges).
-            const double confidence = spread_[cand] <= spread_[pix] ? 1.0 : spread_[pix] / spread_[cand];
-            if (rng.Uniform() < confidence * FastExp(-std::abs(img[cand] - intensity) * float(inv_dn))) {
+            const float confidence = spread_[cand] <= spread_[pix] ? 1.0f : spread_[pix] / spread_[cand];
+            if (accept < confidence * FastExp(-std::abs(img[cand] - intensity) * float(inv_dn))) {
               q = cand;
               break;
             }
           }
-          // One particle of pixel q, drawn by its weight, carried over at the same height.
-          const float* qz = &depth_[q * n];
-          const float* qw = &weight_[q * n];
-          double target = rng.Uniform() * weight_sum_[q];
-          int j = 0;
-          for (; j < n - 1; ++j) {
-            target -= qw[j];
-            if (target < 0) break;
+          // One particle of pixel q, drawn by its weight, carried over at the same height: a neighbour's
+          // is the one it drew at this frame's update (a particle per neighbour and frame).
+          double z;
+          if (q != pix) {
+            z = double(draw_height_[q * kDraws + (rng.Bits() >> 63)]) / rise_[pix];
+          } else {
+            const float* qw = &weight_[q * n];
+            double target = rng.Uniform() * weight_sum_[q];
+            int j = 0;
+            for (; j < n - 1; ++j) {
+              target -= qw[j];
+              if (target < 0) break;
+            }
+            z = in_z[j];
           }
-          const double z = double(qz[j]) * rise_[q] / rise_[pix];
           const double jitter = std::max(o_.min_jitter_m, silverman * spread_[q]);
           out_z[k] = float(z + jitter * KernelNoise(rng));
         }
@@ -653,7 +680,7 @@ DepthMap DepthFilter::Estimate() const {
 
 std::size_t DepthFilter::StateBytes() const {
   const std::size_t per_particle = 5 * sizeof(float);  // depth, log-weight, their next copies, linear weight
-  const std::size_t per_pixel = 2 * taps_ * sizeof(float) + 7 * sizeof(float) + 2;  // patch, support, rise, bounds, spread, sums, span
+  const std::size_t per_pixel = 2 * taps_ * sizeof(float) + (7 + kDraws) * sizeof(float) + 2;  // patch, support, rise, bounds, spread, sums, span, draws
   return std::size_t(ref_.width()) * ref_.height() * (n_ * per_particle + per_pixel);
 }
 

@@ -54,7 +54,7 @@ struct DepthFilterOptions {
   double min_texture_dn = 1.5;        // patch standard deviation below which a pixel has no photometric evidence
   double ncc_scale = 0.15;            // likelihood width in (1 - ZNCC)
   double noise_dn = 1.0;              // image noise (1 sigma, grey levels): regularises the ZNCC of faint patches
-  double support_intensity_dn = 12.0; // adaptive support: a tap this far from the centre's grey level weighs 1/e (0: off)
+  double support_intensity_dn = 8.0;  // adaptive support: a tap this far from the centre's grey level weighs 1/e (0: off)
   double outlier_probability = 0.05;  // weight of the occlusion/outlier part of the likelihood mixture
   double ess_fraction = 0.5;          // resample when the effective sample size falls below this share
   double neighbour_fraction = 0.25;   // share of a resampled set drawn from neighbouring pixels
@@ -156,6 +156,7 @@ class DepthFilter {
   std::vector<float> spread_;              // per pixel: weighted depth std (refreshed each update)
   std::vector<std::uint8_t> evidence_;
   std::vector<float> dense_span_;          // per pixel: parallax span (px) of its last dense proposal
+  std::vector<float> draw_height_;         // per pixel: 2 particles drawn by weight at the last update, x rise (m)
   WarpedFrame warped_;                     // the frame being taken in, on the reference's grid
 };
 
