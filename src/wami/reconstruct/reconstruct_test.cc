@@ -312,6 +312,25 @@ TEST(Surface, HolesBesideAStepTakeItsLowerSide) {
   EXPECT_GT(mixed.at(9, 10), 3.5f);  // without the rule, the roof leaks into the hidden ground
 }
 
+// A cell whose points split at a vertical gap holds two surfaces: it takes one of them, never a height in
+// the gap, the upper when it holds upper_cluster_share (0.3) of the weight.
+TEST(Surface, ACellSplitByAGapTakesOneOfItsSurfaces) {
+  PointCloud cloud;
+  auto add = [&](double x, double z, int count) {
+    for (int i = 0; i < count; ++i) cloud.xyz.emplace_back(x, 0.5, z + 0.01 * i);
+  };
+  add(0.5, 2.0, 6), add(0.5, 10.0, 4);  // 40 % above a 8 m gap: the upper surface
+  add(1.5, 2.0, 8), add(1.5, 10.0, 2);  // 20 %: the lower one
+  add(2.5, 2.0, 5), add(2.5, 4.0, 5);   // a 2 m step is no gap: the median of all
+  SurfaceOptions o;
+  o.fill_cells = 0;
+  const HeightGrid g = GridCloud(o, cloud);
+  ASSERT_EQ(g.cols, 3);
+  EXPECT_NEAR(g.at(0, 0), 10.01f, 1e-4);
+  EXPECT_NEAR(g.at(1, 0), 2.03f, 1e-4);
+  EXPECT_NEAR(g.at(2, 0), 2.04f, 1e-4);
+}
+
 TEST(Surface, DtedTileCarriesTheDemHeights) {
   testing::TempDir dir;
   PointCloud cloud;

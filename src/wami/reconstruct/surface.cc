@@ -18,6 +18,8 @@ void SurfaceOptions::Check() const {
   if (min_points < 1) fail("min_points must be >= 1");
   if (fill_cells < 0) fail("fill_cells must be >= 0");
   if (!(fill_step_m > 0)) fail("fill_step_m must be > 0");
+  if (!(cluster_gap_m > 0)) fail("cluster_gap_m must be > 0");
+  if (!(upper_cluster_share >= 0 && upper_cluster_share <= 1)) fail("upper_cluster_share must be in [0, 1]");
   if (!(upper_quantile >= 0 && upper_quantile <= 1)) fail("upper_quantile must be in [0, 1]");
 }
 
@@ -80,7 +82,27 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
         if ((acc += w) >= q * total) return value;
       return v.back().first;
     };
-    g.height[cell] = quantile(zw, o.upper_quantile);
+    g.height[cell] = quantile(zw, o.upper_quantile);  // sorts zw
+    // Points split by a vertical gap: two surfaces in one cell (a crown over ground seen past its edge, a
+    // roof edge fattened over the ground). The cell takes one of them, never a height in the gap: the
+    // upper (what a LIDAR sees from above) when it holds `upper_cluster_share` of the weight.
+    std::size_t split = 0;
+    float widest = float(o.cluster_gap_m);
+    for (std::size_t k = 1; k < zw.size(); ++k)
+      if (zw[k].first - zw[k - 1].first > widest) widest = zw[k].first - zw[k - 1].first, split = k;
+    if (split > 0) {
+      double upper = 0;
+      for (std::size_t k = split; k < zw.size(); ++k) upper += zw[k].second;
+      const bool take_upper = upper >= o.upper_cluster_share * total;
+      const std::size_t first = take_upper ? split : 0, end = take_upper ? zw.size() : split;
+      const double part = take_upper ? upper : total - upper;
+      double acc = 0;
+      for (std::size_t k = first; k < end; ++k)
+        if ((acc += zw[k].second) >= o.upper_quantile * part || k + 1 == end) {
+          g.height[cell] = zw[k].first;
+          break;
+        }
+    }
     g.le90[cell] = le90 ? quantile(ew, 0.5) : nan;
     g.count[cell] = std::uint16_t(std::min<std::uint32_t>(e - b, 65535));
   }

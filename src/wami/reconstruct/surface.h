@@ -17,9 +17,11 @@ namespace wami {
 struct SurfaceOptions {
   double spacing_m = 1.0;      // mesh vertex and DEM cell spacing
   int min_points = 1;          // points a cell needs to get a height of its own
-  int fill_cells = 6;          // holes are filled from their edges up to this many cells in
+  int fill_cells = 7;          // holes are filled from their edges up to this many cells in
   double fill_step_m = 2.0;    // a hole by a step takes its lower side: neighbours this far above the lowest count no more
   double upper_quantile = 0.5; // height of a cell: this weighted quantile of its points' heights (0.5: median)
+  double cluster_gap_m = 3.0;  // a cell's points split by a vertical gap wider than this hold two surfaces
+  double upper_cluster_share = 0.3;  // such a cell takes the upper one when it holds this share of the weight
   template <class V>
   void VisitFields(V& v) {
     v("spacing_m", spacing_m, "mesh vertex and DEM cell spacing, m");
@@ -27,6 +29,8 @@ struct SurfaceOptions {
     v("fill_cells", fill_cells, "holes are filled from their edges up to this many cells in");
     v("fill_step_m", fill_step_m, "a hole by a step takes its lower side: neighbours this far above the lowest measured cell nearby count no more, m");
     v("upper_quantile", upper_quantile, "a cell's height: this weighted quantile of its points' heights");
+    v("cluster_gap_m", cluster_gap_m, "a cell's points split by a vertical gap wider than this hold two surfaces, m");
+    v("upper_cluster_share", upper_cluster_share, "such a cell takes the upper surface when it holds this share of the weight");
   }
   void Check() const;
 };
