@@ -25,8 +25,8 @@ namespace wami {
 
 struct ReconstructOptions {
   int references = 8;             // reference frames, spread evenly over the frames with cameras
-  int max_neighbours = 12;        // frames that update each reference's filters
-  double max_baseline_deg = 40;   // widest viewing-angle difference between a reference and a frame it uses
+  int max_neighbours = 16;        // frames that update each reference's filters
+  double max_baseline_deg = 50;   // widest viewing-angle difference between a reference and a frame it uses
   double min_baseline_deg = 0.5;  // frames nearer in angle add nothing and are skipped
   double scale = 1.0;             // image scale used for matching (0.5: half resolution, a quarter of the work)
   double smoothing_sigma_px = 0.7;  // Gaussian smoothing of the frames before matching, px
