@@ -20,21 +20,12 @@ namespace wami {
 
 namespace {
 
-constexpr float kLogFloor = -80.0f;
-constexpr int kDraws = 2;  // particles a pixel offers its neighbours' resampling per frame
-constexpr int kLikelihoodTable = 257;  // log-weights below this are as good as zero (and stay normal floats)
+constexpr float kLogFloor = -80.0f;    // log-weights below this are as good as zero (and stay normal floats)
+constexpr int kLikelihoodTable = 257;  // entries of the log-likelihood table over ZNCC in [-1, 1]
+constexpr int kDraws = 2;              // particles a pixel offers its neighbours' resampling per frame
 
 // Silverman's rule for a 1-D Gaussian kernel over n equally weighted samples: h = (4 / 3n)^(1/5) sigma.
 double SilvermanFactor(int n) { return std::pow(4.0 / (3.0 * n), 0.2); }
-
-[[gnu::always_inline]] inline float Bilinear(const float* image, int stride, float x, float y) {
-  const int x0 = int(x), y0 = int(y);
-  const float fx = x - float(x0), fy = y - float(y0);
-  const float* p = image + std::ptrdiff_t(y0) * stride + x0;
-  const float top = p[0] + fx * (p[1] - p[0]);
-  const float bottom = p[stride] + fx * (p[stride + 1] - p[stride]);
-  return top + fy * (bottom - top);
-}
 
 // exp(x) for x < 88 (log-weights and kernel terms; 0 below -87), to 5e-6 relative: the library's exp was a tenth of
 // the filter's time. 2^k by the exponent bits, e^y for |y| <= ln(2)/2 by its Taylor series to y^6.
