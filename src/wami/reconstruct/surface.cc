@@ -75,14 +75,16 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
       ew.emplace_back(err, w);
       total += w;
     }
-    auto quantile = [&](std::vector<std::pair<float, float>>& v, double q) {
-      std::sort(v.begin(), v.end());
+    // The weighted q-quantile of the sorted entries [first, end) of v, whose weights sum to `weight`.
+    auto quantile = [](const std::vector<std::pair<float, float>>& v, std::size_t first, std::size_t end,
+                       double weight, double q) {
       double acc = 0;
-      for (const auto& [value, w] : v)
-        if ((acc += w) >= q * total) return value;
-      return v.back().first;
+      for (std::size_t k = first; k < end; ++k)
+        if ((acc += v[k].second) >= q * weight) return v[k].first;
+      return v[end - 1].first;
     };
-    g.height[cell] = quantile(zw, o.upper_quantile);  // sorts zw
+    std::sort(zw.begin(), zw.end());
+    std::sort(ew.begin(), ew.end());
     // Points split by a vertical gap: two surfaces in one cell (a crown over ground seen past its edge, a
     // roof edge fattened over the ground). The cell takes one of them, never a height in the gap: the
     // upper (what a LIDAR sees from above) when it holds `upper_cluster_share` of the weight.
@@ -90,20 +92,16 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
     float widest = float(o.cluster_gap_m);
     for (std::size_t k = 1; k < zw.size(); ++k)
       if (zw[k].first - zw[k - 1].first > widest) widest = zw[k].first - zw[k - 1].first, split = k;
+    std::size_t first = 0, end = zw.size();
+    double part = total;
     if (split > 0) {
       double upper = 0;
       for (std::size_t k = split; k < zw.size(); ++k) upper += zw[k].second;
-      const bool take_upper = upper >= o.upper_cluster_share * total;
-      const std::size_t first = take_upper ? split : 0, end = take_upper ? zw.size() : split;
-      const double part = take_upper ? upper : total - upper;
-      double acc = 0;
-      for (std::size_t k = first; k < end; ++k)
-        if ((acc += zw[k].second) >= o.upper_quantile * part || k + 1 == end) {
-          g.height[cell] = zw[k].first;
-          break;
-        }
+      if (upper >= o.upper_cluster_share * total) first = split, part = upper;
+      else end = split, part = total - upper;
     }
-    g.le90[cell] = le90 ? quantile(ew, 0.5) : nan;
+    g.height[cell] = quantile(zw, first, end, part, o.upper_quantile);
+    g.le90[cell] = le90 ? quantile(ew, 0, ew.size(), total, 0.5) : nan;
     g.count[cell] = std::uint16_t(std::min<std::uint32_t>(e - b, 65535));
   }
 
