@@ -35,6 +35,7 @@ typedef float Lanes __attribute__((vector_size(kLanes * sizeof(float))));
 struct CorrelateArgs {
   const float* planes;  // the WarpedFrame's data
   int rows, pitch, stride, radius, x_begin, y_begin;
+  int chunks;            // vectors per row of taps: 1 or kMaxChunks
   const float* ref;      // (2r+1) rows x chunks * kLanes, zero-padded
   const float* support;  // the same layout
   float noise_taps;
@@ -81,19 +82,8 @@ template <int kChunks>
 
 // One clone per instruction set, picked once at load time (glibc ifunc).
 __attribute__((target_clones("arch=x86-64-v3", "default"))) void CorrelateKernel(const CorrelateArgs& a) {
-  if (2 * a.radius + 1 <= kLanes) CorrelateBody<1>(a);
-  else CorrelateBody<2>(a);
-}
-
-[[gnu::always_inline]] inline float BilinearAt(const cv::Mat& image, float x, float y) {
-  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
-  const float fx = x - float(x0), fy = y - float(y0);
-  auto at = [&](int u, int v) {
-    return u >= 0 && v >= 0 && u < image.cols && v < image.rows ? image.at<float>(v, u) : 0.0f;
-  };
-  const float top = at(x0, y0) + fx * (at(x0 + 1, y0) - at(x0, y0));
-  const float bottom = at(x0, y0 + 1) + fx * (at(x0 + 1, y0 + 1) - at(x0, y0 + 1));
-  return top + fy * (bottom - top);
+  if (a.chunks == 1) CorrelateBody<1>(a);
+  else CorrelateBody<kMaxChunks>(a);
 }
 
 }  // namespace
@@ -140,7 +130,7 @@ void WarpedFrame::Build(const cv::Mat& frame, const Eigen::Matrix3d& frame_from_
 void WarpedFrame::Correlate(const float* ref, const float* support, float noise_taps, const float* x, const float* y,
                             int count, float* ncc) const {
   const int span = 2 * radius_ + 1;
-  const int chunks = span <= kLanes ? 1 : 2;
+  const int chunks = span <= kLanes ? 1 : kMaxChunks;
   // The reference patch laid out as the kernel reads it: rows padded to whole vectors with zero weights.
   alignas(32) float ref_rows[kMaxChunks * kLanes * (kMaxChunks * kLanes)];
   alignas(32) float support_rows[kMaxChunks * kLanes * (kMaxChunks * kLanes)];
@@ -152,25 +142,9 @@ void WarpedFrame::Correlate(const float* ref, const float* support, float noise_
       ref_rows[j * row_len + i] = ref[j * span + i];
       support_rows[j * row_len + i] = support[j * span + i];
     }
-  const CorrelateArgs a{data_.data(), rows_,       plane_pitch_, stride_, radius_, x_begin_, y_begin_,
-                  ref_rows,     support_rows, noise_taps,  span * span, x,      y,         count, ncc};
+  const CorrelateArgs a{data_.data(), rows_,        plane_pitch_, stride_,     radius_, x_begin_, y_begin_, chunks,
+                        ref_rows,     support_rows, noise_taps,   span * span, x,       y,        count,    ncc};
   CorrelateKernel(a);
-}
-
-float PatchNccReference(const cv::Mat& image, int stride, int radius, const float* ref, const float* support,
-                        float noise_taps, float x, float y) {
-  const int span = 2 * radius + 1, taps = span * span;
-  float sum = 0, sum2 = 0, cross = 0;
-  for (int j = 0; j < span; ++j)
-    for (int i = 0; i < span; ++i) {
-      const int t = j * span + i;
-      const float sample = BilinearAt(image, x + float((i - radius) * stride), y + float((j - radius) * stride));
-      sum += support[t] * sample;
-      sum2 += support[t] * sample * sample;
-      cross += ref[t] * sample;
-    }
-  const float var_n = std::max(sum2 - sum * sum / float(taps) + noise_taps, 1e-12f);
-  return cross / std::sqrt(var_n);
 }
 
 }  // namespace wami

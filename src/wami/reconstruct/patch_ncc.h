@@ -49,9 +49,4 @@ class WarpedFrame {
   float x_lo_ = 1, x_hi_ = 0, y_lo_ = 1, y_hi_ = 0;
 };
 
-// Scalar reference for `WarpedFrame::Correlate` (tests): the same sums, tap by tap, sampling `image`
-// (CV_32F, in reference pixel coordinates, zero outside) bilinearly.
-float PatchNccReference(const cv::Mat& image, int stride, int radius, const float* ref, const float* support,
-                        float noise_taps, float x, float y);
-
 }  // namespace wami

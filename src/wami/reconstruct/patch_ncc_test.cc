@@ -3,11 +3,41 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/imgproc.hpp>
+#include <algorithm>
 #include <cmath>
 #include <random>
 
 namespace wami {
 namespace {
+
+// The correlation tap by tap, sampling `image` (reference pixel coordinates, zero outside) bilinearly:
+// what WarpedFrame::Correlate must give.
+float BilinearAt(const cv::Mat& image, float x, float y) {
+  const int x0 = int(std::floor(x)), y0 = int(std::floor(y));
+  const float fx = x - float(x0), fy = y - float(y0);
+  auto at = [&](int u, int v) {
+    return u >= 0 && v >= 0 && u < image.cols && v < image.rows ? image.at<float>(v, u) : 0.0f;
+  };
+  const float top = at(x0, y0) + fx * (at(x0 + 1, y0) - at(x0, y0));
+  const float bottom = at(x0, y0 + 1) + fx * (at(x0 + 1, y0 + 1) - at(x0, y0 + 1));
+  return top + fy * (bottom - top);
+}
+
+float PatchNccReference(const cv::Mat& image, int stride, int radius, const float* ref, const float* support,
+                        float noise_taps, float x, float y) {
+  const int span = 2 * radius + 1, taps = span * span;
+  float sum = 0, sum2 = 0, cross = 0;
+  for (int j = 0; j < span; ++j)
+    for (int i = 0; i < span; ++i) {
+      const int t = j * span + i;
+      const float sample = BilinearAt(image, x + float((i - radius) * stride), y + float((j - radius) * stride));
+      sum += support[t] * sample;
+      sum2 += support[t] * sample * sample;
+      cross += ref[t] * sample;
+    }
+  const float var_n = std::max(sum2 - sum * sum / float(taps) + noise_taps, 1e-12f);
+  return cross / std::sqrt(var_n);
+}
 
 // A reference patch of random samples and positive weights.
 struct Patch {
