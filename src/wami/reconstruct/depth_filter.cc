@@ -51,6 +51,15 @@ double SilvermanFactor(int n) { return std::pow(4.0 / (3.0 * n), 0.2); }
   return (sum * (1.0f / 65536) - 2.0f) * 1.7320508f;
 }
 
+// The particle a running sum of `weights` (n of them) passes `target` at: a draw by weight for a target
+// uniform in [0, their sum); the last particle where rounding leaves the target unreached.
+int IndexByWeight(const float* weights, int n, double target) {
+  int k = 0;
+  for (; k < n - 1; ++k)
+    if ((target -= weights[k]) < 0) break;
+  return k;
+}
+
 }  // namespace
 
 MatchView MakeMatchView(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
@@ -281,11 +290,8 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
   auto DrawByWeight = [&](const float* depth, const float* weights, double total, std::size_t pix, float rise) {
     const std::uint64_t bits = Hash(draw_seed, pix);
     for (int d = 0; d < kDraws; ++d) {
-      double target = double((bits >> (32 * d)) & 0xffffffffu) * 0x1.0p-32 * total;
-      int k = 0;
-      for (; k < n - 1; ++k)
-        if ((target -= weights[k]) < 0) break;
-      draw_height_[pix * kDraws + d] = depth[k] * rise;
+      const double target = double((bits >> (32 * d)) & 0xffffffffu) * 0x1.0p-32 * total;
+      draw_height_[pix * kDraws + d] = depth[IndexByWeight(weights, n, target)] * rise;
     }
   };
   tbb::parallel_for(tbb::blocked_range<int>(margin_, h - margin_), [&](const tbb::blocked_range<int>& rows) {
@@ -559,14 +565,7 @@ void DepthFilter::Resample(const std::vector<std::uint8_t>& needs, std::uint64_t
           if (q != pix) {
             z = double(draw_height_[q * kDraws + (rng.Bits() >> 63)]) / rise_[pix];
           } else {
-            const float* qw = &weight_[q * n];
-            double target = rng.Uniform() * weight_sum_[q];
-            int j = 0;
-            for (; j < n - 1; ++j) {
-              target -= qw[j];
-              if (target < 0) break;
-            }
-            z = in_z[j];
+            z = in_z[IndexByWeight(in_lin, n, rng.Uniform() * weight_sum_[pix])];
           }
           const double jitter = std::max(o_.min_jitter_m, silverman * spread_[q]);
           out_z[k] = float(z + jitter * KernelNoise(rng));
