@@ -4,7 +4,10 @@
 // CAMERAS_JSON defaults to the truth cameras (SIM_DIR/truth/truth.json); options are reconstruct's
 // (e.g. references=4 filter.particles=24). Prints one JSON object. With cloud=CLOUD.ply (a `wami
 // reconstruct` cloud of the same collection) the filter and fusion are skipped: only the surface options
-// (surface.*) are applied to that cloud and its mesh scored, to study the gridding alone.
+// (surface.*) are applied to that cloud and its mesh scored, to study the gridding alone. With
+// posts=FILE.csv every LIDAR-like post is written (x, y, truth z, distance to the mesh, DEM z and LE90,
+// class, hole-filled), for error maps.
+#include <fstream>
 #include <iostream>
 
 #include "option_args.h"
@@ -25,10 +28,11 @@ int main(int argc, char** argv) {
     const std::filesystem::path sim = argv[1];
     std::filesystem::path cameras_path = sim / "truth" / "truth.json";
     wami::ReconstructOptions options;
-    std::filesystem::path cloud_path;
+    std::filesystem::path cloud_path, posts_path;
     for (int i = 2; i < argc; ++i) {
       const std::string arg = argv[i];
       if (arg.rfind("cloud=", 0) == 0) cloud_path = arg.substr(6);
+      else if (arg.rfind("posts=", 0) == 0) posts_path = arg.substr(6);
       else if (!wami::bench::SetOptionArg(options, argv[i])) cameras_path = argv[i];
     }
     const wami::Dataset ds = wami::ReadDataset(sim);
@@ -49,7 +53,16 @@ int main(int argc, char** argv) {
     j["cameras"] = cameras_path.string();
     j["options"] = wami::FieldsToJson(wami::ListFields(options));
     j["report"] = r.report.ToJson();
-    j["mesh_vs_truth"] = wami::EvaluateMesh(r.mesh, r.grid, truth).ToJson();
+    std::vector<wami::MeshPost> posts;
+    j["mesh_vs_truth"] = wami::EvaluateMesh(r.mesh, r.grid, truth, 2.1336, posts_path.empty() ? nullptr : &posts).ToJson();
+    if (!posts_path.empty()) {
+      std::ofstream out(posts_path);
+      out << "x,y,truth_z,distance_m,dem_z,dem_le90,class,hole_filled\n";
+      for (const auto& p : posts)
+        out << p.x << ',' << p.y << ',' << p.truth_z << ',' << p.distance_m << ',' << p.dem_z << ',' << p.dem_le90 << ','
+            << int(p.surface_class) << ',' << int(p.hole_filled) << '\n';
+      if (!out) throw wami::FileError(posts_path, "cannot write");
+    }
     nlohmann::ordered_json maps = nlohmann::ordered_json::array();
     for (const auto& m : r.depth_maps) {
       auto e = wami::EvaluateDepthMap(m, truth_scene, 2).ToJson();

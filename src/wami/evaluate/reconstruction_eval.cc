@@ -76,6 +76,8 @@ nlohmann::ordered_json MeshAccuracy::ToJson() const {
   nlohmann::ordered_json c;
   for (const auto& [name, s] : by_class) c[name] = s.ToJson();
   j["by_class"] = c;
+  j["inside_dem_le90"] = {{"all", inside_dem_le90}, {"measured_cells", inside_dem_le90_measured},
+                          {"hole_filled_cells", inside_dem_le90_filled}};
   return j;
 }
 
@@ -95,7 +97,7 @@ bool Covered(const HeightGrid& g, double x, double y) { return Coverage(g, x, y)
 }  // namespace
 
 MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint, const TruthSurface& truth,
-                          double spacing) {
+                          double spacing, std::vector<MeshPost>* posts) {
   MeshAccuracy acc;
   const RayScene truth_scene(ToFloat(truth.mesh.vertices), truth.mesh.faces);
   const RayScene recon_scene(ToFloat(recon.vertices), recon.faces);
@@ -105,6 +107,7 @@ MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint
   const int nx = int((x_hi - x_lo) / spacing), ny = int((y_hi - y_lo) / spacing);
   std::vector<float> dist(std::size_t(std::max(0, nx)) * std::max(0, ny), -1.0f);
   std::vector<std::uint8_t> cls(dist.size(), 0), filled(dist.size(), 0);
+  std::vector<MeshPost> post(dist.size());
   tbb::parallel_for(tbb::blocked_range<int>(0, std::max(0, ny)), [&](const tbb::blocked_range<int>& rows) {
     for (int j = rows.begin(); j < rows.end(); ++j)
       for (int i = 0; i < nx; ++i) {
@@ -121,8 +124,28 @@ MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint
         dist[k] = near.valid() ? near.t : 100.0f;
         cls[k] = truth.face_class[hit.triangle];
         filled[k] = coverage == 2;
+        const int c = int(std::floor((x - footprint.x0) / footprint.spacing)), r = int(std::floor((footprint.y0 - y) / footprint.spacing));
+        const std::size_t cell = std::size_t(r) * footprint.cols + c;
+        post[k] = {float(x), float(y), p.z(), dist[k], footprint.height[cell],
+                   footprint.le90.empty() ? std::numeric_limits<float>::quiet_NaN() : footprint.le90[cell], cls[k], filled[k] != 0};
       }
   });
+  std::size_t in[2] = {0, 0}, with[2] = {0, 0};
+  for (std::size_t k = 0; k < dist.size(); ++k) {
+    if (dist[k] < 0 || !std::isfinite(post[k].dem_le90)) continue;
+    const int f = post[k].hole_filled ? 1 : 0;
+    ++with[f];
+    in[f] += std::abs(post[k].dem_z - post[k].truth_z) <= post[k].dem_le90;
+  }
+  auto share = [](std::size_t a, std::size_t b) { return b ? double(a) / double(b) : 0.0; };
+  acc.inside_dem_le90 = share(in[0] + in[1], with[0] + with[1]);
+  acc.inside_dem_le90_measured = share(in[0], with[0]);
+  acc.inside_dem_le90_filled = share(in[1], with[1]);
+  if (posts) {
+    posts->clear();
+    for (std::size_t k = 0; k < dist.size(); ++k)
+      if (dist[k] >= 0) posts->push_back(post[k]);
+  }
   std::vector<float> all, measured, hole_filled;
   std::map<int, std::vector<float>> per;
   for (std::size_t k = 0; k < dist.size(); ++k)

@@ -5,6 +5,8 @@
 //   distance to the reconstructed mesh (what CloudCompare's cloud-to-mesh distance reports), overall and
 //   per surface class of the truth mesh.
 // - Wall points: uniform samples on truth wall triangles, distance to the mesh.
+// - The DEM's uncertainty raster against the same posts: how often |DEM height at the post - true
+//   height| <= the DEM's LE90 there (the calibration a user of dem.tif + dem_le90.tif relies on).
 // - Per pixel of each depth map: the true depth (ray cast on the truth mesh) against the posterior:
 //   height error of the mode, and how often the truth falls inside the predicted 90 % intervals
 //   (depth interval [lo, hi], LE90 vertical, CE90 horizontal), which is the uncertainty's calibration.
@@ -47,10 +49,22 @@ struct MeshAccuracy {
   DistanceStats all;                           // LIDAR-like points
   DistanceStats measured_cells, filled_cells;  // the same, split by the mesh cell: own points / hole-filled
   std::map<std::string, DistanceStats> by_class;  // "ground", "paved", "roof", "uniform_roof", "wall", ...
+  // Share of the posts whose true height lies within the DEM cell's LE90 of its height (ideal 0.9):
+  // over all posts with a DEM LE90, over those in measured cells, over those in hole-filled cells.
+  double inside_dem_le90 = 0, inside_dem_le90_measured = 0, inside_dem_le90_filled = 0;
   nlohmann::ordered_json ToJson() const;
 };
+// One LIDAR-like post, for error maps.
+struct MeshPost {
+  float x = 0, y = 0, truth_z = 0;  // world frame
+  float distance_m = 0;             // to the reconstructed mesh
+  float dem_z = 0, dem_le90 = 0;    // the DEM cell holding the post (le90 NaN where it has none)
+  std::uint8_t surface_class = 0;   // the truth's class code
+  bool hole_filled = false;         // the DEM cell has no points of its own
+};
+// `posts` (optional) receives every scored post.
 MeshAccuracy EvaluateMesh(const TriangleMesh& reconstructed, const HeightGrid& footprint, const TruthSurface& truth,
-                          double post_spacing_m = 2.1336);
+                          double post_spacing_m = 2.1336, std::vector<MeshPost>* posts = nullptr);
 
 struct DepthAccuracy {
   std::size_t pixels = 0;                 // pixels with an estimate and a truth hit

@@ -148,6 +148,8 @@ TEST_F(SimulatedArc, ReconstructionWritesEveryProductInTheCrs) {
   const MeshAccuracy acc = EvaluateMesh(r.mesh, r.grid, *truth_);
   EXPECT_GT(acc.all.count, 2000u);
   EXPECT_LT(acc.all.median, 0.6);  // ~1 m GSD here
+  EXPECT_GT(acc.inside_dem_le90, 0.8);  // the DEM's uncertainty raster holds the truth about 9 times in 10
+  EXPECT_LT(acc.inside_dem_le90, 0.995);
   WriteReconstruction(out.path(), o, *dataset_, r);
 
   const PointCloud cloud = ReadLas(out / "cloud.las");
@@ -285,6 +287,29 @@ TEST(Surface, GridsATwoLevelCloudIntoStepsWithSteepFacets) {
   EXPECT_DOUBLE_EQ(dem.geo_transform->gt[3], 4400040.0);
   EXPECT_FLOAT_EQ(dem.bands[0].at<float>(25, 15), 112.0f);
   EXPECT_FLOAT_EQ(dem.bands[0].at<float>(3, 37), -9999.0f);
+}
+
+// A DEM cell's LE90 takes in the step its surface may lie across: a cell whose points, moved by their
+// CE90 (1 m), can reach the far side of a 10 m step carries the step; farther cells keep the points' LE90.
+TEST(Surface, CellsBesideAStepCarryItInTheirUncertainty) {
+  PointCloud cloud;
+  ScalarField le90{"le90", {}}, ce90{"ce90", {}};
+  for (double x = 0.25; x < 30; x += 0.5)
+    for (double y = 0.25; y < 10; y += 0.5) {
+      cloud.xyz.emplace_back(x, y, x >= 15 ? 12.0 : 2.0);
+      le90.values.push_back(0.4f);
+      ce90.values.push_back(1.0f);
+    }
+  cloud.scalars = {le90, ce90};
+  const HeightGrid g = GridCloud(SurfaceOptions(), cloud);
+  auto le90_at = [&](int col) { return g.le90[std::size_t(5) * g.cols + col]; };
+  EXPECT_NEAR(le90_at(5), 0.4f, 1e-5);   // 10 m from the step
+  EXPECT_NEAR(le90_at(25), 0.4f, 1e-5);
+  for (int col : {13, 14, 15, 16}) EXPECT_NEAR(le90_at(col), std::hypot(0.4f, 10.0f), 1e-4) << "column " << col;
+  EXPECT_NEAR(le90_at(12), 0.4f, 1e-5);  // its points 2-3 m from the step: beyond 1 m
+  // Without a CE90 in the cloud there is no horizontal error to carry: the points' LE90 stays.
+  cloud.scalars.pop_back();
+  EXPECT_NEAR(GridCloud(SurfaceOptions(), cloud).le90[std::size_t(5) * g.cols + 14], 0.4f, 1e-5);
 }
 
 // A hole beside a wall (ground the building hides from the views) takes the ground's height, not the

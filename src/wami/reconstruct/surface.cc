@@ -4,6 +4,8 @@
 #include <cmath>
 #include <numeric>
 
+#include <tbb/parallel_for.h>
+
 #include "spdlog/fmt/fmt.h"
 #include "wami/core/error.h"
 #include "wami/io/raster_io.h"
@@ -22,6 +24,39 @@ void SurfaceOptions::Check() const {
   if (!(upper_cluster_share >= 0 && upper_cluster_share <= 1)) fail("upper_cluster_share must be in [0, 1]");
   if (!(upper_quantile >= 0 && upper_quantile <= 1)) fail("upper_quantile must be in [0, 1]");
 }
+
+namespace {
+// A cell's height holds for any point of the cell, and its surface may lie off by its points' horizontal
+// error: near a step (a wall, a crown's edge, where patch matching fattens the upper side) that is a
+// vertical error of up to the step. So the cell's LE90 takes in the largest height difference to the
+// cells that a point of the cell, moved by the cell's CE90, can reach: centres within CE90 plus half a
+// diagonal plus half a spacing (root sum of squares with the points' own LE90).
+void AddEdgeUncertainty(const std::vector<float>& cell_ce90, HeightGrid* grid) {
+  HeightGrid& g = *grid;
+  std::vector<float> l = g.le90;
+  tbb::parallel_for(0, g.rows, [&](int r) {
+    for (int c = 0; c < g.cols; ++c) {
+      const std::size_t cell = std::size_t(r) * g.cols + c;
+      if (std::isnan(g.height[cell]) || std::isnan(g.le90[cell])) continue;
+      const double reach_m = (std::isnan(cell_ce90[cell]) ? 0.0 : cell_ce90[cell]) + 0.5 * (std::sqrt(2.0) + 1) * g.spacing;
+      const double reach = reach_m / g.spacing;  // cells
+      const int k = int(reach);
+      float step = 0;
+      for (int dr = -k; dr <= k; ++dr) {
+        const int rr = r + dr;
+        if (rr < 0 || rr >= g.rows) continue;
+        const int dc_max = int(std::sqrt(std::max(0.0, reach * reach - dr * dr)));
+        for (int cc = std::max(0, c - dc_max); cc <= std::min(g.cols - 1, c + dc_max); ++cc) {
+          const float hn = g.height[std::size_t(rr) * g.cols + cc];
+          if (!std::isnan(hn)) step = std::max(step, std::abs(hn - g.height[cell]));
+        }
+      }
+      l[cell] = std::hypot(g.le90[cell], step);
+    }
+  });
+  g.le90.swap(l);
+}
+}  // namespace
 
 HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
   o.Check();
@@ -44,6 +79,8 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
   g.count.assign(cells, 0);
 
   const ScalarField* le90 = cloud.FindScalar("le90");
+  const ScalarField* ce90 = cloud.FindScalar("ce90");
+  std::vector<float> cell_ce90(cells, nan);  // horizontal 90 % error of the cell's points, m
   // Counting sort of the points by cell.
   std::vector<std::uint32_t> cell_of(cloud.size());
   std::vector<std::uint32_t> start(cells + 1, 0);
@@ -61,11 +98,13 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
   }
   std::vector<std::pair<float, float>> zw;  // height, weight
   std::vector<std::pair<float, float>> ew;  // le90, weight
+  std::vector<std::pair<float, float>> hw;  // ce90, weight
   for (std::size_t cell = 0; cell < cells; ++cell) {
     const std::uint32_t b = start[cell], e = start[cell + 1];
     if (e - b < std::uint32_t(o.min_points)) continue;
     zw.clear();
     ew.clear();
+    hw.clear();
     double total = 0;
     for (std::uint32_t k = b; k < e; ++k) {
       const std::uint32_t i = order[k];
@@ -73,6 +112,7 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
       const float w = 1.0f / (err * err);
       zw.emplace_back(float(cloud.xyz[i].z()), w);
       ew.emplace_back(err, w);
+      if (ce90) hw.emplace_back(ce90->values[i], w);
       total += w;
     }
     // The weighted q-quantile of the sorted entries [first, end) of v, whose weights sum to `weight`.
@@ -85,6 +125,7 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
     };
     std::sort(zw.begin(), zw.end());
     std::sort(ew.begin(), ew.end());
+    std::sort(hw.begin(), hw.end());
     // Points split by a vertical gap: two surfaces in one cell (a crown over ground seen past its edge, a
     // roof edge fattened over the ground). The cell takes one of them, never a height in the gap: the
     // upper (what a LIDAR sees from above) when it holds `upper_cluster_share` of the weight.
@@ -102,6 +143,7 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
     }
     g.height[cell] = quantile(zw, first, end, part, o.upper_quantile);
     g.le90[cell] = le90 ? quantile(ew, 0, ew.size(), total, 0.5) : nan;
+    if (ce90) cell_ce90[cell] = quantile(hw, 0, hw.size(), total, 0.5);
     g.count[cell] = std::uint16_t(std::min<std::uint32_t>(e - b, 65535));
   }
 
@@ -153,14 +195,14 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
       }
   }
   for (int pass = 0; pass < o.fill_cells; ++pass) {
-    std::vector<float> h = g.height, l = g.le90;
+    std::vector<float> h = g.height, l = g.le90, hc = cell_ce90;
     bool changed = false;
     for (int r = 0; r < g.rows; ++r)
       for (int c = 0; c < g.cols; ++c) {
         const std::size_t cell = std::size_t(r) * g.cols + c;
         if (!std::isnan(g.height[cell])) continue;
         const float ceiling = lowest[cell] + float(o.fill_step_m);
-        double sum = 0, worst = 0;
+        double sum = 0, worst = 0, worst_ce90 = 0;
         int known = 0, lower = 0;
         for (int dr = -1; dr <= 1; ++dr)
           for (int dc = -1; dc <= 1; ++dc) {
@@ -172,6 +214,7 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
             if (!(g.height[n] <= ceiling)) continue;
             sum += g.height[n];
             if (!std::isnan(g.le90[n])) worst = std::max(worst, double(g.le90[n]));
+            if (!std::isnan(cell_ce90[n])) worst_ce90 = std::max(worst_ce90, double(cell_ce90[n]));
             ++lower;
           }
         if (known >= 3 && lower > 0) {
@@ -179,13 +222,16 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
           // An interpolated height is less certain than the heights it comes from: one cell spacing per
           // cell away from the measured edge.
           l[cell] = le90 ? float(worst + g.spacing) : nan;
+          hc[cell] = ce90 ? float(worst_ce90 + g.spacing) : nan;
           changed = true;
         }
       }
     g.height.swap(h);
     g.le90.swap(l);
+    cell_ce90.swap(hc);
     if (!changed) break;
   }
+  if (le90 && ce90) AddEdgeUncertainty(cell_ce90, &g);
   return g;
 }
 
