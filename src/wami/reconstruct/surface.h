@@ -17,8 +17,8 @@ namespace wami {
 struct SurfaceOptions {
   double spacing_m = 1.0;      // mesh vertex and DEM cell spacing
   int min_points = 1;          // points a cell needs to get a height of its own
-  int fill_cells = 7;          // holes are filled from their edges up to this many cells in
-  double fill_step_m = 2.0;    // a hole by a step takes its lower side: neighbours this far above the lowest count no more
+  int fill_cells = 8;          // holes are filled from their edges up to this many cells in
+  double fill_step_m = 1.0;    // a hole by a step takes its lower side: neighbours this far above the lowest count no more
   double upper_quantile = 0.5; // height of a cell: this weighted quantile of its points' heights (0.5: median)
   double cluster_gap_m = 3.0;  // a cell's points split by a vertical gap wider than this hold two surfaces
   double upper_cluster_share = 0.3;  // such a cell takes the upper one when it holds this share of the weight
