@@ -308,8 +308,28 @@ TEST(Surface, CellsBesideAStepCarryItInTheirUncertainty) {
   for (int col : {13, 14, 15, 16}) EXPECT_NEAR(le90_at(col), std::hypot(0.4f, 10.0f), 1e-4) << "column " << col;
   EXPECT_NEAR(le90_at(12), 0.4f, 1e-5);  // its points 2-3 m from the step: beyond 1 m
   // Without a CE90 in the cloud there is no horizontal error to carry: the points' LE90 stays.
-  cloud.scalars.pop_back();
-  EXPECT_NEAR(GridCloud(SurfaceOptions(), cloud).le90[std::size_t(5) * g.cols + 14], 0.4f, 1e-5);
+  PointCloud no_ce90 = cloud;
+  no_ce90.scalars.pop_back();
+  EXPECT_NEAR(GridCloud(SurfaceOptions(), no_ce90).le90[std::size_t(5) * g.cols + 14], 0.4f, 1e-5);
+  // Hidden ground beside the step, hole-filled from the lower side: its LE90 grows from the measured edge
+  // (one spacing per cell) and does not take the step in.
+  PointCloud hidden;
+  ScalarField hidden_le90{"le90", {}}, hidden_ce90{"ce90", {}};
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    if (cloud.xyz[i].x() >= 13 && cloud.xyz[i].x() < 15) continue;
+    hidden.xyz.push_back(cloud.xyz[i]);
+    hidden_le90.values.push_back(0.4f);
+    hidden_ce90.values.push_back(1.0f);
+  }
+  hidden.scalars = {hidden_le90, hidden_ce90};
+  const HeightGrid h = GridCloud(SurfaceOptions(), hidden);
+  for (int col : {13, 14}) {
+    const std::size_t cell = std::size_t(5) * h.cols + col;
+    EXPECT_EQ(h.count[cell], 0) << "column " << col;
+    EXPECT_NEAR(h.height[cell], 2.0f, 1e-4) << "column " << col;
+    EXPECT_LT(h.le90[cell], 3.0f) << "column " << col;
+  }
+  EXPECT_GT(h.le90[std::size_t(5) * h.cols + 15], 10.0f);  // the roof's edge still carries the step
 }
 
 // A hole beside a wall (ground the building hides from the views) takes the ground's height, not the

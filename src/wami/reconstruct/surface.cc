@@ -37,7 +37,9 @@ void AddEdgeUncertainty(const std::vector<float>& cell_ce90, HeightGrid* grid) {
   tbb::parallel_for(0, g.rows, [&](int r) {
     for (int c = 0; c < g.cols; ++c) {
       const std::size_t cell = std::size_t(r) * g.cols + c;
-      if (std::isnan(g.height[cell]) || std::isnan(g.le90[cell])) continue;
+      // Hole-filled cells keep theirs: it already grows away from the measured edge, and their height is
+      // taken from the step's lower side on purpose (the step beside them is not their error).
+      if (std::isnan(g.height[cell]) || std::isnan(g.le90[cell]) || g.count[cell] == 0) continue;
       const double reach_m = (std::isnan(cell_ce90[cell]) ? 0.0 : cell_ce90[cell]) + 0.5 * (std::sqrt(2.0) + 1) * g.spacing;
       const double reach = reach_m / g.spacing;  // cells
       const int k = int(reach);
@@ -195,14 +197,14 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
       }
   }
   for (int pass = 0; pass < o.fill_cells; ++pass) {
-    std::vector<float> h = g.height, l = g.le90, hc = cell_ce90;
+    std::vector<float> h = g.height, l = g.le90;
     bool changed = false;
     for (int r = 0; r < g.rows; ++r)
       for (int c = 0; c < g.cols; ++c) {
         const std::size_t cell = std::size_t(r) * g.cols + c;
         if (!std::isnan(g.height[cell])) continue;
         const float ceiling = lowest[cell] + float(o.fill_step_m);
-        double sum = 0, worst = 0, worst_ce90 = 0;
+        double sum = 0, worst = 0;
         int known = 0, lower = 0;
         for (int dr = -1; dr <= 1; ++dr)
           for (int dc = -1; dc <= 1; ++dc) {
@@ -214,7 +216,6 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
             if (!(g.height[n] <= ceiling)) continue;
             sum += g.height[n];
             if (!std::isnan(g.le90[n])) worst = std::max(worst, double(g.le90[n]));
-            if (!std::isnan(cell_ce90[n])) worst_ce90 = std::max(worst_ce90, double(cell_ce90[n]));
             ++lower;
           }
         if (known >= 3 && lower > 0) {
@@ -222,13 +223,11 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
           // An interpolated height is less certain than the heights it comes from: one cell spacing per
           // cell away from the measured edge.
           l[cell] = le90 ? float(worst + g.spacing) : nan;
-          hc[cell] = ce90 ? float(worst_ce90 + g.spacing) : nan;
           changed = true;
         }
       }
     g.height.swap(h);
     g.le90.swap(l);
-    cell_ce90.swap(hc);
     if (!changed) break;
   }
   if (le90 && ce90) AddEdgeUncertainty(cell_ce90, &g);
