@@ -232,7 +232,8 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                            v["mean_m"].get<double>(), v["p90_m"].get<double>(), v["count"].get<std::size_t>()));
       for (auto it = s.summary["vs_truth"]["by_class"].begin(); it != s.summary["vs_truth"]["by_class"].end(); ++it)
         h << Row("&nbsp;&nbsp;" + it.key(), fmt::format("median {:.2f} m, mean {:.2f} m ({} points)", (*it)["median_m"].get<double>(),
-                                                 (*it)["mean_m"].get<double>(), (*it)["count"].get<std::size_t>()));      if (s.summary["vs_truth"].contains("inside_dem_le90")) {
+                                                 (*it)["mean_m"].get<double>(), (*it)["count"].get<std::size_t>()));
+      if (s.summary["vs_truth"].contains("inside_dem_le90")) {
         const auto& c = s.summary["vs_truth"]["inside_dem_le90"];
         h << Row("DEM uncertainty (dem_le90.tif) holds the truth",
                  fmt::format("{:.1f} % of the points (target 85-95 %; cells with points {:.1f} %, hole-filled {:.1f} %)",

@@ -82,7 +82,7 @@ HeightGrid GridCloud(const SurfaceOptions& o, const PointCloud& cloud) {
 
   const ScalarField* le90 = cloud.FindScalar("le90");
   const ScalarField* ce90 = cloud.FindScalar("ce90");
-  std::vector<float> cell_ce90(cells, nan);  // horizontal 90 % error of the cell's points, m
+  std::vector<float> cell_ce90(ce90 ? cells : 0, nan);  // horizontal 90 % error of the cell's points, m
   // Counting sort of the points by cell.
   std::vector<std::uint32_t> cell_of(cloud.size());
   std::vector<std::uint32_t> start(cells + 1, 0);
