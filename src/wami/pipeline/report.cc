@@ -235,8 +235,9 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                  (*it)["mean_m"].get<double>(), (*it)["count"].get<std::size_t>()));
       if (s.summary["vs_truth"].contains("inside_dem_le90")) {
         const auto& c = s.summary["vs_truth"]["inside_dem_le90"];
-        h << Row("DEM uncertainty (dem_le90.tif) holds the truth",
-                 fmt::format("{:.1f} % of the points (target 85-95 %; cells with points {:.1f} %, hole-filled {:.1f} %)",
+        h << Row("truth points within the DEM's LE90 (dem_le90.tif)",
+                 fmt::format("{:.1f} % (ideal 90 %; cells with points {:.1f} %, hole-filled {:.1f} %), in the cameras' frame, "
+                             "before georegistration",
                              100 * c["all"].get<double>(), 100 * c["measured_cells"].get<double>(),
                              100 * c["hole_filled_cells"].get<double>()));
       }
