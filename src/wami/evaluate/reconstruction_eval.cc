@@ -87,13 +87,17 @@ std::vector<Eigen::Vector3f> ToFloat(const std::vector<Eigen::Vector3d>& v) {
   for (std::size_t i = 0; i < v.size(); ++i) f[i] = v[i].cast<float>();
   return f;
 }
-// 0: outside the reconstruction, 1: a cell with points of its own, 2: a hole-filled cell.
-int Coverage(const HeightGrid& g, double x, double y) {
+// Index of the grid cell holding (x, y), or -1 outside the grid.
+std::ptrdiff_t CellOf(const HeightGrid& g, double x, double y) {
   const int c = int(std::floor((x - g.x0) / g.spacing)), r = int(std::floor((g.y0 - y) / g.spacing));
-  if (c < 0 || r < 0 || c >= g.cols || r >= g.rows || std::isnan(g.at(c, r))) return 0;
-  return g.count[std::size_t(r) * g.cols + c] > 0 ? 1 : 2;
+  if (c < 0 || r < 0 || c >= g.cols || r >= g.rows) return -1;
+  return std::ptrdiff_t(r) * g.cols + c;
 }
-bool Covered(const HeightGrid& g, double x, double y) { return Coverage(g, x, y) != 0; }
+// Whether (x, y) lies in a cell of the reconstruction that has a height (its own or hole-filled).
+bool Covered(const HeightGrid& g, double x, double y) {
+  const std::ptrdiff_t cell = CellOf(g, x, y);
+  return cell >= 0 && !std::isnan(g.height[cell]);
+}
 }  // namespace
 
 MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint, const TruthSurface& truth,
@@ -105,55 +109,44 @@ MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint
   const double x_lo = footprint.x0, x_hi = footprint.x0 + footprint.cols * footprint.spacing;
   const double y_hi = footprint.y0, y_lo = footprint.y0 - footprint.rows * footprint.spacing;
   const int nx = int((x_hi - x_lo) / spacing), ny = int((y_hi - y_lo) / spacing);
-  std::vector<float> dist(std::size_t(std::max(0, nx)) * std::max(0, ny), -1.0f);
-  std::vector<std::uint8_t> cls(dist.size(), 0), filled(dist.size(), 0);
-  std::vector<MeshPost> post(dist.size());
+  // Per post site; distance_m < 0 where it has no post (outside the reconstruction or the truth).
+  std::vector<MeshPost> post(std::size_t(std::max(0, nx)) * std::max(0, ny), MeshPost{.distance_m = -1.0f});
   tbb::parallel_for(tbb::blocked_range<int>(0, std::max(0, ny)), [&](const tbb::blocked_range<int>& rows) {
     for (int j = rows.begin(); j < rows.end(); ++j)
       for (int i = 0; i < nx; ++i) {
         Rng rng(Hash(0x11da7, std::uint64_t(j), std::uint64_t(i)));
         const double x = x_lo + (i + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
         const double y = y_lo + (j + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
-        const int coverage = Coverage(footprint, x, y);
-        if (coverage == 0) continue;
+        const std::ptrdiff_t cell = CellOf(footprint, x, y);
+        if (cell < 0 || std::isnan(footprint.height[cell])) continue;
         const RayHit hit = truth_scene.Intersect(Eigen::Vector3f(float(x), float(y), 5000.0f), Eigen::Vector3f(0, 0, -1));
         if (!hit.valid()) continue;
         const Eigen::Vector3f p(float(x), float(y), 5000.0f - hit.t);
         const RayHit near = recon_scene.Closest(p, 100.0f);
-        const std::size_t k = std::size_t(j) * nx + i;
-        dist[k] = near.valid() ? near.t : 100.0f;
-        cls[k] = truth.face_class[hit.triangle];
-        filled[k] = coverage == 2;
-        const int c = int(std::floor((x - footprint.x0) / footprint.spacing)), r = int(std::floor((footprint.y0 - y) / footprint.spacing));
-        const std::size_t cell = std::size_t(r) * footprint.cols + c;
-        post[k] = {float(x), float(y), p.z(), dist[k], footprint.height[cell],
-                   footprint.le90.empty() ? std::numeric_limits<float>::quiet_NaN() : footprint.le90[cell], cls[k], filled[k] != 0};
+        post[std::size_t(j) * nx + i] = {float(x), float(y), p.z(), near.valid() ? near.t : 100.0f, footprint.height[cell],
+                                         footprint.le90.empty() ? std::numeric_limits<float>::quiet_NaN() : footprint.le90[cell],
+                                         truth.face_class[hit.triangle], footprint.count[cell] == 0};
       }
   });
-  std::size_t in[2] = {0, 0}, with[2] = {0, 0};
-  for (std::size_t k = 0; k < dist.size(); ++k) {
-    if (dist[k] < 0 || !std::isfinite(post[k].dem_le90)) continue;
-    const int f = post[k].hole_filled ? 1 : 0;
-    ++with[f];
-    in[f] += std::abs(post[k].dem_z - post[k].truth_z) <= post[k].dem_le90;
+  if (posts) posts->clear();
+  std::vector<float> all, measured, hole_filled;
+  std::map<int, std::vector<float>> per;
+  std::size_t in[2] = {0, 0}, with[2] = {0, 0};  // inside the DEM's LE90: measured / hole-filled cells
+  for (const MeshPost& q : post) {
+    if (q.distance_m < 0) continue;
+    all.push_back(q.distance_m);
+    per[q.surface_class].push_back(q.distance_m);
+    (q.hole_filled ? hole_filled : measured).push_back(q.distance_m);
+    if (std::isfinite(q.dem_le90)) {
+      ++with[q.hole_filled];
+      in[q.hole_filled] += std::abs(q.dem_z - q.truth_z) <= q.dem_le90;
+    }
+    if (posts) posts->push_back(q);
   }
   auto share = [](std::size_t a, std::size_t b) { return b ? double(a) / double(b) : 0.0; };
   acc.inside_dem_le90 = share(in[0] + in[1], with[0] + with[1]);
   acc.inside_dem_le90_measured = share(in[0], with[0]);
   acc.inside_dem_le90_filled = share(in[1], with[1]);
-  if (posts) {
-    posts->clear();
-    for (std::size_t k = 0; k < dist.size(); ++k)
-      if (dist[k] >= 0) posts->push_back(post[k]);
-  }
-  std::vector<float> all, measured, hole_filled;
-  std::map<int, std::vector<float>> per;
-  for (std::size_t k = 0; k < dist.size(); ++k)
-    if (dist[k] >= 0) {
-      all.push_back(dist[k]);
-      per[cls[k]].push_back(dist[k]);
-      (filled[k] ? hole_filled : measured).push_back(dist[k]);
-    }
   acc.all = Summarise(all);
   acc.measured_cells = Summarise(std::move(measured));
   acc.filled_cells = Summarise(std::move(hole_filled));
