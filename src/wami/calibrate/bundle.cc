@@ -64,6 +64,16 @@ struct Prior3 {
   double inv_sigma;
 };
 
+// delta_b - delta_a ~ N(0, sigma).
+struct AttitudeDifference {
+  double inv_sigma;
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* residual) const {
+    for (int k = 0; k < 3; ++k) residual[k] = (b[k] - a[k]) * T(inv_sigma);
+    return true;
+  }
+};
+
 double Rms(const std::vector<double>& r) {
   double s = 0;
   for (double v : r) s += v * v;
@@ -78,6 +88,10 @@ void BundleOptions::Check() const {
     throw InvalidOption("bundle: coarse_loss_px, fine_loss_px and outlier_px must be > 0");
   if (max_iterations < 1) throw InvalidOption(fmt::format("bundle: max_iterations must be >= 1, got {}", max_iterations));
   if (threads < 1) throw InvalidOption(fmt::format("bundle: threads must be >= 1, got {}", threads));
+}
+
+double InsLinkSigma(double white_rad, double walk_rad_per_sqrt_s, double dt_s) {
+  return std::sqrt(2 * white_rad * white_rad + walk_rad_per_sqrt_s * walk_rad_per_sqrt_s * std::abs(dt_s));
 }
 
 Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return RotationFromAngleAxis(boresight) * body_from_camera_nominal; }
@@ -133,6 +147,15 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       problem.AddResidualBlock(
           new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(f.attitude_prior, f.attitude_sigma_rad)), nullptr,
           f.attitude_correction.data());
+    }
+    for (const AttitudeLink& link : bp->attitude_links) {
+      WAMI_CHECK(link.a >= 0 && link.b >= 0 && link.a < int(bp->frames.size()) && link.b < int(bp->frames.size()) && link.sigma_rad > 0);
+      double* da = bp->frames[link.a].attitude_correction.data();
+      double* db = bp->frames[link.b].attitude_correction.data();
+      if (!problem.HasParameterBlock(da) || !problem.HasParameterBlock(db)) continue;  // a frame without observations
+      if (bp->frames[link.a].fixed && bp->frames[link.b].fixed) continue;
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AttitudeDifference, 3, 3, 3>(new AttitudeDifference{1.0 / link.sigma_rad}),
+                               nullptr, da, db);
     }
     if (problem.HasParameterBlock(intr) && options.refine_distortion)
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<DistortionPrior, 2, 5>(

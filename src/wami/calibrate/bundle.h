@@ -5,7 +5,8 @@
 // with A_k = GridFromEnu * EnuFromNed * NedFromBody(INS attitude k) (fixed, from the metadata),
 // delta_k the frame's attitude correction (INS error; prior N(0, attitude_sigma)), boresight the one
 // sensor-to-airframe correction shared by all frames (no prior), M the nominal body_from_camera; the
-// camera centre C_k has the GPS prior N(gps_k, gps_sigma). Intrinsics (focal, principal point, k1, k2)
+// camera centre C_k has the GPS prior N(gps_k, gps_sigma); `attitude_links` tie the corrections of
+// frames close in time (the INS drift model). Intrinsics (focal, principal point, k1, k2)
 // are shared. Reprojection residuals use a robust (Huber) loss; the solver is Schur-based.
 #pragma once
 
@@ -34,6 +35,16 @@ struct BundleFrame {
 // A * Exp(delta) * body_from_camera, centred at C.
 Rigid3d CamFromWorld(const BundleFrame& frame, const Eigen::Matrix3d& body_from_camera);
 
+// The INS drift model between two frames: their attitude corrections differ by N(0, sigma) (the INS
+// is accurate from frame to frame and drifts slowly; paper section 2.1).
+struct AttitudeLink {
+  int a = 0, b = 0;  // frame indices
+  double sigma_rad = 0;
+};
+
+// The link sigma of two INS records dt seconds apart: white noise on each, a random walk between them.
+double InsLinkSigma(double white_rad, double walk_rad_per_sqrt_s, double dt_s);
+
 struct BundleObservation {
   int frame = 0, point = 0;
   Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
@@ -46,6 +57,7 @@ struct BundleProblem {
   std::vector<BundleFrame> frames;
   std::vector<Eigen::Vector3d> points;                             // world frame, estimated
   std::vector<BundleObservation> observations;
+  std::vector<AttitudeLink> attitude_links;                        // drift-model priors between frames
 
   Rigid3d CamFromWorld(int frame) const;
   Eigen::Matrix3d BodyFromCamera() const;  // Exp(boresight) * M

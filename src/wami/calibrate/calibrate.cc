@@ -30,6 +30,10 @@ void CalibrateOptions::Check() const {
   m.Check();
   bundle.Check();
   if (!(gps_sigma_m >= 0) || !(attitude_sigma_deg >= 0)) throw InvalidOption("calibrate: prior sigmas must be >= 0");
+  if (!(ins_noise_deg >= 0 && ins_noise_deg < 10) || !(ins_drift_deg_per_sqrt_s >= 0 && ins_drift_deg_per_sqrt_s < 10))
+    throw InvalidOption("calibrate: ins_noise_deg and ins_drift_deg_per_sqrt_s must be in [0, 10)");
+  if (ins_drift_deg_per_sqrt_s > 0 && !(ins_noise_deg > 0))
+    throw InvalidOption("calibrate: the INS drift model (ins_drift_deg_per_sqrt_s > 0) needs ins_noise_deg > 0");
   if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
   if (!(resection_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: resection_radius_m must be > 0, got {}", resection_radius_m));
   if (resection_rounds < 1) throw InvalidOption(fmt::format("calibrate: resection_rounds must be >= 1, got {}", resection_rounds));
@@ -77,7 +81,8 @@ struct StretchFrame {
 
 std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Dataset& ds, const BundleProblem& model,
                                        const GroundFeatureOptions& fo, const MatchOptions& mo, const std::vector<int>& window,
-                                       const std::vector<BundleFrame>& start, std::vector<std::string>* unreadable) {
+                                       const std::vector<BundleFrame>& start, const std::vector<AttitudeLink>& links,
+                                       std::vector<std::string>* unreadable) {
   const int w = int(window.size());
   std::vector<StretchFrame> out(w);
   const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
@@ -112,6 +117,7 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
   local.body_from_camera_nominal = model.body_from_camera_nominal;
   local.boresight = model.boresight;
   local.frames = start;
+  local.attitude_links = links;
   std::vector<Rigid3d> cams(w);
   for (int i = 0; i < w; ++i) cams[i] = CamFromWorld(start[i], body_from_camera);
   for (const auto& [root, members] : groups) {
@@ -225,6 +231,13 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     meta[i] = bp.CamFromWorld(i);  // no corrections yet: GPS/INS through the nominal mount
     mean_height += bf.gps_centre.z() / n;
   }
+  const bool drift_model = options.ins_drift_deg_per_sqrt_s > 0;
+  const double ins_white = DegToRad(options.ins_noise_deg), ins_walk = DegToRad(options.ins_drift_deg_per_sqrt_s);
+  if (drift_model)
+    for (int i = 0; i + 1 < n; ++i) {
+      const double dt = ds.frames[result.keyframes[i + 1]].time_s - ds.frames[result.keyframes[i]].time_s;
+      bp.attitude_links.push_back({i, i + 1, std::min(InsLinkSigma(ins_white, ins_walk, dt), bp.frames[i].attitude_sigma_rad)});
+    }
   // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare). How tightly
   // they meet also says how far off the metadata is: the first matching window.
   const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
@@ -431,6 +444,13 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     bf.centre = bf.gps_centre;
     bf.gps_sigma_m = bp.frames[0].gps_sigma_m;
     bf.attitude_sigma_rad = bp.frames[0].attitude_sigma_rad;
+    if (drift_model) {
+      // The INS error between two anchors is a random walk pinned at both (a Brownian bridge); beyond the
+      // last anchor it walks freely. Plus the white noise of the frame and of the anchors.
+      const double t = ds.frames[k].time_s;
+      const double var = lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0);
+      bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, std::sqrt(2 * ins_white * ins_white + ins_walk * ins_walk * std::max(0.0, var)));
+    }
     result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
   };
   std::vector<int> pending;             // frames between keyframes, with GPS/INS
@@ -594,7 +614,13 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         }
         std::vector<std::string> bad;
         for (int k : window) bad.push_back(result.unreadable[k]);
-        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, &bad);
+        std::vector<AttitudeLink> links;
+        if (drift_model)
+          for (int i = 0; i + 1 < int(window.size()); ++i)
+            links.push_back({i, i + 1,
+                             std::min(InsLinkSigma(ins_white, ins_walk, ds.frames[window[i + 1]].time_s - ds.frames[window[i]].time_s),
+                                      bp.frames[0].attitude_sigma_rad)});
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, links, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
         ++result.stretches;

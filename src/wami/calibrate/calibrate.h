@@ -39,6 +39,8 @@ struct CalibrateOptions {
   BundleOptions bundle;
   double gps_sigma_m = 0;             // GPS prior; 0 = the metadata's claim (3 m when it claims none)
   double attitude_sigma_deg = 0;      // INS prior; 0 = the metadata's claim (0.3 deg when none)
+  double ins_noise_deg = 0.01;        // INS drift model: white attitude noise per record, 1 sigma
+  double ins_drift_deg_per_sqrt_s = 0.005;  // INS drift model: attitude random walk; 0 = no drift model (records independent)
   int min_track_length = 2;
   int bootstrap_iterations = 2;       // passes of warp -> match -> adjust, each with the cameras of the last
   double bootstrap_radius_m = 20;     // matching window of the passes after the first

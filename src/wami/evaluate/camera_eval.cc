@@ -14,8 +14,50 @@
 
 namespace wami {
 
+namespace {
+
+// Unit camera-frame rays of a 9 x 7 grid of pixels over the image.
+std::vector<Eigen::Vector3d> GridRays(const Camera& camera) {
+  std::vector<Eigen::Vector3d> rays;
+  for (int j = 0; j < 7; ++j)
+    for (int i = 0; i < 9; ++i)
+      rays.push_back(camera.Unproject(Eigen::Vector2d((i + 0.5) * camera.width / 9.0 - 0.5, (j + 0.5) * camera.height / 7.0 - 0.5)).normalized());
+  return rays;
+}
+
+// RMS angle (degrees) between corresponding unit rays.
+double RmsAngleDeg(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  double s = 0;
+  for (std::size_t k = 0; k < a.size(); ++k) s += std::pow(std::atan2(a[k].cross(b[k]).norm(), a[k].dot(b[k])), 2);
+  return std::sqrt(s / double(a.size())) * 180 / M_PI;
+}
+
+// The rotation R minimising sum |R a_k - b_k|^2 over unit rays from one origin (no centroid: the
+// bundle's mean direction is what a mount error turns).
+Eigen::Matrix3d BestRotation(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (std::size_t k = 0; k < a.size(); ++k) h += b[k] * a[k].transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
+  d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
+  return svd.matrixU() * d * svd.matrixV().transpose();
+}
+
+double AngleDeg(const Eigen::Matrix3d& r) { return Eigen::AngleAxisd(r).angle() * 180 / M_PI; }
+
+// Mean of rotations near each other (the chordal L2 mean: the sum projected onto the rotations).
+Eigen::Matrix3d MeanRotation(const std::vector<Eigen::Matrix3d>& rs) {
+  Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
+  for (const Eigen::Matrix3d& r : rs) sum += r;
+  return BestRotation({Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY(), Eigen::Vector3d::UnitZ()},
+                      {sum.col(0), sum.col(1), sum.col(2)});
+}
+
+}  // namespace
+
 CameraAccuracy EvaluateCameras(const CameraSet& est, const CameraSet& truth, const std::vector<Eigen::Vector3d>& points,
-                               const std::optional<Eigen::Matrix3d>& est_mount, const std::optional<Eigen::Matrix3d>& true_mount) {
+                               const std::optional<Eigen::Matrix3d>& est_mount, const std::optional<Eigen::Matrix3d>& true_mount,
+                               const std::map<std::int64_t, Eigen::Matrix3d>& world_from_body_ins) {
   CameraAccuracy a;
   struct Pair {
     Rigid3d est_cw, true_cw;  // cam_from_world in CRS units (origin folded in)
@@ -131,6 +173,32 @@ CameraAccuracy EvaluateCameras(const CameraSet& est, const CameraSet& truth, con
   a.k1_error = est.intrinsics.params[camera_param::kK1] - truth.intrinsics.params[camera_param::kK1];
   a.k2_error = est.intrinsics.params[camera_param::kK2] - truth.intrinsics.params[camera_param::kK2];
   if (est_mount && true_mount) a.boresight_error_deg = Eigen::AngleAxisd(est_mount->transpose() * *true_mount).angle() * 180 / M_PI;
+  // Pointing: the same pixels' rays through both cameras, per frame in the world and for the mount in the body.
+  const std::vector<Eigen::Vector3d> rays_est = GridRays(est.intrinsics), rays_true = GridRays(truth.intrinsics);
+  auto rotated = [](const Eigen::Matrix3d& r, const std::vector<Eigen::Vector3d>& rays) {
+    std::vector<Eigen::Vector3d> out;
+    for (const Eigen::Vector3d& d : rays) out.push_back(r * d);
+    return out;
+  };
+  std::vector<double> pointing;
+  for (const Pair& p : pairs)
+    pointing.push_back(RmsAngleDeg(rotated(p.est_cw.RotationMatrix().transpose(), rays_est),
+                                   rotated(p.true_cw.RotationMatrix().transpose(), rays_true)));
+  a.pointing_error_deg = SummariseDistances(pointing);
+  if (est_mount && true_mount) {
+    const std::vector<Eigen::Vector3d> body_est = rotated(*est_mount, rays_est);
+    a.boresight_pointing_deg = AngleDeg(BestRotation(body_est, rotated(*true_mount, rays_true)));
+    std::vector<Eigen::Matrix3d> seen_mounts;  // body_from_camera of each true camera relative to its INS record
+    for (const Pair& p : pairs) {
+      const auto it = world_from_body_ins.find(p.frame);
+      if (it != world_from_body_ins.end()) seen_mounts.push_back(it->second.transpose() * p.true_cw.RotationMatrix().transpose());
+    }
+    if (!seen_mounts.empty()) {
+      const Eigen::Matrix3d seen = MeanRotation(seen_mounts);
+      a.boresight_vs_ins_deg = AngleDeg(BestRotation(body_est, rotated(seen, rays_true)));
+      a.ins_constant_error_deg = AngleDeg(seen.transpose() * *true_mount);
+    }
+  }
   return a;
 }
 
@@ -154,6 +222,18 @@ nlohmann::ordered_json CameraAccuracy::ToJson() const {
   j["k1_error"] = k1_error;
   j["k2_error"] = k2_error;
   if (boresight_error_deg) j["boresight_error_deg"] = *boresight_error_deg;
+  j["pointing_error_deg"] = pointing_error_deg.ToJson();
+  j["pointing_error_deg"]["note"] = "per frame: RMS angle between the world rays of a 9 x 7 pixel grid through the estimated and the true camera";
+  if (boresight_pointing_deg) j["boresight_pointing_error_deg"] = *boresight_pointing_deg;
+  if (boresight_vs_ins_deg) {
+    j["boresight_vs_ins_deg"] = *boresight_vs_ins_deg;
+    j["ins_constant_error_deg"] = *ins_constant_error_deg;
+    j["boresight_note"] =
+        "boresight_error_deg compares the mount matrices; boresight_pointing_error_deg the rotation between the body-frame rays of a pixel "
+        "grid (a principal point offset is a mount rotation in a narrow field of view); boresight_vs_ins_deg the same against the mount the "
+        "true cameras have relative to the INS record, averaged over the frames: the true mount turned by the collection's constant INS "
+        "error (ins_constant_error_deg), which one collection cannot separate from the mount";
+  }
   return j;
 }
 

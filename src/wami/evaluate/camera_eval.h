@@ -5,6 +5,7 @@
 #pragma once
 
 #include <nlohmann/json.hpp>
+#include <map>
 #include <optional>
 #include <vector>
 
@@ -29,15 +30,25 @@ struct CameraAccuracy {
   Eigen::Vector2d principal_point_error_px = Eigen::Vector2d::Zero();
   double k1_error = 0, k2_error = 0;
   std::optional<double> boresight_error_deg;
+  // Where pixels point rather than how the parameters split: a principal point held at the image centre
+  // turns the mount by the same angle (in a ~10 deg field of view the two cannot be told apart), and a
+  // constant INS error is a mount error no single collection can separate from the true mount.
+  DistanceSummary pointing_error_deg;              // per frame: RMS angle between the world rays of a pixel grid, estimated vs true
+  std::optional<double> boresight_pointing_deg;    // the rotation best aligning the body-frame rays of that grid (mount and intrinsics)
+  std::optional<double> boresight_vs_ins_deg;      // the same against the mount the true cameras have relative to the INS record (its mean over the frames)
+  std::optional<double> ins_constant_error_deg;    // how far that mount lies from the true one: the collection's mean INS error
   nlohmann::ordered_json ToJson() const;
 };
 
 // `truth_points`: CRS coordinates of points on the true surface (e.g. truth mesh vertices). Frames in
 // only one of the sets are ignored; throws wami::Error when fewer than 3 frames are shared.
 // `estimated_mount` / `true_mount`: body_from_camera of each, when known (for the boresight).
+// `world_from_body_ins`: per frame id, the airframe's attitude as its INS recorded it (world frame of the
+// camera sets), for the mount relative to the INS.
 CameraAccuracy EvaluateCameras(const CameraSet& estimated, const CameraSet& truth, const std::vector<Eigen::Vector3d>& truth_points,
                                const std::optional<Eigen::Matrix3d>& estimated_mount = std::nullopt,
-                               const std::optional<Eigen::Matrix3d>& true_mount = std::nullopt);
+                               const std::optional<Eigen::Matrix3d>& true_mount = std::nullopt,
+                               const std::map<std::int64_t, Eigen::Matrix3d>& world_from_body_ins = {});
 
 // Camera centres against the dataset's GPS fixes (real collections have no truth; the GPS is what a
 // calibration must stay consistent with, to within its noise). Frames matched by id; GPS projected into

@@ -16,6 +16,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/detect/detect.h"
+#include "wami/calibrate/navigation.h"
 #include "wami/evaluate/camera_eval.h"
 #include "wami/evaluate/dem_eval.h"
 #include "wami/evaluate/detection_eval.h"
@@ -422,8 +423,16 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       const TriangleMesh m = ReadPlyMesh(truth_mesh);
       for (std::size_t i = 0; i < m.vertices.size(); i += std::max<std::size_t>(1, m.vertices.size() / 3000)) points.push_back(m.vertices[i]);
     }
+    // With the dataset, the INS record of each frame (for the mount relative to the INS).
+    std::map<std::int64_t, Eigen::Matrix3d> ins;
+    if (!req.dataset.empty()) {
+      const Dataset ds = ReadDataset(req.dataset);
+      const ProjectedCrs crs(ds.crs);
+      for (const FrameRecord& f : ds.frames)
+        if (f.gps_ins) ins[f.id] = WorldFromBodyIns(*f.gps_ins, crs);
+    }
     j["cameras"] = ScorePair(req.cameras, req.truth_cameras, [&] {
-      return EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras)).ToJson();
+      return EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras), ins).ToJson();
     });
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["truth_cameras"] = req.truth_cameras.string();

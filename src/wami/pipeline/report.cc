@@ -419,6 +419,13 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                            c["centre_error_m"]["median_m"].get<double>(), c["centre_error_after_similarity_m"]["median_m"].get<double>(),
                            c["attitude_error_deg"]["median_m"].get<double>(), c["focal_error_percent"].get<double>(),
                            c.contains("boresight_error_deg") ? fmt::format("; boresight {:.3f} deg", c["boresight_error_deg"].get<double>()) : std::string()));
+      if (c.contains("boresight_vs_ins_deg"))
+        h << Row("boresight as a collection can see it",
+                 fmt::format("{:.3f} deg from the mount the true cameras have relative to the INS records (the true mount turned by this "
+                             "collection's constant INS error, {:.3f} deg, which no single collection separates from the mount); pointing "
+                             "error of the frames {:.3f} deg median",
+                             c["boresight_vs_ins_deg"].get<double>(), c["ins_constant_error_deg"].get<double>(),
+                             c["pointing_error_deg"]["median_m"].get<double>()));
     }
     h << "</table>\n";
     recon_figure(out / "evaluate" / "histogram.png", "lidar_histogram",

@@ -487,6 +487,7 @@ RunReport RunPipeline(const RunOptions& options) {
                            // The calibration's own accuracy (the registered cameras carry the model's registration error too).
                            req.cameras = out / "calibrate" / "cameras.json";
                            req.truth_cameras = *sim_dir / "truth" / "truth.json";
+                           req.dataset = dataset_path;  // the INS records: the mount the cameras show relative to them
                          }
                          if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif") && fs::exists(out / "reconstruct" / "dem.tif")) {
                            req.dem = out / "reconstruct" / "dem.tif";
