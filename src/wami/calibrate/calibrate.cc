@@ -233,11 +233,18 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   const bool drift_model = options.ins_drift_deg_per_sqrt_s > 0;
   const double ins_white = DegToRad(options.ins_noise_deg), ins_walk = DegToRad(options.ins_drift_deg_per_sqrt_s);
-  if (drift_model)
-    for (int i = 0; i + 1 < n; ++i) {
-      const double dt = ds.frames[result.keyframes[i + 1]].time_s - ds.frames[result.keyframes[i]].time_s;
-      bp.attitude_links.push_back({i, i + 1, std::min(InsLinkSigma(ins_white, ins_walk, dt), bp.frames[i].attitude_sigma_rad)});
-    }
+  // The drift model's links between consecutive entries of `frames` (dataset frame indices, in time
+  // order), none looser than the record sigma of the earlier frame (`record_sigma(i)`).
+  auto consecutive_links = [&](const std::vector<int>& frames, const auto& record_sigma) {
+    std::vector<AttitudeLink> links;
+    if (drift_model)
+      for (int i = 0; i + 1 < int(frames.size()); ++i)
+        links.push_back({i, i + 1,
+                         std::min(InsLinkSigma(ins_white, ins_walk, ds.frames[frames[i + 1]].time_s - ds.frames[frames[i]].time_s),
+                                  record_sigma(i))});
+    return links;
+  };
+  bp.attitude_links = consecutive_links(result.keyframes, [&](int i) { return bp.frames[i].attitude_sigma_rad; });
   // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare). How tightly
   // they meet also says how far off the metadata is: the first matching window.
   const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
@@ -614,12 +621,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         }
         std::vector<std::string> bad;
         for (int k : window) bad.push_back(result.unreadable[k]);
-        std::vector<AttitudeLink> links;
-        if (drift_model)
-          for (int i = 0; i + 1 < int(window.size()); ++i)
-            links.push_back({i, i + 1,
-                             std::min(InsLinkSigma(ins_white, ins_walk, ds.frames[window[i + 1]].time_s - ds.frames[window[i]].time_s),
-                                      bp.frames[0].attitude_sigma_rad)});
+        const std::vector<AttitudeLink> links = consecutive_links(window, [&](int) { return bp.frames[0].attitude_sigma_rad; });
         const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, links, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];

@@ -32,25 +32,29 @@ double RmsAngleDeg(const std::vector<Eigen::Vector3d>& a, const std::vector<Eige
   return std::sqrt(s / double(a.size())) * 180 / M_PI;
 }
 
-// The rotation R minimising sum |R a_k - b_k|^2 over unit rays from one origin (no centroid: the
-// bundle's mean direction is what a mount error turns).
-Eigen::Matrix3d BestRotation(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
-  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-  for (std::size_t k = 0; k < a.size(); ++k) h += b[k] * a[k].transpose();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+// The rotation nearest to m in the Frobenius norm.
+Eigen::Matrix3d NearestRotation(const Eigen::Matrix3d& m) {
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(m, Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
   d(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0 ? -1 : 1;
   return svd.matrixU() * d * svd.matrixV().transpose();
 }
 
+// The rotation R minimising sum |R a_k - b_k|^2 over unit rays from one origin (no centroid: the
+// bundle's mean direction is what a mount error turns).
+Eigen::Matrix3d BestRotation(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+  for (std::size_t k = 0; k < a.size(); ++k) h += b[k] * a[k].transpose();
+  return NearestRotation(h);
+}
+
 double AngleDeg(const Eigen::Matrix3d& r) { return Eigen::AngleAxisd(r).angle() * 180 / M_PI; }
 
-// Mean of rotations near each other (the chordal L2 mean: the sum projected onto the rotations).
+// Mean of rotations near each other (the chordal L2 mean: their sum projected onto the rotations).
 Eigen::Matrix3d MeanRotation(const std::vector<Eigen::Matrix3d>& rs) {
   Eigen::Matrix3d sum = Eigen::Matrix3d::Zero();
   for (const Eigen::Matrix3d& r : rs) sum += r;
-  return BestRotation({Eigen::Vector3d::UnitX(), Eigen::Vector3d::UnitY(), Eigen::Vector3d::UnitZ()},
-                      {sum.col(0), sum.col(1), sum.col(2)});
+  return NearestRotation(sum);
 }
 
 }  // namespace
@@ -172,7 +176,7 @@ CameraAccuracy EvaluateCameras(const CameraSet& est, const CameraSet& truth, con
   a.principal_point_error_px = {est.intrinsics.cx() - truth.intrinsics.cx(), est.intrinsics.cy() - truth.intrinsics.cy()};
   a.k1_error = est.intrinsics.params[camera_param::kK1] - truth.intrinsics.params[camera_param::kK1];
   a.k2_error = est.intrinsics.params[camera_param::kK2] - truth.intrinsics.params[camera_param::kK2];
-  if (est_mount && true_mount) a.boresight_error_deg = Eigen::AngleAxisd(est_mount->transpose() * *true_mount).angle() * 180 / M_PI;
+  if (est_mount && true_mount) a.boresight_error_deg = AngleDeg(est_mount->transpose() * *true_mount);
   // Pointing: the same pixels' rays through both cameras, per frame in the world and for the mount in the body.
   const std::vector<Eigen::Vector3d> rays_est = GridRays(est.intrinsics), rays_true = GridRays(truth.intrinsics);
   auto rotated = [](const Eigen::Matrix3d& r, const std::vector<Eigen::Vector3d>& rays) {

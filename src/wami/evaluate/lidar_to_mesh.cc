@@ -406,8 +406,13 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   std::error_code ec;
   std::filesystem::create_directories(req.out, ec);
   if (ec) throw FileError(req.out.string(), "cannot create the folder: " + ec.message());
+  // Read once for the camera and the GPS comparisons.
+  std::optional<CameraSet> est;
+  if (!req.cameras.empty()) est = ReadCameraSet(req.cameras);
+  std::optional<Dataset> dataset;
+  if (!req.dataset.empty()) dataset = ReadDataset(req.dataset);
   if (camera_pair) {
-    const CameraSet est = ReadCameraSet(req.cameras), truth = ReadCameraSet(req.truth_cameras);
+    const CameraSet truth = ReadCameraSet(req.truth_cameras);
     auto mount = [](const std::filesystem::path& p) -> std::optional<Eigen::Matrix3d> {
       try {
         const auto doc = nlohmann::json::parse(ReadFileText(p));
@@ -425,14 +430,13 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     }
     // With the dataset, the INS record of each frame (for the mount relative to the INS).
     std::map<std::int64_t, Eigen::Matrix3d> ins;
-    if (!req.dataset.empty()) {
-      const Dataset ds = ReadDataset(req.dataset);
-      const ProjectedCrs crs(ds.crs);
-      for (const FrameRecord& f : ds.frames)
+    if (dataset) {
+      const ProjectedCrs crs(dataset->crs);
+      for (const FrameRecord& f : dataset->frames)
         if (f.gps_ins) ins[f.id] = WorldFromBodyIns(*f.gps_ins, crs);
     }
     j["cameras"] = ScorePair(req.cameras, req.truth_cameras, [&] {
-      return EvaluateCameras(est, truth, points, mount(req.cameras), mount(req.truth_cameras), ins).ToJson();
+      return EvaluateCameras(*est, truth, points, mount(req.cameras), mount(req.truth_cameras), ins).ToJson();
     });
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["truth_cameras"] = req.truth_cameras.string();
@@ -442,9 +446,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
                  j["cameras"]["attitude_error_deg"]["median_m"].get<double>());
   }
   if (gps_pair) {
-    const CameraSet est = ReadCameraSet(req.cameras);
-    const Dataset ds = ReadDataset(req.dataset);
-    j["cameras_vs_gps"] = ScorePair(req.cameras, req.dataset, [&] { return EvaluateCentresAgainstGps(est, ds).ToJson(); });
+    j["cameras_vs_gps"] = ScorePair(req.cameras, req.dataset, [&] { return EvaluateCentresAgainstGps(*est, *dataset).ToJson(); });
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["dataset"] = req.dataset.string();
     spdlog::info("evaluate: {} camera centres vs the GPS: {:.2f} m RMS about the mean offset, {:.2f} m RMS after the best similarity",
