@@ -115,6 +115,48 @@ std::vector<double> BundleProblem::ResidualsPx() const {
   return out;
 }
 
+namespace {
+
+// The covariance of the intrinsics and the boresight at the solution of `problem`, its reprojection
+// residuals (pixels) scaled to the RMS of the kept observations.
+BundleUncertainty Uncertainty(const BundleOptions& options, ceres::Problem* problem, double* intr, double* boresight,
+                              const std::vector<double>& residuals, const std::vector<bool>& keep) {
+  const auto t0 = std::chrono::steady_clock::now();
+  BundleUncertainty u;
+  double sum2 = 0;
+  int n = 0;
+  for (std::size_t i = 0; i < residuals.size(); ++i)
+    if (keep[i]) sum2 += residuals[i] * residuals[i], ++n;
+  const double noise_px = n > 0 ? std::sqrt(sum2 / n) : 1.0;
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::SPARSE_QR;
+  co.num_threads = options.threads;
+  ceres::Covariance covariance(co);
+  std::vector<std::pair<const double*, const double*>> blocks = {{intr, intr}};
+  const bool with_boresight = problem->HasParameterBlock(boresight) && !problem->IsParameterBlockConstant(boresight);
+  if (with_boresight) blocks.push_back({boresight, boresight});
+  if (covariance.Compute(blocks, problem)) {
+    double c[25], b[9];
+    covariance.GetCovarianceBlock(intr, intr, c);
+    u.computed = true;
+    // The reprojection residuals are in pixels (noise taken as 1 px by the solver): the covariance is
+    // scaled to the observed noise. The whitened priors get scaled with it, an approximation that
+    // matters little for what the images determine (focal length, distortion, boresight).
+    const double s2 = noise_px * noise_px;
+    auto sigma = [&](double v) { return v > 0 ? std::sqrt(v * s2) : std::numeric_limits<double>::quiet_NaN(); };
+    if (options.refine_focal) u.focal_px = sigma(c[0]);
+    if (options.refine_distortion) u.k1 = sigma(c[18]), u.k2 = sigma(c[24]);
+    if (with_boresight) {
+      covariance.GetCovarianceBlock(boresight, boresight, b);
+      for (int k = 0; k < 3; ++k) u.boresight_rad[k] = sigma(b[4 * k]);
+    }
+  }
+  u.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return u;
+}
+
+}  // namespace
+
 BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
   options.Check();
   const auto t0 = std::chrono::steady_clock::now();
@@ -190,6 +232,13 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       const std::vector<double> r = bp->ResidualsPx();
       for (std::size_t i = 0; i < r.size(); ++i)
         if (r[i] > options.outlier_px) keep[i] = false, ++summary.dropped;
+    } else if (options.uncertainty && problem.HasParameterBlock(intr)) {
+      // A tie point whose rays are nearly parallel leaves the Jacobian rank deficient; a 1 km prior at
+      // each point's solution (zero residual, so the solution stays) keeps the covariance defined.
+      for (Eigen::Vector3d& x : bp->points)
+        if (problem.HasParameterBlock(x.data()))
+          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 1000.0)), nullptr, x.data());
+      summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), bp->ResidualsPx(), keep);
     }
   }
   std::vector<double> kept;

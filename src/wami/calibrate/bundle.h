@@ -11,6 +11,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -77,7 +78,20 @@ struct BundleOptions {
   double outlier_px = 4.0;         // observations beyond this after the first pass are dropped
   int max_iterations = 100;        // per pass
   int threads = 1;
+  bool uncertainty = true;         // the intrinsics' and boresight's 1-sigma from the final adjustment's covariance
   void Check() const;              // throws InvalidOption naming the field
+};
+
+// 1-sigma of the shared parameters from the final adjustment's covariance (Ceres, at the solution,
+// the robust loss applied), with the observation noise taken to be the final RMS: what the tie points
+// and priors determine, not the bias of features whose position depends on the view. NaN where the
+// parameter was held, or the covariance could not be computed (`computed` false).
+struct BundleUncertainty {
+  bool computed = false;
+  double focal_px = std::numeric_limits<double>::quiet_NaN();
+  double k1 = std::numeric_limits<double>::quiet_NaN(), k2 = std::numeric_limits<double>::quiet_NaN();
+  Eigen::Vector3d boresight_rad = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // about body x, y, z
+  double seconds = 0;
 };
 
 struct BundleSummary {
@@ -85,6 +99,7 @@ struct BundleSummary {
   int observations = 0, dropped = 0, iterations = 0;
   bool converged = false;
   double seconds = 0;
+  BundleUncertainty uncertainty;
 };
 
 // Refines the free frames, the points and (as the options say) the intrinsics and boresight; frames

@@ -190,6 +190,80 @@ TEST(AdjustBundle, AttitudeLinksHoldAWeaklySeenFrameToItsNeighbours) {
   EXPECT_LT(linked, 5e-5);
 }
 
+// The reported 1-sigma of the focal length and the boresight must describe the actual scatter of the
+// estimates: over repeated noisy observations of one small orbit, the RMS error against the truth and
+// the mean reported sigma agree within a factor of two (a covariance left unscaled by the observed noise,
+// or taken from the wrong block, fails this).
+TEST(AdjustBundle, UncertaintyDescribesTheScatterOfTheEstimates) {
+  const Camera truth_camera = Camera::Pinhole(1000, 800, 5000, 499.5, 399.5);
+  const Eigen::Vector3d true_boresight(0.002, -0.001, 0.0015);
+  double err2_f = 0, sum_sigma_f = 0, err2_b = 0, sum_sigma_b = 0;
+  const int runs = 32;
+  for (int run = 0; run < runs; ++run) {
+    Rng rng(100 + run);
+    BundleProblem bp;
+    bp.intrinsics = truth_camera;
+    for (int k = 0; k < 8; ++k) {
+      const double a = 2 * M_PI * k / 8;
+      const Eigen::Vector3d c(1500 * std::cos(a), 1500 * std::sin(a), 2100);
+      const Eigen::Vector3d z = -c.normalized();
+      const Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitZ()).normalized();
+      Eigen::Matrix3d world_from_cam;
+      world_from_cam << x, z.cross(x), z;
+      BundleFrame f;
+      // The INS records the airframe with a small error; the camera sits behind the true boresight.
+      const Eigen::Vector3d ins_error(rng.Normal(0.0005), rng.Normal(0.0005), rng.Normal(0.0005));
+      f.world_from_body_ins = world_from_cam * Eigen::AngleAxisd(true_boresight.norm(), true_boresight.normalized()).toRotationMatrix().transpose() *
+                              Eigen::AngleAxisd(ins_error.norm(), ins_error.normalized()).toRotationMatrix().transpose();
+      f.attitude_correction = ins_error;
+      f.centre = c;
+      bp.frames.push_back(f);
+    }
+    bp.boresight = true_boresight;
+    std::vector<Rigid3d> poses;
+    for (int k = 0; k < 8; ++k) poses.push_back(bp.CamFromWorld(k));
+    for (int n = 0; n < 400; ++n) {
+      const Eigen::Vector3d x(rng.Uniform(-220, 220), rng.Uniform(-220, 220), rng.Uniform(0, 40));
+      const int p = int(bp.points.size());
+      int seen = 0;
+      for (int k = 0; k < 8; ++k) {
+        const auto px = bp.intrinsics.Project(poses[k] * x);
+        if (!px || !bp.intrinsics.InImage(*px)) continue;
+        bp.observations.push_back({k, p, *px + Eigen::Vector2d(rng.Normal(0.5), rng.Normal(0.5))});
+        ++seen;
+      }
+      bp.points.push_back(x + Eigen::Vector3d(rng.Normal(2), rng.Normal(2), rng.Normal(2)));
+      if (seen == 0) bp.points.pop_back();
+    }
+    // Start from the metadata: GPS within 1 m, INS as recorded (its error unknown), a nominal mount and focal.
+    for (BundleFrame& f : bp.frames) {
+      f.gps_centre = f.centre + Eigen::Vector3d(rng.Normal(1), rng.Normal(1), rng.Normal(1));
+      f.centre = f.gps_centre;
+      f.gps_sigma_m = 1;
+      f.attitude_correction.setZero();
+      f.attitude_sigma_rad = 0.0005;
+    }
+    bp.boresight.setZero();
+    bp.intrinsics.params[camera_param::kFx] = bp.intrinsics.params[camera_param::kFy] = 5000 * 1.005;
+    BundleOptions bo;
+    bo.refine_distortion = false;
+    const BundleSummary s = AdjustBundle(bo, &bp);
+    ASSERT_TRUE(s.uncertainty.computed) << run;
+    ASSERT_TRUE(std::isfinite(s.uncertainty.focal_px) && std::isfinite(s.uncertainty.boresight_rad.x())) << run;
+    err2_f += std::pow(bp.intrinsics.fx() - 5000, 2), sum_sigma_f += s.uncertainty.focal_px;
+    const Eigen::Vector3d eb = bp.boresight - true_boresight;
+    err2_b += eb.squaredNorm() / 3, sum_sigma_b += s.uncertainty.boresight_rad.norm() / std::sqrt(3.0);
+  }
+  const double rms_f = std::sqrt(err2_f / runs), sigma_f = sum_sigma_f / runs;
+  const double rms_b = std::sqrt(err2_b / runs), sigma_b = sum_sigma_b / runs;
+  EXPECT_GT(sigma_f, 0.5 * rms_f) << "focal: RMS error " << rms_f << " px, mean sigma " << sigma_f;
+  EXPECT_LT(sigma_f, 2.0 * rms_f) << "focal: RMS error " << rms_f << " px, mean sigma " << sigma_f;
+  EXPECT_GT(sigma_b, 0.5 * rms_b) << "boresight: RMS error " << rms_b << " rad, mean sigma " << sigma_b;
+  EXPECT_LT(sigma_b, 2.0 * rms_b) << "boresight: RMS error " << rms_b << " rad, mean sigma " << sigma_b;
+  std::printf("focal RMS error %.2f px, mean sigma %.2f px; boresight RMS error %.2e rad, mean sigma %.2e rad\n", rms_f, sigma_f, rms_b,
+              sigma_b);
+}
+
 TEST(InsLinkSigma, WhiteNoiseOnBothEndsAndAWalkBetween) {
   EXPECT_NEAR(InsLinkSigma(0.01, 0.0, 100), 0.01 * std::sqrt(2.0), 1e-12);
   EXPECT_NEAR(InsLinkSigma(0.0, 0.005, 16), 0.02, 1e-12);
@@ -286,6 +360,12 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   // perspective, a second-order effect, tells them apart): on the demo it comes out between -0.15 % and
   // -0.74 % over scenes and options (docs/calibrate.md). Checked: well inside the metadata's error.
   EXPECT_NEAR(r.intrinsics.fx() / true_focal, 1.0, 0.0035);
+  // The report says how well the adjustment determined it (a bias from view-dependent features is beyond it).
+  ASSERT_TRUE(r.bundle.uncertainty.computed);
+  std::printf("  focal 1-sigma %.2f px (%.3f %%), error %.1f sigma\n", r.bundle.uncertainty.focal_px,
+              100 * r.bundle.uncertainty.focal_px / r.intrinsics.fx(), (r.intrinsics.fx() - true_focal) / r.bundle.uncertainty.focal_px);
+  EXPECT_GT(r.bundle.uncertainty.focal_px, 0);
+  EXPECT_LT(r.bundle.uncertainty.focal_px, 0.01 * r.intrinsics.fx());
   // k1 moves a corner by ~1.6 px here: not observable on this scene (the estimate is wrong in sign);
   // reported, not checked. Issue #4 stays open on it.
 

@@ -40,6 +40,16 @@ std::string HtmlEscape(const std::string& text) {
 
 namespace {
 
+// The calibrated focal length, with its 1-sigma where the adjustment's covariance gave one.
+std::string FocalText(const ordered_json& calibrate) {
+  const double f = calibrate["intrinsics"]["params"][0].get<double>();
+  if (calibrate.contains("bundle") && calibrate["bundle"].contains("uncertainty") &&
+      calibrate["bundle"]["uncertainty"]["focal_px"].is_number())
+    return fmt::format("{:.1f} +- {:.1f} px (1-sigma from the adjustment)", f, calibrate["bundle"]["uncertainty"]["focal_px"].get<double>());
+  return fmt::format("{:.1f} px", f);
+}
+
+
 struct Figure {
   std::string file;  // relative to the report
   std::string caption;
@@ -146,7 +156,7 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                   Number(s.summary["loop_closing_pairs"]) + " across the orbit)")
       << Row("reprojection RMS", Number(s.summary["bundle"]["initial_rms_px"]) + " px (metadata) -> " +
                                      Number(s.summary["bundle"]["final_rms_px"]) + " px")
-      << Row("focal", fmt::format("{:.1f} px", s.summary["intrinsics"]["params"][0].get<double>()))
+      << Row("focal", FocalText(s.summary))
       << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
     if (s.summary.contains("between_keyframes")) {
       const auto& b = s.summary["between_keyframes"];
