@@ -760,12 +760,13 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
     const BundleUncertainty& u = bundle.uncertainty;
     auto num = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(nullptr); };
     const double deg = 180.0 / M_PI;
-    j["bundle"]["uncertainty"] = {{"computed", u.computed}, {"focal_px", num(u.focal_px)},
-                        {"focal_percent", num(100.0 * u.focal_px / intrinsics.fx())}, {"k1", num(u.k1)}, {"k2", num(u.k2)},
-                        {"boresight_deg", {num(u.boresight_rad.x() * deg), num(u.boresight_rad.y() * deg), num(u.boresight_rad.z() * deg)}},
-                        {"seconds", u.seconds},
-                        {"note", "1-sigma from the final keyframe adjustment's covariance, observation noise = its RMS; "
-                                 "features whose position depends on the view bias the estimate beyond it"}};
+    j["bundle"]["uncertainty"] = {
+        {"computed", u.computed}, {"focal_px", num(u.focal_px)}, {"focal_percent", num(100.0 * u.focal_px / intrinsics.fx())},
+        {"k1", num(u.k1)}, {"k2", num(u.k2)},
+        {"boresight_deg", {num(u.boresight_rad.x() * deg), num(u.boresight_rad.y() * deg), num(u.boresight_rad.z() * deg)}},
+        {"seconds", u.seconds},
+        {"note", "1-sigma from the final keyframe adjustment's covariance, observation noise = its RMS; "
+                 "features whose position depends on the view bias the estimate beyond it"}};
   }
   j["intrinsics"] = CameraToJson(intrinsics);
   nlohmann::ordered_json per_frame = nlohmann::ordered_json::array();

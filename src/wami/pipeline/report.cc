@@ -49,7 +49,6 @@ std::string FocalText(const ordered_json& calibrate) {
   return fmt::format("{:.1f} px", f);
 }
 
-
 struct Figure {
   std::string file;  // relative to the report
   std::string caption;
