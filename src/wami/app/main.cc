@@ -195,6 +195,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--keyframe-interval", calibrate_options.keyframe_interval_s, "seconds between keyframes");
   calibrate->add_option("--ground-z", calibrate_options.ground_z, "terrain plane height (world z); default: from the stare geometry");
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
+  calibrate->add_option("--keyframe-view-scale", calibrate_options.keyframe_view_scale,
+                        "pixel of the keyframes' ground views, in units of the frame's GSD (finer localises the keypoints better)");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");

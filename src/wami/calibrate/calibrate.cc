@@ -25,6 +25,8 @@ namespace wami {
 void CalibrateOptions::Check() const {
   if (!(keyframe_interval_s >= 0)) throw InvalidOption(fmt::format("calibrate: keyframe_interval_s must be >= 0, got {}", keyframe_interval_s));
   features.Check();
+  if (!(keyframe_view_scale >= 0.25 && keyframe_view_scale <= 4))
+    throw InvalidOption(fmt::format("calibrate: keyframe_view_scale must be in [0.25, 4], got {}", keyframe_view_scale));
   MatchOptions m = matching;
   if (m.search_radius_m == 0) m.search_radius_m = 60;  // 0 = automatic
   m.Check();
@@ -259,6 +261,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                result.ground_z, fit.spread_m, first_radius);
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
+  GroundFeatureOptions keyframe_fo = fo;
+  keyframe_fo.gsd_scale = options.keyframe_view_scale;
   std::vector<Rigid3d> cams = meta;
   Camera intrinsics = camera->intrinsics;
   BundleProblem previous;
@@ -275,7 +279,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     result.features = 0;
     auto t_stage = std::chrono::steady_clock::now();
     for (int i = 0; i < n; ++i) {
-      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], fo);
+      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], keyframe_fo);
       result.features += int(features[i].size());
     }
     features_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_stage).count();

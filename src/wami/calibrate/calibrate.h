@@ -31,6 +31,8 @@ struct CalibrateOptions {
   double keyframe_interval_s = 10.0;  // ~0.1 Hz keyframes
   double ground_z = std::numeric_limits<double>::quiet_NaN();  // terrain plane, world z; NaN: from the stare geometry
   GroundFeatureOptions features;
+  double keyframe_view_scale = 1.0;   // keyframes' ground views at this times their GSD (other frames: features.gsd_scale);
+                                      // 0.7 localises keypoints better at 2x the feature cost, mixed results (docs/calibrate.md)
   MatchOptions matching = [] {
     MatchOptions m;
     m.search_radius_m = 0;  // from the metadata's stare spread: a mount several degrees off needs hundreds of metres

@@ -15,6 +15,7 @@ namespace wami {
 
 void GroundFeatureOptions::Check() const {
   if (!(gsd_m >= 0 && gsd_m < 1000)) throw InvalidOption(fmt::format("features: gsd_m must be in [0, 1000), got {}", gsd_m));
+  if (!(gsd_scale >= 0.25 && gsd_scale <= 4)) throw InvalidOption(fmt::format("features: gsd_scale must be in [0.25, 4], got {}", gsd_scale));
   if (!std::isfinite(ground_z)) throw InvalidOption("features: ground_z must be finite");
   if (max_features < 10 || max_features > 1000000)
     throw InvalidOption(fmt::format("features: max_features must be in [10, 1e6], got {}", max_features));
@@ -68,7 +69,7 @@ GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3
   if (gsd <= 0) {
     const auto aim = OnPlane(camera, cam_from_world, Eigen::Vector2d(camera.cx(), camera.cy()), options.ground_z);
     const Eigen::Vector3d c = cam_from_world.Inverse().translation;
-    gsd = (Eigen::Vector3d(aim->x(), aim->y(), options.ground_z) - c).norm() / camera.fx();
+    gsd = options.gsd_scale * (Eigen::Vector3d(aim->x(), aim->y(), options.ground_z) - c).norm() / camera.fx();
   }
   gsd = std::max(gsd, std::max(box.sizes().x(), box.sizes().y()) / options.max_side);
   view.gsd = gsd;

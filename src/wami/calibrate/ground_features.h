@@ -26,7 +26,8 @@ struct GroundView {
 };
 
 struct GroundFeatureOptions {
-  double gsd_m = 0;           // ground view pixel size; 0 = the frame's own GSD at its aim point
+  double gsd_m = 0;           // ground view pixel size; 0 = gsd_scale times the frame's own GSD at its aim point
+  double gsd_scale = 1.0;     // < 1: views finer than the frame, which localise keypoints better, at more cost
   double ground_z = 0;        // terrain model: the plane z = ground_z (world frame)
   int max_features = 4000;    // SIFT features per frame, strongest first
   double contrast_threshold = 0.015;  // SIFT contrastThreshold (OpenCV's 0.04 finds few in dark WAMI frames)

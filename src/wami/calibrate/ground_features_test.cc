@@ -97,7 +97,7 @@ TEST_F(GroundFeaturesSim, WarpedViewsShareTheGroundFrame) {
   const GroundView v = WarpToGround((*views_)[0].image, *meta_camera_, (*views_)[0].meta_pose, o);
   EXPECT_GT(v.image.cols, 400);
   EXPECT_GT(cv::countNonZero(v.valid), v.valid.total() / 3);
-  EXPECT_NEAR(v.gsd, 0.65, 0.1);
+  EXPECT_NEAR(v.gsd, 0.65 * o.gsd_scale, 0.1 * o.gsd_scale);  // the frame's GSD at its aim point, finer by gsd_scale
   // A ground point lands on the same original pixel through the view and through the camera.
   const Eigen::Vector2d xy = v.WorldXY(v.image.cols / 2, v.image.rows / 2);
   const auto px = meta_camera_->Project((*views_)[0].meta_pose * Eigen::Vector3d(xy.x(), xy.y(), 200));
@@ -158,6 +158,11 @@ TEST(GroundFeatures, OptionsAreChecked) {
   GroundFeatureOptions o;
   o.max_features = 1;
   EXPECT_THROW(o.Check(), InvalidOption);
+  o = GroundFeatureOptions();
+  o.gsd_scale = 0.1;
+  EXPECT_THROW(o.Check(), InvalidOption);
+  o.gsd_scale = 0.7;
+  EXPECT_NO_THROW(o.Check());
   MatchOptions m;
   m.ratio = 1.5;
   EXPECT_THROW(m.Check(), InvalidOption);
