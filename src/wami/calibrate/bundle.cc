@@ -118,16 +118,11 @@ std::vector<double> BundleProblem::ResidualsPx() const {
 namespace {
 
 // The covariance of the intrinsics and the boresight at the solution of `problem`, its reprojection
-// residuals (pixels) scaled to the RMS of the kept observations.
+// residuals (pixels) scaled to the observation noise `noise_px` (the kept observations' RMS).
 BundleUncertainty Uncertainty(const BundleOptions& options, ceres::Problem* problem, double* intr, double* boresight,
-                              const std::vector<double>& residuals, const std::vector<bool>& keep) {
+                              double noise_px) {
   const auto t0 = std::chrono::steady_clock::now();
   BundleUncertainty u;
-  double sum2 = 0;
-  int n = 0;
-  for (std::size_t i = 0; i < residuals.size(); ++i)
-    if (keep[i]) sum2 += residuals[i] * residuals[i], ++n;
-  const double noise_px = n > 0 ? std::sqrt(sum2 / n) : 1.0;
   ceres::Covariance::Options co;
   co.algorithm_type = ceres::SPARSE_QR;
   co.num_threads = options.threads;
@@ -232,21 +227,23 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       const std::vector<double> r = bp->ResidualsPx();
       for (std::size_t i = 0; i < r.size(); ++i)
         if (r[i] > options.outlier_px) keep[i] = false, ++summary.dropped;
-    } else if (options.uncertainty && problem.HasParameterBlock(intr)) {
-      // A tie point whose rays are nearly parallel leaves the Jacobian rank deficient; a 1 km prior at
-      // each point's solution (zero residual, so the solution stays) keeps the covariance defined.
-      for (Eigen::Vector3d& x : bp->points)
-        if (problem.HasParameterBlock(x.data()))
-          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 1000.0)), nullptr, x.data());
-      summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), bp->ResidualsPx(), keep);
+    } else {  // the final pass: its fit, and how well it determines the shared parameters
+      std::vector<double> kept;
+      const std::vector<double> r = bp->ResidualsPx();
+      for (std::size_t i = 0; i < r.size(); ++i)
+        if (keep[i]) kept.push_back(r[i]);
+      summary.final_rms_px = Rms(kept);
+      summary.observations = int(kept.size());
+      if (options.uncertainty && problem.HasParameterBlock(intr)) {
+        // A tie point whose rays are nearly parallel leaves the Jacobian rank deficient; a 1 km prior at
+        // each point's solution (zero residual, so the solution stays) keeps the covariance defined.
+        for (Eigen::Vector3d& x : bp->points)
+          if (problem.HasParameterBlock(x.data()))
+            problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 1000.0)), nullptr, x.data());
+        summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), summary.final_rms_px);
+      }
     }
   }
-  std::vector<double> kept;
-  const std::vector<double> r = bp->ResidualsPx();
-  for (std::size_t i = 0; i < r.size(); ++i)
-    if (keep[i]) kept.push_back(r[i]);
-  summary.final_rms_px = Rms(kept);
-  summary.observations = int(kept.size());
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return summary;
 }

@@ -364,12 +364,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
                  pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
                  result.bundle.dropped, result.bundle.seconds);
-    if (result.bundle.uncertainty.computed)
+    if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
       spdlog::info("calibrate pass {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg, covariance {:.1f} s",
-                   pass + 1, bp.intrinsics.fx(), result.bundle.uncertainty.focal_px,
-                   100 * result.bundle.uncertainty.focal_px / bp.intrinsics.fx(), result.bundle.uncertainty.boresight_rad.x() * 180 / M_PI,
-                   result.bundle.uncertainty.boresight_rad.y() * 180 / M_PI, result.bundle.uncertainty.boresight_rad.z() * 180 / M_PI,
-                   result.bundle.uncertainty.seconds);
+                   pass + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
+                   RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()), u.seconds);
     for (int i = 0; i < n; ++i) cams[i] = bp.CamFromWorld(i);
     intrinsics = bp.intrinsics;
     previous = bp;
@@ -763,11 +761,10 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   {
     const BundleUncertainty& u = bundle.uncertainty;
     auto num = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(nullptr); };
-    const double deg = 180.0 / M_PI;
     j["bundle"]["uncertainty"] = {
         {"computed", u.computed}, {"focal_px", num(u.focal_px)}, {"focal_percent", num(100.0 * u.focal_px / intrinsics.fx())},
         {"k1", num(u.k1)}, {"k2", num(u.k2)},
-        {"boresight_deg", {num(u.boresight_rad.x() * deg), num(u.boresight_rad.y() * deg), num(u.boresight_rad.z() * deg)}},
+        {"boresight_deg", {num(RadToDeg(u.boresight_rad.x())), num(RadToDeg(u.boresight_rad.y())), num(RadToDeg(u.boresight_rad.z()))}},
         {"seconds", u.seconds},
         {"note", "1-sigma from the final keyframe adjustment's covariance, observation noise = its RMS; "
                  "features whose position depends on the view bias the estimate beyond it"}};
