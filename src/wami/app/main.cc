@@ -197,6 +197,9 @@ int main(int argc, char** argv) {
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
   calibrate->add_option("--keyframe-view-scale", calibrate_options.keyframe_view_scale,
                         "pixel of the keyframes' ground views, in units of the frame's GSD (finer localises the keypoints better)");
+  calibrate->add_flag("!--no-terrain-model", calibrate_options.terrain_model,
+                      "every pass warps onto the plane ground_z (no terrain model of the last pass's tie points)");
+  calibrate->add_option("--terrain-cell", calibrate_options.terrain_cell_m, "terrain model cell, m (the median tie-point height in it)");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");

@@ -428,6 +428,7 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
   rejects("track_max_shift_sigma", [](CalibrateOptions& o) { o.track_max_shift_sigma = 0; });
   rejects("track_radius_m", [](CalibrateOptions& o) { o.track_radius_m = -5; });
   rejects("track_span", [](CalibrateOptions& o) { o.track_span = 0; });
+  rejects("terrain_cell_m", [](CalibrateOptions& o) { o.terrain_cell_m = 0.5; });
   rejects("min_track_length", [](CalibrateOptions& o) { o.min_track_length = 1; });
   rejects("ins_noise_deg", [](CalibrateOptions& o) { o.ins_noise_deg = -1; });
   rejects("ins_drift_deg_per_sqrt_s", [](CalibrateOptions& o) { o.ins_drift_deg_per_sqrt_s = 20; });

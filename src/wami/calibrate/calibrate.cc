@@ -45,6 +45,8 @@ void CalibrateOptions::Check() const {
     throw InvalidOption(fmt::format("calibrate: track_max_shift_sigma must be > 0, got {}", track_max_shift_sigma));
   if (!(track_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: track_radius_m must be > 0, got {}", track_radius_m));
   if (track_span < 1) throw InvalidOption(fmt::format("calibrate: track_span must be >= 1, got {}", track_span));
+  if (!(terrain_cell_m >= 1 && terrain_cell_m <= 1000))
+    throw InvalidOption(fmt::format("calibrate: terrain_cell_m must be in [1, 1000], got {}", terrain_cell_m));
 }
 
 namespace {
@@ -69,6 +71,19 @@ FrameFit FitPerFrame(const BundleProblem& bp, const std::vector<double>& residua
   return fit;
 }
 
+// The terrain model of an adjustment's tie points: those with two or more observations within
+// outlier_px (a point the adjustment rejected says nothing about the terrain).
+TerrainModel TerrainOfTiePoints(const BundleProblem& bp, double outlier_px, double cell_m) {
+  const std::vector<double> residuals = bp.ResidualsPx();
+  std::vector<int> good(bp.points.size(), 0);
+  for (std::size_t o = 0; o < residuals.size(); ++o)
+    if (residuals[o] <= outlier_px) ++good[bp.observations[o].point];
+  std::vector<Eigen::Vector3d> points;
+  for (std::size_t p = 0; p < bp.points.size(); ++p)
+    if (good[p] >= 2) points.push_back(bp.points[p]);
+  return TerrainFromPoints(points, cell_m);
+}
+
 // A stretch of frames the resection left, with the solved frames on either side: every frame matched
 // to its next `span` frames, the matches chained into tracks, and one local bundle adjustment of the
 // stretch's poses (under their GPS/INS priors about `start`) and the tracks' points, with the solved
@@ -82,7 +97,8 @@ struct StretchFrame {
 };
 
 std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Dataset& ds, const BundleProblem& model,
-                                       const GroundFeatureOptions& fo, const MatchOptions& mo, const std::vector<int>& window,
+                                       const GroundFeatureOptions& fo, const TerrainModel& terrain, const MatchOptions& mo,
+                                       const std::vector<int>& window,
                                        const std::vector<BundleFrame>& start, const std::vector<AttitudeLink>& links,
                                        std::vector<std::string>* unreadable) {
   const int w = int(window.size());
@@ -93,7 +109,7 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
     if (!(*unreadable)[i].empty()) return;  // known not to read: not tried again
     try {
       features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[window[i]].image)), model.intrinsics,
-                                         CamFromWorld(start[i], body_from_camera), fo);
+                                         CamFromWorld(start[i], body_from_camera), fo, &terrain);
     } catch (const std::exception& e) {
       (*unreadable)[i] = e.what();  // no features: the frame takes no part, its neighbours match past it
     }
@@ -273,13 +289,22 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<std::vector<int>> kept_point_of;
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // over every pass
+  TerrainModel terrain;  // empty: the plane ground_z
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
-    // Perspective correction and matching with the cameras of the last pass.
+    // Perspective correction and matching with the cameras of the last pass, onto the terrain its tie
+    // points found.
+    if (pass > 0 && options.terrain_model) {
+      terrain = TerrainOfTiePoints(previous, options.bundle.outlier_px, options.terrain_cell_m);
+      if (!terrain.empty())
+        spdlog::info("calibrate pass {}: terrain model of the last pass's tie points, {} x {} cells of {:.0f} m, z {:.0f} to {:.0f} m",
+                     pass + 1, terrain.cols, terrain.rows, terrain.cell, terrain.Min(), terrain.Max());
+    }
     std::vector<GroundFeatures> features(n);
     result.features = 0;
     auto t_stage = std::chrono::steady_clock::now();
     for (int i = 0; i < n; ++i) {
-      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], keyframe_fo);
+      features[i] = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)), intrinsics, cams[i], keyframe_fo,
+                                         &terrain);
       result.features += int(features[i].size());
     }
     features_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_stage).count();
@@ -406,6 +431,13 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
+  // The frames between keyframes see the terrain of the final adjustment.
+  if (options.terrain_model) terrain = TerrainOfTiePoints(bp, options.bundle.outlier_px, options.terrain_cell_m);
+  if (!terrain.empty()) {
+    result.terrain_cells = terrain.measured;
+    result.terrain_cell_m = terrain.cell;
+    result.terrain_min_z = terrain.Min(), result.terrain_max_z = terrain.Max();
+  }
 
   // Every frame: keyframes from the adjustment; the others start from their metadata with the
   // corrections (attitude; centre minus GPS) of the nearest frames on either side that have a camera of
@@ -501,7 +533,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         const int k = pending[b];
         GroundFeatures mine;
         try {
-          mine = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo);
+          mine = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo, &terrain);
         } catch (const std::exception& e) {
           result.unreadable[k] = e.what();  // one frame per task: no race
           progress.Advance();
@@ -630,7 +662,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         std::vector<std::string> bad;
         for (int k : window) bad.push_back(result.unreadable[k]);
         const std::vector<AttitudeLink> links = consecutive_links(window, [&](int) { return bp.frames[0].attitude_sigma_rad; });
-        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, mo, window, begin, links, &bad);
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, terrain, mo, window, begin, links, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
         ++result.stretches;
@@ -725,6 +757,8 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["keyframes"] = keyframes.size();
   j["ground_z"] = ground_z;
   j["terrain_z"] = terrain_z;
+  j["terrain_model"] = {{"cells_measured", terrain_cells}, {"cell_m", terrain_cell_m}, {"min_z", terrain_min_z}, {"max_z", terrain_max_z},
+                        {"note", "median tie-point height per cell, the ground the last views were warped onto; no cells: the plane ground_z"}};
   j["features"] = features;
   j["pairs_tried"] = pairs_tried;
   j["pairs_matched"] = pairs_matched;

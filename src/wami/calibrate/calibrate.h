@@ -12,7 +12,9 @@
 // Frames that find too few tie points (consecutive runs of them: stretches) are tracked at the full
 // frame rate: each matched to its next frames and to the solved frames on either side, and one local
 // bundle adjustment solves the stretch's poses and points with the solved cameras held fixed.
-// Not yet: bootstrap iterations with a dense terrain model (issue #4).
+// Bootstrap: each pass after the first warps the keyframes again with the cameras of the last and onto
+// a terrain model of its tie points (TerrainFromPoints), matches and adjusts; the frames between
+// keyframes use the final pass's terrain model. Not yet: a dense terrain model from reconstruct.
 #pragma once
 
 #include <filesystem>
@@ -46,6 +48,9 @@ struct CalibrateOptions {
   int min_track_length = 2;
   int bootstrap_iterations = 2;       // passes of warp -> match -> adjust, each with the cameras of the last
   double bootstrap_radius_m = 20;     // matching window of the passes after the first
+  bool terrain_model = true;          // passes after the first, and the other frames: warp onto a terrain model of the
+                                      // last pass's tie points (else every view onto the plane ground_z)
+  double terrain_cell_m = 20;         // that model's cell: the median height of the tie points in it
   bool resect_between_keyframes = true;  // frames between keyframes: pose against the adjusted tie points (else interpolated)
   int min_resection_points = 15;      // fewer 2D-3D correspondences: the frame keeps the interpolated camera
   double resection_radius_m = 60;     // matching window of the frames between keyframes around their start camera
@@ -88,6 +93,8 @@ struct CalibrateResult {
   Eigen::Vector3d gps_offset_m = Eigen::Vector3d::Zero();
   double gps_rms_m = 0, gps_max_m = 0, gps_rms_after_similarity_m = 0;
   double ground_z = 0;       // the terrain plane used
+  int terrain_cells = 0;     // the final terrain model's cells with a height of their own (0: the plane throughout)
+  double terrain_cell_m = 0, terrain_min_z = 0, terrain_max_z = 0;
   double terrain_z = std::numeric_limits<double>::quiet_NaN();  // median height of the adjusted tie points
   std::vector<int> track_length_histogram;  // tie points by keyframes seeing them (index = count, the last: that many or more)
   double track_length_median = 0;

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -47,8 +48,81 @@ std::optional<Eigen::Vector2d> OnPlane(const Camera& camera, const Rigid3d& cam_
 
 }  // namespace
 
+double TerrainModel::HeightAt(double x, double y) const {
+  WAMI_CHECK(!empty());
+  // Continuous cell coordinates of the centres, clamped to the grid: the edge values extend beyond it.
+  const double fc = std::clamp((x - x0) / cell - 0.5, 0.0, double(cols - 1));
+  const double fr = std::clamp((y0 - y) / cell - 0.5, 0.0, double(rows - 1));
+  const int c0 = std::min(int(fc), cols - 1), r0 = std::min(int(fr), rows - 1);
+  const int c1 = std::min(c0 + 1, cols - 1), r1 = std::min(r0 + 1, rows - 1);
+  const double a = fc - c0, b = fr - r0;
+  auto at = [&](int c, int r) { return double(z[std::size_t(r) * std::size_t(cols) + std::size_t(c)]); };
+  return (1 - b) * ((1 - a) * at(c0, r0) + a * at(c1, r0)) + b * ((1 - a) * at(c0, r1) + a * at(c1, r1));
+}
+
+double TerrainModel::Min() const { return empty() ? 0.0 : double(*std::min_element(z.begin(), z.end())); }
+double TerrainModel::Max() const { return empty() ? 0.0 : double(*std::max_element(z.begin(), z.end())); }
+
+TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points) {
+  WAMI_CHECK(cell_m > 0 && min_points >= 1);
+  TerrainModel t;
+  Eigen::AlignedBox2d box;
+  for (const Eigen::Vector3d& p : points)
+    if (p.allFinite()) box.extend(p.head<2>());
+  if (box.isEmpty()) return t;
+  t.cell = cell_m;
+  t.x0 = std::floor(box.min().x() / cell_m) * cell_m;
+  t.y0 = std::ceil(box.max().y() / cell_m) * cell_m;
+  const double cols = std::floor((box.max().x() - t.x0) / cell_m) + 1, rows = std::floor((t.y0 - box.min().y()) / cell_m) + 1;
+  if (cols * rows > 1e7)
+    throw Error(fmt::format("calibrate: the tie points span {:.0f} x {:.0f} m, too wide for a terrain model of {} m cells",
+                            box.sizes().x(), box.sizes().y(), cell_m));
+  t.cols = int(cols), t.rows = int(rows);
+  const std::size_t n = std::size_t(t.cols) * std::size_t(t.rows);
+  std::vector<std::vector<float>> heights(n);
+  for (const Eigen::Vector3d& p : points) {
+    if (!p.allFinite()) continue;
+    const int c = std::clamp(int((p.x() - t.x0) / cell_m), 0, t.cols - 1), r = std::clamp(int((t.y0 - p.y()) / cell_m), 0, t.rows - 1);
+    heights[std::size_t(r) * std::size_t(t.cols) + std::size_t(c)].push_back(float(p.z()));
+  }
+  constexpr float kEmpty = std::numeric_limits<float>::quiet_NaN();
+  t.z.assign(n, kEmpty);
+  std::size_t filled = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    std::vector<float>& h = heights[i];
+    if (int(h.size()) < min_points) continue;
+    std::nth_element(h.begin(), h.begin() + std::ptrdiff_t(h.size() / 2), h.end());
+    t.z[i] = h[h.size() / 2];
+    ++filled;
+  }
+  if (filled < 4) return TerrainModel{};
+  t.measured = int(filled);
+  // Ring after ring, each empty cell next to filled ones takes their mean.
+  while (filled < n) {
+    std::vector<float> next = t.z;
+    for (int r = 0; r < t.rows; ++r)
+      for (int c = 0; c < t.cols; ++c) {
+        const std::size_t i = std::size_t(r) * std::size_t(t.cols) + std::size_t(c);
+        if (!std::isnan(t.z[i])) continue;
+        double sum = 0;
+        int count = 0;
+        for (int dr = -1; dr <= 1; ++dr)
+          for (int dc = -1; dc <= 1; ++dc) {
+            const int rr = r + dr, cc = c + dc;
+            if (rr < 0 || cc < 0 || rr >= t.rows || cc >= t.cols) continue;
+            const float v = t.z[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)];
+            if (!std::isnan(v)) sum += v, ++count;
+          }
+        if (count > 0) next[i] = float(sum / count), ++filled;
+      }
+    t.z = std::move(next);
+  }
+  return t;
+}
+
 GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
-                        const GroundFeatureOptions& options) {
+                        const GroundFeatureOptions& options, const TerrainModel* terrain) {
+  if (terrain && terrain->empty()) terrain = nullptr;
   options.Check();
   if (image.empty() || image.type() != CV_8U) throw InvalidOption("features: frames must be 8-bit grey");
   GroundView view;
@@ -82,7 +156,8 @@ GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3
   for (int r = 0; r < h; ++r)
     for (int c = 0; c < w; ++c) {
       const Eigen::Vector2d xy = view.WorldXY(c, r);
-      const Eigen::Vector3d p = R * Eigen::Vector3d(xy.x(), xy.y(), options.ground_z) + t;
+      const double z = terrain ? terrain->HeightAt(xy.x(), xy.y()) : options.ground_z;
+      const Eigen::Vector3d p = R * Eigen::Vector3d(xy.x(), xy.y(), z) + t;
       float mx = -1e6f, my = -1e6f;
       if (p.z() > 0) {
         double px[2];
@@ -100,8 +175,9 @@ GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3
 }
 
 GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
-                                    const GroundFeatureOptions& options) {
-  const GroundView view = WarpToGround(image, camera, cam_from_world, options);
+                                    const GroundFeatureOptions& options, const TerrainModel* terrain) {
+  if (terrain && terrain->empty()) terrain = nullptr;
+  const GroundView view = WarpToGround(image, camera, cam_from_world, options, terrain);
   cv::Mat mask;
   cv::erode(view.valid, mask, cv::Mat(), cv::Point(-1, -1), 4);  // no features on the frame's edge
   const cv::Ptr<cv::SIFT> sift = cv::SIFT::create(options.max_features, 3, options.contrast_threshold);
@@ -116,7 +192,8 @@ GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, 
   const Eigen::Matrix3d R = cam_from_world.RotationMatrix();
   for (std::size_t k = 0; k < keypoints.size(); ++k) {
     const Eigen::Vector2d xy = view.WorldXY(keypoints[k].pt.x, keypoints[k].pt.y);
-    const Eigen::Vector3d p = R * Eigen::Vector3d(xy.x(), xy.y(), options.ground_z) + cam_from_world.translation;
+    const double z = terrain ? terrain->HeightAt(xy.x(), xy.y()) : options.ground_z;
+    const Eigen::Vector3d p = R * Eigen::Vector3d(xy.x(), xy.y(), z) + cam_from_world.translation;
     const auto px = camera.Project(p);
     if (!px || !camera.InImage(*px)) continue;
     f.pixel.push_back(*px);

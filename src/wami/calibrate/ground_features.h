@@ -1,7 +1,8 @@
 // Perspective-corrected features (paper section 2.1): each frame is warped onto a common ground
-// projection with its current camera and terrain model (a plane z = ground_z here) before features are
-// detected and described, so that descriptors match across the orbit's very different view directions;
-// keypoints are mapped back to the original image through the same camera.
+// projection with its current camera and terrain model (the plane z = ground_z, or a TerrainModel of
+// heights built from the tie points of an earlier pass) before features are detected and described, so
+// that descriptors match across the orbit's very different view directions; keypoints are mapped back to
+// the original image through the same camera.
 //
 // Frames: world (dataset: CRS - origin), metres; pixels in the OpenCV convention (camera.h).
 #pragma once
@@ -16,12 +17,31 @@
 
 namespace wami {
 
-// An orthographic north-up view of the plane z = ground_z: pixel (c, r) centre at
+// Terrain heights on a regular north-up grid (world x, y -> z, metres): cell (c, r) centre at
+// (x0 + (c + 0.5) cell, y0 - (r + 0.5) cell), bilinear between centres, the edge cells' values beyond.
+// Empty (no cells): the caller's plane.
+struct TerrainModel {
+  double x0 = 0, y0 = 0, cell = 1;
+  int cols = 0, rows = 0;
+  std::vector<float> z;  // rows * cols, row-major from the north; every cell has a height
+  int measured = 0;      // cells with a height of their own (the others filled from them)
+  bool empty() const { return z.empty(); }
+  double HeightAt(double x, double y) const;
+  double Min() const;
+  double Max() const;
+};
+
+// The terrain seen by a set of 3D points (the adjusted tie points: roofs and ground alike, what the
+// ground views show): per `cell_m` cell holding at least `min_points`, the median height; cells without
+// are filled from their filled neighbours, ring after ring. Empty when fewer than 4 cells are filled.
+TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points = 3);
+
+// An orthographic north-up view of the terrain: pixel (c, r) centre at
 // (x0 + (c + 0.5) gsd, y0 - (r + 0.5) gsd).
 struct GroundView {
   cv::Mat image;   // CV_8U, 0 outside the frame
   cv::Mat valid;   // CV_8U, 255 where the frame covers the view
-  double x0 = 0, y0 = 0, gsd = 1, ground_z = 0;
+  double x0 = 0, y0 = 0, gsd = 1, ground_z = 0;  // ground_z: the plane, where there is no terrain model
   Eigen::Vector2d WorldXY(double col, double row) const { return {x0 + (col + 0.5) * gsd, y0 - (row + 0.5) * gsd}; }
 };
 
@@ -36,20 +56,21 @@ struct GroundFeatureOptions {
   void Check() const;         // throws InvalidOption naming the field
 };
 
-// Warps `image` (grey, CV_8U) seen by `camera` at `cam_from_world` onto the ground plane.
+// Warps `image` (grey, CV_8U) seen by `camera` at `cam_from_world` onto the ground: the terrain model
+// where one is given (not empty), else the plane z = options.ground_z (which also sizes the footprint).
 GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
-                        const GroundFeatureOptions& options);
+                        const GroundFeatureOptions& options, const TerrainModel* terrain = nullptr);
 
 struct GroundFeatures {
   std::vector<Eigen::Vector2d> pixel;   // in the original frame
-  std::vector<Eigen::Vector2d> ground;  // world x, y on the plane
+  std::vector<Eigen::Vector2d> ground;  // world x, y on the terrain (plane or model)
   cv::Mat descriptors;                  // CV_32F, one SIFT row per feature
   double gsd = 0;                       // of the ground view they were found in
   std::size_t size() const { return pixel.size(); }
 };
 
 GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
-                                    const GroundFeatureOptions& options);
+                                    const GroundFeatureOptions& options, const TerrainModel* terrain = nullptr);
 
 struct MatchOptions {
   double search_radius_m = 60;  // where a feature may be, around its position predicted by the metadata

@@ -24,32 +24,67 @@ struct View {
   Rigid3d meta_pose, true_pose;
 };
 
-// Eight frames of a full orbit (45 degrees apart), 640 x 480 at ~0.65 m.
+// Eight frames of a full orbit (45 degrees apart), 640 x 480 at ~0.65 m, of the test preset's city on
+// rolling terrain of `relief_m` peak to peak (< 0: the preset's); the cameras (nominal and true
+// intrinsics) come back too.
+std::vector<View> SimulateOrbitViews(const fs::path& dir, double relief_m, Camera* meta_camera, Camera* true_camera) {
+  SimulateOptions o = SimulateOptions::Preset("test");
+  o.sensor.width = 640;
+  o.sensor.height = 480;
+  o.sensor.focal_px = 4000;
+  o.orbit.frames = 8;
+  o.orbit.frame_rate_hz = 8 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
+  if (relief_m >= 0) o.scene.terrain_relief_m = relief_m;
+  Simulate(o, dir, 2, false);
+  const Dataset ds = ReadDataset(dir);
+  const auto truth = nlohmann::json::parse(ReadFileText(dir / "truth/truth.json"));
+  *meta_camera = ds.cameras[0].intrinsics;
+  *true_camera = *meta_camera;
+  for (int i = 0; i < 9; ++i) true_camera->params[i] = truth["camera"]["params"][i];
+  const ProjectedCrs crs(ds.crs);
+  std::vector<View> views;
+  for (std::size_t k = 0; k < ds.frames.size(); ++k) {
+    View v;
+    v.image = ReadImage(ds.Resolve(ds.frames[k].image));
+    v.meta_pose = CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin);
+    v.true_pose = PoseFromJson(truth["frames"][k]["cam_from_world"]);
+    views.push_back(v);
+  }
+  return views;
+}
+
+// The point triangulated from pixel pa of view a and pb of view b with the true cameras (midpoint), and
+// its largest reprojection error (1e9 where the rays are parallel or it falls behind a camera).
+std::pair<Eigen::Vector3d, double> TriangulateWithTruth(const std::vector<View>& views, const Camera& true_camera,
+                                                        const Eigen::Vector2d& pa, int a, const Eigen::Vector2d& pb, int b) {
+  const View& va = views[a];
+  const View& vb = views[b];
+  auto ray = [&](const View& v, const Eigen::Vector2d& px, Eigen::Vector3d* c, Eigen::Vector3d* d) {
+    const Eigen::Matrix3d wc = v.true_pose.RotationMatrix().transpose();
+    *c = -(wc * v.true_pose.translation);
+    *d = (wc * true_camera.Unproject(px)).normalized();
+  };
+  Eigen::Vector3d ca, da, cb, db;
+  ray(va, pa, &ca, &da);
+  ray(vb, pb, &cb, &db);
+  const Eigen::Vector3d w = ca - cb;
+  const double b_ = da.dot(db), d_ = da.dot(w), e_ = db.dot(w);
+  const double denom = 1 - b_ * b_;
+  if (denom < 1e-12) return {Eigen::Vector3d::Zero(), 1e9};
+  const double s = (b_ * e_ - d_) / denom, t = (e_ - b_ * d_) / denom;
+  const Eigen::Vector3d x = 0.5 * ((ca + s * da) + (cb + t * db));
+  const auto qa = true_camera.Project(va.true_pose * x), qb = true_camera.Project(vb.true_pose * x);
+  if (!qa || !qb) return {x, 1e9};
+  return {x, std::max((*qa - pa).norm(), (*qb - pb).norm())};
+}
+
 class GroundFeaturesSim : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new testing::TempDir;
-    SimulateOptions o = SimulateOptions::Preset("test");
-    o.sensor.width = 640;
-    o.sensor.height = 480;
-    o.sensor.focal_px = 4000;
-    o.orbit.frames = 8;
-    o.orbit.frame_rate_hz = 8 / (2 * M_PI * o.orbit.radius_m / o.orbit.speed_mps);
-    Simulate(o, dir_->path(), 2, false);
-    const Dataset ds = ReadDataset(dir_->path());
-    const auto truth = nlohmann::json::parse(ReadFileText(dir_->path() / "truth/truth.json"));
-    meta_camera_ = new Camera(ds.cameras[0].intrinsics);
-    true_camera_ = new Camera(*meta_camera_);
-    for (int i = 0; i < 9; ++i) true_camera_->params[i] = truth["camera"]["params"][i];
-    const ProjectedCrs crs(ds.crs);
-    views_ = new std::vector<View>;
-    for (std::size_t k = 0; k < ds.frames.size(); ++k) {
-      View v;
-      v.image = ReadImage(ds.Resolve(ds.frames[k].image));
-      v.meta_pose = CamFromWorldFromNavigation(*ds.frames[k].gps_ins, ds.cameras[0].mount.BodyFromCamera(), crs, ds.origin);
-      v.true_pose = PoseFromJson(truth["frames"][k]["cam_from_world"]);
-      views_->push_back(v);
-    }
+    meta_camera_ = new Camera;
+    true_camera_ = new Camera;
+    views_ = new std::vector<View>(SimulateOrbitViews(dir_->path(), -1, meta_camera_, true_camera_));
   }
   static void TearDownTestSuite() {
     delete views_;
@@ -58,27 +93,8 @@ class GroundFeaturesSim : public ::testing::Test {
     delete dir_;
   }
 
-  // Largest reprojection error (true cameras) of the point triangulated from two pixels (midpoint).
   static double TruthError(const Eigen::Vector2d& pa, int a, const Eigen::Vector2d& pb, int b) {
-    const View& va = (*views_)[a];
-    const View& vb = (*views_)[b];
-    auto ray = [&](const View& v, const Eigen::Vector2d& px, Eigen::Vector3d* c, Eigen::Vector3d* d) {
-      const Eigen::Matrix3d wc = v.true_pose.RotationMatrix().transpose();
-      *c = -(wc * v.true_pose.translation);
-      *d = (wc * true_camera_->Unproject(px)).normalized();
-    };
-    Eigen::Vector3d ca, da, cb, db;
-    ray(va, pa, &ca, &da);
-    ray(vb, pb, &cb, &db);
-    const Eigen::Vector3d w = ca - cb;
-    const double b_ = da.dot(db), d_ = da.dot(w), e_ = db.dot(w);
-    const double denom = 1 - b_ * b_;
-    if (denom < 1e-12) return 1e9;
-    const double s = (b_ * e_ - d_) / denom, t = (e_ - b_ * d_) / denom;
-    const Eigen::Vector3d x = 0.5 * ((ca + s * da) + (cb + t * db));
-    const auto qa = true_camera_->Project(va.true_pose * x), qb = true_camera_->Project(vb.true_pose * x);
-    if (!qa || !qb) return 1e9;
-    return std::max((*qa - pa).norm(), (*qb - pb).norm());
+    return TriangulateWithTruth(*views_, *true_camera_, pa, a, pb, b).second;
   }
 
   static testing::TempDir* dir_;
@@ -152,6 +168,89 @@ TEST_F(GroundFeaturesSim, MatchesAcrossTheOrbitAreCorrectUnderTheTruth) {
     }
     EXPECT_LT(raw_correct, 0.8 * raw) << other;
   }
+}
+
+// Why the bootstrap warps onto a terrain model: on hilly ground the plane's ground views of frames from
+// across the orbit disagree by the parallax of the terrain's height, which the verification's similarity
+// cannot take out. Warped onto a terrain model of tie points (here the plane pass's correct matches,
+// triangulated with the true cameras, as the adjusted tie points of the bootstrap would be), they agree.
+TEST(GroundFeaturesOnHills, TerrainModelBringsTheViewsTogether) {
+  testing::TempDir dir;
+  Camera meta, truth;
+  const std::vector<View> views = SimulateOrbitViews(dir.path(), 60, &meta, &truth);
+  GroundFeatureOptions fo;
+  fo.ground_z = 200;  // the mean ground
+  fo.max_features = 3000;
+  const MatchOptions mo;
+  struct Outcome {
+    int correct = 0;
+    double residual_rms_m = 0;  // of the correct matches about their pair's ground similarity
+    std::vector<Eigen::Vector3d> points;
+  };
+  auto run = [&](const TerrainModel* terrain) {
+    std::vector<GroundFeatures> f;
+    for (const View& v : views) f.push_back(DetectGroundFeatures(v.image, meta, v.meta_pose, fo, terrain));
+    Outcome out;
+    double sum2 = 0;
+    for (int a = 0; a < 8; ++a)
+      for (int b : {a + 1, a + 2}) {
+        if (b >= 8) continue;
+        const PairMatches m = MatchGroundFeatures(f[a], f[b], mo);
+        for (const auto& [i, j] : m.matches) {
+          const auto [x, error] = TriangulateWithTruth(views, truth, f[a].pixel[i], a, f[b].pixel[j], b);
+          if (error > 2.0) continue;
+          ++out.correct;
+          out.points.push_back(x);
+          sum2 += (m.b_from_a * f[a].ground[i].homogeneous() - f[b].ground[j]).squaredNorm();
+        }
+      }
+    out.residual_rms_m = out.correct > 0 ? std::sqrt(sum2 / out.correct) : 0;
+    return out;
+  };
+  const Outcome on_plane = run(nullptr);
+  const TerrainModel terrain = TerrainFromPoints(on_plane.points, 20);
+  ASSERT_FALSE(terrain.empty());
+  const Outcome on_terrain = run(&terrain);
+  std::printf("  terrain %.0f to %.0f m: correct matches %d on the plane, %d on the terrain model; ground residual RMS %.2f / %.2f m\n",
+              terrain.Min(), terrain.Max(), on_plane.correct, on_terrain.correct, on_plane.residual_rms_m, on_terrain.residual_rms_m);
+  // The views cover a part of the hills (their wavelength is 450 m): about 12 m of them.
+  EXPECT_GT(terrain.Max() - terrain.Min(), 6);
+  // 2009 -> 2853 correct matches here, and those taken in agree better, not worse.
+  EXPECT_GT(on_terrain.correct, 1.2 * on_plane.correct);
+  EXPECT_LT(on_terrain.residual_rms_m, on_plane.residual_rms_m);
+}
+
+TEST(TerrainModel, FollowsThePointsAndFillsTheGaps) {
+  // Points on a tilted plane, five per 20 m cell, one of them 50 m off in every cell; no points in a
+  // 60 m wide strip.
+  auto plane = [](double x, double y) { return 100 + 0.02 * x - 0.01 * y; };
+  std::vector<Eigen::Vector3d> points;
+  for (double x = 2; x < 400; x += 20)
+    for (double y = 2; y < 300; y += 20) {
+      if (x > 100 && x < 160) continue;
+      for (int k = 0; k < 5; ++k) {
+        const double px = x + 3.5 * k, py = y + 2.5 * k;
+        points.emplace_back(px, py, plane(px, py) + (k == 2 ? 50 : 0));
+      }
+    }
+  const TerrainModel t = TerrainFromPoints(points, 20);
+  ASSERT_FALSE(t.empty());
+  EXPECT_EQ(t.cols, 20);
+  EXPECT_EQ(t.rows, 15);
+  EXPECT_EQ(t.measured, 17 * 15);
+  // The cells' medians (not the 50 m outliers), between the centres bilinear.
+  double worst = 0;
+  for (double x = 30; x < 95; x += 7)
+    for (double y = 30; y < 280; y += 11) worst = std::max(worst, std::abs(t.HeightAt(x, y) - plane(x, y)));
+  EXPECT_LT(worst, 0.5);  // a cell's median point sits up to 7 m from its centre
+  // The strip is filled from its sides: within the height change across it.
+  EXPECT_NEAR(t.HeightAt(130, 150), plane(130, 150), 1.5);
+  // Beyond the points the edge cells' heights go on: no jump to a plane elsewhere.
+  EXPECT_NEAR(t.HeightAt(-500, 150), t.HeightAt(10, 150), 1e-9);
+  EXPECT_GT(t.Max(), t.Min());
+  // Too few cells: no model.
+  EXPECT_TRUE(TerrainFromPoints({{0, 0, 1}, {1, 1, 1}, {2, 2, 1}}, 20).empty());
+  EXPECT_TRUE(TerrainFromPoints({}, 20).empty());
 }
 
 TEST(GroundFeatures, OptionsAreChecked) {
