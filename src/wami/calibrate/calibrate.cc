@@ -72,15 +72,24 @@ FrameFit FitPerFrame(const BundleProblem& bp, const std::vector<double>& residua
 }
 
 // The terrain model of an adjustment's tie points: those with two or more observations within
-// outlier_px (a point the adjustment rejected says nothing about the terrain).
-TerrainModel TerrainOfTiePoints(const BundleProblem& bp, double outlier_px, double cell_m) {
+// outlier_px (a point the adjustment rejected says nothing about the terrain), inside the keyframes'
+// ground footprint, and within max(50 m, 10 robust sigmas) of the points' median height: nearly
+// parallel rays (frames close together on the orbit) put a few points kilometres off, up to the cameras.
+TerrainModel TerrainOfTiePoints(const BundleProblem& bp, double outlier_px, double cell_m, const Eigen::AlignedBox2d& footprint) {
   const std::vector<double> residuals = bp.ResidualsPx();
   std::vector<int> good(bp.points.size(), 0);
   for (std::size_t o = 0; o < residuals.size(); ++o)
     if (residuals[o] <= outlier_px) ++good[bp.observations[o].point];
   std::vector<Eigen::Vector3d> points;
   for (std::size_t p = 0; p < bp.points.size(); ++p)
-    if (good[p] >= 2) points.push_back(bp.points[p]);
+    if (good[p] >= 2 && footprint.contains(bp.points[p].head<2>())) points.push_back(bp.points[p]);
+  if (points.empty()) return {};
+  std::vector<double> z;
+  for (const auto& x : points) z.push_back(x.z());
+  const double median = Median(z);
+  for (double& v : z) v = std::abs(v - median);
+  const double reach = std::max(50.0, 10 * 1.4826 * Median(z));
+  std::erase_if(points, [&](const Eigen::Vector3d& x) { return std::abs(x.z() - median) > reach; });
   return TerrainFromPoints(points, cell_m);
 }
 
@@ -290,11 +299,12 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // over every pass
   TerrainModel terrain;  // empty: the plane ground_z
+  Eigen::AlignedBox2d footprint;  // of the last pass's keyframe features on the ground
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass, onto the terrain its tie
     // points found.
     if (pass > 0 && options.terrain_model) {
-      terrain = TerrainOfTiePoints(previous, options.bundle.outlier_px, options.terrain_cell_m);
+      terrain = TerrainOfTiePoints(previous, options.bundle.outlier_px, options.terrain_cell_m, footprint);
       if (!terrain.empty())
         spdlog::info("calibrate pass {}: terrain model of the last pass's tie points, {} x {} cells of {:.0f} m, z {:.0f} to {:.0f} m",
                      pass + 1, terrain.cols, terrain.rows, terrain.cell, terrain.Min(), terrain.Max());
@@ -316,6 +326,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     std::vector<Eigen::AlignedBox2d> boxes(n);
     for (int i = 0; i < n; ++i)
       for (const auto& g : features[i].ground) boxes[i].extend(g);
+    footprint.setEmpty();
+    for (const auto& b : boxes) footprint.extend(b);
     std::vector<int> offset(n + 1, 0);
     for (int i = 0; i < n; ++i) offset[i + 1] = offset[i] + int(features[i].size());
     UnionFind uf(offset[n]);
@@ -432,7 +444,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
   // The frames between keyframes see the terrain of the final adjustment.
-  if (options.terrain_model) terrain = TerrainOfTiePoints(bp, options.bundle.outlier_px, options.terrain_cell_m);
+  if (options.terrain_model) terrain = TerrainOfTiePoints(bp, options.bundle.outlier_px, options.terrain_cell_m, footprint);
   if (!terrain.empty()) {
     result.terrain_cells = terrain.measured;
     result.terrain_cell_m = terrain.cell;

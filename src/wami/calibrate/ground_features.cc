@@ -63,8 +63,8 @@ double TerrainModel::HeightAt(double x, double y) const {
 double TerrainModel::Min() const { return empty() ? 0.0 : double(*std::min_element(z.begin(), z.end())); }
 double TerrainModel::Max() const { return empty() ? 0.0 : double(*std::max_element(z.begin(), z.end())); }
 
-TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points) {
-  WAMI_CHECK(cell_m > 0 && min_points >= 1);
+TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points, int fill_rings) {
+  WAMI_CHECK(cell_m > 0 && min_points >= 1 && fill_rings >= 0);
   TerrainModel t;
   Eigen::AlignedBox2d box;
   for (const Eigen::Vector3d& p : points)
@@ -97,8 +97,14 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
   }
   if (filled < 4) return TerrainModel{};
   t.measured = int(filled);
-  // Ring after ring, each empty cell next to filled ones takes their mean.
-  while (filled < n) {
+  std::vector<float> measured;
+  for (float v : t.z)
+    if (!std::isnan(v)) measured.push_back(v);
+  std::nth_element(measured.begin(), measured.begin() + std::ptrdiff_t(measured.size() / 2), measured.end());
+  const float typical = measured[measured.size() / 2];
+  // Ring after ring, each empty cell next to filled ones takes their mean; the cells still empty after
+  // that are far from any tie point, where the typical height is as good a guess.
+  for (int ring = 0; ring < fill_rings && filled < n; ++ring) {
     std::vector<float> next = t.z;
     for (int r = 0; r < t.rows; ++r)
       for (int c = 0; c < t.cols; ++c) {
@@ -117,6 +123,8 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
       }
     t.z = std::move(next);
   }
+  for (float& v : t.z)
+    if (std::isnan(v)) v = typical;
   return t;
 }
 

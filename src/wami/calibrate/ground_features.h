@@ -33,8 +33,9 @@ struct TerrainModel {
 
 // The terrain seen by a set of 3D points (the adjusted tie points: roofs and ground alike, what the
 // ground views show): per `cell_m` cell holding at least `min_points`, the median height; cells without
-// are filled from their filled neighbours, ring after ring. Empty when fewer than 4 cells are filled.
-TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points = 3);
+// are filled from their filled neighbours, ring after ring, up to `fill_rings` rings, and beyond them
+// with the median of the measured cells. Empty when fewer than 4 cells are measured.
+TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points = 3, int fill_rings = 8);
 
 // An orthographic north-up view of the terrain: pixel (c, r) centre at
 // (x0 + (c + 0.5) gsd, y0 - (r + 0.5) gsd).

@@ -248,6 +248,18 @@ TEST(TerrainModel, FollowsThePointsAndFillsTheGaps) {
   // Beyond the points the edge cells' heights go on: no jump to a plane elsewhere.
   EXPECT_NEAR(t.HeightAt(-500, 150), t.HeightAt(10, 150), 1e-9);
   EXPECT_GT(t.Max(), t.Min());
+  // Cells further than fill_rings (8) from any measured one take the measured cells' median.
+  std::vector<Eigen::Vector3d> patches;  // 25 cells at 10 m, 1 km away 4 cells at 30 m
+  for (double x = 1; x < 100; x += 4)
+    for (double y = 1; y < 100; y += 4) {
+      patches.emplace_back(x, y, 10);
+      if (x < 40 && y < 40) patches.emplace_back(x + 1000, y, 30);
+    }
+  const TerrainModel far = TerrainFromPoints(patches, 20);
+  EXPECT_EQ(far.measured, 29);
+  EXPECT_NEAR(far.HeightAt(500, 50), 10, 1e-6);
+  EXPECT_NEAR(far.HeightAt(1010, 10), 30, 1e-6);
+  EXPECT_NEAR(far.HeightAt(10, 10), 10, 1e-6);
   // Too few cells: no model.
   EXPECT_TRUE(TerrainFromPoints({{0, 0, 1}, {1, 1, 1}, {2, 2, 1}}, 20).empty());
   EXPECT_TRUE(TerrainFromPoints({}, 20).empty());
