@@ -197,6 +197,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
   calibrate->add_option("--keyframe-view-scale", calibrate_options.keyframe_view_scale,
                         "pixel of the keyframes' ground views, in units of the frame's GSD (finer localises the keypoints better)");
+  calibrate->add_option("--bootstrap-iterations", calibrate_options.bootstrap_iterations,
+                        "passes of warp -> match -> adjust over the keyframes, each with the cameras and terrain of the last");
   calibrate->add_flag("!--no-terrain-model", calibrate_options.terrain_model,
                       "every pass warps onto the plane ground_z (no terrain model of the last pass's tie points)");
   calibrate->add_option("--terrain-cell", calibrate_options.terrain_cell_m, "terrain model cell, m (the median tie-point height in it)");

@@ -429,6 +429,8 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
   rejects("track_radius_m", [](CalibrateOptions& o) { o.track_radius_m = -5; });
   rejects("track_span", [](CalibrateOptions& o) { o.track_span = 0; });
   rejects("terrain_cell_m", [](CalibrateOptions& o) { o.terrain_cell_m = 0.5; });
+  rejects("bootstrap_iterations", [](CalibrateOptions& o) { o.bootstrap_iterations = 0; });
+  rejects("bootstrap_radius_m", [](CalibrateOptions& o) { o.bootstrap_radius_m = 0; });
   rejects("min_track_length", [](CalibrateOptions& o) { o.min_track_length = 1; });
   rejects("ins_noise_deg", [](CalibrateOptions& o) { o.ins_noise_deg = -1; });
   rejects("ins_drift_deg_per_sqrt_s", [](CalibrateOptions& o) { o.ins_drift_deg_per_sqrt_s = 20; });

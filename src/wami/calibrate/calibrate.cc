@@ -45,6 +45,9 @@ void CalibrateOptions::Check() const {
     throw InvalidOption(fmt::format("calibrate: track_max_shift_sigma must be > 0, got {}", track_max_shift_sigma));
   if (!(track_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: track_radius_m must be > 0, got {}", track_radius_m));
   if (track_span < 1) throw InvalidOption(fmt::format("calibrate: track_span must be >= 1, got {}", track_span));
+  if (bootstrap_iterations < 1 || bootstrap_iterations > 10)
+    throw InvalidOption(fmt::format("calibrate: bootstrap_iterations must be in [1, 10], got {}", bootstrap_iterations));
+  if (!(bootstrap_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: bootstrap_radius_m must be > 0, got {}", bootstrap_radius_m));
   if (!(terrain_cell_m >= 1 && terrain_cell_m <= 1000))
     throw InvalidOption(fmt::format("calibrate: terrain_cell_m must be in [1, 1000], got {}", terrain_cell_m));
 }

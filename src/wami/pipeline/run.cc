@@ -269,6 +269,7 @@ RunReport RunPipeline(const RunOptions& options) {
     const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"keyframe_view_scale", co.keyframe_view_scale}, {"terrain_model", co.terrain_model},
+                         {"bootstrap_iterations", co.bootstrap_iterations},
                          {"terrain_cell_m", co.terrain_cell_m},
                          {"search_radius_m", co.matching.search_radius_m}, {"resect_between_keyframes", co.resect_between_keyframes},
                          {"min_resection_points", co.min_resection_points}, {"resection_radius_m", co.resection_radius_m},
