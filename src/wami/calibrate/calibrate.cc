@@ -302,6 +302,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // over every pass
   TerrainModel terrain;  // empty: the plane ground_z
+  TerrainModel kept_terrain;  // the one the accepted pass's features were found on
   Eigen::AlignedBox2d footprint;  // of the last pass's keyframe features on the ground
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass, onto the terrain its tie
@@ -413,6 +414,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     previous = bp;
     previous_result = result;
     kept_features = std::move(features);
+    kept_terrain = terrain;
     kept_point_of = std::move(point_of);
   }
   result.bundle.initial_rms_px = metadata_rms;
@@ -446,8 +448,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   result.intrinsics = bp.intrinsics;
   result.body_from_camera = bp.BodyFromCamera();
-  // The frames between keyframes see the terrain of the final adjustment.
-  if (options.terrain_model) terrain = TerrainOfTiePoints(bp, options.bundle.outlier_px, options.terrain_cell_m, footprint);
+  // The frames between keyframes are matched to the accepted pass's keyframe features, so they are
+  // warped onto the same terrain: ground positions on two different models would disagree where the
+  // models do.
+  terrain = kept_terrain;
   if (!terrain.empty()) {
     result.terrain_cells = terrain.measured;
     result.terrain_cell_m = terrain.cell;

@@ -13,8 +13,9 @@
 // frame rate: each matched to its next frames and to the solved frames on either side, and one local
 // bundle adjustment solves the stretch's poses and points with the solved cameras held fixed.
 // Bootstrap: each pass after the first warps the keyframes again with the cameras of the last and onto
-// a terrain model of its tie points (TerrainFromPoints), matches and adjusts; the frames between
-// keyframes use the final pass's terrain model. Not yet: a dense terrain model from reconstruct.
+// a terrain model of the last pass's tie points (TerrainFromPoints), matches and adjusts; the frames
+// between keyframes are warped onto the model the accepted pass's keyframe features were found on.
+// Not yet: a dense terrain model from reconstruct.
 #pragma once
 
 #include <filesystem>
