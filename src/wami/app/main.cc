@@ -201,6 +201,8 @@ int main(int argc, char** argv) {
                         "passes of warp -> match -> adjust over the keyframes, each with the cameras and terrain of the last");
   calibrate->add_flag("!--no-terrain-model", calibrate_options.terrain_model,
                       "every pass warps onto the plane ground_z (no terrain model of the last pass's tie points)");
+  calibrate->add_option("--terrain-dem", calibrate_options.terrain_dem,
+                        "a DEM (GeoTIFF, DTED; the dataset's CRS) every pass warps the views onto, instead of the plane and the tie points' model");
   calibrate->add_option("--terrain-cell", calibrate_options.terrain_cell_m, "terrain model cell, m (the median tie-point height in it)");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");

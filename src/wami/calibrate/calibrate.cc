@@ -18,6 +18,7 @@
 #include "wami/core/file_util.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
+#include "wami/io/raster_io.h"
 #include "wami/sensor/geodesy.h"
 
 namespace wami {
@@ -302,12 +303,19 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   double metadata_rms = 0;  // reprojection RMS with the metadata cameras (the first pass's start)
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // over every pass
   TerrainModel terrain;  // empty: the plane ground_z
+  if (!options.terrain_dem.empty()) {
+    const Raster dem = ReadRaster(options.terrain_dem);
+    CommonCrs(ds.crs, "dataset", dem.crs_wkt, "terrain DEM", "calibrate");
+    terrain = TerrainFromRaster(dem, ds.origin, "calibrate: " + options.terrain_dem);
+    spdlog::info("calibrate: every pass warps onto the DEM {} ({} x {} cells of {:.1f} m, z {:.0f} to {:.0f} m)", options.terrain_dem,
+                 terrain.cols, terrain.rows, terrain.cell, terrain.Min() + ds.origin.z(), terrain.Max() + ds.origin.z());
+  }
   TerrainModel kept_terrain;  // the one the accepted pass's features were found on
   Eigen::AlignedBox2d footprint;  // of the last pass's keyframe features on the ground
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass, onto the terrain its tie
     // points found.
-    if (pass > 0 && options.terrain_model) {
+    if (pass > 0 && options.terrain_model && options.terrain_dem.empty()) {
       terrain = TerrainOfTiePoints(previous, options.bundle.outlier_px, options.terrain_cell_m, footprint);
       if (!terrain.empty())
         spdlog::info("calibrate pass {}: terrain model of the last pass's tie points, {} x {} cells of {:.0f} m, z {:.0f} to {:.0f} m",

@@ -63,6 +63,46 @@ double TerrainModel::HeightAt(double x, double y) const {
 double TerrainModel::Min() const { return empty() ? 0.0 : double(*std::min_element(z.begin(), z.end())); }
 double TerrainModel::Max() const { return empty() ? 0.0 : double(*std::max_element(z.begin(), z.end())); }
 
+namespace {
+
+// Fills the NaN cells of t->z: ring after ring, each empty cell next to filled ones takes their mean;
+// the cells still empty after `rings` rings are far from any measurement, where the median of the
+// measured cells is as good a guess.
+void FillTerrain(TerrainModel* terrain, int rings) {
+  TerrainModel& t = *terrain;
+  const std::size_t n = t.z.size();
+  std::vector<float> measured;
+  for (float v : t.z)
+    if (!std::isnan(v)) measured.push_back(v);
+  WAMI_CHECK(!measured.empty());
+  std::nth_element(measured.begin(), measured.begin() + std::ptrdiff_t(measured.size() / 2), measured.end());
+  const float typical = measured[measured.size() / 2];
+  std::size_t filled = measured.size();
+  for (int ring = 0; ring < rings && filled < n; ++ring) {
+    std::vector<float> next = t.z;
+    for (int r = 0; r < t.rows; ++r)
+      for (int c = 0; c < t.cols; ++c) {
+        const std::size_t i = std::size_t(r) * std::size_t(t.cols) + std::size_t(c);
+        if (!std::isnan(t.z[i])) continue;
+        double sum = 0;
+        int count = 0;
+        for (int dr = -1; dr <= 1; ++dr)
+          for (int dc = -1; dc <= 1; ++dc) {
+            const int rr = r + dr, cc = c + dc;
+            if (rr < 0 || cc < 0 || rr >= t.rows || cc >= t.cols) continue;
+            const float v = t.z[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)];
+            if (!std::isnan(v)) sum += v, ++count;
+          }
+        if (count > 0) next[i] = float(sum / count), ++filled;
+      }
+    t.z = std::move(next);
+  }
+  for (float& v : t.z)
+    if (std::isnan(v)) v = typical;
+}
+
+}  // namespace
+
 TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points, int fill_rings) {
   WAMI_CHECK(cell_m > 0 && min_points >= 1 && fill_rings >= 0);
   TerrainModel t;
@@ -85,8 +125,7 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
     const int c = std::clamp(int((p.x() - t.x0) / cell_m), 0, t.cols - 1), r = std::clamp(int((t.y0 - p.y()) / cell_m), 0, t.rows - 1);
     heights[std::size_t(r) * std::size_t(t.cols) + std::size_t(c)].push_back(float(p.z()));
   }
-  constexpr float kEmpty = std::numeric_limits<float>::quiet_NaN();
-  t.z.assign(n, kEmpty);
+  t.z.assign(n, std::numeric_limits<float>::quiet_NaN());
   std::size_t filled = 0;
   for (std::size_t i = 0; i < n; ++i) {
     std::vector<float>& h = heights[i];
@@ -97,34 +136,35 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
   }
   if (filled < 4) return TerrainModel{};
   t.measured = int(filled);
-  std::vector<float> measured;
-  for (float v : t.z)
-    if (!std::isnan(v)) measured.push_back(v);
-  std::nth_element(measured.begin(), measured.begin() + std::ptrdiff_t(measured.size() / 2), measured.end());
-  const float typical = measured[measured.size() / 2];
-  // Ring after ring, each empty cell next to filled ones takes their mean; the cells still empty after
-  // that are far from any tie point, where the typical height is as good a guess.
-  for (int ring = 0; ring < fill_rings && filled < n; ++ring) {
-    std::vector<float> next = t.z;
-    for (int r = 0; r < t.rows; ++r)
-      for (int c = 0; c < t.cols; ++c) {
-        const std::size_t i = std::size_t(r) * std::size_t(t.cols) + std::size_t(c);
-        if (!std::isnan(t.z[i])) continue;
-        double sum = 0;
-        int count = 0;
-        for (int dr = -1; dr <= 1; ++dr)
-          for (int dc = -1; dc <= 1; ++dc) {
-            const int rr = r + dr, cc = c + dc;
-            if (rr < 0 || cc < 0 || rr >= t.rows || cc >= t.cols) continue;
-            const float v = t.z[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)];
-            if (!std::isnan(v)) sum += v, ++count;
-          }
-        if (count > 0) next[i] = float(sum / count), ++filled;
-      }
-    t.z = std::move(next);
-  }
-  for (float& v : t.z)
-    if (std::isnan(v)) v = typical;
+  FillTerrain(&t, fill_rings);
+  return t;
+}
+
+TerrainModel TerrainFromRaster(const Raster& dem, const Eigen::Vector3d& origin, const std::string& what) {
+  if (dem.bands.empty() || dem.width() < 2 || dem.height() < 2) throw InvalidOption(what + ": not a DEM (no band of 2 x 2 cells or more)");
+  if (!dem.geo_transform) throw InvalidOption(what + ": the DEM is not georeferenced");
+  const auto& gt = dem.geo_transform->gt;
+  if (gt[2] != 0 || gt[4] != 0 || !(gt[1] > 0) || !(gt[5] < 0) || std::abs(gt[1] + gt[5]) > 1e-6 * gt[1])
+    throw InvalidOption(what + ": the DEM must be north-up with square pixels");
+  if (double(dem.width()) * dem.height() > 1e8) throw InvalidOption(what + ": the DEM has more than 100 million cells");
+  TerrainModel t;
+  t.cell = gt[1];
+  t.x0 = gt[0] - origin.x();
+  t.y0 = gt[3] - origin.y();
+  t.cols = dem.width(), t.rows = dem.height();
+  cv::Mat z;
+  dem.bands[0].convertTo(z, CV_64F);
+  const std::optional<double> nodata = dem.nodata.empty() ? std::nullopt : dem.nodata[0];
+  t.z.assign(std::size_t(t.cols) * std::size_t(t.rows), std::numeric_limits<float>::quiet_NaN());
+  for (int r = 0; r < t.rows; ++r)
+    for (int c = 0; c < t.cols; ++c) {
+      const double v = z.at<double>(r, c);
+      if (!std::isfinite(v) || (nodata && v == *nodata)) continue;
+      t.z[std::size_t(r) * std::size_t(t.cols) + std::size_t(c)] = float(v - origin.z());
+      ++t.measured;
+    }
+  if (t.measured < 4) throw InvalidOption(what + ": the DEM has fewer than 4 cells with a height");
+  FillTerrain(&t, 8);
   return t;
 }
 

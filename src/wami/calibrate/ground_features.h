@@ -9,10 +9,12 @@
 
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
 #include <utility>
 #include <vector>
 
 #include "wami/geometry/rigid3.h"
+#include "wami/scene/raster.h"
 #include "wami/sensor/camera.h"
 
 namespace wami {
@@ -36,6 +38,11 @@ struct TerrainModel {
 // are filled from their filled neighbours, ring after ring, up to `fill_rings` rings, and beyond them
 // with the median of the measured cells. Empty when fewer than 4 cells are measured.
 TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, double cell_m, int min_points = 3, int fill_rings = 8);
+
+// A digital elevation model (band 0, heights in the raster's CRS units; north-up, square pixels; nodata
+// and NaN cells filled like TerrainFromPoints' empty ones) as a terrain model in a local frame:
+// world = raster CRS - origin. Throws InvalidOption naming `what` when the raster is not such a DEM.
+TerrainModel TerrainFromRaster(const Raster& dem, const Eigen::Vector3d& origin, const std::string& what);
 
 // An orthographic north-up view of the terrain: pixel (c, r) centre at
 // (x0 + (c + 0.5) gsd, y0 - (r + 0.5) gsd).

@@ -14,6 +14,7 @@
 #include <sstream>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 #include "wami/core/file_util.h"
 #include "wami/core/progress.h"
 #include "wami/io/image.h"
@@ -118,8 +119,28 @@ std::vector<Detection> MoverConfirmation::Push(double time_s, std::vector<Detect
   return tracker_.Push(time_s, std::move(candidates));
 }
 
-std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::vector<Detection>& candidates,
+DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<double> times_s, std::string* warning) {
+  DetectOptions o = options;
+  if (!o.track.enabled || times_s.size() < 2) return o;
+  std::sort(times_s.begin(), times_s.end());
+  std::vector<double> steps;
+  for (std::size_t i = 1; i < times_s.size(); ++i) steps.push_back(times_s[i] - times_s[i - 1]);
+  const double step = Median(steps);
+  if (step > o.track.max_frame_interval_s) {
+    o.track.enabled = false;
+    if (warning)
+      *warning = fmt::format("tracking is off: the frames are {:.2f} s apart (median), more than track.max_frame_interval_s = {:.2f} s, "
+                             "so every detection is reported",
+                             step, o.track.max_frame_interval_s);
+  }
+  return o;
+}
+
+std::vector<Detection> ConfirmMovers(const DetectOptions& requested, const std::vector<Detection>& candidates,
                                      const std::map<std::int64_t, double>& frame_times, std::vector<Track>* tracks) {
+  std::vector<double> times;
+  for (const auto& [frame, t] : frame_times) times.push_back(t);
+  const DetectOptions options = TrackingForFrameTimes(requested, times, nullptr);
   std::map<std::int64_t, std::vector<Detection>> by_frame;
   for (const Detection& d : candidates)
     if (frame_times.count(d.frame)) by_frame[d.frame].push_back(d);
@@ -138,9 +159,10 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::ve
   return out;
 }
 
-DetectResult Detect(const DetectOptions& options, const Dataset& ds, const CameraSet& cameras, TexturedModel* model,
+DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const CameraSet& cameras, TexturedModel* model,
                     const std::filesystem::path& out, int threads) {
-  options.Check();
+  requested.Check();
+  DetectOptions options = requested;
   const bool three_d = options.method == "3d";
   if (three_d && (!model || !model->model)) throw Error("detect: the 3d method needs a texture model (wami texture)");
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
@@ -168,6 +190,17 @@ DetectResult Detect(const DetectOptions& options, const Dataset& ds, const Camer
     rep.frames.push_back(fr);
   }
   if (frames.empty()) throw Error("detect: no frame has a camera");
+  {
+    // The frames searched (every frame_step-th) decide whether they can be tracked.
+    std::vector<double> times;
+    for (std::size_t i = 0; i < frames.size(); i += std::size_t(options.frame_step)) times.push_back(frames[i].first->time_s);
+    std::string warning;
+    options = TrackingForFrameTimes(options, times, &warning);
+    if (!warning.empty()) {
+      spdlog::warn("detect: {}", warning);
+      rep.warnings.push_back(warning);
+    }
+  }
   // Ground plane for geolocating where the range is unknown (2d, or off the model).
   double ground_z = cameras.terrain_z ? *cameras.terrain_z - (work_origin.z() - cameras.origin.z()) : 0.0;
   if (!cameras.terrain_z) {

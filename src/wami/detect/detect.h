@@ -70,6 +70,7 @@ struct DetectOptions {
     v("track.min_speed_mps", track.min_speed_mps, "slower tracks are stationary changes, not movers, m/s");
     v("track.min_travel_m", track.min_travel_m, "tracks whose fitted motion covers less ground are not movers, m");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
+    v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
@@ -126,7 +127,13 @@ class MoverConfirmation {
   StationaryFilter stationary_;
   MoverTracker tracker_;
 };
+// The options tracking runs with on frames at these times (seconds, any order): track.enabled is turned
+// off when the median time between consecutive frames exceeds track.max_frame_interval_s, and *warning
+// then says why (else it is left alone).
+DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<double> times_s, std::string* warning);
+
 // Batch form over the candidates of many frames: ordered by frame; frames missing from frame_times dropped.
+// Tracking as TrackingForFrameTimes decides for frame_times.
 std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::vector<Detection>& candidates,
                                      const std::map<std::int64_t, double>& frame_times, std::vector<Track>* tracks = nullptr);
 

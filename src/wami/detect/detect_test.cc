@@ -2,6 +2,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "wami/core/error.h"
@@ -227,6 +228,40 @@ TEST(Detections, CsvComesBackAsWritten) {
   } catch (const FileError& e) {
     EXPECT_NE(std::string(e.what()).find("row 4"), std::string::npos) << e.what();
   }
+}
+
+// A car at 12 m/s seen every 4 s moves 48 m between frames, beyond what the tracker's gates can follow:
+// such frames are not tracked, every detection is reported, and the caller is told why.
+TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
+  DetectOptions o;
+  std::string warning;
+  EXPECT_TRUE(TrackingForFrameTimes(o, {0, 0.5, 1.0, 1.5}, &warning).track.enabled);
+  EXPECT_TRUE(warning.empty());
+  EXPECT_FALSE(TrackingForFrameTimes(o, {8, 0, 4, 12}, &warning).track.enabled);
+  EXPECT_NE(warning.find("4.00 s apart"), std::string::npos) << warning;
+  EXPECT_NE(warning.find("track.max_frame_interval_s"), std::string::npos) << warning;
+  o.track.max_frame_interval_s = 5;
+  EXPECT_TRUE(TrackingForFrameTimes(o, {0, 4, 8, 12}, nullptr).track.enabled);
+  // The batch form follows the same rule: one car every 4 s along a line, and a lone blob.
+  std::vector<Detection> candidates;
+  std::map<std::int64_t, double> times;
+  for (int k = 0; k < 8; ++k) {
+    Detection d;
+    d.frame = k, d.cls = "vehicle", d.length_m = 4.5;
+    d.world = Eigen::Vector3d(48.0 * k, 0, 0);
+    candidates.push_back(d);
+    times[k] = 4.0 * k;
+  }
+  Detection lone;
+  lone.frame = 3, lone.cls = "vehicle", lone.world = Eigen::Vector3d(0, 500, 0);
+  candidates.push_back(lone);
+  EXPECT_EQ(ConfirmMovers(DetectOptions{}, candidates, times).size(), candidates.size());
+  // At 0.5 s the same car (6 m a frame) is tracked and the lone blob is not reported.
+  for (auto& [k, t] : times) t = 0.5 * double(k);
+  for (int k = 0; k < 8; ++k) candidates[std::size_t(k)].world.x() = 6.0 * k;
+  const std::vector<Detection> tracked = ConfirmMovers(DetectOptions{}, candidates, times);
+  EXPECT_EQ(tracked.size(), 8u);
+  for (const Detection& d : tracked) EXPECT_LT(d.world.y(), 1.0);
 }
 
 TEST(DetectOptions, CheckNamesTheBadField) {

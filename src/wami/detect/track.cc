@@ -22,6 +22,8 @@ void TrackOptions::Check() const {
   if (!(min_speed_mps >= 0 && min_speed_mps < dismount_max_speed_mps)) throw InvalidOption(fmt::format("track: min_speed_mps must be in [0, dismount_max_speed_mps), got {}", min_speed_mps));
   if (!(min_travel_m >= 0 && min_travel_m <= 1000)) throw InvalidOption(fmt::format("track: min_travel_m must be in [0, 1000], got {}", min_travel_m));
   if (fit_hits < 2 || fit_hits > 1000) throw InvalidOption(fmt::format("track: fit_hits must be in [2, 1000], got {}", fit_hits));
+  if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
+    throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
 }
 
 namespace {

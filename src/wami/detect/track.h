@@ -39,6 +39,8 @@ struct TrackOptions {
   double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers
   double min_travel_m = 1.0;           // ... and tracks whose motion over their last 8 positions covers less than this (or half the blob's length)
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
+  double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
+                                       // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
 };
 

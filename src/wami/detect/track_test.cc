@@ -174,6 +174,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.min_speed_mps = 5; });
   bad([](TrackOptions& o) { o.min_travel_m = -1; });
   bad([](TrackOptions& o) { o.fit_hits = 1; });
+  bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
 }
 
 }  // namespace
