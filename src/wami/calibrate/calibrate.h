@@ -52,7 +52,8 @@ struct CalibrateOptions {
   bool terrain_model = true;          // passes after the first, and the other frames: warp onto a terrain model of the
                                       // last pass's tie points (else every view onto the plane ground_z)
   double terrain_cell_m = 20;         // that model's cell: the median height of the tie points in it
-  std::string terrain_dem;            // a DEM (GeoTIFF, DTED; the dataset's CRS) every pass warps onto instead; empty: none
+  std::string terrain_dem;            // a DEM (GeoTIFF, DTED; the dataset's CRS) every pass warps onto instead, as its median
+                                      // per terrain_cell_m cell where finer; empty: none
   bool resect_between_keyframes = true;  // frames between keyframes: pose against the adjusted tie points (else interpolated)
   int min_resection_points = 15;      // fewer 2D-3D correspondences: the frame keeps the interpolated camera
   double resection_radius_m = 60;     // matching window of the frames between keyframes around their start camera

@@ -265,6 +265,37 @@ TEST(TerrainModel, FollowsThePointsAndFillsTheGaps) {
   EXPECT_TRUE(TerrainFromPoints({}, 20).empty());
 }
 
+TEST(TerrainModel, FromADemInTheLocalFrame) {
+  // 10 x 8 cells of 2 m, the top-left corner at (500100, 4200200), heights 300 + col - row; two nodata
+  // cells and a NaN.
+  Raster dem = Raster::Make(10, 8, CV_32F);
+  for (int r = 0; r < 8; ++r)
+    for (int c = 0; c < 10; ++c) dem.bands[0].at<float>(r, c) = float(300 + c - r);
+  dem.bands[0].at<float>(3, 4) = -9999.f;
+  dem.bands[0].at<float>(5, 6) = -9999.f;
+  dem.bands[0].at<float>(6, 1) = std::numeric_limits<float>::quiet_NaN();
+  dem.nodata = {-9999.0};
+  dem.geo_transform = GeoTransform::NorthUp(500100, 4200200, 2);
+  const Eigen::Vector3d origin(500000, 4200000, 250);
+  const TerrainModel t = TerrainFromRaster(dem, origin, "dem.tif");
+  EXPECT_EQ(t.measured, 77);
+  // Cell (2, 1)'s centre: CRS (500105, 4200197), local (105, 197), height 301 - 250.
+  EXPECT_NEAR(t.HeightAt(105, 197), 51, 1e-4);
+  // A nodata cell takes its neighbours' mean: on this plane, its own height.
+  EXPECT_NEAR(t.HeightAt(100 + 9, 200 - 7), 300 + 4 - 3 - 250, 1e-4);
+  Raster tilted = dem;
+  tilted.geo_transform->gt[2] = 0.1;
+  EXPECT_THROW(TerrainFromRaster(tilted, origin, "dem.tif"), InvalidOption);
+  Raster bare = dem;
+  bare.geo_transform.reset();
+  try {
+    TerrainFromRaster(bare, origin, "dem.tif");
+    ADD_FAILURE() << "accepted";
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("dem.tif"), std::string::npos) << e.what();
+  }
+}
+
 TEST(GroundFeatures, OptionsAreChecked) {
   GroundFeatureOptions o;
   o.max_features = 1;
