@@ -796,7 +796,8 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["ground_z"] = ground_z;
   j["terrain_z"] = terrain_z;
   j["terrain_model"] = {{"cells_measured", terrain_cells}, {"cell_m", terrain_cell_m}, {"min_z", terrain_min_z}, {"max_z", terrain_max_z},
-                        {"note", "median tie-point height per cell, the ground the last views were warped onto; no cells: the plane ground_z"}};
+                        {"note", "the ground the last views were warped onto (world frame, like ground_z): the median tie-point height per cell, "
+                                 "or the DEM's with terrain_dem; no cells: the plane ground_z"}};
   j["features"] = features;
   j["pairs_tried"] = pairs_tried;
   j["pairs_matched"] = pairs_matched;

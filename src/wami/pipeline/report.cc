@@ -157,6 +157,13 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                      Number(s.summary["bundle"]["final_rms_px"]) + " px")
       << Row("focal", FocalText(s.summary))
       << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
+    if (s.summary.contains("terrain_model") && s.summary["terrain_model"]["cells_measured"].get<int>() > 0) {
+      const auto& t = s.summary["terrain_model"];
+      h << Row("terrain the views were warped onto",
+               fmt::format("{} cells of {:.0f} m with a height of their own, z {:.0f} to {:.0f} m (the metadata's stare plane: {:.0f} m)",
+                           Number(t["cells_measured"]), t["cell_m"].get<double>(), t["min_z"].get<double>(), t["max_z"].get<double>(),
+                           s.summary["ground_z"].get<double>()));
+    }
     if (s.summary.contains("between_keyframes")) {
       const auto& b = s.summary["between_keyframes"];
       h << Row("frames between keyframes", fmt::format("{} of {} resected against the tie points (median {:.0f} points, {:.2f} px RMS)",
@@ -457,6 +464,10 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                        Number(s.summary.value("candidates", ordered_json(0)))))
       << Row("throughput", fmt::format("{:.1f} Mpx/s, model render included", s.summary["megapixels_per_second"].get<double>()))
       << Row("files", "detect/detections.geojson and detect/tracks.geojson (QGIS), detect/detections.csv");
+    // Run-wide warnings (tracking turned off, frames without a camera), not the per-frame ones.
+    if (s.summary.contains("warnings"))
+      for (const auto& w : s.summary["warnings"])
+        if (w.is_string() && w.get<std::string>().rfind("frame ", 0) != 0) h << Row("note", w.get<std::string>());
     if (s.summary.contains("vs_truth")) {
       const auto& v = s.summary["vs_truth"];
       h << Row("vs truth (moving, half visible)",
