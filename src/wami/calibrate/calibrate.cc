@@ -309,15 +309,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     terrain = TerrainFromRaster(dem, ds.origin, "calibrate: " + options.terrain_dem);
     // A fine DEM is a surface model, walls and all: warped onto it, the views stretch every wall across
     // the ground beside it. Its median per terrain cell is what the views share, as with the tie points.
-    if (terrain.cell < options.terrain_cell_m) {
-      std::vector<Eigen::Vector3d> posts;
-      posts.reserve(terrain.z.size());
-      for (int r = 0; r < terrain.rows; ++r)
-        for (int c = 0; c < terrain.cols; ++c)
-          posts.emplace_back(terrain.x0 + (c + 0.5) * terrain.cell, terrain.y0 - (r + 0.5) * terrain.cell,
-                             terrain.z[std::size_t(r) * std::size_t(terrain.cols) + std::size_t(c)]);
-      terrain = TerrainFromPoints(posts, options.terrain_cell_m, 1);
-    }
+    if (terrain.cell < options.terrain_cell_m) terrain = CoarsenTerrain(terrain, options.terrain_cell_m);
     spdlog::info("calibrate: every pass warps onto the DEM {} ({} x {} cells of {:.1f} m, z {:.0f} to {:.0f} m)", options.terrain_dem,
                  terrain.cols, terrain.rows, terrain.cell, terrain.Min() + ds.origin.z(), terrain.Max() + ds.origin.z());
   }

@@ -168,6 +168,34 @@ TerrainModel TerrainFromRaster(const Raster& dem, const Eigen::Vector3d& origin,
   return t;
 }
 
+TerrainModel CoarsenTerrain(const TerrainModel& fine, double cell_m) {
+  WAMI_CHECK(!fine.empty() && cell_m > fine.cell);
+  TerrainModel t;
+  t.cell = cell_m;
+  t.x0 = std::floor(fine.x0 / cell_m) * cell_m;
+  t.y0 = std::ceil(fine.y0 / cell_m) * cell_m;
+  const double right = fine.x0 + fine.cols * fine.cell, bottom = fine.y0 - fine.rows * fine.cell;
+  t.cols = std::max(1, int(std::ceil((right - t.x0) / cell_m)));
+  t.rows = std::max(1, int(std::ceil((t.y0 - bottom) / cell_m)));
+  std::vector<std::vector<float>> heights(std::size_t(t.cols) * std::size_t(t.rows));
+  for (int r = 0; r < fine.rows; ++r)
+    for (int c = 0; c < fine.cols; ++c) {
+      const double x = fine.x0 + (c + 0.5) * fine.cell, y = fine.y0 - (r + 0.5) * fine.cell;
+      const int cc = std::clamp(int((x - t.x0) / cell_m), 0, t.cols - 1), rr = std::clamp(int((t.y0 - y) / cell_m), 0, t.rows - 1);
+      heights[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)].push_back(fine.z[std::size_t(r) * std::size_t(fine.cols) + std::size_t(c)]);
+    }
+  t.z.assign(heights.size(), std::numeric_limits<float>::quiet_NaN());
+  for (std::size_t i = 0; i < heights.size(); ++i) {
+    std::vector<float>& h = heights[i];
+    if (h.empty()) continue;
+    std::nth_element(h.begin(), h.begin() + std::ptrdiff_t(h.size() / 2), h.end());
+    t.z[i] = h[h.size() / 2];
+    ++t.measured;
+  }
+  FillTerrain(&t, 1);  // a coarse cell at the edge may hold no fine centre
+  return t;
+}
+
 GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
                         const GroundFeatureOptions& options, const TerrainModel* terrain) {
   if (terrain && terrain->empty()) terrain = nullptr;

@@ -44,6 +44,10 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
 // world = raster CRS - origin. Throws InvalidOption naming `what` when the raster is not such a DEM.
 TerrainModel TerrainFromRaster(const Raster& dem, const Eigen::Vector3d& origin, const std::string& what);
 
+// `fine` on cells of `cell_m` (coarser than its own): per cell the median of the fine cells whose centres
+// fall in it (every fine cell has a height, so every coarse one does).
+TerrainModel CoarsenTerrain(const TerrainModel& fine, double cell_m);
+
 // An orthographic north-up view of the terrain: pixel (c, r) centre at
 // (x0 + (c + 0.5) gsd, y0 - (r + 0.5) gsd).
 struct GroundView {

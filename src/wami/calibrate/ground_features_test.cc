@@ -283,6 +283,13 @@ TEST(TerrainModel, FromADemInTheLocalFrame) {
   EXPECT_NEAR(t.HeightAt(105, 197), 51, 1e-4);
   // A nodata cell takes its neighbours' mean: on this plane, its own height.
   EXPECT_NEAR(t.HeightAt(100 + 9, 200 - 7), 300 + 4 - 3 - 250, 1e-4);
+  // On 5 m cells: the median of the 2 m cells whose centres fall in each (a plane stays a plane, to
+  // within the fine cells' spread about the coarse centre).
+  const TerrainModel coarse = CoarsenTerrain(t, 5);
+  EXPECT_EQ(coarse.cell, 5);
+  EXPECT_EQ(coarse.cols, 4);  // x from 100 to 120 local: cells from 100
+  EXPECT_EQ(coarse.rows, 4);  // y from 184 to 200: cells from 200 down to 180
+  EXPECT_NEAR(coarse.HeightAt(107.5, 192.5), t.HeightAt(107.5, 192.5), 1.0);
   Raster tilted = dem;
   tilted.geo_transform->gt[2] = 0.1;
   EXPECT_THROW(TerrainFromRaster(tilted, origin, "dem.tif"), InvalidOption);
