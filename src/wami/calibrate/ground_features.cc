@@ -56,7 +56,7 @@ double TerrainModel::HeightAt(double x, double y) const {
   const int c0 = std::min(int(fc), cols - 1), r0 = std::min(int(fr), rows - 1);
   const int c1 = std::min(c0 + 1, cols - 1), r1 = std::min(r0 + 1, rows - 1);
   const double a = fc - c0, b = fr - r0;
-  auto at = [&](int c, int r) { return double(z[std::size_t(r) * std::size_t(cols) + std::size_t(c)]); };
+  auto at = [&](int c, int r) { return double(z[Index(c, r)]); };
   return (1 - b) * ((1 - a) * at(c0, r0) + a * at(c1, r0)) + b * ((1 - a) * at(c0, r1) + a * at(c1, r1));
 }
 
@@ -82,7 +82,7 @@ void FillTerrain(TerrainModel* terrain, int rings) {
     std::vector<float> next = t.z;
     for (int r = 0; r < t.rows; ++r)
       for (int c = 0; c < t.cols; ++c) {
-        const std::size_t i = std::size_t(r) * std::size_t(t.cols) + std::size_t(c);
+        const std::size_t i = t.Index(c, r);
         if (!std::isnan(t.z[i])) continue;
         double sum = 0;
         int count = 0;
@@ -90,7 +90,7 @@ void FillTerrain(TerrainModel* terrain, int rings) {
           for (int dc = -1; dc <= 1; ++dc) {
             const int rr = r + dr, cc = c + dc;
             if (rr < 0 || cc < 0 || rr >= t.rows || cc >= t.cols) continue;
-            const float v = t.z[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)];
+            const float v = t.z[t.Index(cc, rr)];
             if (!std::isnan(v)) sum += v, ++count;
           }
         if (count > 0) next[i] = float(sum / count), ++filled;
@@ -99,6 +99,20 @@ void FillTerrain(TerrainModel* terrain, int rings) {
   }
   for (float& v : t.z)
     if (std::isnan(v)) v = typical;
+}
+
+// t->z from the heights bucketed per cell (Index order): the median of each cell holding at least
+// `min_points`, NaN elsewhere; t->measured counts the former.
+void SetCellMedians(std::vector<std::vector<float>>& heights, int min_points, TerrainModel* t) {
+  t->z.assign(heights.size(), std::numeric_limits<float>::quiet_NaN());
+  t->measured = 0;
+  for (std::size_t i = 0; i < heights.size(); ++i) {
+    std::vector<float>& h = heights[i];
+    if (int(h.size()) < min_points) continue;
+    std::nth_element(h.begin(), h.begin() + std::ptrdiff_t(h.size() / 2), h.end());
+    t->z[i] = h[h.size() / 2];
+    ++t->measured;
+  }
 }
 
 }  // namespace
@@ -123,19 +137,10 @@ TerrainModel TerrainFromPoints(const std::vector<Eigen::Vector3d>& points, doubl
   for (const Eigen::Vector3d& p : points) {
     if (!p.allFinite()) continue;
     const int c = std::clamp(int((p.x() - t.x0) / cell_m), 0, t.cols - 1), r = std::clamp(int((t.y0 - p.y()) / cell_m), 0, t.rows - 1);
-    heights[std::size_t(r) * std::size_t(t.cols) + std::size_t(c)].push_back(float(p.z()));
+    heights[t.Index(c, r)].push_back(float(p.z()));
   }
-  t.z.assign(n, std::numeric_limits<float>::quiet_NaN());
-  std::size_t filled = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    std::vector<float>& h = heights[i];
-    if (int(h.size()) < min_points) continue;
-    std::nth_element(h.begin(), h.begin() + std::ptrdiff_t(h.size() / 2), h.end());
-    t.z[i] = h[h.size() / 2];
-    ++filled;
-  }
-  if (filled < 4) return TerrainModel{};
-  t.measured = int(filled);
+  SetCellMedians(heights, min_points, &t);
+  if (t.measured < 4) return TerrainModel{};
   FillTerrain(&t, fill_rings);
   return t;
 }
@@ -152,17 +157,22 @@ TerrainModel TerrainFromRaster(const Raster& dem, const Eigen::Vector3d& origin,
   t.x0 = gt[0] - origin.x();
   t.y0 = gt[3] - origin.y();
   t.cols = dem.width(), t.rows = dem.height();
-  cv::Mat z;
-  dem.bands[0].convertTo(z, CV_64F);
-  const std::optional<double> nodata = dem.nodata.empty() ? std::nullopt : dem.nodata[0];
-  t.z.assign(std::size_t(t.cols) * std::size_t(t.rows), std::numeric_limits<float>::quiet_NaN());
-  for (int r = 0; r < t.rows; ++r)
-    for (int c = 0; c < t.cols; ++c) {
-      const double v = z.at<double>(r, c);
-      if (!std::isfinite(v) || (nodata && v == *nodata)) continue;
-      t.z[std::size_t(r) * std::size_t(t.cols) + std::size_t(c)] = float(v - origin.z());
-      ++t.measured;
+  // Straight into the model's heights (one float copy of the DEM, not two); nodata compared as the
+  // same conversion makes it.
+  t.z.resize(std::size_t(t.cols) * std::size_t(t.rows));
+  cv::Mat heights(t.rows, t.cols, CV_32F, t.z.data());
+  dem.bands[0].convertTo(heights, CV_32F);
+  WAMI_CHECK(heights.data == reinterpret_cast<uchar*>(t.z.data()));
+  const bool has_nodata = !dem.nodata.empty() && dem.nodata[0].has_value();
+  const float nodata = has_nodata ? float(*dem.nodata[0]) : 0.0f;
+  for (float& v : t.z) {
+    if (!std::isfinite(v) || (has_nodata && v == nodata)) {
+      v = std::numeric_limits<float>::quiet_NaN();
+      continue;
     }
+    v = float(double(v) - origin.z());
+    ++t.measured;
+  }
   if (t.measured < 4) throw InvalidOption(what + ": the DEM has fewer than 4 cells with a height");
   FillTerrain(&t, 8);
   return t;
@@ -182,16 +192,9 @@ TerrainModel CoarsenTerrain(const TerrainModel& fine, double cell_m) {
     for (int c = 0; c < fine.cols; ++c) {
       const double x = fine.x0 + (c + 0.5) * fine.cell, y = fine.y0 - (r + 0.5) * fine.cell;
       const int cc = std::clamp(int((x - t.x0) / cell_m), 0, t.cols - 1), rr = std::clamp(int((t.y0 - y) / cell_m), 0, t.rows - 1);
-      heights[std::size_t(rr) * std::size_t(t.cols) + std::size_t(cc)].push_back(fine.z[std::size_t(r) * std::size_t(fine.cols) + std::size_t(c)]);
+      heights[t.Index(cc, rr)].push_back(fine.z[fine.Index(c, r)]);
     }
-  t.z.assign(heights.size(), std::numeric_limits<float>::quiet_NaN());
-  for (std::size_t i = 0; i < heights.size(); ++i) {
-    std::vector<float>& h = heights[i];
-    if (h.empty()) continue;
-    std::nth_element(h.begin(), h.begin() + std::ptrdiff_t(h.size() / 2), h.end());
-    t.z[i] = h[h.size() / 2];
-    ++t.measured;
-  }
+  SetCellMedians(heights, 1, &t);
   FillTerrain(&t, 1);  // a coarse cell at the edge may hold no fine centre
   return t;
 }

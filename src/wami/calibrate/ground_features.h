@@ -28,6 +28,7 @@ struct TerrainModel {
   std::vector<float> z;  // rows * cols, row-major from the north; every cell has a height
   int measured = 0;      // cells with a height of their own (the others filled from them)
   bool empty() const { return z.empty(); }
+  std::size_t Index(int col, int row) const { return std::size_t(row) * std::size_t(cols) + std::size_t(col); }
   double HeightAt(double x, double y) const;
   double Min() const;
   double Max() const;
