@@ -206,6 +206,27 @@ TEST(CliReconstruct, WritesProductsAndRefusesBadCameraFiles) {
   EXPECT_NE(r.err.find("filter.particles"), std::string::npos) << r.err;
 }
 
+// A terrain DEM that is missing, or is no georeferenced raster: a non-zero exit whose last line names
+// the file and the fault, before any work, and no cameras written.
+TEST(CliCalibrate, BadTerrainDemExitsNonZeroNamingTheFile) {
+  TempDir sim, out;
+  ASSERT_EQ(Wami("simulate --preset test --orbit.frames 4 --orbit.frame_rate_hz 0.1 --sensor.width 320 --sensor.height 240 "
+                 "--sensor.focal_px 2600 --movers.vehicles 0 --out " +
+                 sim.path().string()).exit_code, 0);
+  auto last_line = [](const std::string& err) {
+    const std::string trimmed = err.substr(0, err.find_last_not_of('\n') + 1);
+    return trimmed.substr(trimmed.find_last_of('\n') + 1);
+  };
+  Result r = Wami("calibrate " + sim.path().string() + " --terrain-dem " + (out / "missing.tif").string() + " --out " + (out / "c").string());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(last_line(r.err).find("missing.tif"), std::string::npos) << r.err;
+  const std::string frame = (sim / "frames/frame_000000.png").string();
+  r = Wami("calibrate " + sim.path().string() + " --terrain-dem " + frame + " --out " + (out / "c").string());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(last_line(r.err).find("frame_000000.png: the DEM is not georeferenced"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out / "c" / "cameras.json"));
+}
+
 TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
   TempDir sim, out, more, views;
   ASSERT_EQ(Wami("simulate --preset test --orbit.frames 6 --orbit.frame_rate_hz 0.15 --sensor.width 320 --sensor.height 240 "
