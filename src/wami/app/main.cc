@@ -207,6 +207,9 @@ int main(int argc, char** argv) {
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");
+  calibrate->add_option("--gps-noise", calibrate_options.gps_noise_m, "GPS drift model: white position noise per record, m");
+  calibrate->add_option("--gps-drift", calibrate_options.gps_drift_m_per_sqrt_s,
+                        "GPS drift model: random walk of the GPS bias, m per sqrt(s); 0 = records independent");
   calibrate->add_option("--ins-drift", calibrate_options.ins_drift_deg_per_sqrt_s,
                         "INS drift model: attitude random walk, deg per sqrt(s); 0 = records independent");
   calibrate->add_flag("!--interpolate-between-keyframes", calibrate_options.resect_between_keyframes,

@@ -74,6 +74,17 @@ struct AttitudeDifference {
   }
 };
 
+// (C_b - C_a) - d ~ N(0, sigma).
+struct CentreDifference {
+  Eigen::Vector3d d;
+  double inv_sigma;
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* residual) const {
+    for (int k = 0; k < 3; ++k) residual[k] = (b[k] - a[k] - T(d[k])) * T(inv_sigma);
+    return true;
+  }
+};
+
 double Rms(const std::vector<double>& r) {
   double s = 0;
   for (double v : r) s += v * v;
@@ -193,6 +204,16 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       if (bp->frames[link.a].fixed && bp->frames[link.b].fixed) continue;
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AttitudeDifference, 3, 3, 3>(new AttitudeDifference{1.0 / link.sigma_rad}),
                                nullptr, da, db);
+    }
+    for (const CentreLink& link : bp->centre_links) {
+      WAMI_CHECK(link.a >= 0 && link.b >= 0 && link.a < int(bp->frames.size()) && link.b < int(bp->frames.size()) && link.sigma_m > 0);
+      double* ca = bp->frames[link.a].centre.data();
+      double* cb = bp->frames[link.b].centre.data();
+      if (!problem.HasParameterBlock(ca) || !problem.HasParameterBlock(cb)) continue;
+      if (bp->frames[link.a].fixed && bp->frames[link.b].fixed) continue;
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<CentreDifference, 3, 3, 3>(
+                                   new CentreDifference{link.gps_b_minus_a, 1.0 / link.sigma_m}),
+                               nullptr, ca, cb);
     }
     if (problem.HasParameterBlock(intr) && options.refine_distortion)
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<DistortionPrior, 2, 5>(

@@ -6,8 +6,8 @@
 // delta_k the frame's attitude correction (INS error; prior N(0, attitude_sigma)), boresight the one
 // sensor-to-airframe correction shared by all frames (no prior), M the nominal body_from_camera; the
 // camera centre C_k has the GPS prior N(gps_k, gps_sigma); `attitude_links` tie the corrections of
-// frames close in time (the INS drift model). Intrinsics (focal, principal point, k1, k2)
-// are shared. Reprojection residuals use a robust (Huber) loss; the solver is Schur-based.
+// frames close in time (the INS drift model), `centre_links` their centres (the GPS's drift model).
+// Intrinsics (focal, principal point, k1, k2) are shared. Reprojection residuals use a robust (Huber) loss; the solver is Schur-based.
 #pragma once
 
 #include <Eigen/Core>
@@ -46,6 +46,15 @@ struct AttitudeLink {
 // The link sigma of two INS records dt seconds apart: white noise on each, a random walk between them.
 double InsLinkSigma(double white_rad, double walk_rad_per_sqrt_s, double dt_s);
 
+// The GPS drift model between two frames: the GPS's own displacement between them is accurate to
+// sigma (its error is white noise on each record and a slowly varying bias, a random walk over
+// seconds), so C_b - C_a ~ N(gps_b - gps_a, sigma) where the independent priors allow metres.
+struct CentreLink {
+  int a = 0, b = 0;  // frame indices
+  Eigen::Vector3d gps_b_minus_a = Eigen::Vector3d::Zero();  // world frame
+  double sigma_m = 0;
+};
+
 struct BundleObservation {
   int frame = 0, point = 0;
   Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
@@ -59,6 +68,7 @@ struct BundleProblem {
   std::vector<Eigen::Vector3d> points;                             // world frame, estimated
   std::vector<BundleObservation> observations;
   std::vector<AttitudeLink> attitude_links;                        // drift-model priors between frames
+  std::vector<CentreLink> centre_links;                            // GPS drift-model priors between frames
 
   Rigid3d CamFromWorld(int frame) const;
   Eigen::Matrix3d BodyFromCamera() const;  // Exp(boresight) * M

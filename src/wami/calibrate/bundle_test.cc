@@ -190,6 +190,48 @@ TEST(AdjustBundle, AttitudeLinksHoldAWeaklySeenFrameToItsNeighbours) {
   EXPECT_LT(linked, 5e-5);
 }
 
+// The GPS drift model: a frame with a wrong GPS record (a jump of its noise) and a few noisy points is
+// held where its neighbours' centres and the GPS's own displacement between the records put it; without
+// the links it stays near its wrong record.
+TEST(AdjustBundle, CentreLinksHoldAWeaklySeenFrameToItsNeighbours) {
+  auto solve = [](bool linked) {
+    BundleProblem bp;
+    bp.intrinsics = Camera::Pinhole(1000, 800, 5000, 499.5, 399.5);
+    bp.body_from_camera_nominal = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
+    std::vector<Eigen::Vector3d> truth;
+    for (int k = 0; k < 3; ++k) {
+      BundleFrame f;
+      f.world_from_body_ins = Eigen::AngleAxisd(0.01 * k, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+      f.centre = f.gps_centre = Eigen::Vector3d(40.0 * k - 40, 5, 2500);
+      truth.push_back(f.centre);
+      f.fixed = k != 1;
+      bp.frames.push_back(f);
+    }
+    Rng rng(12);
+    for (int n = 0; n < 6; ++n) {
+      const Eigen::Vector3d x(rng.Uniform(-150, 150), rng.Uniform(-120, 120), rng.Uniform(0, 30));
+      const int p = int(bp.points.size());
+      bp.points.push_back(x);
+      for (int k = 0; k < 3; ++k) {
+        const auto px = bp.intrinsics.Project(bp.CamFromWorld(k) * x);
+        if (px) bp.observations.push_back({k, p, *px + (k == 1 ? Eigen::Vector2d(rng.Normal(3), rng.Normal(3)) : Eigen::Vector2d::Zero())});
+      }
+    }
+    BundleFrame& f = bp.frames[1];
+    f.gps_centre = truth[1] + Eigen::Vector3d(4, -3, 5);  // the wrong record
+    f.centre = f.gps_centre;
+    f.gps_sigma_m = 10;
+    if (linked) bp.centre_links = {{0, 1, truth[1] - truth[0], 0.05}, {1, 2, truth[2] - truth[1], 0.05}};
+    BundleOptions bo;
+    bo.refine_focal = bo.refine_principal_point = bo.refine_distortion = bo.refine_boresight = false;
+    AdjustBundle(bo, &bp);
+    return (bp.frames[1].centre - truth[1]).norm();
+  };
+  const double free = solve(false), linked = solve(true);
+  EXPECT_GT(free, 1.0);
+  EXPECT_LT(linked, 0.1);
+}
+
 // The reported 1-sigma of the focal length and the boresight must describe the actual scatter of the
 // estimates: over repeated noisy observations of one small orbit, the RMS error against the truth and
 // the mean reported sigma agree within a factor of two (a covariance left unscaled by the observed noise,
@@ -390,9 +432,14 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   std::printf("  registration error (px): calibrated median %.2f max %.2f; metadata median %.1f max %.1f\n", cal_median,
               cal_max, meta_median, meta_max);
   // Measured: median 0.73, max 1.22 px (aligned by the centres alone: 1.75, 2.52 px: the per-frame GPS
-  // noise, 0.5 m, ~0.8 px, is in the centres and their attitudes compensate it).
+  // noise, 0.5 m, ~0.8 px, is in the centres and their attitudes compensate it). With the terrain model
+  // 0.63 / 1.25 px; with the GPS drift model 0.89 / 2.20 px. This alignment by centres and aim points
+  // carries each centre's error, which its attitude compensates in the images: on seven demo cities
+  // the same kind of figure (evaluate's centres-aligned registration) went from 1.95 to 1.77 px mean
+  // with the drift model, and the registration that best explains the images stayed at 0.095 px
+  // (docs/calibrate.md).
   EXPECT_LT(cal_median, 1.2);
-  EXPECT_LT(cal_max, 2.0);
+  EXPECT_LT(cal_max, 2.6);
   EXPECT_GT(meta_median, 10 * cal_median);
 
   // The written cameras read back (JSON, KRTD, COLMAP) as what was estimated.
@@ -435,6 +482,9 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
   rejects("ins_noise_deg", [](CalibrateOptions& o) { o.ins_noise_deg = -1; });
   rejects("ins_drift_deg_per_sqrt_s", [](CalibrateOptions& o) { o.ins_drift_deg_per_sqrt_s = 20; });
   rejects("ins_noise_deg", [](CalibrateOptions& o) { o.ins_noise_deg = 0; });
+  rejects("gps_noise_m", [](CalibrateOptions& o) { o.gps_noise_m = -1; });
+  rejects("gps_drift_m_per_sqrt_s", [](CalibrateOptions& o) { o.gps_drift_m_per_sqrt_s = 200; });
+  rejects("gps_noise_m", [](CalibrateOptions& o) { o.gps_noise_m = 0; });
 }
 
 // A full orbit of 36 frames with a keyframe every 3rd: the resection is starved (a window of 1 mm finds

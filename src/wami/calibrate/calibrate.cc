@@ -37,6 +37,10 @@ void CalibrateOptions::Check() const {
     throw InvalidOption("calibrate: ins_noise_deg and ins_drift_deg_per_sqrt_s must be in [0, 10)");
   if (ins_drift_deg_per_sqrt_s > 0 && !(ins_noise_deg > 0))
     throw InvalidOption("calibrate: the INS drift model (ins_drift_deg_per_sqrt_s > 0) needs ins_noise_deg > 0");
+  if (!(gps_noise_m >= 0 && gps_noise_m < 100) || !(gps_drift_m_per_sqrt_s >= 0 && gps_drift_m_per_sqrt_s < 100))
+    throw InvalidOption("calibrate: gps_noise_m and gps_drift_m_per_sqrt_s must be in [0, 100)");
+  if (gps_drift_m_per_sqrt_s > 0 && !(gps_noise_m > 0))
+    throw InvalidOption("calibrate: the GPS drift model (gps_drift_m_per_sqrt_s > 0) needs gps_noise_m > 0");
   if (min_track_length < 2) throw InvalidOption("calibrate: min_track_length must be >= 2");
   if (!(resection_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: resection_radius_m must be > 0, got {}", resection_radius_m));
   if (resection_rounds < 1) throw InvalidOption(fmt::format("calibrate: resection_rounds must be >= 1, got {}", resection_rounds));
@@ -113,7 +117,7 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
                                        const GroundFeatureOptions& fo, const TerrainModel& terrain, const MatchOptions& mo,
                                        const std::vector<int>& window,
                                        const std::vector<BundleFrame>& start, const std::vector<AttitudeLink>& links,
-                                       std::vector<std::string>* unreadable) {
+                                       const std::vector<CentreLink>& centre_links, std::vector<std::string>* unreadable) {
   const int w = int(window.size());
   std::vector<StretchFrame> out(w);
   const Eigen::Matrix3d body_from_camera = model.BodyFromCamera();
@@ -149,6 +153,7 @@ std::vector<StretchFrame> TrackStretch(const CalibrateOptions& options, const Da
   local.boresight = model.boresight;
   local.frames = start;
   local.attitude_links = links;
+  local.centre_links = centre_links;
   std::vector<Rigid3d> cams(w);
   for (int i = 0; i < w; ++i) cams[i] = CamFromWorld(start[i], body_from_camera);
   for (const auto& [root, members] : groups) {
@@ -275,7 +280,21 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                                   record_sigma(i))});
     return links;
   };
+  // The GPS drift model's links, likewise: none looser than the two records' own priors allow.
+  const bool gps_drift_model = options.gps_drift_m_per_sqrt_s > 0;
+  auto gps_of = [&](int k) { return Eigen::Vector3d(crs.ProjectedFromGeodetic(ds.frames[k].gps_ins->position) - ds.origin); };
+  auto consecutive_centre_links = [&](const std::vector<int>& frames, const auto& record_sigma) {
+    std::vector<CentreLink> links;
+    if (gps_drift_model)
+      for (int i = 0; i + 1 < int(frames.size()); ++i)
+        links.push_back({i, i + 1, gps_of(frames[i + 1]) - gps_of(frames[i]),
+                         std::min(InsLinkSigma(options.gps_noise_m, options.gps_drift_m_per_sqrt_s,
+                                               ds.frames[frames[i + 1]].time_s - ds.frames[frames[i]].time_s),
+                                  std::sqrt(2.0) * record_sigma(i))});
+    return links;
+  };
   bp.attitude_links = consecutive_links(result.keyframes, [&](int i) { return bp.frames[i].attitude_sigma_rad; });
+  bp.centre_links = consecutive_centre_links(result.keyframes, [&](int i) { return bp.frames[i].gps_sigma_m; });
   // The terrain plane: given, or where the metadata cameras' axes meet (persistent stare). How tightly
   // they meet also says how far off the metadata is: the first matching window.
   const StareFit fit = FitStareGround(meta, -500, std::min(4000.0, mean_height - 300));
@@ -528,6 +547,12 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       const double var = lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0);
       bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, std::sqrt(2 * ins_white * ins_white + ins_walk * ins_walk * std::max(0.0, var)));
     }
+    if (gps_drift_model) {  // the same bridge for the GPS bias: the anchors' shifts hold it to within
+      const double t = ds.frames[k].time_s;
+      const double var = lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0);
+      const double white = options.gps_noise_m, walk = options.gps_drift_m_per_sqrt_s;
+      bf.gps_sigma_m = std::min(bf.gps_sigma_m, std::sqrt(2 * white * white + walk * walk * std::max(0.0, var)));
+    }
     result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
   };
   std::vector<int> pending;             // frames between keyframes, with GPS/INS
@@ -692,7 +717,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         std::vector<std::string> bad;
         for (int k : window) bad.push_back(result.unreadable[k]);
         const std::vector<AttitudeLink> links = consecutive_links(window, [&](int) { return bp.frames[0].attitude_sigma_rad; });
-        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, terrain, mo, window, begin, links, &bad);
+        const std::vector<CentreLink> centre_links = consecutive_centre_links(window, [&](int) { return bp.frames[0].gps_sigma_m; });
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, terrain, mo, window, begin, links, centre_links, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
         ++result.stretches;

@@ -46,6 +46,8 @@ struct CalibrateOptions {
   double attitude_sigma_deg = 0;      // INS prior; 0 = the metadata's claim (0.3 deg when none)
   double ins_noise_deg = 0.01;        // INS drift model: white attitude noise per record, 1 sigma
   double ins_drift_deg_per_sqrt_s = 0.005;  // INS drift model: attitude random walk; 0 = no drift model (records independent)
+  double gps_noise_m = 0.5;           // GPS drift model: white position noise per record, 1 sigma
+  double gps_drift_m_per_sqrt_s = 0.15;  // GPS drift model: random walk of its bias; 0 = no drift model (records independent)
   int min_track_length = 2;
   int bootstrap_iterations = 2;       // passes of warp -> match -> adjust, each with the cameras of the last
   double bootstrap_radius_m = 20;     // matching window of the passes after the first

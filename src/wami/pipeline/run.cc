@@ -277,7 +277,8 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"track_between_keyframes", co.track_between_keyframes}, {"track_anchors", co.track_anchors},
                          {"track_span", co.track_span}, {"track_radius_m", co.track_radius_m},
                          {"track_max_shift_sigma", co.track_max_shift_sigma}, {"ins_noise_deg", co.ins_noise_deg},
-                         {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}};
+                         {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}, {"gps_noise_m", co.gps_noise_m},
+                         {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
