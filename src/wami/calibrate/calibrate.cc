@@ -540,18 +540,16 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     bf.centre = bf.gps_centre;
     bf.gps_sigma_m = bp.frames[0].gps_sigma_m;
     bf.attitude_sigma_rad = bp.frames[0].attitude_sigma_rad;
-    if (drift_model) {
-      // The INS error between two anchors is a random walk pinned at both (a Brownian bridge); beyond the
-      // last anchor it walks freely. Plus the white noise of the frame and of the anchors.
-      const double t = ds.frames[k].time_s;
-      const double var = lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0);
-      bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, std::sqrt(2 * ins_white * ins_white + ins_walk * ins_walk * std::max(0.0, var)));
-    }
-    if (gps_drift_model) {  // the same bridge for the GPS bias: the anchors' shifts hold it to within
-      const double t = ds.frames[k].time_s;
-      const double var = lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0);
+    // The INS error between two anchors is a random walk pinned at both (a Brownian bridge); beyond the
+    // last anchor it walks freely. Plus the white noise of the frame and of the anchors. The GPS bias
+    // likewise, about the anchors' interpolated shift.
+    const double t = ds.frames[k].time_s;
+    const double var = std::max(0.0, lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0));
+    if (drift_model)
+      bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, std::sqrt(2 * ins_white * ins_white + ins_walk * ins_walk * var));
+    if (gps_drift_model) {
       const double white = options.gps_noise_m, walk = options.gps_drift_m_per_sqrt_s;
-      bf.gps_sigma_m = std::min(bf.gps_sigma_m, std::sqrt(2 * white * white + walk * walk * std::max(0.0, var)));
+      bf.gps_sigma_m = std::min(bf.gps_sigma_m, std::sqrt(2 * white * white + walk * walk * var));
     }
     result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
   };
