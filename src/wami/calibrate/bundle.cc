@@ -101,8 +101,8 @@ void BundleOptions::Check() const {
   if (threads < 1) throw InvalidOption(fmt::format("bundle: threads must be >= 1, got {}", threads));
 }
 
-double InsLinkSigma(double white_rad, double walk_rad_per_sqrt_s, double dt_s) {
-  return std::sqrt(2 * white_rad * white_rad + walk_rad_per_sqrt_s * walk_rad_per_sqrt_s * std::abs(dt_s));
+double DriftLinkSigma(double white, double walk_per_sqrt_s, double dt_s) {
+  return std::sqrt(2 * white * white + walk_per_sqrt_s * walk_per_sqrt_s * std::abs(dt_s));
 }
 
 Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return RotationFromAngleAxis(boresight) * body_from_camera_nominal; }

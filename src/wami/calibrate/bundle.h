@@ -7,7 +7,8 @@
 // sensor-to-airframe correction shared by all frames (no prior), M the nominal body_from_camera; the
 // camera centre C_k has the GPS prior N(gps_k, gps_sigma); `attitude_links` tie the corrections of
 // frames close in time (the INS drift model), `centre_links` their centres (the GPS's drift model).
-// Intrinsics (focal, principal point, k1, k2) are shared. Reprojection residuals use a robust (Huber) loss; the solver is Schur-based.
+// Intrinsics (focal, principal point, k1, k2) are shared. Reprojection residuals use a robust (Huber)
+// loss; the solver is Schur-based.
 #pragma once
 
 #include <Eigen/Core>
@@ -43,8 +44,9 @@ struct AttitudeLink {
   double sigma_rad = 0;
 };
 
-// The link sigma of two INS records dt seconds apart: white noise on each, a random walk between them.
-double InsLinkSigma(double white_rad, double walk_rad_per_sqrt_s, double dt_s);
+// The link sigma of two navigation records (INS attitude, radians; GPS position, metres) dt seconds
+// apart: white noise on each, a random walk between them.
+double DriftLinkSigma(double white, double walk_per_sqrt_s, double dt_s);
 
 // The GPS drift model between two frames: the GPS's own displacement between them is accurate to
 // sigma (its error is white noise on each record and a slowly varying bias, a random walk over

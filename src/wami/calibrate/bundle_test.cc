@@ -306,10 +306,10 @@ TEST(AdjustBundle, UncertaintyDescribesTheScatterOfTheEstimates) {
               sigma_b);
 }
 
-TEST(InsLinkSigma, WhiteNoiseOnBothEndsAndAWalkBetween) {
-  EXPECT_NEAR(InsLinkSigma(0.01, 0.0, 100), 0.01 * std::sqrt(2.0), 1e-12);
-  EXPECT_NEAR(InsLinkSigma(0.0, 0.005, 16), 0.02, 1e-12);
-  EXPECT_NEAR(InsLinkSigma(0.0, 0.005, -16), 0.02, 1e-12);
+TEST(DriftLinkSigma, WhiteNoiseOnBothEndsAndAWalkBetween) {
+  EXPECT_NEAR(DriftLinkSigma(0.01, 0.0, 100), 0.01 * std::sqrt(2.0), 1e-12);
+  EXPECT_NEAR(DriftLinkSigma(0.0, 0.005, 16), 0.02, 1e-12);
+  EXPECT_NEAR(DriftLinkSigma(0.0, 0.005, -16), 0.02, 1e-12);
 }
 
 // Registration error of estimated cameras: truth ground points (where the true camera's rays through a

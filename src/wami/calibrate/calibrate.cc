@@ -248,6 +248,11 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (n < 2) throw Error("calibrate: fewer than 2 keyframes with GPS/INS metadata");
   const auto t_start = std::chrono::steady_clock::now();
 
+  // Every frame's GPS position in the world frame (zero where it has no record).
+  std::vector<Eigen::Vector3d> gps(ds.frames.size(), Eigen::Vector3d::Zero());
+  for (std::size_t k = 0; k < ds.frames.size(); ++k)
+    if (ds.frames[k].gps_ins) gps[k] = crs.ProjectedFromGeodetic(ds.frames[k].gps_ins->position) - ds.origin;
+
   BundleProblem bp;
   bp.intrinsics = camera->intrinsics;
   bp.body_from_camera_nominal = mount;
@@ -258,7 +263,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     const GpsInsRecord& nav = *ds.frames[result.keyframes[i]].gps_ins;
     BundleFrame bf;
     bf.world_from_body_ins = WorldFromBodyIns(nav, crs);
-    bf.gps_centre = crs.ProjectedFromGeodetic(nav.position) - ds.origin;
+    bf.gps_centre = gps[result.keyframes[i]];
     bf.centre = bf.gps_centre;
     bf.gps_sigma_m = options.gps_sigma_m > 0 ? options.gps_sigma_m : (nav.position_sigma_m.maxCoeff() > 0 ? nav.position_sigma_m.maxCoeff() : 3.0);
     bf.attitude_sigma_rad = options.attitude_sigma_deg > 0 ? DegToRad(options.attitude_sigma_deg)
@@ -276,19 +281,18 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     if (drift_model)
       for (int i = 0; i + 1 < int(frames.size()); ++i)
         links.push_back({i, i + 1,
-                         std::min(InsLinkSigma(ins_white, ins_walk, ds.frames[frames[i + 1]].time_s - ds.frames[frames[i]].time_s),
+                         std::min(DriftLinkSigma(ins_white, ins_walk, ds.frames[frames[i + 1]].time_s - ds.frames[frames[i]].time_s),
                                   record_sigma(i))});
     return links;
   };
   // The GPS drift model's links, likewise: none looser than the two records' own priors allow.
   const bool gps_drift_model = options.gps_drift_m_per_sqrt_s > 0;
-  auto gps_of = [&](int k) { return Eigen::Vector3d(crs.ProjectedFromGeodetic(ds.frames[k].gps_ins->position) - ds.origin); };
   auto consecutive_centre_links = [&](const std::vector<int>& frames, const auto& record_sigma) {
     std::vector<CentreLink> links;
     if (gps_drift_model)
       for (int i = 0; i + 1 < int(frames.size()); ++i)
-        links.push_back({i, i + 1, gps_of(frames[i + 1]) - gps_of(frames[i]),
-                         std::min(InsLinkSigma(options.gps_noise_m, options.gps_drift_m_per_sqrt_s,
+        links.push_back({i, i + 1, gps[frames[i + 1]] - gps[frames[i]],
+                         std::min(DriftLinkSigma(options.gps_noise_m, options.gps_drift_m_per_sqrt_s,
                                                ds.frames[frames[i + 1]].time_s - ds.frames[frames[i]].time_s),
                                   std::sqrt(2.0) * record_sigma(i))});
     return links;
@@ -503,9 +507,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   std::vector<BundleFrame> state(frames);  // the frames with a camera of their own: as solved
   std::vector<char> anchored(frames, 0);
   std::vector<Eigen::Vector3d> anchor_delta(frames, Eigen::Vector3d::Zero()), anchor_shift(frames, Eigen::Vector3d::Zero());
-  std::vector<Eigen::Vector3d> gps(frames, Eigen::Vector3d::Zero());
-  for (int k = 0; k < frames; ++k)
-    if (ds.frames[k].gps_ins) gps[k] = crs.ProjectedFromGeodetic(ds.frames[k].gps_ins->position) - ds.origin;
   for (int i = 0; i < n; ++i) {
     const int k = result.keyframes[i];
     anchored[k] = 1;
@@ -545,12 +546,9 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     // likewise, about the anchors' interpolated shift.
     const double t = ds.frames[k].time_s;
     const double var = std::max(0.0, lo == hi ? std::abs(t - t0) : (t - t0) * (t1 - t) / (t1 - t0));
-    if (drift_model)
-      bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, std::sqrt(2 * ins_white * ins_white + ins_walk * ins_walk * var));
-    if (gps_drift_model) {
-      const double white = options.gps_noise_m, walk = options.gps_drift_m_per_sqrt_s;
-      bf.gps_sigma_m = std::min(bf.gps_sigma_m, std::sqrt(2 * white * white + walk * walk * var));
-    }
+    if (drift_model) bf.attitude_sigma_rad = std::min(bf.attitude_sigma_rad, DriftLinkSigma(ins_white, ins_walk, var));
+    if (gps_drift_model)
+      bf.gps_sigma_m = std::min(bf.gps_sigma_m, DriftLinkSigma(options.gps_noise_m, options.gps_drift_m_per_sqrt_s, var));
     result.cam_from_world[k] = CamFromWorld(bf, result.body_from_camera);
   };
   std::vector<int> pending;             // frames between keyframes, with GPS/INS
