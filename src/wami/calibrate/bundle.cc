@@ -256,11 +256,13 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       summary.final_rms_px = Rms(kept);
       summary.observations = int(kept.size());
       if (options.uncertainty && problem.HasParameterBlock(intr)) {
-        // A tie point whose rays are nearly parallel leaves the Jacobian rank deficient; a 1 km prior at
-        // each point's solution (zero residual, so the solution stays) keeps the covariance defined.
+        // A tie point whose rays are nearly parallel leaves the Jacobian rank deficient; a 100 m prior at
+        // each point's solution (zero residual, so the solution stays) keeps the covariance defined. (1 km
+        // was too weak for the sparse QR's rank tolerance on the clif-like preset's 8000 px focal length
+        // and 45 keyframes: "rank deficient", no covariance.)
         for (Eigen::Vector3d& x : bp->points)
           if (problem.HasParameterBlock(x.data()))
-            problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 1000.0)), nullptr, x.data());
+            problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 100.0)), nullptr, x.data());
         summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), summary.final_rms_px);
       }
     }
