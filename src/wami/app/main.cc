@@ -1,5 +1,6 @@
 // The single `wami` binary: one dispatcher, one thin subcommand per stage.
 #include <CLI/CLI.hpp>
+#include <glog/logging.h>
 #include <malloc.h>
 #include <cstdio>
 #include <iostream>
@@ -122,12 +123,16 @@ struct SimulateCommand {
 
 int main(int argc, char** argv) {
 #ifdef __GLIBC__
-  // Frame-sized buffers (a few MB, made and freed every frame) are kept in the heap and not handed back
-  // to the kernel after each frame: glibc's adaptive thresholds otherwise map and fault them in anew,
-  // which cost detection up to 40 % of its time beside a 1 GB texture model. Blocks above 64 MB (models,
-  // rasters) are still mapped on their own and returned when freed.
-  mallopt(M_MMAP_THRESHOLD, 64 << 20);
-  mallopt(M_TRIM_THRESHOLD, 128 << 20);
+  // Frame-sized buffers (made and freed every frame) are kept in the heap and not handed back to the
+  // kernel after each frame: mapped and faulted in anew, they cost detection up to 40 % of its time beside
+  // a 1 GB texture model, and calibration a fifth of its CPU time on 4016 x 2672 frames (SIFT's doubled
+  // first octave of a 3000 x 3000 ground view is 144 MB a layer: 5.3 M page faults for 16 frames, 0.9 M
+  // now). One arena for every thread, because a worker thread's arena cannot hold a block above 64 MB
+  // and maps it (measured: no change in reconstruct or detect time). Blocks above 256 MB (models,
+  // rasters, filter state) are still mapped on their own and returned when freed.
+  mallopt(M_ARENA_MAX, 1);
+  mallopt(M_MMAP_THRESHOLD, 256 << 20);
+  mallopt(M_TRIM_THRESHOLD, 512 << 20);
 #endif
   CLI::App app{"wami: wide-area motion imagery exploitation (calibrate, reconstruct, texture, georegister,\n"
                "evaluate, detect). Every subcommand's options can also come from --config FILE.json.",
@@ -342,6 +347,11 @@ int main(int argc, char** argv) {
     return kExitUsage;
   }
   wami::ConfigureLogging(quiet ? -1 : verbosity);
+  // Ceres logs through glog: its solver's step retries and rank notes are not the user's business
+  // (they reach the report as convergence and uncertainty fields); -v shows them.
+  FLAGS_logtostderr = true;
+  FLAGS_minloglevel = verbosity > 0 ? google::GLOG_WARNING : google::GLOG_ERROR;
+  google::InitGoogleLogging(argv[0]);
 
   try {
     if (*info) {
