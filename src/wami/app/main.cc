@@ -200,6 +200,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--keyframe-interval", calibrate_options.keyframe_interval_s, "seconds between keyframes");
   calibrate->add_option("--ground-z", calibrate_options.ground_z, "terrain plane height (world z); default: from the stare geometry");
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
+  calibrate->add_option("--max-view-side", calibrate_options.features.max_side,
+                        "ground views (perspective-corrected frames) at most this many pixels a side");
   calibrate->add_option("--keyframe-view-scale", calibrate_options.keyframe_view_scale,
                         "pixel of the keyframes' ground views, in units of the frame's GSD (finer localises the keypoints better)");
   calibrate->add_option("--bootstrap-iterations", calibrate_options.bootstrap_iterations,
@@ -211,6 +213,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--terrain-cell", calibrate_options.terrain_cell_m, "terrain model cell, m (the median tie-point height in it)");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
+  calibrate->add_flag("--refine-principal-point", calibrate_options.bundle.refine_principal_point,
+                      "refine the principal point too (in a narrow field of view it trades for the attitude)");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");
   calibrate->add_option("--gps-noise", calibrate_options.gps_noise_m, "GPS drift model: white position noise per record, m");
   calibrate->add_option("--gps-drift", calibrate_options.gps_drift_m_per_sqrt_s,

@@ -268,6 +268,7 @@ RunReport RunPipeline(const RunOptions& options) {
     co.bundle.threads = options.threads > 0 ? options.threads : 2;
     const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
+                         {"max_view_side", co.features.max_side},
                          {"keyframe_view_scale", co.keyframe_view_scale}, {"terrain_model", co.terrain_model},
                          {"bootstrap_iterations", co.bootstrap_iterations},
                          {"terrain_cell_m", co.terrain_cell_m},
@@ -278,7 +279,8 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"track_span", co.track_span}, {"track_radius_m", co.track_radius_m},
                          {"track_max_shift_sigma", co.track_max_shift_sigma}, {"ins_noise_deg", co.ins_noise_deg},
                          {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}, {"gps_noise_m", co.gps_noise_m},
-                         {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s}};
+                         {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s},
+                         {"refine_principal_point", co.bundle.refine_principal_point}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
