@@ -280,7 +280,8 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"track_max_shift_sigma", co.track_max_shift_sigma}, {"ins_noise_deg", co.ins_noise_deg},
                          {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}, {"gps_noise_m", co.gps_noise_m},
                          {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s},
-                         {"refine_principal_point", co.bundle.refine_principal_point}};
+                         {"refine_principal_point", co.bundle.refine_principal_point},
+                         {"k1_sigma", co.bundle.k1_sigma}, {"k2_sigma", co.bundle.k2_sigma}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
