@@ -6,14 +6,14 @@
 # DATASET: a wami dataset folder (`wami simulate` or `wami import`). Runs `wami calibrate` (defaults), then
 # COLMAP on the CPU as the issue measured it: one shared camera ($CAMERA_MODEL: RADIAL, or SIMPLE_RADIAL)
 # started from the dataset's nominal intrinsics (the prior wami gets too), SIFT, sequential matching
-# (overlap $OVERLAP, 10), the incremental mapper; the largest model is converted (bench/colmap_to_wami.py) and both camera sets are scored by
-# `wami evaluate`: against the simulator's truth when TRUTH_JSON (truth/truth.json) is given (relative
-# registration after the alignment that best explains the images), and always against the dataset's GPS
-# (centres after the best similarity). Prints one table; OUT keeps every log, model and report.
+# (overlap $OVERLAP, 10), the incremental mapper; the largest model is converted (bench/colmap_to_wami.py)
+# and both camera sets are scored by `wami evaluate`: against the simulator's truth when TRUTH_JSON
+# (truth/truth.json) is given (relative registration after the alignment that best explains the images),
+# and always against the dataset's GPS (centres after the best similarity). Prints one table; OUT keeps every log, model and report.
 # WAMI_OPTS and COLMAP_MAPPER_OPTS pass further options to `wami calibrate` and `colmap mapper`.
 # COLMAP comes from Debian (`apt-get install colmap`); the script installs it when run as root.
 set -euo pipefail
-if [ $# -lt 2 ]; then sed -n 2,15p "$0"; exit 2; fi
+if [ $# -lt 2 ]; then sed -n 2,14p "$0"; exit 2; fi
 DATASET=$(realpath "$1"); OUT=$(realpath -m "$2"); TRUTH=${3:+$(realpath "$3")}
 HERE=$(cd "$(dirname "$0")" && pwd)
 WAMI=${WAMI:-$HERE/../build/bin/wami}
@@ -42,9 +42,9 @@ import json, sys
 ds = json.load(open(sys.argv[1]))
 open(sys.argv[2], 'w').write(''.join(f['image'] + '\n' for f in sorted(ds['frames'], key=lambda f: f['time_s'])))
 c = ds['cameras'][0]  # the nominal camera: COLMAP f, cx, cy, k1[, k2] (pixel centres +0.5)
-p = [c['fx'], c['cx'] + 0.5, c['cy'] + 0.5, c.get('k1', 0)] + ([c.get('k2', 0)] if sys.argv[4] == 'RADIAL' else [])
 if sys.argv[4] not in ('RADIAL', 'SIMPLE_RADIAL'):
     sys.exit(f'colmap_compare: CAMERA_MODEL={sys.argv[4]}: use RADIAL or SIMPLE_RADIAL')
+p = [c['fx'], c['cx'] + 0.5, c['cy'] + 0.5, c.get('k1', 0)] + ([c.get('k2', 0)] if sys.argv[4] == 'RADIAL' else [])
 open(sys.argv[3], 'w').write(','.join(str(x) for x in p))
 PY
 rm -rf "$OUT/colmap"; mkdir -p "$OUT/colmap/sparse"
