@@ -196,12 +196,16 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
           new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(f.attitude_prior, f.attitude_sigma_rad)), nullptr,
           f.attitude_correction.data());
     }
+    // A drift-model link between frames a and b (over their blocks pa, pb) adds something only where both
+    // frames are in the problem (a frame without observations is not) and not both are held.
+    auto link_applies = [&](int a, int b, const double* pa, const double* pb) {
+      return problem.HasParameterBlock(pa) && problem.HasParameterBlock(pb) && !(bp->frames[a].fixed && bp->frames[b].fixed);
+    };
     for (const AttitudeLink& link : bp->attitude_links) {
       WAMI_CHECK(link.a >= 0 && link.b >= 0 && link.a < int(bp->frames.size()) && link.b < int(bp->frames.size()) && link.sigma_rad > 0);
       double* da = bp->frames[link.a].attitude_correction.data();
       double* db = bp->frames[link.b].attitude_correction.data();
-      if (!problem.HasParameterBlock(da) || !problem.HasParameterBlock(db)) continue;  // a frame without observations
-      if (bp->frames[link.a].fixed && bp->frames[link.b].fixed) continue;
+      if (!link_applies(link.a, link.b, da, db)) continue;
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<AttitudeDifference, 3, 3, 3>(new AttitudeDifference{1.0 / link.sigma_rad}),
                                nullptr, da, db);
     }
@@ -209,8 +213,7 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       WAMI_CHECK(link.a >= 0 && link.b >= 0 && link.a < int(bp->frames.size()) && link.b < int(bp->frames.size()) && link.sigma_m > 0);
       double* ca = bp->frames[link.a].centre.data();
       double* cb = bp->frames[link.b].centre.data();
-      if (!problem.HasParameterBlock(ca) || !problem.HasParameterBlock(cb)) continue;
-      if (bp->frames[link.a].fixed && bp->frames[link.b].fixed) continue;
+      if (!link_applies(link.a, link.b, ca, cb)) continue;
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<CentreDifference, 3, 3, 3>(
                                    new CentreDifference{link.gps_b_minus_a, 1.0 / link.sigma_m}),
                                nullptr, ca, cb);

@@ -148,6 +148,23 @@ TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
   }
 }
 
+// Six points seen by frames 0-2 of `bp` as they stand, frame 1's observations with pixel noise of
+// `noise_px` (the drift-model tests: frame 1 is the weakly seen frame between two fixed ones).
+void AddWeakFramePoints(BundleProblem* bp, std::uint64_t seed, double noise_px) {
+  Rng rng(seed);
+  for (int n = 0; n < 6; ++n) {
+    const Eigen::Vector3d x(rng.Uniform(-150, 150), rng.Uniform(-120, 120), rng.Uniform(0, 30));
+    const int p = int(bp->points.size());
+    bp->points.push_back(x);
+    for (int k = 0; k < 3; ++k) {
+      const auto px = bp->intrinsics.Project(bp->CamFromWorld(k) * x);
+      if (px)
+        bp->observations.push_back(
+            {k, p, *px + (k == 1 ? Eigen::Vector2d(rng.Normal(noise_px), rng.Normal(noise_px)) : Eigen::Vector2d::Zero())});
+    }
+  }
+}
+
 // The INS drift model: a frame that sees only a few noisy points leans on its neighbours' attitude
 // corrections through the links (the INS is accurate from frame to frame), and without them follows its
 // noisy points and its wrong INS record.
@@ -166,16 +183,7 @@ TEST(AdjustBundle, AttitudeLinksHoldAWeaklySeenFrameToItsNeighbours) {
       f.fixed = k != 1;
       bp.frames.push_back(f);
     }
-    Rng rng(11);
-    for (int n = 0; n < 6; ++n) {  // frame 1's only points, each seen by it alone among the free frames
-      const Eigen::Vector3d x(rng.Uniform(-150, 150), rng.Uniform(-120, 120), rng.Uniform(0, 30));
-      const int p = int(bp.points.size());
-      bp.points.push_back(x);
-      for (int k = 0; k < 3; ++k) {
-        const auto px = bp.intrinsics.Project(bp.CamFromWorld(k) * x);
-        if (px) bp.observations.push_back({k, p, *px + (k == 1 ? Eigen::Vector2d(rng.Normal(6), rng.Normal(6)) : Eigen::Vector2d::Zero())});
-      }
-    }
+    AddWeakFramePoints(&bp, 11, 6);  // frame 1's only points, each seen by it alone among the free frames
     BundleFrame& f = bp.frames[1];
     f.attitude_correction = f.attitude_prior = delta + Eigen::Vector3d(0.002, -0.002, 0.001);  // a wrong INS record
     f.attitude_sigma_rad = 0.01;
@@ -207,16 +215,7 @@ TEST(AdjustBundle, CentreLinksHoldAWeaklySeenFrameToItsNeighbours) {
       f.fixed = k != 1;
       bp.frames.push_back(f);
     }
-    Rng rng(12);
-    for (int n = 0; n < 6; ++n) {
-      const Eigen::Vector3d x(rng.Uniform(-150, 150), rng.Uniform(-120, 120), rng.Uniform(0, 30));
-      const int p = int(bp.points.size());
-      bp.points.push_back(x);
-      for (int k = 0; k < 3; ++k) {
-        const auto px = bp.intrinsics.Project(bp.CamFromWorld(k) * x);
-        if (px) bp.observations.push_back({k, p, *px + (k == 1 ? Eigen::Vector2d(rng.Normal(3), rng.Normal(3)) : Eigen::Vector2d::Zero())});
-      }
-    }
+    AddWeakFramePoints(&bp, 12, 3);
     BundleFrame& f = bp.frames[1];
     f.gps_centre = truth[1] + Eigen::Vector3d(4, -3, 5);  // the wrong record
     f.centre = f.gps_centre;
