@@ -207,8 +207,8 @@ TEST(CliReconstruct, WritesProductsAndRefusesBadCameraFiles) {
 }
 
 // A terrain DEM that is missing, or is no georeferenced raster: a non-zero exit whose last line names
-// the file and the fault, before any work, and no cameras written.
-TEST(CliCalibrate, BadTerrainDemExitsNonZeroNamingTheFile) {
+// the file and the fault, before any work, and no cameras written. A bad option value: exit 2 naming it.
+TEST(CliCalibrate, BadTerrainDemOrOptionExitsNonZeroNamingIt) {
   TempDir sim, out;
   ASSERT_EQ(Wami("simulate --preset test --orbit.frames 4 --orbit.frame_rate_hz 0.1 --sensor.width 320 --sensor.height 240 "
                  "--sensor.focal_px 2600 --movers.vehicles 0 --out " +
@@ -224,6 +224,12 @@ TEST(CliCalibrate, BadTerrainDemExitsNonZeroNamingTheFile) {
   r = Wami("calibrate " + sim.path().string() + " --terrain-dem " + frame + " --out " + (out / "c").string());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(last_line(r.err).find("frame_000000.png: the DEM is not georeferenced"), std::string::npos) << r.err;
+  for (const auto& [option, field] : {std::pair{"--k2-sigma 0", "k2_sigma"}, {"--k1-sigma -1", "k1_sigma"},
+                                      {"--max-view-side 10", "max_side"}}) {
+    r = Wami("calibrate " + sim.path().string() + " " + option + " --out " + (out / "c").string());
+    EXPECT_EQ(r.exit_code, 2) << option << ": " << r.err;
+    EXPECT_NE(last_line(r.err).find(field), std::string::npos) << option << ": " << r.err;
+  }
   EXPECT_FALSE(fs::exists(out / "c" / "cameras.json"));
 }
 
