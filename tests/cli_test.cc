@@ -224,7 +224,7 @@ TEST(CliCalibrate, BadTerrainDemOrOptionExitsNonZeroNamingIt) {
   r = Wami("calibrate " + sim.path().string() + " --terrain-dem " + frame + " --out " + (out / "c").string());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(last_line(r.err).find("frame_000000.png: the DEM is not georeferenced"), std::string::npos) << r.err;
-  for (const auto& [option, field] : {std::pair{"--k2-sigma 0", "k2_sigma"}, {"--k1-sigma -1", "k1_sigma"},
+  for (const auto& [option, field] : {std::pair{"--k2-sigma 0", "k2_sigma"}, {"--k1-sigma -1", "k1_sigma"}, {"--k2-corner-sigma-px 0", "k2_corner_sigma_px"},
                                       {"--max-view-side 10", "max_side"}}) {
     r = Wami("calibrate " + sim.path().string() + " " + option + " --out " + (out / "c").string());
     EXPECT_EQ(r.exit_code, 2) << option << ": " << r.err;

@@ -215,6 +215,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
   calibrate->add_option("--k1-sigma", calibrate_options.bundle.k1_sigma, "1-sigma of the prior pulling k1 towards 0");
   calibrate->add_option("--k2-sigma", calibrate_options.bundle.k2_sigma, "1-sigma of the prior pulling k2 towards 0");
+  calibrate->add_option("--k2-corner-sigma-px", calibrate_options.bundle.k2_corner_sigma_px,
+                        "the k2 prior's 1-sigma is also at most this many pixels of k2's shift of the farthest image corner");
   calibrate->add_flag("--refine-principal-point", calibrate_options.bundle.refine_principal_point,
                       "refine the principal point too (in a narrow field of view it trades for the attitude)");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");

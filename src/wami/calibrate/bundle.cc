@@ -44,11 +44,11 @@ struct Reprojection {
 
 // Weak zero-mean priors on k1, k2 (entries 3 and 4 of the intrinsics block).
 struct DistortionPrior {
-  double inv_k1, inv_k2;
+  double k1, k2, inv_k1, inv_k2;
   template <typename T>
   bool operator()(const T* intr, T* residual) const {
-    residual[0] = intr[3] * T(inv_k1);
-    residual[1] = intr[4] * T(inv_k2);
+    residual[0] = (intr[3] - T(k1)) * T(inv_k1);
+    residual[1] = (intr[4] - T(k2)) * T(inv_k2);
     return true;
   }
 };
@@ -95,6 +95,8 @@ double Rms(const std::vector<double>& r) {
 
 void BundleOptions::Check() const {
   if (!(k1_sigma > 0) || !(k2_sigma > 0)) throw InvalidOption("bundle: k1_sigma and k2_sigma must be > 0");
+  if (!(k2_corner_sigma_px > 0))
+    throw InvalidOption(fmt::format("bundle: k2_corner_sigma_px must be > 0, got {}", k2_corner_sigma_px));
   if (!(coarse_loss_px > 0) || !(fine_loss_px > 0) || !(outlier_px > 0))
     throw InvalidOption("bundle: coarse_loss_px, fine_loss_px and outlier_px must be > 0");
   if (max_iterations < 1) throw InvalidOption(fmt::format("bundle: max_iterations must be >= 1, got {}", max_iterations));
@@ -103,6 +105,16 @@ void BundleOptions::Check() const {
 
 double DriftLinkSigma(double white, double walk_per_sqrt_s, double dt_s) {
   return std::sqrt(2 * white * white + walk_per_sqrt_s * walk_per_sqrt_s * std::abs(dt_s));
+}
+
+double EffectiveK2Sigma(const BundleOptions& options, const Camera& camera) {
+  double r_max = 0;  // normalised radius of the farthest corner
+  for (double u : {-0.5, camera.width - 0.5})
+    for (double v : {-0.5, camera.height - 0.5})
+      r_max = std::max(r_max, std::hypot((u - camera.cx()) / camera.fx(), (v - camera.cy()) / camera.fy()));
+  const double corner_px_per_k2 = camera.fx() * std::pow(r_max, 5);  // the k2 term: x r^4, in pixels at the corner
+  if (!(corner_px_per_k2 > 0)) return options.k2_sigma;
+  return std::min(options.k2_sigma, options.k2_corner_sigma_px / corner_px_per_k2);
 }
 
 Eigen::Matrix3d BundleProblem::BodyFromCamera() const { return RotationFromAngleAxis(boresight) * body_from_camera_nominal; }
@@ -168,6 +180,7 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
   const auto t0 = std::chrono::steady_clock::now();
   BundleSummary summary;
   summary.initial_rms_px = Rms(bp->ResidualsPx());
+  summary.k2_sigma = EffectiveK2Sigma(options, bp->intrinsics);
   double intr[5] = {bp->intrinsics.fx(), bp->intrinsics.cx(), bp->intrinsics.cy(),
                     bp->intrinsics.params[camera_param::kK1], bp->intrinsics.params[camera_param::kK2]};
   std::vector<bool> keep(bp->observations.size(), true);
@@ -220,7 +233,8 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
     }
     if (problem.HasParameterBlock(intr) && options.refine_distortion)
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<DistortionPrior, 2, 5>(
-                                   new DistortionPrior{1.0 / options.k1_sigma, 1.0 / options.k2_sigma}),
+                                   new DistortionPrior{bp->distortion_prior_mean.x(), bp->distortion_prior_mean.y(),
+                                                       1.0 / options.k1_sigma, 1.0 / summary.k2_sigma}),
                                nullptr, intr);
     if (problem.HasParameterBlock(intr)) {
       std::vector<int> fixed;

@@ -64,6 +64,7 @@ struct BundleObservation {
 
 struct BundleProblem {
   Camera intrinsics;                                               // estimated (fx = fy)
+  Eigen::Vector2d distortion_prior_mean = Eigen::Vector2d::Zero();  // k1, k2 the priors pull towards (the nominal)
   Eigen::Matrix3d body_from_camera_nominal = Eigen::Matrix3d::Identity();  // M
   Eigen::Vector3d boresight = Eigen::Vector3d::Zero();             // angle-axis in the body frame, estimated
   std::vector<BundleFrame> frames;
@@ -83,8 +84,11 @@ struct BundleOptions {
   bool refine_principal_point = false;  // narrow-FOV WAMI: the principal point trades for attitude
   bool refine_distortion = true;   // k1, k2
   bool refine_boresight = true;
-  double k1_sigma = 0.3;           // weak priors pulling k1, k2 towards 0 (narrow fields of view barely see them)
+  double k1_sigma = 0.3;           // weak priors pulling k1, k2 towards the nominal (narrow fields of view barely see them)
   double k2_sigma = 1.0;
+  // The k2 prior's 1-sigma is also at most this many pixels of k2's displacement of the farthest image
+  // corner: in a wide field of view k1 and k2 trade, and feature biases drive k2 to tens of pixels.
+  double k2_corner_sigma_px = 1.0;
   double coarse_loss_px = 30.0;    // Huber scale of the first pass (metadata errors are tens of pixels)
   double fine_loss_px = 1.5;       // Huber scale of the second pass, after dropping outliers
   double outlier_px = 4.0;         // observations beyond this after the first pass are dropped
@@ -106,7 +110,12 @@ struct BundleUncertainty {
   double seconds = 0;
 };
 
+// The 1-sigma of the k2 prior for `camera`: k2_sigma, or tighter where k2 = 1 moves the image corner
+// farthest from the principal point by more than k2_sigma / k2_corner_sigma_px pixels (a wide field of view).
+double EffectiveK2Sigma(const BundleOptions& options, const Camera& camera);
+
 struct BundleSummary {
+  double k2_sigma = 0;  // the k2 prior's 1-sigma used (EffectiveK2Sigma at the start)
   double initial_rms_px = 0, final_rms_px = 0;
   int observations = 0, dropped = 0, iterations = 0;
   bool converged = false;

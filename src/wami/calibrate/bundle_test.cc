@@ -79,26 +79,31 @@ TEST(ResectFrame, RecoversThePoseThroughOutliers) {
   EXPECT_LT((start.centre - truth.centre).norm(), 3.0);  // depth along a narrow view is the weak direction
 }
 
-// A stretch of frames between solved ones (the tracking between keyframes): seven frames 40 m apart
-// along a straight line, the two at either end held at their true poses, the three in the middle
-// starting 8 m and 0.1 deg off under loose priors; each point is tracked over four consecutive frames
-// only. The local adjustment must leave the held frames and the intrinsics alone and bring the middle
-// frames back to where the images put them.
-TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
+// Seven frames 40 m apart along a line 2500 m up, looking down through a 1000 x 800 px, 5000 px camera, and the
+// points that groups of four of them see (0.3 px noise, the points' starts 3 m off).
+struct SevenFrames {
   BundleProblem bp;
+  std::vector<BundleFrame> truth;
+  std::vector<Rigid3d> true_pose;
+  std::vector<Eigen::Vector3d> true_points;
+};
+SevenFrames MakeSevenFrames() {
+  SevenFrames s;
+  BundleProblem& bp = s.bp;
+  std::vector<BundleFrame>& truth = s.truth;
+  std::vector<Rigid3d>& true_pose = s.true_pose;
+  std::vector<Eigen::Vector3d>& true_points = s.true_points;
   bp.intrinsics = Camera::Pinhole(1000, 800, 5000, 499.5, 399.5);
   bp.body_from_camera_nominal = Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitX()).toRotationMatrix();
-  std::vector<BundleFrame> truth(7);
+  truth.resize(7);
   for (int k = 0; k < 7; ++k) {
     truth[k].world_from_body_ins = Eigen::AngleAxisd(0.01 * k, Eigen::Vector3d::UnitZ()).toRotationMatrix();
     truth[k].attitude_correction = Eigen::Vector3d(0.001, -0.0005 * k, 0.0003);
     truth[k].centre = Eigen::Vector3d(40.0 * k - 120, 5, 2500);
   }
   bp.frames = truth;
-  std::vector<Rigid3d> true_pose;
   for (int k = 0; k < 7; ++k) true_pose.push_back(bp.CamFromWorld(k));
   Rng rng(5);
-  std::vector<Eigen::Vector3d> true_points;
   for (int first = 0; first + 4 <= 7; ++first)
     for (int n = 0; n < 120; ++n) {
       const Eigen::Vector3d x(rng.Uniform(-250, 250), rng.Uniform(-200, 200), rng.Uniform(0, 30));
@@ -113,6 +118,20 @@ TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
       bp.points.push_back(x + Eigen::Vector3d(rng.Normal(3), rng.Normal(3), rng.Normal(3)));
       bp.observations.insert(bp.observations.end(), obs.begin(), obs.end());
     }
+  return s;
+}
+
+// A stretch of frames between solved ones (the tracking between keyframes): seven frames (MakeSevenFrames),
+// the two at either end held at their true poses, the three in the middle
+// starting 8 m and 0.1 deg off under loose priors; each point is tracked over four consecutive frames
+// only. The local adjustment must leave the held frames and the intrinsics alone and bring the middle
+// frames back to where the images put them.
+TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
+  SevenFrames seven = MakeSevenFrames();
+  BundleProblem& bp = seven.bp;
+  const std::vector<BundleFrame>& truth = seven.truth;
+  const std::vector<Rigid3d>& true_pose = seven.true_pose;
+  const std::vector<Eigen::Vector3d>& true_points = seven.true_points;
   for (int k = 0; k < 7; ++k) {
     BundleFrame& f = bp.frames[k];
     f.fixed = k < 2 || k > 4;
@@ -145,6 +164,26 @@ TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
       if (a && b && bp.intrinsics.InImage(*b)) worst = std::max(worst, (*a - *b).norm());
     }
     EXPECT_LT(worst, 0.5) << "frame " << k;
+  }
+}
+
+// The distortion priors pull towards the nominal k1, k2 (a lab calibration), not towards 0: on this
+// narrow field (k2 = 1 moves the corner by 0.17 px) the images barely see k2, so the prior decides it.
+TEST(AdjustBundle, DistortionPriorsPullTowardsTheNominal) {
+  for (const double nominal_k2 : {0.0, 2.0}) {
+    SevenFrames s = MakeSevenFrames();
+    for (BundleFrame& f : s.bp.frames) f.fixed = true;
+    s.bp.intrinsics.params[camera_param::kK2] = nominal_k2;
+    s.bp.distortion_prior_mean = {0.0, nominal_k2};
+    BundleOptions bo;
+    bo.refine_focal = bo.refine_boresight = false;
+    bo.k2_sigma = 0.5;
+    bo.uncertainty = false;
+    const BundleSummary summary = AdjustBundle(bo, &s.bp);
+    EXPECT_EQ(summary.k2_sigma, 0.5);
+    EXPECT_NEAR(s.bp.intrinsics.params[camera_param::kK2], nominal_k2, 0.5) << nominal_k2;
+    EXPECT_NEAR(s.bp.intrinsics.params[camera_param::kK1], 0.0, 0.05) << nominal_k2;
+    EXPECT_LT(summary.final_rms_px, 0.5);
   }
 }
 
@@ -303,6 +342,24 @@ TEST(AdjustBundle, UncertaintyDescribesTheScatterOfTheEstimates) {
   EXPECT_LT(sigma_b, 2.0 * rms_b) << "boresight: RMS error " << rms_b << " rad, mean sigma " << sigma_b;
   std::printf("focal RMS error %.2f px, mean sigma %.2f px; boresight RMS error %.2e rad, mean sigma %.2e rad\n", rms_f, sigma_f, rms_b,
               sigma_b);
+}
+
+TEST(EffectiveK2Sigma, TightensWhereK2MovesTheCornerByManyPixels) {
+  BundleOptions o;
+  // CLIF-like: 28 deg across, the corner at r = 0.3015, where k2 = 1 moves it by 8000 r^5 = 19.9 px.
+  const Camera wide = Camera::Pinhole(4016, 2672, 8000, 2007.5, 1335.5);
+  const double r = std::hypot(2008.0, 1336.0) / 8000;
+  EXPECT_NEAR(EffectiveK2Sigma(o, wide), 1.0 / (8000 * std::pow(r, 5)), 1e-9);
+  EXPECT_NEAR(EffectiveK2Sigma(o, wide), 0.050, 0.001);
+  o.k2_corner_sigma_px = 4;
+  EXPECT_NEAR(EffectiveK2Sigma(o, wide), 0.201, 0.002);
+  // The demo's 9 deg field: k2 = 1 moves the corner by 0.06 px, and k2_sigma is the tighter bound.
+  EXPECT_EQ(EffectiveK2Sigma(BundleOptions(), Camera::Pinhole(1024, 768, 6500, 511.5, 383.5)), 1.0);
+  // An off-centre principal point: the farthest corner counts.
+  const Camera off = Camera::Pinhole(4016, 2672, 8000, 1000, 1335.5);
+  EXPECT_NEAR(EffectiveK2Sigma(BundleOptions(), off), 1.0 / (8000 * std::pow(std::hypot(3015.5, 1336.0) / 8000, 5)), 1e-9);
+  o.k2_corner_sigma_px = 0;
+  EXPECT_THROW(o.Check(), InvalidOption);
 }
 
 TEST(DriftLinkSigma, WhiteNoiseOnBothEndsAndAWalkBetween) {

@@ -255,6 +255,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
 
   BundleProblem bp;
   bp.intrinsics = camera->intrinsics;
+  bp.distortion_prior_mean = {camera->intrinsics.params[camera_param::kK1], camera->intrinsics.params[camera_param::kK2]};
   bp.body_from_camera_nominal = mount;
   // Keyframe cameras from the metadata, and their priors.
   std::vector<Rigid3d> meta(n);
@@ -844,7 +845,7 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
                           {"note", "frames with a camera of their own: keyframes, resected, tracked"}};
   j["bundle"] = {{"initial_rms_px", bundle.initial_rms_px}, {"final_rms_px", bundle.final_rms_px},
                  {"observations", bundle.observations}, {"dropped", bundle.dropped}, {"iterations", bundle.iterations},
-                 {"converged", bundle.converged}, {"seconds", bundle.seconds}};
+                 {"converged", bundle.converged}, {"seconds", bundle.seconds}, {"k2_prior_sigma", bundle.k2_sigma}};
   {
     const BundleUncertainty& u = bundle.uncertainty;
     auto num = [](double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(nullptr); };

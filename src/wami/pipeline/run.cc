@@ -281,7 +281,7 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}, {"gps_noise_m", co.gps_noise_m},
                          {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s},
                          {"refine_principal_point", co.bundle.refine_principal_point},
-                         {"k1_sigma", co.bundle.k1_sigma}, {"k2_sigma", co.bundle.k2_sigma}};
+                         {"k1_sigma", co.bundle.k1_sigma}, {"k2_sigma", co.bundle.k2_sigma}, {"k2_corner_sigma_px", co.bundle.k2_corner_sigma_px}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
