@@ -70,6 +70,7 @@ struct DetectOptions {
     v("track.min_speed_mps", track.min_speed_mps, "slower tracks are stationary changes, not movers, m/s");
     v("track.min_travel_m", track.min_travel_m, "tracks whose fitted motion covers less ground are not movers, m");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
+    v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");

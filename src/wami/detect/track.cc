@@ -22,6 +22,8 @@ void TrackOptions::Check() const {
   if (!(min_speed_mps >= 0 && min_speed_mps < dismount_max_speed_mps)) throw InvalidOption(fmt::format("track: min_speed_mps must be in [0, dismount_max_speed_mps), got {}", min_speed_mps));
   if (!(min_travel_m >= 0 && min_travel_m <= 1000)) throw InvalidOption(fmt::format("track: min_travel_m must be in [0, 1000], got {}", min_travel_m));
   if (fit_hits < 2 || fit_hits > 1000) throw InvalidOption(fmt::format("track: fit_hits must be in [2, 1000], got {}", fit_hits));
+  if (continue_hits < 2 || continue_hits > confirm_hits)
+    throw InvalidOption(fmt::format("track: continue_hits must be in [2, confirm_hits], got {}", continue_hits));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
     throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
 }
@@ -171,6 +173,7 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     return live_[a].hits.size() > live_[b].hits.size();
   });
   std::vector<char> drop(live_.size(), 0);
+  std::vector<std::size_t> handed_over;  // ended confirmed tracks a new track continues
   for (std::size_t i : order) {
     State& s = live_[i];
     const bool shares = std::any_of(s.hits.begin(), s.hits.end(), [&](const Hit& h) { return claimed.count(h.uid) > 0; });
@@ -181,8 +184,28 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     const bool updated = s.missed == 0 && s.hits.back().time_s == time_s;
     const bool dense = int(s.hits.size()) >= options_.confirm_hits &&
                        push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames;
-    if (!s.confirmed && updated && dense && Moving(s)) {
+    std::pair<std::ptrdiff_t, std::ptrdiff_t> continued{-1, -1};
+    if (!s.confirmed && updated && !dense && int(s.hits.size()) >= options_.continue_hits &&
+        push - s.hits[s.hits.size() - std::size_t(options_.continue_hits)].push < options_.continue_hits)
+      continued = Continued(s);
+    const bool continues = continued.first >= 0 || continued.second >= 0;
+    if (!s.confirmed && updated && (dense || continues) && Moving(s)) {
       s.confirmed = true;
+      if (continues) {
+        // One track for the mover: the one it continues hands over its id and path.
+        State& before = continued.first >= 0 ? live_[std::size_t(continued.first)] : ended_confirmed_[std::size_t(continued.second)];
+        Track path = before.past;
+        for (const Hit& h : before.hits) {
+          path.frames.push_back(h.det.frame), path.points.push_back(h.det.world), path.times_s.push_back(h.time_s);
+          path.mean_score += h.det.score;
+        }
+        s.id = before.id;
+        s.past = std::move(path);
+        before.handed_over = true;
+        if (continued.first >= 0) drop[std::size_t(continued.first)] = 1;
+        else handed_over.push_back(std::size_t(continued.second));
+        for (const Hit& h : before.hits) claimed.insert(h.uid);
+      }
       const std::string cls = ClassOf(s);
       // Its earlier positions are reported only as far back as the motion was tested: a long
       // stationary past is a parked car's, not this mover's.
@@ -224,6 +247,8 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       }
       s.hits.erase(s.hits.begin());
     }
+  std::sort(handed_over.begin(), handed_over.end());
+  for (auto it = handed_over.rbegin(); it != handed_over.rend(); ++it) ended_confirmed_.erase(ended_confirmed_.begin() + std::ptrdiff_t(*it));
   // End tracks that missed too long, and the hypotheses that lost their detections.
   std::vector<State> keep;
   for (std::size_t i = 0; i < live_.size(); ++i) {
@@ -264,6 +289,36 @@ std::ptrdiff_t MoverTracker::Predecessor(const State& s, const std::set<std::int
     const double dist = (p - first.det.world.head<2>()).norm();
     if (dist > 2 * Gate(s) || (ve - v).norm() > 0.5 * std::max(v.norm(), 1.0)) continue;
     if (best < 0 || dist < best_dist) best = std::ptrdiff_t(i), best_dist = dist;
+  }
+  return best;
+}
+
+std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s) const {
+  const Hit& first = s.hits.front();
+  Eigen::Vector2d v;
+  Predict(s, s.hits.back().time_s, &v);
+  const std::string cls = ClassOf(s);
+  double best_dist = 0;
+  std::pair<std::ptrdiff_t, std::ptrdiff_t> best{-1, -1};
+  auto consider = [&](const State& c, std::pair<std::ptrdiff_t, std::ptrdiff_t> where) {
+    const Hit& last = c.hits.back();
+    const std::int64_t gap = first.push - last.push;
+    if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + 2 || ClassOf(c) != cls) return;
+    Eigen::Vector2d vc;
+    Predict(c, last.time_s, &vc);
+    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max(vc.norm(), 1.0)) return;
+    const double dist = (first.det.world.head<2>() - last.det.world.head<2>()).norm();
+    if (dist > std::max(vc.norm(), v.norm()) * (first.time_s - last.time_s) + 2 * Gate(c)) return;
+    if ((best.first < 0 && best.second < 0) || dist < best_dist) best = where, best_dist = dist;
+  };
+  for (std::size_t i = 0; i < live_.size(); ++i)
+    if (live_[i].confirmed) consider(live_[i], {std::ptrdiff_t(i), -1});
+  // Ended tracks are in the order they ended, which is that of their last detections: the recent ones
+  // are at the back (those handed over end this frame and are skipped).
+  for (std::size_t i = ended_confirmed_.size(); i-- > 0;) {
+    const State& c = ended_confirmed_[i];
+    if (!c.handed_over && first.push - c.hits.back().push > options_.max_missed_frames + 2) break;
+    consider(c, {-1, std::ptrdiff_t(i)});
   }
   return best;
 }

@@ -11,6 +11,8 @@
 // assigned one to one, tracks with a velocity before new ones, nearest first; a lone detection pairs
 // with every detection in its reach (each pair a hypothesis), and the others start tracks. A track that
 // ended unconfirmed is taken back in by a confirmed track that continues its line (a blob that jumped).
+// A new track that starts where a confirmed track lost its line, within its reach at a similar speed (the
+// mover turned, or came out from behind a building), continues it after `continue_hits` detections.
 //
 // Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
 // times are the frames' time_s, seconds. Every frame must be pushed, with or without detections.
@@ -21,6 +23,7 @@
 #include <cstdint>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "wami/detect/change.h"
@@ -39,6 +42,8 @@ struct TrackOptions {
   double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers
   double min_travel_m = 1.0;           // ... and tracks whose motion over their last 8 positions covers less than this (or half the blob's length)
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
+  int continue_hits = 3;               // a track that starts where a confirmed one lost its line (a turn, an
+                                       // occlusion) is confirmed after this many detections on consecutive frames
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
@@ -82,6 +87,7 @@ class MoverTracker {
     std::vector<Hit> hits;  // the latest detections
     int missed = 0;  // frames in a row without a detection
     bool confirmed = false;
+    bool handed_over = false;  // a new track continues it (and ends it)
     Track past;      // a confirmed track's path beyond the detections it keeps whole
   };
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
@@ -98,6 +104,11 @@ class MoverTracker {
   // first detection at a similar velocity, and no confirmed track (`claimed` detections) holds any of
   // its detections. -1 when none.
   std::ptrdiff_t Predecessor(const State& s, const std::set<std::int64_t>& claimed) const;
+  // The confirmed track that `s` continues after a turn or an occlusion: its last detection 1 to
+  // max_missed_frames + 2 frames before s's first, s's start within the ground either could cover in
+  // between (plus two gates), at a similar speed, of the same class. {live_ index, -1}, {-1,
+  // ended_confirmed_ index}, or {-1, -1} when none.
+  std::pair<std::ptrdiff_t, std::ptrdiff_t> Continued(const State& s) const;
 };
 
 }  // namespace wami

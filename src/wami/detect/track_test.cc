@@ -129,6 +129,40 @@ TEST(Track, ATrackBrokenByAJumpOfTheBlobIsTakenBackIn) {
   EXPECT_EQ(tracks.size(), 1u);
 }
 
+TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
+  // A car at 12 m/s east turns north at frame 10 (its first step after the turn is 6 m off the line, out
+  // of the gate), and the stream ends 4 frames later: too few for a new track's 5 hits, enough for a
+  // track that continues a confirmed one. A second car that appears 60 m away at the same time, for as
+  // long, is out of reach of the first and stays unconfirmed.
+  auto run = [](const TrackOptions& o, std::set<std::int64_t>* tracks) {
+    MoverTracker tracker(o);
+    std::vector<Detection> all;
+    for (int k = 0; k < 14; ++k) {
+      std::vector<Detection> frame;
+      if (k < 10) frame.push_back(At(k, 6.0 * k, 0));
+      else frame.push_back(At(k, 60, 6.0 * (k - 9))), frame.push_back(At(k, 60, 60 + 6.0 * (k - 9)));
+      const std::vector<Detection> r = tracker.Push(0.5 * k, frame);
+      all.insert(all.end(), r.begin(), r.end());
+    }
+    for (const Detection& d : all) {
+      EXPECT_LT(d.world.y(), 50) << "the far car, frame " << d.frame;
+      if (tracks) tracks->insert(d.track);
+    }
+    if (tracks) {
+      const std::vector<Track> confirmed = tracker.ConfirmedTracks();
+      EXPECT_EQ(confirmed.size(), 1u);
+      if (!confirmed.empty()) EXPECT_EQ(confirmed[0].frames.size(), 14u);
+    }
+    return all.size();
+  };
+  std::set<std::int64_t> tracks;
+  EXPECT_EQ(run({}, &tracks), 14u);
+  EXPECT_EQ(tracks.size(), 1u);  // one track through the turn
+  TrackOptions without;
+  without.continue_hits = without.confirm_hits;
+  EXPECT_EQ(run(without, nullptr), 10u);
+}
+
 TEST(Track, AStraightLineWithGapsIsNoMover) {
   // What a chance alignment of clutter looks like: on a line, but found on only some frames.
   const std::set<int> found = {0, 2, 3, 5, 6, 8, 9, 11, 12, 14};
@@ -174,6 +208,8 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.min_speed_mps = 5; });
   bad([](TrackOptions& o) { o.min_travel_m = -1; });
   bad([](TrackOptions& o) { o.fit_hits = 1; });
+  bad([](TrackOptions& o) { o.continue_hits = 1; });
+  bad([](TrackOptions& o) { o.continue_hits = 6; });
   bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
 }
 
