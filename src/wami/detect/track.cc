@@ -158,6 +158,13 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});
       spawned.push_back(std::move(s));
     }
+  {
+    std::vector<Hit> frame;
+    for (std::size_t j = 0; j < detections.size(); ++j) frame.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});
+    recent_.push_back(std::move(frame));
+    // As far back as a confirmation reports (MaxReportDelayFrames).
+    if (int(recent_.size()) > MaxReportDelayFrames(options_)) recent_.erase(recent_.begin());
+  }
   next_uid_ += std::int64_t(detections.size());
   for (std::size_t i = 0; i < live_.size(); ++i)
     if (!track_taken[i]) ++live_[i].missed;
@@ -223,6 +230,10 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
         report.insert(report.begin(), earlier.begin(), earlier.end());
         ended_unconfirmed_.erase(ended_unconfirmed_.begin() + before);  // continued once only
       }
+      const std::vector<Hit> along = Retrodicted(s, claimed);
+      report.insert(report.end(), along.begin(), along.end());
+      s.hits.insert(s.hits.end(), along.begin(), along.end());
+      std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
       for (const Hit& h : report) {
         Detection d = h.det;
         d.track = s.id, d.cls = cls;
@@ -321,6 +332,28 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
     consider(c, {-1, std::ptrdiff_t(i)});
   }
   return best;
+}
+
+std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const std::set<std::int64_t>& claimed) const {
+  std::vector<Hit> out;
+  const std::size_t window = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
+  const LineFit f = FitLine(s.hits, window);
+  const double gate = Gate(s);
+  std::set<std::int64_t> have;
+  for (const Hit& h : s.hits) have.insert(h.push);
+  const std::int64_t first = s.hits[s.hits.size() - window].push - (options_.max_missed_frames + 1);
+  for (const std::vector<Hit>& frame : recent_) {
+    if (frame.empty() || frame.front().push < first || have.count(frame.front().push)) continue;
+    const Hit* best = nullptr;
+    double best_dist = gate;
+    for (const Hit& h : frame) {
+      if (claimed.count(h.uid)) continue;
+      const double d = (h.det.world.head<2>() - f.a - f.b * (h.time_s - f.t0)).norm();
+      if (d <= best_dist) best = &h, best_dist = d;
+    }
+    if (best) out.push_back(*best);
+  }
+  return out;
 }
 
 double MoverTracker::Gate(const State& s) const {

@@ -13,6 +13,7 @@
 // ended unconfirmed is taken back in by a confirmed track that continues its line (a blob that jumped).
 // A new track that starts where a confirmed track lost its line, within its reach at a similar speed (the
 // mover turned, or came out from behind a building), continues it after `continue_hits` detections.
+// When a track is confirmed, detections along its line on the frames it has none of are reported with it.
 //
 // Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
 // times are the frames' time_s, seconds. Every frame must be pushed, with or without detections.
@@ -97,6 +98,7 @@ class MoverTracker {
   TrackOptions options_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
+  std::vector<std::vector<Hit>> recent_;  // the latest frames' detections, oldest first (one entry per Push)
   std::vector<State> ended_confirmed_;
   std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's
                                           // track broken by a jump of its blob, which a later confirmed track may continue
@@ -109,6 +111,11 @@ class MoverTracker {
   // between (plus two gates), at a similar speed, of the same class. {live_ index, -1}, {-1,
   // ended_confirmed_ index}, or {-1, -1} when none.
   std::pair<std::ptrdiff_t, std::ptrdiff_t> Continued(const State& s) const;
+  // At confirmation: for each recent frame on which `s` has no detection, from max_missed_frames + 1
+  // frames before its first one on, the detection closest to s's fitted line within its gate that no
+  // confirmed track (`claimed`) holds: a mover's first detections that a rival hypothesis took, or that
+  // strayed from the line on the second frame.
+  std::vector<Hit> Retrodicted(const State& s, const std::set<std::int64_t>& claimed) const;
 };
 
 }  // namespace wami

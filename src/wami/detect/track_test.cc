@@ -151,7 +151,9 @@ TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
     if (tracks) {
       const std::vector<Track> confirmed = tracker.ConfirmedTracks();
       EXPECT_EQ(confirmed.size(), 1u);
-      if (!confirmed.empty()) EXPECT_EQ(confirmed[0].frames.size(), 14u);
+      if (!confirmed.empty()) {
+        EXPECT_EQ(confirmed[0].frames.size(), 14u);
+      }
     }
     return all.size();
   };
@@ -161,6 +163,23 @@ TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
   TrackOptions without;
   without.continue_hits = without.confirm_hits;
   EXPECT_EQ(run(without, nullptr), 10u);
+}
+
+TEST(Track, AConfirmedTrackReportsItsFirstDetectionThatARivalHypothesisHeld) {
+  // A car at 10 m/s whose first two blobs are 1.5 m behind and ahead of it: the pair they make predicts
+  // the third 4.5 m off (out of the gate), so the track that is confirmed starts at frame 1, and the pair
+  // that held frame 0 ends with it. Frame 0 lies 1.5 m from the confirmed track's line: reported too.
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames;
+  for (int k = 0; k < 10; ++k) {
+    const double x = 5.0 * k + (k == 0 ? -1.5 : k == 1 ? 1.5 : 0.0);
+    for (const Detection& d : tracker.Push(0.5 * k, {At(k, x, 0), At(k, 200, 200)})) {
+      EXPECT_LT(d.world.x(), 100) << d.frame;
+      frames.insert(d.frame);
+    }
+  }
+  EXPECT_EQ(frames.size(), 10u);
+  EXPECT_EQ(frames.count(0), 1u);
 }
 
 TEST(Track, AStraightLineWithGapsIsNoMover) {
