@@ -312,6 +312,12 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (first_radius == 0) first_radius = std::max(60.0, std::isfinite(fit.spread_m) ? 2 * fit.spread_m : 60.0);
   spdlog::info("calibrate: ground plane z = {:.0f} m; the metadata's aim points spread {:.0f} m RMS; first matching window {:.0f} m",
                result.ground_z, fit.spread_m, first_radius);
+  if (options.bundle.refine_distortion) {
+    const double k2_sigma = EffectiveK2Sigma(options.bundle, camera->intrinsics);
+    if (k2_sigma < options.bundle.k2_sigma)
+      spdlog::info("calibrate: k2 prior 1-sigma {:.3f} ({} px of k2's shift of the farthest image corner; k2_sigma {})", k2_sigma,
+                   options.bundle.k2_corner_sigma_px, options.bundle.k2_sigma);
+  }
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
   GroundFeatureOptions keyframe_fo = fo;
