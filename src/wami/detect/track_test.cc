@@ -142,6 +142,7 @@ TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
       if (k < 10) frame.push_back(At(k, 6.0 * k, 0));
       else frame.push_back(At(k, 60, 6.0 * (k - 9))), frame.push_back(At(k, 60, 60 + 6.0 * (k - 9)));
       const std::vector<Detection> r = tracker.Push(0.5 * k, frame);
+      for (const Detection& d : r) EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames(o)) << d.frame;
       all.insert(all.end(), r.begin(), r.end());
     }
     for (const Detection& d : all) {
@@ -175,6 +176,7 @@ TEST(Track, AConfirmedTrackReportsItsFirstDetectionThatARivalHypothesisHeld) {
     const double x = 5.0 * k + (k == 0 ? -1.5 : k == 1 ? 1.5 : 0.0);
     for (const Detection& d : tracker.Push(0.5 * k, {At(k, x, 0), At(k, 200, 200)})) {
       EXPECT_LT(d.world.x(), 100) << d.frame;
+      EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
       frames.insert(d.frame);
     }
   }
