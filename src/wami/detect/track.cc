@@ -63,6 +63,12 @@ LineFit FitLine(const Hits& hits, std::size_t n) {
       [&](std::size_t i) -> Eigen::Vector2d { return hits[first + i].det.world.template head<2>(); });
 }
 
+// A detection appended to a track's path (mean_score holds the sum of the scores until ConfirmedTracks).
+void AppendToPath(Track* path, const Detection& det, double time_s) {
+  path->frames.push_back(det.frame), path->points.push_back(det.world), path->times_s.push_back(time_s);
+  path->mean_score += det.score;
+}
+
 }  // namespace
 
 MoverTracker::MoverTracker(const TrackOptions& options) : options_(options) { options_.Check(); }
@@ -180,7 +186,6 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     return live_[a].hits.size() > live_[b].hits.size();
   });
   std::vector<char> drop(live_.size(), 0);
-  std::vector<std::size_t> handed_over;  // ended confirmed tracks a new track continues
   for (std::size_t i : order) {
     State& s = live_[i];
     const bool shares = std::any_of(s.hits.begin(), s.hits.end(), [&](const Hit& h) { return claimed.count(h.uid) > 0; });
@@ -201,17 +206,10 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       if (continues) {
         // One track for the mover: the one it continues hands over its id and path.
         State& before = continued.first >= 0 ? live_[std::size_t(continued.first)] : ended_confirmed_[std::size_t(continued.second)];
-        Track path = before.past;
-        for (const Hit& h : before.hits) {
-          path.frames.push_back(h.det.frame), path.points.push_back(h.det.world), path.times_s.push_back(h.time_s);
-          path.mean_score += h.det.score;
-        }
         s.id = before.id;
-        s.past = std::move(path);
-        before.handed_over = true;
-        if (continued.first >= 0) drop[std::size_t(continued.first)] = 1;
-        else handed_over.push_back(std::size_t(continued.second));
-        for (const Hit& h : before.hits) claimed.insert(h.uid);
+        s.past = before.past;
+        for (const Hit& h : before.hits) AppendToPath(&s.past, h.det, h.time_s), claimed.insert(h.uid);
+        before.handed_over = true;  // ends this frame
       }
       const std::string cls = ClassOf(s);
       // Its earlier positions are reported only as far back as the motion was tested: a long
@@ -253,18 +251,16 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     while (s.hits.size() > kKeptHits) {
       if (s.confirmed) {
         const Hit& h = s.hits.front();
-        s.past.frames.push_back(h.det.frame), s.past.points.push_back(h.det.world), s.past.times_s.push_back(h.time_s);
-        s.past.mean_score += h.det.score;  // a sum until ConfirmedTracks
+        AppendToPath(&s.past, h.det, h.time_s);
       }
       s.hits.erase(s.hits.begin());
     }
-  std::sort(handed_over.begin(), handed_over.end());
-  for (auto it = handed_over.rbegin(); it != handed_over.rend(); ++it) ended_confirmed_.erase(ended_confirmed_.begin() + std::ptrdiff_t(*it));
+  std::erase_if(ended_confirmed_, [](const State& s) { return s.handed_over; });
   // End tracks that missed too long, and the hypotheses that lost their detections.
   std::vector<State> keep;
   for (std::size_t i = 0; i < live_.size(); ++i) {
     State& s = live_[i];
-    if (drop[i]) continue;
+    if (drop[i] || s.handed_over) continue;
     // A single detection only waits for its partner while the partner can still be in reach.
     const int max_missed = s.hits.size() == 1 ? std::min(options_.max_missed_frames, 1) : options_.max_missed_frames;
     if (s.missed > max_missed) {
@@ -325,11 +321,10 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   for (std::size_t i = 0; i < live_.size(); ++i)
     if (live_[i].confirmed) consider(live_[i], {std::ptrdiff_t(i), -1});
   // Ended tracks are in the order they ended, which is that of their last detections: the recent ones
-  // are at the back (those handed over end this frame and are skipped).
+  // are at the back.
   for (std::size_t i = ended_confirmed_.size(); i-- > 0;) {
-    const State& c = ended_confirmed_[i];
-    if (!c.handed_over && first.push - c.hits.back().push > options_.max_missed_frames + 2) break;
-    consider(c, {-1, std::ptrdiff_t(i)});
+    if (first.push - ended_confirmed_[i].hits.back().push > options_.max_missed_frames + 2) break;
+    consider(ended_confirmed_[i], {-1, std::ptrdiff_t(i)});
   }
   return best;
 }
@@ -375,10 +370,7 @@ std::vector<Track> MoverTracker::ConfirmedTracks() const {
     Track t = s.past;
     t.id = s.id;
     t.cls = ClassOf(s);
-    for (const Hit& h : s.hits) {
-      t.frames.push_back(h.det.frame), t.points.push_back(h.det.world), t.times_s.push_back(h.time_s);
-      t.mean_score += h.det.score;
-    }
+    for (const Hit& h : s.hits) AppendToPath(&t, h.det, h.time_s);
     t.mean_score /= double(t.frames.size());
     const LineFit f = FitLine(
         t.frames.size(), [&](std::size_t i) { return t.times_s[i]; }, [&](std::size_t i) -> Eigen::Vector2d { return t.points[i].head<2>(); });
