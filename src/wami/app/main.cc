@@ -213,8 +213,8 @@ int main(int argc, char** argv) {
   calibrate->add_option("--terrain-cell", calibrate_options.terrain_cell_m, "terrain model cell, m (the median tie-point height in it)");
   calibrate->add_option("--search-radius", calibrate_options.matching.search_radius_m, "first matching window around the metadata's prediction, m; 0 = from the stare spread");
   calibrate->add_option("--threads", calibrate_options.bundle.threads, "bundle adjustment threads");
-  calibrate->add_option("--k1-sigma", calibrate_options.bundle.k1_sigma, "1-sigma of the prior pulling k1 towards 0");
-  calibrate->add_option("--k2-sigma", calibrate_options.bundle.k2_sigma, "1-sigma of the prior pulling k2 towards 0");
+  calibrate->add_option("--k1-sigma", calibrate_options.bundle.k1_sigma, "1-sigma of the prior pulling k1 towards the nominal camera's");
+  calibrate->add_option("--k2-sigma", calibrate_options.bundle.k2_sigma, "1-sigma of the prior pulling k2 towards the nominal camera's");
   calibrate->add_option("--k2-corner-sigma-px", calibrate_options.bundle.k2_corner_sigma_px,
                         "the k2 prior's 1-sigma is also at most this many pixels of k2's shift of the farthest image corner");
   calibrate->add_flag("--refine-principal-point", calibrate_options.bundle.refine_principal_point,

@@ -42,7 +42,7 @@ struct Reprojection {
   Eigen::Vector2d pixel;
 };
 
-// Weak zero-mean priors on k1, k2 (entries 3 and 4 of the intrinsics block).
+// Weak priors on k1, k2 (entries 3 and 4 of the intrinsics block) about the nominal camera's values.
 struct DistortionPrior {
   double k1, k2, inv_k1, inv_k2;
   template <typename T>

@@ -312,12 +312,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   if (first_radius == 0) first_radius = std::max(60.0, std::isfinite(fit.spread_m) ? 2 * fit.spread_m : 60.0);
   spdlog::info("calibrate: ground plane z = {:.0f} m; the metadata's aim points spread {:.0f} m RMS; first matching window {:.0f} m",
                result.ground_z, fit.spread_m, first_radius);
-  if (options.bundle.refine_distortion) {
-    const double k2_sigma = EffectiveK2Sigma(options.bundle, camera->intrinsics);
-    if (k2_sigma < options.bundle.k2_sigma)
-      spdlog::info("calibrate: k2 prior 1-sigma {:.3f} ({} px of k2's shift of the farthest image corner; k2_sigma {})", k2_sigma,
-                   options.bundle.k2_corner_sigma_px, options.bundle.k2_sigma);
-  }
   GroundFeatureOptions fo = options.features;
   fo.ground_z = result.ground_z;
   GroundFeatureOptions keyframe_fo = fo;
@@ -446,6 +440,9 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
                  pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
                  result.bundle.dropped, result.bundle.seconds);
+    if (options.bundle.refine_distortion && result.bundle.k2_sigma < options.bundle.k2_sigma)
+      spdlog::info("calibrate pass {}: k2 prior 1-sigma {:.3f} ({} px of k2's shift of the farthest image corner; k2_sigma {})",
+                   pass + 1, result.bundle.k2_sigma, options.bundle.k2_corner_sigma_px, options.bundle.k2_sigma);
     if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
       spdlog::info("calibrate pass {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg, covariance {:.1f} s",
                    pass + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
