@@ -34,6 +34,7 @@ void ModelChangeOptions::Check() const {
   if (neighbourhood_px < 0 || neighbourhood_px > 5) fail(fmt::format("model.neighbourhood_px must be in [0, 5], got {}", neighbourhood_px));
   if (!(spread_floor_grey > 0 && spread_floor_grey < 100)) fail("model.spread_floor_grey must be in (0, 100)");
   if (!(filled_spread_factor >= 1 && filled_spread_factor < 100)) fail("model.filled_spread_factor must be in [1, 100)");
+  if (!(depth_edge_m >= 0 && depth_edge_m < 1e4)) fail(fmt::format("model.depth_edge_m must be in [0, 1e4), got {}", depth_edge_m));
   if (fit_samples < 200) fail(fmt::format("model.fit_samples must be >= 200, got {}", fit_samples));
 }
 
@@ -68,6 +69,19 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
       for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
     }
   });
+  // Occlusion edges: the range spread over the neighbourhood (NaN, no surface, counts as no spread).
+  cv::Mat edge;
+  const bool edges = o.depth_edge_m > 0 && n > 0 && !view.range.empty();
+  if (edges) {
+    cv::Mat near, far;
+    cv::Mat r = view.range.clone();
+    cv::patchNaNs(r, 0);
+    const cv::Mat box = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * n + 1, 2 * n + 1));
+    cv::dilate(r, far, box);
+    cv::patchNaNs(r = view.range.clone(), 1e30);
+    cv::erode(r, near, box);
+    edge = ((far - near) > o.depth_edge_m) & (far > 0) & (near < 1e29);
+  }
   out.z.create(rows, cols, CV_32F);
   const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
@@ -86,6 +100,21 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
             best[std::size_t(c)] = std::abs(d) < std::abs(best[std::size_t(c)]) ? d : best[std::size_t(c)];
           }
         }
+      if (edges) {
+        // Between the lowest and the highest prediction nearby: no deviation (a mixed pixel).
+        const std::uint8_t* er = edge.ptr<std::uint8_t>(r);
+        for (int c = 0; c < cols; ++c) {
+          if (!er[c]) continue;
+          float lo = kFar, hi = -kFar;
+          for (int dr = -n; dr <= n; ++dr)
+            for (int dc = -n; dc <= n; ++dc) {
+              const float p = centre[std::ptrdiff_t(dr) * pw + dc + c];
+              if (p == kFar) continue;
+              lo = std::min(lo, p), hi = std::max(hi, p);
+            }
+          if (lo <= obs[c] && obs[c] <= hi) best[std::size_t(c)] = 0;
+        }
+      }
       const float* e = view.expected.ptr<float>(r);
       const float* sp = view.spread.ptr<float>(r);
       const float* lo = view.q05.ptr<float>(r);

@@ -62,6 +62,9 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
 
 struct ModelChangeOptions {
   int neighbourhood_px = 1;      // residual against the closest prediction within +-n px: absorbs model misregistration
+  double depth_edge_m = 2.0;     // where the rendered range varies more than this within +-n px (an occlusion edge), a
+                                 // pixel may mix the near and far surfaces: any grey level between the neighbourhood's
+                                 // predictions is no change (0 = off)
   double spread_floor_grey = 1.5; // sigma never below this (grey levels of the model)
   double filled_spread_factor = 3; // texels filled from neighbours are trusted this much less
   int fit_samples = 20000;       // about this many evenly strided pixels feed the frame's gain/offset fit (2 unknowns)
@@ -78,6 +81,8 @@ struct ModelChange {
 // The 3D method: `view` is the textured model rendered from the frame's camera (expected, spread,
 // q05/q95, mask). Positive deviations are scaled by the upper tail of the texel's distribution
 // ((q95 - median) / 1.645, so glinting texels tolerate their glints), negative ones by the lower tail.
+// At occlusion edges (view.range spread over depth_edge_m within the neighbourhood) the deviation is from
+// the interval the neighbourhood's predictions span: the edge pixel sees part of each surface.
 // Runs its rows in parallel in the calling task arena.
 ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& options);
 

@@ -73,6 +73,7 @@ struct DetectOptions {
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
+    v("model.depth_edge_m", model.depth_edge_m, "3d: at occlusion edges (range spread over this within the neighbourhood) any grey level between the nearby predictions is no change, m (0 = off)");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
     v("model.fit_samples", model.fit_samples, "3d: about this many evenly strided pixels feed the gain/offset fit");

@@ -10,6 +10,7 @@
 #include "wami/detect/baseline2d.h"
 #include "wami/detect/change.h"
 #include "wami/detect/detect.h"
+#include "wami/texture/texel_stats.h"
 #include "wami/texture/test_scene.h"
 #include "wami/texture/texture_model.h"
 
@@ -95,6 +96,42 @@ TEST(Detect, TheModelFindsTheVehicleWhereTheTowerFoolsThe2dBaseline) {
   EXPECT_LE(fa3d, 10);
   EXPECT_LT(3 * fa3d, fa2d) << "the 2D baseline's registration cannot hold the tower and its shadow still";
   EXPECT_GT(near_tower2d, near_tower);
+}
+
+// A roof (bright, 100 m away) beside the ground (dark, 130 m) in the top rows; below, a painted edge on
+// flat ground (the same grey levels, one range). Column 10 sees part of each side.
+TEST(ChangeAgainstModel, AnOcclusionEdgePixelMayMixItsSurfacesAndATextureEdgeMayNot) {
+  const int n = 20;
+  RenderedView view;
+  view.expected.create(n, n, CV_32F), view.spread.create(n, n, CV_32F), view.q05.create(n, n, CV_32F);
+  view.q95.create(n, n, CV_32F), view.range.create(n, n, CV_32F), view.mask.create(n, n, CV_8U);
+  cv::Mat frame(n, n, CV_32F);
+  for (int r = 0; r < n; ++r)
+    for (int c = 0; c < n; ++c) {
+      const bool left = c < 10, occlusion = r < 10;
+      const float e = left ? 200.0f : 50.0f;
+      view.expected.at<float>(r, c) = e, view.spread.at<float>(r, c) = 2;
+      view.q05.at<float>(r, c) = e - 3.3f, view.q95.at<float>(r, c) = e + 3.3f;
+      view.range.at<float>(r, c) = occlusion && left ? 100.0f : 130.0f;
+      view.mask.at<std::uint8_t>(r, c) = kTexelObserved;
+      frame.at<float>(r, c) = c == 10 ? 125.0f : e;
+    }
+  frame.at<float>(5, 11) = 250;  // a bright mover's pixel beside the edge: brighter than either side
+  const ModelChange change = ChangeAgainstModel(frame, view, {});
+  ModelChangeOptions off;
+  off.depth_edge_m = 0;
+  const ModelChange without = ChangeAgainstModel(frame, view, off);
+  for (int r = 1; r < n - 1; ++r) {
+    SCOPED_TRACE(r);
+    EXPECT_GT(std::abs(without.z.at<float>(r, 10)), 20);
+    if (r < 9) EXPECT_EQ(change.z.at<float>(r, 10), 0.0f);  // mixed at the occlusion edge: no change
+    if (r > 10) EXPECT_GT(std::abs(change.z.at<float>(r, 10)), 20);  // a texture edge is no occlusion
+    EXPECT_NEAR(change.z.at<float>(r, 3), 0.0f, 1e-3);
+  }
+  EXPECT_GT(change.z.at<float>(5, 11), 20);  // beyond both surfaces' grey levels: still a change
+  ModelChangeOptions bad;
+  bad.depth_edge_m = -1;
+  EXPECT_THROW(bad.Check(), InvalidOption);
 }
 
 TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
