@@ -109,7 +109,24 @@ bool MoverTracker::Moving(const State& s) const {
   const double travel = std::max(options_.min_travel_m, 0.5 * lengths[lengths.size() / 2]);
   // Motion is a straight line: a track that jumped onto another blob is not moving, it is confused.
   const double gate = Gate(s);
-  return f.b.norm() >= options_.min_speed_mps && f.b.norm() * span >= travel && residual2 <= gate * gate;
+  // The speed from the median of the pairwise slopes per axis (Theil-Sen), not the least-squares line:
+  // a change that stands still and jumps once onto a neighbouring blob (a parked car's shadow and body)
+  // does not move.
+  std::vector<double> sx, sy;
+  for (std::size_t i = first; i < s.hits.size(); ++i)
+    for (std::size_t j = i + 1; j < s.hits.size(); ++j) {
+      const double dt = s.hits[j].time_s - s.hits[i].time_s;
+      if (dt <= 0) continue;
+      const Eigen::Vector2d d = (s.hits[j].det.world - s.hits[i].det.world).head<2>() / dt;
+      sx.push_back(d.x()), sy.push_back(d.y());
+    }
+  if (sx.empty()) return false;
+  auto median = [](std::vector<double>& v) {  // the mean of the middle two for an even count, as Theil-Sen's
+    std::sort(v.begin(), v.end());
+    return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+  };
+  const Eigen::Vector2d b(median(sx), median(sy));
+  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate;
 }
 
 std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {

@@ -235,4 +235,25 @@ TEST(Track, EachBoundIsChecked) {
 }
 
 }  // namespace
+// A parked car's change 4.2 m long stands still for four frames, then the blob jumps 2.5 m onto its
+// other half (its shadow, its body) as the segment ends. A least-squares line through the five makes
+// that 1.1 m/s over 2 s (2.2 m, past half the blob's length); the median of the pairwise slopes sees
+// it standing.
+TEST(Track, AStandingChangeThatJumpsOnceIsNotAMover) {
+  const double y[] = {-106.32, -106.23, -105.79, -106.18, -103.65};
+  std::vector<Detection> dets;
+  std::map<std::int64_t, double> times;
+  for (int k = 0; k < 5; ++k) {
+    times[k] = 0.5 * k;
+    Detection d = At(k, 35.2, y[k]);
+    d.length_m = 4.2;
+    dets.push_back(d);
+  }
+  DetectOptions o;
+  EXPECT_TRUE(ConfirmMovers(o, dets, times).empty());
+  // The same blobs on a car that drives 2.5 m a frame are reported.
+  for (Detection& d : dets) d.world.x() += 2.5 * double(d.frame);
+  EXPECT_EQ(ConfirmMovers(o, dets, times).size(), dets.size());
+}
+
 }  // namespace wami
