@@ -73,13 +73,12 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   cv::Mat edge;
   const bool edges = o.depth_edge_m > 0 && n > 0 && !view.range.empty();
   if (edges) {
-    cv::Mat near, far;
-    cv::Mat r = view.range.clone();
-    cv::patchNaNs(r, 0);
     const cv::Mat box = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * n + 1, 2 * n + 1));
-    cv::dilate(r, far, box);
-    cv::patchNaNs(r = view.range.clone(), 1e30);
-    cv::erode(r, near, box);
+    cv::Mat no_far = view.range.clone(), no_near = view.range.clone(), far, near;
+    cv::patchNaNs(no_far, 0);
+    cv::patchNaNs(no_near, 1e30);
+    cv::dilate(no_far, far, box);
+    cv::erode(no_near, near, box);
     edge = ((far - near) > o.depth_edge_m) & (far > 0) & (near < 1e29);
   }
   out.z.create(rows, cols, CV_32F);

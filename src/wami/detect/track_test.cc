@@ -234,7 +234,6 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
 }
 
-}  // namespace
 // A parked car's change 4.2 m long stands still for four frames, then the blob jumps 2.5 m onto its
 // other half (its shadow, its body) as the segment ends. A least-squares line through the five makes
 // that 1.1 m/s over 2 s (2.2 m, past half the blob's length); the median of the pairwise slopes sees
@@ -256,4 +255,5 @@ TEST(Track, AStandingChangeThatJumpsOnceIsNotAMover) {
   EXPECT_EQ(ConfirmMovers(o, dets, times).size(), dets.size());
 }
 
+}  // namespace
 }  // namespace wami
