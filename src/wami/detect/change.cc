@@ -69,7 +69,9 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
       for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
     }
   });
-  // Occlusion edges: the range spread over the neighbourhood (NaN, no surface, counts as no spread).
+  // Occlusion edges: the range spread over the neighbourhood. NaN (no surface) counts as no spread: it
+  // is patched to 0 for the farthest and to 1e30 for the nearest, so a neighbourhood without any surface
+  // spreads by -1e30.
   cv::Mat edge;
   const bool edges = o.depth_edge_m > 0 && n > 0 && !view.range.empty();
   if (edges) {
@@ -79,7 +81,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
     cv::patchNaNs(no_near, 1e30);
     cv::dilate(no_far, far, box);
     cv::erode(no_near, near, box);
-    edge = ((far - near) > o.depth_edge_m) & (far > 0) & (near < 1e29);
+    edge = (far - near) > o.depth_edge_m;
   }
   out.z.create(rows, cols, CV_32F);
   const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
