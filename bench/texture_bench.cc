@@ -25,7 +25,7 @@ Fixture* g_fixture = nullptr;
 void BM_RenderCamera(benchmark::State& state) {
   Fixture& f = *g_fixture;
   tbb::task_arena arena(int(state.range(0)));
-  const RenderLayers layers{true, state.range(1) != 0, state.range(2) != 0};
+  const RenderLayers layers{state.range(3) != 0, state.range(1) != 0, state.range(2) != 0};
   for (auto _ : state) {
     RenderedView v = RenderPerspective(*f.textured.scene, f.textured.surface(), *f.rays, f.pose, layers, arena);
     benchmark::DoNotOptimize(v.expected.data);
@@ -34,7 +34,7 @@ void BM_RenderCamera(benchmark::State& state) {
   state.counters["Mpx/s"] = benchmark::Counter(double(c.width) * c.height * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
 }
 // quantiles 1 is what `wami detect` renders (q05/q95 beside the median and spread).
-BENCHMARK(BM_RenderCamera)->ArgNames({"threads", "normals", "quantiles"})->Args({1, 0, 0})->Args({2, 0, 0})->Args({2, 1, 0})->Args({2, 0, 1})->UseRealTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RenderCamera)->ArgNames({"threads", "normals", "quantiles", "texture"})->Args({1, 0, 0, 1})->Args({2, 0, 0, 1})->Args({2, 1, 0, 1})->Args({2, 0, 1, 1})->Args({2, 0, 0, 0})->Args({1, 0, 0, 0})->UseRealTime()->Unit(benchmark::kMillisecond);
 
 void BM_RenderOrtho(benchmark::State& state) {
   Fixture& f = *g_fixture;

@@ -20,5 +20,18 @@ TEST(RayGrid, MatchesTheCameraModelToAHundredthOfAPixel) {
     }
 }
 
+TEST(RayGrid, ThePixelCentreShortcutGivesTheSameNumbers) {
+  Camera cam = Camera::Pinhole(320, 240, 900, 163.5, 117.25);
+  cam.params[camera_param::kK1] = -0.4;
+  const RayGrid grid(cam);
+  for (int row : {0, 1, 117, 238, 239})
+    for (int col : {0, 1, 163, 318, 319}) {
+      const Eigen::Vector3f a = grid.Direction(float(col), float(row)), b = grid.PixelCentreDirection(col, row);
+      EXPECT_EQ(a.x(), b.x()) << col << "," << row;
+      EXPECT_EQ(a.y(), b.y()) << col << "," << row;
+      EXPECT_EQ(a.z(), b.z());
+    }
+}
+
 }  // namespace
 }  // namespace wami

@@ -2,6 +2,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "wami/core/error.h"
@@ -51,6 +52,31 @@ TEST(TexelAtlas, PointsLandInTheSubTriangleHoldingThem) {
     ASSERT_LT(k, atlas.texel_count());
     // Inside a sub-triangle of leg 1/r, a point is within 2/3 of a leg's diagonal of its centroid.
     EXPECT_LE((centre[k] - Eigen::Vector2f(b1, b2)).norm(), 0.75f * std::sqrt(2.0f) / float(r) + 1e-5f);
+  }
+}
+
+TEST(TexelAtlas, SixteenLanesAtOnceGiveTheSameTexelsAsOneAtATime) {
+  std::mt19937 rng(5);
+  std::vector<std::uint8_t> resolution(300);
+  for (std::uint8_t& r : resolution) r = std::uint8_t(1 + rng() % TexelAtlas::kMaxResolution);
+  resolution[0] = 1, resolution[1] = TexelAtlas::kMaxResolution;
+  const TexelAtlas atlas = TexelAtlas::FromResolutions(resolution, 0.5);
+  std::uniform_real_distribution<float> u(-0.01f, 1.01f);  // a little off the triangle too: clamped
+  for (int n = 0; n < 2000; ++n) {
+    int active[16];
+    unsigned triangle[16];
+    float b1[16], b2[16];
+    for (int k = 0; k < 16; ++k) {
+      active[k] = rng() % 5 ? -1 : 0;
+      triangle[k] = active[k] ? unsigned(rng() % resolution.size()) : 0xdeadbeefu;  // inactive lanes hold garbage
+      b1[k] = active[k] ? u(rng) : std::numeric_limits<float>::quiet_NaN();
+      b2[k] = u(rng);
+      if (k % 4 == 0 && active[k]) b2[k] = 1.0f - b1[k];  // on the hypotenuse
+    }
+    std::uint32_t texel[16];
+    atlas.TexelsAt16(active, triangle, b1, b2, texel);
+    for (int k = 0; k < 16; ++k)
+      ASSERT_EQ(texel[k], active[k] ? atlas.TexelAt(triangle[k], b1[k], b2[k]) : 0u) << "lane " << k;
   }
 }
 
