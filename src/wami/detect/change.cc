@@ -5,7 +5,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
+#include <memory>
 #include <opencv2/imgproc.hpp>
 
 #include "wami/core/error.h"
@@ -15,7 +17,26 @@
 namespace wami {
 namespace {
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+constexpr float kFar = 1e30f;  // a prediction that is never the closest: where there is none
+
+// One row of z from its deviations: over the texel's own tail on the deviation's side, at least its
+// spread and the floor (NaNs ignored); times the gain (and the filled-texel factor). A plain function
+// with every operand loaded unconditionally, so that the loop has no branch and vectorises.
+void ZRow(int cols, const float* dev, const float* expected, const float* spread, const float* q05, const float* q95,
+          const std::uint8_t* mask, const float* predicted, float floor, float gain, float filled_gain, float* z) {
+  const float inv_z = 1.0f / 1.645f;
+  for (int c = 0; c < cols; ++c) {
+    const float upper = (q95[c] - expected[c]) * inv_z, lower = (expected[c] - q05[c]) * inv_z;
+    const float tail = dev[c] > 0 ? upper : lower;
+    float sigma = floor;
+    sigma = spread[c] > sigma ? spread[c] : sigma;
+    sigma = tail > sigma ? tail : sigma;
+    sigma *= mask[c] == kTexelFilled ? filled_gain : gain;
+    const float zc = dev[c] / sigma;
+    z[c] = predicted[c] == kFar ? kNaN : zc;
+  }
 }
+}  // namespace
 
 void BlobOptions::Check() const {
   auto fail = [](const std::string& what) { throw InvalidOption("detect: " + what); };
@@ -56,40 +77,61 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   const float g = float(out.gain), b = float(out.offset);
   // Predictions padded by n pixels each way. Where there is none (and beyond the frame) the padding
   // holds kFar, which is never the closest, so the loops below need no bounds or NaN tests and vectorise.
-  constexpr float kFar = 1e30f;
   const int n = o.neighbourhood_px;
   const int pw = cols + 2 * n;
-  std::vector<float> padded(std::size_t(rows + 2 * n) * std::size_t(pw), kFar);
+  const std::size_t padded_size = std::size_t(rows + 2 * n) * std::size_t(pw);
+  // Only the padding is filled up front; the rows' insides are written below (these buffers are large).
+  const std::unique_ptr<float[]> padded(new float[padded_size]);
+  const auto fill_padding = [&](float* buffer, float value) {
+    std::fill(buffer, buffer + std::size_t(n) * std::size_t(pw), value);
+    std::fill(buffer + std::size_t(rows + n) * std::size_t(pw), buffer + padded_size, value);
+  };
+  fill_padding(padded.get(), kFar);
+  // Occlusion edges: the range spread over the neighbourhood. No surface (NaN, or beyond the frame)
+  // counts as no spread: 0 for the farthest and kFar for the nearest, so a neighbourhood without any
+  // surface spreads by -kFar.
+  const bool edges = o.depth_edge_m > 0 && n > 0 && !view.range.empty();
+  std::unique_ptr<float[]> range_far, range_near;
+  if (edges) {
+    range_far.reset(new float[padded_size]), range_near.reset(new float[padded_size]);
+    fill_padding(range_far.get(), 0.0f), fill_padding(range_near.get(), kFar);
+  }
   // Rows in parallel, in the caller's task arena.
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
     for (int r = rr.begin(); r != rr.end(); ++r) {
       const float* e = view.expected.ptr<float>(r);
       const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
-      float* p = padded.data() + std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      const std::size_t at = std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      float* p = padded.get() + at;
+      std::fill(p - n, p, kFar), std::fill(p + cols, p + cols + n, kFar);
       for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
+      if (!edges) continue;
+      const float* rg = view.range.ptr<float>(r);
+      float* f = range_far.get() + at;
+      float* nr = range_near.get() + at;
+      std::fill(f - n, f, 0.0f), std::fill(f + cols, f + cols + n, 0.0f);
+      std::fill(nr - n, nr, kFar), std::fill(nr + cols, nr + cols + n, kFar);
+      for (int c = 0; c < cols; ++c) {
+        const bool known = rg[c] == rg[c];
+        f[c] = known ? rg[c] : 0.0f, nr[c] = known ? rg[c] : kFar;
+      }
     }
   });
-  // Occlusion edges: the range spread over the neighbourhood. NaN (no surface) counts as no spread: it
-  // is patched to 0 for the farthest and to 1e30 for the nearest, so a neighbourhood without any surface
-  // spreads by -1e30.
-  cv::Mat edge;
-  const bool edges = o.depth_edge_m > 0 && n > 0 && !view.range.empty();
-  if (edges) {
-    const cv::Mat box = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * n + 1, 2 * n + 1));
-    cv::Mat no_far = view.range.clone(), no_near = view.range.clone(), far, near;
-    cv::patchNaNs(no_far, 0);
-    cv::patchNaNs(no_near, 1e30);
-    cv::dilate(no_far, far, box);
-    cv::erode(no_near, near, box);
-    edge = (far - near) > o.depth_edge_m;
-  }
   out.z.create(rows, cols, CV_32F);
-  const float floor = float(o.spread_floor_grey), inv_z = 1.0f / 1.645f, filled = float(o.filled_spread_factor);
+  const float floor = float(o.spread_floor_grey), filled = float(o.filled_spread_factor);
+  const float edge_m = float(o.depth_edge_m);
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
     std::vector<float> best(static_cast<std::size_t>(cols));
+    std::vector<float> col_far, col_near, far, near;
+    std::vector<std::uint8_t> edge;
+    if (edges) {
+      col_far.resize(std::size_t(pw)), col_near.resize(std::size_t(pw));
+      far.resize(std::size_t(cols)), near.resize(std::size_t(cols)), edge.resize(std::size_t(cols));
+    }
     for (int r = rr.begin(); r != rr.end(); ++r) {
       const float* obs = frame_grey.ptr<float>(r);
-      const float* centre = padded.data() + std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      const std::size_t at = std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
+      const float* centre = padded.get() + at;
       // The deviation from the closest prediction nearby (the centre's wins ties).
       for (int c = 0; c < cols; ++c) best[std::size_t(c)] = obs[c] - centre[c];
       for (int dr = -n; dr <= n; ++dr)
@@ -102,10 +144,29 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
           }
         }
       if (edges) {
+        // The range's max and min over the neighbourhood, separably: down the columns, then along the row.
+        const float* f0 = range_far.get() + at - std::size_t(n);
+        const float* n0 = range_near.get() + at - std::size_t(n);
+        for (int c = 0; c < pw; ++c) col_far[std::size_t(c)] = f0[c], col_near[std::size_t(c)] = n0[c];
+        for (int dr = -n; dr <= n; ++dr) {
+          if (dr == 0) continue;
+          const float* f = f0 + std::ptrdiff_t(dr) * pw;
+          const float* nr = n0 + std::ptrdiff_t(dr) * pw;
+          for (int c = 0; c < pw; ++c) {
+            col_far[std::size_t(c)] = std::max(col_far[std::size_t(c)], f[c]);
+            col_near[std::size_t(c)] = std::min(col_near[std::size_t(c)], nr[c]);
+          }
+        }
+        for (int c = 0; c < cols; ++c) far[std::size_t(c)] = col_far[std::size_t(c)], near[std::size_t(c)] = col_near[std::size_t(c)];
+        for (int dc = 1; dc <= 2 * n; ++dc)
+          for (int c = 0; c < cols; ++c) {
+            far[std::size_t(c)] = std::max(far[std::size_t(c)], col_far[std::size_t(c + dc)]);
+            near[std::size_t(c)] = std::min(near[std::size_t(c)], col_near[std::size_t(c + dc)]);
+          }
+        for (int c = 0; c < cols; ++c) edge[std::size_t(c)] = far[std::size_t(c)] - near[std::size_t(c)] > edge_m;
         // Between the lowest and the highest prediction nearby: no deviation (a mixed pixel).
-        const std::uint8_t* er = edge.ptr<std::uint8_t>(r);
         for (int c = 0; c < cols; ++c) {
-          if (!er[c]) continue;
+          if (!edge[std::size_t(c)]) continue;
           float lo = kFar, hi = -kFar;
           for (int dr = -n; dr <= n; ++dr)
             for (int dc = -n; dc <= n; ++dc) {
@@ -116,22 +177,8 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
           if (lo <= obs[c] && obs[c] <= hi) best[std::size_t(c)] = 0;
         }
       }
-      const float* e = view.expected.ptr<float>(r);
-      const float* sp = view.spread.ptr<float>(r);
-      const float* lo = view.q05.ptr<float>(r);
-      const float* hi = view.q95.ptr<float>(r);
-      const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
-      float* z = out.z.ptr<float>(r);
-      for (int c = 0; c < cols; ++c) {
-        const float dev = best[std::size_t(c)];
-        // The texel's own tail on the deviation's side, at least its spread and the floor (NaNs ignored).
-        const float tail = dev > 0 ? (hi[c] - e[c]) * inv_z : (e[c] - lo[c]) * inv_z;
-        float sigma = floor;
-        sigma = sp[c] > sigma ? sp[c] : sigma;
-        sigma = tail > sigma ? tail : sigma;
-        sigma *= m[c] == kTexelFilled ? g * filled : g;
-        z[c] = centre[c] == kFar ? kNaN : dev / sigma;
-      }
+      ZRow(cols, best.data(), view.expected.ptr<float>(r), view.spread.ptr<float>(r), view.q05.ptr<float>(r),
+           view.q95.ptr<float>(r), view.mask.ptr<std::uint8_t>(r), centre, floor, g, g * filled, out.z.ptr<float>(r));
     }
   });
   return out;
@@ -144,10 +191,11 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
   BlobStats stats;
   cv::Mat grow(z.size(), CV_8U);
   const float tg = float(o.grow_threshold);
+  const int cols = z.cols;  // a local: the stores below could otherwise alias z.cols, and not vectorise
   for (int r = 0; r < z.rows; ++r) {
     const float* zr = z.ptr<float>(r);
     std::uint8_t* gr = grow.ptr<std::uint8_t>(r);
-    for (int c = 0; c < z.cols; ++c) gr[c] = std::abs(zr[c]) > tg ? 255 : 0;  // NaN compares false
+    for (int c = 0; c < cols; ++c) gr[c] = std::abs(zr[c]) > tg ? 255 : 0;  // NaN compares false
   }
   cv::Mat joined;  // a separate buffer: dilating in place would grow the blobs themselves
   if (o.merge_gap_px == 0) joined = grow;
@@ -166,8 +214,10 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     const int* lr = labels.ptr<int>(r);
     const std::uint8_t* gr = grow.ptr<std::uint8_t>(r);
     const float* zr = z.ptr<float>(r);
-    for (int c = 0; c < z.cols; ++c) {
-      if (!gr[c] || lr[c] == 0) continue;
+    // Blob pixels are few: jump from one to the next (memchr scans many bytes at a time).
+    for (const std::uint8_t* p = gr; (p = static_cast<const std::uint8_t*>(std::memchr(p, 255, std::size_t(gr + z.cols - p)))); ++p) {
+      const int c = int(p - gr);
+      if (lr[c] == 0) continue;
       Acc& a = acc[std::size_t(lr[c])];
       const double w = std::abs(zr[c]);
       ++a.count;
