@@ -46,9 +46,9 @@ class TexelAtlas {
     const int upper = int((x - float(i)) + (y - float(j)) > 1.0f) & int(i + j < r - 1);
     return first_[triangle] + std::uint32_t(j * (2 * r - j) + 2 * i + upper);
   }
-  // TexelAt of 16 lanes at once, the same numbers (lanes with active[i] == 0 give 0). About 4x faster
-  // than 16 calls: the arithmetic vectorises, and a renderer casting a ray per pixel spends a fifth of
-  // its time here otherwise.
+  // TexelAt of 16 lanes at once, the same numbers (lanes with active[i] == 0 give 0): the arithmetic
+  // vectorises (3.6 against 5.4 ns a texel here; a renderer casting a ray per pixel spent a fifth of
+  // its time in the branchy scalar version).
   void TexelsAt16(const int* active, const unsigned* triangle, const float* b1, const float* b2,
                   std::uint32_t* texel) const;
 
