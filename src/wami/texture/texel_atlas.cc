@@ -76,11 +76,12 @@ void TexelAtlas::TexelsAt16(const int* active, const unsigned* triangle, const f
                             std::uint32_t* texel) const {
   // Gathers first (scalar loads), then branch-free arithmetic over the lanes, which the compiler
   // vectorises; inactive lanes compute on triangle 0 at (0, 0) and are masked at the end.
-  alignas(16) std::int32_t first[16], res[16];
+  alignas(16) std::uint32_t first[16];
+  alignas(16) std::int32_t res[16];
   alignas(16) float u[16], v[16];
   for (int k = 0; k < 16; ++k) {
     const std::uint32_t t = active[k] ? triangle[k] : 0;
-    first[k] = std::int32_t(first_[t]), res[k] = resolution_[t];
+    first[k] = first_[t], res[k] = resolution_[t];
     u[k] = active[k] ? b1[k] : 0.0f, v[k] = active[k] ? b2[k] : 0.0f;
   }
   for (int k = 0; k < 16; ++k) {
@@ -89,7 +90,7 @@ void TexelAtlas::TexelsAt16(const int* active, const unsigned* triangle, const f
     const int j = std::min(std::max(int(y), 0), r - 1);
     const int i = std::min(std::max(int(x), 0), r - 1 - j);
     const int upper = int((x - float(i)) + (y - float(j)) > 1.0f) & int(i + j < r - 1);
-    texel[k] = active[k] ? std::uint32_t(first[k]) + std::uint32_t(j * (2 * r - j) + 2 * i + upper) : 0u;
+    texel[k] = active[k] ? first[k] + std::uint32_t(j * (2 * r - j) + 2 * i + upper) : 0u;
   }
 }
 
