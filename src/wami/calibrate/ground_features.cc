@@ -253,18 +253,27 @@ GroundView WarpToGround(const cv::Mat& image, const Camera& camera, const Rigid3
   return view;
 }
 
+std::vector<cv::KeyPoint> DetectSift(const cv::Mat& image, const cv::Mat& mask, const GroundFeatureOptions& options,
+                                     cv::Mat* descriptors) {
+  const cv::Ptr<cv::SIFT> sift = cv::SIFT::create(options.max_features, 3, options.contrast_threshold);
+  std::vector<cv::KeyPoint> keypoints;
+  sift->detectAndCompute(image, mask.empty() ? cv::noArray() : cv::InputArray(mask), keypoints, *descriptors);
+  // The descriptors were computed about the biased positions, as OpenCV's are everywhere; only the
+  // positions, which the bundle adjustment uses, are corrected.
+  for (cv::KeyPoint& k : keypoints) k.pt -= cv::Point2f(0.25f, 0.25f);
+  return keypoints;
+}
+
 GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
                                     const GroundFeatureOptions& options, const TerrainModel* terrain) {
   if (terrain && terrain->empty()) terrain = nullptr;
   const GroundView view = WarpToGround(image, camera, cam_from_world, options, terrain);
   cv::Mat mask;
   cv::erode(view.valid, mask, cv::Mat(), cv::Point(-1, -1), 4);  // no features on the frame's edge
-  const cv::Ptr<cv::SIFT> sift = cv::SIFT::create(options.max_features, 3, options.contrast_threshold);
-  std::vector<cv::KeyPoint> keypoints;
-  cv::Mat descriptors;
   cv::Mat detect_on = view.image;
   if (options.equalize) cv::createCLAHE(3.0, cv::Size(8, 8))->apply(view.image, detect_on);
-  sift->detectAndCompute(detect_on, mask, keypoints, descriptors);
+  cv::Mat descriptors;
+  const std::vector<cv::KeyPoint> keypoints = DetectSift(detect_on, mask, options, &descriptors);
   GroundFeatures f;
   f.gsd = view.gsd;
   std::vector<int> keep;

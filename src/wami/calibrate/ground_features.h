@@ -85,6 +85,14 @@ struct GroundFeatures {
 GroundFeatures DetectGroundFeatures(const cv::Mat& image, const Camera& camera, const Rigid3d& cam_from_world,
                                     const GroundFeatureOptions& options, const TerrainModel* terrain = nullptr);
 
+// OpenCV's SIFT on `image` (CV_8U; `mask` may be empty) with options.max_features and
+// options.contrast_threshold, keypoints in the OpenCV pixel convention. OpenCV 4.6 reports every
+// keypoint 0.25 px right of and below the feature (its doubled first octave is resampled with the
+// pixel-area convention and read back without it: opencv/opencv#23123); the positions returned here have
+// that taken out.
+std::vector<cv::KeyPoint> DetectSift(const cv::Mat& image, const cv::Mat& mask, const GroundFeatureOptions& options,
+                                     cv::Mat* descriptors);
+
 struct MatchOptions {
   double search_radius_m = 60;  // where a feature may be, around its position predicted by the metadata
                                 // (calibrate: 0 = twice the metadata's stare spread, at least 60 m)

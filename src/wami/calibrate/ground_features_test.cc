@@ -2,6 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <random>
+
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -301,6 +304,34 @@ TEST(TerrainModel, FromADemInTheLocalFrame) {
   } catch (const InvalidOption& e) {
     EXPECT_NE(std::string(e.what()).find("dem.tif"), std::string::npos) << e.what();
   }
+}
+
+TEST(GroundFeatures, SiftKeypointsSitOnTheirFeaturesToATenthOfAPixel) {
+  // Bright Gaussian blobs at random sub-pixel centres (pixel centres at integers, OpenCV's convention):
+  // the strongest keypoint on each must be unbiased (raw OpenCV 4.6 SIFT: +0.25 px in x and y).
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(0, 1);
+  GroundFeatureOptions options;
+  double sx = 0, sy = 0;
+  int n = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const double cx = 50 + 60 * u(rng), cy = 50 + 60 * u(rng), sigma = 1.5 + 3 * u(rng);
+    cv::Mat image(160, 160, CV_8U);
+    for (int r = 0; r < image.rows; ++r)
+      for (int c = 0; c < image.cols; ++c)
+        image.at<std::uint8_t>(r, c) = cv::saturate_cast<std::uint8_t>(50 + 150 * std::exp(-((c - cx) * (c - cx) + (r - cy) * (r - cy)) / (2 * sigma * sigma)));
+    cv::Mat descriptors;
+    const std::vector<cv::KeyPoint> keypoints = DetectSift(image, cv::Mat(), options, &descriptors);
+    ASSERT_EQ(descriptors.rows, int(keypoints.size()));
+    const cv::KeyPoint* best = nullptr;
+    for (const cv::KeyPoint& k : keypoints)
+      if (std::hypot(k.pt.x - cx, k.pt.y - cy) < 2 && (!best || k.response > best->response)) best = &k;
+    if (!best) continue;
+    sx += best->pt.x - cx, sy += best->pt.y - cy, ++n;
+  }
+  ASSERT_GE(n, 30);
+  EXPECT_NEAR(sx / n, 0.0, 0.05);
+  EXPECT_NEAR(sy / n, 0.0, 0.05);
 }
 
 TEST(GroundFeatures, OptionsAreChecked) {
