@@ -1,8 +1,12 @@
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
+#include <optional>
+#include <random>
 #include <nlohmann/json.hpp>
 
 #include "wami/core/error.h"
@@ -132,6 +136,95 @@ TEST(ChangeAgainstModel, AnOcclusionEdgePixelMayMixItsSurfacesAndATextureEdgeMay
   ModelChangeOptions bad;
   bad.depth_edge_m = -1;
   EXPECT_THROW(bad.Check(), InvalidOption);
+}
+
+// The definition of ChangeAgainstModel's z, pixel by pixel (no padding, no vectorisation), for the
+// test below: the deviation from the closest gain-corrected prediction within +-n px; at an occlusion
+// edge (the known ranges within +-n px spread over depth_edge_m) none between the lowest and highest
+// prediction; over the texel's tail on that side, at least its spread and the floor, times the gain.
+cv::Mat ZByDefinition(const cv::Mat& frame, const RenderedView& view, const ModelChangeOptions& o, double gain, double offset) {
+  const int rows = frame.rows, cols = frame.cols, n = o.neighbourhood_px;
+  auto predicted = [&](int r, int c) -> std::optional<float> {
+    if (r < 0 || c < 0 || r >= rows || c >= cols) return std::nullopt;
+    const std::uint8_t m = view.mask.at<std::uint8_t>(r, c);
+    if (m != kTexelObserved && m != kTexelFilled) return std::nullopt;
+    return float(gain) * view.expected.at<float>(r, c) + float(offset);
+  };
+  cv::Mat z(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) {
+      const float obs = frame.at<float>(r, c);
+      const std::optional<float> centre = predicted(r, c);
+      if (!centre) {
+        z.at<float>(r, c) = std::numeric_limits<float>::quiet_NaN();
+        continue;
+      }
+      float best = obs - *centre, lo = *centre, hi = *centre;
+      float far = -1, near = std::numeric_limits<float>::infinity();
+      for (int dr = -n; dr <= n; ++dr)
+        for (int dc = -n; dc <= n; ++dc) {
+          const int rr = r + dr, cc = c + dc;
+          if (rr >= 0 && cc >= 0 && rr < rows && cc < cols && std::isfinite(view.range.at<float>(rr, cc)))
+            far = std::max(far, view.range.at<float>(rr, cc)), near = std::min(near, view.range.at<float>(rr, cc));
+          const std::optional<float> p = predicted(rr, cc);
+          if (!p) continue;
+          lo = std::min(lo, *p), hi = std::max(hi, *p);
+          if (std::abs(obs - *p) < std::abs(best)) best = obs - *p;
+        }
+      if (o.depth_edge_m > 0 && n > 0 && far - near > float(o.depth_edge_m) && lo <= obs && obs <= hi) best = 0;
+      const float e = view.expected.at<float>(r, c);
+      const float tail = best > 0 ? (view.q95.at<float>(r, c) - e) / 1.645f : (e - view.q05.at<float>(r, c)) / 1.645f;
+      float sigma = std::max({float(o.spread_floor_grey), view.spread.at<float>(r, c), tail});
+      sigma *= view.mask.at<std::uint8_t>(r, c) == kTexelFilled ? float(gain * o.filled_spread_factor) : float(gain);
+      z.at<float>(r, c) = best / sigma;
+    }
+  return z;
+}
+
+TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
+  // Random predictions, spreads, tails, masks (holes, filled texels), ranges with steps and NaNs, for
+  // neighbourhoods of 1-3 px: the padded, separable, vectorised version gives the definition's z.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (int n = 0; n <= 3; ++n) {
+    SCOPED_TRACE(n);
+    const int rows = 61, cols = 67;
+    RenderedView view;
+    view.expected.create(rows, cols, CV_32F), view.spread.create(rows, cols, CV_32F), view.q05.create(rows, cols, CV_32F);
+    view.q95.create(rows, cols, CV_32F), view.range.create(rows, cols, CV_32F), view.mask.create(rows, cols, CV_8U);
+    cv::Mat frame(rows, cols, CV_32F);
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c) {
+        const float e = 40 + 150 * u(rng);
+        const float x = u(rng);
+        const std::uint8_t m = x < 0.08f ? kTexelNoSurface : x < 0.16f ? kTexelFilled : x < 0.2f ? kTexelUnknown : kTexelObserved;
+        view.mask.at<std::uint8_t>(r, c) = m;
+        view.expected.at<float>(r, c) = m == kTexelNoSurface ? std::numeric_limits<float>::quiet_NaN() : e;
+        view.spread.at<float>(r, c) = 0.5f + 4 * u(rng);
+        view.q05.at<float>(r, c) = e - 8 * u(rng), view.q95.at<float>(r, c) = e + 12 * u(rng);
+        // Blocks of two depths (occlusion edges between them), and some pixels off the model.
+        view.range.at<float>(r, c) = m == kTexelNoSurface || u(rng) < 0.03f ? std::numeric_limits<float>::quiet_NaN()
+                                                                           : ((r / 7 + c / 9) % 2 ? 300.0f : 296.0f) + u(rng);
+        frame.at<float>(r, c) = 1.1f * e + 3 + 10 * (u(rng) - 0.5f) + (u(rng) < 0.05f ? 60.0f : 0.0f);
+      }
+    ModelChangeOptions o;
+    o.neighbourhood_px = n;
+    o.fit_samples = 1000;
+    const ModelChange change = ChangeAgainstModel(frame, view, o);
+    ASSERT_TRUE(change.normalised);
+    const cv::Mat want = ZByDefinition(frame, view, o, change.gain, change.offset);
+    int compared = 0, zeroed = 0;
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c) {
+        const float got = change.z.at<float>(r, c), w = want.at<float>(r, c);
+        ASSERT_EQ(std::isnan(got), std::isnan(w)) << r << "," << c;
+        if (std::isnan(w)) continue;
+        ASSERT_NEAR(got, w, 1e-4f * std::max(1.0f, std::abs(w))) << r << "," << c;
+        ++compared, zeroed += w == 0;
+      }
+    EXPECT_GT(compared, rows * cols * 3 / 4);
+    if (n > 0) EXPECT_GT(zeroed, 10);  // the occlusion-edge rule was exercised
+  }
 }
 
 TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
