@@ -102,13 +102,19 @@ TEST(Detect, TheModelFindsTheVehicleWhereTheTowerFoolsThe2dBaseline) {
   EXPECT_GT(near_tower2d, near_tower);
 }
 
+// A rendered view of rows x cols with the layers detection reads allocated (values to be filled in).
+RenderedView ViewToFill(int rows, int cols) {
+  RenderedView view;
+  view.expected.create(rows, cols, CV_32F), view.spread.create(rows, cols, CV_32F), view.q05.create(rows, cols, CV_32F);
+  view.q95.create(rows, cols, CV_32F), view.range.create(rows, cols, CV_32F), view.mask.create(rows, cols, CV_8U);
+  return view;
+}
+
 // A roof (bright, 100 m away) beside the ground (dark, 130 m) in the top rows; below, a painted edge on
 // flat ground (the same grey levels, one range). Column 10 sees part of each side.
 TEST(ChangeAgainstModel, AnOcclusionEdgePixelMayMixItsSurfacesAndATextureEdgeMayNot) {
   const int n = 20;
-  RenderedView view;
-  view.expected.create(n, n, CV_32F), view.spread.create(n, n, CV_32F), view.q05.create(n, n, CV_32F);
-  view.q95.create(n, n, CV_32F), view.range.create(n, n, CV_32F), view.mask.create(n, n, CV_8U);
+  RenderedView view = ViewToFill(n, n);
   cv::Mat frame(n, n, CV_32F);
   for (int r = 0; r < n; ++r)
     for (int c = 0; c < n; ++c) {
@@ -189,9 +195,7 @@ TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
   for (int n = 0; n <= 3; ++n) {
     SCOPED_TRACE(n);
     const int rows = 61, cols = 67;
-    RenderedView view;
-    view.expected.create(rows, cols, CV_32F), view.spread.create(rows, cols, CV_32F), view.q05.create(rows, cols, CV_32F);
-    view.q95.create(rows, cols, CV_32F), view.range.create(rows, cols, CV_32F), view.mask.create(rows, cols, CV_8U);
+    RenderedView view = ViewToFill(rows, cols);
     cv::Mat frame(rows, cols, CV_32F);
     for (int r = 0; r < rows; ++r)
       for (int c = 0; c < cols; ++c) {
