@@ -33,7 +33,8 @@ void BM_RenderCamera(benchmark::State& state) {
   const Camera& c = f.rays->camera();
   state.counters["Mpx/s"] = benchmark::Counter(double(c.width) * c.height * 1e-6, benchmark::Counter::kIsIterationInvariantRate);
 }
-// quantiles 1 is what `wami detect` renders (q05/q95 beside the median and spread).
+// quantiles 1 is what `wami detect` renders (q05/q95 beside the median and spread); texture 0 traces the
+// geometry alone (range and mask), which separates the texel lookups' cost from the ray tracing's.
 BENCHMARK(BM_RenderCamera)->ArgNames({"threads", "normals", "quantiles", "texture"})->Args({1, 0, 0, 1})->Args({2, 0, 0, 1})->Args({2, 1, 0, 1})->Args({2, 0, 1, 1})->Args({2, 0, 0, 0})->Args({1, 0, 0, 0})->UseRealTime()->Unit(benchmark::kMillisecond);
 
 void BM_RenderOrtho(benchmark::State& state) {

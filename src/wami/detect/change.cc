@@ -82,11 +82,12 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   const std::size_t padded_size = std::size_t(rows + 2 * n) * std::size_t(pw);
   // Only the padding is filled up front; the rows' insides are written below (these buffers are large).
   const std::unique_ptr<float[]> padded(new float[padded_size]);
-  const auto fill_padding = [&](float* buffer, float value) {
+  const auto pad_top_and_bottom = [&](float* buffer, float value) {
     std::fill(buffer, buffer + std::size_t(n) * std::size_t(pw), value);
     std::fill(buffer + std::size_t(rows + n) * std::size_t(pw), buffer + padded_size, value);
   };
-  fill_padding(padded.get(), kFar);
+  const auto pad_sides = [&](float* row, float value) { std::fill(row - n, row, value), std::fill(row + cols, row + cols + n, value); };
+  pad_top_and_bottom(padded.get(), kFar);
   // Occlusion edges: the range spread over the neighbourhood. No surface (NaN, or beyond the frame)
   // counts as no spread: 0 for the farthest and kFar for the nearest, so a neighbourhood without any
   // surface spreads by -kFar.
@@ -94,7 +95,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
   std::unique_ptr<float[]> range_far, range_near;
   if (edges) {
     range_far.reset(new float[padded_size]), range_near.reset(new float[padded_size]);
-    fill_padding(range_far.get(), 0.0f), fill_padding(range_near.get(), kFar);
+    pad_top_and_bottom(range_far.get(), 0.0f), pad_top_and_bottom(range_near.get(), kFar);
   }
   // Rows in parallel, in the caller's task arena.
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
@@ -103,14 +104,13 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
       const std::uint8_t* m = view.mask.ptr<std::uint8_t>(r);
       const std::size_t at = std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
       float* p = padded.get() + at;
-      std::fill(p - n, p, kFar), std::fill(p + cols, p + cols + n, kFar);
+      pad_sides(p, kFar);
       for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
       if (!edges) continue;
       const float* rg = view.range.ptr<float>(r);
       float* f = range_far.get() + at;
       float* nr = range_near.get() + at;
-      std::fill(f - n, f, 0.0f), std::fill(f + cols, f + cols + n, 0.0f);
-      std::fill(nr - n, nr, kFar), std::fill(nr + cols, nr + cols + n, kFar);
+      pad_sides(f, 0.0f), pad_sides(nr, kFar);
       for (int c = 0; c < cols; ++c) {
         const bool known = rg[c] == rg[c];
         f[c] = known ? rg[c] : 0.0f, nr[c] = known ? rg[c] : kFar;
@@ -215,7 +215,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     const std::uint8_t* gr = grow.ptr<std::uint8_t>(r);
     const float* zr = z.ptr<float>(r);
     // Blob pixels are few: jump from one to the next (memchr scans many bytes at a time).
-    for (const std::uint8_t* p = gr; (p = static_cast<const std::uint8_t*>(std::memchr(p, 255, std::size_t(gr + z.cols - p)))); ++p) {
+    for (const std::uint8_t* p = gr; (p = static_cast<const std::uint8_t*>(std::memchr(p, 255, std::size_t(gr + cols - p)))); ++p) {
       const int c = int(p - gr);
       if (lr[c] == 0) continue;
       Acc& a = acc[std::size_t(lr[c])];

@@ -17,12 +17,7 @@ Eigen::Vector3f RayGrid::Direction(float u, float v) const {
   const float cu = std::clamp(u + 0.5f, 0.0f, float(camera_.width) - 1e-4f);
   const float cv = std::clamp(v + 0.5f, 0.0f, float(camera_.height) - 1e-4f);
   const int c = int(cu), r = int(cv);
-  const float fu = cu - c, fv = cv - r;
-  const Eigen::Vector2f* p = &corners_[std::size_t(r) * stride_ + c];
-  const Eigen::Vector2f top = p[0] + fu * (p[1] - p[0]);
-  const Eigen::Vector2f bottom = p[stride_] + fu * (p[stride_ + 1] - p[stride_]);
-  const Eigen::Vector2f xy = top + fv * (bottom - top);
-  return {xy.x(), xy.y(), 1.0f};
+  return Interpolate(c, r, cu - float(c), cv - float(r));
 }
 
 }  // namespace wami

@@ -84,14 +84,7 @@ void TexelAtlas::TexelsAt16(const int* active, const unsigned* triangle, const f
     first[k] = first_[t], res[k] = resolution_[t];
     u[k] = active[k] ? b1[k] : 0.0f, v[k] = active[k] ? b2[k] : 0.0f;
   }
-  for (int k = 0; k < 16; ++k) {
-    const int r = res[k];
-    const float x = u[k] * float(r), y = v[k] * float(r);
-    const int j = std::min(std::max(int(y), 0), r - 1);
-    const int i = std::min(std::max(int(x), 0), r - 1 - j);
-    const int upper = int((x - float(i)) + (y - float(j)) > 1.0f) & int(i + j < r - 1);
-    texel[k] = active[k] ? first[k] + std::uint32_t(j * (2 * r - j) + 2 * i + upper) : 0u;
-  }
+  for (int k = 0; k < 16; ++k) texel[k] = active[k] ? first[k] + LocalTexel(res[k], u[k], v[k]) : 0u;
 }
 
 void TexelAtlas::BuildOffsets() {

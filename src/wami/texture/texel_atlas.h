@@ -36,14 +36,19 @@ class TexelAtlas {
   std::uint32_t first(std::uint32_t triangle) const { return first_[triangle]; }
   std::uint32_t end(std::uint32_t triangle) const { return first_[triangle + 1]; }  // one past its last texel
 
+  // The index within a triangle of resolution r of the texel holding (b1, b2), clamped onto the triangle:
+  // selects, not branches (which half of a texel square a ray hits is a coin toss), so that a loop over
+  // lanes vectorises.
+  static std::uint32_t LocalTexel(int r, float b1, float b2) {
+    const float x = b1 * float(r), y = b2 * float(r);
+    const int j = std::min(std::max(int(y), 0), r - 1);
+    const int i = std::min(std::max(int(x), 0), r - 1 - j);
+    const int upper = int((x - float(i)) + (y - float(j)) > 1.0f) & int(i + j < r - 1);
+    return std::uint32_t(j * (2 * r - j) + 2 * i + upper);
+  }
   // The texel holding barycentric position (b1, b2) of `triangle` (clamped onto the triangle).
   std::uint32_t TexelAt(std::uint32_t triangle, float b1, float b2) const {
-    const int r = resolution_[triangle];
-    const float x = b1 * float(r), y = b2 * float(r);
-    const int j = std::clamp(int(y), 0, r - 1);
-    const int i = std::clamp(int(x), 0, r - 1 - j);
-    const int upper = int((x - float(i)) + (y - float(j)) > 1.0f) & int(i + j < r - 1);
-    return first_[triangle] + std::uint32_t(j * (2 * r - j) + 2 * i + upper);
+    return first_[triangle] + LocalTexel(resolution_[triangle], b1, b2);
   }
   // TexelAt of 16 lanes at once, the same numbers (lanes with active[i] == 0 give 0): the arithmetic
   // vectorises (3.6 against 5.4 ns a texel here; a renderer casting a ray per pixel spent a fifth of
