@@ -217,6 +217,16 @@ int main(int argc, char** argv) {
   calibrate->add_option("--k2-sigma", calibrate_options.bundle.k2_sigma, "1-sigma of the prior pulling k2 towards the nominal camera's");
   calibrate->add_option("--k2-corner-sigma-px", calibrate_options.bundle.k2_corner_sigma_px,
                         "the k2 prior's 1-sigma is also at most this many pixels of k2's shift of the farthest image corner");
+  calibrate->add_option("--refine-rounds", calibrate_options.refine_rounds,
+                        "rounds of aligning the keyframes' tie-point observations on their full-resolution frames, each followed by "
+                        "an adjustment; 0 = none");
+  calibrate->add_option("--weight-iterations", calibrate_options.weight_iterations,
+                        "after each refinement: adjustments with each class of observations weighted by its fit");
+  calibrate->add_flag("--absolute-weights", calibrate_options.absolute_weights,
+                      "those weights as estimated (plain keypoints 1), not normalised: the images outweigh the GPS/INS priors more");
+  calibrate->add_option("--patch-half-size", calibrate_options.patch_refine.half_size, "half side of the aligned patches, pixels");
+  calibrate->add_option("--patch-min-ncc", calibrate_options.patch_refine.min_ncc,
+                        "an aligned observation is taken at this normalised cross-correlation or more");
   calibrate->add_flag("--refine-principal-point", calibrate_options.bundle.refine_principal_point,
                       "refine the principal point too (in a narrow field of view it trades for the attitude)");
   calibrate->add_option("--ins-noise", calibrate_options.ins_noise_deg, "INS drift model: white attitude noise per record, deg");

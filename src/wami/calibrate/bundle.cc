@@ -15,8 +15,8 @@ namespace {
 
 // p_cam = M^T Exp(-b) Exp(-d) A^T (X - C), then the OPENCV projection with fx = fy = f.
 struct Reprojection {
-  Reprojection(const Eigen::Matrix3d& a, const Eigen::Matrix3d& m, const Eigen::Vector2d& obs)
-      : at(a.transpose()), mt(m.transpose()), pixel(obs) {}
+  Reprojection(const Eigen::Matrix3d& a, const Eigen::Matrix3d& m, const Eigen::Vector2d& obs, double weight = 1)
+      : at(a.transpose()), mt(m.transpose()), pixel(obs), weight(weight) {}
 
   template <typename T>
   bool operator()(const T* intr, const T* boresight, const T* delta, const T* centre, const T* point, T* residual) const {
@@ -33,13 +33,14 @@ struct Reprojection {
     const T params[9] = {intr[0], intr[0], intr[1], intr[2], intr[3], intr[4], T(0), T(0), T(0)};
     T px[2];
     ProjectToPixel(params, p, px);
-    residual[0] = px[0] - T(pixel.x());
-    residual[1] = px[1] - T(pixel.y());
+    residual[0] = (px[0] - T(pixel.x())) * T(weight);
+    residual[1] = (px[1] - T(pixel.y())) * T(weight);
     return true;
   }
 
   Eigen::Matrix3d at, mt;
   Eigen::Vector2d pixel;
+  double weight;
 };
 
 // Weak priors on k1, k2 (entries 3 and 4 of the intrinsics block) about the nominal camera's values.
@@ -192,7 +193,7 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       const BundleObservation& o = bp->observations[i];
       BundleFrame& f = bp->frames[o.frame];
       auto* cost = new ceres::AutoDiffCostFunction<Reprojection, 2, 5, 3, 3, 3, 3>(
-          new Reprojection(f.world_from_body_ins, bp->body_from_camera_nominal, o.pixel));
+          new Reprojection(f.world_from_body_ins, bp->body_from_camera_nominal, o.pixel, o.weight));
       problem.AddResidualBlock(cost, new ceres::HuberLoss(scale), intr, bp->boresight.data(), f.attitude_correction.data(),
                                f.centre.data(), bp->points[o.point].data());
     }
@@ -266,10 +267,10 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       for (std::size_t i = 0; i < r.size(); ++i)
         if (r[i] > options.outlier_px) keep[i] = false, ++summary.dropped;
     } else {  // the final pass: its fit, and how well it determines the shared parameters
-      std::vector<double> kept;
+      std::vector<double> kept, kept_weighted;
       const std::vector<double> r = bp->ResidualsPx();
       for (std::size_t i = 0; i < r.size(); ++i)
-        if (keep[i]) kept.push_back(r[i]);
+        if (keep[i]) kept.push_back(r[i]), kept_weighted.push_back(r[i] * bp->observations[i].weight);
       summary.final_rms_px = Rms(kept);
       summary.observations = int(kept.size());
       if (options.uncertainty && problem.HasParameterBlock(intr)) {
@@ -280,7 +281,8 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
         for (Eigen::Vector3d& x : bp->points)
           if (problem.HasParameterBlock(x.data()))
             problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Prior3, 3, 3>(new Prior3(x, 100.0)), nullptr, x.data());
-        summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), summary.final_rms_px);
+        // The noise of a weight-1 observation: the weighted residuals' RMS.
+        summary.uncertainty = Uncertainty(options, &problem, intr, bp->boresight.data(), Rms(kept_weighted));
       }
     }
   }
@@ -290,9 +292,10 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
 
 ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& model, const Eigen::Vector3d& attitude_prior,
                              const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector2d>& pixels,
-                             BundleFrame* frame) {
+                             BundleFrame* frame, const std::vector<double>* weights) {
   options.Check();
   WAMI_CHECK(points.size() == pixels.size());
+  WAMI_CHECK(!weights || weights->size() == points.size());
   ResectionSummary summary;
   summary.observations = int(points.size());
   double intr[5] = {model.intrinsics.fx(), model.intrinsics.cx(), model.intrinsics.cy(),
@@ -320,7 +323,7 @@ ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& 
     for (std::size_t i = 0; i < points.size(); ++i) {
       if (!keep[i]) continue;
       auto* cost = new ceres::AutoDiffCostFunction<Reprojection, 2, 5, 3, 3, 3, 3>(
-          new Reprojection(frame->world_from_body_ins, model.body_from_camera_nominal, pixels[i]));
+          new Reprojection(frame->world_from_body_ins, model.body_from_camera_nominal, pixels[i], weights ? (*weights)[i] : 1.0));
       problem.AddResidualBlock(cost, new ceres::HuberLoss(scale), intr, boresight.data(), frame->attitude_correction.data(),
                                frame->centre.data(), fixed_points[i].data());
       problem.SetParameterBlockConstant(fixed_points[i].data());

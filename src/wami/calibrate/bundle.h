@@ -60,6 +60,7 @@ struct CentreLink {
 struct BundleObservation {
   int frame = 0, point = 0;
   Eigen::Vector2d pixel = Eigen::Vector2d::Zero();
+  double weight = 1;  // 1 / its noise relative to a plain keypoint's (its residual is multiplied by this)
 };
 
 struct BundleProblem {
@@ -131,14 +132,15 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* problem)
 // and boresight fixed: `frame`'s attitude correction and centre are refined from their current values,
 // under the priors N(attitude_prior, frame->attitude_sigma_rad) and N(frame->gps_centre,
 // frame->gps_sigma_m). Two passes (coarse then fine Huber scale, observations beyond outlier_px dropped
-// between them), as AdjustBundle.
+// between them), as AdjustBundle. `weights` (optional, one per point): the observations' weights, as
+// BundleObservation::weight.
 struct ResectionSummary {
   int observations = 0, kept = 0;
   double initial_rms_px = 0, final_rms_px = 0;  // over the kept observations
 };
 ResectionSummary ResectFrame(const BundleOptions& options, const BundleProblem& model, const Eigen::Vector3d& attitude_prior,
                              const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector2d>& pixels,
-                             BundleFrame* frame);
+                             BundleFrame* frame, const std::vector<double>* weights = nullptr);
 
 // Least-squares point closest to the rays of the cameras; nullopt when the rays are (nearly) parallel.
 std::optional<Eigen::Vector3d> TriangulateRays(const std::vector<Eigen::Vector3d>& centres,

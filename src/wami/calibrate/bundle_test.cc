@@ -167,6 +167,65 @@ TEST(AdjustBundle, FixedFramesAnchorTheFreeOnes) {
   }
 }
 
+// Observation weights: half of the observations (every other point's) are 2 px noisier. Weighted by 1 /
+// their noise, the adjustment (three frames free between four held, as above) and a resection must
+// register the frames closer to the truth than unweighted.
+TEST(AdjustBundle, WeightsFollowTheObservationsNoise) {
+  SevenFrames seven = MakeSevenFrames();
+  Rng rng(9);
+  for (BundleObservation& o : seven.bp.observations)
+    if (o.point % 2) o.pixel += Eigen::Vector2d(rng.Normal(2.0), rng.Normal(2.0));
+  for (int k = 2; k <= 4; ++k) {
+    BundleFrame& f = seven.bp.frames[k];
+    f.centre += Eigen::Vector3d(6, -5, 3);
+    f.gps_centre = f.centre;
+    f.gps_sigma_m = 50;
+    f.attitude_sigma_rad = 0.05;
+  }
+  for (int k : {0, 1, 5, 6}) seven.bp.frames[k].fixed = true;
+  BundleOptions bo;
+  bo.refine_focal = bo.refine_principal_point = bo.refine_distortion = bo.refine_boresight = false;
+  bo.uncertainty = false;
+  // RMS image distance between the true points through a frame's estimated and true cameras.
+  auto registration_px = [&](const Rigid3d& got, int k) {
+    double sum2 = 0;
+    int n = 0;
+    for (const Eigen::Vector3d& x : seven.true_points) {
+      const auto a = seven.bp.intrinsics.Project(got * x), b = seven.bp.intrinsics.Project(seven.true_pose[k] * x);
+      if (a && b && seven.bp.intrinsics.InImage(*b)) sum2 += (*a - *b).squaredNorm(), ++n;
+    }
+    return std::sqrt(sum2 / n);
+  };
+  auto adjusted = [&](bool weighted) {
+    BundleProblem bp = seven.bp;
+    if (weighted)
+      for (BundleObservation& o : bp.observations) o.weight = o.point % 2 ? 0.3 / 2.0 : 1.0;
+    AdjustBundle(bo, &bp);
+    double sum2 = 0;
+    for (int k = 2; k <= 4; ++k) sum2 += std::pow(registration_px(bp.CamFromWorld(k), k), 2);
+    return std::sqrt(sum2 / 3);
+  };
+  const double plain = adjusted(false), weighted = adjusted(true);
+  std::printf("  free frames registered to %.3f px unweighted, %.3f px weighted\n", plain, weighted);
+  EXPECT_LT(weighted, 0.8 * plain);
+  // The resection of frame 3 against the true points.
+  auto resected = [&](bool weighted) {
+    std::vector<Eigen::Vector3d> points;
+    std::vector<Eigen::Vector2d> pixels;
+    std::vector<double> w;
+    for (const BundleObservation& o : seven.bp.observations)
+      if (o.frame == 3) points.push_back(seven.true_points[o.point]), pixels.push_back(o.pixel), w.push_back(o.point % 2 ? 0.15 : 1.0);
+    BundleFrame f = seven.bp.frames[3];
+    ResectFrame(bo, seven.bp, f.attitude_correction, points, pixels, &f, weighted ? &w : nullptr);
+    BundleProblem one = seven.bp;
+    one.frames[3] = f;
+    return registration_px(one.CamFromWorld(3), 3);
+  };
+  const double plain_frame = resected(false), weighted_frame = resected(true);
+  std::printf("  resected frame registered to %.3f px unweighted, %.3f px weighted\n", plain_frame, weighted_frame);
+  EXPECT_LT(weighted_frame, 0.8 * plain_frame);
+}
+
 // The distortion priors pull towards the nominal k1, k2 (a lab calibration), not towards 0: on this
 // narrow field (k2 = 1 moves the corner by 0.17 px) the images barely see k2, so the prior decides it.
 TEST(AdjustBundle, DistortionPriorsPullTowardsTheNominal) {
@@ -493,7 +552,8 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   // carries each centre's error, which its attitude compensates in the images: on seven demo cities
   // the same kind of figure (evaluate's centres-aligned registration) went from 1.95 to 1.77 px mean
   // with the drift model, and the registration that best explains the images stayed at 0.095 px
-  // (docs/calibrate.md).
+  // (docs/calibrate.md). With the tie points aligned on the frames' pixels and weighted by class
+  // (2026-12-20): 0.53 / 1.06 px.
   EXPECT_LT(cal_median, 1.2);
   EXPECT_LT(cal_max, 2.6);
   EXPECT_GT(meta_median, 10 * cal_median);
@@ -541,6 +601,10 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
   rejects("gps_noise_m", [](CalibrateOptions& o) { o.gps_noise_m = -1; });
   rejects("gps_drift_m_per_sqrt_s", [](CalibrateOptions& o) { o.gps_drift_m_per_sqrt_s = 200; });
   rejects("gps_noise_m", [](CalibrateOptions& o) { o.gps_noise_m = 0; });
+  rejects("refine_rounds", [](CalibrateOptions& o) { o.refine_rounds = -1; });
+  rejects("weight_iterations", [](CalibrateOptions& o) { o.weight_iterations = 9; });
+  rejects("half_size", [](CalibrateOptions& o) { o.patch_refine.half_size = 0; });
+  rejects("min_ncc", [](CalibrateOptions& o) { o.patch_refine.min_ncc = 1; });
 }
 
 // A full orbit of 36 frames with a keyframe every 3rd: the resection is starved (a window of 1 mm finds

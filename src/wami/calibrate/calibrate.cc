@@ -6,6 +6,7 @@
 
 #include <tbb/parallel_for.h>
 
+#include <atomic>
 #include <chrono>
 #include <map>
 #include <numeric>
@@ -55,6 +56,10 @@ void CalibrateOptions::Check() const {
   if (!(bootstrap_radius_m > 0)) throw InvalidOption(fmt::format("calibrate: bootstrap_radius_m must be > 0, got {}", bootstrap_radius_m));
   if (!(terrain_cell_m >= 1 && terrain_cell_m <= 1000))
     throw InvalidOption(fmt::format("calibrate: terrain_cell_m must be in [1, 1000], got {}", terrain_cell_m));
+  if (refine_rounds < 0 || refine_rounds > 5) throw InvalidOption(fmt::format("calibrate: refine_rounds must be in [0, 5], got {}", refine_rounds));
+  if (weight_iterations < 0 || weight_iterations > 5)
+    throw InvalidOption(fmt::format("calibrate: weight_iterations must be in [0, 5], got {}", weight_iterations));
+  patch_refine.Check();
 }
 
 namespace {
@@ -455,6 +460,43 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     kept_terrain = terrain;
     kept_point_of = std::move(point_of);
   }
+  // The tie points' observations aligned on the keyframes' own pixels, and the keyframes adjusted again,
+  // each class of observations weighted by how closely it fits (variance components).
+  std::vector<cv::Mat> images;  // the keyframes', while the frames between them are aligned on them too
+  if (options.refine_rounds > 0) {
+    const auto t_refine = std::chrono::steady_clock::now();
+    images.resize(n);
+    tbb::parallel_for(0, n, [&](int i) { images[i] = ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)); });
+    for (int round = 0; round < options.refine_rounds; ++round) {
+      for (BundleObservation& o : bp.observations) o.weight = 1;
+      result.patch_refine = RefineObservations(options.patch_refine, images, &bp);
+      const PatchRefineSummary& pr = result.patch_refine;
+      spdlog::info("calibrate: refinement {}: {} of {} observations of {} tie points aligned on the keyframes (median shift {:.2f} px), {:.1f} s",
+                   round + 1, pr.refined, pr.observations, pr.points, pr.median_shift_px, pr.seconds);
+      for (int w = 0; w <= options.weight_iterations; ++w) {
+        if (w > 0) {
+          result.class_weights = ClassWeights(bp.ResidualsPx(), pr.observation_class, options.bundle.outlier_px, !options.absolute_weights);
+          for (std::size_t o = 0; o < bp.observations.size(); ++o) bp.observations[o].weight = result.class_weights[pr.observation_class[o]];
+          spdlog::info("calibrate: refinement {}: weights of the plain keypoints {:.2f}, the references {:.2f}, the aligned by match "
+                       "{:.2f} / {:.2f} / {:.2f} / {:.2f}",
+                       round + 1, result.class_weights[kPlainObservation], result.class_weights[kReferenceObservation],
+                       result.class_weights[kAlignedObservation],
+                       result.class_weights[kAlignedObservation + 1], result.class_weights[kAlignedObservation + 2],
+                       result.class_weights[kAlignedObservation + 3]);
+        }
+        result.bundle = AdjustBundle(options.bundle, &bp);
+        bundle_seconds += result.bundle.seconds;
+        spdlog::info("calibrate: refinement {}: bundle adjustment {:.2f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
+                     round + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
+                     result.bundle.dropped, result.bundle.seconds);
+      }
+      if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
+        spdlog::info("calibrate: refinement {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg",
+                     round + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
+                     RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()));
+    }
+    result.patch_refine_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_refine).count();
+  }
   result.bundle.initial_rms_px = metadata_rms;
   result.features_seconds = features_seconds, result.matching_seconds = matching_seconds, result.bundle_seconds = bundle_seconds;
   const std::vector<double> keyframe_residuals = bp.ResidualsPx();
@@ -578,6 +620,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     MatchOptions wide = options.matching;
     wide.search_radius_m = first_radius;
     std::vector<ResectionSummary> outcome(frames);
+    std::atomic<std::int64_t> aligned_between = 0, tried_between = 0;  // correspondences aligned on their reference, and all
     for (int round = 0; round < options.resection_rounds && !pending.empty(); ++round) {
       if (round > 0)
         for (int k : pending) set_start(k);
@@ -587,8 +630,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       tbb::parallel_for(std::size_t(0), pending.size(), [&](std::size_t b) {
         const int k = pending[b];
         GroundFeatures mine;
+        cv::Mat image;
         try {
-          mine = DetectGroundFeatures(ReadImage(ds.Resolve(ds.frames[k].image)), bp.intrinsics, result.cam_from_world[k], fo, &terrain);
+          image = ReadImage(ds.Resolve(ds.frames[k].image));
+          mine = DetectGroundFeatures(image, bp.intrinsics, result.cam_from_world[k], fo, &terrain);
         } catch (const std::exception& e) {
           result.unreadable[k] = e.what();  // one frame per task: no race
           progress.Advance();
@@ -596,6 +641,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         }
         std::vector<Eigen::Vector3d> points;
         std::vector<Eigen::Vector2d> pixels;
+        std::vector<int> point_ids;
         std::vector<char> taken(bp.points.size(), 0);
         auto match = [&](const MatchOptions& window, std::size_t keyframes) {
           for (std::size_t j = 0; j < std::min(keyframes, neighbours[k].size()); ++j) {
@@ -607,6 +653,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
               taken[p] = 1;
               points.push_back(bp.points[p]);
               pixels.push_back(mine.pixel[a]);
+              point_ids.push_back(p);
             }
           }
         };
@@ -615,13 +662,33 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         // keyframes hold few tie points here: the first pass's window over four keyframes.
         if (options.resection_wide_retry && int(points.size()) < options.min_resection_points &&
             wide.search_radius_m > mo.search_radius_m) {
-          points.clear(), pixels.clear();
+          points.clear(), pixels.clear(), point_ids.clear();
           std::fill(taken.begin(), taken.end(), 0);
           match(wide, 4);
         }
         if (int(points.size()) >= options.min_resection_points) {
+          // Each keypoint aligned on its tie point's reference (the keyframes' refinement), weighted as there.
+          std::vector<double> weights(points.size(), 1.0);
+          if (!images.empty())
+            for (std::size_t i = 0; i < points.size(); ++i) {
+              const int ref = result.patch_refine.reference[point_ids[i]];
+              if (ref < 0) continue;
+              const BundleObservation& r = bp.observations[ref];
+              Eigen::Vector2d predicted;
+              Eigen::Matrix2d a;
+              if (!PlaneInducedMap(bp.intrinsics, bp.CamFromWorld(r.frame), result.cam_from_world[k], points[i].z(), r.pixel,
+                                   &predicted, &a))
+                continue;
+              // About the keypoint: this frame's camera is only its start.
+              const PatchAlignment al = AlignPatch(images[r.frame], r.pixel, image, pixels[i], a, options.patch_refine);
+              if (!al.ok || (al.pixel - pixels[i]).norm() > options.patch_refine.max_shift_px) continue;
+              pixels[i] = al.pixel;
+              weights[i] = result.class_weights[AlignedObservationClass(al.ncc, options.patch_refine)];
+              ++aligned_between;
+            }
+          tried_between += std::int64_t(points.size());
           BundleFrame bf = start[k];
-          const ResectionSummary r = ResectFrame(options.bundle, bp, start[k].attitude_correction, points, pixels, &bf);
+          const ResectionSummary r = ResectFrame(options.bundle, bp, start[k].attitude_correction, points, pixels, &bf, &weights);
           if (r.kept >= options.min_resection_points && r.final_rms_px <= options.bundle.outlier_px) {
             outcome[k] = r;
             solved[k] = bf;
@@ -657,6 +724,10 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       if (outcome[k].kept > 0) counts.push_back(outcome[k].kept), rms.push_back(outcome[k].final_rms_px);
     if (!counts.empty()) result.resection_median_points = Median(counts), result.resection_median_rms_px = Median(rms);
     result.resection_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_resect).count();
+    result.resection_aligned = aligned_between, result.resection_correspondences = tried_between;
+    if (!images.empty())
+      spdlog::info("calibrate: frames between keyframes: {} of {} correspondences aligned on their tie points' references", aligned_between.load(),
+                   tried_between.load());
     spdlog::info("calibrate: {} of {} frames between keyframes resected against the tie points (median {:.0f} points, {:.2f} px RMS), "
                  "{} interpolated; {:.1f} s",
                  result.resected, result.between_frames, result.resection_median_points, result.resection_median_rms_px,
@@ -828,6 +899,7 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   for (std::size_t k = 0; k < source.size(); ++k)
     if (source[k] == CameraSource::kInterpolated) interpolated.push_back(id(k));
   j["between_keyframes"] = {{"frames", between_frames}, {"resected", resected}, {"median_points", resection_median_points},
+                            {"correspondences_aligned", resection_aligned}, {"correspondences", resection_correspondences},
                             {"median_rms_px", resection_median_rms_px}, {"seconds", resection_seconds},
                             {"stretches_tracked", stretches}, {"tracked", tracked}, {"tracked_median_points", tracking_median_points},
                             {"tracked_median_rms_px", tracking_median_rms_px}, {"tracking_seconds", tracking_seconds},
@@ -840,8 +912,14 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
                         {"note", "keyframes per tie point in the full-orbit adjustment"}};
   j["loop_closure"] = {{"tracks", loop_tracks}, {"observations", loop_observations}, {"rms_px", loop_rms_px},
                        {"note", "tie points seen by keyframes more than half the orbit apart, their reprojection RMS"}};
+  j["patch_refine"] = {{"points", patch_refine.points}, {"observations", patch_refine.observations}, {"refined", patch_refine.refined},
+                       {"median_shift_px", patch_refine.median_shift_px}, {"seconds", patch_refine_seconds},
+                       {"weights", {{"plain", class_weights[kPlainObservation]}, {"reference", class_weights[kReferenceObservation]},
+                                    {"aligned_by_match_band", std::vector<double>(class_weights.begin() + kAlignedObservation, class_weights.end())}}},
+                       {"note", "the last round: tie points with a textured reference observation, their other keyframe observations "
+                                "tried, those aligned on the full-resolution frames and taken, and how far they moved"}};
   j["stage_seconds"] = {{"features", features_seconds}, {"matching", matching_seconds}, {"bundle", bundle_seconds},
-                        {"between_keyframes", resection_seconds}, {"tracking", tracking_seconds}, {"total", seconds}};
+                        {"patch_refine", patch_refine_seconds}, {"between_keyframes", resection_seconds}, {"tracking", tracking_seconds}, {"total", seconds}};
   j["centres_vs_gps"] = {{"mean_offset_m", {gps_offset_m.x(), gps_offset_m.y(), gps_offset_m.z()}},
                           {"rms_about_mean_m", gps_rms_m}, {"max_about_mean_m", gps_max_m},
                           {"rms_after_similarity_m", gps_rms_after_similarity_m},

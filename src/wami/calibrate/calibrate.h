@@ -15,6 +15,9 @@
 // Bootstrap: each pass after the first warps the keyframes again with the cameras of the last and onto
 // a terrain model of the last pass's tie points (TerrainFromPoints), matches and adjusts; the frames
 // between keyframes are warped onto the model the accepted pass's keyframe features were found on.
+// After the last pass the tie points' observations are aligned on the keyframes' own pixels
+// (patch_refine.h) and the keyframes adjusted again with each class of observations weighted by its fit;
+// the frames between keyframes align theirs the same way before their resection.
 // Not yet: a dense terrain model from reconstruct.
 #pragma once
 
@@ -26,6 +29,7 @@
 
 #include "wami/calibrate/bundle.h"
 #include "wami/calibrate/ground_features.h"
+#include "wami/calibrate/patch_refine.h"
 #include "wami/scene/dataset.h"
 
 namespace wami {
@@ -66,6 +70,14 @@ struct CalibrateOptions {
   int track_span = 2;                 // each frame of a stretch is matched to the next this many frames
   double track_radius_m = 60;         // matching window between the frames of a stretch, around their start cameras
   double track_max_shift_sigma = 5;   // a tracked centre this many GPS sigmas from its prior is not taken
+  int refine_rounds = 1;              // after the last pass: rounds of aligning the keyframes' tie-point observations on
+                                      // their full-resolution frames (patch_refine.h), each followed by an adjustment; 0 = none
+  PatchRefineOptions patch_refine;
+  int weight_iterations = 2;          // after each refinement: adjustments with the classes of observations reweighted by
+                                      // their fit (ClassWeights), after the unweighted one
+  bool absolute_weights = false;      // those weights as estimated (plain keypoints 1), not normalised to an RMS of 1: the
+                                      // images then outweigh the GPS/INS more (docs/calibrate.md: better on the simulator,
+                                      // centres further from the GPS on CLIF 2007)
   void Check() const;
 };
 
@@ -86,6 +98,7 @@ struct CalibrateResult {
   int between_frames = 0, resected = 0;       // frames between keyframes, and those resected
   double resection_median_points = 0, resection_median_rms_px = 0;
   double resection_seconds = 0;
+  std::int64_t resection_correspondences = 0, resection_aligned = 0;  // every resection try's, and those aligned (refine_rounds > 0)
   int stretches = 0, tracked = 0;             // runs of consecutive frames the resection left, and their frames tracked
   int weak_keyframes = 0;                     // keyframes with fewer tie points than a resection needs: tracked too
   int tracking_rejected = 0;                  // tracked frames not taken: centre beyond track_max_shift_sigma
@@ -107,6 +120,9 @@ struct CalibrateResult {
   int loop_tracks = 0, loop_observations = 0;  // tie points seen by keyframes more than half the orbit apart
   double loop_rms_px = 0;                      // their reprojection RMS: how well the loop closes
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // keyframe stages, every pass
+  PatchRefineSummary patch_refine;             // the last refinement round (refine_rounds > 0)
+  std::array<double, kObservationClasses> class_weights{1, 1, 1, 1, 1, 1};  // the last weights (ClassWeights)
+  double patch_refine_seconds = 0;             // every round, images read included
   double seconds = 0;
   nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };

@@ -280,7 +280,9 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"track_max_shift_sigma", co.track_max_shift_sigma}, {"ins_noise_deg", co.ins_noise_deg},
                          {"ins_drift_deg_per_sqrt_s", co.ins_drift_deg_per_sqrt_s}, {"gps_noise_m", co.gps_noise_m},
                          {"gps_drift_m_per_sqrt_s", co.gps_drift_m_per_sqrt_s},
-                         {"refine_principal_point", co.bundle.refine_principal_point},
+                         {"refine_principal_point", co.bundle.refine_principal_point}, {"refine_rounds", co.refine_rounds},
+                         {"weight_iterations", co.weight_iterations}, {"absolute_weights", co.absolute_weights},
+                         {"patch_half_size", co.patch_refine.half_size}, {"patch_min_ncc", co.patch_refine.min_ncc},
                          {"k1_sigma", co.bundle.k1_sigma}, {"k2_sigma", co.bundle.k2_sigma}, {"k2_corner_sigma_px", co.bundle.k2_corner_sigma_px}};
     Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
     RunStage(stage, "", [&](StageRecord* st) {
