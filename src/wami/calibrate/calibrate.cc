@@ -467,10 +467,12 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     const auto t_refine = std::chrono::steady_clock::now();
     images.resize(n);
     tbb::parallel_for(0, n, [&](int i) { images[i] = ReadImage(ds.Resolve(ds.frames[result.keyframes[i]].image)); });
+    result.patch_refine_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_refine).count();
     for (int round = 0; round < options.refine_rounds; ++round) {
       for (BundleObservation& o : bp.observations) o.weight = 1;
       result.patch_refine = RefineObservations(options.patch_refine, images, &bp);
       const PatchRefineSummary& pr = result.patch_refine;
+      result.patch_refine_seconds += pr.seconds;
       spdlog::info("calibrate: refinement {}: {} of {} observations of {} tie points aligned on the keyframes (median shift {:.2f} px), {:.1f} s",
                    round + 1, pr.refined, pr.observations, pr.points, pr.median_shift_px, pr.seconds);
       for (int w = 0; w <= options.weight_iterations; ++w) {
@@ -495,7 +497,6 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
                      round + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
                      RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()));
     }
-    result.patch_refine_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_refine).count();
   }
   result.bundle.initial_rms_px = metadata_rms;
   result.features_seconds = features_seconds, result.matching_seconds = matching_seconds, result.bundle_seconds = bundle_seconds;

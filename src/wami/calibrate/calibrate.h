@@ -122,7 +122,7 @@ struct CalibrateResult {
   double features_seconds = 0, matching_seconds = 0, bundle_seconds = 0;  // keyframe stages, every pass
   PatchRefineSummary patch_refine;             // the last refinement round (refine_rounds > 0)
   std::array<double, kObservationClasses> class_weights{1, 1, 1, 1, 1, 1};  // the last weights (ClassWeights)
-  double patch_refine_seconds = 0;             // every round, images read included
+  double patch_refine_seconds = 0;             // the keyframes' alignment, every round, images read included (its adjustments: bundle)
   double seconds = 0;
   nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };
