@@ -344,6 +344,19 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   }
   TerrainModel kept_terrain;  // the one the accepted pass's features were found on
   Eigen::AlignedBox2d footprint;  // of the last pass's keyframe features on the ground
+  // The last adjustment's fit, its k2 prior where the corner bound tightened it, and what it determined.
+  auto log_adjustment = [&](const std::string& stage) {
+    spdlog::info("calibrate {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s", stage,
+                 result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations, result.bundle.dropped,
+                 result.bundle.seconds);
+    if (options.bundle.refine_distortion && result.bundle.k2_sigma < options.bundle.k2_sigma)
+      spdlog::info("calibrate {}: k2 prior 1-sigma {:.3f} ({} px of k2's shift of the farthest image corner; k2_sigma {})", stage,
+                   result.bundle.k2_sigma, options.bundle.k2_corner_sigma_px, options.bundle.k2_sigma);
+    if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
+      spdlog::info("calibrate {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg, covariance {:.1f} s",
+                   stage, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
+                   RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()), u.seconds);
+  };
   for (int pass = 0; pass < options.bootstrap_iterations; ++pass) {
     // Perspective correction and matching with the cameras of the last pass, onto the terrain its tie
     // points found.
@@ -442,16 +455,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     result.bundle = AdjustBundle(options.bundle, &bp);
     bundle_seconds += result.bundle.seconds;
     if (pass == 0) metadata_rms = result.bundle.initial_rms_px;
-    spdlog::info("calibrate pass {}: bundle adjustment {:.1f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
-                 pass + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
-                 result.bundle.dropped, result.bundle.seconds);
-    if (options.bundle.refine_distortion && result.bundle.k2_sigma < options.bundle.k2_sigma)
-      spdlog::info("calibrate pass {}: k2 prior 1-sigma {:.3f} ({} px of k2's shift of the farthest image corner; k2_sigma {})",
-                   pass + 1, result.bundle.k2_sigma, options.bundle.k2_corner_sigma_px, options.bundle.k2_sigma);
-    if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
-      spdlog::info("calibrate pass {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg, covariance {:.1f} s",
-                   pass + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
-                   RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()), u.seconds);
+    log_adjustment(fmt::format("pass {}", pass + 1));
     for (int i = 0; i < n; ++i) cams[i] = bp.CamFromWorld(i);
     intrinsics = bp.intrinsics;
     previous = bp;
@@ -473,29 +477,26 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
       result.patch_refine = RefineObservations(options.patch_refine, images, &bp);
       const PatchRefineSummary& pr = result.patch_refine;
       result.patch_refine_seconds += pr.seconds;
-      spdlog::info("calibrate: refinement {}: {} of {} observations of {} tie points aligned on the keyframes (median shift {:.2f} px), {:.1f} s",
+      spdlog::info("calibrate refinement {}: {} of {} observations of {} tie points aligned on the keyframes (median shift {:.2f} px), {:.1f} s",
                    round + 1, pr.refined, pr.observations, pr.points, pr.median_shift_px, pr.seconds);
       for (int w = 0; w <= options.weight_iterations; ++w) {
         if (w > 0) {
           result.class_weights = ClassWeights(bp.ResidualsPx(), pr.observation_class, options.bundle.outlier_px, !options.absolute_weights);
           for (std::size_t o = 0; o < bp.observations.size(); ++o) bp.observations[o].weight = result.class_weights[pr.observation_class[o]];
-          spdlog::info("calibrate: refinement {}: weights of the plain keypoints {:.2f}, the references {:.2f}, the aligned by match "
+          spdlog::info("calibrate refinement {}: weights of the plain keypoints {:.2f}, the references {:.2f}, the aligned by match "
                        "{:.2f} / {:.2f} / {:.2f} / {:.2f}",
                        round + 1, result.class_weights[kPlainObservation], result.class_weights[kReferenceObservation],
                        result.class_weights[kAlignedObservation],
                        result.class_weights[kAlignedObservation + 1], result.class_weights[kAlignedObservation + 2],
                        result.class_weights[kAlignedObservation + 3]);
         }
-        result.bundle = AdjustBundle(options.bundle, &bp);
+        // The covariance only after the last adjustment: it is what the report keeps, and it costs seconds.
+        BundleOptions bo = options.bundle;
+        bo.uncertainty &= round + 1 == options.refine_rounds && w == options.weight_iterations;
+        result.bundle = AdjustBundle(bo, &bp);
         bundle_seconds += result.bundle.seconds;
-        spdlog::info("calibrate: refinement {}: bundle adjustment {:.2f} -> {:.2f} px RMS over {} observations ({} dropped), {:.1f} s",
-                     round + 1, result.bundle.initial_rms_px, result.bundle.final_rms_px, result.bundle.observations,
-                     result.bundle.dropped, result.bundle.seconds);
+        log_adjustment(fmt::format("refinement {}", round + 1));
       }
-      if (const BundleUncertainty& u = result.bundle.uncertainty; u.computed)
-        spdlog::info("calibrate: refinement {}: focal {:.1f} +- {:.1f} px ({:.3f} %), boresight 1-sigma ({:.4f}, {:.4f}, {:.4f}) deg",
-                     round + 1, bp.intrinsics.fx(), u.focal_px, 100 * u.focal_px / bp.intrinsics.fx(), RadToDeg(u.boresight_rad.x()),
-                     RadToDeg(u.boresight_rad.y()), RadToDeg(u.boresight_rad.z()));
     }
   }
   result.bundle.initial_rms_px = metadata_rms;
@@ -677,8 +678,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
               const BundleObservation& r = bp.observations[ref];
               Eigen::Vector2d predicted;
               Eigen::Matrix2d a;
-              if (!PlaneInducedMap(bp.intrinsics, bp.CamFromWorld(r.frame), result.cam_from_world[k], points[i].z(), r.pixel,
-                                   &predicted, &a))
+              if (!PlaneInducedMap(bp.intrinsics, result.cam_from_world[result.keyframes[r.frame]], result.cam_from_world[k],
+                                   points[i].z(), r.pixel, &predicted, &a))
                 continue;
               // About the keypoint: this frame's camera is only its start.
               const PatchAlignment al = AlignPatch(images[r.frame], r.pixel, image, pixels[i], a, options.patch_refine);

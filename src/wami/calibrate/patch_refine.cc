@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 
 namespace wami {
 
@@ -273,10 +274,7 @@ PatchRefineSummary RefineObservations(const PatchRefineOptions& options, const s
     problem->observations[o].pixel = refined[o];
   }
   summary.refined = int(shifts.size());
-  if (!shifts.empty()) {
-    std::nth_element(shifts.begin(), shifts.begin() + shifts.size() / 2, shifts.end());
-    summary.median_shift_px = shifts[shifts.size() / 2];
-  }
+  if (!shifts.empty()) summary.median_shift_px = Median(std::move(shifts));
   summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return summary;
 }
