@@ -202,6 +202,9 @@ int main(int argc, char** argv) {
   calibrate->add_option("--max-features", calibrate_options.features.max_features, "SIFT features per keyframe");
   calibrate->add_option("--max-view-side", calibrate_options.features.max_side,
                         "ground views (perspective-corrected frames) at most this many pixels a side");
+  calibrate->add_option("--between-view-side", calibrate_options.between_view_side,
+                        "the frames between keyframes' ground views at most this many pixels a side (0: as the keyframes'); "
+                        "smaller is faster on large frames, slightly less accurate");
   calibrate->add_option("--keyframe-view-scale", calibrate_options.keyframe_view_scale,
                         "pixel of the keyframes' ground views, in units of the frame's GSD (finer localises the keypoints better)");
   calibrate->add_option("--bootstrap-iterations", calibrate_options.bootstrap_iterations,

@@ -584,6 +584,7 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
   };
   rejects("keyframe_interval_s", [](CalibrateOptions& o) { o.keyframe_interval_s = -1; });
   rejects("keyframe_view_scale", [](CalibrateOptions& o) { o.keyframe_view_scale = 0.1; });
+  rejects("between_view_side", [](CalibrateOptions& o) { o.between_view_side = 32; });
   rejects("resection_radius_m", [](CalibrateOptions& o) { o.resection_radius_m = 0; });
   rejects("resection_rounds", [](CalibrateOptions& o) { o.resection_rounds = 0; });
   rejects("min_resection_points", [](CalibrateOptions& o) { o.min_resection_points = 5; });

@@ -57,6 +57,8 @@ void CalibrateOptions::Check() const {
   if (!(terrain_cell_m >= 1 && terrain_cell_m <= 1000))
     throw InvalidOption(fmt::format("calibrate: terrain_cell_m must be in [1, 1000], got {}", terrain_cell_m));
   if (refine_rounds < 0 || refine_rounds > 5) throw InvalidOption(fmt::format("calibrate: refine_rounds must be in [0, 5], got {}", refine_rounds));
+  if (between_view_side != 0 && (between_view_side < 64 || between_view_side > 20000))
+    throw InvalidOption(fmt::format("calibrate: between_view_side must be 0 or in [64, 20000], got {}", between_view_side));
   if (weight_iterations < 0 || weight_iterations > 5)
     throw InvalidOption(fmt::format("calibrate: weight_iterations must be in [0, 5], got {}", weight_iterations));
   patch_refine.Check();
@@ -321,6 +323,8 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
   fo.ground_z = result.ground_z;
   GroundFeatureOptions keyframe_fo = fo;
   keyframe_fo.gsd_scale = options.keyframe_view_scale;
+  GroundFeatureOptions between_fo = fo;  // the frames between keyframes
+  if (options.between_view_side > 0) between_fo.max_side = options.between_view_side;
   std::vector<Rigid3d> cams = meta;
   Camera intrinsics = camera->intrinsics;
   BundleProblem previous;
@@ -635,7 +639,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         cv::Mat image;
         try {
           image = ReadImage(ds.Resolve(ds.frames[k].image));
-          mine = DetectGroundFeatures(image, bp.intrinsics, result.cam_from_world[k], fo, &terrain);
+          mine = DetectGroundFeatures(image, bp.intrinsics, result.cam_from_world[k], between_fo, &terrain);
         } catch (const std::exception& e) {
           result.unreadable[k] = e.what();  // one frame per task: no race
           progress.Advance();
@@ -791,7 +795,7 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
         for (int k : window) bad.push_back(result.unreadable[k]);
         const std::vector<AttitudeLink> links = consecutive_links(window, [&](int) { return bp.frames[0].attitude_sigma_rad; });
         const std::vector<CentreLink> centre_links = consecutive_centre_links(window, [&](int) { return bp.frames[0].gps_sigma_m; });
-        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, fo, terrain, mo, window, begin, links, centre_links, &bad);
+        const std::vector<StretchFrame> got = TrackStretch(options, ds, bp, between_fo, terrain, mo, window, begin, links, centre_links, &bad);
         for (std::size_t i = 0; i < window.size(); ++i)
           if (!bad[i].empty()) result.unreadable[window[i]] = bad[i];
         ++result.stretches;

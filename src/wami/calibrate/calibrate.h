@@ -40,6 +40,9 @@ struct CalibrateOptions {
   GroundFeatureOptions features;
   double keyframe_view_scale = 1.0;   // keyframes' ground views at this times their GSD (other frames: features.gsd_scale);
                                       // 0.7 localises keypoints better at 2x the feature cost, mixed results (docs/calibrate.md)
+  int between_view_side = 0;          // the frames between keyframes' ground views at most this many pixels a side; 0 = as
+                                      // the keyframes' (features.max_side). Smaller is faster on large frames: 2000 on the
+                                      // clif-like preset, half the time of that stage, 0.164 -> 0.168 px (docs/calibrate.md)
   MatchOptions matching = [] {
     MatchOptions m;
     m.search_radius_m = 0;  // from the metadata's stare spread: a mount several degrees off needs hundreds of metres

@@ -269,7 +269,7 @@ RunReport RunPipeline(const RunOptions& options) {
     const json inputs = {{"stage", "calibrate"}, {"version", WAMI_VERSION}, {"dataset", DatasetToJson(dataset)},
                          {"keyframe_interval_s", co.keyframe_interval_s}, {"max_features", co.features.max_features},
                          {"max_view_side", co.features.max_side},
-                         {"keyframe_view_scale", co.keyframe_view_scale}, {"terrain_model", co.terrain_model},
+                         {"keyframe_view_scale", co.keyframe_view_scale}, {"between_view_side", co.between_view_side}, {"terrain_model", co.terrain_model},
                          {"bootstrap_iterations", co.bootstrap_iterations},
                          {"terrain_cell_m", co.terrain_cell_m},
                          {"search_radius_m", co.matching.search_radius_m}, {"resect_between_keyframes", co.resect_between_keyframes},
