@@ -613,6 +613,33 @@ TEST(CalibrateOptions, EachBoundIsChecked) {
 // consecutive frames (the last, after the last keyframe, anchored on one side only), and be registered
 // as well as the keyframes. Two frames do not read (7, between keyframes; 33, due as a keyframe): they
 // are skipped and listed, frame 34 becomes the keyframe, and the tracking matches past them.
+// `between_view_side` coarsens only the frames between keyframes: the keyframes (and so the intrinsics)
+// come out identical, the frames between them are still resected, from fewer correspondences.
+TEST(Calibrate, BetweenViewSideCoarsensOnlyTheFramesBetweenKeyframes) {
+  testing::TempDir dir;
+  const SimulateOptions o = SimulateOrbit(dir.path(), 12);
+  const Dataset ds = ReadDataset(dir.path());
+  CalibrateOptions co;
+  co.keyframe_interval_s = 1.99 / o.orbit.frame_rate_hz;
+  co.ground_z = 200;
+  co.features.max_features = 3000;
+  co.bundle.threads = 2;
+  const CalibrateResult fine = Calibrate(co, ds);
+  co.between_view_side = 200;
+  const CalibrateResult coarse = Calibrate(co, ds);
+  ASSERT_EQ(fine.keyframes, coarse.keyframes);
+  ASSERT_GT(fine.between_frames, 0);
+  // The same keyframe problem (the solver's threads may round the last digits differently).
+  EXPECT_NEAR(fine.intrinsics.fx(), coarse.intrinsics.fx(), 1e-6 * fine.intrinsics.fx());
+  for (int k : fine.keyframes)
+    EXPECT_LT((fine.cam_from_world[k].translation - coarse.cam_from_world[k].translation).norm(), 1e-3) << k;
+  std::printf("  frames between keyframes: %d of %d resected from %lld correspondences; with 200 px views %d from %lld\n",
+              fine.resected, fine.between_frames, (long long)fine.resection_correspondences, coarse.resected,
+              (long long)coarse.resection_correspondences);
+  EXPECT_EQ(coarse.resected, fine.resected);
+  EXPECT_LT(coarse.resection_correspondences, fine.resection_correspondences);
+}
+
 TEST(Calibrate, TracksTheFramesTheResectionLeaves) {
   testing::TempDir dir;
   const SimulateOptions o = SimulateOrbit(dir.path(), 36);
