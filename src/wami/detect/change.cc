@@ -20,10 +20,11 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 constexpr float kFar = 1e30f;  // a prediction that is never the closest: where there is none
 
 // One row of z from its deviations: over the texel's own tail on the deviation's side, at least its
-// spread and the floor (NaNs ignored); times the gain (and the filled-texel factor). A plain function
+// spread and the floor (NaNs ignored); times the gain (and the filled or guessed texels' factor). A plain function
 // with every operand loaded unconditionally, so that the loop has no branch and vectorises.
 void ZRow(int cols, const float* dev, const float* expected, const float* spread, const float* q05, const float* q95,
-          const std::uint8_t* mask, const float* predicted, float floor, float gain, float filled_gain, float* z) {
+          const std::uint8_t* mask, const float* predicted, float floor, float gain, float filled_gain, float guessed_gain,
+          float* z) {
   const float inv_z = 1.0f / 1.645f;
   for (int c = 0; c < cols; ++c) {
     const float upper = (q95[c] - expected[c]) * inv_z, lower = (expected[c] - q05[c]) * inv_z;
@@ -31,7 +32,7 @@ void ZRow(int cols, const float* dev, const float* expected, const float* spread
     float sigma = floor;
     sigma = spread[c] > sigma ? spread[c] : sigma;
     sigma = tail > sigma ? tail : sigma;
-    sigma *= mask[c] == kTexelFilled ? filled_gain : gain;
+    sigma *= mask[c] == kTexelFilled ? filled_gain : mask[c] == kTexelGuessed ? guessed_gain : gain;
     const float zc = dev[c] / sigma;
     z[c] = predicted[c] == kFar ? kNaN : zc;
   }
@@ -55,6 +56,7 @@ void ModelChangeOptions::Check() const {
   if (neighbourhood_px < 0 || neighbourhood_px > 5) fail(fmt::format("model.neighbourhood_px must be in [0, 5], got {}", neighbourhood_px));
   if (!(spread_floor_grey > 0 && spread_floor_grey < 100)) fail("model.spread_floor_grey must be in (0, 100)");
   if (!(filled_spread_factor >= 1 && filled_spread_factor < 100)) fail("model.filled_spread_factor must be in [1, 100)");
+  if (!(guessed_spread_factor >= 1 && guessed_spread_factor < 100)) fail("model.guessed_spread_factor must be in [1, 100)");
   if (!(depth_edge_m >= 0 && depth_edge_m < 1e4)) fail(fmt::format("model.depth_edge_m must be in [0, 1e4), got {}", depth_edge_m));
   if (fit_samples < 200) fail(fmt::format("model.fit_samples must be >= 200, got {}", fit_samples));
 }
@@ -105,7 +107,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
       const std::size_t at = std::size_t(r + n) * std::size_t(pw) + std::size_t(n);
       float* p = padded.get() + at;
       pad_sides(p, kFar);
-      for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled) ? g * e[c] + b : kFar;
+      for (int c = 0; c < cols; ++c) p[c] = (m[c] == kTexelObserved || m[c] == kTexelFilled || m[c] == kTexelGuessed) ? g * e[c] + b : kFar;
       if (!edges) continue;
       const float* rg = view.range.ptr<float>(r);
       float* f = range_far.get() + at;
@@ -118,7 +120,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
     }
   });
   out.z.create(rows, cols, CV_32F);
-  const float floor = float(o.spread_floor_grey), filled = float(o.filled_spread_factor);
+  const float floor = float(o.spread_floor_grey), filled = float(o.filled_spread_factor), guessed = float(o.guessed_spread_factor);
   const float edge_m = float(o.depth_edge_m);
   tbb::parallel_for(tbb::blocked_range<int>(0, rows, 16), [&](const tbb::blocked_range<int>& rr) {
     std::vector<float> best(static_cast<std::size_t>(cols));
@@ -178,7 +180,7 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
         }
       }
       ZRow(cols, best.data(), view.expected.ptr<float>(r), view.spread.ptr<float>(r), view.q05.ptr<float>(r),
-           view.q95.ptr<float>(r), view.mask.ptr<std::uint8_t>(r), centre, floor, g, g * filled, out.z.ptr<float>(r));
+           view.q95.ptr<float>(r), view.mask.ptr<std::uint8_t>(r), centre, floor, g, g * filled, g * guessed, out.z.ptr<float>(r));
     }
   });
   return out;

@@ -67,6 +67,7 @@ struct ModelChangeOptions {
                                  // predictions is no change (0 = off)
   double spread_floor_grey = 1.5; // sigma never below this (grey levels of the model)
   double filled_spread_factor = 3; // texels filled from neighbours are trusted this much less
+  double guessed_spread_factor = 1; // texels on the texture model's ground skirt (a surface guessed beyond the mesh)
   int fit_samples = 20000;       // about this many evenly strided pixels feed the frame's gain/offset fit (2 unknowns)
   void Check() const;
 };

@@ -270,7 +270,9 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, options.blobs, rec.id, &fr.blobs);
       range = view.range;
       bool sees_model = false;
-      for (int r = 0; r < view.mask.rows && !sees_model; ++r) sees_model = std::memchr(view.mask.ptr(r), kTexelObserved, std::size_t(view.mask.cols));
+      for (int r = 0; r < view.mask.rows && !sees_model; ++r)
+        sees_model = std::memchr(view.mask.ptr(r), kTexelObserved, std::size_t(view.mask.cols)) ||
+                     std::memchr(view.mask.ptr(r), kTexelGuessed, std::size_t(view.mask.cols));
       if (!sees_model) fr.skipped = "outside the model";
     } else {
       const Baseline2dFrame b = baseline.Push(grey8);

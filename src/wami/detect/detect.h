@@ -76,6 +76,7 @@ struct DetectOptions {
     v("model.depth_edge_m", model.depth_edge_m, "3d: at occlusion edges (range spread over this within the neighbourhood) any grey level between the nearby predictions is no change, m (0 = off)");
     v("model.spread_floor_grey", model.spread_floor_grey, "3d: smallest sigma, grey levels");
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
+    v("model.guessed_spread_factor", model.guessed_spread_factor, "3d: sigma factor on the ground skirt's texels (beyond the mesh)");
     v("model.fit_samples", model.fit_samples, "3d: about this many evenly strided pixels feed the gain/offset fit");
     v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
     v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");

@@ -153,7 +153,7 @@ cv::Mat ZByDefinition(const cv::Mat& frame, const RenderedView& view, const Mode
   auto predicted = [&](int r, int c) -> std::optional<float> {
     if (r < 0 || c < 0 || r >= rows || c >= cols) return std::nullopt;
     const std::uint8_t m = view.mask.at<std::uint8_t>(r, c);
-    if (m != kTexelObserved && m != kTexelFilled) return std::nullopt;
+    if (m != kTexelObserved && m != kTexelFilled && m != kTexelGuessed) return std::nullopt;
     return float(gain) * view.expected.at<float>(r, c) + float(offset);
   };
   cv::Mat z(rows, cols, CV_32F);
@@ -181,14 +181,15 @@ cv::Mat ZByDefinition(const cv::Mat& frame, const RenderedView& view, const Mode
       const float e = view.expected.at<float>(r, c);
       const float tail = best > 0 ? (view.q95.at<float>(r, c) - e) / 1.645f : (e - view.q05.at<float>(r, c)) / 1.645f;
       float sigma = std::max({float(o.spread_floor_grey), view.spread.at<float>(r, c), tail});
-      sigma *= view.mask.at<std::uint8_t>(r, c) == kTexelFilled ? float(gain * o.filled_spread_factor) : float(gain);
+      const std::uint8_t m = view.mask.at<std::uint8_t>(r, c);
+      sigma *= float(gain) * float(m == kTexelFilled ? o.filled_spread_factor : m == kTexelGuessed ? o.guessed_spread_factor : 1.0);
       z.at<float>(r, c) = best / sigma;
     }
   return z;
 }
 
 TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
-  // Random predictions, spreads, tails, masks (holes, filled texels), ranges with steps and NaNs, for
+  // Random predictions, spreads, tails, masks (holes, filled and guessed texels), ranges with steps and NaNs, for
   // neighbourhoods of 1-3 px: the padded, separable, vectorised version gives the definition's z.
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> u(0, 1);
@@ -201,7 +202,8 @@ TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
       for (int c = 0; c < cols; ++c) {
         const float e = 40 + 150 * u(rng);
         const float x = u(rng);
-        const std::uint8_t m = x < 0.08f ? kTexelNoSurface : x < 0.16f ? kTexelFilled : x < 0.2f ? kTexelUnknown : kTexelObserved;
+        const std::uint8_t m = x < 0.08f ? kTexelNoSurface : x < 0.16f ? kTexelFilled : x < 0.2f ? kTexelUnknown
+                             : x < 0.28f ? kTexelGuessed : kTexelObserved;
         view.mask.at<std::uint8_t>(r, c) = m;
         view.expected.at<float>(r, c) = m == kTexelNoSurface ? std::numeric_limits<float>::quiet_NaN() : e;
         view.spread.at<float>(r, c) = 0.5f + 4 * u(rng);
@@ -214,6 +216,7 @@ TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
     ModelChangeOptions o;
     o.neighbourhood_px = n;
     o.fit_samples = 1000;
+    o.guessed_spread_factor = 1.7;
     const ModelChange change = ChangeAgainstModel(frame, view, o);
     ASSERT_TRUE(change.normalised);
     const cv::Mat want = ZByDefinition(frame, view, o, change.gain, change.offset);
@@ -415,6 +418,14 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   o.method = "2d";
   o.learn = true;
   EXPECT_THROW(o.Check(), InvalidOption);
+  o = DetectOptions();
+  o.model.guessed_spread_factor = 0.5;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("model.guessed_spread_factor"), std::string::npos);
+  }
   o = DetectOptions();
   o.track.confirm_frames = 2;  // fewer than confirm_hits
   try {

@@ -31,6 +31,7 @@ struct RenderLayers {
   bool texture = true;  // expected + spread (needs a TexturedSurface)
   bool normal = true;
   bool quantiles = false;  // q05 + q95 (needs a TexturedSurface)
+  bool guessed = true;     // the ground skirt's texels (kTexelGuessed); false: no surface there, as for a true ortho
 };
 
 struct RenderedView {

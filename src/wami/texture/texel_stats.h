@@ -12,6 +12,7 @@ enum TexelState : std::uint8_t {
   kTexelObserved = 1,   // the texel's own observations
   kTexelFilled = 2,     // never seen; value spread from neighbouring texels
   kTexelUnknown = 3,    // never seen and nothing near it was either
+  kTexelGuessed = 4,    // on the ground skirt (ground_skirt.h): a surface guessed beyond the mesh, seen or filled
 };
 
 struct TexelSummary {

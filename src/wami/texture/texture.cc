@@ -18,8 +18,35 @@
 #include "wami/io/raster_io.h"
 #include "wami/sensor/geodesy.h"
 #include "wami/sensor/stare.h"
+#include "wami/texture/ground_skirt.h"
 
 namespace wami {
+namespace {
+// Products of the model itself (true ortho, oblique picture): the ground skirt's guesses left out.
+constexpr RenderLayers kMeshOnly{true, false, false, false};
+
+// The ground skirt (ground_skirt.h) of the mesh (world frame) under the footprints of up to 400 of the
+// frames, from rays along their image borders.
+GroundSkirt SkirtAround(const std::vector<Eigen::Vector3f>& vertices, const std::vector<std::array<std::uint32_t, 3>>& faces,
+                        const std::vector<Rigid3d>& poses, const Camera& camera, const TextureOptions& options, double texel) {
+  const RayGrid grid(camera);
+  const int w = camera.width - 1, h = camera.height - 1;
+  const std::array<std::array<int, 2>, 8> border = {{{0, 0}, {w / 2, 0}, {w, 0}, {w, h / 2}, {w, h}, {w / 2, h}, {0, h}, {0, h / 2}}};
+  std::vector<SkirtView> views;
+  for (std::size_t k = 0; k < poses.size(); k += 1 + poses.size() / 400) {
+    SkirtView view;
+    view.centre = poses[k].Inverse().translation.cast<float>();
+    const Eigen::Matrix3f world_from_cam = poses[k].RotationMatrix().transpose().cast<float>();
+    for (const auto& [u, r] : border) view.border_rays.push_back(world_from_cam * grid.Direction(float(u), float(r)));
+    views.push_back(std::move(view));
+  }
+  GroundSkirtOptions so;
+  // Cells small enough that no skirt triangle is split for its texels (a split one would lose its flag).
+  so.cell_m = std::min(options.skirt_cell_m, 0.6 * options.max_texel_resolution * texel);
+  so.min_views = std::min<int>(so.min_views, int(views.size()));
+  return BuildGroundSkirt(vertices, faces, views, so);
+}
+}  // namespace
 
 void TextureOptions::Check() const {
   auto fail = [](const std::string& what) { throw InvalidOption("texture: " + what); };
@@ -30,6 +57,7 @@ void TextureOptions::Check() const {
   if (fill_passes < 0 || fill_passes > 1000) fail(fmt::format("fill_passes must be in [0, 1000], got {}", fill_passes));
   if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
   if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 85)) fail("oblique_elevation_deg must be in [5, 85]");
+  if (!(skirt_cell_m >= 0.5 && skirt_cell_m <= 100)) fail(fmt::format("skirt_cell_m must be in [0.5, 100], got {}", skirt_cell_m));
   if (!(sampling.depth_tolerance_m > 0 && sampling.depth_tolerance_m <= 100)) fail("sampling.depth_tolerance_m must be in (0, 100]");
   if (!(sampling.max_incidence_deg > 0 && sampling.max_incidence_deg < 90)) fail("sampling.max_incidence_deg must be in (0, 90)");
   if (sampling.min_fit_texels < 10) fail(fmt::format("sampling.min_fit_texels must be >= 10, got {}", sampling.min_fit_texels));
@@ -46,6 +74,8 @@ nlohmann::ordered_json TextureReport::ToJson() const {
   j["filled_area_fraction"] = filled_area_fraction;
   j["median_observations"] = median_observations;
   j["median_spread_grey"] = median_spread;
+  j["skirt_triangles"] = skirt_triangles;
+  j["skirt_area_m2"] = skirt_area_m2;
   j["model_bytes"] = model_bytes;
   j["input_megapixels"] = input_megapixels;
   j["accumulate_seconds"] = accumulate_seconds;
@@ -71,6 +101,7 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
   std::vector<float> counts, spreads;
   const TexelAtlas& atlas = m.atlas();
   for (std::size_t t = 0; t < m.faces().size(); ++t) {
+    if (m.IsSkirtFace(std::uint32_t(t))) continue;  // of the mesh's own area
     const auto& f = m.faces()[t];
     const double a = 0.5 * (m.vertices()[f[1]] - m.vertices()[f[0]]).cross(m.vertices()[f[2]] - m.vertices()[f[0]]).norm();
     const int res = atlas.resolution(std::uint32_t(t));
@@ -137,7 +168,20 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
       texel = Median(std::move(gsd));
       spdlog::info("texture: texel size {:.3f} m (median ground sample distance)", texel);
     }
-    model = std::make_unique<TextureModel>(std::move(v), mesh_crs.faces, texel, options.max_texel_resolution);
+    std::vector<std::array<std::uint32_t, 3>> faces = mesh_crs.faces;
+    std::uint32_t skirt_vertices = 0;
+    if (options.ground_skirt) {
+      std::vector<Rigid3d> poses;
+      for (const Usable& u : usable) poses.push_back(u.pose);
+      const GroundSkirt skirt = SkirtAround(v, faces, poses, cameras.intrinsics, options, texel);
+      const auto first = std::uint32_t(v.size());
+      skirt_vertices = std::uint32_t(skirt.vertices.size());
+      v.insert(v.end(), skirt.vertices.begin(), skirt.vertices.end());
+      for (const auto& f : skirt.faces) faces.push_back({first + f[0], first + f[1], first + f[2]});
+      rep.skirt_triangles = skirt.faces.size(), rep.skirt_area_m2 = skirt.area_m2;
+      spdlog::info("texture: ground skirt of {} triangles, {:.3f} km^2, where the frames see beyond the mesh", skirt.faces.size(), skirt.area_m2 / 1e6);
+    }
+    model = std::make_unique<TextureModel>(std::move(v), std::move(faces), texel, options.max_texel_resolution, skirt_vertices);
     model->crs = ds.crs;
     model->origin = ds.origin;
   } else if ((model->origin - ds.origin).norm() > 1e-6) {
@@ -201,7 +245,8 @@ TexturedModel LoadTexturedModel(const std::filesystem::path& path, int fill_pass
 OrthoGrid OrthoGridOver(const TextureModel& model, double gsd) {
   WAMI_CHECK(gsd > 0);
   Eigen::AlignedBox3f box;
-  for (const auto& v : model.vertices()) box.extend(v);
+  for (std::size_t i = 0; i < model.vertices().size(); ++i)
+    if (!model.IsSkirtVertex(std::uint32_t(i))) box.extend(model.vertices()[i]);  // a true ortho of the mesh only
   OrthoGrid g;
   g.gsd = gsd;
   g.x0 = std::floor(double(box.min().x()) / gsd) * gsd;
@@ -255,7 +300,8 @@ std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azi
   // the distances from it.
   const auto& v = model.vertices();
   std::vector<float> xs, ys, zs;
-  for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 50000) xs.push_back(v[i].x()), ys.push_back(v[i].y()), zs.push_back(v[i].z());
+  for (std::size_t i = 0; i < v.size(); i += 1 + v.size() / 50000)
+    if (!model.IsSkirtVertex(std::uint32_t(i))) xs.push_back(v[i].x()), ys.push_back(v[i].y()), zs.push_back(v[i].z());
   const Eigen::Vector3d centre(Median(xs), Median(ys), Median(zs));
   std::vector<float> dist;
   for (std::size_t i = 0; i < xs.size(); ++i) dist.push_back(float((Eigen::Vector3d(xs[i], ys[i], zs[i]) - centre).norm()));
@@ -287,13 +333,13 @@ void WriteTexture(const std::filesystem::path& out, const TextureOptions& option
   textured.model->Save(out / "texture_model.bin");
   const double gsd = options.ortho_gsd_m > 0 ? options.ortho_gsd_m : m.atlas().texel_size_m();
   const OrthoGrid grid = OrthoGridOver(m, gsd);
-  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, {true, false}, arena);
+  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnly, arena);
   const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
   WriteGeoTiff(out / "ortho.tif", OrthoRaster(ortho, grid, m.origin, wkt));
   WriteImage(out / "ortho.png", IntensityPicture(ortho.expected));
   const auto [cam, pose] = ViewpointCamera(m, 200, options.oblique_elevation_deg, 1200);
   const RayGrid rays(cam);
-  WriteImage(out / "oblique.png", IntensityPicture(RenderPerspective(*textured.scene, textured.surface(), rays, pose, {true, false}, arena).expected));
+  WriteImage(out / "oblique.png", IntensityPicture(RenderPerspective(*textured.scene, textured.surface(), rays, pose, kMeshOnly, arena).expected));
   WriteFileAtomic(out / "texture_report.json", report.ToJson().dump(2) + "\n");
 }
 
@@ -301,14 +347,16 @@ namespace {
 
 cv::Mat MaskPicture(const cv::Mat& mask) {
   cv::Mat out(mask.size(), CV_8U);
-  const std::uint8_t lut[4] = {0, 255, 160, 80};
+  const std::uint8_t lut[5] = {0, 255, 160, 80, 200};
   for (int r = 0; r < mask.rows; ++r)
-    for (int c = 0; c < mask.cols; ++c) out.at<std::uint8_t>(r, c) = lut[std::min<int>(3, mask.at<std::uint8_t>(r, c))];
+    for (int c = 0; c < mask.cols; ++c) out.at<std::uint8_t>(r, c) = lut[std::min<int>(4, mask.at<std::uint8_t>(r, c))];
   return out;
 }
 
 double CoveredFraction(const cv::Mat& mask) {
-  return mask.empty() ? 0.0 : double(cv::countNonZero(mask == kTexelObserved) + cv::countNonZero(mask == kTexelFilled)) / double(mask.total());
+  return mask.empty() ? 0.0
+                      : double(cv::countNonZero(mask == kTexelObserved) + cv::countNonZero(mask == kTexelFilled) +
+                               cv::countNonZero(mask == kTexelGuessed)) / double(mask.total());
 }
 
 }  // namespace
@@ -327,7 +375,7 @@ nlohmann::ordered_json RenderToFiles(const RenderRequest& request) {
     if (!(request.gsd_m >= 0 && request.gsd_m < 1000)) throw InvalidOption(fmt::format("render: --gsd must be in [0, 1000), got {}", request.gsd_m));
     const OrthoGrid grid = OrthoGridOver(m, request.gsd_m > 0 ? request.gsd_m : m.atlas().texel_size_m());
     const auto t0 = std::chrono::steady_clock::now();
-    const RenderedView view = RenderOrtho(*textured.scene, textured.surface(), grid, {true, false}, arena);
+    const RenderedView view = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnly, arena);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
     WriteGeoTiff(request.out / "ortho.tif", OrthoRaster(view, grid, m.origin, wkt));

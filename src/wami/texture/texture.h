@@ -32,6 +32,8 @@ struct TextureOptions {
   int fill_passes = 8;            // rings of triangles over which never-seen texels borrow a value
   double ortho_gsd_m = 0;         // true-ortho pixel size; 0 = the texel size
   double oblique_elevation_deg = 45;  // the oblique picture's view elevation
+  bool ground_skirt = true;       // a ground surface where the frames see beyond the mesh (ground_skirt.h)
+  double skirt_cell_m = 4;        // its grid spacing
   TextureSampling sampling;
   template <class V>
   void VisitFields(V& v) {
@@ -41,6 +43,8 @@ struct TextureOptions {
     v("fill_passes", fill_passes, "triangle rings over which unseen texels borrow a value");
     v("ortho_gsd_m", ortho_gsd_m, "true ortho pixel size, m; 0 = the texel size");
     v("oblique_elevation_deg", oblique_elevation_deg, "elevation of the oblique picture, deg");
+    v("ground_skirt", ground_skirt, "add a ground surface where the frames see beyond the mesh");
+    v("skirt_cell_m", skirt_cell_m, "ground skirt grid spacing, m");
     v("sampling.depth_tolerance_m", sampling.depth_tolerance_m, "visibility: range within this of the depth buffer, m");
     v("sampling.max_incidence_deg", sampling.max_incidence_deg, "skip texels seen more grazing than this, deg");
     v("sampling.two_sided", sampling.two_sided, "also sample faces seen from behind (inconsistent winding)");
@@ -59,6 +63,8 @@ struct TextureReport {
   double filled_area_fraction = 0;    // texels valued from neighbours
   double median_observations = 0;     // per observed texel
   double median_spread = 0;           // grey levels, observed texels
+  std::size_t skirt_triangles = 0;  // of the ground skirt added beyond the mesh
+  double skirt_area_m2 = 0;
   double model_bytes = 0;
   double input_megapixels = 0, accumulate_seconds = 0, megapixels_per_second = 0;
   double total_seconds = 0;

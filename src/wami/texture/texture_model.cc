@@ -99,18 +99,33 @@ float HistogramQuantile(const std::uint8_t* bins, int total, float q) {
 }
 
 TextureModel::TextureModel(std::vector<Eigen::Vector3f> vertices, std::vector<std::array<std::uint32_t, 3>> faces,
-                           double texel_size_m, int max_resolution)
+                           double texel_size_m, int max_resolution, std::uint32_t skirt_vertices)
     : vertices_(std::move(vertices)), faces_(std::move(faces)) {
   if (faces_.empty()) throw Error("texture: the mesh has no triangles");
   for (const auto& f : faces_)
     for (std::uint32_t i : f)
       if (i >= vertices_.size()) throw Error("texture: a mesh face indexes a missing vertex");
+  WAMI_CHECK(skirt_vertices <= vertices_.size());
+  skirt_end_ = std::uint32_t(vertices_.size()), skirt_begin_ = skirt_end_ - skirt_vertices;
+  // (A skirt face split here would lose its flag: its new midpoints lie past the skirt's range. The
+  // skirt's cells are small enough not to be split; see BuildTexture.)
   SubdivideForTexels(&vertices_, &faces_, texel_size_m, max_resolution);
   SortFacesSpatially(vertices_, &faces_);
+  FlagSkirtFaces();
   atlas_ = TexelAtlas(vertices_, faces_, texel_size_m, max_resolution);
   bins_.assign(std::size_t(atlas_.texel_count()) * kTextureBins, 0);
   count_.assign(atlas_.texel_count(), 0);
 }
+
+void TextureModel::FlagSkirtFaces() {
+  skirt_face_.clear();
+  if (skirt_begin_ == skirt_end_) return;
+  skirt_face_.resize(faces_.size());
+  for (std::size_t t = 0; t < faces_.size(); ++t)
+    skirt_face_[t] = IsSkirtVertex(faces_[t][0]) && IsSkirtVertex(faces_[t][1]) && IsSkirtVertex(faces_[t][2]);
+}
+
+std::size_t TextureModel::skirt_faces() const { return std::size_t(std::count(skirt_face_.begin(), skirt_face_.end(), 1)); }
 
 bool TextureModel::HasFrame(std::int64_t id) const {
   return std::any_of(frames_.begin(), frames_.end(), [&](const FrameObservation& f) { return f.frame_id == id; });
@@ -118,7 +133,7 @@ bool TextureModel::HasFrame(std::int64_t id) const {
 
 std::size_t TextureModel::memory_bytes() const {
   return bins_.size() + count_.size() * 2 + scratch_.size() * 4 + vertices_.size() * 12 + faces_.size() * 17 +
-         atlas_.triangle_count() * 4;
+         atlas_.triangle_count() * 4 + skirt_face_.size();
 }
 
 float TextureModel::Quantile(std::uint32_t texel, float q) const {
@@ -293,6 +308,12 @@ TexelStats TextureModel::Stats(int fill_passes, tbb::task_arena& arena) const {
         s.texels[i].q05 = tri_median[t] - 1.645f * tri_spread[t], s.texels[i].q95 = tri_median[t] + 1.645f * tri_spread[t];
       }
   }
+  // The skirt's valued texels, seen or filled, are guesses: their surface is not the mesh's.
+  for (std::size_t t = 0; t < tris && !skirt_face_.empty(); ++t) {
+    if (!skirt_face_[t]) continue;
+    for (std::uint32_t i = atlas_.first(std::uint32_t(t)); i < atlas_.end(std::uint32_t(t)); ++i)
+      if (s.texels[i].state == kTexelObserved || s.texels[i].state == kTexelFilled) s.texels[i].state = kTexelGuessed;
+  }
   return s;
 }
 
@@ -300,7 +321,7 @@ TexelStats TextureModel::Stats(int fill_passes, tbb::task_arena& arena) const {
 namespace {
 
 constexpr char kMagic[8] = {'W', 'A', 'M', 'I', 'T', 'E', 'X', '1'};
-constexpr std::uint32_t kVersion = 1;
+constexpr std::uint32_t kVersion = 2;  // 2: the ground skirt's vertex range after the texel count
 
 template <class T>
 void Put(std::string& out, const T& v) {
@@ -350,6 +371,7 @@ void TextureModel::Save(const std::filesystem::path& path) const {
   Put(out, std::uint64_t(vertices_.size()));
   Put(out, std::uint64_t(faces_.size()));
   Put(out, std::uint64_t(atlas_.texel_count()));
+  Put(out, skirt_begin_), Put(out, skirt_end_);
   Put(out, MeshFingerprint(vertices_, faces_));
   PutVector(out, vertices_);
   PutVector(out, faces_);
@@ -371,7 +393,8 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
   if (std::memcmp(bytes.data(), kMagic, 8) != 0) throw FileError(path.string(), "not a wami texture model (bad magic)");
   in.pos = 8;
   const auto version = in.Get<std::uint32_t>("header");
-  if (version != kVersion) throw FileError(path.string(), fmt::format("texture model version {} (this wami reads {})", version, kVersion));
+  if (version != 1 && version != kVersion)
+    throw FileError(path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
   TextureModel m;
   const auto texel_size = in.Get<double>("header");
   if (!(texel_size > 0 && texel_size < 1e4)) throw FileError(path.string(), "texture model: bad texel size");
@@ -381,6 +404,10 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
   in.pos += crs_len;
   for (int k = 0; k < 3; ++k) m.origin[k] = in.Get<double>("header");
   const auto nv = in.Get<std::uint64_t>("header"), nf = in.Get<std::uint64_t>("header"), nt = in.Get<std::uint64_t>("header");
+  if (version >= 2) {
+    m.skirt_begin_ = in.Get<std::uint32_t>("header"), m.skirt_end_ = in.Get<std::uint32_t>("header");
+    if (m.skirt_begin_ > m.skirt_end_ || m.skirt_end_ > nv) throw FileError(path.string(), "texture model: the ground skirt's vertex range lies outside the vertices");
+  }
   const auto fingerprint = in.Get<std::uint64_t>("header");
   in.GetVector(m.vertices_, nv, "vertices");
   in.GetVector(m.faces_, nf, "faces");
@@ -388,6 +415,7 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
     for (std::uint32_t i : f)
       if (i >= nv) throw FileError(path.string(), "texture model: a face indexes a missing vertex");
   if (MeshFingerprint(m.vertices_, m.faces_) != fingerprint) throw FileError(path.string(), "texture model: mesh checksum mismatch (corrupt)");
+  m.FlagSkirtFaces();
   std::vector<std::uint8_t> res;
   in.GetVector(res, nf, "texel resolutions");
   try {

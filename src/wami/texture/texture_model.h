@@ -62,8 +62,10 @@ class TextureModel {
  public:
   // The mesh (world frame) and the texel size; triangles too large for `max_resolution` texels along an
   // edge are subdivided first (the model keeps its own copy). Throws wami::Error on an empty mesh.
+  // The last `skirt_vertices` vertices are a ground skirt's (ground_skirt.h): the faces made of them
+  // alone are guessed surface, and their texels are kTexelGuessed in Stats().
   TextureModel(std::vector<Eigen::Vector3f> vertices, std::vector<std::array<std::uint32_t, 3>> faces,
-               double texel_size_m, int max_resolution);
+               double texel_size_m, int max_resolution, std::uint32_t skirt_vertices = 0);
 
   // Samples `image` (1-channel 8- or 16-bit, or 3-channel, turned grey) through the camera `rays` at pose
   // `cam_from_world` into every texel it sees. `scene` must be the ray scene of this model's mesh.
@@ -80,13 +82,17 @@ class TextureModel {
   const std::vector<std::array<std::uint32_t, 3>>& faces() const { return faces_; }
   const std::vector<FrameObservation>& frames() const { return frames_; }
   bool HasFrame(std::int64_t id) const;
+  bool IsSkirtVertex(std::uint32_t v) const { return v >= skirt_begin_ && v < skirt_end_; }
+  bool IsSkirtFace(std::uint32_t t) const { return !skirt_face_.empty() && skirt_face_[t]; }
+  std::size_t skirt_faces() const;
   std::size_t memory_bytes() const;
 
   // Georeference carried with the model (the renderer's GeoTIFFs need it): products' CRS and origin.
   std::string crs;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
 
-  // Binary file "WAMITEX1" (docs/texture.md): mesh, atlas, frames, counts and histograms; atomic write.
+  // Binary file "WAMITEX1" (docs/texture.md): mesh, skirt range, atlas, frames, counts and histograms; atomic
+  // write. Version 1 files (no skirt) still load.
   void Save(const std::filesystem::path& path) const;
   // Throws FileError naming the file on a wrong magic or version, truncation or inconsistent counts.
   static TextureModel Load(const std::filesystem::path& path);
@@ -103,6 +109,9 @@ class TextureModel {
   std::vector<std::uint16_t> count_;   // observations per texel, saturating
   std::vector<FrameObservation> frames_;
   std::vector<float> scratch_;         // one frame's samples per texel (NaN = not seen)
+  std::uint32_t skirt_begin_ = 0, skirt_end_ = 0;  // the ground skirt's vertices
+  std::vector<std::uint8_t> skirt_face_;          // per face: made of skirt vertices alone (empty: no skirt)
+  void FlagSkirtFaces();
 };
 
 // Quantile of a 64-bin histogram with `total` counts (linear inside the bin; NaN when total is 0).

@@ -4,9 +4,12 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <unordered_map>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 #include "wami/core/testing.h"
+#include "wami/texture/ground_skirt.h"
 #include "wami/texture/render.h"
 #include "wami/texture/texel_atlas.h"
 #include "wami/texture/texture.h"
@@ -265,6 +268,157 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
   EXPECT_THROW(TextureModel::Load(dir / "empty.bin"), FileError);
 }
 
+// ------------------------------------------------------------------ ground skirt
+
+// The views' border rays, as BuildTexture makes them.
+std::vector<SkirtView> ViewsOf(const Collection& col) {
+  std::vector<SkirtView> views;
+  const int w = col.camera.width - 1, h = col.camera.height - 1;
+  for (const Rigid3d& pose : col.poses) {
+    SkirtView v;
+    v.centre = pose.Inverse().translation.cast<float>();
+    const Eigen::Matrix3f world_from_cam = pose.RotationMatrix().transpose().cast<float>();
+    for (auto [u, r] : {std::pair{0, 0}, {w, 0}, {w, h}, {0, h}}) v.border_rays.push_back(world_from_cam * col.grid.Direction(float(u), float(r)));
+    views.push_back(v);
+  }
+  return views;
+}
+
+// The faces of `scene` whose centroid lies within `half` of the centre on both axes and outside the
+// square hole of `hole` (0: none): a "reconstruction" that covers part of what the frames see.
+void Crop(const Scene& scene, float half, float hole, std::vector<std::array<std::uint32_t, 3>>* faces) {
+  for (const auto& f : scene.f) {
+    const Eigen::Vector3f c = (scene.v[f[0]] + scene.v[f[1]] + scene.v[f[2]]) / 3.0f;
+    const float r = std::max(std::abs(c.x()), std::abs(c.y()));
+    if (r < half && !(r < hole && c.z() < 0.05f)) faces->push_back(f);
+  }
+}
+
+TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) {
+  const Collection col;
+  std::vector<std::array<std::uint32_t, 3>> faces;
+  Crop(col.scene, 30, 0, &faces);
+  GroundSkirtOptions o;
+  o.min_views = 1;
+  const GroundSkirt skirt = BuildGroundSkirt(col.scene.v, faces, ViewsOf(col), o);
+  ASSERT_FALSE(skirt.faces.empty());
+  EXPECT_NEAR(skirt.area_m2, double(skirt.faces.size()) / 2 * o.cell_m * o.cell_m, 1e-6);
+  // At the mesh's ground (0 m; its box roof at 20 m does not raise it), less below_m.
+  for (const Eigen::Vector3f& p : skirt.vertices) ASSERT_NEAR(p.z(), -o.below_m, 1e-4);
+  bool far_ground = false;
+  for (const auto& f : skirt.faces) {
+    const Eigen::Vector3f a = skirt.vertices[f[0]], b = skirt.vertices[f[1]], c = skirt.vertices[f[2]];
+    EXPECT_GT((b - a).cross(c - a).z(), 0) << "counter-clockwise seen from above";
+    const Eigen::Vector3f m = (a + b + c) / 3.0f;
+    // Nothing deeper inside the mesh than its outer ring of cells.
+    EXPECT_GT(std::max(std::abs(m.x()), std::abs(m.y())), 30 - 2 * o.cell_m) << m.transpose();
+    if (std::max(std::abs(m.x()), std::abs(m.y())) > 60) far_ground = true;
+  }
+  EXPECT_TRUE(far_ground);
+
+  // A hole inside the mesh stays a hole.
+  faces.clear();
+  Crop(col.scene, 30, 15, &faces);
+  const GroundSkirt holed = BuildGroundSkirt(col.scene.v, faces, ViewsOf(col), o);
+  for (const auto& f : holed.faces) {
+    const Eigen::Vector3f m = (holed.vertices[f[0]] + holed.vertices[f[1]] + holed.vertices[f[2]]) / 3.0f;
+    EXPECT_GT(std::max(std::abs(m.x()), std::abs(m.y())), 30 - 2 * o.cell_m) << m.transpose();
+  }
+  EXPECT_EQ(holed.faces.size(), skirt.faces.size());
+
+  // The whole 200 x 200 m scene: a skirt only beyond its edges, where the frames see past it.
+  const GroundSkirt whole = BuildGroundSkirt(col.scene.v, col.scene.f, ViewsOf(col), o);
+  for (const auto& f : whole.faces) {
+    const Eigen::Vector3f m = (whole.vertices[f[0]] + whole.vertices[f[1]] + whole.vertices[f[2]]) / 3.0f;
+    ASSERT_GT(std::max(std::abs(m.x()), std::abs(m.y())), 100 - 2 * o.cell_m) << m.transpose();
+  }
+  // One that covers everything the frames see needs none.
+  const Collection wide(20.0f, 10, 36.0, 800.0f);
+  EXPECT_TRUE(BuildGroundSkirt(wide.scene.v, wide.scene.f, ViewsOf(wide), o).faces.empty());
+  // No views, no skirt.
+  EXPECT_TRUE(BuildGroundSkirt(col.scene.v, faces, {}, o).faces.empty());
+}
+
+TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
+  const Collection col(20.0f, 10, 36.0, 400.0f);  // the frames see ground out to 400 m
+  std::vector<std::array<std::uint32_t, 3>> cropped;
+  Crop(col.scene, 30, 0, &cropped);
+  // The cropped mesh with its own vertices only.
+  std::vector<Eigen::Vector3f> v;
+  std::vector<std::array<std::uint32_t, 3>> faces;
+  std::unordered_map<std::uint32_t, std::uint32_t> index;
+  for (const auto& f : cropped) {
+    std::array<std::uint32_t, 3> g;
+    for (int k = 0; k < 3; ++k) {
+      auto [it, fresh] = index.try_emplace(f[k], std::uint32_t(v.size()));
+      if (fresh) v.push_back(col.scene.v[f[k]]);
+      g[k] = it->second;
+    }
+    faces.push_back(g);
+  }
+  GroundSkirtOptions o;
+  o.min_views = 2;
+  const GroundSkirt skirt = BuildGroundSkirt(v, faces, ViewsOf(col), o);
+  const auto first = std::uint32_t(v.size());
+  v.insert(v.end(), skirt.vertices.begin(), skirt.vertices.end());
+  for (const auto& f : skirt.faces) faces.push_back({first + f[0], first + f[1], first + f[2]});
+  TextureModel model(v, faces, 0.7, 64, std::uint32_t(skirt.vertices.size()));
+  EXPECT_EQ(model.skirt_faces(), skirt.faces.size());
+  const RayScene model_rays(model.vertices(), model.faces());
+  tbb::task_arena arena(2);
+  for (int k = 0; k < 8; ++k) model.AddFrame(k, col.Frame(k, 40 + k), col.grid, col.poses[k], model_rays, {}, arena);
+  const TexelStats stats = model.Stats(4, arena);
+
+  // A held-out view: the ground beyond the mesh is predicted, as guessed surface, about as well as the mesh's.
+  const RenderedView view = RenderPerspective(model_rays, {&model.atlas(), &stats}, col.grid, col.poses[9], {true, false}, arena);
+  const cv::Mat truth = col.Frame(9, 99);
+  const double g = col.gains[9] / col.gains[0], b = col.offsets[9] - g * col.offsets[0];
+  std::vector<double> err_guessed, err_mesh;
+  for (int r = 0; r < truth.rows; ++r)
+    for (int c = 0; c < truth.cols; ++c) {
+      const std::uint8_t m = view.mask.at<std::uint8_t>(r, c);
+      const double e = std::abs(truth.at<std::uint8_t>(r, c) - (g * view.expected.at<float>(r, c) + b));
+      if (m == kTexelGuessed) err_guessed.push_back(e);
+      if (m == kTexelObserved) err_mesh.push_back(e);
+    }
+  ASSERT_GT(err_guessed.size(), truth.total() / 10);
+  ASSERT_GT(err_mesh.size(), truth.total() / 50);
+  const double median_guessed = Median(err_guessed), median_mesh = Median(err_mesh);
+  EXPECT_LT(median_guessed, 4.0);
+  EXPECT_LT(median_guessed, 2 * median_mesh + 1);
+
+  // A true ortho leaves the guesses out (no surface there), unless asked for them.
+  OrthoGrid grid;
+  grid.x0 = -60, grid.y0 = 60, grid.gsd = 1, grid.width = 120, grid.height = 120, grid.z_top = 100;
+  const RenderedView mesh_only = RenderOrtho(model_rays, {&model.atlas(), &stats}, grid, {true, false, false, false}, arena);
+  const RenderedView with_skirt = RenderOrtho(model_rays, {&model.atlas(), &stats}, grid, {true, false}, arena);
+  int guessed = 0;
+  for (int r = 0; r < 120; r += 3)
+    for (int c = 0; c < 120; c += 3) {
+      const double x = -60 + c + 0.5, y = 60 - r - 0.5;
+      const double out = std::max(std::abs(x), std::abs(y));
+      if (out < 30 - 2 * o.cell_m) EXPECT_EQ(mesh_only.mask.at<std::uint8_t>(r, c), kTexelObserved) << x << " " << y;
+      if (out > 32) {
+        EXPECT_EQ(mesh_only.mask.at<std::uint8_t>(r, c), kTexelNoSurface) << x << " " << y;
+        EXPECT_TRUE(std::isnan(mesh_only.height.at<float>(r, c)));
+        guessed += with_skirt.mask.at<std::uint8_t>(r, c) == kTexelGuessed;
+      }
+    }
+  EXPECT_GT(guessed, 100);
+  // The model's own ortho grid spans the mesh, not the skirt.
+  const OrthoGrid own = OrthoGridOver(model, 1.0);
+  EXPECT_LE(own.width, 66);  // the cropped mesh spans +-32 m
+  EXPECT_LE(own.height, 66);
+
+  // Saved and loaded, the skirt is the same.
+  testing::TempDir dir;
+  model.Save(dir / "m.bin");
+  const TextureModel back = TextureModel::Load(dir / "m.bin");
+  EXPECT_EQ(back.skirt_faces(), model.skirt_faces());
+  const TexelStats back_stats = back.Stats(4, arena);
+  for (std::size_t i = 0; i < stats.size(); i += 11) ASSERT_EQ(back_stats.texels[i].state, stats.texels[i].state);
+}
+
 TEST(TextureOptions, CheckNamesTheBadField) {
   TextureOptions o;
   EXPECT_NO_THROW(o.Check());
@@ -278,6 +432,14 @@ TEST(TextureOptions, CheckNamesTheBadField) {
   o = TextureOptions();
   o.sampling.max_incidence_deg = 95;
   EXPECT_THROW(o.Check(), InvalidOption);
+  o = TextureOptions();
+  o.skirt_cell_m = 0.1;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("skirt_cell_m"), std::string::npos);
+  }
 }
 
 }  // namespace
