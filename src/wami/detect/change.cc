@@ -255,6 +255,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
     if (!std::isfinite(t) || t <= 0) continue;
     d.world = centre + t * dir;
+    d.eye = centre;
     // Ground footprint of one pixel at that range, for objects on (near-)horizontal ground.
     const double gsd = t / cam.fx();
     const double tilt = std::max(0.2, std::abs(dir.z()));

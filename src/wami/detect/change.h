@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <deque>
 #include <opencv2/core.hpp>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -41,6 +42,7 @@ struct Detection {
   double score = 0;             // sqrt(sum of z^2) over the blob's pixels (one pixel at z: |z|)
   std::string cls;              // "vehicle" or "dismount"
   Eigen::Vector3d world = Eigen::Vector3d::Zero();  // where the centroid's ray meets the model (or ground plane)
+  Eigen::Vector3d eye = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // that ray's camera centre (NaN: unknown, e.g. read from a CSV)
   double area_m2 = 0, length_m = 0, width_m = 0;
   int pixels = 0;
   bool bright = true;           // brighter than the background (else darker)

@@ -284,7 +284,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena);
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
-    for (Detection& d : dets) d.world += to_dataset;
+    for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset;
     fr.candidates = int(dets.size());
     rep.candidates += dets.size();
     const auto t_track = std::chrono::steady_clock::now();

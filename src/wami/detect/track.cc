@@ -2,6 +2,8 @@
 
 #include <fmt/format.h>
 
+#include <Eigen/Eigenvalues>
+
 #include <algorithm>
 #include <cmath>
 #include <set>
@@ -24,6 +26,11 @@ void TrackOptions::Check() const {
   if (fit_hits < 2 || fit_hits > 1000) throw InvalidOption(fmt::format("track: fit_hits must be in [2, 1000], got {}", fit_hits));
   if (continue_hits < 2 || continue_hits > confirm_hits)
     throw InvalidOption(fmt::format("track: continue_hits must be in [2, confirm_hits], got {}", continue_hits));
+  if (!(parallax_tolerance_m >= 0 && parallax_tolerance_m <= 100))
+    throw InvalidOption(fmt::format("track: parallax_tolerance_m must be in [0, 100], got {}", parallax_tolerance_m));
+  if (!(parallax_min_height_m >= 0 && parallax_min_height_m < parallax_max_height_m && parallax_max_height_m <= 1e4))
+    throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
+                                    parallax_min_height_m, parallax_max_height_m));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
     throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
 }
@@ -126,7 +133,42 @@ bool MoverTracker::Moving(const State& s) const {
     return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
   };
   const Eigen::Vector2d b(median(sx), median(sy));
-  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate;
+  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
+}
+
+bool MoverTracker::Parallax(const State& s, std::size_t first) const {
+  // A point above the model that the model does not hold (a stack's top) is seen where its ray meets the
+  // surface behind it, and that spot slides over the ground as the camera moves, like a mover. Its rays
+  // all pass through it; a mover's pass through one point only when it moves along the camera's motion.
+  // Only vehicle-sized tracks: within a few frames a walker along the camera's motion fits a static
+  // point as well, and walking speed is what a 10-200 m structure's parallax gives at 1-2 Hz.
+  if (options_.parallax_tolerance_m <= 0 || s.hits.size() - first < 3 || ClassOf(s) != "vehicle") return false;
+  Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+  std::vector<Eigen::Matrix3d> across;  // projects onto the plane across each ray
+  std::vector<double> ground_z;
+  for (std::size_t i = first; i < s.hits.size(); ++i) {
+    const Detection& d = s.hits[i].det;
+    if (!d.eye.allFinite()) return false;
+    const Eigen::Vector3d dir = (d.world - d.eye).normalized();
+    const Eigen::Matrix3d m = Eigen::Matrix3d::Identity() - dir * dir.transpose();
+    a += m, rhs += m * d.eye;
+    across.push_back(m), ground_z.push_back(d.world.z());
+  }
+  // The point nearest all the rays (least squares); nearly parallel rays leave it undetermined.
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(a);
+  if (eig.eigenvalues()(0) < 1e-9 * eig.eigenvalues()(2)) return false;
+  const Eigen::Vector3d p = a.ldlt().solve(rhs);
+  double sum2 = 0;
+  for (std::size_t i = first; i < s.hits.size(); ++i) {
+    const Detection& d = s.hits[i].det;
+    if ((p - d.eye).dot(d.world - d.eye) <= 0) return false;  // behind the camera
+    sum2 += (across[i - first] * (p - d.eye)).squaredNorm();
+  }
+  std::nth_element(ground_z.begin(), ground_z.begin() + ground_z.size() / 2, ground_z.end());
+  const double height = p.z() - ground_z[ground_z.size() / 2];
+  const double rms = std::sqrt(sum2 / double(across.size()));
+  return rms <= options_.parallax_tolerance_m && height >= options_.parallax_min_height_m && height <= options_.parallax_max_height_m;
 }
 
 std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {

@@ -45,6 +45,11 @@ struct TrackOptions {
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
   int continue_hits = 3;               // a track that starts where a confirmed one lost its line (a turn, an
                                        // occlusion) is confirmed after this many detections on consecutive frames
+  double parallax_tolerance_m = 0.3;   // a vehicle track whose rays (camera centre through each detection) meet within
+                                       // this (RMS) at one static point between the two heights below, above where they
+                                       // hit the model, is an unmodelled tall structure's parallax, not a mover (0 = off)
+  double parallax_min_height_m = 10;
+  double parallax_max_height_m = 200;
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
@@ -94,6 +99,7 @@ class MoverTracker {
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
+  bool Parallax(const State& s, std::size_t first) const;  // its hits from `first` on: a static point above the model
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
   TrackOptions options_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;

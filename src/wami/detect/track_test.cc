@@ -232,6 +232,43 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.continue_hits = 1; });
   bad([](TrackOptions& o) { o.continue_hits = 6; });
   bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
+  bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
+  bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
+}
+
+// A camera 2000 m up flying east at 40 m/s (2 Hz) sees, through each frame's ray, where a point hits
+// the ground z = 0: the top of an unmodelled 100 m stack slides over the ground at about 2 m/s (a
+// mover's speed), on the line of the camera's motion, and all its rays pass through the stack's top.
+// A car at that speed across the camera's motion does not fit one static point; one along it at 10 m/s
+// would need a structure 400 m tall.
+TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
+  const auto eye = [](int k) { return Eigen::Vector3d(-600 + 20.0 * k, -1500, 2000); };
+  const auto seen = [&](int k, const Eigen::Vector3d& p, const char* cls, bool with_eye) {
+    const Eigen::Vector3d c = eye(k), d = p - c;
+    Detection det = At(k, 0, 0, cls);
+    det.world = c + (-c.z() / d.z()) * d;  // the ray's hit on the ground
+    if (with_eye) det.eye = c;
+    return det;
+  };
+  const auto run = [&](const TrackOptions& o, const auto& where, const char* cls, bool with_eye = true) {
+    MoverTracker tracker(o);
+    std::size_t reported = 0;
+    for (int k = 0; k < 12; ++k) reported += tracker.Push(0.5 * k, {seen(k, where(k), cls, with_eye)}).size();
+    return reported;
+  };
+  const auto stack_top = [](int) { return Eigen::Vector3d(100, 50, 100); };
+  TrackOptions off;
+  off.parallax_tolerance_m = 0;
+  ASSERT_GT(run(off, stack_top, "vehicle"), 0u);  // without the rule it passes for a mover
+  EXPECT_EQ(run({}, stack_top, "vehicle"), 0u);
+  // A walker-sized blob is not tested: a walker along the camera's motion fits a static point as well.
+  EXPECT_GT(run({}, stack_top, "dismount"), 0u);
+  const auto across = [](int k) { return Eigen::Vector3d(100, 50 + 1.0 * k, 0); };  // 2 m/s north
+  EXPECT_GT(run({}, across, "vehicle"), 0u);
+  const auto along = [](int k) { return Eigen::Vector3d(100 + 5.0 * k, 50, 0); };  // 10 m/s east
+  EXPECT_GT(run({}, along, "vehicle"), 0u);
+  // Without camera centres (detections read back from a CSV) nothing is tested.
+  EXPECT_GT(run({}, stack_top, "vehicle", false), 0u);
 }
 
 // A parked car's change 4.2 m long stands still for four frames, then the blob jumps 2.5 m onto its
