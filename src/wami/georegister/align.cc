@@ -247,18 +247,30 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
   const int side = 2 * reach + 1;
   result.surface.assign(std::size_t(side) * side, 0.0f);
   result.surface_side = side;
-  {
-    const MiMetric metric(ref_pyr[top], model_pyr[top], ref_bins, model_bins, pivot);
+  const MiMetric coarse(ref_pyr[top], model_pyr[top], ref_bins, model_bins, pivot);
+  // The coarse metric over integer-cell translations about `at` (its rotation and scale kept).
+  const auto search = [&](const Similarity2d& at, std::vector<float>* surface) {
     for (int iy = 0; iy < side; ++iy)
       for (int ix = 0; ix < side; ++ix) {
-        Similarity2d t;
-        t.translation = {(ix - reach) * sp, (reach - iy) * sp};
+        Similarity2d t = at;
+        t.translation = at.translation + Eigen::Vector2d((ix - reach) * sp, (reach - iy) * sp);
         std::size_t n = 0;
-        const double mi = metric(t, &n);
-        result.surface[std::size_t(iy) * side + ix] = float(n >= std::size_t(o.min_cells) ? mi : 0.0);
+        const double mi = coarse(t, &n);
+        (*surface)[std::size_t(iy) * side + ix] = float(n >= std::size_t(o.min_cells) ? mi : 0.0);
         ++result.evaluations;
       }
-  }
+  };
+  // The best value over the best at least 3 cells away from it.
+  const auto ratio_of = [&](const std::vector<float>& surface) {
+    const int best = int(std::max_element(surface.begin(), surface.end()) - surface.begin());
+    const int bx = best % side, by = best / side;
+    float away = 0;
+    for (int iy = 0; iy < side; ++iy)
+      for (int ix = 0; ix < side; ++ix)
+        if (std::max(std::abs(ix - bx), std::abs(iy - by)) >= 3) away = std::max(away, surface[std::size_t(iy) * side + ix]);
+    return away > 0 ? surface[std::size_t(best)] / away : std::numeric_limits<double>::infinity();
+  };
+  search(Similarity2d{}, &result.surface);
   // Peaks: local maxima of the surface, best first.
   std::vector<std::pair<float, int>> peaks;
   for (int iy = 0; iy < side; ++iy)
@@ -281,14 +293,7 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
     result.search_seconds = Seconds(t0);
     return result;  // metric 0: no overlap anywhere in the search window
   }
-  {
-    const int bx = peaks[0].second % side, by = peaks[0].second / side;
-    float away = 0;
-    for (int iy = 0; iy < side; ++iy)
-      for (int ix = 0; ix < side; ++ix)
-        if (std::max(std::abs(ix - bx), std::abs(iy - by)) >= 3) away = std::max(away, result.surface[std::size_t(iy) * side + ix]);
-    result.peak_ratio = away > 0 ? peaks[0].first / away : std::numeric_limits<double>::infinity();
-  }
+  result.peak_ratio = ratio_of(result.surface);
   result.search_seconds = Seconds(t0);
 
   // Local optimisation, level by level, of each candidate; the best goes on to the finest level.
@@ -346,6 +351,16 @@ AlignResult AlignMutualInformation(const AlignOptions& o, const std::vector<Band
   result.metric = cands[0].mi;
   result.overlap_cells = cands[0].overlap;
   result.local_seconds = Seconds(t0);
+  // A rotation or scale not yet found smears the translation-only surface; the same search at the
+  // solution's rotation and scale says whether the answer itself is ambiguous.
+  result.peak_ratio_at_solution = result.peak_ratio;
+  if (result.peak_ratio < o.recheck_below_ratio && o.similarity) {
+    t0 = std::chrono::steady_clock::now();
+    std::vector<float> at(result.surface.size(), 0.0f);
+    search(result.transform, &at);
+    result.peak_ratio_at_solution = ratio_of(at);
+    result.search_seconds += Seconds(t0);
+  }
   return result;
 }
 

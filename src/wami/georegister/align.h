@@ -51,12 +51,15 @@ struct AlignOptions {
   bool similarity = true;         // false: translation only
   int bins = 32;                  // histogram bins per band
   int min_cells = 200;            // overlap below this at a level: that level is skipped
+  double recheck_below_ratio = 1.05;  // a coarse peak ratio below this is measured again at the solution's rotation and scale
 };
 
 struct AlignResult {
   Similarity2d transform;
   double metric = 0;        // summed MI over the bands at the finest level, nats
   double peak_ratio = 0;    // coarse search: best MI over the best at least 3 cells away (1 = flat)
+  double peak_ratio_at_solution = 0;  // the same search about the solution, with its rotation and scale (when
+                                      // peak_ratio < recheck_below_ratio; else peak_ratio)
   std::size_t overlap_cells = 0;  // finest level
   int coarsest_level = 0;
   double coarse_spacing_m = 0;

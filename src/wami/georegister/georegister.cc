@@ -22,6 +22,10 @@
 #include "wami/sensor/geodesy.h"
 
 namespace wami {
+namespace {
+// A coarse MI peak less than this over the best elsewhere is ambiguous (two offsets fit about as well).
+constexpr double kMinPeakRatio = 1.05;
+}  // namespace
 
 namespace {
 
@@ -570,6 +574,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   // errors are the same (docs/benchmarks.md).
   ao.tolerance_cells = o.refine ? 0.1 : 0.02;
   ao.max_samples = o.refine ? 100000 : 0;  // likewise: MI from 100 000 cells of the overlap is as good a start
+  ao.recheck_below_ratio = kMinPeakRatio;
   double joint_dz = std::numeric_limits<double>::quiet_NaN();
   arena.execute([&] {
     if (o.search == "decoupled") {
@@ -596,6 +601,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
         b.spec.top += d.y();
       }
       local.finest_level = std::min(ao.finest_level, int(m1.size()) - 1);
+      local.recheck_below_ratio = 0;  // its window is too small for a peak ratio
       AlignResult a = AlignMutualInformation(local, r1, m1, pivot);
       // Undo the shift: the model grid moved by d, so the total translation is d rotated in as well.
       a.transform.translation += a.transform.scale * Eigen::Rotation2Dd(a.transform.angle).toRotationMatrix() * d.head<2>();
@@ -612,6 +618,7 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     throw Error("georegister: no offset within max_offset_m gives enough overlapping cells between the model and the reference");
   rep.search_offset_m = al.transform.translation;
   rep.search_peak_ratio = al.peak_ratio;
+  rep.search_peak_ratio_at_solution = al.peak_ratio_at_solution;
   rep.search_metric = al.metric;
   rep.search_evaluations = al.evaluations;
   rep.coarse_spacing_m = al.coarse_spacing_m;
@@ -758,8 +765,9 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   if (rep.relief_m < o.min_relief_m)
     low(fmt::format("low confidence: the overlap is nearly flat (altitude std about a plane {:.2f} m < {:.2f} m), so the horizontal offset is poorly determined",
                     rep.relief_m, o.min_relief_m));
-  if (o.search == "decoupled" && al.peak_ratio < 1.05)
-    low(fmt::format("low confidence: the coarse mutual-information peak is not distinct (ratio {:.3f} to the best elsewhere)", al.peak_ratio));
+  if (o.search == "decoupled" && al.peak_ratio < kMinPeakRatio && al.peak_ratio_at_solution < kMinPeakRatio)
+    low(fmt::format("low confidence: the coarse mutual-information peak is not distinct (ratio {:.3f} to the best elsewhere; "
+                    "{:.3f} at the solution's rotation and scale)", al.peak_ratio, al.peak_ratio_at_solution));
   if (rep.bootstrap_samples > 0 && rep.uncertainty.horizontal_rms_m > o.max_uncertainty_m)
     low(fmt::format("low confidence: bootstrap horizontal uncertainty {:.2f} m exceeds {:.2f} m", rep.uncertainty.horizontal_rms_m,
                     o.max_uncertainty_m));
@@ -905,6 +913,7 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   j["grids"] = {{"model_cells", model_cells}, {"reference_cells", reference_cells}, {"overlap_cells", overlap_cells},
                 {"relief_m", relief_m}, {"spacing_m", grid_spacing_m}, {"pyramid_levels", pyramid_levels}, {"coarse_spacing_m", coarse_spacing_m}};
   j["search"] = {{"method", search}, {"offset_m", Vec(search_offset_m)}, {"peak_ratio", std::isfinite(search_peak_ratio) ? search_peak_ratio : 1e9},
+                 {"peak_ratio_at_solution", std::isfinite(search_peak_ratio_at_solution) ? search_peak_ratio_at_solution : 1e9},
                  {"evaluations", search_evaluations}, {"seconds", search_seconds}};
   j["horizontal"] = {{"translation_m", Vec(horizontal.translation)}, {"rotation_deg", horizontal.angle * 180 / M_PI},
                      {"scale", horizontal.scale}, {"mutual_information", horizontal_metric}, {"seconds", local_seconds}};

@@ -97,6 +97,7 @@ struct GeoregisterReport {
   std::string search;
   Eigen::Vector2d search_offset_m = Eigen::Vector2d::Zero();  // after the coarse-to-fine translation search
   double search_peak_ratio = 0;
+  double search_peak_ratio_at_solution = 0;  // the same search about the solution's rotation and scale (re-measured when the first is ambiguous)
   double search_metric = 0;
   int search_evaluations = 0;
   Similarity2d horizontal;  // after the local MI optimisation (about pivot)

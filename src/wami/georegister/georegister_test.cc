@@ -166,6 +166,28 @@ TEST(Georegister, WorksInFeet) {
   EXPECT_LT(d.scale_error, 2e-4);
 }
 
+// A rotation the translation-only coarse search does not model smears its peak over a large tile; the
+// same search at the solution's rotation says the answer is not ambiguous, so it is not flagged.
+TEST(Georegister, ASmearedCoarsePeakIsMeasuredAgainAtTheSolution) {
+  const Town town = MakeTown(600, 500, 5);
+  PointCloud ref = SampleTown(town, 620, 2.1, 0.1, false, 1, kCentre);
+  PointCloud model = SampleTown(town, 580, 1.5, 0.15, true, 2, kCentre);
+  ref.crs_wkt = model.crs_wkt = kUtm;
+  const Eigen::Vector3d about = kCentre + Eigen::Vector3d(0, 0, 210);
+  const Sim3d model_from_truth = Planted(20, 10, 3, 2.9, 0.0, 1.004, about);
+  const std::vector<Eigen::Vector3d> check = CheckPoints(model);
+  ApplySimilarity(model_from_truth, &model);
+  const GeoregisterResult r = Georegister(FastOptions(), model, ref, 2);
+  EXPECT_LT(r.report.search_peak_ratio, 1.05);  // the coarse search alone would call it ambiguous
+  EXPECT_GT(r.report.search_peak_ratio_at_solution, 1.5);
+  EXPECT_FALSE(r.report.low_confidence) << r.report.ToJson().dump(1);
+  std::vector<Eigen::Vector3d> moved;
+  for (const auto& p : check) moved.push_back(model_from_truth * p);
+  const TransformDifference d = CompareTransforms(r.report.ref_from_model, model_from_truth.Inverse(), moved);
+  EXPECT_LT(d.horizontal_rms_m, 0.15);
+  EXPECT_LT(d.rotation_deg, 0.03);
+}
+
 TEST(Georegister, FlatAreaIsLowConfidence) {
   Town flat;  // no blocks, and a plane without undulation: nothing fixes the horizontal offset
   PointCloud ref, model;
