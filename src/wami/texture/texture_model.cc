@@ -56,6 +56,16 @@ std::uint64_t MeshFingerprint(const std::vector<Eigen::Vector3f>& v, const std::
   return h;
 }
 
+// The mesh's fingerprint, with the ground skirt's vertex range mixed in when there is one (so that a
+// model without a skirt has the version 1 checksum).
+std::uint64_t ModelFingerprint(const std::vector<Eigen::Vector3f>& v, const std::vector<std::array<std::uint32_t, 3>>& f,
+                               std::uint32_t skirt_begin, std::uint32_t skirt_end) {
+  std::uint64_t h = MeshFingerprint(v, f);
+  if (skirt_begin == skirt_end) return h;
+  for (std::uint64_t x : {std::uint64_t(skirt_begin), std::uint64_t(skirt_end)}) h = (h ^ x) * 1099511628211ULL;
+  return h;
+}
+
 // Z-order (Morton) of the face centroids on a 2 m grid: renders look up texels of neighbouring pixels,
 // which then sit near each other in memory (3x fewer cache misses than a grid mesh's row order).
 void SortFacesSpatially(const std::vector<Eigen::Vector3f>& v, std::vector<std::array<std::uint32_t, 3>>* faces) {
@@ -372,7 +382,7 @@ void TextureModel::Save(const std::filesystem::path& path) const {
   Put(out, std::uint64_t(faces_.size()));
   Put(out, std::uint64_t(atlas_.texel_count()));
   Put(out, skirt_begin_), Put(out, skirt_end_);
-  Put(out, MeshFingerprint(vertices_, faces_));
+  Put(out, ModelFingerprint(vertices_, faces_, skirt_begin_, skirt_end_));
   PutVector(out, vertices_);
   PutVector(out, faces_);
   PutVector(out, atlas_.resolutions());
@@ -414,7 +424,8 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
   for (const auto& f : m.faces_)
     for (std::uint32_t i : f)
       if (i >= nv) throw FileError(path.string(), "texture model: a face indexes a missing vertex");
-  if (MeshFingerprint(m.vertices_, m.faces_) != fingerprint) throw FileError(path.string(), "texture model: mesh checksum mismatch (corrupt)");
+  if (ModelFingerprint(m.vertices_, m.faces_, m.skirt_begin_, m.skirt_end_) != fingerprint)
+    throw FileError(path.string(), "texture model: mesh checksum mismatch (corrupt)");
   m.FlagSkirtFaces();
   std::vector<std::uint8_t> res;
   in.GetVector(res, nf, "texel resolutions");

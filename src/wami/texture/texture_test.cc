@@ -2,6 +2,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <random>
 #include <unordered_map>
@@ -410,13 +411,26 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   EXPECT_LE(own.width, 66);  // the cropped mesh spans +-32 m
   EXPECT_LE(own.height, 66);
 
-  // Saved and loaded, the skirt is the same.
+  // Saved and loaded, the skirt is the same; a damaged skirt range is refused.
   testing::TempDir dir;
   model.Save(dir / "m.bin");
   const TextureModel back = TextureModel::Load(dir / "m.bin");
   EXPECT_EQ(back.skirt_faces(), model.skirt_faces());
   const TexelStats back_stats = back.Stats(4, arena);
   for (std::size_t i = 0; i < stats.size(); i += 11) ASSERT_EQ(back_stats.texels[i].state, stats.texels[i].state);
+  // The range sits after magic, version, texel size, the CRS (empty here), the origin and three counts.
+  const std::size_t at = 8 + 4 + 8 + 4 + model.crs.size() + 24 + 24;
+  const std::string bytes = testing::ReadBytes(dir / "m.bin");
+  std::uint32_t begin = 0;
+  std::memcpy(&begin, &bytes[at], 4);
+  ASSERT_TRUE(model.IsSkirtVertex(begin));
+  ASSERT_FALSE(model.IsSkirtVertex(begin - 1));
+  for (std::uint32_t bad_begin : {0u, 5u, 0xFFFFFFF0u}) {
+    std::string bad = bytes;
+    std::memcpy(&bad[at], &bad_begin, 4);
+    testing::WriteBytes(dir / "bad.bin", bad);
+    EXPECT_THROW(TextureModel::Load(dir / "bad.bin"), FileError) << bad_begin;
+  }
 }
 
 TEST(TextureOptions, CheckNamesTheBadField) {
