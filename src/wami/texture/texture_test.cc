@@ -255,6 +255,17 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
     }
   }
   const std::string bytes = testing::ReadBytes(dir / "m.bin");
+  {
+    // A version 1 file (before the ground skirt: no skirt range in the header) still loads.
+    const std::size_t range_at = 8 + 4 + 8 + 4 + model.crs.size() + 24 + 24;
+    std::string v1 = bytes.substr(0, range_at) + bytes.substr(range_at + 8);
+    const std::uint32_t one = 1;
+    std::memcpy(&v1[8], &one, 4);
+    testing::WriteBytes(dir / "v1.bin", v1);
+    const TextureModel old = TextureModel::Load(dir / "v1.bin");
+    EXPECT_EQ(old.skirt_faces(), 0u);
+    EXPECT_EQ(old.faces().size(), model.faces().size());
+  }
   testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
   EXPECT_THROW(TextureModel::Load(dir / "short.bin"), FileError);
   std::string bad = bytes;
