@@ -25,13 +25,14 @@ namespace wami {
 struct TexturedSurface {
   const TexelAtlas* atlas = nullptr;
   const TexelStats* stats = nullptr;
+  const std::vector<std::uint8_t>* skirt = nullptr;  // per face: 1 on the ground skirt (TextureModel::skirt_face_flags); null: none
 };
 
 struct RenderLayers {
   bool texture = true;  // expected + spread (needs a TexturedSurface)
   bool normal = true;
   bool quantiles = false;  // q05 + q95 (needs a TexturedSurface)
-  bool guessed = true;     // the ground skirt's texels (kTexelGuessed); false: no surface there, as for a true ortho
+  bool guessed = true;     // the ground skirt (its texels kTexelGuessed); false: no surface there, as for a true ortho
 };
 
 struct RenderedView {

@@ -76,7 +76,7 @@ struct TexturedModel {
   std::unique_ptr<TextureModel> model;
   std::unique_ptr<RayScene> scene;
   TexelStats stats;
-  TexturedSurface surface() const { return {&model->atlas(), &stats}; }
+  TexturedSurface surface() const { return {&model->atlas(), &stats, model->skirt_face_flags().empty() ? nullptr : &model->skirt_face_flags()}; }
 };
 
 // Builds a model from the mesh (CRS coordinates; shifted into the world frame here), or adds this

@@ -85,6 +85,7 @@ class TextureModel {
   bool IsSkirtVertex(std::uint32_t v) const { return v >= skirt_begin_ && v < skirt_end_; }
   bool IsSkirtFace(std::uint32_t t) const { return !skirt_face_.empty() && skirt_face_[t]; }
   std::size_t skirt_faces() const;
+  const std::vector<std::uint8_t>& skirt_face_flags() const { return skirt_face_; }  // per face, or empty
   std::size_t memory_bytes() const;
 
   // Georeference carried with the model (the renderer's GeoTIFFs need it): products' CRS and origin.

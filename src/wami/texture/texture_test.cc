@@ -402,8 +402,9 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   // A true ortho leaves the guesses out (no surface there), unless asked for them.
   OrthoGrid grid;
   grid.x0 = -60, grid.y0 = 60, grid.gsd = 1, grid.width = 120, grid.height = 120, grid.z_top = 100;
-  const RenderedView mesh_only = RenderOrtho(model_rays, {&model.atlas(), &stats}, grid, {true, false, false, false}, arena);
-  const RenderedView with_skirt = RenderOrtho(model_rays, {&model.atlas(), &stats}, grid, {true, false}, arena);
+  const TexturedSurface surface{&model.atlas(), &stats, &model.skirt_face_flags()};
+  const RenderedView mesh_only = RenderOrtho(model_rays, surface, grid, {true, false, false, false}, arena);
+  const RenderedView with_skirt = RenderOrtho(model_rays, surface, grid, {true, false}, arena);
   int guessed = 0;
   for (int r = 0; r < 120; r += 3)
     for (int c = 0; c < 120; c += 3) {
