@@ -28,6 +28,8 @@ void TrackOptions::Check() const {
     throw InvalidOption(fmt::format("track: continue_hits must be in [2, confirm_hits], got {}", continue_hits));
   if (!(parallax_tolerance_m >= 0 && parallax_tolerance_m <= 100))
     throw InvalidOption(fmt::format("track: parallax_tolerance_m must be in [0, 100], got {}", parallax_tolerance_m));
+  if (!(parallax_min_area_m2 >= 0 && parallax_min_area_m2 <= 1000))
+    throw InvalidOption(fmt::format("track: parallax_min_area_m2 must be in [0, 1000], got {}", parallax_min_area_m2));
   if (!(parallax_min_height_m >= 0 && parallax_min_height_m < parallax_max_height_m && parallax_max_height_m <= 1e4))
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
@@ -140,9 +142,14 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // A point above the model that the model does not hold (a stack's top) is seen where its ray meets the
   // surface behind it, and that spot slides over the ground as the camera moves, like a mover. Its rays
   // all pass through it; a mover's pass through one point only when it moves along the camera's motion.
-  // Only vehicle-sized tracks: within a few frames a walker along the camera's motion fits a static
-  // point as well, and walking speed is what a 10-200 m structure's parallax gives at 1-2 Hz.
-  if (options_.parallax_tolerance_m <= 0 || s.hits.size() - first < 3 || ClassOf(s) != "vehicle") return false;
+  // Only tracks of large blobs: within a few frames a walker along the camera's motion fits a static
+  // point as well, and walking speed is what a 10-150 m structure's parallax gives at 1-2 Hz; a walker's
+  // blob with its shadow reaches 2-3 m^2.
+  if (options_.parallax_tolerance_m <= 0 || s.hits.size() - first < 3) return false;
+  std::vector<double> areas;
+  for (std::size_t i = first; i < s.hits.size(); ++i) areas.push_back(s.hits[i].det.area_m2);
+  std::nth_element(areas.begin(), areas.begin() + areas.size() / 2, areas.end());
+  if (areas[areas.size() / 2] < options_.parallax_min_area_m2) return false;
   Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
   Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
   std::vector<Eigen::Matrix3d> across;  // projects onto the plane across each ray

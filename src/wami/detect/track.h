@@ -45,11 +45,12 @@ struct TrackOptions {
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
   int continue_hits = 3;               // a track that starts where a confirmed one lost its line (a turn, an
                                        // occlusion) is confirmed after this many detections on consecutive frames
-  double parallax_tolerance_m = 0.3;   // a vehicle track whose rays (camera centre through each detection) meet within
-                                       // this (RMS) at one static point between the two heights below, above where they
-                                       // hit the model, is an unmodelled tall structure's parallax, not a mover (0 = off)
+  double parallax_tolerance_m = 0.3;   // a track of large blobs whose rays (camera centre through each detection) meet
+                                       // within this (RMS) at one static point between the two heights below, above where
+                                       // they hit the model, is an unmodelled tall structure's parallax, not a mover (0 = off)
+  double parallax_min_area_m2 = 4;     // ... large: the median blob at least this (a walker with its shadow is 2-3 m^2)
   double parallax_min_height_m = 10;
-  double parallax_max_height_m = 200;
+  double parallax_max_height_m = 150;  // (a 150 m point's parallax moves like a car at about 3 m/s at 2 km and 40 m/s)
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field

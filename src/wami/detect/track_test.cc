@@ -234,6 +234,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
   bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
+  bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
 }
 
 // A camera 2000 m up flying east at 40 m/s (2 Hz) sees, through each frame's ray, where a point hits
@@ -246,6 +247,7 @@ TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
   const auto seen = [&](int k, const Eigen::Vector3d& p, const char* cls, bool with_eye) {
     const Eigen::Vector3d c = eye(k), d = p - c;
     Detection det = At(k, 0, 0, cls);
+    det.area_m2 = std::string(cls) == "vehicle" ? 12 : 2.5;  // a walker's blob with its shadow: under parallax_min_area_m2
     det.world = c + (-c.z() / d.z()) * d;  // the ray's hit on the ground
     if (with_eye) det.eye = c;
     return det;
@@ -261,7 +263,7 @@ TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
   off.parallax_tolerance_m = 0;
   ASSERT_GT(run(off, stack_top, "vehicle"), 0u);  // without the rule it passes for a mover
   EXPECT_EQ(run({}, stack_top, "vehicle"), 0u);
-  // A walker-sized blob is not tested: a walker along the camera's motion fits a static point as well.
+  // Small blobs are not tested: a walker along the camera's motion fits a static point as well.
   EXPECT_GT(run({}, stack_top, "dismount"), 0u);
   const auto across = [](int k) { return Eigen::Vector3d(100, 50 + 1.0 * k, 0); };  // 2 m/s north
   EXPECT_GT(run({}, across, "vehicle"), 0u);
