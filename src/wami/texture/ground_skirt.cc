@@ -74,7 +74,12 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
         break;
       }
       const double t = std::min(-height / dz, 20000.0 / d.norm());  // at most 20 km out
-      poly.push_back(v.centre.cast<double>().head<2>() + t * d.cast<double>().head<2>());
+      const Eigen::Vector2d p = v.centre.cast<double>().head<2>() + t * d.cast<double>().head<2>();
+      if (!p.allFinite()) {
+        poly.clear();
+        break;
+      }
+      poly.push_back(p);
     }
     if (poly.size() < 3) continue;
     for (const auto& p : poly) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
