@@ -347,8 +347,12 @@ TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) 
   // One that covers everything the frames see needs none.
   const Collection wide(20.0f, 10, 36.0, 800.0f);
   EXPECT_TRUE(BuildGroundSkirt(wide.scene.v, wide.scene.f, ViewsOf(wide), o).faces.empty());
-  // No views, no skirt.
+  // No views, no skirt; a broken view (NaN centre) adds nothing.
   EXPECT_TRUE(BuildGroundSkirt(col.scene.v, faces, {}, o).faces.empty());
+  std::vector<SkirtView> with_broken = ViewsOf(col);
+  with_broken.push_back(with_broken[0]);
+  with_broken.back().centre.x() = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(BuildGroundSkirt(col.scene.v, faces, with_broken, o).faces.size(), holed.faces.size());
 }
 
 TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
