@@ -210,6 +210,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     double w = 0, su = 0, sv = 0, pu = 0, pv = 0, suu = 0, svv = 0, suv = 0, peak = 0, energy = 0, range_sum = 0;
     int range_n = 0;
     bool bright = true;
+    bool clipped = false;
   };
   std::vector<Acc> acc(std::size_t(std::max(n, 1)));
   for (int r = 0; r < z.rows; ++r) {
@@ -226,6 +227,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
       a.w += w, a.su += w * c, a.sv += w * r;
       a.pu += c, a.pv += r, a.suu += double(c) * c, a.svv += double(r) * r, a.suv += double(c) * r;
       a.energy += w * w;
+      a.clipped |= c == 0 || r == 0 || c == cols - 1 || r == z.rows - 1;
       if (w > a.peak) a.peak = w, a.bright = zr[c] > 0;
       if (!range.empty()) {
         const float rg = range.at<float>(r, c);
@@ -249,7 +251,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     Detection d;
     d.frame = frame;
     d.u = a.su / a.w, d.v = a.sv / a.w;
-    d.score = score, d.pixels = a.count, d.bright = a.bright;
+    d.score = score, d.pixels = a.count, d.bright = a.bright, d.clipped = a.clipped;
     const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
     double t = a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN();
     if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();

@@ -46,6 +46,7 @@ struct Detection {
   double area_m2 = 0, length_m = 0, width_m = 0;
   int pixels = 0;
   bool bright = true;           // brighter than the background (else darker)
+  bool clipped = false;         // the blob touches the image border: part of it may lie beyond, and its centroid moves with the border
   std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked
 };
 

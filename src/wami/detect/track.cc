@@ -138,6 +138,17 @@ bool MoverTracker::Moving(const State& s) const {
   return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
 }
 
+bool MoverTracker::Clipped(const State& s) const {
+  // A blob cut by the image border moves with the border as the camera moves (the change beyond it is
+  // out of sight), so a track of such blobs alone is not yet a mover; one that enters the frame is
+  // confirmed once a blob clears the border, and then reports its earlier positions too.
+  if (!options_.border_confirm) return false;
+  const std::size_t n = std::min<std::size_t>(s.hits.size(), std::size_t(options_.confirm_hits));
+  for (std::size_t i = s.hits.size() - n; i < s.hits.size(); ++i)
+    if (!s.hits[i].det.clipped) return false;
+  return true;
+}
+
 bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // A point above the model that the model does not hold (a stack's top) is seen where its ray meets the
   // surface behind it, and that spot slides over the ground as the camera moves, like a mover. Its rays
@@ -267,7 +278,7 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
         push - s.hits[s.hits.size() - std::size_t(options_.continue_hits)].push < options_.continue_hits)
       continued = Continued(s);
     const bool continues = continued.first >= 0 || continued.second >= 0;
-    if (!s.confirmed && updated && (dense || continues) && Moving(s)) {
+    if (!s.confirmed && updated && (dense || continues) && Moving(s) && !Clipped(s)) {
       s.confirmed = true;
       if (continues) {
         // One track for the mover: the one it continues hands over its id and path.

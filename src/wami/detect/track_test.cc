@@ -237,6 +237,30 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
 }
 
+// A blob cut by the image border moves with the border: a track of such blobs alone is not confirmed;
+// one that enters the frame is, once a blob clears the border, with its earlier positions.
+TEST(Track, ATrackOfBlobsCutByTheImageBorderIsConfirmedOnlyOnceOneClearsIt) {
+  const auto run = [](const TrackOptions& o, int clipped_frames) {
+    MoverTracker tracker(o);
+    std::set<std::int64_t> frames;
+    for (int k = 0; k < 10; ++k) {
+      Detection d = At(k, 10.0 + 4.0 * k, 0);
+      d.clipped = k < clipped_frames;
+      for (const Detection& r : tracker.Push(0.5 * k, {d})) frames.insert(r.frame);
+    }
+    return frames;
+  };
+  EXPECT_TRUE(run({}, 10).empty());  // along the border the whole time
+  TrackOptions off;
+  off.border_confirm = false;
+  EXPECT_EQ(run(off, 10).size(), 10u);
+  EXPECT_EQ(run({}, 6).size(), 10u);  // clears the border on frame 6: confirmed then, with frames 0-5
+  const std::set<std::int64_t> late = run({}, 9);  // on frame 9: its last 8 positions, frames 2-9
+  EXPECT_EQ(late.size(), 8u);
+  EXPECT_EQ(late.count(1), 0u);
+  EXPECT_EQ(late.count(2), 1u);
+}
+
 // A camera 2000 m up flying east at 40 m/s (2 Hz) sees, through each frame's ray, where a point hits
 // the ground z = 0: the top of an unmodelled 100 m stack slides over the ground at about 2 m/s (a
 // mover's speed), on the line of the camera's motion, and all its rays pass through the stack's top.
