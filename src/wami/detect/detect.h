@@ -70,10 +70,10 @@ struct DetectOptions {
     v("track.min_speed_mps", track.min_speed_mps, "slower tracks are stationary changes, not movers, m/s");
     v("track.min_travel_m", track.min_travel_m, "tracks whose fitted motion covers less ground are not movers, m");
     v("track.parallax_tolerance_m", track.parallax_tolerance_m, "rays of a track meeting within this at a static point above the model: parallax, not a mover, m (0 = off)");
-    v("track.border_confirm", track.border_confirm, "a track of blobs that all touch the image border is not confirmed");
     v("track.parallax_min_area_m2", track.parallax_min_area_m2, "... tested on tracks whose median blob is at least this, m^2");
     v("track.parallax_min_height_m", track.parallax_min_height_m, "... at least this far above where they hit the model, m");
     v("track.parallax_max_height_m", track.parallax_max_height_m, "... and at most this far, m");
+    v("track.border_confirm", track.border_confirm, "a track of blobs that all touch the image border is not confirmed");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");

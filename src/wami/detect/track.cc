@@ -9,6 +9,7 @@
 #include <set>
 
 #include "wami/core/error.h"
+#include "wami/core/statistics.h"
 
 namespace wami {
 
@@ -159,8 +160,7 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   if (options_.parallax_tolerance_m <= 0 || s.hits.size() - first < 3) return false;
   std::vector<double> areas;
   for (std::size_t i = first; i < s.hits.size(); ++i) areas.push_back(s.hits[i].det.area_m2);
-  std::nth_element(areas.begin(), areas.begin() + areas.size() / 2, areas.end());
-  if (areas[areas.size() / 2] < options_.parallax_min_area_m2) return false;
+  if (Median(std::move(areas)) < options_.parallax_min_area_m2) return false;
   Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
   Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
   std::vector<Eigen::Matrix3d> across;  // projects onto the plane across each ray
@@ -183,8 +183,7 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
     if ((p - d.eye).dot(d.world - d.eye) <= 0) return false;  // behind the camera
     sum2 += (across[i - first] * (p - d.eye)).squaredNorm();
   }
-  std::nth_element(ground_z.begin(), ground_z.begin() + ground_z.size() / 2, ground_z.end());
-  const double height = p.z() - ground_z[ground_z.size() / 2];
+  const double height = p.z() - Median(std::move(ground_z));
   const double rms = std::sqrt(sum2 / double(across.size()));
   return rms <= options_.parallax_tolerance_m && height >= options_.parallax_min_height_m && height <= options_.parallax_max_height_m;
 }

@@ -49,9 +49,9 @@ struct TrackOptions {
                                        // within this (RMS) at one static point between the two heights below, above where
                                        // they hit the model, is an unmodelled tall structure's parallax, not a mover (0 = off)
   double parallax_min_area_m2 = 4;     // ... large: the median blob at least this (a walker with its shadow is 2-3 m^2)
-  bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
   double parallax_min_height_m = 10;
   double parallax_max_height_m = 150;  // (a 150 m point's parallax moves like a car at about 3 m/s at 2 km and 40 m/s)
+  bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
@@ -101,8 +101,8 @@ class MoverTracker {
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
-  bool Parallax(const State& s, std::size_t first) const;
-  bool Clipped(const State& s) const;  // its confirming blobs all touch the image border  // its hits from `first` on: a static point above the model
+  bool Parallax(const State& s, std::size_t first) const;  // its hits from `first` on: a static point above the model
+  bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
   TrackOptions options_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;

@@ -72,7 +72,7 @@ nlohmann::ordered_json EvaluateTrueOrtho(const TexturedModel& model, const std::
   Eigen::AlignedBox3f box;
   for (const auto& v : model.model->vertices()) box.extend(v);
   grid.z_top = box.max().z() + 100.0;
-  RenderedView view = RenderOrtho(*model.scene, model.surface(), grid, {true, false, false, false}, arena);  // the mesh alone, no skirt
+  RenderedView view = RenderOrtho(*model.scene, model.surface(), grid, kMeshOnlyLayers, arena);
   cv::Mat t;
   truth.bands[0].convertTo(t, CV_32F);
   std::vector<float> p, o;

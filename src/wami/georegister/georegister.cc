@@ -23,11 +23,9 @@
 
 namespace wami {
 namespace {
+
 // A coarse MI peak less than this over the best elsewhere is ambiguous (two offsets fit about as well).
 constexpr double kMinPeakRatio = 1.05;
-}  // namespace
-
-namespace {
 
 double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();

@@ -49,6 +49,12 @@ void RasteriseConvex(const Grid& g, const std::vector<Eigen::Vector2d>& poly, Ma
     }
 }
 
+// The 10 % quantile of heights (not empty; reorders them): the ground under most roofs and trees.
+float LowHeight(std::vector<float>& z) {
+  std::nth_element(z.begin(), z.begin() + z.size() / 10, z.end());
+  return z[z.size() / 10];
+}
+
 }  // namespace
 
 GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
@@ -60,8 +66,7 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
   // The footprints on a plane at the mesh's low heights (where most of the ground is).
   std::vector<float> zs;
   for (std::size_t k = 0; k < vertices.size(); k += 1 + vertices.size() / 50000) zs.push_back(vertices[k].z());
-  std::nth_element(zs.begin(), zs.begin() + zs.size() / 10, zs.end());
-  const double z_low = zs[zs.size() / 10];
+  const double z_low = LowHeight(zs);
   std::vector<std::vector<Eigen::Vector2d>> footprints;
   Eigen::Vector2d lo(std::numeric_limits<double>::max(), std::numeric_limits<double>::max()), hi = -lo;
   for (const SkirtView& v : views) {
@@ -156,8 +161,7 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
   for (std::size_t k = 0; k < heights.size(); ++k) {
     auto& h = heights[k];
     if (h.empty()) continue;
-    std::nth_element(h.begin(), h.begin() + h.size() / 10, h.end());
-    low[k] = h[h.size() / 10];
+    low[k] = LowHeight(h);
   }
   std::vector<float> ground(low.size(), kEmpty);
   for (int j = 0; j < gg.ny; ++j)

@@ -26,7 +26,7 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
   view.mask.create(height, width, CV_8U);
   if (texture) view.expected.create(height, width, CV_32F), view.spread.create(height, width, CV_32F);
   const bool quantiles = texture && layers.quantiles;
-  const bool skip_guessed = !layers.guessed && surface.skirt && !surface.skirt->empty();
+  const bool skip_skirt = !layers.guessed && surface.skirt && !surface.skirt->empty();
   if (quantiles) view.q05.create(height, width, CV_32F), view.q95.create(height, width, CV_32F);
   if (layers.normal) view.normal.create(height, width, CV_32FC3);
   const int block_rows = (height + 3) / 4, block_cols = (width + 3) / 4;
@@ -44,7 +44,7 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
       if (!b.valid[i]) continue;
       const int row = b.rows[i], col = b.cols[i];
       bool hit = rh.hit.geomID[i] != kNoHit;
-      if (hit && skip_guessed && (*surface.skirt)[rh.hit.primID[i]]) hit = false;
+      if (hit && skip_skirt && (*surface.skirt)[rh.hit.primID[i]]) hit = false;
       const float t = rh.ray.tfar[i];
       depth.at<float>(row, col) = !hit ? kNaN : perspective ? t : rh.ray.org_z[i] + t * rh.ray.dir_z[i];
       std::uint8_t state = hit ? kTexelObserved : kTexelNoSurface;

@@ -35,6 +35,9 @@ struct RenderLayers {
   bool guessed = true;     // the ground skirt (its texels kTexelGuessed); false: no surface there, as for a true ortho
 };
 
+// The products of the model itself (true ortho, pictures): expected and spread, the ground skirt left out.
+constexpr RenderLayers kMeshOnlyLayers{true, false, false, false};
+
 struct RenderedView {
   cv::Mat expected;  // CV_32F grey level, NaN where nothing is known
   cv::Mat spread;    // CV_32F robust 1-sigma grey levels, NaN like expected

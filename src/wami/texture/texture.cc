@@ -22,9 +22,6 @@
 
 namespace wami {
 namespace {
-// Products of the model itself (true ortho, oblique picture): the ground skirt's guesses left out.
-constexpr RenderLayers kMeshOnly{true, false, false, false};
-
 // The ground skirt (ground_skirt.h) of the mesh (world frame) under the footprints of up to 400 of the
 // frames, from rays along their image borders.
 GroundSkirt SkirtAround(const std::vector<Eigen::Vector3f>& vertices, const std::vector<std::array<std::uint32_t, 3>>& faces,
@@ -333,13 +330,13 @@ void WriteTexture(const std::filesystem::path& out, const TextureOptions& option
   textured.model->Save(out / "texture_model.bin");
   const double gsd = options.ortho_gsd_m > 0 ? options.ortho_gsd_m : m.atlas().texel_size_m();
   const OrthoGrid grid = OrthoGridOver(m, gsd);
-  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnly, arena);
+  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnlyLayers, arena);
   const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
   WriteGeoTiff(out / "ortho.tif", OrthoRaster(ortho, grid, m.origin, wkt));
   WriteImage(out / "ortho.png", IntensityPicture(ortho.expected));
   const auto [cam, pose] = ViewpointCamera(m, 200, options.oblique_elevation_deg, 1200);
   const RayGrid rays(cam);
-  WriteImage(out / "oblique.png", IntensityPicture(RenderPerspective(*textured.scene, textured.surface(), rays, pose, kMeshOnly, arena).expected));
+  WriteImage(out / "oblique.png", IntensityPicture(RenderPerspective(*textured.scene, textured.surface(), rays, pose, kMeshOnlyLayers, arena).expected));
   WriteFileAtomic(out / "texture_report.json", report.ToJson().dump(2) + "\n");
 }
 
@@ -375,7 +372,7 @@ nlohmann::ordered_json RenderToFiles(const RenderRequest& request) {
     if (!(request.gsd_m >= 0 && request.gsd_m < 1000)) throw InvalidOption(fmt::format("render: --gsd must be in [0, 1000), got {}", request.gsd_m));
     const OrthoGrid grid = OrthoGridOver(m, request.gsd_m > 0 ? request.gsd_m : m.atlas().texel_size_m());
     const auto t0 = std::chrono::steady_clock::now();
-    const RenderedView view = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnly, arena);
+    const RenderedView view = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnlyLayers, arena);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
     WriteGeoTiff(request.out / "ortho.tif", OrthoRaster(view, grid, m.origin, wkt));
