@@ -288,11 +288,20 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
         before.handed_over = true;  // ends this frame
       }
       const std::string cls = ClassOf(s);
-      // Its earlier positions are reported only as far back as the motion was tested: a long
-      // stationary past is a parked car's, not this mover's.
+      // Its earlier positions are reported as far back as the motion test passes, the window slid back
+      // one detection at a time (a long stationary past is a parked car's, not this mover's; a track
+      // confirmed late, its dense run broken by a missed frame, still reports its first detections),
+      // and no further back than one window's span of frames (MaxReportDelayFrames).
       const std::size_t window = std::size_t(std::max(options_.fit_hits, kMotionHits));
-      const std::size_t n = std::min(s.hits.size(), window);
-      std::vector<Hit> report(s.hits.end() - std::ptrdiff_t(n), s.hits.end());
+      std::size_t start = s.hits.size() - std::min(s.hits.size(), window);
+      const std::int64_t oldest = push - std::int64_t(window) * (options_.max_missed_frames + 1);
+      while (start > 0 && s.hits[start - 1].push >= oldest) {
+        State earlier;
+        earlier.hits.assign(s.hits.begin() + std::ptrdiff_t(start - 1), s.hits.begin() + std::ptrdiff_t(std::min(s.hits.size(), start - 1 + window)));
+        if (!Moving(earlier)) break;
+        --start;
+      }
+      std::vector<Hit> report(s.hits.begin() + std::ptrdiff_t(start), s.hits.end());
       // A track broken by a jump of the mover's blob (a shadow, an occlusion) is taken back in, as far
       // back as its own motion was tested (the same rule).
       if (const std::ptrdiff_t before = Predecessor(s, claimed); before >= 0) {

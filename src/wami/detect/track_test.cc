@@ -97,6 +97,34 @@ TEST(Track, StreamingReportsAMoverOnceItsTrackIsConfirmed) {
   EXPECT_EQ(reported, 7u);
 }
 
+TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
+  // A car at 10 m/s missed on frame 4: no five detections in five frames until frame 9, when the
+  // latest eight reach back to frame 1 only. Frame 0 moves with them, so it is reported too.
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames;
+  for (int k = 0; k < 12; ++k) {
+    if (k == 4) {
+      EXPECT_TRUE(tracker.Push(0.5 * k, {}).empty());
+      continue;
+    }
+    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 5.0 * k, 0)});
+    EXPECT_EQ(r.empty(), k < 9) << k;
+    for (const Detection& d : r) {
+      EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
+      frames.insert(d.frame);
+    }
+  }
+  EXPECT_EQ(frames.size(), 11u);
+  EXPECT_EQ(frames.count(0), 1u);
+  // A car that stood for eight frames before it drove off: its standing detections are no mover's.
+  MoverTracker parked({});
+  std::set<std::int64_t> reported;
+  for (int k = 0; k < 16; ++k)
+    for (const Detection& d : parked.Push(0.5 * k, {At(k, k < 8 ? 0.0 : 5.0 * (k - 7), 0)})) reported.insert(d.frame);
+  ASSERT_FALSE(reported.empty());
+  EXPECT_GE(*reported.begin(), 7);
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
@@ -255,10 +283,7 @@ TEST(Track, ATrackOfBlobsCutByTheImageBorderIsConfirmedOnlyOnceOneClearsIt) {
   off.border_confirm = false;
   EXPECT_EQ(run(off, 10).size(), 10u);
   EXPECT_EQ(run({}, 6).size(), 10u);  // clears the border on frame 6: confirmed then, with frames 0-5
-  const std::set<std::int64_t> late = run({}, 9);  // on frame 9: its last 8 positions, frames 2-9
-  EXPECT_EQ(late.size(), 8u);
-  EXPECT_EQ(late.count(1), 0u);
-  EXPECT_EQ(late.count(2), 1u);
+  EXPECT_EQ(run({}, 9).size(), 10u);  // on frame 9: its whole moving past with it
 }
 
 // A camera 2000 m up flying east at 40 m/s (2 Hz) sees, through each frame's ray, where a point hits
