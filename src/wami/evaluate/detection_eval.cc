@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
@@ -36,6 +37,7 @@ std::vector<TruthMover> ReadMoversCsv(const std::filesystem::path& path) {
       m.xyz = {std::stod(f[3]), std::stod(f[4]), std::stod(f[5])};
       m.u = std::stod(f[6]), m.v = std::stod(f[7]), m.visible = std::stod(f[8]);
       m.moving = f[9] == "1", m.parked = f[10] == "1";
+      if (f.size() > 12) m.speed_mps = std::stod(f[12]);
       out.push_back(m);
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
@@ -125,6 +127,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   struct Target {
     std::string cls;
     double best_score = 0;  // 0: missed
+    double speed_mps = 0;
   };
   std::vector<Target> targets;
   double area_km2 = 0;
@@ -162,7 +165,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       const bool target = m.moving && m.visible >= o.min_visible && m.u >= 0 && m.v >= 0 && m.u < truth.intrinsics.width &&
                           m.v < truth.intrinsics.height;
       if (!target) continue;
-      Target t{m.cls, 0};
+      Target t{m.cls, 0, m.speed_mps};
       if (mover_match[j] >= 0) {
         t.best_score = ds_f[std::size_t(mover_match[j])]->score;
         ++confusion[m.cls][ds_f[std::size_t(mover_match[j])]->cls];
@@ -215,6 +218,23 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["extra_blobs_near_movers"] = near_movers;
     j["precision"] = precision, j["recall"] = recall;
     j["f1"] = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0;
+    // Pd against speed: where the misses of slow movers (stopping, pulling away) lie.
+    nlohmann::ordered_json by_speed = nlohmann::ordered_json::array();
+    for (const char* cls : {"vehicle", "dismount"})
+      for (std::size_t b = 0; b <= o.speed_bins_mps.size(); ++b) {
+        const double lo = b == 0 ? 0 : o.speed_bins_mps[b - 1];
+        const double hi = b == o.speed_bins_mps.size() ? std::numeric_limits<double>::infinity() : o.speed_bins_mps[b];
+        int n = 0, hit = 0;
+        for (const Target& t : targets)
+          if (t.cls == cls && t.speed_mps >= lo && t.speed_mps < hi) ++n, hit += t.best_score >= threshold && t.best_score > 0;
+        if (n == 0) continue;
+        nlohmann::ordered_json row;
+        row["class"] = cls, row["min_speed_mps"] = lo;
+        if (std::isfinite(hi)) row["max_speed_mps"] = hi;
+        row["targets"] = n, row["pd"] = double(hit) / n;
+        by_speed.push_back(row);
+      }
+    j["pd_by_speed"] = by_speed;
     return j;
   };
   nlohmann::ordered_json out = summarise(0);

@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -30,6 +31,7 @@ struct TruthMover {
   Eigen::Vector3d xyz = Eigen::Vector3d::Zero();  // CRS
   double u = 0, v = 0, visible = 0;
   bool moving = false, parked = false;
+  double speed_mps = std::numeric_limits<double>::quiet_NaN();  // NaN where the file has no speed column
 };
 // Throws FileError naming the file on a malformed row.
 std::vector<TruthMover> ReadMoversCsv(const std::filesystem::path& path);
@@ -41,6 +43,7 @@ struct DetectionScoreOptions {
   double tall_relief_m = 15;       // "tall structure": DSM relief above this ...
   double tall_radius_m = 25;       // ... within this distance
   std::vector<double> roc_thresholds = {4, 6, 8, 10, 12, 15, 20, 25, 30, 40, 60};
+  std::vector<double> speed_bins_mps = {1, 2, 3, 5, 10};  // Pd per class is also given between these speeds (a minimum detectable velocity)
 };
 
 // `frames`: the frames detection processed; `dsm`: the truth DSM (CRS) or empty for no footprint areas

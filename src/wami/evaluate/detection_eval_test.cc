@@ -1,0 +1,113 @@
+#include "wami/evaluate/detection_eval.h"
+
+#include <gtest/gtest.h>
+
+#include "wami/core/error.h"
+#include "wami/core/file_util.h"
+#include "wami/core/testing.h"
+
+namespace wami {
+namespace {
+
+// A nadir camera 1000 m above flat ground with a 1000 px focal length: 1 m a pixel, 1 km^2 a frame.
+CameraSet NadirCameras(int frames) {
+  CameraSet cams;
+  cams.intrinsics = Camera::Pinhole(1000, 1000, 1000, 499.5, 499.5);
+  const Eigen::Matrix3d down = Eigen::Vector3d(1, -1, -1).asDiagonal();  // camera z along world -z
+  for (int k = 0; k < frames; ++k) cams.cam_from_world[k] = Rigid3d(down, Eigen::Vector3d(0, 0, 1000));
+  return cams;
+}
+
+TruthMover Mover(std::int64_t frame, int id, const char* cls, double u, double v, bool moving, double visible, double speed) {
+  TruthMover m;
+  m.frame = frame, m.id = id, m.cls = cls, m.u = u, m.v = v, m.moving = moving, m.visible = visible, m.speed_mps = speed;
+  m.xyz = Eigen::Vector3d(u - 499.5, 499.5 - v, 0);
+  return m;
+}
+
+Detection Blob(std::int64_t frame, double u, double v, double score, const char* cls = "vehicle") {
+  Detection d;
+  d.frame = frame, d.u = u, d.v = v, d.score = score, d.cls = cls;
+  return d;
+}
+
+const nlohmann::ordered_json& Roc(const nlohmann::ordered_json& s, double threshold) {
+  for (const auto& row : s["roc"])
+    if (row["threshold"].get<double>() == threshold) return row;
+  throw std::runtime_error("no ROC row");
+}
+
+// Two frames: a car at 10 m/s found on the first and missed on the second, a walker found on both (the
+// second time weakly), a stopped car and a mostly hidden one that are no targets, the car's second blob
+// and one clutter blob.
+TEST(ScoreDetections, HitsMissesExtraBlobsAndFalseAlarmsOverTheRoc) {
+  const std::vector<TruthMover> movers = {
+      Mover(0, 1, "vehicle", 500, 500, true, 1.0, 10), Mover(1, 1, "vehicle", 505, 500, true, 1.0, 10),
+      Mover(0, 2, "dismount", 200, 200, true, 1.0, 1.5), Mover(1, 2, "dismount", 201, 200, true, 0.9, 1.5),
+      Mover(0, 3, "vehicle", 800, 800, false, 1.0, 0), Mover(0, 4, "vehicle", 300, 700, true, 0.3, 2.5)};
+  const std::vector<Detection> dets = {
+      Blob(0, 502, 500, 30),               // the car, 2 m off: within its 3 m
+      Blob(0, 500, 505, 25),               // its shadow, 5 m off: an extra blob, no false alarm
+      Blob(0, 201, 200, 20, "dismount"),  // the walker
+      Blob(0, 800, 801, 40),               // the stopped car: ignored
+      Blob(0, 300, 702, 40),               // the hidden car: ignored
+      Blob(0, 100, 900, 10),               // clutter
+      Blob(1, 201, 201, 8, "dismount")};  // the walker, weakly
+  const nlohmann::ordered_json s = ScoreDetections(dets, movers, NadirCameras(2), Dataset{}, {0, 1}, Raster{});
+  EXPECT_EQ(s["vehicle_targets"], 2);
+  EXPECT_EQ(s["dismount_targets"], 2);
+  EXPECT_DOUBLE_EQ(s["pd_vehicle"].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(s["pd_dismount"].get<double>(), 1.0);
+  EXPECT_EQ(s["false_alarms"], 1);
+  EXPECT_EQ(s["extra_blobs_near_movers"], 1);
+  EXPECT_DOUBLE_EQ(s["false_alarms_per_frame"].get<double>(), 0.5);
+  EXPECT_NEAR(s["mean_footprint_km2"].get<double>(), 1.0, 1e-6);
+  EXPECT_NEAR(s["false_alarms_per_frame_per_km2"].get<double>(), 0.5, 1e-6);
+  EXPECT_DOUBLE_EQ(s["precision"].get<double>(), 0.75);  // 3 hits, 1 false alarm
+  EXPECT_EQ(s["confusion"]["dismount"]["dismount"], 2);
+  // Over the threshold: the weak walker goes at 10, the clutter at 15.
+  EXPECT_DOUBLE_EQ(Roc(s, 10)["pd_dismount"].get<double>(), 0.5);
+  EXPECT_EQ(Roc(s, 10)["false_alarms"], 1);
+  EXPECT_EQ(Roc(s, 15)["false_alarms"], 0);
+  EXPECT_DOUBLE_EQ(Roc(s, 15)["pd_vehicle"].get<double>(), 0.5);
+  // Pd against speed, per class: only the bins that hold targets.
+  const auto& by_speed = s["pd_by_speed"];
+  ASSERT_EQ(by_speed.size(), 2u);
+  EXPECT_EQ(by_speed[0]["class"], "vehicle");
+  EXPECT_EQ(by_speed[0]["min_speed_mps"], 10);
+  EXPECT_FALSE(by_speed[0].contains("max_speed_mps"));
+  EXPECT_EQ(by_speed[0]["targets"], 2);
+  EXPECT_DOUBLE_EQ(by_speed[0]["pd"].get<double>(), 0.5);
+  EXPECT_EQ(by_speed[1]["class"], "dismount");
+  EXPECT_EQ(by_speed[1]["min_speed_mps"], 1);
+  EXPECT_EQ(by_speed[1]["max_speed_mps"], 2);
+  EXPECT_DOUBLE_EQ(by_speed[1]["pd"].get<double>(), 1.0);
+  // One detection matches one mover: a second blob as close to the walker is an extra blob.
+  std::vector<Detection> twice = dets;
+  twice.push_back(Blob(0, 200, 201, 20, "dismount"));
+  EXPECT_EQ(ScoreDetections(twice, movers, NadirCameras(2), Dataset{}, {0, 1}, Raster{})["extra_blobs_near_movers"], 2);
+}
+
+TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {
+  testing::TempDir dir;
+  const std::string header = "frame,id,class,x,y,z,u,v,visible_fraction,moving,parked,heading_deg,speed_mps,length_m,width_m,height_m\n";
+  WriteFileAtomic(dir / "movers.csv", header + "3,7,vehicle,10.5,20,1,400.5,300,0.750,1,0,90.00,12.250,4.50,1.80,1.50\n");
+  const std::vector<TruthMover> m = ReadMoversCsv(dir / "movers.csv");
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].frame, 3);
+  EXPECT_EQ(m[0].id, 7);
+  EXPECT_TRUE(m[0].moving);
+  EXPECT_DOUBLE_EQ(m[0].visible, 0.75);
+  EXPECT_DOUBLE_EQ(m[0].speed_mps, 12.25);
+  WriteFileAtomic(dir / "bad.csv", header + "3,7,vehicle,x,20,1,400.5,300,0.750,1,0,90.00,12.250,4.50,1.80,1.50\n");
+  try {
+    ReadMoversCsv(dir / "bad.csv");
+    FAIL() << "a bad row was read";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("bad.csv"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("row 2"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace wami
