@@ -52,7 +52,8 @@ class RayScene {
   // Packets of up to 16 coherent rays (valid[i] = -1 for active lanes, 0 otherwise). The caller fills
   // the ray fields (org, dir, tnear, tfar; mask/flags/time are set here). After Intersect16, hit.geomID
   // is kNoHit or 0, hit.primID the triangle, hit.Ng the unnormalised normal, ray.tfar the distance.
-  // After Occluded16, ray.tfar is -inf where the ray is blocked.
+  // After Occluded16, ray.tfar is -inf where the ray is blocked. A ray Embree cannot trace (an origin or
+  // direction not finite or beyond 1e30, a zero direction, a negative tnear) misses and is not blocked.
   void Intersect16(const int* valid, RTCRayHit16* rays) const;
   void Occluded16(const int* valid, RTCRay16* rays) const;
 
