@@ -158,9 +158,18 @@ CameraSet ReadCameraSet(const std::filesystem::path& path) {
     if (j.contains("origin")) set.origin = Eigen::Vector3d(j["origin"].at(0), j["origin"].at(1), j["origin"].at(2));
     for (const auto& f : j.at("frames")) {
       const Rigid3d pose = PoseFromJson(f.at("cam_from_world"));
+      const std::string frame = f.at("frame").dump();
       if (!pose.translation.allFinite() || !pose.rotation.coeffs().allFinite())
-        throw FileError(where, fmt::format("frame {}: non-finite pose", f.at("frame").dump()));
-      set.cam_from_world[f.at("frame").get<std::int64_t>()] = pose;
+        throw FileError(where, fmt::format("frame {}: non-finite pose", frame));
+      const auto& q = f.at("cam_from_world").at("rotation_wxyz");
+      const double q_norm = Eigen::Vector4d(q.at(0).get<double>(), q.at(1).get<double>(), q.at(2).get<double>(), q.at(3).get<double>()).norm();
+      if (std::abs(q_norm - 1) > 1e-3) throw FileError(where, fmt::format("frame {}: rotation_wxyz is no unit quaternion (norm {:.6g})", frame, q_norm));
+      // Local coordinates (CRS - origin): a camera further than this from the origin is a broken record.
+      constexpr double kMaxCentreM = 1e8;  // beyond any CRS's coordinates (southern UTM northings reach 1e7)
+      if (pose.translation.norm() > kMaxCentreM)
+        throw FileError(where, fmt::format("frame {}: camera centre {:.3g} m from the origin (more than {:.0g} m)", frame, pose.translation.norm(), kMaxCentreM));
+      if (!set.cam_from_world.emplace(f.at("frame").get<std::int64_t>(), pose).second)
+        throw FileError(where, fmt::format("frame {} appears twice", frame));
     }
   } catch (const nlohmann::json::exception& e) {
     throw FileError(where, std::string("malformed camera file: ") + e.what());

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "wami/core/error.h"
 #include "wami/core/testing.h"
 
@@ -97,6 +99,20 @@ TEST(CameraSet, ReadsWhatCalibrationWritesAndNamesTheFileOnBadInput) {
   bad = j;
   bad["intrinsics"]["width"] = 0;
   expect_error(bad.dump(), "camera size");
+  bad = j;
+  bad["frames"][0]["cam_from_world"]["rotation_wxyz"] = {0, 0, 0, 0};
+  expect_error(bad.dump(), "frame 7: rotation_wxyz is no unit quaternion");
+  bad = j;
+  bad["frames"][0]["cam_from_world"]["translation"] = {1e300, 0, 0};
+  expect_error(bad.dump(), "frame 7: camera centre");
+  bad = j;
+  bad["frames"].push_back(bad["frames"][0]);
+  expect_error(bad.dump(), "frame 7 appears twice");
+  // A quaternion written to 4 decimals is still a rotation.
+  bad = j;
+  for (auto& c : bad["frames"][0]["cam_from_world"]["rotation_wxyz"]) c = std::round(c.get<double>() * 1e4) / 1e4;
+  testing::WriteBytes(dir / "rounded.json", bad.dump());
+  EXPECT_NO_THROW(ReadCameraSet(dir / "rounded.json"));
 }
 
 TEST(PosReal, EveryClifRecordReads) {
