@@ -294,6 +294,16 @@ TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("mesh.xyz"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(bad / "o" / "texture_model.bin"));
+  // A mesh the frames do not see (here at the CRS's origin, thousands of km away): no model of the
+  // ground skirt alone.
+  wami::testing::WriteBytes(bad / "far.ply",
+                            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                            "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n10 0 0\n0 10 0\n3 0 1 2\n");
+  r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (bad / "far.ply").string() + " --out " +
+           (bad / "o").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no frame sees the mesh"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(bad / "o" / "texture_model.bin"));
   r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --out " + (bad / "o").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("--mesh"), std::string::npos) << r.err;

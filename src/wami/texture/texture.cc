@@ -221,6 +221,10 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
   TexturedModel out;
   out.stats = model->Stats(options.fill_passes, arena);
   Summarise(*model, out.stats, &rep);
+  // A mesh no frame sees (another CRS or origin, a broken file) would leave a model of nothing but
+  // the ground skirt, guessed from the mesh's own heights.
+  if (rep.observed_area_fraction == 0 && !rep.frames.empty())
+    throw Error("texture: no frame sees the mesh (is it in the cameras' CRS, around the same place?)");
   out.model = std::move(model);
   out.scene = std::move(scene);
   rep.total_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
