@@ -311,6 +311,19 @@ TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
            " --sampling.max_incidence_deg 120 --out " + (bad / "o").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("sampling.max_incidence_deg"), std::string::npos) << r.err;
+  // A frame's image missing and another's broken: both skipped and listed, the model made of the rest.
+  TempDir gaps;
+  fs::copy(sim.path(), gaps.path(), fs::copy_options::recursive | fs::copy_options::overwrite_existing);
+  fs::remove(gaps / "frames/frame_000003.png");
+  wami::testing::WriteBytes(gaps / "frames/frame_000004.png", "not a PNG");
+  r = Wami("texture " + gaps.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() + " --out " +
+           (gaps / "tex").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  report = nlohmann::json::parse(r.out);
+  EXPECT_EQ(report["frames"].size(), 4u);
+  const std::string warnings = report["warnings"].dump();
+  EXPECT_NE(warnings.find("frame 3: skipped"), std::string::npos) << warnings;
+  EXPECT_NE(warnings.find("frame 4: skipped"), std::string::npos) << warnings;
 }
 
 TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {

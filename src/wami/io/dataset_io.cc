@@ -4,6 +4,7 @@
 #include <set>
 
 #include "spdlog/fmt/fmt.h"
+#include "spdlog/spdlog.h"
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
 
@@ -241,8 +242,23 @@ Dataset ReadDataset(const fs::path& path_in) {
   std::vector<std::string> problems;
   Dataset d = DatasetFromJson(j, &problems);
   d.root = path.parent_path().empty() ? fs::path(".") : path.parent_path();
-  const auto more = ValidateDataset(d, true);
+  // The files are checked apart: a missing frame is skipped by the stages (each lists it in its report),
+  // a missing product only matters to the stage that reads it; no frame at all is an error.
+  const auto more = ValidateDataset(d, false);
   problems.insert(problems.end(), more.begin(), more.end());
+  if (problems.empty()) {
+    std::vector<std::string> missing;
+    for (std::size_t i = 0; i < d.frames.size(); ++i)
+      if (!fs::is_regular_file(d.Resolve(d.frames[i].image))) missing.push_back(d.frames[i].image);
+    if (missing.size() == d.frames.size()) {
+      problems.push_back(fmt::format("none of the {} frames' images exists (the first: \"{}\")", missing.size(), missing.front()));
+    } else if (!missing.empty()) {
+      spdlog::warn("{}: {} of {} frames' images are missing and will be skipped (the first: \"{}\")", where, missing.size(),
+                   d.frames.size(), missing.front());
+    }
+    for (const auto& [role, rel] : d.products)
+      if (!fs::exists(d.Resolve(rel))) spdlog::warn("{}: products.{}: no such file \"{}\"", where, role, rel);
+  }
   if (!problems.empty()) {
     std::string all;
     const std::size_t shown = std::min<std::size_t>(problems.size(), 20);

@@ -12,9 +12,11 @@
 namespace wami {
 
 // Reads and validates a manifest (a dataset.json file, or a folder holding one). Every problem found
-// is reported at once in one FileError: "<path>: 3 problems: frames[2].image: no such file; ...".
+// is reported at once in one FileError: "<path>: 3 problems: frames[2].time_s: ...; ...". Frames whose
+// image file is missing are kept, with a warning: the stages skip them and list them in their reports
+// (an error only when no frame's image exists); a missing product is a warning too.
 Dataset ReadDataset(const std::filesystem::path& path);
-// The problems ReadDataset would report, without throwing (empty when valid).
+// Every problem of the manifest, the missing files included (empty when valid and complete).
 std::vector<std::string> ValidateDataset(const Dataset& dataset, bool check_files = true);
 
 nlohmann::json DatasetToJson(const Dataset& dataset);

@@ -67,11 +67,27 @@ TEST(DatasetIo, ReportsEveryProblemAtOnce) {
     FAIL();
   } catch (const FileError& e) {
     const std::string what = e.what();
-    EXPECT_NE(what.find("5 problems"), std::string::npos) << what;
-    for (const char* needle : {"frames[1].image: no such file", "frames[2].camera_id: no camera 5", "frames[2].time_s",
-                               "dataset.crs", "camera size"})
+    EXPECT_NE(what.find("4 problems"), std::string::npos) << what;
+    for (const char* needle : {"frames[2].camera_id: no camera 5", "frames[2].time_s", "dataset.crs", "camera size"})
       EXPECT_NE(what.find(needle), std::string::npos) << needle << " in " << what;
     EXPECT_EQ(what.find('\n'), std::string::npos);
+  }
+  // The missing image alone: the validation names it, the reader keeps the frame for the stages to skip.
+  d = Small(dir.path());
+  d.frames[1].image = "images/missing.png";
+  WriteDataset(dir.path(), d);
+  const std::vector<std::string> problems = ValidateDataset(ReadDataset(dir / "dataset.json"));
+  ASSERT_EQ(problems.size(), 1u);
+  EXPECT_NE(problems[0].find("frames[1].image: no such file"), std::string::npos) << problems[0];
+  EXPECT_EQ(ReadDataset(dir.path()).frames.size(), d.frames.size());
+  // No image at all is an error.
+  for (FrameRecord& f : d.frames) f.image = "images/missing.png";
+  WriteDataset(dir.path(), d);
+  try {
+    ReadDataset(dir.path());
+    FAIL();
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("none of the"), std::string::npos) << e.what();
   }
 }
 

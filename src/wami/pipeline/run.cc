@@ -251,13 +251,10 @@ RunReport RunPipeline(const RunOptions& options) {
     stage.summary["frames"] = dataset.frames.size();
     stage.summary["cameras"] = dataset.cameras.size();
     stage.summary["crs"] = dataset.crs;
-    stage.summary["problems"] = problems;
-    if (!problems.empty()) {
-      stage.status = "failed";
-      stage.note = fmt::format("{} problem(s), first: {}", problems.size(), problems.front());
-    }
+    // ReadDataset refused every other problem: these are missing files, frames the stages skip.
+    stage.summary["missing_files"] = problems;
+    if (!problems.empty()) stage.note = fmt::format("{} file(s) missing, skipped by every stage; first: {}", problems.size(), problems.front());
     report.stages.push_back(stage);
-    if (!problems.empty()) throw FileError(dataset_path.string(), stage.note);
   }
 
   // 3. Calibration.

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <map>
+#include <set>
 
 #include "spdlog/fmt/fmt.h"
 #include "spdlog/spdlog.h"
@@ -151,13 +152,23 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
   if (plans.empty()) throw Error("reconstruct: no reference frame has usable neighbours");
 
   std::map<std::size_t, MatchView> cache;
-  auto view_of = [&](std::size_t f) -> const MatchView& {
+  std::set<std::size_t> unreadable;  // frames whose image did not read: skipped wherever they were planned
+  auto view_of = [&](std::size_t f) -> const MatchView* {
     auto it = cache.find(f);
-    if (it != cache.end()) return it->second;
+    if (it != cache.end()) return &it->second;
+    if (unreadable.count(f)) return nullptr;
     const FrameRecord& rec = ds.frames[usable[f].index];
-    const cv::Mat image = ReadImage(ds.Resolve(rec.image));
-    return cache.emplace(f, MakeMatchView(image, cameras.intrinsics, usable[f].pose, rec.id, options.scale,
-                                          options.smoothing_sigma_px)).first->second;
+    cv::Mat image;
+    try {
+      image = ReadImage(ds.Resolve(rec.image));
+    } catch (const Error& e) {
+      unreadable.insert(f);
+      report.warnings.push_back(fmt::format("frame {}: skipped: {}", rec.id, e.what()));
+      spdlog::warn("reconstruct: {}", report.warnings.back());
+      return nullptr;
+    }
+    return &cache.emplace(f, MakeMatchView(image, cameras.intrinsics, usable[f].pose, rec.id, options.scale,
+                                           options.smoothing_sigma_px)).first->second;
   };
 
   Progress progress("reconstruct", total_updates, "frames");
@@ -173,29 +184,42 @@ ReconstructResult Reconstruct(const ReconstructOptions& options, const Dataset& 
     }
     ReferenceReport rr;
     rr.frame_id = ds.frames[usable[plan.ref].index].id;
+    bool estimated = false;
     arena.execute([&] {
-      const MatchView& ref_view = view_of(plan.ref);
-      DepthFilter filter(options.filter, ref_view, ground_z, Hash(std::uint64_t(options.seed), std::uint64_t(rr.frame_id)));
+      const MatchView* ref_view = view_of(plan.ref);
+      if (!ref_view) {
+        for (std::size_t i = 0; i < plan.frames.size(); ++i) progress.Advance();
+        return;
+      }
+      DepthFilter filter(options.filter, *ref_view, ground_z, Hash(std::uint64_t(options.seed), std::uint64_t(rr.frame_id)));
       report.peak_filter_bytes = std::max(report.peak_filter_bytes, double(filter.StateBytes()));
       double informed = 0;
       for (const auto& [angle, f] : plan.frames) {
-        const MatchView& view = view_of(f);
-        const FrameUpdateStats st = filter.Update(view);
-        informed += st.informed_fraction;
-        report.input_megapixels += double(view.width()) * view.height() / 1e6;
-        rr.neighbours.push_back(view.frame_id);
-        rr.baselines_deg.push_back(angle);
         progress.Advance();
+        const MatchView* view = view_of(f);
+        if (!view) continue;
+        const FrameUpdateStats st = filter.Update(*view);
+        informed += st.informed_fraction;
+        report.input_megapixels += double(view->width()) * view->height() / 1e6;
+        rr.neighbours.push_back(view->frame_id);
+        rr.baselines_deg.push_back(angle);
       }
-      rr.informed_fraction = informed / double(plan.frames.size());
+      if (rr.neighbours.empty()) return;
+      rr.informed_fraction = informed / double(rr.neighbours.size());
       result.depth_maps.push_back(filter.Estimate());
-      ref_images.push_back(ref_view.image);
+      ref_images.push_back(ref_view->image);
+      estimated = true;
     });
+    if (!estimated) {
+      report.warnings.push_back(fmt::format("reference frame {}: no depth map (its image or all its neighbours' did not read)", rr.frame_id));
+      continue;
+    }
     rr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_ref).count();
     report.references.push_back(std::move(rr));
   }
   progress.Finish();
   cache.clear();
+  if (result.depth_maps.empty()) throw Error("reconstruct: no depth map: no reference frame's image, or none of its neighbours', could be read");
   report.filter_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_filter).count();
   report.megapixels_per_second = report.input_megapixels / std::max(1e-9, report.filter_seconds);
 

@@ -234,6 +234,25 @@ TEST_F(SimulatedArc, ReconstructionWritesEveryProductInTheCrs) {
   expect_file_error([&] { EvaluateUncertainty(out.path(), truth_ply, std::nullopt); }, "no depth maps");
 }
 
+TEST_F(SimulatedArc, FramesWhoseImagesDoNotReadAreSkippedAndListed) {
+  Dataset ds = *dataset_;
+  ds.frames[4].image = "frames/missing.png";
+  testing::WriteBytes(ds.Resolve("frames/broken.png"), "\x89PNG\r\n\x1a\n but nothing else");
+  ds.frames[7].image = "frames/broken.png";
+  const ReconstructResult r = Reconstruct(SmallOptions(), ds, *truth_cameras_, 2);
+  int skipped = 0;
+  for (const std::string& w : r.report.warnings)
+    if (w.find("skipped") != std::string::npos) {
+      ++skipped;
+      EXPECT_TRUE(w.find(fmt::format("frame {}:", ds.frames[4].id)) == 0 || w.find(fmt::format("frame {}:", ds.frames[7].id)) == 0) << w;
+    }
+  EXPECT_EQ(skipped, 2);
+  ASSERT_FALSE(r.report.references.empty());
+  for (const auto& ref : r.report.references)
+    for (auto id : ref.neighbours) EXPECT_TRUE(id != ds.frames[4].id && id != ds.frames[7].id) << id;
+  EXPECT_GT(r.cloud.size(), 1000u);
+}
+
 TEST_F(SimulatedArc, FramesWithoutCamerasAreSkippedAndLoneReferencesReported) {
   CameraSet cams = *truth_cameras_;
   for (int k = 6; k < 12; ++k) cams.cam_from_world.erase(dataset_->frames[k].id);

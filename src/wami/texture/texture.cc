@@ -195,7 +195,15 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
   Progress progress("texture", std::int64_t(todo.size()), "frames");
   const auto t_acc = std::chrono::steady_clock::now();
   for (const Usable* u : todo) {
-    const cv::Mat image = ReadImage(ds.Resolve(u->frame->image));
+    cv::Mat image;
+    try {
+      image = ReadImage(ds.Resolve(u->frame->image));
+    } catch (const Error& e) {
+      rep.warnings.push_back(fmt::format("frame {}: skipped: {}", u->frame->id, e.what()));
+      spdlog::warn("texture: {}", rep.warnings.back());
+      progress.Advance();
+      continue;
+    }
     if (image.cols != cameras.intrinsics.width || image.rows != cameras.intrinsics.height) {
       rep.warnings.push_back(fmt::format("frame {}: image {}x{} differs from the camera's {}x{}; skipped", u->frame->id,
                                          image.cols, image.rows, cameras.intrinsics.width, cameras.intrinsics.height));
@@ -215,6 +223,7 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
     progress.Advance();
   }
   progress.Finish();
+  if (!todo.empty() && rep.frames.empty()) throw Error("texture: no frame's image could be read (see the warnings above)");
   rep.accumulate_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_acc).count();
   rep.megapixels_per_second = rep.accumulate_seconds > 0 ? rep.input_megapixels / rep.accumulate_seconds : 0;
 
