@@ -27,21 +27,13 @@ void PrepareRays(RTCRay16* r) {
     r->id[i] = unsigned(i);
   }
 }
-// Embree asserts on rays it cannot trace (a non-finite origin or direction, a pose read from a broken
-// file): such a ray misses instead.
-bool Traceable(float ox, float oy, float oz, float dx, float dy, float dz, float t_near) {
-  constexpr float kFar = 1e30f;
-  return std::abs(ox) < kFar && std::abs(oy) < kFar && std::abs(oz) < kFar && std::abs(dx) < kFar && std::abs(dy) < kFar &&
-         std::abs(dz) < kFar && (dx != 0 || dy != 0 || dz != 0) && t_near >= 0 && t_near < kFar;
-}
-
-// `valid` with the untraceable rays of a packet cleared, into `out` (64-byte aligned, as Embree loads it).
-template <class Ray16>
-void TraceableOf(const int* valid, const Ray16& r, int* out) {
-  for (int i = 0; i < 16; ++i)
-    out[i] = valid[i] && Traceable(r.org_x[i], r.org_y[i], r.org_z[i], r.dir_x[i], r.dir_y[i], r.dir_z[i], r.tnear[i]) ? valid[i] : 0;
-}
 }  // namespace
+
+bool RayTraceable(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near) {
+  constexpr float kFar = 1e30f;
+  return origin.cwiseAbs().maxCoeff() < kFar && dir.cwiseAbs().maxCoeff() < kFar && dir.squaredNorm() > 0 && t_near >= 0 &&
+         t_near < kFar;
+}
 
 RayScene::RayScene(const std::vector<Eigen::Vector3f>& vertices,
                    const std::vector<std::array<std::uint32_t, 3>>& triangles, int build_threads, BuildQuality quality) {
@@ -103,7 +95,7 @@ RayHit RayScene::Intersect(const Eigen::Vector3f& origin, const Eigen::Vector3f&
   rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
   rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
   RayHit hit;
-  if (!Traceable(origin.x(), origin.y(), origin.z(), dir.x(), dir.y(), dir.z(), t_near) || !(t_far >= t_near)) return hit;
+  if (!RayTraceable(origin, dir, t_near) || !(t_far >= t_near)) return hit;
   rtcIntersect1(scene_, &context, &rh);
   if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return hit;
   hit.t = rh.ray.tfar;
@@ -131,7 +123,7 @@ bool RayScene::Occluded(const Eigen::Vector3f& origin, const Eigen::Vector3f& di
   ray.flags = 0;
   ray.time = 0;
   ray.id = 0;
-  if (!Traceable(origin.x(), origin.y(), origin.z(), dir.x(), dir.y(), dir.z(), t_near) || !(t_far >= t_near)) return false;
+  if (!RayTraceable(origin, dir, t_near) || !(t_far >= t_near)) return false;
   rtcOccluded1(scene_, &context, &ray);
   return ray.tfar < 0;  // Embree sets tfar = -inf when occluded
 }
@@ -145,9 +137,7 @@ void RayScene::Intersect16(const int* valid, RTCRayHit16* rays) const {
     rays->hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
     rays->hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
   }
-  alignas(64) int traceable[16];
-  TraceableOf(valid, rays->ray, traceable);
-  rtcIntersect16(traceable, scene_, &context, rays);
+  rtcIntersect16(valid, scene_, &context, rays);
 }
 
 void RayScene::Occluded16(const int* valid, RTCRay16* rays) const {
@@ -155,9 +145,7 @@ void RayScene::Occluded16(const int* valid, RTCRay16* rays) const {
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
   PrepareRays(rays);
-  alignas(64) int traceable[16];
-  TraceableOf(valid, *rays, traceable);
-  rtcOccluded16(traceable, scene_, &context, rays);
+  rtcOccluded16(valid, scene_, &context, rays);
 }
 
 Eigen::Vector3f ClosestPointOnTriangle(const Eigen::Vector3f& p, const Eigen::Vector3f& a, const Eigen::Vector3f& b,

@@ -27,6 +27,10 @@ struct RayHit {
   bool valid() const { return triangle != kNoHit; }
 };
 
+// Whether Embree can trace the ray: origin and direction finite and within 1e30, the direction not zero,
+// 0 <= t_near < 1e30 (a pose read from a broken file gives others).
+bool RayTraceable(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near = 0.0f);
+
 class RayScene {
  public:
   // How much the BVH build invests: kHigh (spatial splits) pays off over many queries (rendering many
@@ -42,7 +46,8 @@ class RayScene {
   std::size_t triangle_count() const { return triangle_count_; }
   bool empty() const { return triangle_count_ == 0; }
 
-  // First hit in (t_near, t_far) along unit direction `dir`.
+  // First hit in (t_near, t_far) along unit direction `dir`; a ray that is not RayTraceable misses (and
+  // Occluded says it is not blocked).
   RayHit Intersect(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near = 0.0f,
                    float t_far = std::numeric_limits<float>::infinity()) const;
   // Whether anything lies in (t_near, t_far) along `dir`.
@@ -52,8 +57,9 @@ class RayScene {
   // Packets of up to 16 coherent rays (valid[i] = -1 for active lanes, 0 otherwise). The caller fills
   // the ray fields (org, dir, tnear, tfar; mask/flags/time are set here). After Intersect16, hit.geomID
   // is kNoHit or 0, hit.primID the triangle, hit.Ng the unnormalised normal, ray.tfar the distance.
-  // After Occluded16, ray.tfar is -inf where the ray is blocked. A ray Embree cannot trace (an origin or
-  // direction not finite or beyond 1e30, a zero direction, a negative tnear) misses and is not blocked.
+  // After Occluded16, ray.tfar is -inf where the ray is blocked. The active lanes must be traceable
+  // (RayTraceable below; Embree aborts on others): checking every packet here would cost 3 % of a frame's
+  // render, so callers check what their rays come from (a camera pose) once.
   void Intersect16(const int* valid, RTCRayHit16* rays) const;
   void Occluded16(const int* valid, RTCRay16* rays) const;
 

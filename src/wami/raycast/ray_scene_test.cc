@@ -78,43 +78,26 @@ TEST(RayScene, PacketsAgreeWithSingleRays) {
   }
 }
 
-TEST(RayScene, RaysItCannotTraceMissBesideOnesThatHit) {
+TEST(RayScene, RaysItCannotTraceMiss) {
   std::vector<Eigen::Vector3f> v;
   std::vector<std::array<std::uint32_t, 3>> t;
   Cube(&v, &t);
   RayScene scene(v, t);
   const float nan = std::numeric_limits<float>::quiet_NaN(), inf = std::numeric_limits<float>::infinity();
   const Eigen::Vector3f good_org(5, 5, 40), down(0, 0, -1);
-  // A pose from a broken file: a NaN or huge camera centre, a zero or infinite direction.
+  EXPECT_TRUE(RayTraceable(good_org, down));
+  EXPECT_TRUE(scene.Intersect(good_org, down).valid());
+  EXPECT_TRUE(scene.Occluded(good_org, down));
+  // A pose from a broken file: a NaN or huge camera centre, a zero or infinite direction; a negative tnear.
   const std::vector<std::pair<Eigen::Vector3f, Eigen::Vector3f>> broken = {
       {{nan, 5, 40}, down}, {{1e38f, 5, 40}, down}, {good_org, {0, 0, 0}}, {good_org, {0, 0, -inf}}};
-  alignas(64) RTCRayHit16 rays;
-  alignas(64) RTCRay16 shadow;
-  alignas(64) int valid[16];
-  for (int i = 0; i < 16; ++i) {
-    const auto [o, d] = i == 0 || i > int(broken.size()) ? std::pair{good_org, down} : broken[std::size_t(i - 1)];
-    valid[i] = -1;
-    rays.ray.org_x[i] = shadow.org_x[i] = o.x();
-    rays.ray.org_y[i] = shadow.org_y[i] = o.y();
-    rays.ray.org_z[i] = shadow.org_z[i] = o.z();
-    rays.ray.dir_x[i] = shadow.dir_x[i] = d.x();
-    rays.ray.dir_y[i] = shadow.dir_y[i] = d.y();
-    rays.ray.dir_z[i] = shadow.dir_z[i] = d.z();
-    rays.ray.tnear[i] = shadow.tnear[i] = 0.0f;
-    rays.ray.tfar[i] = shadow.tfar[i] = inf;
-  }
-  scene.Intersect16(valid, &rays);
-  scene.Occluded16(valid, &shadow);
-  for (int i = 0; i < 16; ++i) {
-    const bool good = i == 0 || i > int(broken.size());
-    EXPECT_EQ(rays.hit.geomID[i] != kNoHit, good) << i;
-    EXPECT_EQ(shadow.tfar[i] < 0, good) << i;
-  }
-  EXPECT_TRUE(scene.Intersect(good_org, down).valid());
   for (const auto& [o, d] : broken) {
+    EXPECT_FALSE(RayTraceable(o, d)) << o.transpose() << " " << d.transpose();
     EXPECT_FALSE(scene.Intersect(o, d).valid());
     EXPECT_FALSE(scene.Occluded(o, d));
   }
+  EXPECT_FALSE(RayTraceable(good_org, down, -1.0f));
+  EXPECT_FALSE(scene.Intersect(good_org, down, -1.0f).valid());
 }
 
 TEST(RayScene, EmptySceneHitsNothing) {

@@ -15,7 +15,7 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 // Traces width x height rays in 4 x 4 blocks; ray(col, row, &origin, &dir) makes each (unit dir).
 template <class MakeRay>
 RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int width, int height, bool perspective,
-                   const RenderLayers& layers, tbb::task_arena& arena, MakeRay&& ray) {
+                   const RenderLayers& layers, tbb::task_arena& arena, bool traceable, MakeRay&& ray) {
   const bool texture = layers.texture && surface.atlas && surface.stats;
   WAMI_CHECK(!texture || surface.stats->size() == surface.atlas->texel_count());
   WAMI_CHECK_MSG(!texture || scene.triangle_count() == surface.atlas->triangle_count(),
@@ -29,6 +29,13 @@ RenderedView Trace(const RayScene& scene, const TexturedSurface& surface, int wi
   const bool skip_skirt = !layers.guessed && surface.skirt && !surface.skirt->empty();
   if (quantiles) view.q05.create(height, width, CV_32F), view.q95.create(height, width, CV_32F);
   if (layers.normal) view.normal.create(height, width, CV_32FC3);
+  if (!traceable) {  // no surface anywhere
+    depth.setTo(kNaN), view.mask.setTo(kTexelNoSurface);
+    for (cv::Mat* m : {&view.expected, &view.spread, &view.q05, &view.q95})
+      if (!m->empty()) m->setTo(kNaN);
+    if (layers.normal) view.normal.setTo(cv::Vec3f(0, 0, 0));
+    return view;
+  }
   const int block_rows = (height + 3) / 4, block_cols = (width + 3) / 4;
   // One 4 x 4 block of rays: traced, then its texel summaries looked up.
   struct Block {
@@ -123,7 +130,10 @@ RenderedView RenderPerspective(const RayScene& scene, const TexturedSurface& sur
   const Camera& cam = rays.camera();
   const Eigen::Matrix3f world_from_cam = cam_from_world.RotationMatrix().transpose().cast<float>();
   const Eigen::Vector3f centre = cam_from_world.Inverse().translation.cast<float>();
-  return Trace(scene, surface, cam.width, cam.height, true, layers, arena,
+  // One check for the whole frame (the rays share the centre; their directions are unit vectors turned
+  // by the pose): a broken pose renders no surface rather than reaching Embree, which aborts on it.
+  const bool traceable = world_from_cam.allFinite() && RayTraceable(centre, world_from_cam.col(2));
+  return Trace(scene, surface, cam.width, cam.height, true, layers, arena, traceable,
                [&](int col, int row, Eigen::Vector3f* o, Eigen::Vector3f* d) {
                  *o = centre;
                  const Eigen::Vector3f w = world_from_cam * rays.PixelCentreDirection(col, row);
@@ -135,7 +145,8 @@ RenderedView RenderOrtho(const RayScene& scene, const TexturedSurface& surface, 
                          const RenderLayers& layers, tbb::task_arena& arena) {
   WAMI_CHECK(grid.width > 0 && grid.height > 0 && grid.gsd > 0);
   const Eigen::Vector3f down(0, 0, -1);
-  return Trace(scene, surface, grid.width, grid.height, false, layers, arena,
+  const bool traceable = RayTraceable(Eigen::Vector3f(float(grid.x0), float(grid.y0), float(grid.z_top)), down);
+  return Trace(scene, surface, grid.width, grid.height, false, layers, arena, traceable,
                [&](int col, int row, Eigen::Vector3f* o, Eigen::Vector3f* d) {
                  *o = Eigen::Vector3f(float(grid.x0 + (col + 0.5) * grid.gsd), float(grid.y0 - (row + 0.5) * grid.gsd),
                                       float(grid.z_top));

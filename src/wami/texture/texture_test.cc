@@ -229,6 +229,13 @@ TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
         EXPECT_NEAR(ortho.expected.at<float>(r, c), truth_grey, 4.0f);
       }
     }
+
+  // A broken pose (a camera 1e300 m away, read from a damaged file) renders no surface, rather than
+  // reaching Embree, which aborts on it.
+  Rigid3d far = col.poses[9];
+  far.translation.x() = 1e300;
+  const RenderedView none = RenderPerspective(model_rays, {&model.atlas(), &stats}, col.grid, far, {true, false}, arena);
+  EXPECT_EQ(cv::countNonZero(none.mask != kTexelNoSurface), 0);
 }
 
 TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
