@@ -93,9 +93,10 @@ int main(int argc, char** argv) {
       score_options.roc_thresholds.clear();
       nlohmann::ordered_json roc = nlohmann::ordered_json::array(), roc_untracked = nlohmann::ordered_json::array();
       for (double threshold : thresholds) {
-        std::vector<Detection> above;  // what the detector would give at this threshold
-        for (const Detection& d : r.detections)
-          if (d.score >= threshold) above.push_back(d);
+        // What the detector would give at this threshold, down to track.weak_factor of it marked weak.
+        std::vector<Detection> above;
+        for (Detection d : r.detections)
+          if (d.score >= options.track.weak_factor * threshold) d.weak = d.score < threshold, above.push_back(d);
         for (bool tracked : {true, false}) {
           DetectOptions c = options;
           c.track.enabled = tracked && options.track.enabled;

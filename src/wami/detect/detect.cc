@@ -210,6 +210,13 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     if (std::isfinite(fit.spread_m)) ground_z = fit.ground_z;
   }
 
+  // Blobs down to track.weak_factor of the threshold, the weaker ones marked: they may only extend
+  // confirmed tracks, and are dropped when not tracking.
+  BlobOptions blob_options = options.blobs;
+  if (options.track.enabled && options.track.weak_factor < 1) {
+    blob_options.threshold *= options.track.weak_factor;
+    blob_options.grow_threshold = std::min(blob_options.grow_threshold, blob_options.threshold);
+  }
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
   int learned_since_stats = 0;
@@ -267,7 +274,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       ModelChange change;
       arena.execute([&] { change = ChangeAgainstModel(grey, view, options.model); });
       fr.gain = change.gain, fr.offset = change.offset, fr.normalised = change.normalised;
-      dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, options.blobs, rec.id, &fr.blobs);
+      dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
       range = view.range;
       bool sees_model = false;
       for (int r = 0; r < view.mask.rows && !sees_model; ++r)
@@ -277,16 +284,16 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     } else {
       const Baseline2dFrame b = baseline.Push(grey8);
       if (b.z.empty()) fr.skipped = b.inliers == 0 && processed > 0 ? "registration lost; history restarted" : "background history filling";
-      else dets = ExtractBlobs(b.z, cv::Mat(), rays, pose, ground_z, options.blobs, rec.id, &fr.blobs);
+      else dets = ExtractBlobs(b.z, cv::Mat(), rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
     }
     fr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (three_d && options.learn) {
       model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena);
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
-    for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset;
-    fr.candidates = int(dets.size());
-    rep.candidates += dets.size();
+    for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.threshold;
+    fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
+    rep.candidates += std::size_t(fr.candidates);
     const auto t_track = std::chrono::steady_clock::now();
     dets = confirm.Push(rec.time_s, std::move(dets), &fr.stationary);
     fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();

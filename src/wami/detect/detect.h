@@ -74,6 +74,7 @@ struct DetectOptions {
     v("track.parallax_min_height_m", track.parallax_min_height_m, "... at least this far above where they hit the model, m");
     v("track.parallax_max_height_m", track.parallax_max_height_m, "... and at most this far, m");
     v("track.border_confirm", track.border_confirm, "a track of blobs that all touch the image border is not confirmed");
+    v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, never start one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");

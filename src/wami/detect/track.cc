@@ -34,6 +34,7 @@ void TrackOptions::Check() const {
   if (!(parallax_min_height_m >= 0 && parallax_min_height_m < parallax_max_height_m && parallax_max_height_m <= 1e4))
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
+  if (!(weak_factor > 0 && weak_factor <= 1)) throw InvalidOption(fmt::format("track: weak_factor must be in (0, 1], got {}", weak_factor));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
     throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
 }
@@ -190,7 +191,10 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
 
 std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {
   std::vector<Detection> reported;
-  if (!options_.enabled) return detections;
+  if (!options_.enabled) {
+    std::erase_if(detections, [](const Detection& d) { return d.weak; });
+    return detections;
+  }
   const std::int64_t push = pushes_++;
   // Candidate pairs: tracks with a velocity first (tight gate about the prediction), nearest first;
   // then single detections, whose gate is how far the fastest mover of their class gets.
@@ -208,6 +212,7 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
     const double gate = single ? Gate(s) + max_speed * dt : Gate(s);
     for (std::size_t j = 0; j < detections.size(); ++j) {
+      if (detections[j].weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
       const double d = (detections[j].world.head<2>() - p).norm();
       if (d <= gate) pairs.push_back({single ? 1 : 0, d, i, j});
     }
@@ -232,9 +237,9 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       spawned.push_back(std::move(s));
     }
   }
-  // Every detection no established track took also starts a track of its own.
+  // Every detection no established track took also starts a track of its own (a weak one does not).
   for (std::size_t j = 0; j < detections.size(); ++j)
-    if (!det_taken[j]) {
+    if (!det_taken[j] && !detections[j].weak) {
       State s;
       s.id = next_id_++;
       s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});

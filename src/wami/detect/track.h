@@ -52,6 +52,8 @@ struct TrackOptions {
   double parallax_min_height_m = 10;
   double parallax_max_height_m = 150;  // (a 150 m point's parallax moves like a car at about 3 m/s at 2 km and 40 m/s)
   bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
+  double weak_factor = 0.5;            // blobs scoring from this fraction of blobs.threshold up to it may extend a confirmed
+                                       // track (hysteresis: a mover's weaker frames keep its track), never start one (1 = off)
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field

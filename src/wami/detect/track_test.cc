@@ -125,6 +125,39 @@ TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
   EXPECT_GE(*reported.begin(), 7);
 }
 
+TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
+  // A car at 10 m/s whose blob scores under the threshold on frames 6-9 (marked weak by the detector):
+  // its track carries on through them and reports them.
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames, tracks;
+  for (int k = 0; k < 14; ++k) {
+    Detection d = At(k, 5.0 * k, 0);
+    d.weak = k >= 6 && k <= 9;
+    for (const Detection& r : tracker.Push(0.5 * k, {d})) frames.insert(r.frame), tracks.insert(r.track);
+  }
+  EXPECT_EQ(frames.size(), 14u);
+  EXPECT_EQ(tracks.size(), 1u);
+  // Without the weak blobs the track breaks for 4 frames, more than max_missed_frames.
+  MoverTracker without({});
+  std::set<std::int64_t> kept;
+  for (int k = 0; k < 14; ++k)
+    for (const Detection& r : without.Push(0.5 * k, k >= 6 && k <= 9 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 5.0 * k, 0)}))
+      kept.insert(r.frame);
+  EXPECT_LT(kept.size(), 14u);
+  // A mover seen only by weak blobs is never reported, tracked or not.
+  MoverTracker weak_only({});
+  TrackOptions off;
+  off.enabled = false;
+  MoverTracker untracked(off);
+  for (int k = 0; k < 14; ++k) {
+    Detection d = At(k, 5.0 * k, 0);
+    d.weak = true;
+    EXPECT_TRUE(weak_only.Push(0.5 * k, {d}).empty()) << k;
+    EXPECT_TRUE(untracked.Push(0.5 * k, {d}).empty()) << k;
+  }
+  EXPECT_TRUE(weak_only.ConfirmedTracks().empty());
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
@@ -263,6 +296,8 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
+  bad([](TrackOptions& o) { o.weak_factor = 0; });
+  bad([](TrackOptions& o) { o.weak_factor = 1.5; });
 }
 
 // A blob cut by the image border moves with the border: a track of such blobs alone is not confirmed;
