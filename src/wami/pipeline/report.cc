@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <sstream>
 
 #include "wami/core/error.h"
@@ -476,6 +477,21 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                            v["pd_vehicle"].get<double>(), Number(v["vehicle_targets"]), v["pd_dismount"].get<double>(),
                            Number(v["dismount_targets"]), v["false_alarms_per_frame"].get<double>(),
                            v["false_alarms_per_frame_per_km2"].get<double>(), v["precision"].get<double>(), v["recall"].get<double>()));
+      // Pd against the true speed: where the misses of slow movers (stopping, pulling away) lie.
+      if (v.contains("pd_by_speed") && !v["pd_by_speed"].empty()) {
+        std::map<std::string, std::string> per_class;
+        for (const auto& b : v["pd_by_speed"]) {
+          std::string& line = per_class[b["class"].get<std::string>()];
+          const std::string range = b.contains("max_speed_mps")
+                                        ? fmt::format("{:g}-{:g} m/s", b["min_speed_mps"].get<double>(), b["max_speed_mps"].get<double>())
+                                        : fmt::format("{:g}+ m/s", b["min_speed_mps"].get<double>());
+          line += fmt::format("{}{} {:.2f} ({})", line.empty() ? "" : ", ", range, b["pd"].get<double>(), Number(b["targets"]));
+        }
+        std::string text;
+        for (const char* cls : {"vehicle", "dismount"})
+          if (per_class.count(cls)) text += fmt::format("{}{}s: {}", text.empty() ? "" : "; ", cls, per_class[cls]);
+        h << Row("Pd by true speed (targets)", text);
+      }
     }
     h << "</table>\n";
     // The first overlay and depth picture the stage wrote.

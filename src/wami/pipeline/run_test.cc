@@ -87,6 +87,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_GE(images, 17);  // with the DEM, mesh view, textured view, true ortho, georegistration grids, metric surface and
                           // residual, the LIDAR histogram and error map, a detection overlay and its depth map
   EXPECT_EQ(html.find("<script"), std::string::npos);
+  EXPECT_NE(html.find("Pd by true speed"), std::string::npos);
 
   // Again: the simulation is up to date and its files are untouched.
   const RunReport second = RunPipeline(Tiny(dir.path()));
