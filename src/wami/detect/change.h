@@ -52,7 +52,7 @@ struct Detection {
 };
 
 struct BlobStats {
-  int blobs = 0;                // components with a seed above threshold
+  int blobs = 0;                // components with a seed above the threshold of extraction (half blobs.threshold when tracking, track.weak_factor)
   int rejected_small = 0, rejected_large = 0, rejected_shape = 0, suppressed = 0;
   bool saturated = false;       // more than max_blobs: nothing reported for the frame
 };

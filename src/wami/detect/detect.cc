@@ -216,6 +216,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   if (options.track.enabled && options.track.weak_factor < 1) {
     blob_options.threshold *= options.track.weak_factor;
     blob_options.grow_threshold = std::min(blob_options.grow_threshold, blob_options.threshold);
+    // Saturation is judged on the blobs at the threshold (below); the weak ones get room of their own.
+    blob_options.max_blobs = int(std::min<std::int64_t>(std::int64_t(options.blobs.max_blobs) * 4, 1 << 30));
   }
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
@@ -293,6 +295,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.threshold;
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
+    if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
     const auto t_track = std::chrono::steady_clock::now();
     dets = confirm.Push(rec.time_s, std::move(dets), &fr.stationary);
