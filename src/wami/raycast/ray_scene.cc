@@ -31,8 +31,9 @@ void PrepareRays(RTCRay16* r) {
 
 bool RayTraceable(const Eigen::Vector3f& origin, const Eigen::Vector3f& dir, float t_near) {
   constexpr float kFar = 1e30f;
-  return origin.cwiseAbs().maxCoeff() < kFar && dir.cwiseAbs().maxCoeff() < kFar && dir.squaredNorm() > 0 && t_near >= 0 &&
-         t_near < kFar;
+  // allFinite first: maxCoeff may pass over a NaN.
+  return origin.allFinite() && dir.allFinite() && origin.cwiseAbs().maxCoeff() < kFar && dir.cwiseAbs().maxCoeff() < kFar &&
+         dir.squaredNorm() > 0 && t_near >= 0 && t_near < kFar;
 }
 
 RayScene::RayScene(const std::vector<Eigen::Vector3f>& vertices,

@@ -90,7 +90,8 @@ TEST(RayScene, RaysItCannotTraceMiss) {
   EXPECT_TRUE(scene.Occluded(good_org, down));
   // A pose from a broken file: a NaN or huge camera centre, a zero or infinite direction; a negative tnear.
   const std::vector<std::pair<Eigen::Vector3f, Eigen::Vector3f>> broken = {
-      {{nan, 5, 40}, down}, {{1e38f, 5, 40}, down}, {good_org, {0, 0, 0}}, {good_org, {0, 0, -inf}}};
+      {{nan, 5, 40}, down}, {{5, 5, nan}, down}, {good_org, {0, nan, -1}}, {{1e38f, 5, 40}, down},
+      {good_org, {0, 0, 0}}, {good_org, {0, 0, -inf}}};
   for (const auto& [o, d] : broken) {
     EXPECT_FALSE(RayTraceable(o, d)) << o.transpose() << " " << d.transpose();
     EXPECT_FALSE(scene.Intersect(o, d).valid());
