@@ -3,10 +3,12 @@
 // blob threshold, and the time per frame.
 //   build/bin/wami_eval_detect SIM_DIR TEXTURE_DIR CAMERAS [detect option=value ...]
 // The per-frame detector runs once, at blobs.threshold 4 (the ROC's lowest point), with neither the
-// stationary test nor tracking; then, for each ROC threshold, the candidates above it go through what
+// stationary test nor tracking; then, for each ROC threshold, the candidates above it (and, marked weak,
+// those down to track.weak_factor of it, as `wami detect` finds them when tracking) go through what
 // `wami detect` runs after the detector with the given options (the stationary test when
 // stationary_lookback_s is set, the mover tracker), and are scored: `roc` with tracking,
-// `roc_untracked` without it.
+// `roc_untracked` without it (the weak ones dropped). Thresholds under 4 / track.weak_factor miss
+// the weak blobs below 4.
 // Prints log lines, then one JSON object. WAMI_EVAL_DUMP=DIR writes the overlays there;
 // candidates=DIR/METHOD reads the candidates from DIR/METHOD/detections.csv (and WAMI_EVAL_SAVE=DIR
 // writes them there), to tune the tracker without detecting again.
