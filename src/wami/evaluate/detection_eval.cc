@@ -192,8 +192,9 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   }
   auto summarise = [&](double threshold) {
     int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0, near_movers = 0;
+    const auto found = [threshold](const Target& t) { return t.best_score >= threshold && t.best_score > 0; };
     for (const Target& t : targets) {
-      const bool hit = t.best_score >= threshold && t.best_score > 0;
+      const bool hit = found(t);
       if (t.cls == "vehicle") ++tv, hv += hit;
       else ++td, hd += hit;
     }
@@ -226,7 +227,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
         const double hi = b == o.speed_bins_mps.size() ? std::numeric_limits<double>::infinity() : o.speed_bins_mps[b];
         int n = 0, hit = 0;
         for (const Target& t : targets)
-          if (t.cls == cls && t.speed_mps >= lo && t.speed_mps < hi) ++n, hit += t.best_score >= threshold && t.best_score > 0;
+          if (t.cls == cls && t.speed_mps >= lo && t.speed_mps < hi) ++n, hit += found(t);
         if (n == 0) continue;
         nlohmann::ordered_json row;
         row["class"] = cls, row["min_speed_mps"] = lo;
