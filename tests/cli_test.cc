@@ -365,6 +365,27 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
   EXPECT_EQ(Lines(csv), 1 + int(summary["detections"].get<int>()));
   for (const char* f : {"overlays/frame_0.png", "overlays/depth_0.png", "overlays/frame_4.png", "detect_report.json"})
     EXPECT_TRUE(fs::exists(out / f)) << f;
+  // A frame saturates (blobs.max_blobs) on its blobs at the threshold, not on the weak ones found below it
+  // for the tracker: at a low threshold, with a limit between the two counts, only the frames whose
+  // candidates pass it are flagged.
+  const std::string low = " --blobs.threshold 4 --track.weak_factor 0.9 --overlay_every 0";
+  TempDir all, limited;
+  ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + low + " --out " +
+                 all.path().string()).exit_code, 0);
+  ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + low +
+                 " --blobs.max_blobs 35 --out " + limited.path().string()).exit_code, 0);
+  const auto frames_all = nlohmann::json::parse(wami::testing::ReadBytes(all / "detect_report.json"))["frames"];
+  const auto frames_limited = nlohmann::json::parse(wami::testing::ReadBytes(limited / "detect_report.json"))["frames"];
+  ASSERT_EQ(frames_all.size(), frames_limited.size());
+  int saturated = 0, weak_beyond = 0;
+  for (std::size_t k = 0; k < frames_all.size(); ++k) {
+    const int candidates = frames_all[k]["candidates"], blobs = frames_all[k]["blobs"];
+    EXPECT_EQ(frames_limited[k]["saturated"].get<bool>(), candidates > 35) << "frame " << k;
+    saturated += candidates > 35;
+    weak_beyond += candidates <= 35 && blobs > 35;
+  }
+  EXPECT_GT(saturated, 0);    // the limit bites on some frames ...
+  EXPECT_GT(weak_beyond, 0);  // ... and not on others that hold more than it with their weak blobs
   // The 2D baseline needs no model.
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +
            out2d.path().string());

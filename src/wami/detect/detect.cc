@@ -216,7 +216,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   if (options.track.enabled && options.track.weak_factor < 1) {
     blob_options.threshold *= options.track.weak_factor;
     blob_options.grow_threshold = std::min(blob_options.grow_threshold, blob_options.threshold);
-    // Saturation is judged on the blobs at the threshold (below); the weak ones get room of their own.
+    // Saturation is judged on the frame's candidates at the threshold (below; after the size and shape
+    // filters, where ExtractBlobs counts before them); the weak ones get four times the room of their own.
     blob_options.max_blobs = int(std::min<std::int64_t>(std::int64_t(options.blobs.max_blobs) * 4, 1 << 30));
   }
   const RayGrid rays(cameras.intrinsics);
