@@ -48,6 +48,7 @@ struct Detection {
   bool bright = true;           // brighter than the background (else darker)
   bool clipped = false;         // the blob touches the image border: part of it may lie beyond, and its centroid moves with the border
   bool weak = false;            // scored below blobs.threshold (from track.weak_factor of it): only a confirmed track may take it
+  bool interpolated = false;    // no blob: a confirmed track's position on a frame it missed, between two of its detections (track.fill_gaps)
   std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked
 };
 

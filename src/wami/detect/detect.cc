@@ -44,6 +44,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["detections"] = detections;
   j["vehicles"] = vehicles;
   j["dismounts"] = dismounts;
+  j["interpolated"] = interpolated;
   j["candidates"] = candidates;
   j["tracks"] = tracks;
   j["seconds"] = seconds;
@@ -54,7 +55,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -75,7 +76,7 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detec
   for (const Detection& d : detections) {
     const int arm = d.cls == "vehicle" ? 12 : 8, gap = d.cls == "vehicle" ? 4 : 3;
     const cv::Point c(int(std::lround(d.u)), int(std::lround(d.v)));
-    const cv::Scalar red(0, 0, 255);
+    const cv::Scalar red = d.interpolated ? cv::Scalar(0, 165, 255) : cv::Scalar(0, 0, 255);  // orange: a track's missed frame
     cv::line(out, c + cv::Point(-arm, 0), c + cv::Point(-gap, 0), red, 2, cv::LINE_AA);
     cv::line(out, c + cv::Point(gap, 0), c + cv::Point(arm, 0), red, 2, cv::LINE_AA);
     cv::line(out, c + cv::Point(0, -arm), c + cv::Point(0, -gap), red, 2, cv::LINE_AA);
@@ -113,10 +114,10 @@ MoverConfirmation::MoverConfirmation(const DetectOptions& options)
       stationary_(options.stationary_lookback_s, options.stationary_radius_m),
       tracker_(options.track) {}
 
-std::vector<Detection> MoverConfirmation::Push(double time_s, std::vector<Detection> candidates, int* stationary) {
+std::vector<Detection> MoverConfirmation::Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary) {
   const int dropped = stationary_on_ ? stationary_.Apply(time_s, &candidates) : 0;
   if (stationary) *stationary = dropped;
-  return tracker_.Push(time_s, std::move(candidates));
+  return tracker_.Push(frame, time_s, std::move(candidates));
 }
 
 DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<double> times_s, std::string* warning) {
@@ -151,7 +152,7 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& requested, const std::
   std::vector<Detection> out;
   for (const auto& [t, frame] : order) {
     auto it = by_frame.find(frame);
-    std::vector<Detection> r = confirm.Push(t, it == by_frame.end() ? std::vector<Detection>{} : std::move(it->second));
+    std::vector<Detection> r = confirm.Push(frame, t, it == by_frame.end() ? std::vector<Detection>{} : std::move(it->second));
     out.insert(out.end(), r.begin(), r.end());
   }
   std::stable_sort(out.begin(), out.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
@@ -299,7 +300,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
     const auto t_track = std::chrono::steady_clock::now();
-    dets = confirm.Push(rec.time_s, std::move(dets), &fr.stationary);
+    dets = confirm.Push(rec.id, rec.time_s, std::move(dets), &fr.stationary);
     fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));
     if (fr.skipped.empty()) {
@@ -327,8 +328,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   rep.tracks = result.tracks.size();
   for (const Detection& d : result.detections) {
     FrameReport& f = rep.frames[frame_report.at(d.frame)];
-    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts);
-    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts);
+    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated;
+    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts), rep.interpolated += d.interpolated;
   }
   rep.megapixels_per_second = rep.seconds > 0 ? rep.megapixels / rep.seconds : 0;
   spdlog::info("detect ({}): {} detections ({} vehicles, {} dismounts) in {} frames, {:.1f} Mpx/s", rep.method,
@@ -339,7 +340,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
 namespace {
 // Files written before tracking have no `track` column; they still read.
 constexpr const char* kDetectionsHeader = "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity";
-constexpr const char* kTrackColumn = ",track";
+constexpr const char* kTrackColumns = ",track,interpolated";  // track from 2026-12-15, interpolated from 2026-12-23
 }  // namespace
 
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
@@ -353,14 +354,15 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() != 15 && f.size() != 16) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 16 (15 before tracking)", row, f.size()));
+    if (f.size() < 15 || f.size() > 17) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 17 (15 or 16 in older files)", row, f.size()));
     try {
       Detection d;
       d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];
       d.world = Eigen::Vector3d(std::stod(f[8]), std::stod(f[9]), std::stod(f[10])) - origin;
       d.area_m2 = std::stod(f[11]), d.length_m = std::stod(f[12]), d.width_m = std::stod(f[13]);
       d.bright = f[14] == "bright";
-      if (f.size() == 16) d.track = std::stoll(f[15]);
+      if (f.size() >= 16) d.track = std::stoll(f[15]);
+      if (f.size() == 17) d.interpolated = f[16] == "1";
       out.push_back(d);
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
@@ -376,7 +378,7 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
   const ProjectedCrs crs(ds.crs);
   nlohmann::ordered_json features = nlohmann::ordered_json::array();
   std::ostringstream csv;
-  csv << kDetectionsHeader << kTrackColumn << "\n";
+  csv << kDetectionsHeader << kTrackColumns << "\n";
   for (const Detection& d : result.detections) {
     const Eigen::Vector3d p = d.world + ds.origin;
     const Geodetic g = crs.GeodeticFromProjected(p);
@@ -387,9 +389,10 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
                         {"properties",
                          {{"frame", d.frame}, {"u", d.u}, {"v", d.v}, {"score", d.score}, {"class", d.cls},
                           {"x", p.x()}, {"y", p.y()}, {"z", p.z()}, {"area_m2", d.area_m2}, {"length_m", d.length_m},
-                          {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}}}});
-    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{}\n", d.frame, d.u,
-                       d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity, d.track);
+                          {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}, {"interpolated", d.interpolated}}}});
+    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{},{}\n", d.frame, d.u,
+                       d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity, d.track,
+                       d.interpolated ? 1 : 0);
   }
   const nlohmann::ordered_json geojson = {{"type", "FeatureCollection"}, {"name", "wami detections"}, {"features", features}};
   WriteFileAtomic(out / "detections.geojson", geojson.dump(1) + "\n");

@@ -77,6 +77,8 @@ struct DetectOptions {
     v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, never start one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
+    v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
+    v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.depth_edge_m", model.depth_edge_m, "3d: at occlusion edges (range spread over this within the neighbourhood) any grey level between the nearby predictions is no change, m (0 = off)");
@@ -96,6 +98,7 @@ struct DetectOptions {
 struct FrameReport {
   std::int64_t frame = 0;
   int detections = 0, vehicles = 0, dismounts = 0;  // reported: on confirmed mover tracks (all of them when not tracking)
+  int interpolated = 0; // of those, a track's positions on a frame it missed (track.fill_gaps)
   int candidates = 0;   // the frame's detections before tracking
   int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
   BlobStats blobs;
@@ -109,7 +112,7 @@ struct DetectReport {
   std::string method;
   std::vector<FrameReport> frames;
   std::vector<std::string> warnings;
-  std::size_t detections = 0, vehicles = 0, dismounts = 0;
+  std::size_t detections = 0, vehicles = 0, dismounts = 0, interpolated = 0;
   std::size_t candidates = 0, tracks = 0;  // before tracking; confirmed mover tracks
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
@@ -128,7 +131,7 @@ class MoverConfirmation {
  public:
   explicit MoverConfirmation(const DetectOptions& options);
   // The frame's candidates in, reported detections out (earlier frames' included, see MoverTracker).
-  std::vector<Detection> Push(double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
+  std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
   std::vector<Track> ConfirmedTracks() const { return tracker_.ConfirmedTracks(); }
 
  private:

@@ -311,7 +311,7 @@ TEST(Detections, CsvComesBackAsWritten) {
   a.area_m2 = 8.5, a.length_m = 4.25, a.width_m = 2.0, a.bright = false;
   a.track = 7;
   Detection b = a;
-  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1;
+  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1, b.interpolated = true;
   r.detections = {a, b};
   Track t;
   t.id = 7, t.cls = "vehicle", t.frames = {16, 17}, t.points = {{10.5, -3.25, 1.5}, {12.5, -3.25, 1.5}}, t.times_s = {1, 1.5};
@@ -329,6 +329,8 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_DOUBLE_EQ(back[0].length_m, 4.25);
   EXPECT_EQ(back[0].track, 7);
   EXPECT_EQ(back[1].track, -1);
+  EXPECT_FALSE(back[0].interpolated);
+  EXPECT_TRUE(back[1].interpolated);
   // One LineString per track, in WGS84 near the dataset, with its properties.
   const auto tracks = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "tracks.geojson"));
   ASSERT_EQ(tracks["features"].size(), 1u);
@@ -341,16 +343,24 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_EQ(line["properties"]["first_frame"], 16);
   EXPECT_EQ(line["properties"]["last_frame"], 17);
   EXPECT_EQ(line["properties"]["detections"], 2);
-  // A file written before tracking (15 columns) still reads, untracked.
-  std::string rows = ::wami::testing::ReadBytes(dir / "detections.csv");
-  std::string old;
-  for (std::size_t p = 0; p < rows.size();) {
-    const std::size_t e = rows.find('\n', p);
-    const std::string l = rows.substr(p, e - p);
-    old += l.substr(0, l.rfind(',')) + "\n";
-    p = e + 1;
-  }
-  ::wami::testing::WriteBytes(dir / "old.csv", old);
+  // Files written before the interpolated column (16 columns) and before tracking (15) still read.
+  const auto without_last = [](const std::string& rows) {
+    std::string out;
+    for (std::size_t p = 0; p < rows.size();) {
+      const std::size_t e = rows.find('\n', p);
+      const std::string l = rows.substr(p, e - p);
+      out += l.substr(0, l.rfind(',')) + "\n";
+      p = e + 1;
+    }
+    return out;
+  };
+  const std::string before_interpolation = without_last(::wami::testing::ReadBytes(dir / "detections.csv"));
+  ::wami::testing::WriteBytes(dir / "old16.csv", before_interpolation);
+  const std::vector<Detection> tracked_only = ReadDetectionsCsv(dir / "old16.csv", ds.origin);
+  ASSERT_EQ(tracked_only.size(), 2u);
+  EXPECT_EQ(tracked_only[0].track, 7);
+  EXPECT_FALSE(tracked_only[1].interpolated);
+  ::wami::testing::WriteBytes(dir / "old.csv", without_last(before_interpolation));
   const std::vector<Detection> before_tracking = ReadDetectionsCsv(dir / "old.csv", ds.origin);
   ASSERT_EQ(before_tracking.size(), 2u);
   EXPECT_EQ(before_tracking[0].track, -1);

@@ -189,7 +189,7 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   return rms <= options_.parallax_tolerance_m && height >= options_.parallax_min_height_m && height <= options_.parallax_max_height_m;
 }
 
-std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> detections) {
+std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, std::vector<Detection> detections) {
   std::vector<Detection> reported;
   if (!options_.enabled) {
     std::erase_if(detections, [](const Detection& d) { return d.weak; });
@@ -249,8 +249,9 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
     std::vector<Hit> frame;
     for (std::size_t j = 0; j < detections.size(); ++j) frame.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});
     recent_.push_back(std::move(frame));
+    recent_frames_.emplace_back(frame_id, time_s);
     // As far back as a confirmation reports (MaxReportDelayFrames).
-    if (int(recent_.size()) > MaxReportDelayFrames(options_)) recent_.erase(recent_.begin());
+    if (int(recent_.size()) > MaxReportDelayFrames(options_)) recent_.erase(recent_.begin()), recent_frames_.erase(recent_frames_.begin());
   }
   next_uid_ += std::int64_t(detections.size());
   for (std::size_t i = 0; i < live_.size(); ++i)
@@ -306,6 +307,8 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
         if (!Moving(earlier)) break;
         --start;
       }
+      // Before that, the frames on which a mover pulling away from a stop already advanced.
+      if (options_.report_onset) start -= OnsetHits(s, start, oldest);
       std::vector<Hit> report(s.hits.begin() + std::ptrdiff_t(start), s.hits.end());
       // A track broken by a jump of the mover's blob (a shadow, an occlusion) is taken back in, as far
       // back as its own motion was tested (the same rule).
@@ -322,16 +325,19 @@ std::vector<Detection> MoverTracker::Push(double time_s, std::vector<Detection> 
       report.insert(report.end(), along.begin(), along.end());
       s.hits.insert(s.hits.end(), along.begin(), along.end());
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
-      for (const Hit& h : report) {
-        Detection d = h.det;
-        d.track = s.id, d.cls = cls;
-        reported.push_back(d);
-      }
+      const std::vector<Detection> r = Report(&s, report, cls);
+      reported.insert(reported.end(), r.begin(), r.end());
     } else if (s.confirmed && updated && Moving(s)) {
-      // A stopped mover is no moving target until it moves again (nor is the change it may drift onto).
-      Detection d = s.hits.back().det;
-      d.track = s.id, d.cls = ClassOf(s);
-      reported.push_back(d);
+      // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
+      // when it moves off, the frames on which it already advanced are reported with this one.
+      std::vector<Hit> report{s.hits.back()};
+      const std::size_t last = s.hits.size() - 1;
+      if (options_.report_onset && last > 0 && !s.hits[last - 1].reported) {
+        const std::size_t n = OnsetHits(s, last, push - MaxReportDelayFrames(options_) + 1);
+        report.insert(report.begin(), s.hits.begin() + std::ptrdiff_t(last - n), s.hits.begin() + std::ptrdiff_t(last));
+      }
+      const std::vector<Detection> r = Report(&s, report, ClassOf(s));
+      reported.insert(reported.end(), r.begin(), r.end());
     }
     if (s.confirmed)
       for (const Hit& h : s.hits) claimed.insert(h.uid);
@@ -437,6 +443,62 @@ std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const s
       if (d <= best_dist) best = &h, best_dist = d;
     }
     if (best) out.push_back(*best);
+  }
+  return out;
+}
+
+std::size_t MoverTracker::OnsetHits(const State& s, std::size_t end, std::int64_t oldest_push) const {
+  // The way: the track's latest velocity (it moves now).
+  Eigen::Vector2d velocity;
+  Predict(s, s.hits.back().time_s, &velocity);
+  if (velocity.norm() < options_.min_speed_mps) return 0;
+  const Eigen::Vector2d way = velocity.normalized();
+  std::size_t count = 0;
+  for (std::size_t j = end; j-- > 0;) {
+    const Hit& h = s.hits[j];
+    const Hit& next = s.hits[j + 1];
+    if (h.reported || h.push < oldest_push) break;
+    const double ahead = (next.det.world - h.det.world).head<2>().dot(way);
+    // The next hit is ahead by a step of at least the slowest mover's: on this hit it was already moving.
+    if (ahead < options_.min_speed_mps * (next.time_s - h.time_s)) break;
+    ++count;
+  }
+  return count;
+}
+
+std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls) const {
+  std::set<std::int64_t> uids;
+  for (const Hit& h : report) uids.insert(h.uid);
+  std::vector<Detection> out;
+  const std::int64_t push = pushes_ - 1;
+  for (std::size_t i = 0; i < s->hits.size(); ++i) {
+    Hit& h = s->hits[i];
+    if (!uids.count(h.uid) || h.reported) continue;
+    h.reported = true;
+    Detection d = h.det;
+    d.track = s->id, d.cls = cls;
+    out.push_back(d);
+    if (!options_.fill_gaps || i == 0 || !s->hits[i - 1].reported) continue;
+    // The frames missed since the track's previous reported detection, on the straight line between the two.
+    const Hit& prev = s->hits[i - 1];
+    if (h.push - prev.push < 2 || h.push - prev.push > options_.max_missed_frames + 1) continue;
+    for (std::int64_t q = prev.push + 1; q < h.push; ++q) {
+      const std::int64_t k = std::int64_t(recent_frames_.size()) - 1 - (push - q);
+      if (k < 0) continue;
+      const auto [frame, t] = recent_frames_[std::size_t(k)];
+      const double a = (t - prev.time_s) / (h.time_s - prev.time_s);
+      if (!(a > 0 && a < 1)) continue;
+      Detection g = h.det;
+      const Detection& p = prev.det;
+      g.frame = frame;
+      g.u = p.u + a * (h.det.u - p.u), g.v = p.v + a * (h.det.v - p.v);
+      g.world = p.world + a * (h.det.world - p.world), g.eye = p.eye + a * (h.det.eye - p.eye);
+      g.area_m2 = p.area_m2 + a * (h.det.area_m2 - p.area_m2), g.length_m = p.length_m + a * (h.det.length_m - p.length_m);
+      g.width_m = p.width_m + a * (h.det.width_m - p.width_m);
+      g.score = std::min(p.score, h.det.score), g.pixels = 0, g.clipped = false, g.weak = false, g.interpolated = true;
+      g.track = s->id, g.cls = cls;
+      out.push_back(g);
+    }
   }
   return out;
 }

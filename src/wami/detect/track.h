@@ -54,6 +54,10 @@ struct TrackOptions {
   bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
   double weak_factor = 0.5;            // blobs scoring from this fraction of blobs.threshold up to it may extend a confirmed
                                        // track (hysteresis: a mover's weaker frames keep its track), never start one (1 = off)
+  bool fill_gaps = true;               // a moving confirmed track's missed frames (up to max_missed_frames) between two of its
+                                       // reported detections are reported at the interpolated position, marked interpolated
+  bool report_onset = true;            // a confirmed track that moves off from a stop also reports the frames before the moving
+                                       // test passed again on which it already advanced (min_speed_mps or more along its way)
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
@@ -76,7 +80,8 @@ struct Track {
 class MoverTracker {
  public:
   explicit MoverTracker(const TrackOptions& options);
-  std::vector<Detection> Push(double time_s, std::vector<Detection> detections);
+  // `frame` names the frame (its detections carry the same id); interpolated detections take it.
+  std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> detections);
   // At most how many frames after a detection's own frame it is reported (a confirmed track reports its
   // latest positions, up to 8, and those of the broken track it takes back in, which their gaps of up to
   // max_missed_frames spread out).
@@ -91,6 +96,7 @@ class MoverTracker {
     double time_s = 0;
     std::int64_t uid = 0;  // which pushed detection (hypotheses may share one)
     std::int64_t push = 0;  // which Push call (frame) it came with
+    bool reported = false;  // returned by Push as a mover's detection
   };
   struct State {
     std::int64_t id = 0;
@@ -110,6 +116,7 @@ class MoverTracker {
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
   std::vector<std::vector<Hit>> recent_;  // the latest frames' detections, oldest first (one entry per Push)
+  std::vector<std::pair<std::int64_t, double>> recent_frames_;  // those frames' ids and times
   std::vector<State> ended_confirmed_;
   std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's
                                           // track broken by a jump of its blob, which a later confirmed track may continue
@@ -127,6 +134,12 @@ class MoverTracker {
   // confirmed track (`claimed`) holds: a mover's first detections that a rival hypothesis took, or that
   // strayed from the line on the second frame.
   std::vector<Hit> Retrodicted(const State& s, const std::set<std::int64_t>& claimed) const;
+  // How many of s's latest unreported hits before hits[end] it had already advanced on (report_onset):
+  // walking back, each hit that the next one is min_speed_mps or more ahead of along the track's way.
+  std::size_t OnsetHits(const State& s, std::size_t end, std::int64_t oldest_push) const;
+  // Marks `report` (hits of s) reported and returns them as s's detections, each missed frame between two
+  // of s's reported hits (fill_gaps) as an interpolated one, in frame order.
+  std::vector<Detection> Report(State* s, const std::vector<Hit>& report, const std::string& cls) const;
 };
 
 }  // namespace wami

@@ -61,10 +61,10 @@ TEST(Track, ConfirmsTheMoversAndNothingElse) {
     }
     EXPECT_GE(d.track, 0);
   }
-  // Every detection of both, the first ones included (reported when their track is confirmed), across
-  // the car's missed frame; no parked car, and of the 720 clutter blobs at most about 1 % on a chance
-  // straight line (this seed makes one such track, of 4 blobs 1 s apart).
-  EXPECT_EQ(car, Scene::kFrames - 1);
+  // Every detection of both, the first ones included (reported when their track is confirmed), and the
+  // car's missed frame, interpolated; no parked car, and of the 720 clutter blobs at most about 1 % on a
+  // chance straight line (this seed makes one such track, of 4 blobs 1 s apart).
+  EXPECT_EQ(car, Scene::kFrames);
   EXPECT_EQ(walker, Scene::kFrames);
   EXPECT_EQ(car_tracks.size(), 1u);
   EXPECT_LE(other, 8);
@@ -75,7 +75,7 @@ TEST(Track, ConfirmsTheMoversAndNothingElse) {
       found_car = true;
       EXPECT_NEAR(t.speed_mps, 10, 0.3);
       EXPECT_NEAR(t.heading_deg, 90, 2);  // east
-      EXPECT_EQ(t.frames.size(), std::size_t(Scene::kFrames - 1));
+      EXPECT_EQ(t.frames.size(), std::size_t(Scene::kFrames - 1));  // its detections, not the interpolated frame
     }
   EXPECT_TRUE(found_car);
 }
@@ -84,7 +84,7 @@ TEST(Track, StreamingReportsAMoverOnceItsTrackIsConfirmed) {
   MoverTracker tracker({});
   std::size_t reported = 0;
   for (int k = 0; k < 7; ++k) {
-    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 10.0 * k, 0)});
+    const std::vector<Detection> r = tracker.Push(k, 0.5 * k, {At(k, 10.0 * k, 0)});
     if (k < 4) {
       EXPECT_TRUE(r.empty()) << k;
     } else if (k == 4) {
@@ -104,25 +104,89 @@ TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
   std::set<std::int64_t> frames;
   for (int k = 0; k < 12; ++k) {
     if (k == 4) {
-      EXPECT_TRUE(tracker.Push(0.5 * k, {}).empty());
+      EXPECT_TRUE(tracker.Push(k, 0.5 * k, {}).empty());
       continue;
     }
-    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 5.0 * k, 0)});
+    const std::vector<Detection> r = tracker.Push(k, 0.5 * k, {At(k, 5.0 * k, 0)});
     EXPECT_EQ(r.empty(), k < 9) << k;
     for (const Detection& d : r) {
       EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
       frames.insert(d.frame);
     }
   }
-  EXPECT_EQ(frames.size(), 11u);
+  EXPECT_EQ(frames.size(), 12u);  // frame 4 too: interpolated (track.fill_gaps)
   EXPECT_EQ(frames.count(0), 1u);
   // A car that stood for eight frames before it drove off: its standing detections are no mover's.
   MoverTracker parked({});
   std::set<std::int64_t> reported;
   for (int k = 0; k < 16; ++k)
-    for (const Detection& d : parked.Push(0.5 * k, {At(k, k < 8 ? 0.0 : 5.0 * (k - 7), 0)})) reported.insert(d.frame);
+    for (const Detection& d : parked.Push(k, 0.5 * k, {At(k, k < 8 ? 0.0 : 5.0 * (k - 7), 0)})) reported.insert(d.frame);
   ASSERT_FALSE(reported.empty());
   EXPECT_GE(*reported.begin(), 7);
+}
+
+// A car at 10 m/s whose blob is missed on frames 7 and 8 (max_missed_frames): its track reports those
+// frames on the straight line between its detections on frames 6 and 9, marked interpolated, with
+// pixels interpolated too; not with fill_gaps off, and not across a longer gap (the track ended).
+TEST(Track, AConfirmedTrackReportsTheFramesItMissedOnItsLine) {
+  auto run = [](const TrackOptions& o, std::set<std::int64_t> missed) {
+    MoverTracker tracker(o);
+    std::map<std::int64_t, Detection> out;
+    for (int k = 0; k < 14; ++k) {
+      Detection d = At(k, 5.0 * k, 0, "vehicle", 20 + k);
+      d.u = 100 + 8.0 * k, d.v = 50;
+      for (const Detection& r : tracker.Push(k, 0.5 * k, missed.count(k) ? std::vector<Detection>{} : std::vector<Detection>{d})) {
+        EXPECT_TRUE(out.emplace(r.frame, r).second) << "frame " << r.frame << " reported twice";
+        EXPECT_LE(k - r.frame, MoverTracker::MaxReportDelayFrames(o)) << r.frame;
+      }
+    }
+    return out;
+  };
+  const std::map<std::int64_t, Detection> filled = run({}, {7, 8});
+  ASSERT_EQ(filled.size(), 14u);
+  for (const auto& [frame, d] : filled) {
+    EXPECT_EQ(d.interpolated, frame == 7 || frame == 8) << frame;
+    EXPECT_NEAR(d.world.x(), 5.0 * double(frame), 1e-9) << frame;
+    EXPECT_NEAR(d.u, 100 + 8.0 * double(frame), 1e-9) << frame;
+    EXPECT_EQ(d.track, filled.at(0).track);
+  }
+  EXPECT_DOUBLE_EQ(filled.at(7).score, 26);  // the weaker of the two detections it lies between
+  TrackOptions off;
+  off.fill_gaps = false;
+  const std::map<std::int64_t, Detection> plain = run(off, {7, 8});
+  EXPECT_EQ(plain.size(), 12u);
+  EXPECT_FALSE(plain.count(7) || plain.count(8));
+  for (const auto& [frame, d] : run({}, {7, 8, 9})) EXPECT_FALSE(d.interpolated) << frame;
+}
+
+// A car at 5 m/s stops dead on frame 9, stands until frame 24 and pulls away at 2 m/s^2 from t = 12.1 s
+// (between frames 24 and 25). Standing, it is not reported (after the moving test's lag); pulling away,
+// the frames before the moving test passes again on which it had already advanced are reported too:
+// from frame 25 (0.16 m out, 0.65 m behind frame 26), not frame 24 (0.16 m behind frame 25, under
+// min_speed_mps x 0.5 s).
+TEST(Track, AMoverPullingAwayFromAStopReportsTheFramesItAdvancedOn) {
+  auto where = [](int k) {
+    const double t = 0.5 * k;
+    if (k <= 9) return 2.5 * k;
+    return 22.5 + (t > 12.1 ? (t - 12.1) * (t - 12.1) : 0.0);
+  };
+  auto run = [&](const TrackOptions& o) {
+    MoverTracker tracker(o);
+    std::set<std::int64_t> frames, tracks;
+    for (int k = 0; k < 40; ++k)
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {At(k, where(k), 0)})) frames.insert(r.frame), tracks.insert(r.track);
+    EXPECT_EQ(tracks.size(), 1u);
+    return frames;
+  };
+  const std::set<std::int64_t> onset = run({});
+  for (int k = 15; k <= 24; ++k) EXPECT_EQ(onset.count(k), 0u) << k;
+  for (int k = 25; k < 40; ++k) EXPECT_EQ(onset.count(k), 1u) << k;
+  TrackOptions off;
+  off.report_onset = false;
+  const std::set<std::int64_t> late = run(off);
+  EXPECT_EQ(late.count(25), 0u);
+  EXPECT_EQ(late.count(26), 0u);
+  EXPECT_EQ(late.count(39), 1u);
 }
 
 TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
@@ -133,7 +197,7 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
   for (int k = 0; k < 14; ++k) {
     Detection d = At(k, 5.0 * k, 0);
     d.weak = k >= 6 && k <= 9;
-    for (const Detection& r : tracker.Push(0.5 * k, {d})) frames.insert(r.frame), tracks.insert(r.track);
+    for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) frames.insert(r.frame), tracks.insert(r.track);
   }
   EXPECT_EQ(frames.size(), 14u);
   EXPECT_EQ(tracks.size(), 1u);
@@ -141,7 +205,7 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
   MoverTracker without({});
   std::set<std::int64_t> kept;
   for (int k = 0; k < 14; ++k)
-    for (const Detection& r : without.Push(0.5 * k, k >= 6 && k <= 9 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 5.0 * k, 0)}))
+    for (const Detection& r : without.Push(k, 0.5 * k, k >= 6 && k <= 9 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 5.0 * k, 0)}))
       kept.insert(r.frame);
   EXPECT_LT(kept.size(), 14u);
   // A mover seen only by weak blobs is never reported, tracked or not.
@@ -152,8 +216,8 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
   for (int k = 0; k < 14; ++k) {
     Detection d = At(k, 5.0 * k, 0);
     d.weak = true;
-    EXPECT_TRUE(weak_only.Push(0.5 * k, {d}).empty()) << k;
-    EXPECT_TRUE(untracked.Push(0.5 * k, {d}).empty()) << k;
+    EXPECT_TRUE(weak_only.Push(k, 0.5 * k, {d}).empty()) << k;
+    EXPECT_TRUE(untracked.Push(k, 0.5 * k, {d}).empty()) << k;
   }
   EXPECT_TRUE(weak_only.ConfirmedTracks().empty());
 }
@@ -161,7 +225,7 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
-  for (int k = 0; k < 500; ++k) reported += tracker.Push(0.5 * k, {At(k, 2.0 * k, 0, "dismount"), At(k, -50, -50)}).size();
+  for (int k = 0; k < 500; ++k) reported += tracker.Push(k, 0.5 * k, {At(k, 2.0 * k, 0, "dismount"), At(k, -50, -50)}).size();
   EXPECT_EQ(reported, 500u);
   const std::vector<Track> tracks = tracker.ConfirmedTracks();
   ASSERT_EQ(tracks.size(), 1u);
@@ -179,7 +243,7 @@ TEST(Track, ATrackBrokenByAJumpOfTheBlobIsTakenBackIn) {
   MoverTracker tracker({});
   std::vector<Detection> all;
   for (int k = 0; k < 12; ++k) {
-    const std::vector<Detection> r = tracker.Push(0.5 * k, {At(k, 2.0 * k + (k >= 4 ? 4.5 : 0.0), 0)});
+    const std::vector<Detection> r = tracker.Push(k, 0.5 * k, {At(k, 2.0 * k + (k >= 4 ? 4.5 : 0.0), 0)});
     for (const Detection& d : r) EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
     all.insert(all.end(), r.begin(), r.end());
   }
@@ -202,7 +266,7 @@ TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
       std::vector<Detection> frame;
       if (k < 10) frame.push_back(At(k, 6.0 * k, 0));
       else frame.push_back(At(k, 60, 6.0 * (k - 9))), frame.push_back(At(k, 60, 60 + 6.0 * (k - 9)));
-      const std::vector<Detection> r = tracker.Push(0.5 * k, frame);
+      const std::vector<Detection> r = tracker.Push(k, 0.5 * k, frame);
       for (const Detection& d : r) EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames(o)) << d.frame;
       all.insert(all.end(), r.begin(), r.end());
     }
@@ -235,7 +299,7 @@ TEST(Track, AConfirmedTrackReportsItsFirstDetectionThatARivalHypothesisHeld) {
   std::set<std::int64_t> frames;
   for (int k = 0; k < 10; ++k) {
     const double x = 5.0 * k + (k == 0 ? -1.5 : k == 1 ? 1.5 : 0.0);
-    for (const Detection& d : tracker.Push(0.5 * k, {At(k, x, 0), At(k, 200, 200)})) {
+    for (const Detection& d : tracker.Push(k, 0.5 * k, {At(k, x, 0), At(k, 200, 200)})) {
       EXPECT_LT(d.world.x(), 100) << d.frame;
       EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
       frames.insert(d.frame);
@@ -250,12 +314,12 @@ TEST(Track, AStraightLineWithGapsIsNoMover) {
   const std::set<int> found = {0, 2, 3, 5, 6, 8, 9, 11, 12, 14};
   auto frame = [&](int k) { return found.count(k) ? std::vector<Detection>{At(k, 10.0 * k, 0)} : std::vector<Detection>{}; };
   MoverTracker tracker({});
-  for (int k = 0; k < 15; ++k) EXPECT_TRUE(tracker.Push(0.5 * k, frame(k)).empty()) << k;
+  for (int k = 0; k < 15; ++k) EXPECT_TRUE(tracker.Push(k, 0.5 * k, frame(k)).empty()) << k;
   TrackOptions lenient;
   lenient.confirm_frames = 8;  // 5 detections in 8 frames is enough for this one
   MoverTracker lenient_tracker(lenient);
   std::size_t reported = 0;
-  for (int k = 0; k < 15; ++k) reported += lenient_tracker.Push(0.5 * k, frame(k)).size();
+  for (int k = 0; k < 15; ++k) reported += lenient_tracker.Push(k, 0.5 * k, frame(k)).size();
   EXPECT_GT(reported, 0u);
 }
 
@@ -263,7 +327,7 @@ TEST(Track, AStationaryChangeIsNoMover) {
   MoverTracker tracker({});
   std::mt19937 rng(3);
   std::normal_distribution<double> jitter(0, 0.25);
-  for (int k = 0; k < 40; ++k) EXPECT_TRUE(tracker.Push(0.5 * k, {At(k, 5 + jitter(rng), 5 + jitter(rng))}).empty()) << k;
+  for (int k = 0; k < 40; ++k) EXPECT_TRUE(tracker.Push(k, 0.5 * k, {At(k, 5 + jitter(rng), 5 + jitter(rng))}).empty()) << k;
 }
 
 TEST(Track, DisabledReportsEveryDetection) {
@@ -309,7 +373,7 @@ TEST(Track, ATrackOfBlobsCutByTheImageBorderIsConfirmedOnlyOnceOneClearsIt) {
     for (int k = 0; k < 10; ++k) {
       Detection d = At(k, 10.0 + 4.0 * k, 0);
       d.clipped = k < clipped_frames;
-      for (const Detection& r : tracker.Push(0.5 * k, {d})) frames.insert(r.frame);
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) frames.insert(r.frame);
     }
     return frames;
   };
@@ -339,7 +403,7 @@ TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
   const auto run = [&](const TrackOptions& o, const auto& where, const char* cls, bool with_eye = true) {
     MoverTracker tracker(o);
     std::size_t reported = 0;
-    for (int k = 0; k < 12; ++k) reported += tracker.Push(0.5 * k, {seen(k, where(k), cls, with_eye)}).size();
+    for (int k = 0; k < 12; ++k) reported += tracker.Push(k, 0.5 * k, {seen(k, where(k), cls, with_eye)}).size();
     return reported;
   };
   const auto stack_top = [](int) { return Eigen::Vector3d(100, 50, 100); };
