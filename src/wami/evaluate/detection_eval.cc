@@ -191,7 +191,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
   }
   auto summarise = [&](double threshold) {
-    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0, near_movers = 0;
+    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0, hits_interpolated = 0, near_movers = 0;
     const auto found = [threshold](const Target& t) { return t.best_score >= threshold && t.best_score > 0; };
     for (const Target& t : targets) {
       const bool hit = found(t);
@@ -200,7 +200,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
     for (const Outcome& oc : outcomes) {
       if (oc.det->score < threshold) continue;
-      if (oc.kind == 1) ++hits;
+      if (oc.kind == 1) ++hits, hits_interpolated += oc.det->interpolated;
       if (oc.kind == 2) ++near_movers;
       if (oc.kind == -1) ++fa, fa_tall += oc.near_tall;
     }
@@ -217,6 +217,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["false_alarms_per_frame_per_km2"] = area_km2 > 0 ? fa / area_km2 : 0;
     j["false_alarms_near_tall"] = fa_tall;
     j["extra_blobs_near_movers"] = near_movers;
+    j["hits_interpolated"] = hits_interpolated;  // targets found by a track's interpolated position (no blob)
     j["precision"] = precision, j["recall"] = recall;
     j["f1"] = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0;
     // Pd against speed: where the misses of slow movers (stopping, pulling away) lie.

@@ -86,6 +86,14 @@ TEST(ScoreDetections, HitsMissesExtraBlobsAndFalseAlarmsOverTheRoc) {
   std::vector<Detection> twice = dets;
   twice.push_back(Blob(0, 200, 201, 20, "dismount"));
   EXPECT_EQ(ScoreDetections(twice, movers, NadirCameras(2), Dataset{}, {0, 1}, Raster{})["extra_blobs_near_movers"], 2);
+  // The car's missed frame reported by its track (interpolated): a hit, counted apart as well.
+  EXPECT_EQ(s["hits_interpolated"], 0);
+  std::vector<Detection> filled = dets;
+  filled.push_back(Blob(1, 505, 501, 30));
+  filled.back().interpolated = true;
+  const nlohmann::ordered_json f = ScoreDetections(filled, movers, NadirCameras(2), Dataset{}, {0, 1}, Raster{});
+  EXPECT_DOUBLE_EQ(f["pd_vehicle"].get<double>(), 1.0);
+  EXPECT_EQ(f["hits_interpolated"], 1);
 }
 
 TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {
