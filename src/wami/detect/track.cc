@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <set>
 
 #include "wami/core/error.h"
@@ -42,7 +43,8 @@ void TrackOptions::Check() const {
 namespace {
 
 constexpr int kMotionHits = 8;  // latest positions the moving test fits
-constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+constexpr std::size_t kKeptHits = 32;
+constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
 
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
 struct LineFit {
@@ -285,9 +287,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const bool continues = continued.first >= 0 || continued.second >= 0;
     if (!s.confirmed && updated && (dense || continues) && Moving(s) && !Clipped(s)) {
       s.confirmed = true;
+      std::optional<Hit> handed_over;  // the last detection of the track this one continues, and its velocity there
+      Eigen::Vector2d handed_over_velocity = Eigen::Vector2d::Zero();
       if (continues) {
         // One track for the mover: the one it continues hands over its id and path.
         State& before = continued.first >= 0 ? live_[std::size_t(continued.first)] : ended_confirmed_[std::size_t(continued.second)];
+        handed_over = before.hits.back();
+        Predict(before, before.hits.back().time_s, &handed_over_velocity);
         s.id = before.id;
         s.past = before.past;
         for (const Hit& h : before.hits) AppendToPath(&s.past, h.det, h.time_s), claimed.insert(h.uid);
@@ -325,7 +331,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       report.insert(report.end(), along.begin(), along.end());
       s.hits.insert(s.hits.end(), along.begin(), along.end());
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
-      const std::vector<Detection> r = Report(&s, report, cls);
+      const std::vector<Detection> r = Report(&s, report, cls, handed_over ? &*handed_over : nullptr, handed_over_velocity);
       reported.insert(reported.end(), r.begin(), r.end());
     } else if (s.confirmed && updated && Moving(s)) {
       // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
@@ -466,7 +472,8 @@ std::size_t MoverTracker::OnsetHits(const State& s, std::size_t end, std::int64_
   return count;
 }
 
-std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls) const {
+std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls, const Hit* before,
+                                            const Eigen::Vector2d& before_velocity) const {
   std::set<std::int64_t> uids;
   for (const Hit& h : report) uids.insert(h.uid);
   std::vector<Detection> out;
@@ -478,10 +485,26 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
     Detection d = h.det;
     d.track = s->id, d.cls = cls;
     out.push_back(d);
-    if (!options_.fill_gaps || i == 0 || !s->hits[i - 1].reported) continue;
-    // The frames missed since the track's previous reported detection, on the straight line between the two.
-    const Hit& prev = s->hits[i - 1];
+    // The frames missed since the track's previous reported detection (that of the track it continues,
+    // before its first), on the straight line between the two.
+    const Hit* previous = i > 0 ? &s->hits[i - 1] : before;
+    if (!options_.fill_gaps || !previous || !previous->reported) continue;
+    const Hit& prev = *previous;
     if (h.push - prev.push < 2 || h.push - prev.push > options_.max_missed_frames + 1) continue;
+    // Over more than one missed frame the line must keep to the way the track went before (a chord
+    // across a turn cuts the corner by metres); one missed frame's midpoint stays within a gate.
+    if (h.push - prev.push > 2) {
+      Eigen::Vector2d way = before_velocity;
+      if (i > 0) {
+        const std::size_t n = std::min(i, std::size_t(options_.fit_hits));
+        way = FitLine(
+                  n, [&](std::size_t k) { return s->hits[i - n + k].time_s; },
+                  [&](std::size_t k) -> Eigen::Vector2d { return s->hits[i - n + k].det.world.head<2>(); })
+                  .b;
+      }
+      const Eigen::Vector2d chord = (h.det.world - prev.det.world).head<2>();
+      if (!(way.norm() > 0 && chord.norm() > 0 && way.dot(chord) >= std::cos(kMaxChordTurn) * way.norm() * chord.norm())) continue;
+    }
     for (std::int64_t q = prev.push + 1; q < h.push; ++q) {
       const std::int64_t k = std::int64_t(recent_frames_.size()) - 1 - (push - q);
       if (k < 0) continue;

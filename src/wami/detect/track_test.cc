@@ -159,6 +159,33 @@ TEST(Track, AConfirmedTrackReportsTheFramesItMissedOnItsLine) {
   for (const auto& [frame, d] : run({}, {7, 8, 9})) EXPECT_FALSE(d.interpolated) << frame;
 }
 
+// A car at 10 m/s east turns north at (50, 0) on frame 10. Missed there, its track cannot follow the
+// turn, and a new track continues it from frame 11 (track.continue_hits) under the same id: frame 10 is
+// reported at the midpoint between the two tracks' detections. Missed on frames 10 and 11 it is not: a
+// chord across a turn over two frames cuts the corner by metres.
+TEST(Track, AMissedFrameAtATurnIsFilledAcrossTheContinuationButTwoAreNot) {
+  auto where = [](int k) { return k <= 10 ? Eigen::Vector2d(5.0 * k, 0) : Eigen::Vector2d(50, 5.0 * (k - 10)); };
+  auto run = [&](std::set<int> missed) {
+    MoverTracker tracker({});
+    std::map<std::int64_t, Detection> out;
+    for (int k = 0; k < 18; ++k) {
+      std::vector<Detection> frame;
+      if (!missed.count(k)) frame.push_back(At(k, where(k).x(), where(k).y()));
+      for (const Detection& r : tracker.Push(k, 0.5 * k, frame)) EXPECT_TRUE(out.emplace(r.frame, r).second) << r.frame;
+    }
+    return out;
+  };
+  const std::map<std::int64_t, Detection> one = run({10});
+  ASSERT_EQ(one.size(), 18u);
+  ASSERT_TRUE(one.at(10).interpolated);
+  EXPECT_NEAR(one.at(10).world.x(), 47.5, 1e-9);
+  EXPECT_NEAR(one.at(10).world.y(), 2.5, 1e-9);
+  for (const auto& [frame, d] : one) EXPECT_EQ(d.track, one.at(0).track) << frame;
+  const std::map<std::int64_t, Detection> two = run({10, 11});
+  EXPECT_EQ(two.size(), 16u);
+  EXPECT_FALSE(two.count(10) || two.count(11));
+}
+
 // A car at 5 m/s stops dead on frame 9, stands until frame 24 and pulls away at 2 m/s^2 from t = 12.1 s
 // (between frames 24 and 25). Standing, it is not reported (after the moving test's lag); pulling away,
 // the frames before the moving test passes again on which it had already advanced are reported too:
