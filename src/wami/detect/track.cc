@@ -327,7 +327,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
         report.insert(report.begin(), earlier.begin(), earlier.end());
         ended_unconfirmed_.erase(ended_unconfirmed_.begin() + before);  // continued once only
       }
-      const std::vector<Hit> along = Retrodicted(s, claimed);
+      // Nor does it take what a long unconfirmed track holds: a change that stands (a stopped car, which
+      // may yet move off), not a rival hypothesis of a few detections.
+      std::set<std::int64_t> held = claimed;
+      for (std::size_t j = 0; j < live_.size(); ++j)
+        if (j != i && !live_[j].confirmed && int(live_[j].hits.size()) >= options_.confirm_hits)
+          for (const Hit& h : live_[j].hits) held.insert(h.uid);
+      const std::vector<Hit> along = Retrodicted(s, held);
       report.insert(report.end(), along.begin(), along.end());
       s.hits.insert(s.hits.end(), along.begin(), along.end());
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });

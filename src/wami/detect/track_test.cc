@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 #include <set>
 
@@ -214,6 +215,31 @@ TEST(Track, AMoverPullingAwayFromAStopReportsTheFramesItAdvancedOn) {
   EXPECT_EQ(late.count(25), 0u);
   EXPECT_EQ(late.count(26), 0u);
   EXPECT_EQ(late.count(39), 1u);
+}
+
+// A car at 12 m/s east, missed on frame 4, passes 1.5 m from a stopped car, which pulls away north just
+// as the passing car's track is confirmed (frame 9). The confirmation looks for the passing car's frame 4
+// along its line and must not take the stopped car's detection there: that would end the stopped car's
+// track (it would share a mover's detection) and its pull-away would start a new track, its standing
+// past lost.
+TEST(Track, AConfirmationDoesNotTakeALongStandingTracksDetection) {
+  MoverTracker tracker({});
+  std::vector<Detection> reported;
+  for (int k = 0; k < 20; ++k) {
+    const double t = 0.5 * k;
+    std::vector<Detection> frame;
+    if (k != 4) frame.push_back(At(k, 6.0 * (k - 4), 0));
+    frame.push_back(At(k, 0, 1.5 + (t > 4.45 ? (t - 4.45) * (t - 4.45) : 0.0)));
+    for (const Detection& r : tracker.Push(k, t, frame)) reported.push_back(r);
+  }
+  bool standing_past = false;
+  for (const Track& tr : tracker.ConfirmedTracks())
+    if (std::abs(tr.points.front().x()) < 1e-9 && tr.points.back().y() > 10) standing_past = tr.frames.front() <= 8;
+  EXPECT_TRUE(standing_past);
+  // The passing car's frame 4: its interpolated position on its line, not the stopped car's blob.
+  const auto at4 = std::find_if(reported.begin(), reported.end(), [](const Detection& d) { return d.frame == 4 && d.world.y() < 1; });
+  ASSERT_NE(at4, reported.end());
+  EXPECT_TRUE(at4->interpolated);
 }
 
 TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
