@@ -129,10 +129,19 @@ DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<do
   const double step = Median(steps);
   if (step > o.track.max_frame_interval_s) {
     o.track.enabled = false;
+    std::string stationary;
+    // What the tracker's moving test would say from two positions: one that stayed within the ground a
+    // min_speed_mps mover covers between the frames is standing (a parked car, an edge the model misses).
+    if (o.stationary_when_untracked && o.stationary_lookback_s == 0 && step < 3000) {
+      o.stationary_lookback_s = 0.99 * step;
+      // At most a vehicle gate: further apart, chance neighbours (a car on another's path) would go too.
+      o.stationary_radius_m = std::clamp(o.track.min_speed_mps * step, 0.5, o.track.vehicle_gate_m);
+      stationary = fmt::format(" but those within {:.1f} m of one in the previous frame (stationary_when_untracked)", o.stationary_radius_m);
+    }
     if (warning)
       *warning = fmt::format("tracking is off: the frames are {:.2f} s apart (median), more than track.max_frame_interval_s = {:.2f} s, "
-                             "so every detection is reported",
-                             step, o.track.max_frame_interval_s);
+                             "so every detection is reported{}",
+                             step, o.track.max_frame_interval_s, stationary);
   }
   return o;
 }

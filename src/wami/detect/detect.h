@@ -35,6 +35,8 @@ struct DetectOptions {
   bool depth_pictures = false;  // 3d: a depth-map picture beside each overlay
   double stationary_lookback_s = 0;    // a detection also found this long ago within stationary_radius_m is not moving (0 = off; the tracker tests motion better)
   double stationary_radius_m = 1.0;
+  bool stationary_when_untracked = true;  // frames too far apart to track: a detection within track.min_speed_mps x the
+                                          // frame interval (at most vehicle_gate_m) of one in the previous frame is stationary
   BlobOptions blobs;
   TrackOptions track;
   ModelChangeOptions model;
@@ -48,6 +50,7 @@ struct DetectOptions {
     v("depth_pictures", depth_pictures, "3d: depth-map picture beside each overlay");
     v("stationary_lookback_s", stationary_lookback_s, "drop detections also found this long ago at the same place, s (0 = off)");
     v("stationary_radius_m", stationary_radius_m, "same place for the stationary test, m");
+    v("stationary_when_untracked", stationary_when_untracked, "frames too far apart to track: drop detections within track.min_speed_mps x the interval of one in the previous frame");
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
     v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
@@ -141,7 +144,9 @@ class MoverConfirmation {
 };
 // The options tracking runs with on frames at these times (seconds, any order): track.enabled is turned
 // off when the median time between consecutive frames exceeds track.max_frame_interval_s, and *warning
-// then says why (else it is left alone).
+// then says why (else it is left alone). Then, with stationary_when_untracked and no stationary test of
+// the caller's own, the stationary test runs one frame back with the radius a track.min_speed_mps mover
+// covers in that time (at least 0.5 m, at most track.vehicle_gate_m).
 DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<double> times_s, std::string* warning);
 
 // Batch form over the candidates of many frames: ordered by frame; frames missing from frame_times dropped.

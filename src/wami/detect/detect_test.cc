@@ -403,6 +403,25 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
   lone.frame = 3, lone.cls = "vehicle", lone.world = Eigen::Vector3d(0, 500, 0);
   candidates.push_back(lone);
   EXPECT_EQ(ConfirmMovers(DetectOptions{}, candidates, times).size(), candidates.size());
+  // Untracked, a change that stays within the ground a min_speed_mps mover covers between two frames
+  // (0.5 m/s x 4 s = 2 m) is stationary: a parked car's blob, 0.5 m off, is reported on its first frame
+  // only, unless the test is off; the car and the lone blob are reported as before.
+  EXPECT_NE(warning.find("within 2.0 m of one in the previous frame"), std::string::npos) << warning;
+  std::vector<Detection> with_parked = candidates;
+  for (int k = 0; k < 8; ++k) {
+    Detection p;
+    p.frame = k, p.cls = "vehicle", p.world = Eigen::Vector3d(100 + (k % 2 ? 0.5 : 0.0), 100, 0);
+    with_parked.push_back(p);
+  }
+  const auto parked_reports = [](const std::vector<Detection>& r) {
+    return std::count_if(r.begin(), r.end(), [](const Detection& d) { return d.world.y() == 100; });
+  };
+  const std::vector<Detection> untracked = ConfirmMovers(DetectOptions{}, with_parked, times);
+  EXPECT_EQ(parked_reports(untracked), 1);
+  EXPECT_EQ(untracked.size(), candidates.size() + 1);
+  DetectOptions every;
+  every.stationary_when_untracked = false;
+  EXPECT_EQ(parked_reports(ConfirmMovers(every, with_parked, times)), 8);
   // At 0.5 s the same car (6 m a frame) is tracked and the lone blob is not reported.
   for (auto& [k, t] : times) t = 0.5 * double(k);
   for (int k = 0; k < 8; ++k) candidates[std::size_t(k)].world.x() = 6.0 * k;
