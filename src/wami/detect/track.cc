@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <optional>
 #include <set>
 
 #include "wami/core/error.h"
@@ -43,8 +42,8 @@ void TrackOptions::Check() const {
 namespace {
 
 constexpr int kMotionHits = 8;  // latest positions the moving test fits
-constexpr std::size_t kKeptHits = 32;
-constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
 struct LineFit {
@@ -287,13 +286,11 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const bool continues = continued.first >= 0 || continued.second >= 0;
     if (!s.confirmed && updated && (dense || continues) && Moving(s) && !Clipped(s)) {
       s.confirmed = true;
-      std::optional<Hit> handed_over;  // the last detection of the track this one continues, and its velocity there
-      Eigen::Vector2d handed_over_velocity = Eigen::Vector2d::Zero();
+      const State* continued_from = nullptr;  // stays in live_ or ended_confirmed_ until this Push ends
       if (continues) {
         // One track for the mover: the one it continues hands over its id and path.
         State& before = continued.first >= 0 ? live_[std::size_t(continued.first)] : ended_confirmed_[std::size_t(continued.second)];
-        handed_over = before.hits.back();
-        Predict(before, before.hits.back().time_s, &handed_over_velocity);
+        continued_from = &before;
         s.id = before.id;
         s.past = before.past;
         for (const Hit& h : before.hits) AppendToPath(&s.past, h.det, h.time_s), claimed.insert(h.uid);
@@ -337,7 +334,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       report.insert(report.end(), along.begin(), along.end());
       s.hits.insert(s.hits.end(), along.begin(), along.end());
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
-      const std::vector<Detection> r = Report(&s, report, cls, handed_over ? &*handed_over : nullptr, handed_over_velocity);
+      const std::vector<Detection> r = Report(&s, report, cls, continued_from);
       reported.insert(reported.end(), r.begin(), r.end());
     } else if (s.confirmed && updated && Moving(s)) {
       // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
@@ -478,8 +475,7 @@ std::size_t MoverTracker::OnsetHits(const State& s, std::size_t end, std::int64_
   return count;
 }
 
-std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls, const Hit* before,
-                                            const Eigen::Vector2d& before_velocity) const {
+std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls, const State* before) const {
   std::set<std::int64_t> uids;
   for (const Hit& h : report) uids.insert(h.uid);
   std::vector<Detection> out;
@@ -493,15 +489,17 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
     out.push_back(d);
     // The frames missed since the track's previous reported detection (that of the track it continues,
     // before its first), on the straight line between the two.
-    const Hit* previous = i > 0 ? &s->hits[i - 1] : before;
+    const Hit* previous = i > 0 ? &s->hits[i - 1] : before ? &before->hits.back() : nullptr;
     if (!options_.fill_gaps || !previous || !previous->reported) continue;
     const Hit& prev = *previous;
     if (h.push - prev.push < 2 || h.push - prev.push > options_.max_missed_frames + 1) continue;
     // Over more than one missed frame the line must keep to the way the track went before (a chord
     // across a turn cuts the corner by metres); one missed frame's midpoint stays within a gate.
     if (h.push - prev.push > 2) {
-      Eigen::Vector2d way = before_velocity;
-      if (i > 0) {
+      Eigen::Vector2d way;
+      if (i == 0) {
+        Predict(*before, prev.time_s, &way);
+      } else {
         const std::size_t n = std::min(i, std::size_t(options_.fit_hits));
         way = FitLine(
                   n, [&](std::size_t k) { return s->hits[i - n + k].time_s; },

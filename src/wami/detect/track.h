@@ -138,10 +138,9 @@ class MoverTracker {
   // walking back, each hit that the next one is min_speed_mps or more ahead of along the track's way.
   std::size_t OnsetHits(const State& s, std::size_t end, std::int64_t oldest_push) const;
   // Marks `report` (hits of s) reported and returns them as s's detections, each missed frame between two
-  // of s's reported hits (fill_gaps) as an interpolated one, in frame order; `before`: the last detection
-  // of the track s continues (a turn, an occlusion), the one before s's first, and that track's velocity there.
-  std::vector<Detection> Report(State* s, const std::vector<Hit>& report, const std::string& cls, const Hit* before = nullptr,
-                                const Eigen::Vector2d& before_velocity = Eigen::Vector2d::Zero()) const;
+  // of s's reported hits (fill_gaps) as an interpolated one, in frame order; `before`: the track s
+  // continues (a turn, an occlusion), whose last detection is the one before s's first.
+  std::vector<Detection> Report(State* s, const std::vector<Hit>& report, const std::string& cls, const State* before = nullptr) const;
 };
 
 }  // namespace wami
