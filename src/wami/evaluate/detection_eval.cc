@@ -114,6 +114,22 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   for (const TruthMover& m : movers) by_frame[m.frame].push_back(&m);
   std::map<std::int64_t, std::vector<const Detection*>> dets_by_frame;
   for (const Detection& d : detections) dets_by_frame[d.frame].push_back(&d);
+  // Per mover, the times of the frames it moves on, to tell a standing mover from one just stopping.
+  std::map<std::int64_t, double> frame_time;
+  for (const FrameRecord& f : ds.frames) frame_time[f.id] = f.time_s;
+  std::map<int, std::vector<double>> moving_times;
+  for (const TruthMover& m : movers)
+    if (const auto t = frame_time.find(m.frame); m.moving && t != frame_time.end()) moving_times[m.id].push_back(t->second);
+  for (auto& [id, times] : moving_times) std::sort(times.begin(), times.end());
+  const auto standing = [&](const TruthMover& m) {
+    if (m.parked) return true;
+    const auto t = frame_time.find(m.frame);
+    if (m.moving || t == frame_time.end()) return false;  // without frame times only parked movers stand
+    const auto it = moving_times.find(m.id);
+    if (it == moving_times.end()) return true;
+    const auto next = std::lower_bound(it->second.begin(), it->second.end(), t->second - o.still_window_s);
+    return next == it->second.end() || *next > t->second + o.still_window_s;
+  };
   const Relief relief = TallMask(dsm, o);
   const double ground_z = MedianHeight(dsm) - truth.origin.z();
 
@@ -122,6 +138,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     const Detection* det;
     int kind;  // 1 hit, 0 on a non-target mover, 2 an extra blob near a mover, -1 false alarm
     bool near_tall;
+    bool on_standing = false;  // a false alarm on a standing mover
   };
   std::vector<Outcome> outcomes;
   struct Target {
@@ -177,7 +194,8 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       if (det_match[i] >= 0) {
         const TruthMover& m = *ms[std::size_t(det_match[i])];
         const bool target = m.moving && m.visible >= o.min_visible;
-        oc.kind = target ? 1 : 0;
+        oc.on_standing = !target && standing(m);
+        oc.kind = target ? 1 : oc.on_standing ? -1 : 0;
       } else {
         // A second blob of a mover (a split, its shadow) is no clutter alarm: ignored, and counted apart.
         for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j)
@@ -191,7 +209,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
   }
   auto summarise = [&](double threshold) {
-    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, hits = 0, hits_interpolated = 0, near_movers = 0;
+    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, fa_standing = 0, hits = 0, hits_interpolated = 0, near_movers = 0;
     const auto found = [threshold](const Target& t) { return t.best_score >= threshold && t.best_score > 0; };
     for (const Target& t : targets) {
       const bool hit = found(t);
@@ -202,7 +220,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       if (oc.det->score < threshold) continue;
       if (oc.kind == 1) ++hits, hits_interpolated += oc.det->interpolated;
       if (oc.kind == 2) ++near_movers;
-      if (oc.kind == -1) ++fa, fa_tall += oc.near_tall;
+      if (oc.kind == -1) ++fa, fa_tall += oc.near_tall, fa_standing += oc.on_standing;
     }
     const double n_frames = std::max<double>(1, double(frames.size()));
     const double recall = (tv + td) > 0 ? double(hv + hd) / (tv + td) : 0;
@@ -216,6 +234,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["false_alarms_per_frame"] = fa / n_frames;
     j["false_alarms_per_frame_per_km2"] = area_km2 > 0 ? fa / area_km2 : 0;
     j["false_alarms_near_tall"] = fa_tall;
+    j["false_alarms_on_standing"] = fa_standing;  // of false_alarms: on parked or standing movers
     j["extra_blobs_near_movers"] = near_movers;
     j["hits_interpolated"] = hits_interpolated;  // targets found by a track's interpolated position (no blob)
     j["precision"] = precision, j["recall"] = recall;

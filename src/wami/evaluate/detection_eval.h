@@ -3,8 +3,9 @@
 // Targets: movers that move (truth `moving`) and are at least `min_visible` visible in the frame.
 // Matching, per frame, in pixels: a detection matches a mover within radius_m / GSD pixels of its truth
 // pixel (GSD = the truth camera's distance to the mover / focal length), nearest pairs first, one to one.
-// A detection matched to a target is a hit; matched to another mover (stopped, parked, mostly hidden) it
-// is ignored; unmatched but within twice the radius of a mover it is an extra blob of that mover (its
+// A detection matched to a target is a hit; matched to a mover that is parked, or that moves on no frame
+// within `still_window_s` of this one, it is a false alarm (a standing car or person reported as moving);
+// matched to another mover (one just stopping or starting, one mostly hidden) it is ignored; unmatched but within twice the radius of a mover it is an extra blob of that mover (its
 // shadow, a split), counted apart and not as a false alarm; otherwise it is a false alarm. False alarms per frame per km^2 of the frame's ground
 // footprint (image corners on the truth DSM's median height). "Near tall structures": the false alarm's
 // ground position lies within `tall_radius_m` of DSM relief (max - min) above `tall_relief_m`.
@@ -40,6 +41,7 @@ struct DetectionScoreOptions {
   double vehicle_radius_m = 3.0;   // match radius for vehicles
   double dismount_radius_m = 1.5;  // match radius for dismounts
   double min_visible = 0.5;        // targets: at least this visible
+  double still_window_s = 2.0;     // a mover not moving on any frame within this of a detection's stands (see above)
   double tall_relief_m = 15;       // "tall structure": DSM relief above this ...
   double tall_radius_m = 25;       // ... within this distance
   std::vector<double> roc_thresholds = {4, 6, 8, 10, 12, 15, 20, 25, 30, 40, 60};

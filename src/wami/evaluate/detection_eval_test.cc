@@ -96,6 +96,31 @@ TEST(ScoreDetections, HitsMissesExtraBlobsAndFalseAlarmsOverTheRoc) {
   EXPECT_EQ(f["hits_interpolated"], 1);
 }
 
+// A parked car, a car stopped at a light for the whole 10 s and one that stopped 1 s before the frame
+// scored (frames 0.5 s apart), each with a detection on it: reported as movers, the first two are false
+// alarms (counted apart as on standing movers too); the third, just stopping, is ignored.
+TEST(ScoreDetections, ADetectionOnAParkedOrStandingMoverIsAFalseAlarm) {
+  Dataset ds;
+  for (int k = 0; k < 21; ++k) ds.frames.push_back({k, "", 0.5 * k});
+  std::vector<TruthMover> movers;
+  for (int k = 0; k < 21; ++k) {
+    movers.push_back(Mover(k, 1, "vehicle", 100, 100, false, 1.0, 0));
+    movers.back().parked = true;
+    movers.push_back(Mover(k, 2, "vehicle", 300, 300, false, 1.0, 0));
+    movers.push_back(Mover(k, 3, "vehicle", 600, 600, k < 8, 1.0, k < 8 ? 5 : 0));
+  }
+  const std::vector<Detection> dets = {Blob(10, 100, 101, 30), Blob(10, 301, 300, 30), Blob(10, 600, 601, 30)};
+  const nlohmann::ordered_json s = ScoreDetections(dets, movers, NadirCameras(21), ds, {10}, Raster{});
+  EXPECT_EQ(s["false_alarms"], 2);
+  EXPECT_EQ(s["false_alarms_on_standing"], 2);
+  EXPECT_EQ(s["extra_blobs_near_movers"], 0);
+  // 3 s after its stop (a 2 s window) the third car stands too.
+  const std::vector<Detection> later = {Blob(13, 600, 601, 30)};
+  EXPECT_EQ(ScoreDetections(later, movers, NadirCameras(21), ds, {13}, Raster{})["false_alarms_on_standing"], 1);
+  // Without frame times only the parked car stands.
+  EXPECT_EQ(ScoreDetections(dets, movers, NadirCameras(21), Dataset{}, {10}, Raster{})["false_alarms"], 1);
+}
+
 TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {
   testing::TempDir dir;
   const std::string header = "frame,id,class,x,y,z,u,v,visible_fraction,moving,parked,heading_deg,speed_mps,length_m,width_m,height_m\n";
