@@ -82,6 +82,9 @@ struct DetectOptions {
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
+    v("track.reject_spots", track.reject_spots, "a track at up to three still spots (a blob jumping between parked cars) is standing, not moving");
+    v("track.recent_hits", track.recent_hits, "a confirmed track reports a frame only while its latest this many positions advance (0 = off)");
+    v("track.stopped_yield", track.stopped_yield, "a stopped confirmed track gives its blob up to a moving track passing over it");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");
     v("model.neighbourhood_px", model.neighbourhood_px, "3d: residual against the closest prediction within +-n px");
     v("model.depth_edge_m", model.depth_edge_m, "3d: at occlusion edges (range spread over this within the neighbourhood) any grey level between the nearby predictions is no change, m (0 = off)");

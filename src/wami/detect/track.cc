@@ -35,6 +35,7 @@ void TrackOptions::Check() const {
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
   if (!(weak_factor > 0 && weak_factor <= 1)) throw InvalidOption(fmt::format("track: weak_factor must be in (0, 1], got {}", weak_factor));
+  if (recent_hits != 0 && (recent_hits < 2 || recent_hits > 8)) throw InvalidOption(fmt::format("track: recent_hits must be 0 or in [2, 8], got {}", recent_hits));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
     throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
 }
@@ -73,6 +74,33 @@ LineFit FitLine(const Hits& hits, std::size_t n) {
   return FitLine(
       hits.size() - first, [&](std::size_t i) { return hits[first + i].time_s; },
       [&](std::size_t i) -> Eigen::Vector2d { return hits[first + i].det.world.template head<2>(); });
+}
+
+// Theil-Sen velocity of hits[i] for i in `idx`: per axis the median of the pairwise slopes (the mean
+// of the middle two for an even count). Zero when no two of them differ in time.
+template <class Hits>
+Eigen::Vector2d TheilSen(const Hits& hits, const std::vector<std::size_t>& idx) {
+  std::vector<double> sx, sy;
+  for (std::size_t a = 0; a < idx.size(); ++a)
+    for (std::size_t b = 0; b < idx.size(); ++b) {
+      const double dt = hits[idx[b]].time_s - hits[idx[a]].time_s;
+      if (dt <= 0) continue;
+      const Eigen::Vector2d d = (hits[idx[b]].det.world - hits[idx[a]].det.world).template head<2>() / dt;
+      sx.push_back(d.x()), sy.push_back(d.y());
+    }
+  if (sx.empty()) return Eigen::Vector2d::Zero();
+  auto median = [](std::vector<double>& v) {
+    std::sort(v.begin(), v.end());
+    return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
+  };
+  return {median(sx), median(sy)};
+}
+
+// The hits from `first` to the end, as indices.
+std::vector<std::size_t> Latest(std::size_t first, std::size_t end) {
+  std::vector<std::size_t> idx;
+  for (std::size_t i = first; i < end; ++i) idx.push_back(i);
+  return idx;
 }
 
 // A detection appended to a track's path (mean_score holds the sum of the scores until ConfirmedTracks).
@@ -123,22 +151,53 @@ bool MoverTracker::Moving(const State& s) const {
   const double gate = Gate(s);
   // The speed from the median of the pairwise slopes per axis (Theil-Sen), not the least-squares line:
   // a change that stands still and jumps once onto a neighbouring blob (a parked car's shadow and body)
-  // does not move.
-  std::vector<double> sx, sy;
-  for (std::size_t i = first; i < s.hits.size(); ++i)
-    for (std::size_t j = i + 1; j < s.hits.size(); ++j) {
-      const double dt = s.hits[j].time_s - s.hits[i].time_s;
-      if (dt <= 0) continue;
-      const Eigen::Vector2d d = (s.hits[j].det.world - s.hits[i].det.world).head<2>() / dt;
-      sx.push_back(d.x()), sy.push_back(d.y());
-    }
-  if (sx.empty()) return false;
-  auto median = [](std::vector<double>& v) {  // the mean of the middle two for an even count, as Theil-Sen's
-    std::sort(v.begin(), v.end());
-    return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
-  };
-  const Eigen::Vector2d b(median(sx), median(sy));
+  // near the window's end does not move.
+  std::vector<std::size_t> along = Latest(first, s.hits.size());
+  if (along.size() < 2 || s.hits.back().time_s <= s.hits[first].time_s) return false;
+  const Eigen::Vector2d b = TheilSen(s.hits, along);
+  if (options_.reject_spots && n >= 5 && Spots(s, b, along, residual2)) return false;
   return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
+}
+
+bool MoverTracker::Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const {
+  // A blob that stands, jumps onto a neighbouring one (the next parked car, a car's shadow) and stands
+  // again, or flickers between the two, sits at a few spots whatever the order of its frames; a blob
+  // merged with its neighbour's for a frame sits between them. So: the positions, ordered along the
+  // way, split into at most three runs of least scatter; standing if that explains them far better
+  // than the mover's line does and no run moves on its own (after a pull-away from a stop, the later
+  // positions advance; every run of a mover does).
+  const auto at = [&](std::size_t i) -> Eigen::Vector2d { return s.hits[i].det.world.head<2>(); };
+  const Eigen::Vector2d dir = velocity.norm() > 0 ? Eigen::Vector2d(velocity.normalized()) : Eigen::Vector2d::UnitX();
+  std::sort(along.begin(), along.end(), [&](std::size_t x, std::size_t y) { return dir.dot(at(x)) < dir.dot(at(y)); });
+  const auto scatter = [&](std::size_t lo, std::size_t hi) {
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    for (std::size_t j = lo; j < hi; ++j) mean += at(along[j]) / double(hi - lo);
+    double ss = 0;
+    for (std::size_t j = lo; j < hi; ++j) ss += (at(along[j]) - mean).squaredNorm();
+    return ss;
+  };
+  const std::size_t n = along.size();
+  double best = INFINITY;
+  std::size_t split1 = 0, split2 = 0;
+  for (std::size_t k1 = 1; k1 < n; ++k1)
+    for (std::size_t k2 = k1 + 1; k2 <= n; ++k2) {  // k2 == n: two runs
+      const double ss = (scatter(0, k1) + scatter(k1, k2) + (k2 < n ? scatter(k2, n) : 0)) / double(n);
+      if (ss < best) best = ss, split1 = k1, split2 = k2;
+    }
+  // A run stands below twice min_speed_mps: the centroid of a small blob on a parked car jitters by
+  // 0.5 m from one frame to the next (0.6-0.9 m/s over a run of two or three), where a mover pulling
+  // away is past 1 m/s a frame or two after it leaves.
+  const auto still = [&](std::size_t lo, std::size_t hi) {
+    return TheilSen(s.hits, std::vector<std::size_t>(along.begin() + std::ptrdiff_t(lo), along.begin() + std::ptrdiff_t(hi))).norm() <
+           2 * options_.min_speed_mps;
+  };
+  return line_residual2 > 2 * best && still(0, split1) && still(split1, split2) && still(split2, n);
+}
+
+bool MoverTracker::RecentlyMoving(const State& s) const {
+  if (options_.recent_hits == 0) return true;
+  const std::size_t k = std::min<std::size_t>(s.hits.size(), std::size_t(options_.recent_hits));
+  return TheilSen(s.hits, Latest(s.hits.size() - k, s.hits.size())).norm() >= options_.min_speed_mps;
 }
 
 bool MoverTracker::Clipped(const State& s) const {
@@ -200,7 +259,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   // Candidate pairs: tracks with a velocity first (tight gate about the prediction), nearest first;
   // then single detections, whose gate is how far the fastest mover of their class gets.
   struct Pair {
-    int rank;  // 0: track with a velocity, 1: a single detection
+    int rank;  // 0: a track with a velocity, 1: a stopped confirmed one, 2: a single detection
     double dist;
     std::size_t track, det;
   };
@@ -210,12 +269,15 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const Eigen::Vector2d p = Predict(s, time_s);
     const double dt = time_s - s.hits.back().time_s;
     const bool single = s.hits.size() == 1;
+    // A confirmed track that stands (a mover stopped at a light) gives way to the others: a mover
+    // passing over its blob keeps its line.
+    const bool stopped = options_.stopped_yield && s.confirmed && int(s.hits.size()) >= options_.confirm_hits && !Moving(s);
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
     const double gate = single ? Gate(s) + max_speed * dt : Gate(s);
     for (std::size_t j = 0; j < detections.size(); ++j) {
       if (detections[j].weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
       const double d = (detections[j].world.head<2>() - p).norm();
-      if (d <= gate) pairs.push_back({single ? 1 : 0, d, i, j});
+      if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : 0, d, i, j});
     }
   }
   std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.rank != b.rank ? a.rank < b.rank : a.dist < b.dist; });
@@ -223,7 +285,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   std::vector<State> spawned;
   for (const Pair& p : pairs) {
     if (det_taken[p.det] || track_taken[p.track]) continue;
-    if (p.rank == 0) {
+    if (p.rank < 2) {
       // An established track takes the detection.
       track_taken[p.track] = 1, det_taken[p.det] = 1;
       live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
@@ -336,7 +398,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
       const std::vector<Detection> r = Report(&s, report, cls, continued_from);
       reported.insert(reported.end(), r.begin(), r.end());
-    } else if (s.confirmed && updated && Moving(s)) {
+    } else if (s.confirmed && updated && Moving(s) && RecentlyMoving(s)) {
       // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
       // when it moves off, the frames on which it already advanced are reported with this one.
       std::vector<Hit> report{s.hits.back()};

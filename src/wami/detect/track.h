@@ -58,6 +58,12 @@ struct TrackOptions {
                                        // reported detections are reported at the interpolated position, marked interpolated
   bool report_onset = true;            // a confirmed track that moves off from a stop also reports the frames before the moving
                                        // test passed again on which it already advanced (min_speed_mps or more along its way)
+  bool reject_spots = true;            // a track whose positions sit at up to three still spots (a blob that jumps from a parked
+                                       // car to the next, or flickers between a car and its shadow) is standing, not moving
+  int recent_hits = 4;                 // a confirmed track reports a frame only while its latest this many positions advance at
+                                       // min_speed_mps (Theil-Sen): a car that has just stopped is no longer a mover (0 = off)
+  bool stopped_yield = true;           // a confirmed track that stands (a car at a light) gives its blob up to a moving track
+                                       // that passes over it
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
@@ -110,6 +116,10 @@ class MoverTracker {
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
   bool Parallax(const State& s, std::size_t first) const;  // its hits from `first` on: a static point above the model
+  // reject_spots: the hits at `along` (s's latest) sit at up to three still spots, explained far better
+  // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
+  bool Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const;
+  bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
   TrackOptions options_;

@@ -495,5 +495,77 @@ TEST(Track, AStandingChangeThatJumpsOnceIsNotAMover) {
   EXPECT_EQ(ConfirmMovers(o, dets, times).size(), dets.size());
 }
 
+// A parked car's blob stands for five frames, merges with its neighbour's for one (half-way) and then
+// sits on the neighbour, 3 m on, for seven; another flickers between a car and its shadow 2.9 m apart.
+// Within the 8-frame motion window the pairwise slopes across the jump outnumber those on either side,
+// so the median slope moves; the spots are still. A car creeping at 0.6 m/s with the same jitter, and
+// one pulling away from a stop, are movers.
+TEST(Track, ABlobThatJumpsBetweenStillSpotsIsNotAMover) {
+  auto run = [](const TrackOptions& o, auto where) {
+    MoverTracker tracker(o);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> jitter(-0.1, 0.1);
+    std::size_t n = 0;
+    for (int k = 0; k < 16; ++k) n += tracker.Push(k, 0.5 * k, {At(k, where(k) + jitter(rng), jitter(rng))}).size();
+    return n;
+  };
+  const auto jump = [](int k) { return k < 5 ? 0.0 : k == 5 ? 1.5 : 3.0; };
+  const auto flicker = [](int k) { return (k % 3 == 1 || k > 10) ? 2.9 : 0.0; };
+  const auto creep = [](int k) { return 0.3 * k; };
+  const auto pull_away = [](int k) { return k < 6 ? 0.0 : 0.5 * (k - 5) * (k - 5) * 0.25 * 2; };  // 2 m/s^2 from frame 5
+  TrackOptions off;
+  off.reject_spots = false;
+  EXPECT_EQ(run({}, jump), 0u);
+  EXPECT_GT(run(off, jump), 0u);  // the rule is what rejects it
+  EXPECT_EQ(run({}, flicker), 0u);
+  EXPECT_GT(run(off, flicker), 0u);
+  EXPECT_EQ(run({}, creep), run(off, creep));
+  EXPECT_GE(run({}, creep), 10u);
+  EXPECT_EQ(run({}, pull_away), run(off, pull_away));
+  EXPECT_GE(run({}, pull_away), 8u);
+}
+
+// A car at 5 m/s stops dead on frame 9 and stands. Its track reports it while its latest recent_hits
+// positions still advance (to frame 11), not for as long as the 8-frame motion window still holds
+// some of its motion (to frame 14).
+TEST(Track, AStoppedCarIsNoLongerReportedOnceItsLatestPositionsStandStill) {
+  auto last = [](const TrackOptions& o) {
+    MoverTracker tracker(o);
+    std::int64_t last = -1;
+    for (int k = 0; k < 30; ++k)
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {At(k, 2.5 * std::min(k, 9), 0)})) last = std::max(last, r.frame);
+    return last;
+  };
+  EXPECT_EQ(last({}), 11);
+  TrackOptions off;
+  off.recent_hits = 0;
+  EXPECT_GE(last(off), 13);
+}
+
+// A car at 12.5 m/s east meets a car that drove up from the south and has stood at a light since frame 10
+// (its track confirmed) on frame 24, where the two make one blob nearer the stopped car's position than
+// the mover's line, and turns north there. Given the blob, the mover's track has its five detections and
+// is confirmed; without, it ends at four and the turn starts another track.
+TEST(Track, AMoverPassingOverAStoppedCarsBlobKeepsIt) {
+  auto reported = [](const TrackOptions& o) {
+    MoverTracker tracker(o);
+    std::set<std::int64_t> frames;  // the mover's, before its turn
+    for (int k = 0; k < 32; ++k) {
+      std::vector<Detection> frame;
+      if (k != 24) frame.push_back(At(k, 50, -25 + 2.5 * std::min(k, 10)));  // the stopped car, from the south
+      if (k >= 20 && k < 24) frame.push_back(At(k, 50 - 6.25 * (24 - k), 0.3));
+      if (k == 24) frame.push_back(At(k, 49.6, 0.1));  // the two as one blob
+      if (k > 24) frame.push_back(At(k, 50.3, 0.3 + 6.25 * (k - 24)));
+      for (const Detection& r : tracker.Push(k, 0.5 * k, frame))
+        if (r.world.y() < 1 && r.world.x() < 49.9 && r.frame >= 20) frames.insert(r.frame);
+    }
+    return frames;
+  };
+  EXPECT_EQ(reported({}), (std::set<std::int64_t>{20, 21, 22, 23, 24}));
+  TrackOptions off;
+  off.stopped_yield = false;
+  EXPECT_TRUE(reported(off).empty());
+}
+
 }  // namespace
 }  // namespace wami
