@@ -78,14 +78,15 @@ LineFit FitLine(const Hits& hits, std::size_t n) {
 
 // Theil-Sen velocity of hits[i] for i in `idx`: per axis the median of the pairwise slopes (the mean
 // of the middle two for an even count). Zero when no two of them differ in time.
-template <class Hits>
-Eigen::Vector2d TheilSen(const Hits& hits, const std::vector<std::size_t>& idx) {
+// `where(i)`: the point of hit i tracked (its centroid unless given).
+template <class Hits, class Where>
+Eigen::Vector2d TheilSen(const Hits& hits, const std::vector<std::size_t>& idx, Where where) {
   std::vector<double> sx, sy;
   for (std::size_t a = 0; a < idx.size(); ++a)
     for (std::size_t b = 0; b < idx.size(); ++b) {
       const double dt = hits[idx[b]].time_s - hits[idx[a]].time_s;
       if (dt <= 0) continue;
-      const Eigen::Vector2d d = (hits[idx[b]].det.world - hits[idx[a]].det.world).template head<2>() / dt;
+      const Eigen::Vector2d d = (where(idx[b]) - where(idx[a])) / dt;
       sx.push_back(d.x()), sy.push_back(d.y());
     }
   if (sx.empty()) return Eigen::Vector2d::Zero();
@@ -94,6 +95,10 @@ Eigen::Vector2d TheilSen(const Hits& hits, const std::vector<std::size_t>& idx) 
     return v.size() % 2 ? v[v.size() / 2] : 0.5 * (v[v.size() / 2 - 1] + v[v.size() / 2]);
   };
   return {median(sx), median(sy)};
+}
+template <class Hits>
+Eigen::Vector2d TheilSen(const Hits& hits, const std::vector<std::size_t>& idx) {
+  return TheilSen(hits, idx, [&](std::size_t i) -> Eigen::Vector2d { return hits[i].det.world.template head<2>(); });
 }
 
 // The hits from `first` to the end, as indices.
@@ -156,6 +161,16 @@ bool MoverTracker::Moving(const State& s) const {
   if (along.size() < 2 || s.hits.back().time_s <= s.hits[first].time_s) return false;
   const Eigen::Vector2d b = TheilSen(s.hits, along);
   if (options_.reject_spots && n >= 5 && Spots(s, b, along, residual2)) return false;
+  if (options_.reject_uncovering && n >= 5 && b.norm() < 2 * options_.min_speed_mps && ClassOf(s) == "vehicle") {
+    // A standing car coming out from behind a building as the camera moves grows from its hidden end:
+    // its centroid creeps (the occluding edge sweeps the ground at under 1 m/s), its far end stays. A
+    // mover's far end moves with it.
+    const Eigen::Vector2d dir = b.normalized();
+    const Eigen::Vector2d back = TheilSen(s.hits, along, [&](std::size_t i) -> Eigen::Vector2d {
+      return s.hits[i].det.world.head<2>() - 0.5 * s.hits[i].det.length_m * dir;
+    });
+    if (back.dot(dir) < options_.min_speed_mps) return false;
+  }
   return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
 }
 
