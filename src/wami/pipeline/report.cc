@@ -475,10 +475,14 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
       const auto& v = s.summary["vs_truth"];
       h << Row("vs truth (moving, half visible)",
                fmt::format("Pd vehicles {:.2f} ({} targets), dismounts {:.2f} ({}); {:.1f} false alarms per frame "
-                           "({:.0f} per km^2); precision {:.2f}, recall {:.2f}",
+                           "({:.0f} per km^2{}); precision {:.2f}, recall {:.2f}",
                            v["pd_vehicle"].get<double>(), Number(v["vehicle_targets"]), v["pd_dismount"].get<double>(),
                            Number(v["dismount_targets"]), v["false_alarms_per_frame"].get<double>(),
-                           v["false_alarms_per_frame_per_km2"].get<double>(), v["precision"].get<double>(), v["recall"].get<double>()));
+                           v["false_alarms_per_frame_per_km2"].get<double>(),
+                           v.contains("false_alarms_on_standing")
+                               ? fmt::format("; {} of the {} on parked or standing movers", Number(v["false_alarms_on_standing"]), Number(v["false_alarms"]))
+                               : "",
+                           v["precision"].get<double>(), v["recall"].get<double>()));
       // Pd against the true speed: where the misses of slow movers (stopping, pulling away) lie.
       if (v.contains("pd_by_speed") && !v["pd_by_speed"].empty()) {
         std::map<std::string, std::string> per_class;
