@@ -44,6 +44,11 @@ namespace {
 
 constexpr int kMotionHits = 8;  // latest positions the moving test fits
 constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+// A continuation's first detection may come this many frames more than max_missed_frames after the
+// continued track's last: a car hidden by a building comes out partly visible, and its first, lagging
+// blob starts a hypothesis that overshoots the next frame, so the track that holds on starts a frame
+// later (one such car of the 60 s demo segment, hidden 3 frames).
+constexpr int kContinueExtraFrames = 3;
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
@@ -492,7 +497,7 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   auto consider = [&](const State& c, std::pair<std::ptrdiff_t, std::ptrdiff_t> where) {
     const Hit& last = c.hits.back();
     const std::int64_t gap = first.push - last.push;
-    if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + 2 || ClassOf(c) != cls) return;
+    if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + kContinueExtraFrames || ClassOf(c) != cls) return;
     Eigen::Vector2d vc;
     Predict(c, last.time_s, &vc);
     if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max(vc.norm(), 1.0)) return;
@@ -505,7 +510,7 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   // Ended tracks are in the order they ended, which is that of their last detections: the recent ones
   // are at the back.
   for (std::size_t i = ended_confirmed_.size(); i-- > 0;) {
-    if (first.push - ended_confirmed_[i].hits.back().push > options_.max_missed_frames + 2) break;
+    if (first.push - ended_confirmed_[i].hits.back().push > options_.max_missed_frames + kContinueExtraFrames) break;
     consider(ended_confirmed_[i], {-1, std::ptrdiff_t(i)});
   }
   return best;

@@ -137,7 +137,7 @@ class MoverTracker {
   // its detections. -1 when none.
   std::ptrdiff_t Predecessor(const State& s, const std::set<std::int64_t>& claimed) const;
   // The confirmed track that `s` continues after a turn or an occlusion: its last detection 1 to
-  // max_missed_frames + 2 frames before s's first, s's start within the ground either could cover in
+  // max_missed_frames + 3 frames before s's first, s's start within the ground either could cover in
   // between (plus two gates), at a similar speed, of the same class. {live_ index, -1}, {-1,
   // ended_confirmed_ index}, or {-1, -1} when none.
   std::pair<std::ptrdiff_t, std::ptrdiff_t> Continued(const State& s) const;

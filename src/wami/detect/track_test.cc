@@ -592,5 +592,22 @@ TEST(Track, AParkedCarComingOutFromBehindABuildingIsNotAMover) {
   EXPECT_GE(run({}, false), 10u);
 }
 
+// A car at 13.7 m/s, its track confirmed, is hidden by a building on frames 11-13 and seen again on
+// frames 14-17 before the next one hides it; on frame 14 only its front is out, so that blob lags by
+// 3.5 m, and the hypothesis it starts overshoots frame 16. The track through frames 15-17 continues
+// the hidden car's (its first detection 5 frames after the car's last) and reports them (the lagging
+// blob is off its line, beyond the gate).
+TEST(Track, ACarSeenFourFramesBetweenBuildingsContinuesItsTrack) {
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames;
+  for (int k = 0; k < 22; ++k) {
+    std::vector<Detection> frame;
+    if (k <= 10 || (k >= 14 && k <= 17)) frame.push_back(At(k, 6.85 * k - (k == 14 ? 3.5 : 0.0), 0));
+    for (const Detection& r : tracker.Push(k, 0.5 * k, frame)) frames.insert(r.frame);
+  }
+  for (int k = 15; k <= 17; ++k) EXPECT_EQ(frames.count(k), 1u) << k;
+  EXPECT_EQ(tracker.ConfirmedTracks().size(), 1u);
+}
+
 }  // namespace
 }  // namespace wami
