@@ -11,7 +11,8 @@
 // the weak blobs below 4.
 // Prints log lines, then one JSON object. WAMI_EVAL_DUMP=DIR writes the overlays there;
 // candidates=DIR/METHOD reads the candidates from DIR/METHOD/detections.csv (and WAMI_EVAL_SAVE=DIR
-// writes them there), to tune the tracker without detecting again.
+// writes them there), to tune the tracker without detecting again (a CSV holds neither the camera
+// centres nor the occluding-edge flags, so the parallax and uncovering tests do not fire on them).
 #include <spdlog/spdlog.h>
 
 #include <cstdio>

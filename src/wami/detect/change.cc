@@ -48,6 +48,7 @@ void BlobOptions::Check() const {
   if (!(min_vehicle_area_m2 >= 0 && min_vehicle_area_m2 <= max_vehicle_area_m2)) fail("blobs.min_vehicle_area_m2 must be in [0, max_vehicle_area_m2]");
   if (!(max_vehicle_length_m > 0 && max_dismount_length_m > 0)) fail("blobs.max_*_length_m must be > 0");
   if (max_blobs < 1) fail("blobs.max_blobs must be >= 1");
+  if (!(occluder_step_m > 0 && occluder_step_m <= 1000)) fail("blobs.occluder_step_m must be in (0, 1000]");
   if (!(suppress_radius_m >= 0 && suppress_radius_m < 100)) fail("blobs.suppress_radius_m must be in [0, 100)");
 }
 
@@ -211,6 +212,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     int range_n = 0;
     bool bright = true;
     bool clipped = false;
+    bool at_occluder = false;
   };
   std::vector<Acc> acc(std::size_t(std::max(n, 1)));
   for (int r = 0; r < z.rows; ++r) {
@@ -231,7 +233,16 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
       if (w > a.peak) a.peak = w, a.bright = zr[c] > 0;
       if (!range.empty()) {
         const float rg = range.at<float>(r, c);
-        if (std::isfinite(rg)) a.range_sum += rg, ++a.range_n;
+        if (std::isfinite(rg)) {
+          a.range_sum += rg, ++a.range_n;
+          if (!a.at_occluder)
+            for (int dr = -2; dr <= 2 && !a.at_occluder; dr += 2)
+              for (int dc = -2; dc <= 2; dc += 2) {
+                const int rr = r + dr, cc = c + dc;
+                if (rr < 0 || cc < 0 || rr >= z.rows || cc >= cols) continue;
+                if (range.at<float>(rr, cc) < rg - float(o.occluder_step_m)) a.at_occluder = true;  // NaN compares false
+              }
+        }
       }
     }
   }
@@ -251,7 +262,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     Detection d;
     d.frame = frame;
     d.u = a.su / a.w, d.v = a.sv / a.w;
-    d.score = score, d.pixels = a.count, d.bright = a.bright, d.clipped = a.clipped;
+    d.score = score, d.pixels = a.count, d.bright = a.bright, d.clipped = a.clipped, d.at_occluder = a.at_occluder;
     const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
     double t = a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN();
     if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();

@@ -33,6 +33,8 @@ struct BlobOptions {
   double max_dismount_area_m2 = 2.0;
   double max_dismount_length_m = 3.5;
   int max_blobs = 2000;            // per frame; beyond this the frame is flagged as changed as a whole
+  double occluder_step_m = 5.0;    // a blob pixel within 2 px of model surface this much nearer the camera lies at an
+                                   // occluding edge (Detection::at_occluder)
   void Check() const;              // throws InvalidOption naming the field
 };
 
@@ -47,6 +49,8 @@ struct Detection {
   int pixels = 0;
   bool bright = true;           // brighter than the background (else darker)
   bool clipped = false;         // the blob touches the image border: part of it may lie beyond, and its centroid moves with the border
+  bool at_occluder = false;     // the blob touches an occluding edge of the model (blobs.occluder_step_m): part of what
+                                // changed may be hidden, and the hidden part changes as the camera moves
   bool weak = false;            // scored below blobs.threshold (from track.weak_factor of it): only a confirmed track may take it
   bool interpolated = false;    // no blob: a confirmed track's position on a frame it missed, between two of its detections (track.fill_gaps)
   std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked

@@ -62,6 +62,7 @@ struct DetectOptions {
     v("blobs.max_dismount_area_m2", blobs.max_dismount_area_m2, "largest dismount blob, m^2");
     v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
     v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
+    v("blobs.occluder_step_m", blobs.occluder_step_m, "a blob within 2 px of model surface this much nearer the camera is at an occluding edge, m");
     v("track.enabled", track.enabled, "report only detections on confirmed moving tracks (false: every detection)");
     v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover ...");
     v("track.confirm_frames", track.confirm_frames, "... within this many latest frames");

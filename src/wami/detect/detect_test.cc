@@ -273,6 +273,17 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   const std::vector<Detection> plane = ExtractBlobs(z, cv::Mat(), rays, pose, 10.0, o, 7);
   ASSERT_EQ(plane.size(), 2u);
   EXPECT_NEAR(plane[0].world.z(), 10.0, 1e-6);
+  // Open ground: neither is at an occluding edge. A roof 20 m up whose edge is 2 px from the vehicle's
+  // blob (rows 50-51; the roof from row 53 down) puts it at one; the dismount, far from it, is not.
+  EXPECT_FALSE(d[0].at_occluder || d[1].at_occluder);
+  cv::Mat roofed = range.clone();
+  roofed(cv::Rect(40, 53, 30, 20)) -= 20;
+  const std::vector<Detection> by_roof = ExtractBlobs(z, roofed, rays, pose, 0.0, o, 7);
+  ASSERT_EQ(by_roof.size(), 2u);
+  for (const Detection& x : by_roof) EXPECT_EQ(x.at_occluder, x.cls == "vehicle") << x.cls;
+  // A step below blobs.occluder_step_m is relief, not an occluder.
+  roofed(cv::Rect(40, 53, 30, 20)) += 16;
+  for (const Detection& x : ExtractBlobs(z, roofed, rays, pose, 0.0, o, 7)) EXPECT_FALSE(x.at_occluder);
 }
 
 TEST(StationaryFilter, DropsWhatStoodAtTheSamePlaceAWhileAgo) {

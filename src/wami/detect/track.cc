@@ -166,10 +166,16 @@ bool MoverTracker::Moving(const State& s) const {
   if (along.size() < 2 || s.hits.back().time_s <= s.hits[first].time_s) return false;
   const Eigen::Vector2d b = TheilSen(s.hits, along);
   if (options_.reject_spots && n >= 5 && Spots(s, b, along, residual2)) return false;
-  if (options_.reject_uncovering && n >= 5 && b.norm() < 2 * options_.min_speed_mps && ClassOf(s) == "vehicle") {
+  const auto at_occluder = [&] {  // most of the window's blobs touch an occluding edge
+    int k = 0;
+    for (std::size_t i : along) k += s.hits[i].det.at_occluder;
+    return 2 * k > int(along.size());
+  };
+  if (options_.reject_uncovering && n >= 5 && b.norm() < 2 * options_.min_speed_mps && ClassOf(s) == "vehicle" && at_occluder()) {
     // A standing car coming out from behind a building as the camera moves grows from its hidden end:
     // its centroid creeps (the occluding edge sweeps the ground at under 1 m/s), its far end stays. A
-    // mover's far end moves with it.
+    // mover's far end moves with it. Only at an occluding edge: on open ground the same growth is a car
+    // pulling away from where the texture model holds it parked.
     const Eigen::Vector2d dir = b.normalized();
     const Eigen::Vector2d back = TheilSen(s.hits, along, [&](std::size_t i) -> Eigen::Vector2d {
       return s.hits[i].det.world.head<2>() - 0.5 * s.hits[i].det.length_m * dir;

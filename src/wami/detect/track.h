@@ -60,8 +60,9 @@ struct TrackOptions {
                                        // test passed again on which it already advanced (min_speed_mps or more along its way)
   bool reject_spots = true;            // a track whose positions sit at up to three still spots (a blob that jumps from a parked
                                        // car to the next, or flickers between a car and its shadow) is standing, not moving
-  bool reject_uncovering = true;       // a slow (under 2 x min_speed_mps) vehicle track whose far end stands while its blob grows
-                                       // (a parked car coming out from behind a building as the camera moves) is standing
+  bool reject_uncovering = true;       // a slow (under 2 x min_speed_mps) vehicle track at an occluding edge (most blobs
+                                       // Detection::at_occluder) whose far end stands while its blob grows (a parked car coming
+                                       // out from behind a building as the camera moves) is standing
   int recent_hits = 4;                 // a confirmed track reports a frame only while its latest this many positions advance at
                                        // min_speed_mps (Theil-Sen): a car that has just stopped is no longer a mover (0 = off)
   bool stopped_yield = true;           // a confirmed track that stands (a car at a light) gives its blob up to a moving track

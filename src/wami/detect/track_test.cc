@@ -568,18 +568,20 @@ TEST(Track, AMoverPassingOverAStoppedCarsBlobKeepsIt) {
 }
 
 // A parked car comes out from behind a building as the camera moves (mover 13 of the 60 s demo
-// segment): over 9 frames its blob grows from 1.8 m to its full 4.5 m from its hidden end and its
-// centroid creeps at 0.6 m/s, while the far end moves at half that. A car driving at 0.8 m/s with its
-// whole length in view is a mover.
+// segment): over 9 frames its blob, at the building's occluding edge, grows from 1.8 m to its full
+// 4.5 m from its hidden end and its centroid creeps at 0.6 m/s, while the far end moves at half that.
+// A car driving at 0.8 m/s with its whole length in view is a mover; so is the same growing blob on open
+// ground (a car pulling away from where the texture model holds it parked: the change is the car and
+// the road it uncovers).
 TEST(Track, AParkedCarComingOutFromBehindABuildingIsNotAMover) {
-  auto run = [](const TrackOptions& o, bool uncovered) {
+  auto run = [](const TrackOptions& o, bool uncovered, bool at_occluder = true) {
     MoverTracker tracker(o);
     std::size_t n = 0;
     for (int k = 0; k < 20; ++k) {
       const double length = uncovered ? 1.8 + 0.3 * std::min(k, 9) : 4.5;
       const double centroid = uncovered ? 0.3 * std::min(k, 9) : 0.4 * k;  // 0.6 and 0.8 m/s at 2 Hz
       Detection d = At(k, centroid, 0);
-      d.length_m = length, d.area_m2 = 1.8 * length;
+      d.length_m = length, d.area_m2 = 1.8 * length, d.at_occluder = at_occluder;
       n += tracker.Push(k, 0.5 * k, {d}).size();
     }
     return n;
@@ -590,6 +592,8 @@ TEST(Track, AParkedCarComingOutFromBehindABuildingIsNotAMover) {
   EXPECT_GT(run(off, true), 0u);
   EXPECT_EQ(run({}, false), run(off, false));
   EXPECT_GE(run({}, false), 10u);
+  EXPECT_EQ(run({}, true, false), run(off, true, false));
+  EXPECT_GT(run({}, true, false), 0u);
 }
 
 // A car at 13.7 m/s, its track confirmed, is hidden by a building on frames 11-13 and seen again on
