@@ -84,7 +84,7 @@ struct DetectOptions {
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
     v("track.reject_spots", track.reject_spots, "a track at up to three still spots (a blob jumping between parked cars) is standing, not moving");
-    v("track.reject_uncovering", track.reject_uncovering, "a slow vehicle track whose far end stands while its blob grows (a parked car being uncovered) is standing");
+    v("track.reject_uncovering", track.reject_uncovering, "a slow vehicle track at an occluding edge whose far end stands while its blob grows (a parked car being uncovered) is standing");
     v("track.recent_hits", track.recent_hits, "a confirmed track reports a frame only while its latest this many positions advance (0 = off)");
     v("track.stopped_yield", track.stopped_yield, "a stopped confirmed track gives its blob up to a moving track passing over it");
     v("track.max_frame_interval_s", track.max_frame_interval_s, "frames further apart (median) are not tracked: every detection reported, s");

@@ -467,6 +467,14 @@ TEST(DetectOptions, CheckNamesTheBadField) {
     EXPECT_NE(std::string(e.what()).find("model.guessed_spread_factor"), std::string::npos);
   }
   o = DetectOptions();
+  o.blobs.occluder_step_m = 0;
+  try {
+    o.Check();
+    FAIL();
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find("blobs.occluder_step_m"), std::string::npos);
+  }
+  o = DetectOptions();
   o.track.confirm_frames = 2;  // fewer than confirm_hits
   try {
     o.Check();

@@ -415,6 +415,11 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
   bad([](TrackOptions& o) { o.weak_factor = 0; });
   bad([](TrackOptions& o) { o.weak_factor = 1.5; });
+  bad([](TrackOptions& o) { o.recent_hits = 1; });
+  bad([](TrackOptions& o) { o.recent_hits = 9; });
+  TrackOptions off;
+  off.recent_hits = 0;
+  EXPECT_NO_THROW(off.Check());
 }
 
 // A blob cut by the image border moves with the border: a track of such blobs alone is not confirmed;
