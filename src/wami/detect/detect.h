@@ -67,6 +67,7 @@ struct DetectOptions {
     v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover ...");
     v("track.confirm_frames", track.confirm_frames, "... within this many latest frames");
     v("track.max_missed_frames", track.max_missed_frames, "a track ends after this many frames in a row without a detection");
+    v("track.fast_slack_mps", track.fast_slack_mps, "a track at least this fast may miss one of its confirming frames, m/s (0 = off)");
     v("track.vehicle_gate_m", track.vehicle_gate_m, "a detection joins a vehicle's track within this of its predicted position, m");
     v("track.dismount_gate_m", track.dismount_gate_m, "the same for a dismount's track, m");
     v("track.vehicle_max_speed_mps", track.vehicle_max_speed_mps, "reach of a track's second detection, m/s");

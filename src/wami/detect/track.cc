@@ -35,6 +35,7 @@ void TrackOptions::Check() const {
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
   if (!(weak_factor > 0 && weak_factor <= 1)) throw InvalidOption(fmt::format("track: weak_factor must be in (0, 1], got {}", weak_factor));
+  if (!(fast_slack_mps >= 0 && fast_slack_mps <= 500)) throw InvalidOption(fmt::format("track: fast_slack_mps must be in [0, 500], got {}", fast_slack_mps));
   if (recent_hits != 0 && (recent_hits < 2 || recent_hits > 8)) throw InvalidOption(fmt::format("track: recent_hits must be 0 or in [2, 8], got {}", recent_hits));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
     throw InvalidOption(fmt::format("track: max_frame_interval_s must be in (0, 3600], got {}", max_frame_interval_s));
@@ -365,8 +366,16 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       continue;
     }
     const bool updated = s.missed == 0 && s.hits.back().time_s == time_s;
+    // A fast track may have missed one of its confirming frames: a chance line through clutter at that
+    // speed is rare, and fast cars lose blobs (merged with a neighbour's, under a tree's edge).
+    int slack = 0;
+    if (options_.fast_slack_mps > 0 && int(s.hits.size()) >= options_.confirm_hits) {
+      Eigen::Vector2d v;
+      Predict(s, s.hits.back().time_s, &v);
+      slack = v.norm() >= options_.fast_slack_mps;
+    }
     const bool dense = int(s.hits.size()) >= options_.confirm_hits &&
-                       push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames;
+                       push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames + slack;
     std::pair<std::ptrdiff_t, std::ptrdiff_t> continued{-1, -1};
     if (!s.confirmed && updated && !dense && int(s.hits.size()) >= options_.continue_hits &&
         push - s.hits[s.hits.size() - std::size_t(options_.continue_hits)].push < options_.continue_hits)

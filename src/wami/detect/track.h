@@ -36,6 +36,8 @@ struct TrackOptions {
   int confirm_hits = 5;                // detections a track needs before it is reported as a mover ...
   int confirm_frames = 5;              // ... within this many latest frames (a chance line through clutter has gaps)
   int max_missed_frames = 2;           // a track ends after this many frames in a row without a detection
+  double fast_slack_mps = 10;          // a track at least this fast is confirmed with confirm_hits within confirm_frames + 1
+                                       // frames: one missed frame allowed (0 = off)
   double vehicle_gate_m = 3.0;         // a detection joins a vehicle's track within this of its predicted position
   double dismount_gate_m = 1.5;        // the same for a dismount (a blob's centroid wanders less)
   double vehicle_max_speed_mps = 30;   // how far a track's second detection may be from its first

@@ -100,8 +100,11 @@ TEST(Track, StreamingReportsAMoverOnceItsTrackIsConfirmed) {
 
 TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
   // A car at 10 m/s missed on frame 4: no five detections in five frames until frame 9, when the
-  // latest eight reach back to frame 1 only. Frame 0 moves with them, so it is reported too.
-  MoverTracker tracker({});
+  // latest eight reach back to frame 1 only. Frame 0 moves with them, so it is reported too. (Without
+  // the slack a fast track has, which would confirm it on frame 5.)
+  TrackOptions no_slack;
+  no_slack.fast_slack_mps = 0;
+  MoverTracker tracker(no_slack);
   std::set<std::int64_t> frames;
   for (int k = 0; k < 12; ++k) {
     if (k == 4) {
@@ -111,7 +114,7 @@ TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
     const std::vector<Detection> r = tracker.Push(k, 0.5 * k, {At(k, 5.0 * k, 0)});
     EXPECT_EQ(r.empty(), k < 9) << k;
     for (const Detection& d : r) {
-      EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames({})) << d.frame;
+      EXPECT_LE(k - d.frame, MoverTracker::MaxReportDelayFrames(no_slack)) << d.frame;
       frames.insert(d.frame);
     }
   }
@@ -415,6 +418,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
   bad([](TrackOptions& o) { o.weak_factor = 0; });
   bad([](TrackOptions& o) { o.weak_factor = 1.5; });
+  bad([](TrackOptions& o) { o.fast_slack_mps = -1; });
   bad([](TrackOptions& o) { o.recent_hits = 1; });
   bad([](TrackOptions& o) { o.recent_hits = 9; });
   TrackOptions off;
@@ -616,6 +620,24 @@ TEST(Track, ACarSeenFourFramesBetweenBuildingsContinuesItsTrack) {
   }
   for (int k = 15; k <= 17; ++k) EXPECT_EQ(frames.count(k), 1u) << k;
   EXPECT_EQ(tracker.ConfirmedTracks().size(), 1u);
+}
+
+// A car at 20 m/s whose blob is lost on every fourth frame (mover 1 of the second demo city, seed 7)
+// never has 5 detections on 5 consecutive frames; at that speed one missed frame among them is allowed,
+// and it is reported (its missed frames filled in). A walker-speed line with the same gaps is not.
+TEST(Track, AFastCarMissingEveryFourthFrameIsConfirmed) {
+  auto reported = [](const TrackOptions& o, double speed) {
+    MoverTracker tracker(o);
+    std::size_t n = 0;
+    for (int k = 0; k < 10; ++k)
+      n += tracker.Push(k, 0.5 * k, k % 4 == 3 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 0.5 * speed * k, 0)}).size();
+    return n;
+  };
+  EXPECT_GE(reported({}, 20), 8u);
+  TrackOptions off;
+  off.fast_slack_mps = 0;
+  EXPECT_EQ(reported(off, 20), 0u);
+  EXPECT_EQ(reported({}, 3), 0u);
 }
 
 }  // namespace
