@@ -442,46 +442,29 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
 }
 
 TEST(DetectOptions, CheckNamesTheBadField) {
+  // The message names the field that is out of bounds.
+  auto names = [](void (*set)(DetectOptions&), const char* field) {
+    DetectOptions o;
+    set(o);
+    try {
+      o.Check();
+      ADD_FAILURE() << field << " passed";
+    } catch (const InvalidOption& e) {
+      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+    }
+  };
   DetectOptions o;
   EXPECT_NO_THROW(o.Check());
   o.method = "4d";
   EXPECT_THROW(o.Check(), InvalidOption);
   o = DetectOptions();
-  o.blobs.grow_threshold = 50;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("blobs.grow_threshold"), std::string::npos);
-  }
-  o = DetectOptions();
   o.method = "2d";
   o.learn = true;
   EXPECT_THROW(o.Check(), InvalidOption);
-  o = DetectOptions();
-  o.model.guessed_spread_factor = 0.5;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("model.guessed_spread_factor"), std::string::npos);
-  }
-  o = DetectOptions();
-  o.blobs.occluder_step_m = 0;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("blobs.occluder_step_m"), std::string::npos);
-  }
-  o = DetectOptions();
-  o.track.confirm_frames = 2;  // fewer than confirm_hits
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("confirm_frames"), std::string::npos);
-  }
+  names([](DetectOptions& x) { x.blobs.grow_threshold = 50; }, "blobs.grow_threshold");
+  names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
+  names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
+  names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits
 }
 
 }  // namespace
