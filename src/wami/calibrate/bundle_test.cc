@@ -3,7 +3,6 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <functional>
 #include <numeric>
 
 #include "wami/calibrate/calibrate.h"
@@ -572,16 +571,7 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
 
 TEST(CalibrateOptions, EachBoundIsChecked) {
   EXPECT_NO_THROW(CalibrateOptions().Check());
-  auto rejects = [](const char* field, const std::function<void(CalibrateOptions&)>& set) {
-    CalibrateOptions o;
-    set(o);
-    try {
-      o.Check();
-      ADD_FAILURE() << field << ": accepted";
-    } catch (const InvalidOption& e) {
-      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
-    }
-  };
+  const auto rejects = [](const char* field, void (*set)(CalibrateOptions&)) { testing::ExpectCheckRejects<CalibrateOptions>(field, set); };
   rejects("keyframe_interval_s", [](CalibrateOptions& o) { o.keyframe_interval_s = -1; });
   rejects("keyframe_view_scale", [](CalibrateOptions& o) { o.keyframe_view_scale = 0.1; });
   rejects("between_view_side", [](CalibrateOptions& o) { o.between_view_side = 32; });

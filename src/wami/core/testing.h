@@ -1,4 +1,5 @@
-// Helpers for tests only: a temporary folder removed at the end of the test, and the shared real data.
+// Helpers for tests only: a temporary folder removed at the end of the test, the shared real data, and
+// the check that an Options struct's Check() names the field it rejects.
 #pragma once
 
 #include <unistd.h>
@@ -8,6 +9,10 @@
 #include <fstream>
 #include <string>
 #include <vector>
+
+#include <gtest/gtest.h>
+
+#include "wami/core/error.h"
 
 namespace wami::testing {
 
@@ -43,6 +48,19 @@ inline void Truncate(const std::filesystem::path& p, std::size_t size) { std::fi
 #ifdef WAMI_SHARED_DATA_DIR
 inline std::filesystem::path SharedData() { return WAMI_SHARED_DATA_DIR; }
 #endif
+
+// `set` applied to default Options makes Check() throw InvalidOption with `field` in its message.
+template <class Options, class Set>
+void ExpectCheckRejects(const char* field, Set set) {
+  Options o;
+  set(o);
+  try {
+    o.Check();
+    ADD_FAILURE() << field << ": accepted";
+  } catch (const InvalidOption& e) {
+    EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
+  }
+}
 
 }  // namespace wami::testing
 

@@ -443,16 +443,7 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
 
 TEST(DetectOptions, CheckNamesTheBadField) {
   // The message names the field that is out of bounds.
-  auto names = [](void (*set)(DetectOptions&), const char* field) {
-    DetectOptions o;
-    set(o);
-    try {
-      o.Check();
-      ADD_FAILURE() << field << " passed";
-    } catch (const InvalidOption& e) {
-      EXPECT_NE(std::string(e.what()).find(field), std::string::npos) << e.what();
-    }
-  };
+  const auto names = [](void (*set)(DetectOptions&), const char* field) { testing::ExpectCheckRejects<DetectOptions>(field, set); };
   DetectOptions o;
   EXPECT_NO_THROW(o.Check());
   o.method = "4d";
