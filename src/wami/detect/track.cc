@@ -368,8 +368,8 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const bool updated = s.missed == 0 && s.hits.back().time_s == time_s;
     // A fast track may have missed one of its confirming frames: a chance line through clutter at that
     // speed is rare, and fast cars lose blobs (merged with a neighbour's, under a tree's edge).
-    int slack = 0;
-    if (options_.fast_slack_mps > 0 && int(s.hits.size()) >= options_.confirm_hits) {
+    int slack = 0;  // only a track that may be confirmed now needs it
+    if (!s.confirmed && updated && options_.fast_slack_mps > 0 && int(s.hits.size()) >= options_.confirm_hits) {
       Eigen::Vector2d v;
       Predict(s, s.hits.back().time_s, &v);
       slack = v.norm() >= options_.fast_slack_mps;
