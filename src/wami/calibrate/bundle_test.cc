@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <numeric>
+#include <sstream>
 
 #include "wami/calibrate/calibrate.h"
 #include "wami/calibrate/import_clif.h"
@@ -14,6 +15,8 @@
 #include "wami/core/testing.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/dataset_io.h"
+#include "wami/io/las.h"
+#include "wami/io/ply.h"
 #include "wami/simulate/simulate.h"
 
 namespace wami {
@@ -567,6 +570,27 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_LT((krtd.cam_from_world.translation - r.cam_from_world[5].translation).norm(), 1e-3);
   EXPECT_NEAR(krtd.intrinsics.fx(), r.intrinsics.fx(), 1e-6);
   EXPECT_NE(ReadFileText(dir / "cal/colmap/images.txt").find("frames/frame_000011.png"), std::string::npos);
+  // The tie points: in the dataset's CRS, each seen by two keyframes or more within the outlier limit,
+  // and the COLMAP model holds them too.
+  ASSERT_GT(r.tie_points.size(), 500u);
+  EXPECT_LE(int(r.tie_points.size()), r.tracks);
+  const PointCloud points = ReadLas(dir / "cal/points.las");
+  ASSERT_EQ(points.size(), r.tie_points.size());
+  EXPECT_FALSE(points.crs_wkt.empty());
+  const ScalarField* length = points.FindScalar("track_length");
+  const ScalarField* rms = points.FindScalar("reprojection_rms_px");
+  ASSERT_TRUE(length && rms);
+  for (std::size_t p = 0; p < points.size(); p += 97) {
+    EXPECT_LT((points.xyz[p] - (r.tie_points[p].xyz + ds.origin)).norm(), 2e-3);
+    EXPECT_GE(length->values[p], 2);
+    EXPECT_LE(rms->values[p], co.bundle.outlier_px);
+    EXPECT_GE(r.tie_points[p].intensity, 0);
+  }
+  EXPECT_EQ(ReadPlyPointCloud(dir / "cal/points.ply").size(), points.size());
+  int colmap_points = 0;
+  std::istringstream colmap(ReadFileText(dir / "cal/colmap/points3D.txt"));
+  for (std::string line; std::getline(colmap, line);) colmap_points += !line.empty() && line[0] != '#';
+  EXPECT_EQ(colmap_points, int(points.size()));
 }
 
 TEST(CalibrateOptions, EachBoundIsChecked) {

@@ -19,6 +19,8 @@
 #include "wami/core/file_util.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
+#include "wami/io/las.h"
+#include "wami/io/ply.h"
 #include "wami/io/raster_io.h"
 #include "wami/sensor/geodesy.h"
 
@@ -525,6 +527,35 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& ds) {
     result.loop_tracks = int(std::count(loop.begin(), loop.end(), 1));
     result.loop_rms_px = result.loop_observations > 0 ? std::sqrt(sum2 / result.loop_observations) : 0;
   }
+  // The tie points as adjusted, with the keyframe observations that fit them; grey values from the
+  // keyframes' images where the refinement read them.
+  {
+    std::vector<TiePoint>& tp = result.tie_points;
+    tp.assign(bp.points.size(), TiePoint{});
+    std::vector<double> sum2(bp.points.size(), 0.0), grey(bp.points.size(), 0.0);
+    for (std::size_t o = 0; o < bp.observations.size(); ++o) {
+      const BundleObservation& ob = bp.observations[o];
+      if (!(keyframe_residuals[o] <= options.bundle.outlier_px)) continue;
+      tp[ob.point].observations.push_back({result.keyframes[ob.frame], ob.pixel});
+      sum2[ob.point] += keyframe_residuals[o] * keyframe_residuals[o];
+      if (!images.empty()) {
+        const cv::Mat& im = images[ob.frame];
+        const int x = std::clamp(int(std::lround(ob.pixel.x())), 0, im.cols - 1), y = std::clamp(int(std::lround(ob.pixel.y())), 0, im.rows - 1);
+        grey[ob.point] += im.at<std::uint8_t>(y, x);
+      }
+    }
+    std::size_t kept = 0;
+    for (std::size_t p = 0; p < tp.size(); ++p) {
+      const double m = double(tp[p].observations.size());
+      if (m < 2) continue;
+      tp[p].xyz = bp.points[p];
+      tp[p].rms_px = std::sqrt(sum2[p] / m);
+      tp[p].intensity = images.empty() ? -1.0 : grey[p] / m;
+      if (kept != p) tp[kept] = std::move(tp[p]);  // (a self-move would empty its observations)
+      ++kept;
+    }
+    tp.resize(kept);
+  }
   // The terrain the tracks found (the automatically computed terrain model's first term): later stages'
   // prior, better than the stare plane when the camera does not stare (one camera of an array).
   if (!bp.points.empty()) {
@@ -899,6 +930,7 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   j["loop_closing_pairs"] = loop_pairs;
   j["matches"] = matches;
   j["tracks"] = tracks;
+  j["tie_points_written"] = tie_points.size();
   // Frames named by their dataset id, as cameras.json names them.
   auto id = [&](std::size_t k) { return k < frame_ids.size() ? frame_ids[k] : std::int64_t(k); };
   std::vector<std::int64_t> interpolated;
@@ -973,8 +1005,10 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
   j["body_from_camera"] = {{b(0, 0), b(0, 1), b(0, 2)}, {b(1, 0), b(1, 1), b(1, 2)}, {b(2, 0), b(2, 1), b(2, 2)}};
   nlohmann::ordered_json frames = nlohmann::ordered_json::array();
   std::vector<std::pair<std::string, Rigid3d>> colmap;
+  std::vector<int> colmap_index(ds.frames.size(), -1);
   for (std::size_t k = 0; k < ds.frames.size(); ++k) {
     if (!ds.frames[k].gps_ins || (k < r.source.size() && r.source[k] == CameraSource::kNone)) continue;
+    colmap_index[k] = int(colmap.size());
     const bool key = std::binary_search(r.keyframes.begin(), r.keyframes.end(), int(k));
     frames.push_back({{"frame", ds.frames[k].id}, {"image", ds.frames[k].image}, {"keyframe", key},
                       {"source", k < r.source.size() ? CameraSourceName(r.source[k]) : "interpolated"},
@@ -990,9 +1024,36 @@ void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const
   if (ec) throw FileError((out / "krtd").string(), "cannot create the folder: " + ec.message());
   for (const auto& [image, pose] : colmap)
     WriteKrtd(out / "krtd" / (std::filesystem::path(image).stem().string() + ".krtd"), r.intrinsics, pose);
+  // The tie points: CRS coordinates in LAS (1.4, extra bytes), float32 about the origin in PLY, the world
+  // frame in the COLMAP model (as its poses).
+  std::vector<ColmapPoint> colmap_points;
+  PointCloud cloud;
+  ScalarField track_length{"track_length", {}}, rms{"reprojection_rms_px", {}};
+  const bool grey = !r.tie_points.empty() && r.tie_points.front().intensity >= 0;
+  for (const TiePoint& t : r.tie_points) {
+    ColmapPoint c;
+    c.xyz = t.xyz;
+    c.error_px = t.rms_px;
+    if (grey) c.rgb.fill(std::uint8_t(std::clamp(std::lround(t.intensity), 0L, 255L)));
+    for (const auto& [frame, pixel] : t.observations)
+      if (frame >= 0 && frame < int(colmap_index.size()) && colmap_index[frame] >= 0) c.track.push_back({colmap_index[frame], pixel});
+    colmap_points.push_back(std::move(c));
+    cloud.xyz.push_back(t.xyz + ds.origin);
+    if (grey) cloud.intensity.push_back(std::uint16_t(std::clamp(std::lround(t.intensity * 256), 0L, 65535L)));
+    track_length.values.push_back(float(t.observations.size()));
+    rms.values.push_back(float(t.rms_px));
+  }
+  cloud.scalars = {std::move(track_length), std::move(rms)};
+  cloud.crs_wkt = ds.crs.empty() ? std::string() : ProjectedCrs(ds.crs).wkt();
+  WriteLas(out / "points.las", cloud);
+  PlyWriteOptions ply;
+  ply.float32 = true;
+  ply.offset = ds.origin;
+  WritePlyPointCloud(out / "points.ply", cloud, ply);
   WriteColmapText(out / "colmap", r.intrinsics, colmap,
                   fmt::format("World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami calibrate", ds.crs, ds.origin.x(),
-                              ds.origin.y(), ds.origin.z()));
+                              ds.origin.y(), ds.origin.z()),
+                  colmap_points);
   WriteFileAtomic(out / "calibrate_report.json", r.ToJson().dump(2) + "\n");
   WriteFileAtomic(out / "cameras.json", j.dump(1) + "\n");
 }

@@ -88,6 +88,15 @@ struct CalibrateOptions {
 enum class CameraSource { kNone, kKeyframe, kResected, kTracked, kInterpolated };
 const char* CameraSourceName(CameraSource source);  // "none", "keyframe", "resected", "tracked", "interpolated"
 
+// A tie point of the final keyframe adjustment, as written to points.las / points.ply and the COLMAP model.
+struct TiePoint {
+  Eigen::Vector3d xyz = Eigen::Vector3d::Zero();  // world frame (CRS - origin), metres
+  std::vector<std::pair<int, Eigen::Vector2d>> observations;  // (frame index, pixel) of the keyframes that see it within
+                                                              // bundle.outlier_px
+  double rms_px = 0;      // their reprojection RMS
+  double intensity = -1;  // mean grey value (0-255) of the keyframes' pixels there; -1: not read (refine_rounds 0)
+};
+
 struct CalibrateResult {
   std::vector<std::int64_t> frame_ids; // every frame: its dataset id (the report's "frame", as in cameras.json)
   std::vector<int> keyframes;          // frame indices
@@ -106,6 +115,7 @@ struct CalibrateResult {
   int weak_keyframes = 0;                     // keyframes with fewer tie points than a resection needs: tracked too
   int tracking_rejected = 0;                  // tracked frames not taken: centre beyond track_max_shift_sigma
   double tracking_median_points = 0, tracking_median_rms_px = 0, tracking_seconds = 0;
+  std::vector<TiePoint> tie_points;    // the final adjustment's, seen by two keyframes or more
   std::vector<int> frame_points;       // every frame: observations its camera was solved from (kept), 0 if none
   std::vector<double> frame_rms_px;    // every frame: their reprojection RMS
   // Camera centres against the GPS, over the frames with a camera of their own: the mean of centre - GPS
@@ -133,7 +143,9 @@ struct CalibrateResult {
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
 
 // Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
-// cam_from_world in the dataset's world frame, terrain_z: the tie points' median height), out/colmap/ (COLMAP text), out/krtd/NAME.krtd (one per
+// cam_from_world in the dataset's world frame, terrain_z: the tie points' median height), out/points.las
+// and out/points.ply (the tie points in the dataset's CRS: intensity, track_length, reprojection_rms_px),
+// out/colmap/ (COLMAP text, the keyframes' tie points as its points), out/krtd/NAME.krtd (one per
 // frame, MAP-Tk / TeleSculptor) and out/calibrate_report.json.
 void WriteCalibration(const std::filesystem::path& out, const Dataset& dataset, const CalibrateResult& result);
 

@@ -78,10 +78,30 @@ PosRecord ReadPos(const std::filesystem::path& path) {
 }
 
 void WriteColmapText(const std::filesystem::path& folder, const Camera& cam,
-                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment) {
+                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment,
+                     const std::vector<ColmapPoint>& points) {
   std::error_code ec;
   std::filesystem::create_directories(folder, ec);
   if (ec) throw FileError(folder.string(), "cannot create the folder: " + ec.message());
+  // Each image's 2D points (x, y, point id), and each point's track as (image id, index of the 2D point).
+  std::vector<std::string> points2d(images.size());
+  std::vector<int> count(images.size(), 0);
+  std::string points_text =
+      "# 3D point list with one line of data per point:\n"
+      "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n";
+  for (std::size_t p = 0; p < points.size(); ++p) {
+    const ColmapPoint& pt = points[p];
+    points_text += fmt::format("{} {:.4f} {:.4f} {:.4f} {} {} {} {:.4f}", p + 1, pt.xyz.x(), pt.xyz.y(), pt.xyz.z(), pt.rgb[0],
+                               pt.rgb[1], pt.rgb[2], pt.error_px);
+    for (const auto& [image, pixel] : pt.track) {
+      WAMI_CHECK(image >= 0 && image < int(images.size()));
+      std::string& line = points2d[image];
+      if (!line.empty()) line += ' ';
+      line += fmt::format("{:.3f} {:.3f} {}", pixel.x() + 0.5, pixel.y() + 0.5, p + 1);
+      points_text += fmt::format(" {} {}", image + 1, count[image]++);
+    }
+    points_text += '\n';
+  }
   std::string text =
       "# Image list with two lines of data per image:\n"
       "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n"
@@ -89,8 +109,8 @@ void WriteColmapText(const std::filesystem::path& folder, const Camera& cam,
   for (std::size_t k = 0; k < images.size(); ++k) {
     const Eigen::Quaterniond& q = images[k].second.rotation;
     const Eigen::Vector3d& t = images[k].second.translation;
-    text += fmt::format("{} {:.12f} {:.12f} {:.12f} {:.12f} {:.6f} {:.6f} {:.6f} 1 {}\n\n", k + 1, q.w(), q.x(), q.y(),
-                        q.z(), t.x(), t.y(), t.z(), images[k].first);
+    text += fmt::format("{} {:.12f} {:.12f} {:.12f} {:.12f} {:.6f} {:.6f} {:.6f} 1 {}\n{}\n", k + 1, q.w(), q.x(), q.y(),
+                        q.z(), t.x(), t.y(), t.z(), images[k].first, points2d[k]);
   }
   WriteFileAtomic(folder / "images.txt", text);
   WriteFileAtomic(folder / "cameras.txt",
@@ -100,9 +120,7 @@ void WriteColmapText(const std::filesystem::path& folder, const Camera& cam,
                               cam.width, cam.height, cam.fx(), cam.fy(), cam.cx() + 0.5, cam.cy() + 0.5,
                               cam.params[camera_param::kK1], cam.params[camera_param::kK2], cam.params[camera_param::kP1],
                               cam.params[camera_param::kP2]));
-  WriteFileAtomic(folder / "points3D.txt",
-                  "# 3D point list with one line of data per point:\n"
-                  "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n");
+  WriteFileAtomic(folder / "points3D.txt", points_text);
 }
 
 nlohmann::ordered_json PoseToJson(const Rigid3d& cam_from_world) {

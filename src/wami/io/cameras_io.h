@@ -7,6 +7,7 @@
 // further INS fields (kept raw).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <map>
@@ -40,11 +41,21 @@ struct PosRecord {
 };
 PosRecord ReadPos(const std::filesystem::path& path);
 
-// COLMAP text model (cameras.txt with one OPENCV camera, images.txt, an empty points3D.txt) in
-// `folder`: COLMAP and its readers load it. Pixel centres shift by +0.5 (COLMAP's convention); the
-// world frame is the caller's, stated in `world_comment` at the top of images.txt.
+// A 3D point of a COLMAP model and the images that see it.
+struct ColmapPoint {
+  Eigen::Vector3d xyz = Eigen::Vector3d::Zero();  // the caller's world frame, as the images' poses
+  std::array<std::uint8_t, 3> rgb = {128, 128, 128};
+  double error_px = 0;                            // its mean reprojection error
+  std::vector<std::pair<int, Eigen::Vector2d>> track;  // (index into the images, pixel with centres at integers)
+};
+
+// COLMAP text model (cameras.txt with one OPENCV camera, images.txt with each image's 2D points,
+// points3D.txt with the points and their tracks; both lists empty without `points`) in `folder`:
+// COLMAP and its readers load it. Pixel centres shift by +0.5 (COLMAP's convention); the world frame
+// is the caller's, stated in `world_comment` at the top of images.txt.
 void WriteColmapText(const std::filesystem::path& folder, const Camera& camera,
-                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment);
+                     const std::vector<std::pair<std::string, Rigid3d>>& images, const std::string& world_comment,
+                     const std::vector<ColmapPoint>& points = {});
 
 // JSON forms used by truth and camera files: {"rotation_wxyz": [4], "translation": [3]} and
 // {"model": "OPENCV+k3", "width", "height", "params": [9], "params_names", "pixel_pitch_m"}.

@@ -3,8 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <sstream>
 
 #include "wami/core/error.h"
+#include "wami/core/file_util.h"
 #include "wami/core/testing.h"
 
 namespace wami {
@@ -21,6 +23,73 @@ TEST(Krtd, RoundTrips) {
   EXPECT_EQ(k.intrinsics.params, c.params);
   EXPECT_LT((k.cam_from_world.translation - cam_from_world.translation).norm(), 1e-9);
   EXPECT_LT(RotationAngle(k.cam_from_world.rotation, cam_from_world.rotation), 1e-12);
+}
+
+// The COLMAP model's two lists agree: each track entry (image, index) names a 2D point of that image
+// that names the 3D point back, at the projection of the point (COLMAP's +0.5 pixel convention).
+TEST(Colmap, PointsAndTheirTracksCrossReference) {
+  testing::TempDir dir;
+  const Camera c = Camera::Pinhole(640, 480, 800, 320, 240);
+  std::vector<std::pair<std::string, Rigid3d>> images;
+  for (int k = 0; k < 3; ++k)
+    images.push_back({"frames/f" + std::to_string(k) + ".png",
+                      Rigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(0.05 * k, Eigen::Vector3d::UnitY())), Eigen::Vector3d(k, 0, 50))});
+  std::vector<ColmapPoint> points(3);
+  points[0].xyz = {1, 2, 3}, points[1].xyz = {-4, 1, 0}, points[2].xyz = {0, -3, 5};
+  const std::vector<std::vector<int>> seen = {{0, 1, 2}, {2, 0}, {1, 2}};
+  for (int p = 0; p < 3; ++p) {
+    points[p].error_px = 0.1 * p;
+    for (int k : seen[p]) points[p].track.push_back({k, *c.Project(images[k].second * points[p].xyz)});
+  }
+  WriteColmapText(dir.path(), c, images, "test frame", points);
+
+  std::vector<std::vector<std::array<double, 3>>> points2d;  // per image: x, y, point id
+  {
+    std::istringstream in(ReadFileText(dir / "images.txt"));
+    std::string line;
+    std::vector<std::string> data;
+    while (std::getline(in, line))
+      if (line.empty() || line[0] != '#') data.push_back(line);
+    ASSERT_EQ(data.size(), 6u);
+    for (std::size_t i = 0; i < data.size(); i += 2) {
+      std::istringstream p2(data[i + 1]);
+      std::vector<std::array<double, 3>> list;
+      std::array<double, 3> e;
+      while (p2 >> e[0] >> e[1] >> e[2]) list.push_back(e);
+      points2d.push_back(list);
+    }
+  }
+  std::istringstream in(ReadFileText(dir / "points3D.txt"));
+  std::string line;
+  int count = 0, entries = 0;
+  while (std::getline(in, line)) {
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream l(line);
+    int id, r, g, b;
+    double x, y, z, error;
+    ASSERT_TRUE(l >> id >> x >> y >> z >> r >> g >> b >> error);
+    ASSERT_TRUE(id >= 1 && id <= 3);
+    const ColmapPoint& p = points[id - 1];
+    EXPECT_NEAR((Eigen::Vector3d(x, y, z) - p.xyz).norm(), 0, 1e-3);
+    EXPECT_NEAR(error, p.error_px, 1e-4);
+    int image, index, k = 0;
+    while (l >> image >> index) {
+      ASSERT_LT(k, int(p.track.size()));
+      EXPECT_EQ(image - 1, p.track[k].first);
+      ASSERT_LT(index, int(points2d[image - 1].size()));
+      const auto& e = points2d[image - 1][index];
+      EXPECT_EQ(int(e[2]), id);
+      const Eigen::Vector2d projected = *c.Project(images[image - 1].second * p.xyz);
+      EXPECT_NEAR(e[0], projected.x() + 0.5, 1e-3);
+      EXPECT_NEAR(e[1], projected.y() + 0.5, 1e-3);
+      ++k, ++entries;
+    }
+    EXPECT_EQ(k, int(p.track.size()));
+    ++count;
+  }
+  EXPECT_EQ(count, 3);
+  EXPECT_EQ(entries, 7);
+  EXPECT_EQ(points2d[0].size() + points2d[1].size() + points2d[2].size(), 7u);
 }
 
 TEST(Krtd, Malformed) {
