@@ -220,6 +220,10 @@ int main(int argc, char** argv) {
   calibrate->add_option("--k2-sigma", calibrate_options.bundle.k2_sigma, "1-sigma of the prior pulling k2 towards the nominal camera's");
   calibrate->add_option("--k2-corner-sigma-px", calibrate_options.bundle.k2_corner_sigma_px,
                         "the k2 prior's 1-sigma is also at most this many pixels of k2's shift of the farthest image corner");
+  calibrate->add_option("--focal-prior-px", calibrate_options.bundle.focal_prior_px,
+                        "a prior on the focal length, pixels (a lab calibration); with --focal-prior-sigma-px");
+  calibrate->add_option("--focal-prior-sigma-px", calibrate_options.bundle.focal_prior_sigma_px,
+                        "1-sigma of that prior, pixels; 0 = no prior");
   calibrate->add_option("--refine-rounds", calibrate_options.refine_rounds,
                         "rounds of aligning the keyframes' tie-point observations on their full-resolution frames, each followed by "
                         "an adjustment; 0 = none");

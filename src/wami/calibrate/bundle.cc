@@ -54,6 +54,16 @@ struct DistortionPrior {
   }
 };
 
+// The focal length (entry 0 of the intrinsics block) about a known value.
+struct FocalPrior {
+  double focal, inv_sigma;
+  template <typename T>
+  bool operator()(const T* intr, T* residual) const {
+    residual[0] = (intr[0] - T(focal)) * T(inv_sigma);
+    return true;
+  }
+};
+
 struct Prior3 {
   Prior3(const Eigen::Vector3d& mean, double sigma) : mean(mean), inv_sigma(1.0 / sigma) {}
   template <typename T>
@@ -100,6 +110,9 @@ void BundleOptions::Check() const {
     throw InvalidOption(fmt::format("bundle: k2_corner_sigma_px must be > 0, got {}", k2_corner_sigma_px));
   if (!(coarse_loss_px > 0) || !(fine_loss_px > 0) || !(outlier_px > 0))
     throw InvalidOption("bundle: coarse_loss_px, fine_loss_px and outlier_px must be > 0");
+  if (!(focal_prior_sigma_px >= 0) || (focal_prior_sigma_px > 0 && !(focal_prior_px > 0)))
+    throw InvalidOption(fmt::format("bundle: focal_prior_sigma_px must be >= 0, and with it focal_prior_px > 0; got {} and {}",
+                                    focal_prior_sigma_px, focal_prior_px));
   if (max_iterations < 1) throw InvalidOption(fmt::format("bundle: max_iterations must be >= 1, got {}", max_iterations));
   if (threads < 1) throw InvalidOption(fmt::format("bundle: threads must be >= 1, got {}", threads));
 }
@@ -236,6 +249,10 @@ BundleSummary AdjustBundle(const BundleOptions& options, BundleProblem* bp) {
       problem.AddResidualBlock(new ceres::AutoDiffCostFunction<DistortionPrior, 2, 5>(
                                    new DistortionPrior{bp->distortion_prior_mean.x(), bp->distortion_prior_mean.y(),
                                                        1.0 / options.k1_sigma, 1.0 / summary.k2_sigma}),
+                               nullptr, intr);
+    if (problem.HasParameterBlock(intr) && options.refine_focal && options.focal_prior_sigma_px > 0)
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<FocalPrior, 1, 5>(
+                                   new FocalPrior{options.focal_prior_px, 1.0 / options.focal_prior_sigma_px}),
                                nullptr, intr);
     if (problem.HasParameterBlock(intr)) {
       std::vector<int> fixed;

@@ -90,6 +90,10 @@ struct BundleOptions {
   // The k2 prior's 1-sigma is also at most this many pixels of k2's displacement of the farthest image
   // corner: in a wide field of view k1 and k2 trade, and feature biases drive k2 to tens of pixels.
   double k2_corner_sigma_px = 1.0;
+  // A prior on the focal length (pixels), e.g. from a lab calibration or from the scale a georegistration
+  // to LIDAR found for a model made with these cameras (docs/calibrate.md); sigma 0: none.
+  double focal_prior_px = 0;
+  double focal_prior_sigma_px = 0;
   double coarse_loss_px = 30.0;    // Huber scale of the first pass (metadata errors are tens of pixels)
   double fine_loss_px = 1.5;       // Huber scale of the second pass, after dropping outliers
   double outlier_px = 4.0;         // observations beyond this after the first pass are dropped

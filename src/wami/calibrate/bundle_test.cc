@@ -123,6 +123,29 @@ SevenFrames MakeSevenFrames() {
   return s;
 }
 
+// A focal length prior holds the focal length where the images alone leave it free (seven nadir frames
+// along a line: focal length and the points' depth trade), and a loose prior leaves it to the images.
+TEST(AdjustBundle, AFocalPriorHoldsTheFocalLength) {
+  auto adjust = [](double prior_px, double sigma_px) {
+    SevenFrames seven = MakeSevenFrames();
+    for (BundleFrame& f : seven.bp.frames) f.gps_sigma_m = 0.05, f.attitude_sigma_rad = 1e-4;
+    BundleOptions bo;
+    bo.refine_principal_point = bo.refine_distortion = bo.refine_boresight = false;
+    bo.uncertainty = false;
+    bo.focal_prior_px = prior_px;
+    bo.focal_prior_sigma_px = sigma_px;
+    AdjustBundle(bo, &seven.bp);
+    return seven.bp.intrinsics.fx();
+  };
+  const double free = adjust(0, 0);
+  EXPECT_GT(std::abs(free - 5000), 100);  // the images alone do not hold it
+  EXPECT_NEAR(adjust(5050, 1e9), free, 0.01 * free);
+  EXPECT_NEAR(adjust(5050, 0.5), 5050, 2);
+  EXPECT_NEAR(adjust(4990, 0.5), 4990, 2);
+  testing::ExpectCheckRejects<BundleOptions>("focal_prior", [](BundleOptions& o) { o.focal_prior_sigma_px = -1; });
+  testing::ExpectCheckRejects<BundleOptions>("focal_prior", [](BundleOptions& o) { o.focal_prior_sigma_px = 2; });
+}
+
 // A stretch of frames between solved ones (the tracking between keyframes): seven frames (MakeSevenFrames),
 // the two at either end held at their true poses, the three in the middle
 // starting 8 m and 0.1 deg off under loose priors; each point is tracked over four consecutive frames
