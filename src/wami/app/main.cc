@@ -190,7 +190,7 @@ int main(int argc, char** argv) {
   AddOptionFields(import, import_options);
 
   wami::CalibrateOptions calibrate_options;
-  std::string calibrate_dataset, calibrate_out;
+  std::string calibrate_dataset, calibrate_out, calibrate_focal_registration;
   CLI::App* calibrate = app.add_subcommand(
       "calibrate", "refine every frame's camera, the shared intrinsics and the boresight: perspective-corrected\n"
                    "features, guided matching over the whole orbit, bundle adjustment with GPS/INS priors");
@@ -224,6 +224,9 @@ int main(int argc, char** argv) {
                         "a prior on the focal length, pixels (a lab calibration); with --focal-prior-sigma-px");
   calibrate->add_option("--focal-prior-sigma-px", calibrate_options.bundle.focal_prior_sigma_px,
                         "1-sigma of that prior, pixels; 0 = no prior");
+  calibrate->add_option("--focal-from-registration", calibrate_focal_registration,
+                        "wami georegister output folder (with --cameras) of a model made with an earlier calibration: its\n"
+                        "scale against the LIDAR fixes the focal length (f / scale; docs/calibrate.md)");
   calibrate->add_option("--refine-rounds", calibrate_options.refine_rounds,
                         "rounds of aligning the keyframes' tie-point observations on their full-resolution frames, each followed by "
                         "an adjustment; 0 = none");
@@ -386,6 +389,10 @@ int main(int argc, char** argv) {
     if (*simulate) return simulate_command.Run();
     if (*calibrate) {
       const wami::Dataset ds = wami::ReadDataset(calibrate_dataset);
+      if (!calibrate_focal_registration.empty())
+        spdlog::info("calibrate: focal length {:.2f} px from the registration in {}",
+                     wami::FocalPriorFromRegistration(calibrate_focal_registration, &calibrate_options.bundle),
+                     calibrate_focal_registration);
       const wami::CalibrateResult result = wami::Calibrate(calibrate_options, ds);
       wami::WriteCalibration(calibrate_out, ds, result);
       std::cout << result.ToJson().dump(2) << "\n";

@@ -992,6 +992,29 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   return j;
 }
 
+double FocalPriorFromRegistration(const std::filesystem::path& folder, BundleOptions* bundle) {
+  const std::filesystem::path transform = folder / "transform.json", cameras = folder / "cameras_registered.json";
+  double scale = 0, focal = 0;
+  try {
+    const auto t = nlohmann::json::parse(ReadFileText(transform));
+    if (t.value("low_confidence", false))
+      throw FileError(transform.string(), "the registration is flagged low confidence: its scale cannot calibrate the focal length");
+    scale = t.at("scale").get<double>();
+  } catch (const nlohmann::json::exception& e) {
+    throw FileError(transform.string(), std::string("not a wami.similarity transform: ") + e.what());
+  }
+  try {
+    focal = nlohmann::json::parse(ReadFileText(cameras)).at("intrinsics").at("params").at(0).get<double>();
+  } catch (const nlohmann::json::exception& e) {
+    throw FileError(cameras.string(), std::string("not a wami.cameras file: ") + e.what());
+  }
+  if (!(scale > 0.9 && scale < 1.1)) throw FileError(transform.string(), fmt::format("scale {} is no focal length correction", scale));
+  if (!(focal > 0)) throw FileError(cameras.string(), fmt::format("focal length {} px", focal));
+  bundle->focal_prior_px = focal / scale;
+  bundle->focal_prior_sigma_px = 1e-5 * bundle->focal_prior_px;  // held: the images' own pull on it is the bias corrected
+  return bundle->focal_prior_px;
+}
+
 void WriteCalibration(const std::filesystem::path& out, const Dataset& ds, const CalibrateResult& r) {
   nlohmann::ordered_json j;
   j["schema"] = "wami.cameras";

@@ -142,6 +142,15 @@ struct CalibrateResult {
 
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
 
+// The focal length from a georegistration to LIDAR (`wami georegister --cameras`' output folder: its
+// transform.json and cameras_registered.json) of a model reconstructed with an earlier calibration's
+// cameras. Through a narrow field of view a focal length short by e images a scene e larger about the
+// stare point, and the LIDAR (like the GPS) is at the world's true scale, so the registration's scale s
+// says f_true = f / s; `bundle` gets that as a tight prior (the registration's scale 1-sigma becomes
+// the focal length's). Throws FileError naming the file when either is missing or malformed, or when
+// the registration is flagged low confidence. Returns the prior's focal length.
+double FocalPriorFromRegistration(const std::filesystem::path& folder, BundleOptions* bundle);
+
 // Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
 // cam_from_world in the dataset's world frame, terrain_z: the tie points' median height), out/points.las
 // and out/points.ply (the tie points in the dataset's CRS: intensity, track_length, reprojection_rms_px),

@@ -17,6 +17,7 @@ void TrackOptions::Check() const {
   if (confirm_hits < 2 || confirm_hits > 50) throw InvalidOption(fmt::format("track: confirm_hits must be in [2, 50], got {}", confirm_hits));
   if (confirm_frames < confirm_hits || confirm_frames > 1000) throw InvalidOption(fmt::format("track: confirm_frames must be in [confirm_hits, 1000], got {}", confirm_frames));
   if (max_missed_frames < 0 || max_missed_frames > 50) throw InvalidOption(fmt::format("track: max_missed_frames must be in [0, 50], got {}", max_missed_frames));
+  if (!(gate_per_step >= 0 && gate_per_step <= 1)) throw InvalidOption(fmt::format("track: gate_per_step must be in [0, 1], got {}", gate_per_step));
   if (!(vehicle_gate_m > 0 && vehicle_gate_m <= 100)) throw InvalidOption(fmt::format("track: vehicle_gate_m must be in (0, 100], got {}", vehicle_gate_m));
   if (!(dismount_gate_m > 0 && dismount_gate_m <= 100)) throw InvalidOption(fmt::format("track: dismount_gate_m must be in (0, 100], got {}", dismount_gate_m));
   if (!(vehicle_max_speed_mps > 0 && vehicle_max_speed_mps <= 500)) throw InvalidOption(fmt::format("track: vehicle_max_speed_mps must be in (0, 500], got {}", vehicle_max_speed_mps));
@@ -300,7 +301,12 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     // passing over its blob keeps its line.
     const bool stopped = options_.stopped_yield && s.confirmed && int(s.hits.size()) >= options_.confirm_hits && !Moving(s);
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
-    const double gate = single ? Gate(s) + max_speed * dt : Gate(s);
+    double gate = single ? Gate(s) + max_speed * dt : Gate(s);
+    if (s.confirmed && !single && options_.gate_per_step > 0) {
+      Eigen::Vector2d v;
+      Predict(s, time_s, &v);
+      gate += options_.gate_per_step * v.norm() * dt;
+    }
     for (std::size_t j = 0; j < detections.size(); ++j) {
       if (detections[j].weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
       const double d = (detections[j].world.head<2>() - p).norm();

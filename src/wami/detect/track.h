@@ -40,6 +40,8 @@ struct TrackOptions {
                                        // frames: one missed frame allowed (0 = off)
   double vehicle_gate_m = 3.0;         // a detection joins a vehicle's track within this of its predicted position
   double dismount_gate_m = 1.5;        // the same for a dismount (a blob's centroid wanders less)
+  double gate_per_step = 0.1;          // a confirmed track's gate grows by this fraction of its predicted step: a fast car's
+                                       // blob strays further from a straight line (19 m/s: 3.95 m instead of 3; 0 = off)
   double vehicle_max_speed_mps = 30;   // how far a track's second detection may be from its first
   double dismount_max_speed_mps = 3;   // the same when the first detection looks like a dismount
   double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers

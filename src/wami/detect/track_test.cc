@@ -640,5 +640,24 @@ TEST(Track, AFastCarMissingEveryFourthFrameIsConfirmed) {
   EXPECT_EQ(reported({}, 3), 0u);
 }
 
+// A 19 m/s car (9.5 m a frame at 2 Hz) whose blob lags 3.5 m behind its line on one frame (a blob
+// partly hidden): the gate grown with the step (gate_per_step) keeps that blob on the track; the fixed
+// 3 m gate loses it (the frame is then only interpolated).
+TEST(Track, AFastCarsGateGrowsWithItsStep) {
+  auto blob_reported_on_frame_8 = [](double gate_per_step) {
+    TrackOptions o;
+    o.gate_per_step = gate_per_step;
+    MoverTracker tracker(o);
+    bool found = false;
+    for (int k = 0; k < 14; ++k) {
+      const double x = 9.5 * k - (k == 8 ? 3.5 : 0);
+      for (const Detection& d : tracker.Push(k, 0.5 * k, {At(k, x, 0)})) found |= d.frame == 8 && !d.interpolated;
+    }
+    return found;
+  };
+  EXPECT_FALSE(blob_reported_on_frame_8(0));
+  EXPECT_TRUE(blob_reported_on_frame_8(0.1));
+}
+
 }  // namespace
 }  // namespace wami

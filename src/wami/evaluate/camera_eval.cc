@@ -212,7 +212,13 @@ nlohmann::ordered_json CameraAccuracy::ToJson() const {
   j["centre_error_m"] = centre_error_m.ToJson();
   j["centre_error_after_similarity_m"] = centre_error_aligned_m.ToJson();
   j["estimated_frame_vs_true"] = {{"rotation_deg", RotationAngle(true_from_estimated.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
-                                  {"scale", true_from_estimated.scale}};
+                                  {"scale", true_from_estimated.scale},
+                                  {"note", "the camera centres' best similarity (true = s R estimated + t)"}};
+  // The scene the cameras imply: a focal length short by e images a scene e larger about the stare point.
+  j["estimated_frame_vs_true_images"] = {
+      {"rotation_deg", RotationAngle(true_from_estimated_images.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
+      {"scale", true_from_estimated_images.scale},
+      {"note", "the 7-DOF alignment that best explains the images (the relative registration's)"}};
   j["attitude_error_deg"] = attitude_error_deg.ToJson();
   j["relative_registration_px"] = relative_registration_px.ToJson();
   j["relative_registration_px"]["note"] =
