@@ -616,6 +616,40 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
   EXPECT_EQ(colmap_points, int(points.size()));
 }
 
+// The focal length a LIDAR registration's scale implies: f / s, held; bad or low-confidence input is
+// an error naming the file.
+TEST(FocalPriorFromRegistration, TakesTheFocalLengthOverTheScale) {
+  testing::TempDir dir;
+  auto write = [&](const std::string& transform, const std::string& cameras) {
+    testing::WriteBytes(dir / "transform.json", transform);
+    testing::WriteBytes(dir / "cameras_registered.json", cameras);
+  };
+  const std::string cameras = R"({"intrinsics": {"params": [6467.5, 6467.5, 511.5, 383.5, -0.35, 0, 0, 0, 0]}})";
+  write(R"({"scale": 0.99445, "low_confidence": false})", cameras);
+  BundleOptions b;
+  EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99445, 1e-6);
+  EXPECT_NEAR(b.focal_prior_px, 6467.5 / 0.99445, 1e-6);
+  EXPECT_GT(b.focal_prior_sigma_px, 0);
+  EXPECT_LT(b.focal_prior_sigma_px, 0.1);
+  EXPECT_NO_THROW(b.Check());
+  write(R"({"scale": 0.99445, "low_confidence": true})", cameras);
+  auto throws_mentioning = [&](const char* what) {
+    try {
+      FocalPriorFromRegistration(dir.path(), &b);
+      ADD_FAILURE() << what << ": accepted";
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find(what), std::string::npos) << e.what();
+    }
+  };
+  throws_mentioning("low confidence");
+  write(R"({"rotation": 1})", cameras);
+  throws_mentioning("transform.json");
+  write(R"({"scale": 0.99445})", "{}");
+  throws_mentioning("cameras_registered.json");
+  std::filesystem::remove(dir / "transform.json");
+  EXPECT_THROW(FocalPriorFromRegistration(dir.path(), &b), FileError);
+}
+
 TEST(CalibrateOptions, EachBoundIsChecked) {
   EXPECT_NO_THROW(CalibrateOptions().Check());
   const auto rejects = [](const char* field, void (*set)(CalibrateOptions&)) { testing::ExpectCheckRejects<CalibrateOptions>(field, set); };
