@@ -177,6 +177,8 @@ int main(int argc, char** argv) {
   run->add_option("--out", run_options.out, "output folder");
   AddFlag(run, "--force", run_options.force, "recompute every stage even when up to date");
   run->add_option("--threads", run_options.threads, "worker threads, 0 = all cores");
+  run->add_flag("!--no-lidar-focal", run_options.lidar_focal,
+                "do not calibrate the focal length from a first reconstruction's scale against the dataset's LIDAR");
 
   wami::ImportOptions import_options;
   std::string import_out;

@@ -169,6 +169,62 @@ std::string NoLidarNote(const Dataset& dataset) {
   return "";
 }
 
+// The focal length from the LIDAR's scale (RunOptions::lidar_focal): `first` (the calibration) is
+// reconstructed and georegistered in `scratch`; when the registration is confident and its scale
+// differs from 1 by more than twice its 1-sigma, the calibration runs again with the focal length
+// that scale implies (FocalPriorFromRegistration) and replaces `first`. Returns what was found and done.
+ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, const fs::path& scratch, int threads,
+                            CalibrateResult* first) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ordered_json j;
+  WriteCalibration(scratch / "first", dataset, *first);
+  const ReconstructOptions ro;
+  const ReconstructResult model = Reconstruct(ro, dataset, ReadCameraSet(scratch / "first" / "cameras.json"), threads);
+  TriangleMesh mesh = model.mesh;
+  for (auto& v : mesh.vertices) v += dataset.origin;
+  mesh.crs_wkt = ProjectedCrs(dataset.crs).wkt();
+  PlyWriteOptions ply;
+  ply.float32 = true;
+  ply.offset = dataset.origin;
+  WritePlyMesh(scratch / "mesh.ply", mesh, ply);
+  GeoregisterRequest req;
+  req.model = scratch / "mesh.ply";
+  req.lidar = dataset.Resolve(dataset.products.at("lidar"));
+  req.cameras = scratch / "first" / "cameras.json";
+  req.out = scratch / "georegister";
+  req.threads = threads;
+  RunGeoregister(GeoregisterOptions(), OrthoRegisterOptions(), req);
+  // The big intermediate files go: the transform and the report say what the check found.
+  for (const char* name : {"mesh.ply", "georegister/model_registered.ply", "georegister/grid_reference.tif", "georegister/grid_model.tif"})
+    fs::remove(scratch / name);
+  const auto t = json::parse(ReadFileText(req.out / "transform.json"));
+  const double scale = t.at("scale").get<double>();
+  const double sigma = t.at("uncertainty_1sigma").value("scale_error", 0.0);
+  const bool low = t.value("low_confidence", false);
+  j["registration_scale"] = scale;
+  j["registration_scale_1sigma"] = sigma;
+  j["low_confidence"] = low;
+  j["focal_first_px"] = first->intrinsics.fx();
+  j["applied"] = false;
+  if (low) {
+    j["note"] = "the registration of the first reconstruction is low confidence: the focal length is the images'";
+  } else if (!(std::abs(scale - 1) > 2 * sigma)) {
+    j["note"] = "the scale is within twice its 1-sigma of 1: the focal length is the images'";
+  } else {
+    CalibrateOptions again = co;
+    FocalPriorFromRegistration(req.out, &again.bundle);
+    spdlog::info("calibrate: the first reconstruction is at scale {:.5f} (1-sigma {:.5f}) of the LIDAR: again with the focal length "
+                 "{:.2f} px instead of {:.2f}",
+                 scale, sigma, again.bundle.focal_prior_px, first->intrinsics.fx());
+    *first = Calibrate(again, dataset);
+    j["applied"] = true;
+    j["note"] = "calibrated again with the focal length held at the first one over the registration's scale";
+  }
+  j["focal_px"] = first->intrinsics.fx();
+  j["seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return j;
+}
+
 void Announce(int index, int total, const std::string& stage, const std::string& what) {
   std::fprintf(stderr, "wami run [%d/%d] %s: %s\n", index, total, stage.c_str(), what.c_str());
 }
@@ -281,14 +337,34 @@ RunReport RunPipeline(const RunOptions& options) {
                          {"weight_iterations", co.weight_iterations}, {"absolute_weights", co.absolute_weights},
                          {"patch_half_size", co.patch_refine.half_size}, {"patch_min_ncc", co.patch_refine.min_ncc},
                          {"k1_sigma", co.bundle.k1_sigma}, {"k2_sigma", co.bundle.k2_sigma}, {"k2_corner_sigma_px", co.bundle.k2_corner_sigma_px}};
-    Announce(++index, total, "calibrate", fmt::format("{} frames", dataset.frames.size()));
+    const bool lidar_focal = options.lidar_focal && NoLidarNote(dataset).empty();
+    json calibrate_inputs = inputs;
+    if (lidar_focal) {
+      const fs::path lidar = dataset.Resolve(dataset.products.at("lidar"));
+      calibrate_inputs["lidar_focal"] = {lidar.string(), fs::file_size(lidar)};
+    }
+    Announce(++index, total, "calibrate", fmt::format("{} frames{}", dataset.frames.size(), lidar_focal ? ", focal length from the LIDAR's scale" : ""));
     RunStage(stage, "", [&](StageRecord* st) {
-      RunRecordedStage(out, options.force, inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
+      RunRecordedStage(out, options.force, calibrate_inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
                        "calibrate/calibrate_report.json",
                        [&] {
-                         const CalibrateResult r = Calibrate(co, dataset);
+                         CalibrateResult r = Calibrate(co, dataset);
+                         ordered_json from_lidar;
+                         if (lidar_focal) {
+                           try {
+                             from_lidar = FocalFromLidar(co, dataset, out / "calibrate" / "lidar_focal", options.threads, &r);
+                           } catch (const Error& e) {  // the check failed: the images' calibration stands
+                             spdlog::warn("calibrate: no focal length from the LIDAR: {}", e.what());
+                             from_lidar = {{"applied", false}, {"note", std::string("the check failed: ") + e.what()}};
+                           }
+                         }
                          WriteCalibration(out / "calibrate", dataset, r);
-                         return r.ToJson();
+                         ordered_json summary = r.ToJson();
+                         if (lidar_focal) {
+                           summary["lidar_focal"] = from_lidar;
+                           WriteFileAtomic(out / "calibrate" / "calibrate_report.json", summary.dump(2) + "\n");
+                         }
+                         return summary;
                        },
                        st);
     }, &report);

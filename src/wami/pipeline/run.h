@@ -28,6 +28,10 @@ struct RunOptions {
   std::string out;         // output folder
   bool force = false;      // recompute every stage even when up to date
   int threads = 0;         // worker threads, 0 = all cores
+  // With a reference LIDAR: the calibration is reconstructed and georegistered once, and when the
+  // registration's scale differs from 1 by more than twice its 1-sigma the calibration is run again with
+  // the focal length that scale implies (docs/calibrate.md, "The focal length from the LIDAR's scale").
+  bool lidar_focal = true;
   void Check() const;      // throws InvalidOption naming the field
 };
 

@@ -39,6 +39,16 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   const auto& between = Stage(first, "calibrate").summary["between_keyframes"];
   EXPECT_GT(between["frames"].get<int>(), 0);
   EXPECT_EQ(between["resected"].get<int>(), between["frames"].get<int>()) << between.dump();
+  // The focal length check against the LIDAR ran (a first reconstruction georegistered), and says
+  // what it found and did; the big intermediate files are gone.
+  const auto& from_lidar = Stage(first, "calibrate").summary["lidar_focal"];
+  ASSERT_TRUE(from_lidar.contains("applied")) << from_lidar.dump();
+  EXPECT_TRUE(from_lidar["registration_scale"].is_number()) << from_lidar.dump();
+  EXPECT_FALSE(from_lidar.value("note", std::string()).empty());
+  EXPECT_TRUE(fs::exists(dir / "calibrate/lidar_focal/georegister/transform.json"));
+  EXPECT_FALSE(fs::exists(dir / "calibrate/lidar_focal/mesh.ply"));
+  EXPECT_FALSE(fs::exists(dir / "calibrate/lidar_focal/georegister/model_registered.ply"));
+  EXPECT_NEAR(from_lidar["focal_px"].get<double>(), Stage(first, "calibrate").summary["intrinsics"]["params"][0].get<double>(), 1e-9);
   EXPECT_EQ(Stage(first, "reconstruct").status, "done");
   EXPECT_EQ(Stage(first, "texture").status, "done");
   EXPECT_EQ(Stage(first, "georegister").status, "done");
@@ -122,12 +132,16 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
 
 TEST(Run, RunsOnAnExistingDatasetAndRefusesBadInput) {
   testing::TempDir sim, out;
-  RunPipeline(Tiny(sim.path()));
+  RunOptions tiny = Tiny(sim.path());
+  tiny.lidar_focal = false;
+  RunPipeline(tiny);
   RunOptions o;
   o.dataset = (sim / "sim").string();
   o.out = out.path().string();
+  o.lidar_focal = false;
   const RunReport r = RunPipeline(o);
   EXPECT_EQ(r.stages.front().name, "dataset");
+  EXPECT_FALSE(Stage(r, "calibrate").summary.contains("lidar_focal"));
   EXPECT_TRUE(fs::exists(out / "report.html"));
 
   RunOptions missing;
