@@ -218,6 +218,7 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
                  scale, sigma, again.bundle.focal_prior_px, first->intrinsics.fx());
     *first = Calibrate(again, dataset);
     j["applied"] = true;
+    j["focal_1sigma_px"] = again.bundle.focal_prior_px * sigma;  // the adjustment's own 1-sigma is of a held value
     j["note"] = "calibrated again with the focal length held at the first one over the registration's scale";
   }
   j["focal_px"] = first->intrinsics.fx();
