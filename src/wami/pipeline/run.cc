@@ -177,6 +177,19 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
                             CalibrateResult* first) {
   const auto t0 = std::chrono::steady_clock::now();
   ordered_json j;
+  j["focal_first_px"] = first->intrinsics.fx();
+  j["applied"] = false;
+  // A registration's scale is good to about 5e-4 (docs/calibrate.md): where the images hold the focal
+  // length better than that (a wide field of view, as the clif-like preset's 28 deg), the check would
+  // cost a reconstruction for nothing.
+  const BundleUncertainty& u = first->bundle.uncertainty;
+  constexpr double kRegistrationScaleSigma = 5e-4;
+  if (u.computed && std::isfinite(u.focal_px) && u.focal_px < kRegistrationScaleSigma * first->intrinsics.fx()) {
+    j["note"] = fmt::format("the images hold the focal length to {:.3f} % (1-sigma), better than a registration's scale would",
+                            100 * u.focal_px / first->intrinsics.fx());
+    j["focal_px"] = first->intrinsics.fx();
+    return j;
+  }
   WriteCalibration(scratch / "first", dataset, *first);
   const ReconstructOptions ro;
   const ReconstructResult model = Reconstruct(ro, dataset, ReadCameraSet(scratch / "first" / "cameras.json"), threads);
@@ -204,8 +217,6 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
   j["registration_scale"] = scale;
   j["registration_scale_1sigma"] = sigma;
   j["low_confidence"] = low;
-  j["focal_first_px"] = first->intrinsics.fx();
-  j["applied"] = false;
   if (low) {
     j["note"] = "the registration of the first reconstruction is low confidence: the focal length is the images'";
   } else if (!(std::abs(scale - 1) > 2 * sigma)) {

@@ -28,7 +28,8 @@ struct RunOptions {
   std::string out;         // output folder
   bool force = false;      // recompute every stage even when up to date
   int threads = 0;         // worker threads, 0 = all cores
-  // With a reference LIDAR: the calibration is reconstructed and georegistered once, and when the
+  // With a reference LIDAR, where the images hold the focal length to no better than 0.05 % (a narrow
+  // field of view): the calibration is reconstructed and georegistered once, and when the
   // registration's scale differs from 1 by more than twice its 1-sigma the calibration is run again with
   // the focal length that scale implies (docs/calibrate.md, "The focal length from the LIDAR's scale").
   bool lidar_focal = true;
