@@ -225,11 +225,15 @@ TEST(CliCalibrate, BadTerrainDemOrOptionExitsNonZeroNamingIt) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(last_line(r.err).find("frame_000000.png: the DEM is not georeferenced"), std::string::npos) << r.err;
   for (const auto& [option, field] : {std::pair{"--k2-sigma 0", "k2_sigma"}, {"--k1-sigma -1", "k1_sigma"}, {"--k2-corner-sigma-px 0", "k2_corner_sigma_px"},
-                                      {"--max-view-side 10", "max_side"}}) {
+                                      {"--max-view-side 10", "max_side"}, {"--focal-prior-sigma-px -1", "focal_prior"}}) {
     r = Wami("calibrate " + sim.path().string() + " " + option + " --out " + (out / "c").string());
     EXPECT_EQ(r.exit_code, 2) << option << ": " << r.err;
     EXPECT_NE(last_line(r.err).find(field), std::string::npos) << option << ": " << r.err;
   }
+  // A focal length from a registration folder that holds none.
+  r = Wami("calibrate " + sim.path().string() + " --focal-from-registration " + (out / "nowhere").string() + " --out " + (out / "c").string());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(last_line(r.err).find("transform.json"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out / "c" / "cameras.json"));
 }
 
