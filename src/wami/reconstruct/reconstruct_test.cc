@@ -427,14 +427,7 @@ TEST(ReconstructOptions, BadValuesNameTheField) {
   o = {};
   o.scale = 0;
   EXPECT_THROW(o.Check(), InvalidOption);
-  o = {};
-  o.surface.spacing_m = -1;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("surface.spacing_m"), std::string::npos);
-  }
+  testing::ExpectCheckRejects<ReconstructOptions>("surface.spacing_m", [](ReconstructOptions& r) { r.surface.spacing_m = -1; });
   o = {};
   o.fusion.max_le90_m = 0;
   EXPECT_THROW(o.Check(), InvalidOption);

@@ -45,15 +45,8 @@ TEST(SimOptions, PresetsAreValidAndDistinct) {
 }
 
 TEST(SimOptions, CheckNamesTheBadField) {
+  testing::ExpectCheckRejects<SimulateOptions>("orbit.frames", [](SimulateOptions& o) { o.orbit.frames = 0; });
   SimulateOptions o;
-  o.orbit.frames = 0;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("orbit.frames"), std::string::npos) << e.what();
-  }
-  o = SimulateOptions();
   o.sensor.focal_px = 300;
   o.sensor.k1 = -4;  // a wide lens with this much barrel folds the corners over
   EXPECT_THROW(o.Check(), InvalidOption);

@@ -459,24 +459,10 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
 TEST(TextureOptions, CheckNamesTheBadField) {
   TextureOptions o;
   EXPECT_NO_THROW(o.Check());
-  o.frame_step = 0;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("frame_step"), std::string::npos);
-  }
-  o = TextureOptions();
+  testing::ExpectCheckRejects<TextureOptions>("frame_step", [](TextureOptions& t) { t.frame_step = 0; });
   o.sampling.max_incidence_deg = 95;
   EXPECT_THROW(o.Check(), InvalidOption);
-  o = TextureOptions();
-  o.skirt_cell_m = 0.1;
-  try {
-    o.Check();
-    FAIL();
-  } catch (const InvalidOption& e) {
-    EXPECT_NE(std::string(e.what()).find("skirt_cell_m"), std::string::npos);
-  }
+  testing::ExpectCheckRejects<TextureOptions>("skirt_cell_m", [](TextureOptions& t) { t.skirt_cell_m = 0.1; });
 }
 
 }  // namespace
