@@ -191,15 +191,16 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
     return j;
   }
   WriteCalibration(scratch / "first", dataset, *first);
-  const ReconstructOptions ro;
-  const ReconstructResult model = Reconstruct(ro, dataset, ReadCameraSet(scratch / "first" / "cameras.json"), threads);
-  TriangleMesh mesh = model.mesh;
-  for (auto& v : mesh.vertices) v += dataset.origin;
-  mesh.crs_wkt = ProjectedCrs(dataset.crs).wkt();
-  PlyWriteOptions ply;
-  ply.float32 = true;
-  ply.offset = dataset.origin;
-  WritePlyMesh(scratch / "mesh.ply", mesh, ply);
+  {  // the reconstruction (its depth maps) is let go before the calibration runs again
+    ReconstructResult model = Reconstruct(ReconstructOptions(), dataset, ReadCameraSet(scratch / "first" / "cameras.json"), threads);
+    TriangleMesh& mesh = model.mesh;
+    for (auto& v : mesh.vertices) v += dataset.origin;
+    mesh.crs_wkt = ProjectedCrs(dataset.crs).wkt();
+    PlyWriteOptions ply;
+    ply.float32 = true;
+    ply.offset = dataset.origin;
+    WritePlyMesh(scratch / "mesh.ply", mesh, ply);
+  }
   GeoregisterRequest req;
   req.model = scratch / "mesh.ply";
   req.lidar = dataset.Resolve(dataset.products.at("lidar"));
