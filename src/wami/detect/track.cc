@@ -294,7 +294,8 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   std::vector<Pair> pairs;
   for (std::size_t i = 0; i < live_.size(); ++i) {
     const State& s = live_[i];
-    const Eigen::Vector2d p = Predict(s, time_s);
+    Eigen::Vector2d v;
+    const Eigen::Vector2d p = Predict(s, time_s, &v);
     const double dt = time_s - s.hits.back().time_s;
     const bool single = s.hits.size() == 1;
     // A confirmed track that stands (a mover stopped at a light) gives way to the others: a mover
@@ -302,11 +303,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const bool stopped = options_.stopped_yield && s.confirmed && int(s.hits.size()) >= options_.confirm_hits && !Moving(s);
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
     double gate = single ? Gate(s) + max_speed * dt : Gate(s);
-    if (s.confirmed && !single && options_.gate_per_step > 0) {
-      Eigen::Vector2d v;
-      Predict(s, time_s, &v);
-      gate += options_.gate_per_step * v.norm() * dt;
-    }
+    if (s.confirmed && !single) gate += options_.gate_per_step * v.norm() * dt;
     for (std::size_t j = 0; j < detections.size(); ++j) {
       if (detections[j].weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
       const double d = (detections[j].world.head<2>() - p).norm();

@@ -419,6 +419,8 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.weak_factor = 0; });
   bad([](TrackOptions& o) { o.weak_factor = 1.5; });
   bad([](TrackOptions& o) { o.fast_slack_mps = -1; });
+  bad([](TrackOptions& o) { o.gate_per_step = -0.1; });
+  bad([](TrackOptions& o) { o.gate_per_step = 1.5; });
   bad([](TrackOptions& o) { o.recent_hits = 1; });
   bad([](TrackOptions& o) { o.recent_hits = 9; });
   TrackOptions off;
