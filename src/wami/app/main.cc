@@ -393,7 +393,7 @@ int main(int argc, char** argv) {
       const wami::Dataset ds = wami::ReadDataset(calibrate_dataset);
       if (!calibrate_focal_registration.empty())
         spdlog::info("calibrate: focal length {:.2f} px from the registration in {}",
-                     wami::FocalPriorFromRegistration(calibrate_focal_registration, &calibrate_options.bundle),
+                     wami::FocalPriorFromRegistration(wami::ReadRegistrationScale(calibrate_focal_registration), &calibrate_options.bundle),
                      calibrate_focal_registration);
       const wami::CalibrateResult result = wami::Calibrate(calibrate_options, ds);
       wami::WriteCalibration(calibrate_out, ds, result);

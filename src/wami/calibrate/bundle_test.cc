@@ -619,13 +619,21 @@ TEST(Calibrate, RecoversIntrinsicsBoresightAndPosesOnASimulatedOrbit) {
 // The focal length a LIDAR registration's scale implies: f / s, held; bad or low-confidence input is
 // an error naming the file.
 TEST(FocalPriorFromRegistration, TakesTheFocalLengthOverTheScale) {
+  const auto FocalPriorFromRegistration = [](const std::filesystem::path& folder, BundleOptions* bundle) {
+    return wami::FocalPriorFromRegistration(ReadRegistrationScale(folder), bundle);
+  };
   testing::TempDir dir;
   auto write = [&](const std::string& transform, const std::string& cameras) {
     testing::WriteBytes(dir / "transform.json", transform);
     testing::WriteBytes(dir / "cameras_registered.json", cameras);
   };
   const std::string cameras = R"({"intrinsics": {"params": [6467.5, 6467.5, 511.5, 383.5, -0.35, 0, 0, 0, 0]}})";
-  write(R"({"scale": 0.99445, "low_confidence": false})", cameras);
+  write(R"({"scale": 0.99445, "low_confidence": false, "uncertainty_1sigma": {"scale_error": 0.00048}})", cameras);
+  const RegistrationScale read = ReadRegistrationScale(dir.path());
+  EXPECT_EQ(read.scale, 0.99445);
+  EXPECT_EQ(read.scale_sigma, 0.00048);
+  EXPECT_FALSE(read.low_confidence);
+  EXPECT_EQ(read.focal_px, 6467.5);
   BundleOptions b;
   EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99445, 1e-6);
   EXPECT_NEAR(b.focal_prior_px, 6467.5 / 0.99445, 1e-6);

@@ -992,25 +992,32 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
   return j;
 }
 
-double FocalPriorFromRegistration(const std::filesystem::path& folder, BundleOptions* bundle) {
-  const std::filesystem::path transform = folder / "transform.json", cameras = folder / "cameras_registered.json";
-  double scale = 0, focal = 0;
+RegistrationScale ReadRegistrationScale(const std::filesystem::path& folder) {
+  RegistrationScale r;
+  r.transform = folder / "transform.json";
+  const std::filesystem::path cameras = folder / "cameras_registered.json";
   try {
-    const auto t = nlohmann::json::parse(ReadFileText(transform));
-    if (t.value("low_confidence", false))
-      throw FileError(transform.string(), "the registration is flagged low confidence: its scale cannot calibrate the focal length");
-    scale = t.at("scale").get<double>();
+    const auto t = nlohmann::json::parse(ReadFileText(r.transform));
+    r.scale = t.at("scale").get<double>();
+    r.low_confidence = t.value("low_confidence", false);
+    if (t.contains("uncertainty_1sigma")) r.scale_sigma = t["uncertainty_1sigma"].value("scale_error", 0.0);
   } catch (const nlohmann::json::exception& e) {
-    throw FileError(transform.string(), std::string("not a wami.similarity transform: ") + e.what());
+    throw FileError(r.transform.string(), std::string("not a wami.similarity transform: ") + e.what());
   }
   try {
-    focal = nlohmann::json::parse(ReadFileText(cameras)).at("intrinsics").at("params").at(0).get<double>();
+    r.focal_px = nlohmann::json::parse(ReadFileText(cameras)).at("intrinsics").at("params").at(0).get<double>();
   } catch (const nlohmann::json::exception& e) {
     throw FileError(cameras.string(), std::string("not a wami.cameras file: ") + e.what());
   }
-  if (!(scale > 0.9 && scale < 1.1)) throw FileError(transform.string(), fmt::format("scale {} is no focal length correction", scale));
-  if (!(focal > 0)) throw FileError(cameras.string(), fmt::format("focal length {} px", focal));
-  bundle->focal_prior_px = focal / scale;
+  if (!(r.scale > 0.9 && r.scale < 1.1)) throw FileError(r.transform.string(), fmt::format("scale {} is no focal length correction", r.scale));
+  if (!(r.focal_px > 0)) throw FileError(cameras.string(), fmt::format("focal length {} px", r.focal_px));
+  return r;
+}
+
+double FocalPriorFromRegistration(const RegistrationScale& registration, BundleOptions* bundle) {
+  if (registration.low_confidence)
+    throw FileError(registration.transform.string(), "the registration is flagged low confidence: its scale cannot calibrate the focal length");
+  bundle->focal_prior_px = registration.focal_px / registration.scale;
   bundle->focal_prior_sigma_px = 1e-5 * bundle->focal_prior_px;  // held: the images' own pull on it is the bias corrected
   return bundle->focal_prior_px;
 }

@@ -142,14 +142,24 @@ struct CalibrateResult {
 
 CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& dataset);
 
-// The focal length from a georegistration to LIDAR (`wami georegister --cameras`' output folder: its
-// transform.json and cameras_registered.json) of a model reconstructed with an earlier calibration's
-// cameras. Through a narrow field of view a focal length short by e images a scene e larger about the
-// stare point, and the LIDAR (like the GPS) is at the world's true scale, so the registration's scale s
-// says f_true = f / s; `bundle` gets that as a tight prior (the registration's scale 1-sigma becomes
-// the focal length's). Throws FileError naming the file when either is missing or malformed, or when
-// the registration is flagged low confidence. Returns the prior's focal length.
-double FocalPriorFromRegistration(const std::filesystem::path& folder, BundleOptions* bundle);
+// What a georegistration to LIDAR (`wami georegister --cameras`' output folder: its transform.json and
+// cameras_registered.json) says of a model reconstructed with an earlier calibration's cameras. Throws
+// FileError naming the file when either is missing or malformed, or the scale is beyond 10 %.
+struct RegistrationScale {
+  std::filesystem::path transform;  // the file it was read from
+  double scale = 1;                 // reference = scale x model
+  double scale_sigma = 0;           // its bootstrap 1-sigma (0 when the registration gave none)
+  bool low_confidence = false;
+  double focal_px = 0;              // the focal length of the cameras the model was made with
+};
+RegistrationScale ReadRegistrationScale(const std::filesystem::path& folder);
+
+// The focal length that registration implies. Through a narrow field of view a focal length short by e
+// images a scene e larger about the stare point, and the LIDAR (like the GPS) is at the world's true
+// scale, so f_true = focal_px / scale; `bundle` gets that as a tight prior (the registration's scale
+// 1-sigma becomes the focal length's). Throws FileError naming the transform when the registration is
+// flagged low confidence. Returns the prior's focal length.
+double FocalPriorFromRegistration(const RegistrationScale& registration, BundleOptions* bundle);
 
 // Writes out/cameras.json (schema "wami.cameras" v1: intrinsics, body_from_camera, per frame
 // cam_from_world in the dataset's world frame, terrain_z: the tie points' median height), out/points.las

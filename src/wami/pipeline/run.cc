@@ -211,20 +211,18 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
   // The big intermediate files go: the transform and the report say what the check found.
   for (const char* name : {"mesh.ply", "georegister/model_registered.ply", "georegister/grid_reference.tif", "georegister/grid_model.tif"})
     fs::remove(scratch / name);
-  const auto t = json::parse(ReadFileText(req.out / "transform.json"));
-  const double scale = t.at("scale").get<double>();
-  const double sigma = t.at("uncertainty_1sigma").value("scale_error", 0.0);
-  const bool low = t.value("low_confidence", false);
+  const RegistrationScale registration = ReadRegistrationScale(req.out);
+  const double scale = registration.scale, sigma = registration.scale_sigma;
   j["registration_scale"] = scale;
   j["registration_scale_1sigma"] = sigma;
-  j["low_confidence"] = low;
-  if (low) {
+  j["low_confidence"] = registration.low_confidence;
+  if (registration.low_confidence) {
     j["note"] = "the registration of the first reconstruction is low confidence: the focal length is the images'";
   } else if (!(std::abs(scale - 1) > 2 * sigma)) {
     j["note"] = "the scale is within twice its 1-sigma of 1: the focal length is the images'";
   } else {
     CalibrateOptions again = co;
-    FocalPriorFromRegistration(req.out, &again.bundle);
+    FocalPriorFromRegistration(registration, &again.bundle);
     spdlog::info("calibrate: the first reconstruction is at scale {:.5f} (1-sigma {:.5f}) of the LIDAR: again with the focal length "
                  "{:.2f} px instead of {:.2f}",
                  scale, sigma, again.bundle.focal_prior_px, first->intrinsics.fx());
