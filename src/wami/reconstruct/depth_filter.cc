@@ -114,6 +114,7 @@ void DepthFilterOptions::Check() const {
   if (!(ncc_scale > 0)) fail(fmt::format("filter.ncc_scale must be > 0, got {}", ncc_scale));
   if (!(noise_dn >= 0)) fail("filter.noise_dn must be >= 0");
   if (!(support_intensity_dn >= 0)) fail("filter.support_intensity_dn must be >= 0");
+  if (!(min_match_ncc >= -1 && min_match_ncc < 1)) fail(fmt::format("filter.min_match_ncc must be in [-1, 1), got {}", min_match_ncc));
   if (!(dense_gap_px > 0) || !(dense_step_px > 0) || dense_max_depths < 2 || dense_max_depths > 4096)
     fail("filter.dense_gap_px and dense_step_px must be > 0, dense_max_depths in [2, 4096]");
   if (!(outlier_probability > 0 && outlier_probability < 1)) fail("filter.outlier_probability must be in (0, 1)");
@@ -274,6 +275,10 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
     const double ncc = -1.0 + 2.0 * i / (kLikelihoodTable - 1);
     table[i] = float(std::log(eps + (1 - eps) * std::exp(-(1 - ncc) * inv_scale)));
   }
+  // The log-likelihood of the weakest match a frame must offer some depth to count for a pixel.
+  const float min_match_ll =
+      o_.min_match_ncc > -1 ? float(std::log(eps + (1 - eps) * std::exp(-(1 - o_.min_match_ncc) * inv_scale)))
+                            : -std::numeric_limits<float>::infinity();
   const float noise_taps = float(o_.noise_dn * o_.noise_dn * taps_);
   const int n = n_, taps = taps_;
   const double ess_limit = o_.ess_fraction * n;
@@ -420,6 +425,10 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
               if (prior[g2] > 0) zs[live++] = a + (float(g2) + 0.5f) * dz;
             int inside_grid = 0;
             logliks(zs.data(), live, grid_ll.data(), &inside_grid);
+            if (live > 0 && !(*std::max_element(grid_ll.begin(), grid_ll.begin() + live) >= min_match_ll)) {
+              std::fill(grid_ll.begin(), grid_ll.begin() + live, 0.0f);  // nothing matches: occluded here
+              inside_grid = 0;
+            }
             double total = 0;
             for (int g2 = 0, k = 0; g2 < grid; ++g2)
               post[g2] = total += prior[g2] > 0 ? double(prior[g2]) * FastExp(grid_ll[k++]) : 0.0;
@@ -442,6 +451,12 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             ++dense_local;
           } else {
             logliks(depth, n, ll.data(), &inside);
+            // No depth matches: the pixel's surface is likely hidden in this frame, whose best (partial)
+            // match would otherwise pull it towards the occluder's depth (fattened edges).
+            if (!(*std::max_element(ll.begin(), ll.end()) >= min_match_ll)) {
+              std::fill(ll.begin(), ll.end(), 0.0f);
+              inside = 0;
+            }
           }
           if (inside * 2 >= n) {
             ++informed_local;

@@ -55,6 +55,7 @@ struct DepthFilterOptions {
   double ncc_scale = 0.15;            // likelihood width in (1 - ZNCC)
   double noise_dn = 1.0;              // image noise (1 sigma, grey levels): regularises the ZNCC of faint patches
   double support_intensity_dn = 8.0;  // adaptive support: a tap this far from the centre's grey level weighs 1/e (0: off)
+  double min_match_ncc = 0.7;         // a frame whose best ZNCC for a pixel is below this tells it nothing (occluded)
   double outlier_probability = 0.05;  // weight of the occlusion/outlier part of the likelihood mixture
   double ess_fraction = 0.5;          // resample when the effective sample size falls below this share
   double neighbour_fraction = 0.25;   // share of a resampled set drawn from neighbouring pixels
@@ -76,6 +77,7 @@ struct DepthFilterOptions {
     v("ncc_scale", ncc_scale, "likelihood width in 1 - ZNCC");
     v("noise_dn", noise_dn, "image noise, 1 sigma grey levels: regularises the ZNCC of faint patches");
     v("support_intensity_dn", support_intensity_dn, "adaptive support: grey-level difference weighing a tap 1/e, 0 = off");
+    v("min_match_ncc", min_match_ncc, "a frame whose best ZNCC for a pixel is below this is skipped for it (occlusion); -1 = off");
     v("outlier_probability", outlier_probability, "occlusion/outlier weight of the likelihood mixture");
     v("ess_fraction", ess_fraction, "resample below this effective sample size share");
     v("neighbour_fraction", neighbour_fraction, "share of a resampled set drawn from neighbouring pixels");

@@ -118,6 +118,33 @@ TEST_F(SimulatedArc, FilterConcentratesOnTheTruthAndItsIntervalsHoldIt) {
 
 }
 
+// A frame in which no depth of a pixel finds a good match (its surface hidden there) tells the pixel
+// nothing: with the bar above every correlation the filter learns nothing, with it off or at its default it
+// does.
+TEST_F(SimulatedArc, FramesWithoutAGoodMatchAreSkippedForThePixel) {
+  const RayScene truth = TruthScene();
+  auto run = [&](double min_match_ncc, double* informed) {
+    ReconstructOptions o;
+    o.filter.min_match_ncc = min_match_ncc;
+    DepthFilter filter(o.filter, View(5, o), GroundZ(), 7);
+    *informed = 0;
+    for (int k : {6, 4, 7, 3}) *informed = std::max(*informed, filter.Update(View(k, o)).informed_fraction);
+    return EvaluateDepthMap(filter.Estimate(), truth, 2).height_error.median;
+  };
+  double informed_never = 0, informed_off = 0, informed_default = 0;
+  const double never = run(0.999, &informed_never);
+  const double off = run(-1, &informed_off);
+  const double by_default = run(ReconstructOptions().filter.min_match_ncc, &informed_default);
+  std::printf("median height error: bar 0.999 %.2f m (informed %.3f), off %.2f m (%.3f), default %.2f m (%.3f)\n",
+              never, informed_never, off, informed_off, by_default, informed_default);
+  EXPECT_LT(informed_never, 0.05);
+  EXPECT_GT(never, 10.0);
+  EXPECT_GT(informed_off, 0.5);
+  EXPECT_GT(informed_default, 0.5);
+  EXPECT_LT(off, 4.0);
+  EXPECT_LT(by_default, 4.0);
+}
+
 TEST_F(SimulatedArc, FilterGivesTheSameResultOnOneAndTwoThreads) {
   const ReconstructOptions o;
   auto run = [&](int threads) {
@@ -428,6 +455,8 @@ TEST(ReconstructOptions, BadValuesNameTheField) {
   o.scale = 0;
   EXPECT_THROW(o.Check(), InvalidOption);
   testing::ExpectCheckRejects<ReconstructOptions>("surface.spacing_m", [](ReconstructOptions& r) { r.surface.spacing_m = -1; });
+  testing::ExpectCheckRejects<ReconstructOptions>("filter.min_match_ncc", [](ReconstructOptions& r) { r.filter.min_match_ncc = 1; });
+  testing::ExpectCheckRejects<ReconstructOptions>("filter.min_match_ncc", [](ReconstructOptions& r) { r.filter.min_match_ncc = -1.5; });
   o = {};
   o.fusion.max_le90_m = 0;
   EXPECT_THROW(o.Check(), InvalidOption);
