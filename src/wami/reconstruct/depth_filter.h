@@ -55,7 +55,7 @@ struct DepthFilterOptions {
   double ncc_scale = 0.15;            // likelihood width in (1 - ZNCC)
   double noise_dn = 1.0;              // image noise (1 sigma, grey levels): regularises the ZNCC of faint patches
   double support_intensity_dn = 8.0;  // adaptive support: a tap this far from the centre's grey level weighs 1/e (0: off)
-  double min_match_ncc = 0.7;         // a frame whose best ZNCC for a pixel is below this tells it nothing (occluded)
+  double min_match_ncc = -1;          // a frame whose best ZNCC for a pixel is below this tells it nothing (-1: off)
   double outlier_probability = 0.05;  // weight of the occlusion/outlier part of the likelihood mixture
   double ess_fraction = 0.5;          // resample when the effective sample size falls below this share
   double neighbour_fraction = 0.25;   // share of a resampled set drawn from neighbouring pixels

@@ -119,7 +119,7 @@ TEST_F(SimulatedArc, FilterConcentratesOnTheTruthAndItsIntervalsHoldIt) {
 }
 
 // A frame in which no depth of a pixel finds a good match (its surface hidden there) tells the pixel
-// nothing: with the bar above every correlation the filter learns nothing, with it off or at its default it
+// nothing: with the bar above every correlation the filter learns nothing; off (the default) or at 0.7 it
 // does.
 TEST_F(SimulatedArc, FramesWithoutAGoodMatchAreSkippedForThePixel) {
   const RayScene truth = TruthScene();
@@ -131,18 +131,19 @@ TEST_F(SimulatedArc, FramesWithoutAGoodMatchAreSkippedForThePixel) {
     for (int k : {6, 4, 7, 3}) *informed = std::max(*informed, filter.Update(View(k, o)).informed_fraction);
     return EvaluateDepthMap(filter.Estimate(), truth, 2).height_error.median;
   };
-  double informed_never = 0, informed_off = 0, informed_default = 0;
+  double informed_never = 0, informed_off = 0, informed_bar = 0;
   const double never = run(0.999, &informed_never);
-  const double off = run(-1, &informed_off);
-  const double by_default = run(ReconstructOptions().filter.min_match_ncc, &informed_default);
-  std::printf("median height error: bar 0.999 %.2f m (informed %.3f), off %.2f m (%.3f), default %.2f m (%.3f)\n",
-              never, informed_never, off, informed_off, by_default, informed_default);
+  const double off = run(ReconstructOptions().filter.min_match_ncc, &informed_off);
+  const double bar = run(0.7, &informed_bar);
+  std::printf("median height error: bar 0.999 %.2f m (informed %.3f), off %.2f m (%.3f), bar 0.7 %.2f m (%.3f)\n",
+              never, informed_never, off, informed_off, bar, informed_bar);
   EXPECT_LT(informed_never, 0.05);
   EXPECT_GT(never, 10.0);
   EXPECT_GT(informed_off, 0.5);
-  EXPECT_GT(informed_default, 0.5);
+  EXPECT_GT(informed_bar, 0.5);
+  EXPECT_LT(informed_bar, informed_off);  // some frames skipped for some pixels
   EXPECT_LT(off, 4.0);
-  EXPECT_LT(by_default, 4.0);
+  EXPECT_LT(bar, 4.0);
 }
 
 TEST_F(SimulatedArc, FilterGivesTheSameResultOnOneAndTwoThreads) {
