@@ -60,7 +60,8 @@ float LowHeight(std::vector<float>& z) {
 GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
                              const std::vector<std::array<std::uint32_t, 3>>& faces, const std::vector<SkirtView>& views,
                              const GroundSkirtOptions& o) {
-  WAMI_CHECK(o.cell_m > 0 && o.ground_cell_m > 0 && o.min_views >= 1 && o.ground_window >= 0);
+  WAMI_CHECK(o.cell_m > 0 && o.ground_cell_m > 0 && o.min_views >= 1 && o.ground_window >= 0 &&
+             o.ground_quantile >= 0 && o.ground_quantile <= 1 && o.ground_tolerance_m >= 0);
   GroundSkirt skirt;
   if (vertices.empty() || views.empty()) return skirt;
   // The footprints on a plane at the mesh's low heights (where most of the ground is).
@@ -145,8 +146,11 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
     exterior.swap(grown);
   }
 
-  // Bare ground: a low quantile of the mesh's heights per ground cell, the lowest of those nearby (a
-  // roof's cells see the street beside it), and empty cells filled from their neighbours outwards.
+  // Bare ground: a low quantile of the mesh's heights per ground cell; then, among the cells nearby (a
+  // roof's cells see the street beside it), the median of those lows near their lower quantile (not the
+  // lowest: a reconstruction's pits and noisy edges put single cells metres under the ground, which the
+  // lowest took, 1.6-1.9 m under the true ground at the median on the demo); empty cells filled from
+  // their neighbours outwards.
   Grid gg;
   gg.cell = std::max(o.ground_cell_m, g.cell);
   gg.x0 = g.x0, gg.y0 = g.y0;
@@ -164,16 +168,23 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
     low[k] = LowHeight(h);
   }
   std::vector<float> ground(low.size(), kEmpty);
+  std::vector<float> near;
   for (int j = 0; j < gg.ny; ++j)
     for (int i = 0; i < gg.nx; ++i) {
-      float m = kEmpty;
+      near.clear();
       for (int dj = -o.ground_window; dj <= o.ground_window; ++dj)
         for (int di = -o.ground_window; di <= o.ground_window; ++di)
           if (gg.Inside(i + di, j + dj)) {
             const float z = low[gg.At(i + di, j + dj)];
-            if (z == z && !(m <= z)) m = z;
+            if (z == z) near.push_back(z);
           }
-      ground[gg.At(i, j)] = m;
+      if (near.empty()) continue;
+      std::sort(near.begin(), near.end());
+      const float level = near[std::size_t(std::lround(o.ground_quantile * double(near.size() - 1)))];
+      const auto first = std::lower_bound(near.begin(), near.end(), level - float(o.ground_tolerance_m));
+      const auto last = std::upper_bound(near.begin(), near.end(), level + float(o.ground_tolerance_m));
+      const std::ptrdiff_t count = last - first, mid = count / 2;  // >= 1: `level` itself
+      ground[gg.At(i, j)] = count % 2 ? first[mid] : 0.5f * (first[mid - 1] + first[mid]);
     }
   bool any = std::any_of(ground.begin(), ground.end(), [](float z) { return z == z; });
   if (!any) std::fill(ground.begin(), ground.end(), float(z_low));

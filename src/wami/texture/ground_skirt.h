@@ -18,7 +18,9 @@ struct GroundSkirtOptions {
   double cell_m = 4;          // skirt grid spacing (two triangles a cell)
   int min_views = 3;          // a cell must lie in this many frames' footprints
   double ground_cell_m = 16;  // the bare-ground estimate's grid: a low quantile of the mesh's heights per cell
-  int ground_window = 2;      // ... then the lowest within this many ground cells (buildings up to ~5 cells wide)
+  int ground_window = 2;      // ... then the ground level among the cells within this many (buildings up to ~5 cells wide):
+  double ground_quantile = 0.25;    // ... a level: this quantile of those cells' lows (pits and noisy edges lie below it)
+  double ground_tolerance_m = 1.5;  // ... and the median of the lows within this of the level (roofs' cells lie above)
   double below_m = 0.2;       // the skirt lies this far below the ground estimate, so that the mesh hides it where both are
 };
 

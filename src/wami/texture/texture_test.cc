@@ -362,6 +362,32 @@ TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) 
   EXPECT_EQ(BuildGroundSkirt(col.scene.v, faces, with_broken, o).faces.size(), holed.faces.size());
 }
 
+// A reconstruction's pits (a few cells metres under the ground, as noisy edges and outliers make them) do
+// not drag the skirt down: its ground is the level most low cells share, not the lowest.
+TEST(GroundSkirt, PitsInTheMeshDoNotLowerIt) {
+  const Collection col;
+  std::vector<std::array<std::uint32_t, 3>> faces;
+  Crop(col.scene, 30, 0, &faces);
+  std::vector<Eigen::Vector3f> v = col.scene.v;
+  int pits = 0;
+  // The skirt's ground comes from every vertex given; these reach 100 m out, where it starts. An 8 x 8 m
+  // patch of them near there, 12 m deep:
+  for (Eigen::Vector3f& p : v)
+    if (p.x() >= 85 && p.x() <= 95 && std::abs(p.y()) <= 4 && p.z() == 0.0f) p.z() = -12.0f, ++pits;
+  ASSERT_EQ(pits, 25);
+  GroundSkirtOptions o;
+  o.min_views = 1;
+  const GroundSkirt skirt = BuildGroundSkirt(v, faces, ViewsOf(col), o);
+  ASSERT_FALSE(skirt.faces.empty());
+  for (const Eigen::Vector3f& p : skirt.vertices) ASSERT_NEAR(p.z(), -o.below_m, 1e-4) << p.transpose();
+  // The lowest cell's height, as the skirt took it before, lies at the pit's depth.
+  o.ground_quantile = 0;
+  o.ground_tolerance_m = 0;
+  float lowest = 0;
+  for (const Eigen::Vector3f& p : BuildGroundSkirt(v, faces, ViewsOf(col), o).vertices) lowest = std::min(lowest, p.z());
+  EXPECT_LT(lowest, -10.0f);
+}
+
 TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   const Collection col(20.0f, 10, 36.0, 400.0f);  // the frames see ground out to 400 m
   std::vector<std::array<std::uint32_t, 3>> cropped;
@@ -421,7 +447,9 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
     for (int c = 0; c < 120; c += 3) {
       const double x = -60 + c + 0.5, y = 60 - r - 0.5;
       const double out = std::max(std::abs(x), std::abs(y));
-      if (out < 30 - 2 * o.cell_m) EXPECT_EQ(mesh_only.mask.at<std::uint8_t>(r, c), kTexelObserved) << x << " " << y;
+      if (out < 30 - 2 * o.cell_m) {
+        EXPECT_EQ(mesh_only.mask.at<std::uint8_t>(r, c), kTexelObserved) << x << " " << y;
+      }
       if (out > 32) {
         EXPECT_EQ(mesh_only.mask.at<std::uint8_t>(r, c), kTexelNoSurface) << x << " " << y;
         EXPECT_TRUE(std::isnan(mesh_only.height.at<float>(r, c)));
