@@ -276,9 +276,9 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
     table[i] = float(std::log(eps + (1 - eps) * std::exp(-(1 - ncc) * inv_scale)));
   }
   // The log-likelihood of the weakest match a frame must offer some depth to count for a pixel.
+  const bool match_bar = o_.min_match_ncc > -1;
   const float min_match_ll =
-      o_.min_match_ncc > -1 ? float(std::log(eps + (1 - eps) * std::exp(-(1 - o_.min_match_ncc) * inv_scale)))
-                            : -std::numeric_limits<float>::infinity();
+      match_bar ? float(std::log(eps + (1 - eps) * std::exp(-(1 - o_.min_match_ncc) * inv_scale))) : 0.0f;
   const float noise_taps = float(o_.noise_dn * o_.noise_dn * taps_);
   const int n = n_, taps = taps_;
   const double ess_limit = o_.ess_fraction * n;
@@ -340,7 +340,10 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             *px = (hx0 + z * mx) / hz, *py = (hy0 + z * my) / hz;
             return true;
           };
-          // Log-likelihoods of `count` depths; `inside` counts those whose patch lies inside the frame.
+          // Log-likelihoods of `count` depths; `inside` counts those whose patch lies inside the frame. When
+          // no depth reaches min_match_ncc, the pixel's surface is likely hidden in this frame, whose best
+          // (partial) match would pull it towards the occluder's depth (fattened edges): the frame tells it
+          // nothing (all zero, none inside).
           auto logliks = [&](const float* z, int count, float* out, int* inside) {
             int held = 0;
             for (int k = 0; k < count; ++k) {
@@ -354,7 +357,6 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
               if (!warped_.Holds(gx, gy)) continue;
               qx[held] = gx, qy[held] = gy, slot[held++] = k;
             }
-            *inside += held;
             warped_.Correlate(ref_patch, ref_support, noise_taps, qx.data(), qy.data(), held, ncc.data());
             for (int i = 0; i < held; ++i) {
               // Log-likelihood from a table over ZNCC in [-1, 1] (linear between entries): two
@@ -364,6 +366,11 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
               const int i0 = int(t);
               out[slot[i]] = table[i0] + (t - float(i0)) * (table[i0 + 1] - table[i0]);
             }
+            if (match_bar && count > 0 && !(*std::max_element(out, out + count) >= min_match_ll)) {
+              std::fill(out, out + count, 0.0f);
+              return;
+            }
+            *inside += held;
           };
           // How far apart the particles land in this frame: sparser than it resolves -> dense proposal.
           float z_min = std::numeric_limits<float>::infinity(), z_max = -z_min;
@@ -425,10 +432,6 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
               if (prior[g2] > 0) zs[live++] = a + (float(g2) + 0.5f) * dz;
             int inside_grid = 0;
             logliks(zs.data(), live, grid_ll.data(), &inside_grid);
-            if (live > 0 && !(*std::max_element(grid_ll.begin(), grid_ll.begin() + live) >= min_match_ll)) {
-              std::fill(grid_ll.begin(), grid_ll.begin() + live, 0.0f);  // nothing matches: occluded here
-              inside_grid = 0;
-            }
             double total = 0;
             for (int g2 = 0, k = 0; g2 < grid; ++g2)
               post[g2] = total += prior[g2] > 0 ? double(prior[g2]) * FastExp(grid_ll[k++]) : 0.0;
@@ -451,12 +454,6 @@ FrameUpdateStats DepthFilter::Update(const MatchView& frame) {
             ++dense_local;
           } else {
             logliks(depth, n, ll.data(), &inside);
-            // No depth matches: the pixel's surface is likely hidden in this frame, whose best (partial)
-            // match would otherwise pull it towards the occluder's depth (fattened edges).
-            if (!(*std::max_element(ll.begin(), ll.end()) >= min_match_ll)) {
-              std::fill(ll.begin(), ll.end(), 0.0f);
-              inside = 0;
-            }
           }
           if (inside * 2 >= n) {
             ++informed_local;
