@@ -989,6 +989,7 @@ nlohmann::ordered_json CalibrateResult::ToJson() const {
     else if (source[k] == CameraSource::kNone) skipped.push_back({{"frame", id(k)}, {"reason", "no GPS/INS record"}});
   j["skipped_frames"] = skipped;
   j["seconds"] = seconds;
+  if (!lidar_focal.is_null()) j["lidar_focal"] = lidar_focal;
   return j;
 }
 

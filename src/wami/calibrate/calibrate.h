@@ -137,6 +137,8 @@ struct CalibrateResult {
   std::array<double, kObservationClasses> class_weights{1, 1, 1, 1, 1, 1};  // the last weights (ClassWeights)
   double patch_refine_seconds = 0;             // the keyframes' alignment, every round, images read included (its adjustments: bundle)
   double seconds = 0;
+  // What `wami run`'s focal length check against the LIDAR found and did (pipeline/run.cc; null: not run).
+  nlohmann::ordered_json lidar_focal;
   nlohmann::ordered_json ToJson() const;  // the report (no per-frame cameras)
 };
 

@@ -360,22 +360,18 @@ RunReport RunPipeline(const RunOptions& options) {
                        "calibrate/calibrate_report.json",
                        [&] {
                          CalibrateResult r = Calibrate(co, dataset);
-                         ordered_json from_lidar;
                          if (lidar_focal) {
+                           ordered_json from_lidar;
                            try {
                              from_lidar = FocalFromLidar(co, dataset, out / "calibrate" / "lidar_focal", options.threads, &r);
                            } catch (const Error& e) {  // the check failed: the images' calibration stands
                              spdlog::warn("calibrate: no focal length from the LIDAR: {}", e.what());
                              from_lidar = {{"applied", false}, {"note", std::string("the check failed: ") + e.what()}};
                            }
+                           r.lidar_focal = std::move(from_lidar);  // after FocalFromLidar, which may replace r
                          }
                          WriteCalibration(out / "calibrate", dataset, r);
-                         ordered_json summary = r.ToJson();
-                         if (lidar_focal) {
-                           summary["lidar_focal"] = from_lidar;
-                           WriteFileAtomic(out / "calibrate" / "calibrate_report.json", summary.dump(2) + "\n");
-                         }
-                         return summary;
+                         return r.ToJson();
                        },
                        st);
     }, &report);
