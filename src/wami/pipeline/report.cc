@@ -41,20 +41,24 @@ std::string HtmlEscape(const std::string& text) {
 
 namespace {
 
-// The calibrated focal length, with its 1-sigma where the adjustment's covariance gave one.
+// The calibrated focal length, with its 1-sigma where the adjustment's covariance gave one, and what the
+// focal length check against the LIDAR (`lidar_focal`) found when it ran.
 std::string FocalText(const ordered_json& calibrate) {
   const double f = calibrate["intrinsics"]["params"][0].get<double>();
-  if (calibrate.contains("lidar_focal") && calibrate["lidar_focal"].value("applied", false)) {
+  const bool checked = calibrate.contains("lidar_focal");
+  if (checked && calibrate["lidar_focal"].value("applied", false)) {
     const auto& l = calibrate["lidar_focal"];
     const double scale = l["registration_scale"].get<double>(), sigma = l["registration_scale_1sigma"].get<double>();
     return fmt::format("{:.1f} +- {:.1f} px (the images' {:.1f} px over the scale {:.5f} +- {:.5f} of their first reconstruction "
                        "against the LIDAR)",
                        f, f * sigma, l["focal_first_px"].get<double>(), scale, sigma);
   }
+  const std::string lidar_note = checked ? "; " + calibrate["lidar_focal"].value("note", std::string()) : std::string();
   if (calibrate.contains("bundle") && calibrate["bundle"].contains("uncertainty") &&
       calibrate["bundle"]["uncertainty"]["focal_px"].is_number())
-    return fmt::format("{:.1f} +- {:.1f} px (1-sigma from the adjustment)", f, calibrate["bundle"]["uncertainty"]["focal_px"].get<double>());
-  return fmt::format("{:.1f} px", f);
+    return fmt::format("{:.1f} +- {:.1f} px (1-sigma from the adjustment)", f, calibrate["bundle"]["uncertainty"]["focal_px"].get<double>()) +
+           lidar_note;
+  return fmt::format("{:.1f} px", f) + lidar_note;
 }
 
 struct Figure {
@@ -163,10 +167,7 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                   Number(s.summary["loop_closing_pairs"]) + " across the orbit)")
       << Row("reprojection RMS", Number(s.summary["bundle"]["initial_rms_px"]) + " px (metadata) -> " +
                                      Number(s.summary["bundle"]["final_rms_px"]) + " px")
-      << Row("focal", FocalText(s.summary) +
-                          (s.summary.contains("lidar_focal") && !s.summary["lidar_focal"].value("applied", false)
-                               ? "; " + s.summary["lidar_focal"].value("note", std::string())
-                               : std::string()))
+      << Row("focal", FocalText(s.summary))
       << Row("k1", fmt::format("{:.3f}", s.summary["intrinsics"]["params"][4].get<double>()));
     if (s.summary.contains("terrain_model") && s.summary["terrain_model"]["cells_measured"].get<int>() > 0) {
       const auto& t = s.summary["terrain_model"];
