@@ -105,18 +105,21 @@ MeshAccuracy EvaluateMesh(const TriangleMesh& recon, const HeightGrid& footprint
   MeshAccuracy acc;
   const RayScene truth_scene(ToFloat(truth.mesh.vertices), truth.mesh.faces);
   const RayScene recon_scene(ToFloat(recon.vertices), recon.faces);
-  // LIDAR-like posts over the footprint, jittered by half a spacing.
+  // LIDAR-like posts over the footprint, jittered by half a spacing, on a lattice fixed in the world
+  // frame (site (i, j) at ((i + 0.5) spacing, (j + 0.5) spacing)): two reconstructions of the same scene
+  // are scored at the same places, whatever their extents.
   const double x_lo = footprint.x0, x_hi = footprint.x0 + footprint.cols * footprint.spacing;
   const double y_hi = footprint.y0, y_lo = footprint.y0 - footprint.rows * footprint.spacing;
-  const int nx = int((x_hi - x_lo) / spacing), ny = int((y_hi - y_lo) / spacing);
+  const int i0 = int(std::floor(x_lo / spacing)), j0 = int(std::floor(y_lo / spacing));
+  const int nx = int(std::ceil(x_hi / spacing)) - i0, ny = int(std::ceil(y_hi / spacing)) - j0;
   // Per post site; distance_m < 0 where it has no post (outside the reconstruction or the truth).
   std::vector<MeshPost> post(std::size_t(std::max(0, nx)) * std::max(0, ny), MeshPost{.distance_m = -1.0f});
   tbb::parallel_for(tbb::blocked_range<int>(0, std::max(0, ny)), [&](const tbb::blocked_range<int>& rows) {
     for (int j = rows.begin(); j < rows.end(); ++j)
       for (int i = 0; i < nx; ++i) {
-        Rng rng(Hash(0x11da7, std::uint64_t(j), std::uint64_t(i)));
-        const double x = x_lo + (i + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
-        const double y = y_lo + (j + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
+        Rng rng(Hash(0x11da7, std::uint64_t(std::int64_t(j + j0)), std::uint64_t(std::int64_t(i + i0))));
+        const double x = (i0 + i + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
+        const double y = (j0 + j + 0.5 + 0.5 * (rng.Uniform() - 0.5)) * spacing;
         const std::ptrdiff_t cell = CellOf(footprint, x, y);
         if (cell < 0 || std::isnan(footprint.height[cell])) continue;
         const RayHit hit = truth_scene.Intersect(Eigen::Vector3f(float(x), float(y), 5000.0f), Eigen::Vector3f(0, 0, -1));
