@@ -390,6 +390,12 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
   }
   EXPECT_GT(saturated, 0);    // the limit bites on some frames ...
   EXPECT_GT(weak_beyond, 0);  // ... and not on others that hold more than it with their weak blobs
+  // Streaming with a background that keeps learning (what it found changed left out): the same frames.
+  TempDir learned;
+  r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
+           " --learn true --overlay_every 0 --out " + learned.path().string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["frames_processed"], summary["frames_processed"]);
   // The 2D baseline needs no model.
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +
            out2d.path().string());

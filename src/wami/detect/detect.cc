@@ -29,6 +29,7 @@ void DetectOptions::Check() const {
   if (frame_step < 1) throw InvalidOption(fmt::format("detect: frame_step must be >= 1, got {}", frame_step));
   if (overlay_every < 0) throw InvalidOption("detect: overlay_every must be >= 0");
   if (learn && method != "3d") throw InvalidOption("detect: learn works with method 3d only");
+  if (!(learn_exclude_z >= 0 && learn_exclude_z < 1000)) throw InvalidOption(fmt::format("detect: learn_exclude_z must be in [0, 1000), got {}", learn_exclude_z));
   if (!(stationary_lookback_s >= 0 && stationary_lookback_s < 3600)) throw InvalidOption("detect: stationary_lookback_s must be in [0, 3600)");
   if (!(stationary_radius_m > 0 && stationary_radius_m < 100)) throw InvalidOption("detect: stationary_radius_m must be in (0, 100)");
   blobs.Check();
@@ -278,7 +279,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<Detection> dets;
-    cv::Mat range;
+    cv::Mat range, changed;
     if (three_d) {
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -289,6 +290,12 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       fr.gain = change.gain, fr.offset = change.offset, fr.normalised = change.normalised;
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
       range = view.range;
+      if (options.learn && options.learn_exclude_z > 0) {
+        // Movers (and whatever else changed) stay out of the background; NaN compares false: learned.
+        const cv::Mat abs_z = cv::abs(change.z);
+        changed = abs_z >= options.learn_exclude_z;
+        cv::dilate(changed, changed, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+      }
       bool sees_model = false;
       for (int r = 0; r < view.mask.rows && !sees_model; ++r)
         sees_model = std::memchr(view.mask.ptr(r), kTexelObserved, std::size_t(view.mask.cols)) ||
@@ -301,7 +308,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     fr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (three_d && options.learn) {
-      model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena);
+      model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena, changed);
       if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
     }
     for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.threshold;

@@ -31,6 +31,7 @@ struct DetectOptions {
   std::string method = "3d";    // 3d: against the textured model; 2d: homography + median background baseline
   int frame_step = 1;           // every n-th frame with a camera
   bool learn = false;           // 3d: add each frame to the model after detecting it (the background keeps learning)
+  double learn_exclude_z = 3;   // learn: pixels this changed (|z|), and 2 px around them, are left out (0: learn all)
   int overlay_every = 10;       // an overlay picture every n-th processed frame; 0 = none
   bool depth_pictures = false;  // 3d: a depth-map picture beside each overlay
   double stationary_lookback_s = 0;    // a detection also found this long ago within stationary_radius_m is not moving (0 = off; the tracker tests motion better)
@@ -46,6 +47,7 @@ struct DetectOptions {
     v("method", method, "3d (textured model) or 2d (homography + median background baseline)");
     v("frame_step", frame_step, "every n-th frame with a camera");
     v("learn", learn, "3d: add each frame to the model after detecting it");
+    v("learn_exclude_z", learn_exclude_z, "learn: leave out pixels changed by this |z| and 2 px around them (0 = learn every pixel)");
     v("overlay_every", overlay_every, "overlay picture every n-th processed frame, 0 = none");
     v("depth_pictures", depth_pictures, "3d: depth-map picture beside each overlay");
     v("stationary_lookback_s", stationary_lookback_s, "drop detections also found this long ago at the same place, s (0 = off)");

@@ -456,6 +456,7 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
   names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits
+  names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
 }
 
 }  // namespace

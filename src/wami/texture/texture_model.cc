@@ -155,12 +155,13 @@ float TextureModel::Quantile(std::uint32_t texel, float q) const {
 
 FrameObservation TextureModel::AddFrame(std::int64_t frame_id, const cv::Mat& image, const RayGrid& rays,
                                         const Rigid3d& cam_from_world, const RayScene& scene,
-                                        const TextureSampling& sampling, tbb::task_arena& arena) {
+                                        const TextureSampling& sampling, tbb::task_arena& arena, const cv::Mat& exclude) {
   const auto t0 = std::chrono::steady_clock::now();
   const Camera& cam = rays.camera();
   const cv::Mat grey = GreyFloat(image);
   if (grey.cols != cam.width || grey.rows != cam.height)
     throw Error(fmt::format("texture: frame {} is {}x{}, its camera {}x{}", frame_id, grey.cols, grey.rows, cam.width, cam.height));
+  WAMI_CHECK(exclude.empty() || (exclude.type() == CV_8U && exclude.size() == grey.size()));
   FrameObservation obs;
   obs.frame_id = frame_id;
 
@@ -197,6 +198,7 @@ FrameObservation TextureModel::AddFrame(std::int64_t frame_id, const cv::Mat& im
           double px[2];
           ProjectToPixel(cam.params.data(), pc.data(), px);
           if (!(px[0] >= 0 && px[1] >= 0 && px[0] < cam.width - 1 && px[1] < cam.height - 1)) return;
+          if (!exclude.empty() && exclude.at<std::uint8_t>(int(px[1] + 0.5), int(px[0] + 0.5))) return;
           const float buffer = range.at<float>(int(px[1] + 0.5), int(px[0] + 0.5));
           // Nearest-pixel depth on a tilted surface differs by up to ~0.75 px along the slope.
           const float tan_inc = std::min(4.0f, std::sqrt(std::max(0.0f, 1 - cos_inc * cos_inc)) / cos_inc);

@@ -69,9 +69,11 @@ class TextureModel {
 
   // Samples `image` (1-channel 8- or 16-bit, or 3-channel, turned grey) through the camera `rays` at pose
   // `cam_from_world` into every texel it sees. `scene` must be the ray scene of this model's mesh.
+  // `exclude` (optional, CV_8U of the image's size): texels seen at its nonzero pixels are not sampled
+  // (what detection found changed there, so that movers do not enter the background).
   FrameObservation AddFrame(std::int64_t frame_id, const cv::Mat& image, const RayGrid& rays,
                             const Rigid3d& cam_from_world, const RayScene& scene, const TextureSampling& sampling,
-                            tbb::task_arena& arena);
+                            tbb::task_arena& arena, const cv::Mat& exclude = cv::Mat());
 
   // Summary per texel; never-seen texels take the mean of their triangle's seen texels, else of the
   // triangles around them over up to `fill_passes` rings (kTexelFilled), else stay kTexelUnknown.

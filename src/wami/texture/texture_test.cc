@@ -188,6 +188,37 @@ TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
   EXPECT_LT(visible_missed, visible / 50);
 }
 
+// Detection's learning leaves out what it found changed: texels seen only at excluded pixels get no sample.
+TEST(TextureModel, ExcludedPixelsAreNotSampled) {
+  const Collection col;
+  TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
+  tbb::task_arena arena(2);
+  const cv::Mat frame = col.Frame(0, 1);
+  cv::Mat exclude(frame.size(), CV_8U, cv::Scalar(0));
+  exclude(cv::Rect(0, 0, frame.cols / 2, frame.rows)).setTo(255);  // the left half
+  model.AddFrame(0, frame, col.grid, col.poses[0], col.rays, {}, arena, exclude);
+  const TexelStats stats = model.Stats(0, arena);
+  const Eigen::Matrix3d R = col.poses[0].RotationMatrix();
+  int left_sampled = 0, left = 0, right_sampled = 0, right = 0;
+  const TexelAtlas& atlas = model.atlas();
+  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
+    const auto& f = model.faces()[t];
+    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
+    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
+      const Eigen::Vector3d pc = R * (a + b1 * ab + b2 * ac).cast<double>() + col.poses[0].translation;
+      const auto px = col.camera.Project(pc);
+      if (!px || !col.camera.InImage(*px, 2) || std::abs(px->x() - frame.cols / 2.0) < 2) return;
+      const bool sampled = stats.texels[atlas.first(t) + std::uint32_t(k)].count > 0;
+      if (px->x() < frame.cols / 2.0) ++left, left_sampled += sampled;
+      else ++right, right_sampled += sampled;
+    });
+  }
+  ASSERT_GT(left, 1000);
+  ASSERT_GT(right, 1000);
+  EXPECT_EQ(left_sampled, 0);
+  EXPECT_GT(right_sampled, right / 2);  // some are hidden behind the box
+}
+
 TEST(TextureModel, RendersAHeldOutViewAndAnOrtho) {
   const Collection col;
   TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
