@@ -151,10 +151,9 @@ float VehicleAlbedo(Rng& rng) {
 
 const char* MoverClassName(MoverClass c) { return c == MoverClass::kVehicle ? "vehicle" : "dismount"; }
 
-std::vector<Mover> SimulateMovers(const City& city, const SimMoverOptions& options, const std::vector<double>& times_s,
-                                  std::uint64_t seed) {
-  options.Check();
-  Rng rng = Rng(seed).Fork(0x30e7);
+namespace {
+std::vector<Mover> DrawMovers(const City& city, const SimMoverOptions& options, const std::vector<double>& times_s,
+                              Rng rng) {
   const Graph graph = RoadGraph(city);
   const double duration = times_s.empty() ? 0 : times_s.back();
   const double rw = city.options.road_width_m, sw = city.options.sidewalk_width_m;
@@ -227,6 +226,25 @@ std::vector<Mover> SimulateMovers(const City& city, const SimMoverOptions& optio
     movers.push_back(std::move(m));
   }
   return movers;
+}
+}  // namespace
+
+std::vector<Mover> SimulateMovers(const City& city, const SimMoverOptions& options, const std::vector<double>& times_s,
+                                  std::uint64_t seed) {
+  options.Check();
+  std::vector<Mover> movers = DrawMovers(city, options, times_s, Rng(seed).Fork(0x30e7));
+  if (options.traffic_seed == 0) return movers;
+  // Another pass over the same scene: the parked cars of the collection's seed, the traffic of its own.
+  const std::vector<Mover> traffic = DrawMovers(city, options, times_s, Rng(options.traffic_seed).Fork(0x7aff1c));
+  std::vector<Mover> out;
+  for (const Mover& m : traffic)
+    if (!m.parked && m.cls == MoverClass::kVehicle) out.push_back(m);
+  for (const Mover& m : movers)
+    if (m.parked) out.push_back(m);
+  for (const Mover& m : traffic)
+    if (m.cls == MoverClass::kDismount) out.push_back(m);
+  for (std::size_t k = 0; k < out.size(); ++k) out[k].id = int(k);
+  return out;
 }
 
 void AddMoverGeometry(const City& city, const Mover& mover, const MoverState& st, SceneMesh* mesh) {

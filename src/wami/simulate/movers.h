@@ -32,7 +32,9 @@ struct Mover {
   const MoverState& At(std::size_t frame) const { return states[parked ? 0 : frame]; }
 };
 
-// `times_s`: frame times relative to the first frame. Deterministic in `seed`.
+// `times_s`: frame times relative to the first frame. Deterministic in `seed`; with
+// `options.traffic_seed` the moving vehicles and walkers come from that seed instead (ids renumbered:
+// vehicles, parked, walkers), and the parked cars stay those of `seed`.
 std::vector<Mover> SimulateMovers(const City& city, const SimMoverOptions& options, const std::vector<double>& times_s,
                                   std::uint64_t seed);
 

@@ -184,6 +184,8 @@ struct SimMoverOptions {
   double stop_probability = 0.3;         // chance a vehicle stops at an intersection
   double dismount_min_speed_mps = 1.0;
   double dismount_max_speed_mps = 2.0;
+  std::uint64_t traffic_seed = 0;        // the moving vehicles' and walkers' own random seed (0: the collection's seed);
+                                         // the city and its parked cars stay: another pass over the same scene
   void Check() const;
   template <class V> void VisitFields(V& v) {
     v("vehicles", vehicles, "moving vehicles");
@@ -194,6 +196,7 @@ struct SimMoverOptions {
     v("stop_probability", stop_probability, "chance of stopping at an intersection");
     v("dismount_min_speed_mps", dismount_min_speed_mps, "slowest walking speed");
     v("dismount_max_speed_mps", dismount_max_speed_mps, "fastest walking speed");
+    v("traffic_seed", traffic_seed, "seed of the moving vehicles and walkers alone, 0 = the collection's (parked cars and city unchanged)");
   }
 };
 

@@ -253,6 +253,34 @@ TEST(Platform, MetadataDiffersFromTruthAsConfigured) {
 
 // ------------------------------------------------------------------ movers
 
+// Another pass over the same city: the traffic changes, the parked cars do not.
+TEST(Movers, ATrafficSeedRedrawsTheTrafficAndKeepsTheParkedCars) {
+  SimulateOptions o = SimulateOptions::Preset("demo");
+  const City city = GenerateCity(o.scene, o.seed);
+  const std::vector<double> times = {0.0, 0.5, 1.0};
+  const std::vector<Mover> base = SimulateMovers(city, o.movers, times, o.seed);
+  o.movers.traffic_seed = 77;
+  const std::vector<Mover> other = SimulateMovers(city, o.movers, times, o.seed);
+  ASSERT_EQ(base.size(), other.size());
+  const auto of = [](const std::vector<Mover>& ms, bool parked, MoverClass cls) {
+    std::vector<const Mover*> out;
+    for (const Mover& m : ms)
+      if (m.parked == parked && m.cls == cls) out.push_back(&m);
+    return out;
+  };
+  for (const auto& [parked, cls] : {std::pair{true, MoverClass::kVehicle}, std::pair{false, MoverClass::kVehicle},
+                                    std::pair{false, MoverClass::kDismount}}) {
+    const auto a = of(base, parked, cls), b = of(other, parked, cls);
+    ASSERT_EQ(a.size(), b.size());
+    ASSERT_GT(a.size(), 10u);
+    int same = 0;
+    for (std::size_t k = 0; k < a.size(); ++k) same += (a[k]->At(0).xy - b[k]->At(0).xy).norm() < 1e-9;
+    if (parked) EXPECT_EQ(same, int(a.size()));
+    else EXPECT_EQ(same, 0);
+  }
+  for (std::size_t k = 0; k < other.size(); ++k) EXPECT_EQ(other[k].id, int(k));
+}
+
 TEST(Movers, DriveTheRoadsWalkTheSidewalksAndPark) {
   const SimulateOptions o = SimulateOptions::Preset("demo");
   const City city = GenerateCity(o.scene, o.seed);
