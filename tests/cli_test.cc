@@ -258,6 +258,25 @@ TEST(CliTexture, BuildsAddsFramesRendersAndRefusesBadInput) {
   ASSERT_EQ(report["frames"].size(), 3u);  // only the frames the model did not hold
   EXPECT_EQ(report["frames"][0]["frame"], 1);
   EXPECT_TRUE(report["frames"][0]["normalised"].get<bool>());
+  // By the direction the frames look from: four quarters of the compass hold every frame between them,
+  // and a quarter no frame looks from is refused, naming the option's values.
+  int in_quarters = 0, refused = 0;
+  for (const int azimuth : {0, 90, 180, 270}) {
+    TempDir quarter;
+    r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+             " --view_azimuth_deg " + std::to_string(azimuth) + " --view_halfwidth_deg 45 --out " + quarter.path().string());
+    if (r.exit_code == 0) {
+      const std::size_t n = nlohmann::json::parse(r.out)["frames"].size();
+      EXPECT_LT(n, 6u) << azimuth;
+      in_quarters += int(n);
+    } else {
+      ++refused;
+      EXPECT_NE(r.err.find("no frame looks from within 45 deg of azimuth " + std::to_string(azimuth)), std::string::npos) << r.err;
+      EXPECT_FALSE(fs::exists(quarter / "texture_model.bin"));
+    }
+  }
+  EXPECT_GE(in_quarters, 6);
+  EXPECT_GE(refused, 1);  // 6 frames 6.7 s apart span well under half the orbit
 
   r = Wami("render " + more.path().string() + " --cameras " + cams + " --camera 2 --out " + views.path().string());
   ASSERT_EQ(r.exit_code, 0) << r.err;

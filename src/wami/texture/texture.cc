@@ -51,6 +51,8 @@ void TextureOptions::Check() const {
   if (max_texel_resolution < 1 || max_texel_resolution > TexelAtlas::kMaxResolution)
     fail(fmt::format("max_texel_resolution must be in [1, {}], got {}", TexelAtlas::kMaxResolution, max_texel_resolution));
   if (frame_step < 1) fail(fmt::format("frame_step must be >= 1, got {}", frame_step));
+  if (!(view_azimuth_deg >= -360 && view_azimuth_deg <= 360)) fail(fmt::format("view_azimuth_deg must be in [-360, 360], got {}", view_azimuth_deg));
+  if (!(view_halfwidth_deg > 0 && view_halfwidth_deg <= 180)) fail(fmt::format("view_halfwidth_deg must be in (0, 180], got {}", view_halfwidth_deg));
   if (fill_passes < 0 || fill_passes > 1000) fail(fmt::format("fill_passes must be in [0, 1000], got {}", fill_passes));
   if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
   if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 85)) fail("oblique_elevation_deg must be in [5, 85]");
@@ -125,6 +127,12 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
 
 }  // namespace
 
+double ViewAzimuthDeg(const Rigid3d& cam_from_world) {
+  // The optical axis in the world, reversed: from where the frame looks towards its camera.
+  const Eigen::Vector3d axis = cam_from_world.RotationMatrix().transpose() * Eigen::Vector3d::UnitZ();
+  return std::atan2(-axis.x(), -axis.y()) * 180.0 / M_PI;
+}
+
 TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, const CameraSet& cameras,
                            const TriangleMesh& mesh_crs, std::unique_ptr<TextureModel> existing, TextureReport* report,
                            int threads, const std::vector<std::int64_t>& holdout) {
@@ -144,6 +152,20 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
     if (std::find(holdout.begin(), holdout.end(), rec.id) == holdout.end()) usable.push_back({&rec, f.cam_from_world});
   }
   if (usable.empty()) throw Error("texture: no frame has a camera");
+  if (options.view_halfwidth_deg < 180) {
+    // A reconstruction's faults look alike from one direction: a model of the frames looking the way the
+    // frames to be searched do predicts them (docs/texture.md).
+    const std::size_t before = usable.size();
+    std::erase_if(usable, [&](const Usable& u) {
+      const double azimuth = ViewAzimuthDeg(u.pose);
+      return !(std::abs(std::remainder(azimuth - options.view_azimuth_deg, 360.0)) <= options.view_halfwidth_deg);
+    });
+    if (usable.empty())
+      throw Error(fmt::format("texture: no frame looks from within {} deg of azimuth {} deg (of {} with cameras)",
+                              options.view_halfwidth_deg, options.view_azimuth_deg, before));
+    spdlog::info("texture: {} of {} frames look from within {} deg of azimuth {} deg", usable.size(), before,
+                 options.view_halfwidth_deg, options.view_azimuth_deg);
+  }
 
   std::unique_ptr<TextureModel> model = std::move(existing);
   if (!model) {

@@ -29,6 +29,9 @@ struct TextureOptions {
   double texel_size_m = 0;        // texel leg length; 0 = the collection's median ground sample distance
   int max_texel_resolution = 64;  // most texels along a triangle's longest edge (bounds long wall slivers)
   int frame_step = 1;             // every n-th frame with a camera feeds the model
+  double view_azimuth_deg = 0;    // with view_halfwidth_deg < 180: only frames looking from within that of this
+                                  // azimuth (their camera as seen from where they look; clockwise from grid north)
+  double view_halfwidth_deg = 180;  // 180: frames from every direction
   int fill_passes = 8;            // rings of triangles over which never-seen texels borrow a value
   double ortho_gsd_m = 0;         // true-ortho pixel size; 0 = the texel size
   double oblique_elevation_deg = 45;  // the oblique picture's view elevation
@@ -40,6 +43,8 @@ struct TextureOptions {
     v("texel_size_m", texel_size_m, "texel leg length, m; 0 = median ground sample distance");
     v("max_texel_resolution", max_texel_resolution, "most texels along a triangle edge");
     v("frame_step", frame_step, "every n-th frame with a camera feeds the model");
+    v("view_azimuth_deg", view_azimuth_deg, "with view_halfwidth_deg < 180: the direction the frames must look from, deg clockwise from grid north");
+    v("view_halfwidth_deg", view_halfwidth_deg, "frames looking from within this of view_azimuth_deg feed the model, deg (180 = all)");
     v("fill_passes", fill_passes, "triangle rings over which unseen texels borrow a value");
     v("ortho_gsd_m", ortho_gsd_m, "true ortho pixel size, m; 0 = the texel size");
     v("oblique_elevation_deg", oblique_elevation_deg, "elevation of the oblique picture, deg");
@@ -78,6 +83,10 @@ struct TexturedModel {
   TexelStats stats;
   TexturedSurface surface() const { return {&model->atlas(), &stats, model->skirt_face_flags().empty() ? nullptr : &model->skirt_face_flags()}; }
 };
+
+// The direction a frame looks from: the azimuth of its camera seen along its optical axis reversed, degrees
+// clockwise from grid north (world y), in (-180, 180]. A camera south of what it looks at: 180.
+double ViewAzimuthDeg(const Rigid3d& cam_from_world);
 
 // Builds a model from the mesh (CRS coordinates; shifted into the world frame here), or adds this
 // collection's frames to `existing` (frames it already holds are skipped). Frames without a camera are

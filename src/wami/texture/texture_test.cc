@@ -515,7 +515,20 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   }
 }
 
+// The direction a frame looks from, clockwise from grid north: what `view_azimuth_deg` selects frames by.
+TEST(ViewAzimuth, IsWhereTheCameraSitsSeenFromWhatItLooksAt) {
+  for (const double az : {0.0, 45.0, 90.0, 180.0, -90.0, -135.0}) {
+    const double a = az * M_PI / 180;
+    // Looking at a point 40 m off the origin: the azimuth is the camera's about that point.
+    const Eigen::Vector3d target(40, -25, 0);
+    const Rigid3d pose = testing::LookingAt(target + Eigen::Vector3d(900 * std::sin(a), 900 * std::cos(a), 1200), target);
+    EXPECT_NEAR(std::remainder(ViewAzimuthDeg(pose) - az, 360.0), 0.0, 1e-6) << az;
+  }
+}
+
 TEST(TextureOptions, CheckNamesTheBadField) {
+  testing::ExpectCheckRejects<TextureOptions>("view_halfwidth_deg", [](TextureOptions& t) { t.view_halfwidth_deg = 0; });
+  testing::ExpectCheckRejects<TextureOptions>("view_azimuth_deg", [](TextureOptions& t) { t.view_azimuth_deg = 400; });
   TextureOptions o;
   EXPECT_NO_THROW(o.Check());
   testing::ExpectCheckRejects<TextureOptions>("frame_step", [](TextureOptions& t) { t.frame_step = 0; });
