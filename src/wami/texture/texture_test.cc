@@ -156,6 +156,23 @@ TEST(TextureModel, RecoversTheAlbedoAndEachFramesGainThroughOcclusion) {
   EXPECT_LT(blob_err, 4.0);  // under the vehicle seen in one frame of eight: still the ground's grey
 }
 
+// Every texel of `model` whose centre projects into frame k of `col` (2 px inside its border):
+// fn(texel index, centre in the world, pixel).
+template <class Fn>
+void ForEachTexelInFrame(const TextureModel& model, const Collection& col, int k, Fn fn) {
+  const Eigen::Matrix3d R = col.poses[k].RotationMatrix();
+  const TexelAtlas& atlas = model.atlas();
+  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
+    const auto& f = model.faces()[t];
+    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
+    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int i, float b1, float b2) {
+      const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
+      const auto px = col.camera.Project(R * p.cast<double>() + col.poses[k].translation);
+      if (px && col.camera.InImage(*px, 2)) fn(atlas.first(t) + std::uint32_t(i), p, *px);
+    });
+  }
+}
+
 TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
   const Collection col;
   TextureModel model(col.scene.v, col.scene.f, 0.7, 64);
@@ -163,26 +180,16 @@ TEST(TextureModel, AFrameSamplesNoTexelHiddenFromIt) {
   model.AddFrame(0, col.Frame(0, 1), col.grid, col.poses[0], col.rays, {}, arena);
   const TexelStats stats = model.Stats(0, arena);
   const Eigen::Vector3f centre = col.poses[0].Inverse().translation.cast<float>();
-  const Eigen::Matrix3d R = col.poses[0].RotationMatrix();
   int hidden_sampled = 0, hidden = 0, visible_missed = 0, visible = 0;
-  const TexelAtlas& atlas = model.atlas();
-  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
-    const auto& f = model.faces()[t];
-    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
-    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
-      const Eigen::Vector3f p = a + b1 * ab + b2 * ac;
-      const Eigen::Vector3d pc = R * p.cast<double>() + col.poses[0].translation;
-      const auto px = col.camera.Project(pc);
-      if (!px || !col.camera.InImage(*px, 2)) return;
-      const Eigen::Vector3f to = centre - p;
-      const bool blocked = col.rays.Occluded(p, to.normalized(), 0.05f, to.norm() - 0.05f);
-      const bool sampled = stats.texels[atlas.first(t) + std::uint32_t(k)].count > 0;
-      // At the foot of a wall, ground just behind it lies within the depth test's tolerance of the wall.
-      const bool at_foot = std::max(std::abs(p.x()), std::abs(p.y())) < 5 + 1.5f && p.z() < 0.1f;
-      if (blocked && !at_foot) ++hidden, hidden_sampled += sampled;
-      else ++visible, visible_missed += !sampled;
-    });
-  }
+  ForEachTexelInFrame(model, col, 0, [&](std::uint32_t texel, const Eigen::Vector3f& p, const Eigen::Vector2d&) {
+    const Eigen::Vector3f to = centre - p;
+    const bool blocked = col.rays.Occluded(p, to.normalized(), 0.05f, to.norm() - 0.05f);
+    const bool sampled = stats.texels[texel].count > 0;
+    // At the foot of a wall, ground just behind it lies within the depth test's tolerance of the wall.
+    const bool at_foot = std::max(std::abs(p.x()), std::abs(p.y())) < 5 + 1.5f && p.z() < 0.1f;
+    if (blocked && !at_foot) ++hidden, hidden_sampled += sampled;
+    else ++visible, visible_missed += !sampled;
+  });
   ASSERT_GT(hidden, 300);  // the box hides a patch of ground and its far walls
   EXPECT_LT(hidden_sampled, hidden / 100);
   EXPECT_LT(visible_missed, visible / 50);
@@ -198,21 +205,13 @@ TEST(TextureModel, ExcludedPixelsAreNotSampled) {
   exclude(cv::Rect(0, 0, frame.cols / 2, frame.rows)).setTo(255);  // the left half
   model.AddFrame(0, frame, col.grid, col.poses[0], col.rays, {}, arena, exclude);
   const TexelStats stats = model.Stats(0, arena);
-  const Eigen::Matrix3d R = col.poses[0].RotationMatrix();
   int left_sampled = 0, left = 0, right_sampled = 0, right = 0;
-  const TexelAtlas& atlas = model.atlas();
-  for (std::uint32_t t = 0; t < model.faces().size(); ++t) {
-    const auto& f = model.faces()[t];
-    const Eigen::Vector3f a = model.vertices()[f[0]], ab = model.vertices()[f[1]] - a, ac = model.vertices()[f[2]] - a;
-    TexelAtlas::ForEachTexel(atlas.resolution(t), [&](int k, float b1, float b2) {
-      const Eigen::Vector3d pc = R * (a + b1 * ab + b2 * ac).cast<double>() + col.poses[0].translation;
-      const auto px = col.camera.Project(pc);
-      if (!px || !col.camera.InImage(*px, 2) || std::abs(px->x() - frame.cols / 2.0) < 2) return;
-      const bool sampled = stats.texels[atlas.first(t) + std::uint32_t(k)].count > 0;
-      if (px->x() < frame.cols / 2.0) ++left, left_sampled += sampled;
-      else ++right, right_sampled += sampled;
-    });
-  }
+  ForEachTexelInFrame(model, col, 0, [&](std::uint32_t texel, const Eigen::Vector3f&, const Eigen::Vector2d& px) {
+    if (std::abs(px.x() - frame.cols / 2.0) < 2) return;
+    const bool sampled = stats.texels[texel].count > 0;
+    if (px.x() < frame.cols / 2.0) ++left, left_sampled += sampled;
+    else ++right, right_sampled += sampled;
+  });
   ASSERT_GT(left, 1000);
   ASSERT_GT(right, 1000);
   EXPECT_EQ(left_sampled, 0);
