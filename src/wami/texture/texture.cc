@@ -85,6 +85,7 @@ nlohmann::ordered_json TextureReport::ToJson() const {
   for (const auto& f : frames)
     fr.push_back({{"frame", f.frame_id}, {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
                   {"texels_seen", f.texels_seen}, {"fit_candidates", f.fit_candidates}, {"fit_texels", f.fit_texels}, {"fit_rms_grey", f.fit_rms},
+                  {"view_azimuth_deg", std::isfinite(f.view_azimuth_deg) ? nlohmann::ordered_json(f.view_azimuth_deg) : nlohmann::ordered_json()},
                   {"seconds", f.seconds}});
   j["frames"] = fr;
   return j;
@@ -126,12 +127,6 @@ void Summarise(const TextureModel& m, const TexelStats& s, TextureReport* r) {
 }
 
 }  // namespace
-
-double ViewAzimuthDeg(const Rigid3d& cam_from_world) {
-  // The optical axis in the world, reversed: from where the frame looks towards its camera.
-  const Eigen::Vector3d axis = cam_from_world.RotationMatrix().transpose() * Eigen::Vector3d::UnitZ();
-  return std::atan2(-axis.x(), -axis.y()) * 180.0 / M_PI;
-}
 
 TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, const CameraSet& cameras,
                            const TriangleMesh& mesh_crs, std::unique_ptr<TextureModel> existing, TextureReport* report,

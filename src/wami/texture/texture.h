@@ -84,10 +84,6 @@ struct TexturedModel {
   TexturedSurface surface() const { return {&model->atlas(), &stats, model->skirt_face_flags().empty() ? nullptr : &model->skirt_face_flags()}; }
 };
 
-// The direction a frame looks from: the azimuth of its camera seen along its optical axis reversed, degrees
-// clockwise from grid north (world y), in (-180, 180]. A camera south of what it looks at: 180.
-double ViewAzimuthDeg(const Rigid3d& cam_from_world);
-
 // Builds a model from the mesh (CRS coordinates; shifted into the world frame here), or adds this
 // collection's frames to `existing` (frames it already holds are skipped). Frames without a camera are
 // skipped with a warning. `holdout` frames are left out (for evaluation).

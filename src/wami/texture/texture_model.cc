@@ -17,6 +17,13 @@
 #include "wami/texture/render.h"
 
 namespace wami {
+
+double ViewAzimuthDeg(const Rigid3d& cam_from_world) {
+  // The optical axis in the world, reversed: from where the frame looks towards its camera.
+  const Eigen::Vector3d axis = cam_from_world.RotationMatrix().transpose() * Eigen::Vector3d::UnitZ();
+  return std::atan2(-axis.x(), -axis.y()) * 180.0 / M_PI;
+}
+
 namespace {
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
@@ -164,6 +171,7 @@ FrameObservation TextureModel::AddFrame(std::int64_t frame_id, const cv::Mat& im
   WAMI_CHECK(exclude.empty() || (exclude.type() == CV_8U && exclude.size() == grey.size()));
   FrameObservation obs;
   obs.frame_id = frame_id;
+  obs.view_azimuth_deg = ViewAzimuthDeg(cam_from_world);
 
   const cv::Mat range = RenderPerspective(scene, {}, rays, cam_from_world, {false, false}, arena).range;
   const Eigen::Matrix3d R = cam_from_world.RotationMatrix();
@@ -333,7 +341,7 @@ TexelStats TextureModel::Stats(int fill_passes, tbb::task_arena& arena) const {
 namespace {
 
 constexpr char kMagic[8] = {'W', 'A', 'M', 'I', 'T', 'E', 'X', '1'};
-constexpr std::uint32_t kVersion = 2;  // 2: the ground skirt's vertex range after the texel count
+constexpr std::uint32_t kVersion = 3;  // 2: the ground skirt's vertex range after the texel count; 3: frames' view azimuths
 
 template <class T>
 void Put(std::string& out, const T& v) {
@@ -392,6 +400,7 @@ void TextureModel::Save(const std::filesystem::path& path) const {
   for (const FrameObservation& f : frames_) {
     Put(out, f.frame_id), Put(out, f.gain), Put(out, f.offset), Put(out, std::uint8_t(f.normalised));
     Put(out, f.texels_seen), Put(out, f.fit_candidates), Put(out, f.fit_texels), Put(out, f.fit_rms), Put(out, f.seconds);
+    Put(out, f.view_azimuth_deg);
   }
   PutVector(out, count_);
   PutVector(out, bins_);
@@ -405,7 +414,7 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
   if (std::memcmp(bytes.data(), kMagic, 8) != 0) throw FileError(path.string(), "not a wami texture model (bad magic)");
   in.pos = 8;
   const auto version = in.Get<std::uint32_t>("header");
-  if (version != 1 && version != kVersion)
+  if (version < 1 || version > kVersion)
     throw FileError(path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
   TextureModel m;
   const auto texel_size = in.Get<double>("header");
@@ -446,6 +455,11 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
     f.texels_seen = in.Get<std::uint32_t>("frames"), f.fit_candidates = in.Get<std::uint32_t>("frames");
     f.fit_texels = in.Get<std::uint32_t>("frames");
     f.fit_rms = in.Get<double>("frames"), f.seconds = in.Get<double>("frames");
+    if (version >= 3) {
+      f.view_azimuth_deg = in.Get<double>("frames");
+      if (!(std::isnan(f.view_azimuth_deg) || std::abs(f.view_azimuth_deg) <= 360))
+        throw FileError(path.string(), fmt::format("texture model: frame {} has a view azimuth of {} degrees", f.frame_id, f.view_azimuth_deg));
+    }
     m.frames_.push_back(f);
   }
   in.GetVector(m.count_, nt, "counts");

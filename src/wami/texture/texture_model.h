@@ -22,6 +22,7 @@
 #include <array>
 #include <cstdint>
 #include <filesystem>
+#include <limits>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -56,7 +57,13 @@ struct FrameObservation {
   std::uint32_t fit_texels = 0;      // of those, the fit's inliers
   double fit_rms = 0;           // grey levels, inliers of the fit
   double seconds = 0;
+  double view_azimuth_deg = std::numeric_limits<double>::quiet_NaN();  // ViewAzimuthDeg of its camera (NaN: a model
+                                                                         // saved before 2026-12-24 did not keep it)
 };
+
+// The direction a frame looks from: the azimuth of its camera seen along its optical axis reversed, degrees
+// clockwise from grid north (world y), in (-180, 180]. A camera south of what it looks at: 180.
+double ViewAzimuthDeg(const Rigid3d& cam_from_world);
 
 class TextureModel {
  public:
@@ -94,8 +101,8 @@ class TextureModel {
   std::string crs;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
 
-  // Binary file "WAMITEX1" (docs/texture.md): mesh, skirt range, atlas, frames, counts and histograms; atomic
-  // write. Version 1 files (no skirt) still load.
+  // Binary file "WAMITEX1" (docs/texture.md): mesh, skirt range, atlas, frames (with their view azimuths),
+  // counts and histograms; atomic write. Version 1 (no skirt) and 2 (no view azimuths) files still load.
   void Save(const std::filesystem::path& path) const;
   // Throws FileError naming the file on a wrong magic or version, truncation or inconsistent counts.
   static TextureModel Load(const std::filesystem::path& path);

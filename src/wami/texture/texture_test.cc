@@ -291,17 +291,40 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
       EXPECT_EQ(a.texels[i].median, b.texels[i].median);
     }
   }
+  for (int k = 0; k < 3; ++k) EXPECT_DOUBLE_EQ(back.frames()[k].view_azimuth_deg, ViewAzimuthDeg(col.poses[k])) << k;
   const std::string bytes = testing::ReadBytes(dir / "m.bin");
+  const std::size_t range_at = 8 + 4 + 8 + 4 + model.crs.size() + 24 + 24;
+  auto set_version = [](std::string& file, std::uint32_t version) { std::memcpy(&file[8], &version, 4); };
+  // Version 2 (before the view azimuths): each frame's record ends 8 bytes sooner.
+  std::string v2 = bytes.substr(0, range_at + 8 + 8 + model.vertices().size() * 12 + model.faces().size() * 13 + 4);
+  const std::size_t frame_record = 53;
+  for (int k = 0; k < 3; ++k) v2 += bytes.substr(v2.size() + 8 * std::size_t(k), frame_record);
+  v2 += bytes.substr(v2.size() + 8 * 3);
+  set_version(v2, 2);
+  testing::WriteBytes(dir / "v2.bin", v2);
+  {
+    const TextureModel old = TextureModel::Load(dir / "v2.bin");
+    ASSERT_EQ(old.frames().size(), 3u);
+    EXPECT_TRUE(std::isnan(old.frames()[1].view_azimuth_deg));
+    EXPECT_DOUBLE_EQ(old.frames()[1].fit_rms, model.frames()[1].fit_rms);
+    EXPECT_EQ(old.Quantile(100, 0.5f), model.Quantile(100, 0.5f));
+  }
   {
     // A version 1 file (before the ground skirt: no skirt range in the header) still loads.
-    const std::size_t range_at = 8 + 4 + 8 + 4 + model.crs.size() + 24 + 24;
-    std::string v1 = bytes.substr(0, range_at) + bytes.substr(range_at + 8);
-    const std::uint32_t one = 1;
-    std::memcpy(&v1[8], &one, 4);
+    std::string v1 = v2.substr(0, range_at) + v2.substr(range_at + 8);
+    set_version(v1, 1);
     testing::WriteBytes(dir / "v1.bin", v1);
     const TextureModel old = TextureModel::Load(dir / "v1.bin");
     EXPECT_EQ(old.skirt_faces(), 0u);
     EXPECT_EQ(old.faces().size(), model.faces().size());
+  }
+  {
+    // A view azimuth that no camera gives is a damaged file.
+    std::string bad = bytes;
+    const double wild = 1e9;
+    std::memcpy(&bad[range_at + 16 + model.vertices().size() * 12 + model.faces().size() * 13 + 4 + frame_record], &wild, 8);
+    testing::WriteBytes(dir / "azimuth.bin", bad);
+    EXPECT_THROW(TextureModel::Load(dir / "azimuth.bin"), FileError);
   }
   testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
   EXPECT_THROW(TextureModel::Load(dir / "short.bin"), FileError);
