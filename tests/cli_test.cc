@@ -9,6 +9,10 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <tuple>
+#include <algorithm>
+#include <cmath>
+#include <cstring>
 
 #include "wami/core/testing.h"
 #include "wami/io/cameras_io.h"
@@ -415,6 +419,47 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
            " --learn true --overlay_every 0 --out " + learned.path().string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(r.out)["frames_processed"], summary["frames_processed"]);
+  // Models learned from different directions: each frame is searched with the one learned most from its
+  // own. The two halves of the arc, each textured from its own frames, beside the model of all of them.
+  {
+    std::vector<double> az;
+    const auto tex_report = nlohmann::json::parse(wami::testing::ReadBytes(tex / "texture_report.json"));
+    for (const auto& f : tex_report["frames"])
+      az.push_back(f["view_azimuth_deg"].get<double>());
+    ASSERT_EQ(az.size(), 12u);
+    for (double& a : az) a = az[0] + std::remainder(a - az[0], 360.0);  // unwrapped along the arc
+    std::sort(az.begin(), az.end());
+    TempDir first, second, chosen;
+    for (const auto& [dir, lo, hi] : {std::tuple{&first, az[0], az[5]}, std::tuple{&second, az[6], az[11]}}) {
+      ASSERT_EQ(Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+                     " --view_azimuth_deg " + std::to_string((lo + hi) / 2) + " --view_halfwidth_deg " +
+                     std::to_string((hi - lo) / 2 + 0.2) + " --out " + dir->path().string()).exit_code, 0);
+    }
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " " + first.path().string() +
+             " " + second.path().string() + " --models.view_halfwidth_deg 2 --models.min_view_frames 1 --overlay_every 0 --out " +
+             chosen.path().string());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["frames_per_model"], nlohmann::json::parse("[0, 6, 6]"));
+    double last_of_first = -1e9, first_of_second = 1e9;
+    const auto chosen_report = nlohmann::json::parse(wami::testing::ReadBytes(chosen / "detect_report.json"));
+    for (const auto& f : chosen_report["frames"]) {
+      const double a = az[0] + std::remainder(f["view_azimuth_deg"].get<double>() - az[0], 360.0);
+      (f["model"] == 1 ? last_of_first : first_of_second) = f["model"] == 1 ? std::max(last_of_first, a) : std::min(first_of_second, a);
+    }
+    EXPECT_LT(last_of_first, first_of_second);
+    // A model of another scene (its origin moved) is refused, naming it.
+    std::string bytes = wami::testing::ReadBytes(first / "texture_model.bin");
+    std::uint32_t crs_len;
+    std::memcpy(&crs_len, &bytes[20], 4);
+    const double moved = 1e5;
+    std::memcpy(&bytes[24 + crs_len], &moved, 8);
+    wami::testing::WriteBytes(first / "texture_model.bin", bytes);
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " " + first.path().string() +
+             " --overlay_every 0 --out " + (chosen / "again").string());
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_NE(r.err.find("texture model 1 has another CRS or origin"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(chosen / "again" / "detections.geojson"));
+  }
   // The 2D baseline needs no model.
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +
            out2d.path().string());

@@ -289,7 +289,8 @@ int main(int argc, char** argv) {
   AddOptionFields(texture, texture_options);
 
   wami::DetectOptions detect_options;
-  std::string detect_dataset, detect_cameras, detect_model, detect_out;
+  std::string detect_dataset, detect_cameras, detect_out;
+  std::vector<std::string> detect_models;
   int detect_threads = 0;
   CLI::App* detect = app.add_subcommand(
       "detect", "moving target detection with 3D parallax mitigation: every frame against the textured model\n"
@@ -298,7 +299,10 @@ int main(int argc, char** argv) {
   detect->allow_config_extras(CLI::config_extras_mode::error);
   detect->add_option("dataset", detect_dataset, "dataset folder or dataset.json")->required();
   detect->add_option("--cameras", detect_cameras, "camera file (wami calibrate's cameras.json)")->required();
-  detect->add_option("--model", detect_model, "texture model (wami texture's folder or texture_model.bin); needed by --method 3d");
+  detect->add_option("--model", detect_models,
+                     "texture model (wami texture's folder or texture_model.bin); needed by --method 3d. Several (models of one "
+                     "scene learned from different directions): each frame is searched with the one learned most from its direction")
+      ->take_all();
   detect->add_option("--out", detect_out, "output folder")->required();
   detect->add_option("--threads", detect_threads, "worker threads, 0 = all cores");
   AddOptionFields(detect, detect_options);
@@ -427,17 +431,18 @@ int main(int argc, char** argv) {
     }
     if (*detect) {
       detect_options.Check();
-      if (detect_options.method == "3d" && detect_model.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
+      if (detect_options.method == "3d" && detect_models.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
       const wami::Dataset ds = wami::ReadDataset(detect_dataset);
       const wami::CameraSet cams = wami::ReadCameraSet(detect_cameras);
-      wami::TexturedModel model;
-      if (!detect_model.empty()) {
-        std::filesystem::path p = detect_model;
+      std::vector<wami::TexturedModel> models;
+      for (const std::string& m : detect_models) {
+        std::filesystem::path p = m;
         if (std::filesystem::is_directory(p)) p /= "texture_model.bin";
-        model = wami::LoadTexturedModel(p, 8, detect_threads);
+        models.push_back(wami::LoadTexturedModel(p, 8, detect_threads));
       }
-      const wami::DetectResult result =
-          wami::Detect(detect_options, ds, cams, model.model ? &model : nullptr, detect_out, detect_threads);
+      std::vector<wami::TexturedModel*> model_ptrs;
+      for (wami::TexturedModel& m : models) model_ptrs.push_back(&m);
+      const wami::DetectResult result = wami::Detect(detect_options, ds, cams, model_ptrs, detect_out, detect_threads);
       wami::WriteDetections(detect_out, ds, result);
       nlohmann::ordered_json summary = result.report.ToJson();
       summary.erase("frames");  // per frame: detect_report.json

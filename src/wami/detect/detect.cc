@@ -36,6 +36,34 @@ void DetectOptions::Check() const {
   track.Check();
   model.Check();
   baseline.Check();
+  models.Check();
+}
+
+void ModelChoiceOptions::Check() const {
+  if (!(view_halfwidth_deg > 0 && view_halfwidth_deg <= 180))
+    throw InvalidOption(fmt::format("detect: models.view_halfwidth_deg must be in (0, 180], got {}", view_halfwidth_deg));
+  if (min_view_frames < 1) throw InvalidOption(fmt::format("detect: models.min_view_frames must be >= 1, got {}", min_view_frames));
+}
+
+std::size_t ChooseModelForView(const std::vector<std::vector<double>>& model_azimuths_deg, double azimuth_deg,
+                               const ModelChoiceOptions& options) {
+  WAMI_CHECK(!model_azimuths_deg.empty());
+  std::size_t best_specific = model_azimuths_deg.size(), most = 0;
+  double best_share = -1;
+  std::size_t most_within = 0;
+  for (std::size_t m = 0; m < model_azimuths_deg.size(); ++m) {
+    const std::vector<double>& az = model_azimuths_deg[m];
+    // NaN compares false: frames of unknown direction count in the share's denominator only.
+    const std::size_t within = std::size_t(std::count_if(az.begin(), az.end(), [&](double a) {
+      return std::abs(std::remainder(a - azimuth_deg, 360.0)) <= options.view_halfwidth_deg;
+    }));
+    if (within > most_within) most_within = within, most = m;
+    if (within >= std::size_t(options.min_view_frames)) {
+      const double share = double(within) / double(az.size());
+      if (share > best_share) best_share = share, best_specific = m;
+    }
+  }
+  return best_specific < model_azimuths_deg.size() ? best_specific : most;
 }
 
 nlohmann::ordered_json DetectReport::ToJson() const {
@@ -52,6 +80,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["render_seconds"] = render_seconds;
   j["megapixels"] = megapixels;
   j["megapixels_per_second"] = megapixels_per_second;
+  if (!frames_per_model.empty()) j["frames_per_model"] = frames_per_model;
   j["warnings"] = warnings;
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
@@ -61,6 +90,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
                                 {"seconds", f.seconds}, {"render_seconds", f.render_seconds}};
+    if (f.model >= 0) x["model"] = f.model, x["view_azimuth_deg"] = f.view_azimuth_deg;
     if (!f.skipped.empty()) x["skipped"] = f.skipped;
     fr.push_back(x);
   }
@@ -170,12 +200,21 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& requested, const std::
   return out;
 }
 
-DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const CameraSet& cameras, TexturedModel* model,
-                    const std::filesystem::path& out, int threads) {
+DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const CameraSet& cameras,
+                    const std::vector<TexturedModel*>& models, const std::filesystem::path& out, int threads) {
   requested.Check();
   DetectOptions options = requested;
   const bool three_d = options.method == "3d";
-  if (three_d && (!model || !model->model)) throw Error("detect: the 3d method needs a texture model (wami texture)");
+  if (three_d && (models.empty() || std::any_of(models.begin(), models.end(), [](const TexturedModel* m) { return !m || !m->model; })))
+    throw Error("detect: the 3d method needs a texture model (wami texture)");
+  // The view azimuths each model learned from (updated as it learns), to choose one per frame.
+  std::vector<std::vector<double>> model_azimuths;
+  for (std::size_t m = 0; three_d && m < models.size(); ++m) {
+    if ((models[m]->model->origin - models[0]->model->origin).norm() > 1e-6 || models[m]->model->crs != models[0]->model->crs)
+      throw Error(fmt::format("detect: texture model {} has another CRS or origin than model 0; give models of one scene", m));
+    model_azimuths.emplace_back();
+    for (const FrameObservation& f : models[m]->model->frames()) model_azimuths.back().push_back(f.view_azimuth_deg);
+  }
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   DetectResult result;
   DetectReport& rep = result.report;
@@ -188,7 +227,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
 
   // Everything runs in the frame of the model (3d) or of the cameras (2d); detections are reported in the
   // dataset's world frame.
-  const Eigen::Vector3d work_origin = three_d ? model->model->origin : cameras.origin;
+  const Eigen::Vector3d work_origin = three_d ? models[0]->model->origin : cameras.origin;
   const Eigen::Vector3d to_dataset = work_origin - ds.origin;
   std::vector<std::pair<const FrameRecord*, Rigid3d>> frames;
   std::vector<std::size_t> missing;
@@ -233,7 +272,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   }
   const RayGrid rays(cameras.intrinsics);
   Baseline2d baseline(options.baseline);
-  int learned_since_stats = 0;
+  std::vector<int> learned_since_stats(models.size(), 0);
+  if (three_d) rep.frames_per_model.assign(models.size(), 0);
   MoverConfirmation confirm(options);
   // Overlays wait until the tracks through their frame can have been confirmed.
   const int overlay_delay = MoverTracker::MaxReportDelayFrames(options.track);
@@ -280,7 +320,11 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<Detection> dets;
     cv::Mat range, changed;
+    TexturedModel* model = nullptr;
     if (three_d) {
+      fr.view_azimuth_deg = ViewAzimuthDeg(pose);
+      fr.model = int(models.size() == 1 ? 0 : ChooseModelForView(model_azimuths, fr.view_azimuth_deg, options.models));
+      model = models[std::size_t(fr.model)];
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       cv::Mat grey;
@@ -309,7 +353,9 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     fr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (three_d && options.learn) {
       model->model->AddFrame(rec.id, image, rays, pose, *model->scene, TextureSampling{}, arena, changed);
-      if (++learned_since_stats >= 10) model->stats = model->model->Stats(8, arena), learned_since_stats = 0;
+      model_azimuths[std::size_t(fr.model)].push_back(fr.view_azimuth_deg);
+      int& since = learned_since_stats[std::size_t(fr.model)];
+      if (++since >= 10) model->stats = model->model->Stats(8, arena), since = 0;
     }
     for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.threshold;
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
@@ -320,6 +366,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));
     if (fr.skipped.empty()) {
+      if (three_d) ++rep.frames_per_model[std::size_t(fr.model)];
       rep.seconds += fr.seconds, rep.render_seconds += fr.render_seconds;
       rep.megapixels += grey8.total() / 1e6;
     }

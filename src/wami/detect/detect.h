@@ -27,6 +27,23 @@
 
 namespace wami {
 
+// Several texture models of one scene (3d), each learned from frames looking from some directions (the
+// view azimuths its frames recorded): a frame is searched with the one learned most from its own direction,
+// since a model predicts a reconstruction's faults (a fattened roof edge, ground the mesh lacks) the way
+// they look from the directions it was learned from.
+struct ModelChoiceOptions {
+  double view_halfwidth_deg = 45;  // a model's frames within this of a frame's view azimuth are learned from its direction
+  int min_view_frames = 30;        // a model needs this many of them to be chosen for being specific to the direction
+  void Check() const;
+};
+
+// Which of the models (each the view azimuths of its frames, degrees; NaN: unknown) searches a frame looking
+// from `azimuth_deg`: of those with at least min_view_frames frames within view_halfwidth_deg of it, the one
+// in which they are the largest share of its frames (learned most specifically from that direction); when
+// none has that many, the one with the most (ties: the first). Never empty input.
+std::size_t ChooseModelForView(const std::vector<std::vector<double>>& model_azimuths_deg, double azimuth_deg,
+                               const ModelChoiceOptions& options);
+
 struct DetectOptions {
   std::string method = "3d";    // 3d: against the textured model; 2d: homography + median background baseline
   int frame_step = 1;           // every n-th frame with a camera
@@ -42,6 +59,7 @@ struct DetectOptions {
   TrackOptions track;
   ModelChangeOptions model;
   Baseline2dOptions baseline;
+  ModelChoiceOptions models;
   template <class V>
   void VisitFields(V& v) {
     v("method", method, "3d (textured model) or 2d (homography + median background baseline)");
@@ -98,6 +116,8 @@ struct DetectOptions {
     v("model.filled_spread_factor", model.filled_spread_factor, "3d: sigma factor on texels filled from neighbours");
     v("model.guessed_spread_factor", model.guessed_spread_factor, "3d: sigma factor on the ground skirt's texels (beyond the mesh)");
     v("model.fit_samples", model.fit_samples, "3d: about this many evenly strided pixels feed the gain/offset fit");
+    v("models.view_halfwidth_deg", models.view_halfwidth_deg, "3d, several models: a model's frames within this of a frame's view azimuth are learned from its direction, deg");
+    v("models.min_view_frames", models.min_view_frames, "3d, several models: a model needs this many such frames to be chosen as the direction's own");
     v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
     v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");
     v("baseline.ransac_px", baseline.ransac_px, "2d: homography RANSAC threshold, px");
@@ -118,6 +138,8 @@ struct FrameReport {
   bool normalised = false;
   double seconds = 0, render_seconds = 0;  // detection (render, change, blobs, tracking; not reading or learning); its render
   std::string skipped;  // why nothing was detected in it ("" when processed)
+  int model = -1;       // 3d: index of the texture model that searched it
+  double view_azimuth_deg = 0;  // the direction it looked from (ViewAzimuthDeg)
 };
 
 struct DetectReport {
@@ -128,6 +150,7 @@ struct DetectReport {
   std::size_t candidates = 0, tracks = 0;  // before tracking; confirmed mover tracks
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
+  std::vector<std::size_t> frames_per_model;  // 3d: frames each texture model searched
   nlohmann::ordered_json ToJson() const;
 };
 
@@ -163,10 +186,15 @@ DetectOptions TrackingForFrameTimes(const DetectOptions& options, std::vector<do
 std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::vector<Detection>& candidates,
                                      const std::map<std::int64_t, double>& frame_times, std::vector<Track>* tracks = nullptr);
 
-// Streams the frames in order. `model` is required for the 3D method (and updated when options.learn).
-// Overlays go under out/overlays when out is not empty.
+// Streams the frames in order. The 3D method needs at least one model (the one chosen for a frame is
+// updated when options.learn); several must share their origin (one scene), and each frame is searched
+// with ChooseModelForView's. Overlays go under out/overlays when out is not empty.
 DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const CameraSet& cameras,
-                    TexturedModel* model, const std::filesystem::path& out, int threads = 0);
+                    const std::vector<TexturedModel*>& models, const std::filesystem::path& out, int threads = 0);
+inline DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const CameraSet& cameras,
+                           TexturedModel* model, const std::filesystem::path& out, int threads = 0) {
+  return Detect(options, dataset, cameras, model ? std::vector<TexturedModel*>{model} : std::vector<TexturedModel*>{}, out, threads);
+}
 
 // detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,
 // class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity, track), detections.csv (same

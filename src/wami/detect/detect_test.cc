@@ -441,6 +441,31 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
   for (const Detection& d : tracked) EXPECT_LT(d.world.y(), 1.0);
 }
 
+TEST(ChooseModelForView, TakesTheModelLearnedMostFromTheFramesDirection) {
+  // An all-round orbit (60 frames, 6 deg apart), a pass looking from the north (41 frames, -40..40 deg) and
+  // one from the east (50..130 deg).
+  std::vector<double> orbit, north, east;
+  for (int k = 0; k < 60; ++k) orbit.push_back(std::remainder(6.0 * k, 360.0));
+  for (int a = -40; a <= 40; a += 2) north.push_back(a), east.push_back(a + 90);
+  const std::vector<std::vector<double>> models = {orbit, north, east};
+  ModelChoiceOptions o;  // 45 deg, 30 frames
+  EXPECT_EQ(ChooseModelForView(models, 0, o), 1u);
+  EXPECT_EQ(ChooseModelForView(models, 350, o), 1u);  // azimuths wrap
+  EXPECT_EQ(ChooseModelForView(models, 95, o), 2u);
+  EXPECT_EQ(ChooseModelForView(models, -95, o), 0u);  // neither pass saw the west: the orbit has the most
+  // At 45 deg each pass has 21 frames within 45 deg, too few to be the direction's own: the most wins,
+  // the first of a tie.
+  EXPECT_EQ(ChooseModelForView(models, 45, o), 1u);
+  o.min_view_frames = 20;
+  EXPECT_EQ(ChooseModelForView(models, 180, o), 0u);  // the orbit's 15 frames: none qualifies, it has the most
+  o.min_view_frames = 10;
+  EXPECT_EQ(ChooseModelForView(models, 180, o), 0u);  // now the orbit qualifies alone
+  // A model saved before view azimuths were kept (NaN) is chosen only when no model saw the direction.
+  const std::vector<std::vector<double>> with_old = {std::vector<double>(80, std::nan("")), north};
+  EXPECT_EQ(ChooseModelForView(with_old, 0, ModelChoiceOptions{}), 1u);
+  EXPECT_EQ(ChooseModelForView(with_old, 180, ModelChoiceOptions{}), 0u);
+}
+
 TEST(DetectOptions, CheckNamesTheBadField) {
   // The message names the field that is out of bounds.
   const auto names = [](void (*set)(DetectOptions&), const char* field) { testing::ExpectCheckRejects<DetectOptions>(field, set); };
@@ -457,6 +482,8 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
   names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits
   names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
+  names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
+  names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");
 }
 
 }  // namespace
