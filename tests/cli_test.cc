@@ -457,8 +457,43 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " " + first.path().string() +
              " --overlay_every 0 --out " + (chosen / "again").string());
     EXPECT_EQ(r.exit_code, 1);
-    EXPECT_NE(r.err.find("texture model 1 has another CRS or origin"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("texture model 1 (" + (first / "texture_model.bin").string() + ") has another CRS or origin"), std::string::npos) << r.err;
     EXPECT_FALSE(fs::exists(chosen / "again" / "detections.geojson"));
+  }
+  // View-sector models made in one run (36 sectors of 10 deg: the arc's 17 deg fall in three), found by
+  // detect beside the model; with one model in memory at a time, each switch reads the next one again.
+  {
+    TempDir sectors, chosen;
+    r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+             " --view_sectors 36 --out " + sectors.path().string());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    int files = 0;
+    const auto texture_report = nlohmann::json::parse(r.out);
+    for (const auto& v : texture_report["view_sectors"]) {
+      const bool has_frames = v["frames"].get<int>() > 0;
+      const std::string file = v["file"];
+      EXPECT_EQ(!file.empty(), has_frames) << v.dump();
+      if (has_frames) EXPECT_TRUE(fs::exists(sectors / file)) << v.dump();
+      EXPECT_NEAR(v["halfwidth_deg"].get<double>(), 10.0, 1e-9);
+      files += has_frames;
+    }
+    EXPECT_GE(files, 2);
+    EXPECT_LE(files, 4);
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + sectors.path().string() +
+             " --models.view_halfwidth_deg 3 --models.min_view_frames 1 --models.max_loaded 1 --overlay_every 0 --out " +
+             chosen.path().string());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const auto report = nlohmann::json::parse(wami::testing::ReadBytes(chosen / "detect_report.json"));
+    ASSERT_EQ(report["frames_per_model"].size(), std::size_t(1 + files));
+    EXPECT_EQ(report["frames_per_model"][0], 0);  // the all-round model is never the most specific
+    int switches = 0, previous = -1;
+    for (const auto& f : report["frames"]) switches += f["model"].get<int>() != previous, previous = f["model"];
+    EXPECT_GE(switches, 2);
+    EXPECT_EQ(report["model_loads"], switches);
+    r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
+             " --view_sectors 1 --out " + (chosen / "one").string());
+    EXPECT_EQ(r.exit_code, 2);
+    EXPECT_NE(r.err.find("view_sectors"), std::string::npos) << r.err;
   }
   // The 2D baseline needs no model.
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +

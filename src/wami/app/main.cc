@@ -300,8 +300,9 @@ int main(int argc, char** argv) {
   detect->add_option("dataset", detect_dataset, "dataset folder or dataset.json")->required();
   detect->add_option("--cameras", detect_cameras, "camera file (wami calibrate's cameras.json)")->required();
   detect->add_option("--model", detect_models,
-                     "texture model (wami texture's folder or texture_model.bin); needed by --method 3d. Several (models of one "
-                     "scene learned from different directions): each frame is searched with the one learned most from its direction")
+                     "texture model (wami texture's folder, with its view-sector models if any, or a texture_model.bin); needed by "
+                     "--method 3d. Several (models of one scene learned from different directions): each frame is searched with "
+                     "the one learned most from its direction")
       ->take_all();
   detect->add_option("--out", detect_out, "output folder")->required();
   detect->add_option("--threads", detect_threads, "worker threads, 0 = all cores");
@@ -422,9 +423,11 @@ int main(int argc, char** argv) {
       wami::TriangleMesh mesh;
       if (!texture_model.empty()) existing = std::make_unique<wami::TextureModel>(wami::TextureModel::Load(texture_model));
       else mesh = wami::ReadMesh(texture_mesh);
+      if (texture_options.view_sectors != 0 && existing) throw wami::InvalidOption("texture: view_sectors needs --mesh (it builds new models)");
       wami::TextureReport report;
       const wami::TexturedModel textured =
           wami::BuildTexture(texture_options, ds, cams, mesh, std::move(existing), &report, texture_threads);
+      wami::WriteViewSectors(texture_options, ds, cams, mesh, texture_out, &report, texture_threads);
       wami::WriteTexture(texture_out, texture_options, textured, report, texture_threads);
       std::cout << report.ToJson().dump(2) << "\n";
       return 0;
@@ -434,15 +437,10 @@ int main(int argc, char** argv) {
       if (detect_options.method == "3d" && detect_models.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
       const wami::Dataset ds = wami::ReadDataset(detect_dataset);
       const wami::CameraSet cams = wami::ReadCameraSet(detect_cameras);
-      std::vector<wami::TexturedModel> models;
-      for (const std::string& m : detect_models) {
-        std::filesystem::path p = m;
-        if (std::filesystem::is_directory(p)) p /= "texture_model.bin";
-        models.push_back(wami::LoadTexturedModel(p, 8, detect_threads));
-      }
-      std::vector<wami::TexturedModel*> model_ptrs;
-      for (wami::TexturedModel& m : models) model_ptrs.push_back(&m);
-      const wami::DetectResult result = wami::Detect(detect_options, ds, cams, model_ptrs, detect_out, detect_threads);
+      std::vector<wami::DetectModel> models;
+      for (const std::string& m : detect_models)
+        for (const std::filesystem::path& p : wami::TextureModelFiles(m)) models.push_back(wami::DetectModel::FromFile(p));
+      const wami::DetectResult result = wami::Detect(detect_options, ds, cams, std::move(models), detect_out, detect_threads);
       wami::WriteDetections(detect_out, ds, result);
       nlohmann::ordered_json summary = result.report.ToJson();
       summary.erase("frames");  // per frame: detect_report.json

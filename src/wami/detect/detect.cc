@@ -5,11 +5,14 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <charconv>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 #include <deque>
 #include <map>
+#include <memory>
+#include <string_view>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -43,6 +46,41 @@ void ModelChoiceOptions::Check() const {
   if (!(view_halfwidth_deg > 0 && view_halfwidth_deg <= 180))
     throw InvalidOption(fmt::format("detect: models.view_halfwidth_deg must be in (0, 180], got {}", view_halfwidth_deg));
   if (min_view_frames < 1) throw InvalidOption(fmt::format("detect: models.min_view_frames must be >= 1, got {}", min_view_frames));
+  if (max_loaded < 1) throw InvalidOption(fmt::format("detect: models.max_loaded must be >= 1, got {}", max_loaded));
+}
+
+DetectModel DetectModel::Of(TexturedModel* model) {
+  WAMI_CHECK(model && model->model);
+  DetectModel m;
+  m.loaded = model;
+  m.summary = {model->model->crs, model->model->origin, model->model->frames()};
+  return m;
+}
+
+DetectModel DetectModel::FromFile(const std::filesystem::path& path) {
+  DetectModel m;
+  m.path = path;
+  m.summary = TextureModel::ReadSummary(path);
+  return m;
+}
+
+std::vector<std::filesystem::path> TextureModelFiles(const std::filesystem::path& path) {
+  if (!std::filesystem::is_directory(path)) return {path};
+  std::vector<std::filesystem::path> out = {path / "texture_model.bin"};
+  std::vector<std::pair<int, std::filesystem::path>> sectors;
+  std::error_code ec;
+  for (const auto& entry : std::filesystem::directory_iterator(path, ec)) {
+    const std::string name = entry.path().filename().string();
+    const std::string_view prefix = "view_sector_", suffix = ".bin";
+    if (name.size() <= prefix.size() + suffix.size() || !name.starts_with(prefix) || !name.ends_with(suffix)) continue;
+    const std::string_view digits(name.data() + prefix.size(), name.size() - prefix.size() - suffix.size());
+    int k = 0;
+    const auto [end, err] = std::from_chars(digits.data(), digits.data() + digits.size(), k);
+    if (err == std::errc() && end == digits.data() + digits.size()) sectors.emplace_back(k, entry.path());
+  }
+  std::sort(sectors.begin(), sectors.end());
+  for (const auto& s : sectors) out.push_back(s.second);
+  return out;
 }
 
 std::size_t ChooseModelForView(const std::vector<std::vector<double>>& model_azimuths_deg, double azimuth_deg,
@@ -80,7 +118,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["render_seconds"] = render_seconds;
   j["megapixels"] = megapixels;
   j["megapixels_per_second"] = megapixels_per_second;
-  if (!frames_per_model.empty()) j["frames_per_model"] = frames_per_model;
+  if (!frames_per_model.empty()) j["frames_per_model"] = frames_per_model, j["model_loads"] = model_loads;
   j["warnings"] = warnings;
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
@@ -201,23 +239,48 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& requested, const std::
 }
 
 DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const CameraSet& cameras,
-                    const std::vector<TexturedModel*>& models, const std::filesystem::path& out, int threads) {
+                    std::vector<DetectModel> models, const std::filesystem::path& out, int threads) {
   requested.Check();
   DetectOptions options = requested;
   const bool three_d = options.method == "3d";
-  if (three_d && (models.empty() || std::any_of(models.begin(), models.end(), [](const TexturedModel* m) { return !m || !m->model; })))
-    throw Error("detect: the 3d method needs a texture model (wami texture)");
+  if (three_d && models.empty()) throw Error("detect: the 3d method needs a texture model (wami texture)");
   // The view azimuths each model learned from (updated as it learns), to choose one per frame.
   std::vector<std::vector<double>> model_azimuths;
   for (std::size_t m = 0; three_d && m < models.size(); ++m) {
-    if ((models[m]->model->origin - models[0]->model->origin).norm() > 1e-6 || models[m]->model->crs != models[0]->model->crs)
-      throw Error(fmt::format("detect: texture model {} has another CRS or origin than model 0; give models of one scene", m));
+    const TextureModelSummary& s = models[m].summary;
+    if ((s.origin - models[0].summary.origin).norm() > 1e-6 || s.crs != models[0].summary.crs)
+      throw Error(fmt::format("detect: texture model {}{} has another CRS or origin than model 0; give models of one scene", m,
+                              models[m].path.empty() ? "" : " (" + models[m].path.string() + ")"));
     model_azimuths.emplace_back();
-    for (const FrameObservation& f : models[m]->model->frames()) model_azimuths.back().push_back(f.view_azimuth_deg);
+    for (const FrameObservation& f : s.frames) model_azimuths.back().push_back(f.view_azimuth_deg);
   }
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   DetectResult result;
   DetectReport& rep = result.report;
+  // Models from files are read when first chosen; beyond models.max_loaded of them, the least recently
+  // chosen is dropped (not when learning: what it learned would be lost).
+  std::vector<std::unique_ptr<TexturedModel>> owned(models.size());
+  std::vector<std::int64_t> last_chosen(models.size(), -1);
+  auto model_at = [&](std::size_t m, std::int64_t frame_index) -> TexturedModel* {
+    last_chosen[m] = frame_index;
+    if (models[m].loaded) return models[m].loaded;
+    if (!owned[m]) {
+      for (;;) {
+        std::size_t held = 0, oldest = models.size();
+        for (std::size_t i = 0; i < owned.size(); ++i)
+          if (owned[i]) {
+            ++held;
+            if (oldest == models.size() || last_chosen[i] < last_chosen[oldest]) oldest = i;
+          }
+        if (options.learn || held < std::size_t(options.models.max_loaded) || oldest == models.size()) break;
+        owned[oldest].reset();
+      }
+      owned[m] = std::make_unique<TexturedModel>(LoadTexturedModel(models[m].path, 8, threads));
+      ++rep.model_loads;
+      if (models.size() > 1) spdlog::info("detect: texture model {} read ({})", m, models[m].path.string());
+    }
+    return owned[m].get();
+  };
   rep.method = options.method;
   if (!out.empty() && options.overlay_every > 0) {
     std::error_code ec;
@@ -227,7 +290,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
 
   // Everything runs in the frame of the model (3d) or of the cameras (2d); detections are reported in the
   // dataset's world frame.
-  const Eigen::Vector3d work_origin = three_d ? models[0]->model->origin : cameras.origin;
+  const Eigen::Vector3d work_origin = three_d ? models[0].summary.origin : cameras.origin;
   const Eigen::Vector3d to_dataset = work_origin - ds.origin;
   std::vector<std::pair<const FrameRecord*, Rigid3d>> frames;
   std::vector<std::size_t> missing;
@@ -324,7 +387,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     if (three_d) {
       fr.view_azimuth_deg = ViewAzimuthDeg(pose);
       fr.model = int(models.size() == 1 ? 0 : ChooseModelForView(model_azimuths, fr.view_azimuth_deg, options.models));
-      model = models[std::size_t(fr.model)];
+      model = model_at(std::size_t(fr.model), std::int64_t(k));
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       cv::Mat grey;

@@ -34,8 +34,23 @@ namespace wami {
 struct ModelChoiceOptions {
   double view_halfwidth_deg = 45;  // a model's frames within this of a frame's view azimuth are learned from its direction
   int min_view_frames = 30;        // a model needs this many of them to be chosen for being specific to the direction
+  int max_loaded = 2;              // models read from files held in memory at once (the least recently chosen is
+                                   // dropped and read again when chosen again; with learn, every one stays)
   void Check() const;
 };
+
+// A texture model for Detect: given loaded, or read from its file when a frame first chooses it.
+struct DetectModel {
+  TexturedModel* loaded = nullptr;  // used as given (and updated when learning); else `path` is read
+  std::filesystem::path path;       // texture_model.bin
+  TextureModelSummary summary;      // CRS, origin, frames (their view azimuths choose the model)
+  static DetectModel Of(TexturedModel* model);                  // model->model must be set
+  static DetectModel FromFile(const std::filesystem::path& path);  // reads only the summary now
+};
+
+// The models `wami detect --model PATH` means: PATH's texture_model.bin (PATH itself when a file), then the
+// view-sector models beside it (view_sector_*.bin, `wami texture --view_sectors`), in their sectors' order.
+std::vector<std::filesystem::path> TextureModelFiles(const std::filesystem::path& path);
 
 // Which of the models (each the view azimuths of its frames, degrees; NaN: unknown) searches a frame looking
 // from `azimuth_deg`: of those with at least min_view_frames frames within view_halfwidth_deg of it, the one
@@ -118,6 +133,7 @@ struct DetectOptions {
     v("model.fit_samples", model.fit_samples, "3d: about this many evenly strided pixels feed the gain/offset fit");
     v("models.view_halfwidth_deg", models.view_halfwidth_deg, "3d, several models: a model's frames within this of a frame's view azimuth are learned from its direction, deg");
     v("models.min_view_frames", models.min_view_frames, "3d, several models: a model needs this many such frames to be chosen as the direction's own");
+    v("models.max_loaded", models.max_loaded, "3d, several models: models read from files held in memory at once (all when learning)");
     v("baseline.history_frames", baseline.history_frames, "2d: frames in the median background");
     v("baseline.max_features", baseline.max_features, "2d: ORB features per frame");
     v("baseline.ransac_px", baseline.ransac_px, "2d: homography RANSAC threshold, px");
@@ -151,6 +167,7 @@ struct DetectReport {
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
   std::vector<std::size_t> frames_per_model;  // 3d: frames each texture model searched
+  std::size_t model_loads = 0;                // 3d: models read from their files (again after being dropped)
   nlohmann::ordered_json ToJson() const;
 };
 
@@ -190,10 +207,12 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& options, const std::ve
 // updated when options.learn); several must share their origin (one scene), and each frame is searched
 // with ChooseModelForView's. Overlays go under out/overlays when out is not empty.
 DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const CameraSet& cameras,
-                    const std::vector<TexturedModel*>& models, const std::filesystem::path& out, int threads = 0);
+                    std::vector<DetectModel> models, const std::filesystem::path& out, int threads = 0);
 inline DetectResult Detect(const DetectOptions& options, const Dataset& dataset, const CameraSet& cameras,
                            TexturedModel* model, const std::filesystem::path& out, int threads = 0) {
-  return Detect(options, dataset, cameras, model ? std::vector<TexturedModel*>{model} : std::vector<TexturedModel*>{}, out, threads);
+  std::vector<DetectModel> models;
+  if (model && model->model) models.push_back(DetectModel::Of(model));
+  return Detect(options, dataset, cameras, std::move(models), out, threads);
 }
 
 // detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,

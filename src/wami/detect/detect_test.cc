@@ -466,6 +466,20 @@ TEST(ChooseModelForView, TakesTheModelLearnedMostFromTheFramesDirection) {
   EXPECT_EQ(ChooseModelForView(with_old, 180, ModelChoiceOptions{}), 0u);
 }
 
+TEST(TextureModelFiles, AreTheModelThenItsViewSectorsInOrder) {
+  testing::TempDir dir;
+  for (const char* name : {"texture_model.bin", "view_sector_10.bin", "view_sector_2.bin", "view_sector_0.bin",
+                           "view_sector_x.bin", "view_sector_3.bin.tmp", "view_sector_.bin", "ortho.tif"})
+    testing::WriteBytes(dir / name, "x");
+  const std::vector<std::filesystem::path> files = TextureModelFiles(dir.path());
+  ASSERT_EQ(files.size(), 4u);
+  EXPECT_EQ(files[0].filename(), "texture_model.bin");
+  EXPECT_EQ(files[1].filename(), "view_sector_0.bin");
+  EXPECT_EQ(files[2].filename(), "view_sector_2.bin");
+  EXPECT_EQ(files[3].filename(), "view_sector_10.bin");
+  EXPECT_EQ(TextureModelFiles(dir / "texture_model.bin"), std::vector<std::filesystem::path>{dir / "texture_model.bin"});
+}
+
 TEST(DetectOptions, CheckNamesTheBadField) {
   // The message names the field that is out of bounds.
   const auto names = [](void (*set)(DetectOptions&), const char* field) { testing::ExpectCheckRejects<DetectOptions>(field, set); };
@@ -484,6 +498,7 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
   names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
   names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");
+  names([](DetectOptions& x) { x.models.max_loaded = 0; }, "models.max_loaded");
 }
 
 }  // namespace

@@ -53,6 +53,8 @@ void TextureOptions::Check() const {
   if (frame_step < 1) fail(fmt::format("frame_step must be >= 1, got {}", frame_step));
   if (!(view_azimuth_deg >= -360 && view_azimuth_deg <= 360)) fail(fmt::format("view_azimuth_deg must be in [-360, 360], got {}", view_azimuth_deg));
   if (!(view_halfwidth_deg > 0 && view_halfwidth_deg <= 180)) fail(fmt::format("view_halfwidth_deg must be in (0, 180], got {}", view_halfwidth_deg));
+  if (view_sectors != 0 && (view_sectors < 2 || view_sectors > 36)) fail(fmt::format("view_sectors must be 0 (none) or in [2, 36], got {}", view_sectors));
+  if (view_sectors != 0 && view_halfwidth_deg < 180) fail("view_sectors makes models of every direction; leave view_halfwidth_deg at 180");
   if (fill_passes < 0 || fill_passes > 1000) fail(fmt::format("fill_passes must be in [0, 1000], got {}", fill_passes));
   if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
   if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 85)) fail("oblique_elevation_deg must be in [5, 85]");
@@ -81,6 +83,12 @@ nlohmann::ordered_json TextureReport::ToJson() const {
   j["megapixels_per_second"] = megapixels_per_second;
   j["total_seconds"] = total_seconds;
   j["warnings"] = warnings;
+  if (!view_sectors.empty()) {
+    nlohmann::ordered_json vs = nlohmann::ordered_json::array();
+    for (const ViewSector& v : view_sectors)
+      vs.push_back({{"azimuth_deg", v.azimuth_deg}, {"halfwidth_deg", v.halfwidth_deg}, {"frames", v.frames}, {"file", v.file}});
+    j["view_sectors"] = vs;
+  }
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const auto& f : frames)
     fr.push_back({{"frame", f.frame_id}, {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -258,6 +266,39 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
                rep.frames.size(), rep.megapixels_per_second, 100 * rep.observed_area_fraction, 100 * rep.filled_area_fraction,
                rep.median_observations);
   return out;
+}
+
+void WriteViewSectors(const TextureOptions& options, const Dataset& ds, const CameraSet& cameras, const TriangleMesh& mesh_crs,
+                      const std::filesystem::path& out, TextureReport* report, int threads) {
+  options.Check();
+  const int n = options.view_sectors;
+  if (n == 0) return;
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw FileError(out.string(), "cannot create the folder: " + ec.message());
+  std::vector<double> azimuths;
+  std::vector<std::string> warnings;  // the main model's run reported them
+  for (const FrameWithCamera& f : FramesWithCameras(ds, cameras, "texture", &warnings)) azimuths.push_back(ViewAzimuthDeg(f.cam_from_world));
+  for (int k = 0; k < n; ++k) {
+    TextureOptions sector = options;
+    sector.view_sectors = 0;
+    sector.view_azimuth_deg = -180.0 + 360.0 * k / n;
+    sector.view_halfwidth_deg = std::min(180.0, 360.0 / n);
+    TextureReport::ViewSector row{sector.view_azimuth_deg, sector.view_halfwidth_deg, 0, ""};
+    row.frames = std::size_t(std::count_if(azimuths.begin(), azimuths.end(), [&](double a) {
+      return std::abs(std::remainder(a - sector.view_azimuth_deg, 360.0)) <= sector.view_halfwidth_deg;
+    }));
+    if (row.frames > 0) {
+      spdlog::info("texture: view sector {} of {}: {} frames within {:.1f} deg of azimuth {:.1f} deg", k + 1, n, row.frames,
+                   sector.view_halfwidth_deg, sector.view_azimuth_deg);
+      TextureReport sector_report;
+      const TexturedModel model = BuildTexture(sector, ds, cameras, mesh_crs, nullptr, &sector_report, threads);
+      row.frames = sector_report.frames.size();
+      row.file = fmt::format("view_sector_{}.bin", k);
+      model.model->Save(out / row.file);
+    }
+    report->view_sectors.push_back(row);
+  }
 }
 
 TexturedModel LoadTexturedModel(const std::filesystem::path& path, int fill_passes, int threads) {

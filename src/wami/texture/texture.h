@@ -32,6 +32,9 @@ struct TextureOptions {
   double view_azimuth_deg = 0;    // with view_halfwidth_deg < 180: only frames looking from within that of this
                                   // azimuth (their camera as seen from where they look; clockwise from grid north)
   double view_halfwidth_deg = 180;  // 180: frames from every direction
+  int view_sectors = 0;           // N >= 2: also N models, of the frames looking from within 360/N deg of azimuth
+                                  // -180 + k 360/N (each frame feeds two), beside the model as view_sector_<k>.bin,
+                                  // for wami detect to choose among by each frame's direction (0 = none)
   int fill_passes = 8;            // rings of triangles over which never-seen texels borrow a value
   double ortho_gsd_m = 0;         // true-ortho pixel size; 0 = the texel size
   double oblique_elevation_deg = 45;  // the oblique picture's view elevation
@@ -45,6 +48,7 @@ struct TextureOptions {
     v("frame_step", frame_step, "every n-th frame with a camera feeds the model");
     v("view_azimuth_deg", view_azimuth_deg, "with view_halfwidth_deg < 180: the direction the frames must look from, deg clockwise from grid north");
     v("view_halfwidth_deg", view_halfwidth_deg, "frames looking from within this of view_azimuth_deg feed the model, deg (180 = all)");
+    v("view_sectors", view_sectors, "also this many models by view direction (view_sector_<k>.bin) for wami detect to choose among, >= 2 (0 = none)");
     v("fill_passes", fill_passes, "triangle rings over which unseen texels borrow a value");
     v("ortho_gsd_m", ortho_gsd_m, "true ortho pixel size, m; 0 = the texel size");
     v("oblique_elevation_deg", oblique_elevation_deg, "elevation of the oblique picture, deg");
@@ -73,6 +77,12 @@ struct TextureReport {
   double model_bytes = 0;
   double input_megapixels = 0, accumulate_seconds = 0, megapixels_per_second = 0;
   double total_seconds = 0;
+  struct ViewSector {
+    double azimuth_deg = 0, halfwidth_deg = 0;
+    std::size_t frames = 0;  // 0: no frame looks from it, no file
+    std::string file;        // beside texture_model.bin
+  };
+  std::vector<ViewSector> view_sectors;  // options.view_sectors
   nlohmann::ordered_json ToJson() const;
 };
 
@@ -90,6 +100,12 @@ struct TexturedModel {
 TexturedModel BuildTexture(const TextureOptions& options, const Dataset& dataset, const CameraSet& cameras,
                            const TriangleMesh& mesh_crs, std::unique_ptr<TextureModel> existing, TextureReport* report,
                            int threads = 0, const std::vector<std::int64_t>& holdout = {});
+
+// options.view_sectors models of the mesh (CRS coordinates), built one at a time as BuildTexture does with
+// view_azimuth_deg -180 + k 360/N and view_halfwidth_deg 360/N, saved as out/view_sector_<k>.bin; sectors
+// that no frame looks from are listed with 0 frames and no file. Appends to report->view_sectors.
+void WriteViewSectors(const TextureOptions& options, const Dataset& dataset, const CameraSet& cameras,
+                      const TriangleMesh& mesh_crs, const std::filesystem::path& out, TextureReport* report, int threads = 0);
 
 // Loads texture_model.bin and prepares it for rendering.
 TexturedModel LoadTexturedModel(const std::filesystem::path& path, int fill_passes = 8, int threads = 0);

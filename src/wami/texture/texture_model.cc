@@ -377,7 +377,76 @@ struct Reader {
   }
 };
 
+std::vector<FrameObservation> ReadFrameRecords(Reader& in, std::uint32_t version) {
+  const auto frames = in.Get<std::uint32_t>("frames");
+  if (frames > in.bytes.size()) throw FileError(in.path.string(), "texture model: frame count exceeds the file");
+  std::vector<FrameObservation> out;
+  for (std::uint32_t k = 0; k < frames; ++k) {
+    FrameObservation f;
+    f.frame_id = in.Get<std::int64_t>("frames"), f.gain = in.Get<double>("frames"), f.offset = in.Get<double>("frames");
+    f.normalised = in.Get<std::uint8_t>("frames") != 0;
+    f.texels_seen = in.Get<std::uint32_t>("frames"), f.fit_candidates = in.Get<std::uint32_t>("frames");
+    f.fit_texels = in.Get<std::uint32_t>("frames");
+    f.fit_rms = in.Get<double>("frames"), f.seconds = in.Get<double>("frames");
+    if (version >= 3) {
+      f.view_azimuth_deg = in.Get<double>("frames");
+      if (!(std::isnan(f.view_azimuth_deg) || std::abs(f.view_azimuth_deg) <= 360))
+        throw FileError(in.path.string(), fmt::format("texture model: frame {} has a view azimuth of {} degrees", f.frame_id, f.view_azimuth_deg));
+    }
+    out.push_back(f);
+  }
+  return out;
+}
+
 }  // namespace
+
+TextureModelSummary TextureModel::ReadSummary(const std::filesystem::path& path) {
+  std::ifstream file(path, std::ios::binary);
+  if (!file) throw FileError(path.string(), "cannot open the texture model");
+  file.seekg(0, std::ios::end);
+  const auto size = std::uint64_t(file.tellg());
+  auto read = [&](std::uint64_t at, std::uint64_t n, const char* what) {
+    if (at > size || n > size - at) throw FileError(path.string(), fmt::format("truncated texture model (in the {})", what));
+    std::vector<char> b(n);
+    file.seekg(std::streamoff(at));
+    file.read(b.data(), std::streamsize(n));
+    if (!file) throw FileError(path.string(), fmt::format("cannot read the texture model's {}", what));
+    return b;
+  };
+  // The header up to the CRS's length, then the rest of it: magic, version, texel size, CRS, origin,
+  // counts, skirt range (version 2 on), checksum.
+  std::vector<char> head = read(0, std::min<std::uint64_t>(size, 24), "header");
+  Reader h{head, 0, path};
+  h.Need(8, "magic");
+  if (std::memcmp(head.data(), kMagic, 8) != 0) throw FileError(path.string(), "not a wami texture model (bad magic)");
+  h.pos = 8;
+  const auto version = h.Get<std::uint32_t>("header");
+  if (version < 1 || version > kVersion)
+    throw FileError(path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
+  h.Get<double>("header");
+  const auto crs_len = h.Get<std::uint32_t>("header");
+  const std::uint64_t rest = crs_len + 24 + 24 + (version >= 2 ? 8 : 0) + 8;
+  std::vector<char> tail = read(24, rest, "header");
+  Reader in{tail, 0, path};
+  TextureModelSummary out;
+  out.crs.assign(tail.data(), crs_len);
+  in.pos = crs_len;
+  for (int k = 0; k < 3; ++k) out.origin[k] = in.Get<double>("header");
+  const auto nv = in.Get<std::uint64_t>("header"), nf = in.Get<std::uint64_t>("header");
+  if (nv > size / 12 || nf > size / 13) throw FileError(path.string(), "texture model: mesh counts exceed the file");
+  // The frames follow the vertices (3 x f32), faces (3 x u32) and resolutions (u8 per face); each record is
+  // 53 bytes, 61 from version 3.
+  const std::uint64_t frames_at = 24 + rest + nv * 12 + nf * 13;
+  const std::vector<char> count = read(frames_at, 4, "frames");
+  std::uint32_t frames;
+  std::memcpy(&frames, count.data(), 4);
+  const std::uint64_t record = version >= 3 ? 61 : 53;
+  if (frames > (size - frames_at) / record) throw FileError(path.string(), "texture model: frame count exceeds the file");
+  std::vector<char> records = read(frames_at, 4 + frames * record, "frames");
+  Reader fr{records, 0, path};
+  out.frames = ReadFrameRecords(fr, version);
+  return out;
+}
 
 void TextureModel::Save(const std::filesystem::path& path) const {
   std::string out;
@@ -446,22 +515,7 @@ TextureModel TextureModel::Load(const std::filesystem::path& path) {
     throw FileError(path.string(), e.what());
   }
   if (m.atlas_.texel_count() != nt) throw FileError(path.string(), "texture model: texel count disagrees with the resolutions");
-  const auto frames = in.Get<std::uint32_t>("frames");
-  if (frames > bytes.size()) throw FileError(path.string(), "texture model: frame count exceeds the file");
-  for (std::uint32_t k = 0; k < frames; ++k) {
-    FrameObservation f;
-    f.frame_id = in.Get<std::int64_t>("frames"), f.gain = in.Get<double>("frames"), f.offset = in.Get<double>("frames");
-    f.normalised = in.Get<std::uint8_t>("frames") != 0;
-    f.texels_seen = in.Get<std::uint32_t>("frames"), f.fit_candidates = in.Get<std::uint32_t>("frames");
-    f.fit_texels = in.Get<std::uint32_t>("frames");
-    f.fit_rms = in.Get<double>("frames"), f.seconds = in.Get<double>("frames");
-    if (version >= 3) {
-      f.view_azimuth_deg = in.Get<double>("frames");
-      if (!(std::isnan(f.view_azimuth_deg) || std::abs(f.view_azimuth_deg) <= 360))
-        throw FileError(path.string(), fmt::format("texture model: frame {} has a view azimuth of {} degrees", f.frame_id, f.view_azimuth_deg));
-    }
-    m.frames_.push_back(f);
-  }
+  m.frames_ = ReadFrameRecords(in, version);
   in.GetVector(m.count_, nt, "counts");
   in.GetVector(m.bins_, nt * kTextureBins, "histograms");
   if (in.pos != bytes.size()) throw FileError(path.string(), "texture model: trailing bytes after the histograms");

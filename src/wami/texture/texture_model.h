@@ -65,6 +65,13 @@ struct FrameObservation {
 // clockwise from grid north (world y), in (-180, 180]. A camera south of what it looks at: 180.
 double ViewAzimuthDeg(const Rigid3d& cam_from_world);
 
+// What a saved model says of itself without its mesh and histograms (TextureModel::ReadSummary).
+struct TextureModelSummary {
+  std::string crs;
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  std::vector<FrameObservation> frames;  // with their view azimuths (NaN before version 3)
+};
+
 class TextureModel {
  public:
   // The mesh (world frame) and the texel size; triangles too large for `max_resolution` texels along an
@@ -106,6 +113,9 @@ class TextureModel {
   void Save(const std::filesystem::path& path) const;
   // Throws FileError naming the file on a wrong magic or version, truncation or inconsistent counts.
   static TextureModel Load(const std::filesystem::path& path);
+  // The CRS, origin and frames of a saved model, read without the rest (a few KB of a file of hundreds of
+  // MB). Throws FileError as Load does on a wrong magic or version or a truncated file.
+  static TextureModelSummary ReadSummary(const std::filesystem::path& path);
 
   // Quantile q in [0, 1] of one texel's histogram (NaN when empty).
   float Quantile(std::uint32_t texel, float q) const;

@@ -292,6 +292,16 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
     }
   }
   for (int k = 0; k < 3; ++k) EXPECT_DOUBLE_EQ(back.frames()[k].view_azimuth_deg, ViewAzimuthDeg(col.poses[k])) << k;
+  // The summary reads the same CRS, origin and frames without the mesh and histograms.
+  const TextureModelSummary summary = TextureModel::ReadSummary(dir / "m.bin");
+  EXPECT_EQ(summary.crs, model.crs);
+  EXPECT_EQ(summary.origin, model.origin);
+  ASSERT_EQ(summary.frames.size(), 3u);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(summary.frames[k].frame_id, model.frames()[k].frame_id);
+    EXPECT_DOUBLE_EQ(summary.frames[k].view_azimuth_deg, model.frames()[k].view_azimuth_deg);
+    EXPECT_DOUBLE_EQ(summary.frames[k].gain, model.frames()[k].gain);
+  }
   const std::string bytes = testing::ReadBytes(dir / "m.bin");
   const std::size_t range_at = 8 + 4 + 8 + 4 + model.crs.size() + 24 + 24;
   auto set_version = [](std::string& file, std::uint32_t version) { std::memcpy(&file[8], &version, 4); };
@@ -308,6 +318,10 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
     EXPECT_TRUE(std::isnan(old.frames()[1].view_azimuth_deg));
     EXPECT_DOUBLE_EQ(old.frames()[1].fit_rms, model.frames()[1].fit_rms);
     EXPECT_EQ(old.Quantile(100, 0.5f), model.Quantile(100, 0.5f));
+    const TextureModelSummary old_summary = TextureModel::ReadSummary(dir / "v2.bin");
+    ASSERT_EQ(old_summary.frames.size(), 3u);
+    EXPECT_TRUE(std::isnan(old_summary.frames[2].view_azimuth_deg));
+    EXPECT_EQ(old_summary.frames[2].frame_id, 2);
   }
   {
     // A version 1 file (before the ground skirt: no skirt range in the header) still loads.
@@ -317,6 +331,7 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
     const TextureModel old = TextureModel::Load(dir / "v1.bin");
     EXPECT_EQ(old.skirt_faces(), 0u);
     EXPECT_EQ(old.faces().size(), model.faces().size());
+    EXPECT_EQ(TextureModel::ReadSummary(dir / "v1.bin").frames.size(), 3u);
   }
   {
     // A view azimuth that no camera gives is a damaged file.
@@ -328,6 +343,13 @@ TEST(TextureModel, SavesAndLoadsAndRefusesBrokenFiles) {
   }
   testing::WriteBytes(dir / "short.bin", bytes.substr(0, bytes.size() - 10));
   EXPECT_THROW(TextureModel::Load(dir / "short.bin"), FileError);
+  // Cut inside the frames, or inside the header: the summary is refused too.
+  const std::size_t frames_at = range_at + 16 + model.vertices().size() * 12 + model.faces().size() * 13;
+  testing::WriteBytes(dir / "cut.bin", bytes.substr(0, frames_at + 4 + 70));
+  EXPECT_THROW(TextureModel::ReadSummary(dir / "cut.bin"), FileError);
+  testing::WriteBytes(dir / "stub.bin", bytes.substr(0, 20));
+  EXPECT_THROW(TextureModel::ReadSummary(dir / "stub.bin"), FileError);
+  EXPECT_THROW(TextureModel::ReadSummary(dir / "none.bin"), FileError);
   std::string bad = bytes;
   bad[0] = 'X';
   testing::WriteBytes(dir / "magic.bin", bad);
