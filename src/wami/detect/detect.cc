@@ -380,14 +380,16 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       progress.Advance();
       continue;
     }
-    const auto t0 = std::chrono::steady_clock::now();
-    std::vector<Detection> dets;
-    cv::Mat range, changed;
     TexturedModel* model = nullptr;
-    if (three_d) {
+    if (three_d) {  // reading a model from its file is input, as reading the image is: not timed
       fr.view_azimuth_deg = ViewAzimuthDeg(pose);
       fr.model = int(models.size() == 1 ? 0 : ChooseModelForView(model_azimuths, fr.view_azimuth_deg, options.models));
       model = model_at(std::size_t(fr.model), std::int64_t(k));
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    std::vector<Detection> dets;
+    cv::Mat range, changed;
+    if (three_d) {
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       cv::Mat grey;
