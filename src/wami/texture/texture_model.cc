@@ -377,6 +377,17 @@ struct Reader {
   }
 };
 
+// From the file's start: the magic and a version this build reads.
+std::uint32_t ReadMagicAndVersion(Reader& in) {
+  in.Need(8, "magic");
+  if (std::memcmp(in.bytes.data(), kMagic, 8) != 0) throw FileError(in.path.string(), "not a wami texture model (bad magic)");
+  in.pos = 8;
+  const auto version = in.Get<std::uint32_t>("header");
+  if (version < 1 || version > kVersion)
+    throw FileError(in.path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
+  return version;
+}
+
 std::vector<FrameObservation> ReadFrameRecords(Reader& in, std::uint32_t version) {
   const auto frames = in.Get<std::uint32_t>("frames");
   if (frames > in.bytes.size()) throw FileError(in.path.string(), "texture model: frame count exceeds the file");
@@ -417,12 +428,7 @@ TextureModelSummary TextureModel::ReadSummary(const std::filesystem::path& path)
   // counts, skirt range (version 2 on), checksum.
   std::vector<char> head = read(0, std::min<std::uint64_t>(size, 24), "header");
   Reader h{head, 0, path};
-  h.Need(8, "magic");
-  if (std::memcmp(head.data(), kMagic, 8) != 0) throw FileError(path.string(), "not a wami texture model (bad magic)");
-  h.pos = 8;
-  const auto version = h.Get<std::uint32_t>("header");
-  if (version < 1 || version > kVersion)
-    throw FileError(path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
+  const std::uint32_t version = ReadMagicAndVersion(h);
   h.Get<double>("header");
   const auto crs_len = h.Get<std::uint32_t>("header");
   const std::uint64_t rest = crs_len + 24 + 24 + (version >= 2 ? 8 : 0) + 8;
@@ -479,12 +485,7 @@ void TextureModel::Save(const std::filesystem::path& path) const {
 TextureModel TextureModel::Load(const std::filesystem::path& path) {
   const std::vector<char> bytes = ReadFileBytes(path);
   Reader in{bytes, 0, path};
-  in.Need(8, "magic");
-  if (std::memcmp(bytes.data(), kMagic, 8) != 0) throw FileError(path.string(), "not a wami texture model (bad magic)");
-  in.pos = 8;
-  const auto version = in.Get<std::uint32_t>("header");
-  if (version < 1 || version > kVersion)
-    throw FileError(path.string(), fmt::format("texture model version {} (this wami reads 1 to {})", version, kVersion));
+  const std::uint32_t version = ReadMagicAndVersion(in);
   TextureModel m;
   const auto texel_size = in.Get<double>("header");
   if (!(texel_size > 0 && texel_size < 1e4)) throw FileError(path.string(), "texture model: bad texel size");
