@@ -490,6 +490,17 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     for (const auto& f : report["frames"]) switches += f["model"].get<int>() != previous, previous = f["model"];
     EXPECT_GE(switches, 2);
     EXPECT_EQ(report["model_loads"], switches);
+    // Learning with several models: each frame is learned by the model that searched it.
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + sectors.path().string() +
+             " --models.view_halfwidth_deg 3 --models.min_view_frames 1 --models.max_loaded 1 --learn true --overlay_every 0 --out " +
+             (chosen / "learned").string());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const auto learned = nlohmann::json::parse(r.out);
+    EXPECT_EQ(learned["frames_processed"], 12);
+    int used = 0, searched = 0;
+    for (const auto& n : learned["frames_per_model"]) used += n.get<int>() > 0, searched += n.get<int>();
+    EXPECT_GE(used, 2);
+    EXPECT_EQ(searched, 12);
     r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --mesh " + (sim / "truth/mesh.ply").string() +
              " --view_sectors 1 --out " + (chosen / "one").string());
     EXPECT_EQ(r.exit_code, 2);
