@@ -49,6 +49,18 @@ void ModelChoiceOptions::Check() const {
   if (max_loaded < 1) throw InvalidOption(fmt::format("detect: models.max_loaded must be >= 1, got {}", max_loaded));
 }
 
+std::vector<std::size_t> ModelsToDrop(const std::vector<bool>& held, const std::vector<std::int64_t>& last_chosen, int max_loaded,
+                                      bool learning) {
+  WAMI_CHECK(held.size() == last_chosen.size() && max_loaded >= 1);
+  std::vector<std::size_t> order;
+  for (std::size_t i = 0; i < held.size(); ++i)
+    if (held[i]) order.push_back(i);
+  if (learning || order.size() < std::size_t(max_loaded)) return {};
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return last_chosen[a] < last_chosen[b]; });
+  order.resize(order.size() - std::size_t(max_loaded) + 1);  // room for the one to be read
+  return order;
+}
+
 DetectModel DetectModel::Of(TexturedModel* model) {
   WAMI_CHECK(model && model->model);
   DetectModel m;
@@ -265,16 +277,9 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     last_chosen[m] = frame_index;
     if (models[m].loaded) return models[m].loaded;
     if (!owned[m]) {
-      for (;;) {
-        std::size_t held = 0, oldest = models.size();
-        for (std::size_t i = 0; i < owned.size(); ++i)
-          if (owned[i]) {
-            ++held;
-            if (oldest == models.size() || last_chosen[i] < last_chosen[oldest]) oldest = i;
-          }
-        if (options.learn || held < std::size_t(options.models.max_loaded) || oldest == models.size()) break;
-        owned[oldest].reset();
-      }
+      std::vector<bool> held(owned.size());
+      for (std::size_t i = 0; i < owned.size(); ++i) held[i] = owned[i] != nullptr;
+      for (std::size_t i : ModelsToDrop(held, last_chosen, options.models.max_loaded, options.learn)) owned[i].reset();
       owned[m] = std::make_unique<TexturedModel>(LoadTexturedModel(models[m].path, 8, threads));
       ++rep.model_loads;
       if (models.size() > 1) spdlog::info("detect: texture model {} read ({})", m, models[m].path.string());

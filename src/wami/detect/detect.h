@@ -48,6 +48,12 @@ struct DetectModel {
   static DetectModel FromFile(const std::filesystem::path& path);  // reads only the summary now
 };
 
+// Which held models (held[i]; last chosen at frame index last_chosen[i]) to drop before reading one more
+// so that at most max_loaded are held: the least recently chosen. None while learning (what a model
+// learned would be lost).
+std::vector<std::size_t> ModelsToDrop(const std::vector<bool>& held, const std::vector<std::int64_t>& last_chosen, int max_loaded,
+                                      bool learning);
+
 // The models `wami detect --model PATH` means: PATH's texture_model.bin (PATH itself when a file), then the
 // view-sector models beside it (view_sector_*.bin, `wami texture --view_sectors`), in their sectors' order.
 std::vector<std::filesystem::path> TextureModelFiles(const std::filesystem::path& path);

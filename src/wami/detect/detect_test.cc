@@ -466,6 +466,17 @@ TEST(ChooseModelForView, TakesTheModelLearnedMostFromTheFramesDirection) {
   EXPECT_EQ(ChooseModelForView(with_old, 180, ModelChoiceOptions{}), 0u);
 }
 
+TEST(ModelsToDrop, AreTheLeastRecentlyChosenBeyondTheLimitAndNoneWhileLearning) {
+  const std::vector<bool> held = {true, false, true, true};
+  const std::vector<std::int64_t> last = {7, 9, 3, 5};
+  EXPECT_EQ(ModelsToDrop(held, last, 1, false), (std::vector<std::size_t>{2, 3, 0}));
+  EXPECT_EQ(ModelsToDrop(held, last, 2, false), (std::vector<std::size_t>{2, 3}));
+  EXPECT_EQ(ModelsToDrop(held, last, 3, false), (std::vector<std::size_t>{2}));
+  EXPECT_TRUE(ModelsToDrop(held, last, 4, false).empty());
+  EXPECT_TRUE(ModelsToDrop(held, last, 1, true).empty());
+  EXPECT_TRUE(ModelsToDrop(std::vector<bool>(4, false), last, 1, false).empty());
+}
+
 TEST(TextureModelFiles, AreTheModelThenItsViewSectorsInOrder) {
   testing::TempDir dir;
   for (const char* name : {"texture_model.bin", "view_sector_10.bin", "view_sector_2.bin", "view_sector_0.bin",
