@@ -103,10 +103,9 @@ std::size_t ChooseModelForView(const std::vector<std::vector<double>>& model_azi
   std::size_t most_within = 0;
   for (std::size_t m = 0; m < model_azimuths_deg.size(); ++m) {
     const std::vector<double>& az = model_azimuths_deg[m];
-    // NaN compares false: frames of unknown direction count in the share's denominator only.
-    const std::size_t within = std::size_t(std::count_if(az.begin(), az.end(), [&](double a) {
-      return std::abs(std::remainder(a - azimuth_deg, 360.0)) <= options.view_halfwidth_deg;
-    }));
+    // Frames of unknown direction (NaN) count in the share's denominator only.
+    const std::size_t within = std::size_t(
+        std::count_if(az.begin(), az.end(), [&](double a) { return LooksFromWithin(a, azimuth_deg, options.view_halfwidth_deg); }));
     if (within > most_within) most_within = within, most = m;
     if (within >= std::size_t(options.min_view_frames)) {
       const double share = double(within) / double(az.size());
@@ -388,7 +387,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     TexturedModel* model = nullptr;
     if (three_d) {  // reading a model from its file is input, as reading the image is: not timed
       fr.view_azimuth_deg = ViewAzimuthDeg(pose);
-      fr.model = int(models.size() == 1 ? 0 : ChooseModelForView(model_azimuths, fr.view_azimuth_deg, options.models));
+      fr.model = int(ChooseModelForView(model_azimuths, fr.view_azimuth_deg, options.models));
       model = model_at(std::size_t(fr.model), std::int64_t(k));
     }
     const auto t0 = std::chrono::steady_clock::now();

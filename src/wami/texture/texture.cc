@@ -161,7 +161,7 @@ TexturedModel BuildTexture(const TextureOptions& options, const Dataset& ds, con
     const std::size_t before = usable.size();
     std::erase_if(usable, [&](const Usable& u) {
       const double azimuth = ViewAzimuthDeg(u.pose);
-      return !(std::abs(std::remainder(azimuth - options.view_azimuth_deg, 360.0)) <= options.view_halfwidth_deg);
+      return !LooksFromWithin(azimuth, options.view_azimuth_deg, options.view_halfwidth_deg);
     });
     if (usable.empty())
       throw Error(fmt::format("texture: no frame looks from within {} deg of azimuth {} deg (of {} with cameras)",
@@ -286,7 +286,7 @@ void WriteViewSectors(const TextureOptions& options, const Dataset& ds, const Ca
     sector.view_halfwidth_deg = std::min(180.0, 360.0 / n);
     TextureReport::ViewSector row{sector.view_azimuth_deg, sector.view_halfwidth_deg, 0, ""};
     row.frames = std::size_t(std::count_if(azimuths.begin(), azimuths.end(), [&](double a) {
-      return std::abs(std::remainder(a - sector.view_azimuth_deg, 360.0)) <= sector.view_halfwidth_deg;
+      return LooksFromWithin(a, sector.view_azimuth_deg, sector.view_halfwidth_deg);
     }));
     if (row.frames > 0) {
       spdlog::info("texture: view sector {} of {}: {} frames within {:.1f} deg of azimuth {:.1f} deg", k + 1, n, row.frames,

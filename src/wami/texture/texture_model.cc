@@ -24,6 +24,10 @@ double ViewAzimuthDeg(const Rigid3d& cam_from_world) {
   return std::atan2(-axis.x(), -axis.y()) * 180.0 / M_PI;
 }
 
+bool LooksFromWithin(double view_azimuth_deg, double centre_deg, double halfwidth_deg) {
+  return std::abs(std::remainder(view_azimuth_deg - centre_deg, 360.0)) <= halfwidth_deg;
+}
+
 namespace {
 
 constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();

@@ -64,6 +64,8 @@ struct FrameObservation {
 // The direction a frame looks from: the azimuth of its camera seen along its optical axis reversed, degrees
 // clockwise from grid north (world y), in (-180, 180]. A camera south of what it looks at: 180.
 double ViewAzimuthDeg(const Rigid3d& cam_from_world);
+// Whether a view azimuth lies within halfwidth_deg of centre_deg, around the circle (NaN: never).
+bool LooksFromWithin(double view_azimuth_deg, double centre_deg, double halfwidth_deg);
 
 // What a saved model says of itself without its mesh and histograms (TextureModel::ReadSummary).
 struct TextureModelSummary {

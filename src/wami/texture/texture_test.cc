@@ -568,6 +568,12 @@ TEST(ViewAzimuth, IsWhereTheCameraSitsSeenFromWhatItLooksAt) {
     const Rigid3d pose = testing::LookingAt(target + Eigen::Vector3d(900 * std::sin(a), 900 * std::cos(a), 1200), target);
     EXPECT_NEAR(std::remainder(ViewAzimuthDeg(pose) - az, 360.0), 0.0, 1e-6) << az;
   }
+  // Sectors wrap around the circle; an unknown direction is in none.
+  EXPECT_TRUE(LooksFromWithin(175, -175, 10));
+  EXPECT_TRUE(LooksFromWithin(-180, 180, 0.5));
+  EXPECT_FALSE(LooksFromWithin(170, -175, 10));
+  EXPECT_TRUE(LooksFromWithin(30, 0, 30));
+  EXPECT_FALSE(LooksFromWithin(std::nan(""), 0, 180));
 }
 
 TEST(TextureOptions, CheckNamesTheBadField) {
