@@ -505,6 +505,12 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
              " --view_sectors 1 --out " + (chosen / "one").string());
     EXPECT_EQ(r.exit_code, 2);
     EXPECT_NE(r.err.find("view_sectors"), std::string::npos) << r.err;
+    // Adding frames to a saved model makes no new sector models: refused, nothing written.
+    r = Wami("texture " + sim.path().string() + " --cameras " + cams + " --model " + (sectors / "texture_model.bin").string() +
+             " --view_sectors 4 --out " + (chosen / "more").string());
+    EXPECT_EQ(r.exit_code, 2);
+    EXPECT_NE(r.err.find("view_sectors needs --mesh"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(chosen / "more" / "texture_model.bin"));
   }
   // The 2D baseline needs no model.
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --method 2d --baseline.history_frames 4 --out " +
