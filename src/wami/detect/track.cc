@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iterator>
 #include <set>
 
 #include "wami/core/error.h"
@@ -35,6 +36,16 @@ void TrackOptions::Check() const {
   if (!(parallax_min_height_m >= 0 && parallax_min_height_m < parallax_max_height_m && parallax_max_height_m <= 1e4))
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
+  if (!(structure_tolerance_m >= 0 && structure_tolerance_m <= 100))
+    throw InvalidOption(fmt::format("track: structure_tolerance_m must be in [0, 100], got {}", structure_tolerance_m));
+  if (!(structure_radius_m > 0 && structure_radius_m <= 100))
+    throw InvalidOption(fmt::format("track: structure_radius_m must be in (0, 100], got {}", structure_radius_m));
+  if (structure_min_hits < 3 || structure_min_hits > 8)
+    throw InvalidOption(fmt::format("track: structure_min_hits must be in [3, 8], got {}", structure_min_hits));
+  if (structure_min_tracks < 2 || structure_min_tracks > 100)
+    throw InvalidOption(fmt::format("track: structure_min_tracks must be in [2, 100], got {}", structure_min_tracks));
+  if (!(structure_height_gap_m >= 0 && structure_height_gap_m <= 1e4))
+    throw InvalidOption(fmt::format("track: structure_height_gap_m must be in [0, 1e4], got {}", structure_height_gap_m));
   if (!(weak_factor > 0 && weak_factor <= 1)) throw InvalidOption(fmt::format("track: weak_factor must be in (0, 1], got {}", weak_factor));
   if (!(fast_slack_mps >= 0 && fast_slack_mps <= 500)) throw InvalidOption(fmt::format("track: fast_slack_mps must be in [0, 500], got {}", fast_slack_mps));
   if (recent_hits != 0 && (recent_hits < 2 || recent_hits > 8)) throw InvalidOption(fmt::format("track: recent_hits must be 0 or in [2, 8], got {}", recent_hits));
@@ -184,7 +195,8 @@ bool MoverTracker::Moving(const State& s) const {
     });
     if (back.dot(dir) < options_.min_speed_mps) return false;
   }
-  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
+  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first) &&
+         !OnStructure(s, first);
 }
 
 bool MoverTracker::Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const {
@@ -250,13 +262,21 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   std::vector<double> areas;
   for (std::size_t i = first; i < s.hits.size(); ++i) areas.push_back(s.hits[i].det.area_m2);
   if (Median(std::move(areas)) < options_.parallax_min_area_m2) return false;
+  const StaticPoint p = FitStaticPoint(s, first);
+  return p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
+         p.height <= options_.parallax_max_height_m;
+}
+
+MoverTracker::StaticPoint MoverTracker::FitStaticPoint(const State& s, std::size_t first) const {
+  StaticPoint out;
+  if (s.hits.size() - first < 3) return out;
   Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
   Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
   std::vector<Eigen::Matrix3d> across;  // projects onto the plane across each ray
   std::vector<double> ground_z;
   for (std::size_t i = first; i < s.hits.size(); ++i) {
     const Detection& d = s.hits[i].det;
-    if (!d.eye.allFinite()) return false;
+    if (!d.eye.allFinite()) return out;
     const Eigen::Vector3d dir = (d.world - d.eye).normalized();
     const Eigen::Matrix3d m = Eigen::Matrix3d::Identity() - dir * dir.transpose();
     a += m, rhs += m * d.eye;
@@ -264,17 +284,107 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   }
   // The point nearest all the rays (least squares); nearly parallel rays leave it undetermined.
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(a);
-  if (eig.eigenvalues()(0) < 1e-9 * eig.eigenvalues()(2)) return false;
+  if (eig.eigenvalues()(0) < 1e-9 * eig.eigenvalues()(2)) return out;
   const Eigen::Vector3d p = a.ldlt().solve(rhs);
   double sum2 = 0;
   for (std::size_t i = first; i < s.hits.size(); ++i) {
     const Detection& d = s.hits[i].det;
-    if ((p - d.eye).dot(d.world - d.eye) <= 0) return false;  // behind the camera
+    if ((p - d.eye).dot(d.world - d.eye) <= 0) return out;  // behind the camera
     sum2 += (across[i - first] * (p - d.eye)).squaredNorm();
   }
-  const double height = p.z() - Median(std::move(ground_z));
-  const double rms = std::sqrt(sum2 / double(across.size()));
-  return rms <= options_.parallax_tolerance_m && height >= options_.parallax_min_height_m && height <= options_.parallax_max_height_m;
+  out.ok = true, out.point = p;
+  out.height = p.z() - Median(std::move(ground_z));
+  out.rms = std::sqrt(sum2 / double(across.size()));
+  return out;
+}
+
+bool MoverTracker::StructureCandidate(const StaticPoint& p) const {
+  return options_.structure_tolerance_m > 0 && p.ok && p.rms <= options_.structure_tolerance_m &&
+         p.height >= options_.parallax_min_height_m && p.height <= options_.parallax_max_height_m;
+}
+
+bool MoverTracker::OnStructure(const State& s, std::size_t first) const {
+  // A tall structure the model lacks (a stack) shows many features at different heights on one vertical
+  // line: each slides over the ground as the camera moves, each track's rays meet at its own point. A
+  // mover along the camera's motion fits a static point too, but a second mover (or the same one later)
+  // lands on the same vertical line only at the same height: the speed ratio fixes the height.
+  if (clusters_.empty()) return false;
+  const StaticPoint p = FitStaticPoint(s, first);
+  if (!StructureCandidate(p)) return false;
+  for (const Cluster& cl : clusters_)
+    if (int(cl.features.size()) >= options_.structure_min_tracks && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m)
+      return true;
+  return false;
+}
+
+std::vector<UnmodelledStructure> MoverTracker::Structures() const {
+  std::vector<UnmodelledStructure> out;
+  for (const Cluster& cl : clusters_) {
+    if (int(cl.features.size()) < options_.structure_min_tracks) continue;
+    UnmodelledStructure u;
+    u.features = int(cl.features.size());
+    u.min_height_m = u.max_height_m = cl.features.front().fit.height;
+    for (const Candidate& c : cl.features) {
+      u.at += c.fit.point.head<2>() / double(u.features);
+      u.min_height_m = std::min(u.min_height_m, c.fit.height), u.max_height_m = std::max(u.max_height_m, c.fit.height);
+    }
+    out.push_back(u);
+  }
+  return out;
+}
+
+void MoverTracker::LearnStructures(double time_s) {
+  if (options_.structure_tolerance_m <= 0) return;
+  const auto disjoint = [](const std::vector<std::int64_t>& x, const std::vector<std::int64_t>& y) {
+    std::vector<std::int64_t> shared;
+    std::set_intersection(x.begin(), x.end(), y.begin(), y.end(), std::back_inserter(shared));
+    return shared.empty();
+  };
+  // A feature joins a cluster unless it is (a hypothesis of) one already in it; a cluster keeps its
+  // latest 64 (a stack in view for hours shows thousands of band tracks).
+  const auto join = [&](Cluster* cl, const Candidate& c) {
+    for (const Candidate& m : cl->features)
+      if (m.track == c.track || !disjoint(m.uids, c.uids)) return;
+    cl->features.push_back(c);
+    if (cl->features.size() > 64) cl->features.erase(cl->features.begin());
+  };
+  for (const State& s : live_) {
+    if (s.missed != 0 || s.hits.back().time_s != time_s || int(s.hits.size()) < options_.structure_min_hits) continue;
+    const std::size_t first = s.hits.size() - std::min<std::size_t>(s.hits.size(), 8);
+    Candidate c;
+    c.track = s.id, c.time_s = time_s, c.fit = FitStaticPoint(s, first);
+    if (!StructureCandidate(c.fit)) continue;
+    for (std::size_t i = first; i < s.hits.size(); ++i) c.uids.push_back(s.hits[i].uid);
+    std::sort(c.uids.begin(), c.uids.end());
+    for (const Candidate& other : candidates_) {
+      // Seen together: a structure's features are in view at once, where two movers that pass one spot
+      // at different times (and speeds) would pair by chance over a long run.
+      if (other.track == c.track || time_s - other.time_s > options_.max_frame_interval_s) continue;
+      if ((c.fit.point.head<2>() - other.fit.point.head<2>()).norm() > options_.structure_radius_m ||
+          std::abs(c.fit.height - other.fit.height) < options_.structure_height_gap_m || !disjoint(c.uids, other.uids))
+        continue;
+      // Two features on one vertical line; the cluster they belong to (or a new one) holds both.
+      const Eigen::Vector2d mid = 0.5 * (c.fit.point.head<2>() + other.fit.point.head<2>());
+      auto cl = std::find_if(clusters_.begin(), clusters_.end(),
+                             [&](const Cluster& k) { return (k.at - mid).norm() <= options_.structure_radius_m; });
+      if (cl == clusters_.end()) {
+        // At most 256: the oldest that is not (yet) a structure makes room (chance pairs of movers pile up
+        // over a long run; a structure found stays).
+        if (clusters_.size() >= 256) {
+          const auto pair_only = std::find_if(clusters_.begin(), clusters_.end(), [&](const Cluster& k) {
+            return int(k.features.size()) < options_.structure_min_tracks;
+          });
+          clusters_.erase(pair_only != clusters_.end() ? pair_only : clusters_.begin());
+        }
+        clusters_.push_back({mid, {}});
+        cl = clusters_.end() - 1;
+      }
+      join(&*cl, c), join(&*cl, other);
+    }
+    std::erase_if(candidates_, [&](const Candidate& o) { return o.track == c.track; });
+    candidates_.push_back(std::move(c));
+    if (candidates_.size() > 512) candidates_.erase(candidates_.begin());
+  }
 }
 
 std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, std::vector<Detection> detections) {
@@ -350,6 +460,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   for (std::size_t i = 0; i < live_.size(); ++i)
     if (!track_taken[i]) ++live_[i].missed;
   for (State& s : spawned) live_.push_back(std::move(s));
+  LearnStructures(time_s);
 
   // Confirmation; a confirmed track's detections are its own, so hypotheses sharing any of them end.
   std::set<std::int64_t> claimed;

@@ -55,6 +55,19 @@ struct TrackOptions {
   double parallax_min_area_m2 = 4;     // ... large: the median blob at least this (a walker with its shadow is 2-3 m^2)
   double parallax_min_height_m = 10;
   double parallax_max_height_m = 150;  // (a 150 m point's parallax moves like a car at about 3 m/s at 2 km and 40 m/s)
+  double structure_tolerance_m = 2.0;  // a track of any blobs whose rays meet within this (RMS) at a static point between the
+                                       // parallax heights is a candidate feature of a tall structure the model lacks; two
+                                       // candidates of tracks seen together (updated within max_frame_interval_s) without a
+                                       // shared detection, structure_radius_m apart or less
+                                       // horizontally and structure_height_gap_m or more in height, are two features of one
+                                       // vertical structure (a stack's bands), and once structure_min_tracks features make one
+                                       // every candidate near it is its parallax (0 = off)
+  double structure_radius_m = 6.0;
+  double structure_height_gap_m = 8.0; // (the fragments of one mover's track, or two walkers side by side, meet at one height)
+  int structure_min_hits = 4;          // a track is a candidate from this many detections on (fitted over its latest 8); one
+                                       // before confirm_hits, so that a structure is found as its features' tracks confirm
+  int structure_min_tracks = 3;        // a structure is such pairs among at least this many distinct tracks (two walkers on
+                                       // parallel pavements can pair by chance; a stack shows its bands several at once)
   bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
   double weak_factor = 0.5;            // blobs scoring from this fraction of blobs.threshold up to it may extend a confirmed
                                        // track (hysteresis: a mover's weaker frames keep its track), never start one (1 = off)
@@ -87,6 +100,14 @@ struct Track {
   double mean_score = 0;
 };
 
+// A vertical structure the model lacks (a stack), found from the parallax of its features (the
+// TrackOptions::structure_* rule): where to look for what the reconstruction missed.
+struct UnmodelledStructure {
+  Eigen::Vector2d at = Eigen::Vector2d::Zero();  // x, y (world frame, metres): the mean of its features' static points
+  int features = 0;                                // distinct tracks seen on it
+  double min_height_m = 0, max_height_m = 0;      // their heights above the model
+};
+
 // Streaming (detect.h's ConfirmMovers is the batch form): Push each frame's detections in time order;
 // it returns the detections it now reports (the frame's own detections on confirmed tracks, and the
 // earlier detections of tracks confirmed by this frame), each with its track id and the track's class.
@@ -101,6 +122,8 @@ class MoverTracker {
   static int MaxReportDelayFrames(const TrackOptions& options);
   // Every confirmed track so far (live and ended), ordered by id.
   std::vector<Track> ConfirmedTracks() const;
+  // The vertical structures found so far (structure_min_tracks features or more), in the order found.
+  std::vector<UnmodelledStructure> Structures() const;
   int live_tracks() const { return int(live_.size()); }
 
  private:
@@ -123,6 +146,17 @@ class MoverTracker {
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
   bool Parallax(const State& s, std::size_t first) const;  // its hits from `first` on: a static point above the model
+  // The point nearest the rays of s's hits from `first` on (camera centre through each detection), its height
+  // above where they meet the model and the rays' RMS distance from it; ok false when undetermined.
+  struct StaticPoint {
+    bool ok = false;
+    Eigen::Vector3d point = Eigen::Vector3d::Zero();
+    double height = 0, rms = 0;
+  };
+  StaticPoint FitStaticPoint(const State& s, std::size_t first) const;
+  bool StructureCandidate(const StaticPoint& p) const;  // within structure_tolerance_m, between the parallax heights
+  bool OnStructure(const State& s, std::size_t first) const;  // a candidate near a vertical structure found so far
+  void LearnStructures(double time_s);  // the candidates among the tracks updated at time_s, and the structures they reveal
   // reject_spots: the hits at `along` (s's latest) sit at up to three still spots, explained far better
   // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
   bool Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const;
@@ -135,6 +169,18 @@ class MoverTracker {
   std::vector<std::vector<Hit>> recent_;  // the latest frames' detections, oldest first (one entry per Push)
   std::vector<std::pair<std::int64_t, double>> recent_frames_;  // those frames' ids and times
   std::vector<State> ended_confirmed_;
+  struct Candidate {
+    std::int64_t track = 0;
+    double time_s = 0;               // when it was fitted last
+    std::vector<std::int64_t> uids;  // its detections, sorted
+    StaticPoint fit;
+  };
+  std::vector<Candidate> candidates_;       // the latest fit of each candidate track (the last 512)
+  struct Cluster {
+    Eigen::Vector2d at = Eigen::Vector2d::Zero();  // where the first two of its features met (x, y)
+    std::vector<Candidate> features;                // the distinct tracks (no shared detection) paired there, the latest 64
+  };
+  std::vector<Cluster> clusters_;  // a vertical structure once it holds structure_min_tracks features (at most 256)
   std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's
                                           // track broken by a jump of its blob, which a later confirmed track may continue
   // The recently ended track (index in ended_unconfirmed_) that `s` continues: its line reaches s's

@@ -416,6 +416,11 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
+  bad([](TrackOptions& o) { o.structure_tolerance_m = -1; });
+  bad([](TrackOptions& o) { o.structure_radius_m = 0; });
+  bad([](TrackOptions& o) { o.structure_height_gap_m = -1; });
+  bad([](TrackOptions& o) { o.structure_min_tracks = 1; });
+  bad([](TrackOptions& o) { o.structure_min_hits = 2; });
   bad([](TrackOptions& o) { o.weak_factor = 0; });
   bad([](TrackOptions& o) { o.weak_factor = 1.5; });
   bad([](TrackOptions& o) { o.fast_slack_mps = -1; });
@@ -483,6 +488,72 @@ TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
   EXPECT_GT(run({}, along, "vehicle"), 0u);
   // Without camera centres (detections read back from a CSV) nothing is tested.
   EXPECT_GT(run({}, stack_top, "vehicle", false), 0u);
+}
+
+// The same camera sees three bands of an unmodelled stack, 30, 60 and 90 m up, as walker-sized blobs
+// (under parallax_min_area_m2, so each alone passes the static-point test unseen): three tracks whose
+// rays meet at three points on one vertical line, which is a structure, not three movers. A walker moving along
+// the camera's motion at the parallax speed of a point 60 m up fits a static point too; the two
+// fragments of its track (the walker hidden for three frames) meet at one height, and stay movers.
+TEST(Track, FeaturesAtDifferentHeightsOnOneVerticalLineAreAStructuresParallax) {
+  const auto eye = [](int k) { return Eigen::Vector3d(-600 + 20.0 * k, -1500, 2000); };
+  const auto seen = [&](int k, const Eigen::Vector3d& p) {
+    const Eigen::Vector3d c = eye(k), d = p - c;
+    Detection det = At(k, 0, 0, "dismount");
+    det.area_m2 = 2.5;
+    det.world = c + (-c.z() / d.z()) * d;
+    det.eye = c;
+    return det;
+  };
+  const auto run = [&](const TrackOptions& o, const std::vector<Eigen::Vector3d>& points, const std::set<int>& hidden = {}) {
+    MoverTracker tracker(o);
+    std::size_t reported = 0;
+    for (int k = 0; k < 16; ++k) {
+      std::vector<Detection> dets;
+      if (!hidden.count(k))
+        for (const Eigen::Vector3d& p : points) dets.push_back(seen(k, p));
+      reported += tracker.Push(k, 0.5 * k, dets).size();
+    }
+    return reported;
+  };
+  const std::vector<Eigen::Vector3d> bands = {{100, 50, 30}, {100, 50, 60}, {100, 50, 90}};
+  TrackOptions off;
+  off.structure_tolerance_m = 0;
+  ASSERT_GE(run(off, bands), 30u);  // without the rule all three pass for walkers
+  EXPECT_EQ(run({}, bands), 0u);
+  {
+    // Where it stands, from how many features, and at what heights.
+    MoverTracker tracker({});
+    for (int k = 0; k < 16; ++k) {
+      std::vector<Detection> dets;
+      for (const Eigen::Vector3d& p : bands) dets.push_back(seen(k, p));
+      tracker.Push(k, 0.5 * k, dets);
+    }
+    const std::vector<UnmodelledStructure> found = tracker.Structures();
+    ASSERT_EQ(found.size(), 1u);
+    EXPECT_LT((found[0].at - Eigen::Vector2d(100, 50)).norm(), 0.5);
+    EXPECT_EQ(found[0].features, 3);
+    EXPECT_NEAR(found[0].min_height_m, 30, 1);
+    EXPECT_NEAR(found[0].max_height_m, 90, 1);
+    MoverTracker none(off);
+    for (int k = 0; k < 16; ++k) none.Push(k, 0.5 * k, {seen(k, bands[0]), seen(k, bands[1]), seen(k, bands[2])});
+    EXPECT_TRUE(none.Structures().empty());
+  }
+  // Two bands are not enough (structure_min_tracks 3: two walkers on parallel pavements pair by chance) ...
+  const std::vector<Eigen::Vector3d> two = {bands[0], bands[2]};
+  EXPECT_GE(run({}, two), 20u);
+  TrackOptions pairs;
+  pairs.structure_min_tracks = 2;
+  EXPECT_EQ(run(pairs, two), 0u);  // ... unless asked
+  // One band alone is not a structure.
+  EXPECT_GE(run(pairs, {bands[0]}), 10u);
+  // Nor are the two fragments of one walker's track (frames 0-5 and 9-15), which meet at one height.
+  const std::size_t walker = run({}, {{100, 50, 60}}, {6, 7, 8});
+  EXPECT_EQ(walker, run(off, {{100, 50, 60}}, {6, 7, 8}));
+  EXPECT_GE(walker, 10u);
+  EXPECT_EQ(run(pairs, {{100, 50, 60}}, {6, 7, 8}), walker);
+  // Bands closer in height than structure_height_gap_m are not either.
+  EXPECT_GE(run(pairs, {{100, 50, 40}, {100, 50, 45}}), 20u);
 }
 
 // A parked car's change 4.2 m long stands still for four frames, then the blob jumps 2.5 m onto its
