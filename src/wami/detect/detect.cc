@@ -130,6 +130,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["megapixels"] = megapixels;
   j["megapixels_per_second"] = megapixels_per_second;
   if (!frames_per_model.empty()) j["frames_per_model"] = frames_per_model, j["model_loads"] = model_loads;
+  j["unmodelled_structures"] = unmodelled_structures;
   j["warnings"] = warnings;
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
@@ -458,6 +459,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   for (const PendingOverlay& p : pending_overlays) write_overlay(p.frame, p.grey);
   result.tracks = confirm.ConfirmedTracks();
   rep.tracks = result.tracks.size();
+  result.structures = confirm.Structures();
+  rep.unmodelled_structures = result.structures.size();
   for (const Detection& d : result.detections) {
     FrameReport& f = rep.frames[frame_report.at(d.frame)];
     ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated;
@@ -546,6 +549,17 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
   }
   const nlohmann::ordered_json tracks = {{"type", "FeatureCollection"}, {"name", "wami mover tracks"}, {"features", lines}};
   WriteFileAtomic(out / "tracks.geojson", tracks.dump(1) + "\n");
+  nlohmann::ordered_json points = nlohmann::ordered_json::array();
+  for (const UnmodelledStructure& u : result.structures) {
+    const Eigen::Vector3d p(u.at.x() + ds.origin.x(), u.at.y() + ds.origin.y(), ds.origin.z());
+    const Geodetic g = crs.GeodeticFromProjected(p);
+    points.push_back({{"type", "Feature"},
+                      {"geometry", {{"type", "Point"}, {"coordinates", {RadToDeg(g.lon), RadToDeg(g.lat)}}}},
+                      {"properties",
+                       {{"x", p.x()}, {"y", p.y()}, {"features", u.features}, {"min_height_m", u.min_height_m}, {"max_height_m", u.max_height_m}}}});
+  }
+  const nlohmann::ordered_json structures = {{"type", "FeatureCollection"}, {"name", "wami tall structures the model lacks"}, {"features", points}};
+  WriteFileAtomic(out / "structures.geojson", structures.dump(1) + "\n");
   WriteFileAtomic(out / "detect_report.json", result.report.ToJson().dump(2) + "\n");
 }
 

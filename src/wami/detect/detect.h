@@ -120,6 +120,11 @@ struct DetectOptions {
     v("track.parallax_min_area_m2", track.parallax_min_area_m2, "... tested on tracks whose median blob is at least this, m^2");
     v("track.parallax_min_height_m", track.parallax_min_height_m, "... at least this far above where they hit the model, m");
     v("track.parallax_max_height_m", track.parallax_max_height_m, "... and at most this far, m");
+    v("track.structure_tolerance_m", track.structure_tolerance_m, "rays of any track meeting within this at a static point between those heights: a candidate feature of a tall structure the model lacks, m (0 = off)");
+    v("track.structure_radius_m", track.structure_radius_m, "... two candidates this close horizontally ...");
+    v("track.structure_height_gap_m", track.structure_height_gap_m, "... and this far apart in height are two features of one vertical structure, m");
+    v("track.structure_min_hits", track.structure_min_hits, "... fitted from a track's this many detections on (its latest 8)");
+    v("track.structure_min_tracks", track.structure_min_tracks, "... which it is once this many distinct tracks pair there; its candidates are parallax");
     v("track.border_confirm", track.border_confirm, "a track of blobs that all touch the image border is not confirmed");
     v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, never start one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
@@ -174,12 +179,14 @@ struct DetectReport {
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
   std::vector<std::size_t> frames_per_model;  // 3d: frames each texture model searched
   std::size_t model_loads = 0;                // 3d: models read from their files (again after being dropped)
+  std::size_t unmodelled_structures = 0;      // tall structures the model lacks, found from their parallax (structures.geojson)
   nlohmann::ordered_json ToJson() const;
 };
 
 struct DetectResult {
   std::vector<Detection> detections;  // ordered by frame
   std::vector<Track> tracks;          // confirmed mover tracks
+  std::vector<UnmodelledStructure> structures;  // tall structures the model lacks (track.structure_*), world frame
   DetectReport report;
 };
 
@@ -191,6 +198,7 @@ class MoverConfirmation {
   // The frame's candidates in, reported detections out (earlier frames' included, see MoverTracker).
   std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
   std::vector<Track> ConfirmedTracks() const { return tracker_.ConfirmedTracks(); }
+  std::vector<UnmodelledStructure> Structures() const { return tracker_.Structures(); }
 
  private:
   bool stationary_on_;
@@ -224,7 +232,9 @@ inline DetectResult Detect(const DetectOptions& options, const Dataset& dataset,
 // detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,
 // class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity, track), detections.csv (same
 // columns), tracks.geojson (one LineString per confirmed track: id, class, speed_mps, heading_deg,
-// first_frame, last_frame, detections, mean_score) and detect_report.json, each written atomically.
+// first_frame, last_frame, detections, mean_score), structures.geojson (one Point per tall structure the
+// model lacks: x, y (dataset CRS), features, min_height_m, max_height_m) and detect_report.json, each
+// written atomically.
 void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
 // The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.

@@ -328,6 +328,9 @@ TEST(Detections, CsvComesBackAsWritten) {
   t.id = 7, t.cls = "vehicle", t.frames = {16, 17}, t.points = {{10.5, -3.25, 1.5}, {12.5, -3.25, 1.5}}, t.times_s = {1, 1.5};
   t.speed_mps = 4, t.heading_deg = 90, t.mean_score = 9.5;
   r.tracks = {t};
+  UnmodelledStructure stack;
+  stack.at = {-100, 50}, stack.features = 3, stack.min_height_m = 30, stack.max_height_m = 90;
+  r.structures = {stack};
   WriteDetections(dir.path(), ds, r);
   const std::vector<Detection> back = ReadDetectionsCsv(dir / "detections.csv", ds.origin);
   ASSERT_EQ(back.size(), 2u);
@@ -354,6 +357,16 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_EQ(line["properties"]["first_frame"], 16);
   EXPECT_EQ(line["properties"]["last_frame"], 17);
   EXPECT_EQ(line["properties"]["detections"], 2);
+  // One Point per unmodelled structure, in WGS84 and the dataset's CRS.
+  const auto structures = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "structures.geojson"));
+  ASSERT_EQ(structures["features"].size(), 1u);
+  const auto& st = structures["features"][0];
+  EXPECT_EQ(st["geometry"]["type"], "Point");
+  EXPECT_LT(st["geometry"]["coordinates"][0].get<double>(), line["geometry"]["coordinates"][0][0].get<double>());  // west of the track
+  EXPECT_DOUBLE_EQ(st["properties"]["x"].get<double>(), 328900);
+  EXPECT_DOUBLE_EQ(st["properties"]["y"].get<double>(), 4425050);
+  EXPECT_EQ(st["properties"]["features"], 3);
+  EXPECT_EQ(st["properties"]["max_height_m"], 90);
   // Files written before the interpolated column (16 columns) and before tracking (15) still read.
   const auto without_last = [](const std::string& rows) {
     std::string out;

@@ -477,7 +477,12 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                        Number(s.summary.value("interpolated", ordered_json(0))),
                                        Number(s.summary.value("candidates", ordered_json(0)))))
       << Row("throughput", fmt::format("{:.1f} Mpx/s, model render included", s.summary["megapixels_per_second"].get<double>()))
-      << Row("files", "detect/detections.geojson and detect/tracks.geojson (QGIS), detect/detections.csv");
+      << Row("files", "detect/detections.geojson, detect/tracks.geojson and detect/structures.geojson (tall structures the model lacks; QGIS), "
+                      "detect/detections.csv");
+    if (s.summary.value("unmodelled_structures", 0) > 0)
+      h << Row("model", fmt::format("{} tall structures the model lacks, found from their parallax (detect/structures.geojson): where "
+                                    "the reconstruction missed something",
+                                    Number(s.summary["unmodelled_structures"])));
     // Run-wide warnings (tracking turned off, frames without a camera), not the per-frame ones.
     if (s.summary.contains("warnings"))
       for (const auto& w : s.summary["warnings"])

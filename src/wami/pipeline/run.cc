@@ -513,7 +513,7 @@ RunReport RunPipeline(const RunOptions& options) {
                            {"registration", StageFingerprints(out, {"georegister"})},
                            {"options", FieldsToJson(ListFields(copy))}};
       RunRecordedStage(out, options.force, inputs,
-                       {"detect/detections.geojson", "detect/detections.csv", "detect/tracks.geojson", "detect/run_summary.json"},
+                       {"detect/detections.geojson", "detect/detections.csv", "detect/tracks.geojson", "detect/structures.geojson", "detect/run_summary.json"},
                        "detect/run_summary.json",
                        [&] {
                          const CameraSet cams = ReadCameraSet(out / "calibrate" / "cameras.json");
@@ -526,6 +526,8 @@ RunReport RunPipeline(const RunOptions& options) {
                            for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
                            for (Track& t : r.tracks)
                              for (Eigen::Vector3d& p : t.points) p = *registration * (p + dataset.origin) - dataset.origin;
+                           for (UnmodelledStructure& u : r.structures)  // at the height of the dataset origin: a small tilt moves x, y by mm
+                             u.at = (*registration * Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z()) - dataset.origin).head<2>();
                          }
                          WriteDetections(out / "detect", dataset, r);
                          ordered_json summary = r.report.ToJson();
