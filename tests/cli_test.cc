@@ -387,6 +387,11 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     track_ids.insert(t["properties"]["id"].get<std::int64_t>());
   }
   for (const auto& f : geojson["features"]) EXPECT_EQ(track_ids.count(f["properties"]["track"].get<std::int64_t>()), 1u);
+  // Tall structures the model lacks: none, the model being the truth mesh (stacks included).
+  const auto structures = nlohmann::json::parse(wami::testing::ReadBytes(out / "structures.geojson"));
+  EXPECT_EQ(structures["type"], "FeatureCollection");
+  EXPECT_EQ(structures["features"].size(), summary["unmodelled_structures"].get<std::size_t>());
+  EXPECT_TRUE(structures["features"].empty());
   const std::string csv = wami::testing::ReadBytes(out / "detections.csv");
   EXPECT_EQ(csv.rfind("frame,u,v,score,class,", 0), 0u);
   EXPECT_EQ(Lines(csv), 1 + int(summary["detections"].get<int>()));
