@@ -418,6 +418,20 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
   }
   EXPECT_GT(saturated, 0);    // the limit bites on some frames ...
   EXPECT_GT(weak_beyond, 0);  // ... and not on others that hold more than it with their weak blobs
+  // Structures known from an earlier run (its structures.geojson) read back; a file that is not one is
+  // refused naming it, and nothing is written.
+  {
+    TempDir again, refused;
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " --structures " +
+             (out / "structures.geojson").string() + " --overlay_every 0 --out " + again.path().string());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["detections"], summary["detections"]);
+    r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " --structures " +
+             (out / "detections.csv").string() + " --overlay_every 0 --out " + (refused / "det").string());
+    EXPECT_NE(r.exit_code, 0);
+    EXPECT_NE(r.err.find("detections.csv"), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(refused / "det"));
+  }
   // Streaming with a background that keeps learning (what it found changed left out): the same frames.
   TempDir learned;
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +

@@ -304,6 +304,9 @@ int main(int argc, char** argv) {
                      "--method 3d. Several (models of one scene learned from different directions): each frame is searched with "
                      "the one learned most from its direction")
       ->take_all();
+  std::string detect_structures;
+  detect->add_option("--structures", detect_structures,
+                     "structures.geojson of an earlier wami detect run: the tall structures the model lacks, known from the first frame");
   detect->add_option("--out", detect_out, "output folder")->required();
   detect->add_option("--threads", detect_threads, "worker threads, 0 = all cores");
   AddOptionFields(detect, detect_options);
@@ -437,6 +440,7 @@ int main(int argc, char** argv) {
       if (detect_options.method == "3d" && detect_models.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
       const wami::Dataset ds = wami::ReadDataset(detect_dataset);
       const wami::CameraSet cams = wami::ReadCameraSet(detect_cameras);
+      if (!detect_structures.empty()) detect_options.known_structures = wami::ReadStructuresGeoJson(detect_structures, ds.origin);
       std::vector<wami::DetectModel> models;
       for (const std::string& m : detect_models)
         for (const std::filesystem::path& p : wami::TextureModelFiles(m)) models.push_back(wami::DetectModel::FromFile(p));

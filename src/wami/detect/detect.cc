@@ -193,7 +193,9 @@ cv::Mat DepthPicture(const cv::Mat& range) {
 MoverConfirmation::MoverConfirmation(const DetectOptions& options)
     : stationary_on_(options.stationary_lookback_s > 0),
       stationary_(options.stationary_lookback_s, options.stationary_radius_m),
-      tracker_(options.track) {}
+      tracker_(options.track) {
+  for (const UnmodelledStructure& u : options.known_structures) tracker_.AddKnownStructure(u);
+}
 
 std::vector<Detection> MoverConfirmation::Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary) {
   const int dropped = stationary_on_ ? stationary_.Apply(time_s, &candidates) : 0;
@@ -502,6 +504,33 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
     }
+  }
+  return out;
+}
+
+std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(ReadFileText(path));
+  } catch (const nlohmann::json::exception& e) {
+    throw FileError(path.string(), std::string("not JSON: ") + e.what());
+  }
+  if (!j.is_object() || j.value("type", "") != "FeatureCollection" || !j.contains("features") || !j["features"].is_array())
+    throw FileError(path.string(), "not a GeoJSON FeatureCollection (wami detect's structures.geojson)");
+  std::vector<UnmodelledStructure> out;
+  for (std::size_t i = 0; i < j["features"].size(); ++i) {
+    const nlohmann::json& f = j["features"][i];
+    const auto number = [&](const char* key) {
+      if (!f.is_object() || !f.contains("properties") || !f["properties"].is_object() || !f["properties"].contains(key) ||
+          !f["properties"][key].is_number() || !std::isfinite(f["properties"][key].get<double>()))
+        throw FileError(path.string(), fmt::format("feature {}: no number property \"{}\"", i, key));
+      return f["properties"][key].get<double>();
+    };
+    UnmodelledStructure u;
+    u.at = Eigen::Vector2d(number("x") - origin.x(), number("y") - origin.y());
+    u.features = int(std::clamp(number("features"), 1.0, 1e6));
+    u.min_height_m = number("min_height_m"), u.max_height_m = number("max_height_m");
+    out.push_back(u);
   }
   return out;
 }

@@ -78,6 +78,8 @@ struct DetectOptions {
                                           // frame interval (at most vehicle_gate_m) of one in the previous frame is stationary
   BlobOptions blobs;
   TrackOptions track;
+  std::vector<UnmodelledStructure> known_structures;  // tall structures an earlier run found (--structures, world frame of
+                                                      // the dataset): the tracker knows them from the first frame
   ModelChangeOptions model;
   Baseline2dOptions baseline;
   ModelChoiceOptions models;
@@ -239,6 +241,10 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, c
 // The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin);
+// The inverse of WriteDetections' structures.geojson (properties x, y in the dataset CRS, features,
+// min_height_m, max_height_m; `at` = x, y minus `origin`). Throws FileError naming the file and the
+// feature on anything else.
+std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Eigen::Vector3d& origin);
 
 // Red crosshairs on the frame (larger for vehicles), as in the paper's Figure 6.
 cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections);

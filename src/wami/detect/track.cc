@@ -312,22 +312,35 @@ bool MoverTracker::OnStructure(const State& s, std::size_t first) const {
   const StaticPoint p = FitStaticPoint(s, first);
   if (!StructureCandidate(p)) return false;
   for (const Cluster& cl : clusters_)
-    if (int(cl.features.size()) >= options_.structure_min_tracks && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m)
-      return true;
+    if (cl.IsStructure(options_.structure_min_tracks) && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m) return true;
   return false;
+}
+
+void MoverTracker::AddKnownStructure(const UnmodelledStructure& u) {
+  Cluster cl;
+  cl.at = u.at;
+  cl.known_features = std::max(1, u.features);
+  cl.known_min_height_m = u.min_height_m, cl.known_max_height_m = u.max_height_m;
+  clusters_.insert(clusters_.begin() + std::ptrdiff_t(std::count_if(clusters_.begin(), clusters_.end(),
+                                                                    [](const Cluster& k) { return k.known_features > 0; })),
+                   std::move(cl));
 }
 
 std::vector<UnmodelledStructure> MoverTracker::Structures() const {
   std::vector<UnmodelledStructure> out;
   for (const Cluster& cl : clusters_) {
-    if (int(cl.features.size()) < options_.structure_min_tracks) continue;
+    if (!cl.IsStructure(options_.structure_min_tracks)) continue;
     UnmodelledStructure u;
-    u.features = int(cl.features.size());
-    u.min_height_m = u.max_height_m = cl.features.front().fit.height;
-    for (const Candidate& c : cl.features) {
-      u.at += c.fit.point.head<2>() / double(u.features);
-      u.min_height_m = std::min(u.min_height_m, c.fit.height), u.max_height_m = std::max(u.max_height_m, c.fit.height);
+    u.features = cl.known_features + int(cl.features.size());
+    if (cl.known_features > 0) {
+      u.at = cl.at;  // where the earlier run found it; this run's features add to its count and heights
+      u.min_height_m = cl.known_min_height_m, u.max_height_m = cl.known_max_height_m;
+    } else {
+      u.min_height_m = u.max_height_m = cl.features.front().fit.height;
+      for (const Candidate& c : cl.features) u.at += c.fit.point.head<2>() / double(cl.features.size());
     }
+    for (const Candidate& c : cl.features)
+      u.min_height_m = std::min(u.min_height_m, c.fit.height), u.max_height_m = std::max(u.max_height_m, c.fit.height);
     out.push_back(u);
   }
   return out;
@@ -371,9 +384,8 @@ void MoverTracker::LearnStructures(double time_s) {
         // At most 256: the oldest that is not (yet) a structure makes room (chance pairs of movers pile up
         // over a long run; a structure found stays).
         if (clusters_.size() >= 256) {
-          const auto pair_only = std::find_if(clusters_.begin(), clusters_.end(), [&](const Cluster& k) {
-            return int(k.features.size()) < options_.structure_min_tracks;
-          });
+          const auto pair_only = std::find_if(clusters_.begin(), clusters_.end(),
+                                              [&](const Cluster& k) { return !k.IsStructure(options_.structure_min_tracks); });
           clusters_.erase(pair_only != clusters_.end() ? pair_only : clusters_.begin());
         }
         clusters_.push_back({mid, {}});

@@ -122,8 +122,12 @@ class MoverTracker {
   static int MaxReportDelayFrames(const TrackOptions& options);
   // Every confirmed track so far (live and ended), ordered by id.
   std::vector<Track> ConfirmedTracks() const;
-  // The vertical structures found so far (structure_min_tracks features or more), in the order found.
+  // The vertical structures known (AddKnownStructure) and found so far (structure_min_tracks features or
+  // more), in that order; a known one also counts the features found on it.
   std::vector<UnmodelledStructure> Structures() const;
+  // A structure an earlier run found (its structures.geojson): candidates near it are its parallax from
+  // the first frame, before three of its features have been tracked together again.
+  void AddKnownStructure(const UnmodelledStructure& structure);
   int live_tracks() const { return int(live_.size()); }
 
  private:
@@ -179,6 +183,9 @@ class MoverTracker {
   struct Cluster {
     Eigen::Vector2d at = Eigen::Vector2d::Zero();  // where the first two of its features met (x, y)
     std::vector<Candidate> features;                // the distinct tracks (no shared detection) paired there, the latest 64
+    int known_features = 0;                         // AddKnownStructure: its features then (a structure from the start)
+    double known_min_height_m = 0, known_max_height_m = 0;
+    bool IsStructure(int min_tracks) const { return known_features > 0 || int(features.size()) >= min_tracks; }
   };
   std::vector<Cluster> clusters_;  // a vertical structure once it holds structure_min_tracks features (at most 256)
   std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's

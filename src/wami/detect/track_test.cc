@@ -539,6 +539,27 @@ TEST(Track, FeaturesAtDifferentHeightsOnOneVerticalLineAreAStructuresParallax) {
     for (int k = 0; k < 16; ++k) none.Push(k, 0.5 * k, {seen(k, bands[0]), seen(k, bands[1]), seen(k, bands[2])});
     EXPECT_TRUE(none.Structures().empty());
   }
+  {
+    // A structure known from an earlier run takes out even one band, and counts its features on.
+    UnmodelledStructure known;
+    known.at = {100.5, 49.5}, known.features = 5, known.min_height_m = 40, known.max_height_m = 80;
+    MoverTracker tracker({});
+    tracker.AddKnownStructure(known);
+    std::size_t reported = 0;
+    for (int k = 0; k < 16; ++k) reported += tracker.Push(k, 0.5 * k, {seen(k, bands[0])}).size();
+    EXPECT_EQ(reported, 0u);
+    ASSERT_EQ(tracker.Structures().size(), 1u);
+    EXPECT_EQ(tracker.Structures()[0].at, known.at);
+    EXPECT_EQ(tracker.Structures()[0].features, 5);  // one band pairs with nothing: no feature added
+    EXPECT_DOUBLE_EQ(tracker.Structures()[0].max_height_m, 80);
+    // Elsewhere it changes nothing: a walker 300 m away is reported as without it.
+    MoverTracker far({});
+    known.at = {400, 50};
+    far.AddKnownStructure(known);
+    reported = 0;
+    for (int k = 0; k < 16; ++k) reported += far.Push(k, 0.5 * k, {seen(k, bands[0])}).size();
+    EXPECT_GE(reported, 10u);
+  }
   // Two bands are not enough (structure_min_tracks 3: two walkers on parallel pavements pair by chance) ...
   const std::vector<Eigen::Vector3d> two = {bands[0], bands[2]};
   EXPECT_GE(run({}, two), 20u);
