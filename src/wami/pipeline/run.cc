@@ -526,7 +526,7 @@ RunReport RunPipeline(const RunOptions& options) {
                            for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
                            for (Track& t : r.tracks)
                              for (Eigen::Vector3d& p : t.points) p = *registration * (p + dataset.origin) - dataset.origin;
-                           for (UnmodelledStructure& u : r.structures)  // at the height of the dataset origin: a small tilt moves x, y by mm
+                           for (UnmodelledStructure& u : r.structures)  // at the dataset origin's height: a registration's tilt of 0.01 deg moves x, y by a few cm
                              u.at = (*registration * Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z()) - dataset.origin).head<2>();
                          }
                          WriteDetections(out / "detect", dataset, r);
