@@ -440,7 +440,7 @@ int main(int argc, char** argv) {
       if (detect_options.method == "3d" && detect_models.empty()) throw wami::InvalidOption("detect: --method 3d needs --model (wami texture's output)");
       const wami::Dataset ds = wami::ReadDataset(detect_dataset);
       const wami::CameraSet cams = wami::ReadCameraSet(detect_cameras);
-      if (!detect_structures.empty()) detect_options.known_structures = wami::ReadStructuresGeoJson(detect_structures, ds.origin);
+      if (!detect_structures.empty()) detect_options.known_structures = wami::ReadStructuresGeoJson(detect_structures, ds);
       std::vector<wami::DetectModel> models;
       for (const std::string& m : detect_models)
         for (const std::filesystem::path& p : wami::TextureModelFiles(m)) models.push_back(wami::DetectModel::FromFile(p));

@@ -508,7 +508,7 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
   return out;
 }
 
-std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
+std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Dataset& ds) {
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(ReadFileText(path));
@@ -518,6 +518,7 @@ std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::pa
   if (!j.is_object() || j.value("type", "") != "FeatureCollection" || !j.contains("features") || !j["features"].is_array())
     throw FileError(path.string(), "not a GeoJSON FeatureCollection (wami detect's structures.geojson)");
   std::vector<UnmodelledStructure> out;
+  const ProjectedCrs crs(ds.crs);
   for (std::size_t i = 0; i < j["features"].size(); ++i) {
     const nlohmann::json& f = j["features"][i];
     const auto number = [&](const char* key) {
@@ -527,9 +528,22 @@ std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::pa
       return f["properties"][key].get<double>();
     };
     UnmodelledStructure u;
-    u.at = Eigen::Vector2d(number("x") - origin.x(), number("y") - origin.y());
+    const Eigen::Vector2d xy(number("x"), number("y"));
+    u.at = xy - ds.origin.head<2>();
     u.features = int(std::clamp(number("features"), 1.0, 1e6));
     u.min_height_m = number("min_height_m"), u.max_height_m = number("max_height_m");
+    // x, y are in the CRS of the run that wrote them: its lon, lat must land there in this dataset's CRS.
+    const nlohmann::json& g = f.value("geometry", nlohmann::json());
+    if (!g.is_object() || g.value("type", "") != "Point" || !g.contains("coordinates") || !g["coordinates"].is_array() ||
+        g["coordinates"].size() < 2 || !g["coordinates"][0].is_number() || !g["coordinates"][1].is_number())
+      throw FileError(path.string(), fmt::format("feature {}: no Point geometry (lon, lat)", i));
+    const Eigen::Vector3d p = crs.ProjectedFromGeodetic(
+        Geodetic::FromDegrees(g["coordinates"][1].get<double>(), g["coordinates"][0].get<double>(), ds.origin.z()));
+    const double off = (p.head<2>() - xy).norm();
+    if (!(off <= 1.0))
+      throw FileError(path.string(), fmt::format("feature {}: its x, y lie {:.0f} units from its lon, lat in this dataset's CRS ({}): "
+                                                 "written for another CRS",
+                                                 i, off, crs.name()));
     out.push_back(u);
   }
   return out;

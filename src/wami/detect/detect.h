@@ -242,9 +242,10 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, c
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin);
 // The inverse of WriteDetections' structures.geojson (properties x, y in the dataset CRS, features,
-// min_height_m, max_height_m; `at` = x, y minus `origin`). Throws FileError naming the file and the
-// feature on anything else.
-std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Eigen::Vector3d& origin);
+// min_height_m, max_height_m; `at` = x, y minus the dataset's origin). Throws FileError naming the file and
+// the feature on anything else, and where a Point's lon, lat do not land within 1 unit of its x, y in
+// the dataset's CRS (a file written for another CRS).
+std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Dataset& dataset);
 
 // Red crosshairs on the frame (larger for vehicles), as in the paper's Figure 6.
 cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections);

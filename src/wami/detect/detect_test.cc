@@ -368,7 +368,7 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_EQ(st["properties"]["features"], 3);
   EXPECT_EQ(st["properties"]["max_height_m"], 90);
   // They read back as written (what --structures reads), and anything else is refused naming the file.
-  const std::vector<UnmodelledStructure> known = ReadStructuresGeoJson(dir / "structures.geojson", ds.origin);
+  const std::vector<UnmodelledStructure> known = ReadStructuresGeoJson(dir / "structures.geojson", ds);
   ASSERT_EQ(known.size(), 1u);
   EXPECT_LT((known[0].at - stack.at).norm(), 1e-9);
   EXPECT_EQ(known[0].features, 3);
@@ -376,7 +376,7 @@ TEST(Detections, CsvComesBackAsWritten) {
   const auto refused = [&](const std::string& text) {
     ::wami::testing::WriteBytes(dir / "bad.geojson", text);
     try {
-      ReadStructuresGeoJson(dir / "bad.geojson", ds.origin);
+      ReadStructuresGeoJson(dir / "bad.geojson", ds);
     } catch (const FileError& e) {
       return std::string(e.what()).find("bad.geojson") != std::string::npos;
     }
@@ -386,8 +386,14 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_TRUE(refused(R"({"type": "Feature"})"));
   EXPECT_TRUE(refused(R"({"type": "FeatureCollection", "features": [{"properties": {"x": 1, "y": 2}}]})"));
   EXPECT_TRUE(refused(R"({"type": "FeatureCollection", "features": [{"properties": {"x": "1", "y": 2, "features": 3, "min_height_m": 1, "max_height_m": 2}}]})"));
-  EXPECT_THROW(ReadStructuresGeoJson(dir / "tracks.geojson", ds.origin), FileError);  // another layer
-  EXPECT_THROW(ReadStructuresGeoJson(dir / "missing.geojson", ds.origin), FileError);
+  EXPECT_THROW(ReadStructuresGeoJson(dir / "tracks.geojson", ds), FileError);  // another layer
+  EXPECT_THROW(ReadStructuresGeoJson(dir / "missing.geojson", ds), FileError);
+  // Written for another CRS: the same file read for a dataset in UTM zone 16 is refused.
+  Dataset other = ds;
+  other.crs = "EPSG:32616";
+  EXPECT_THROW(ReadStructuresGeoJson(dir / "structures.geojson", other), FileError);
+  // Without its Point, or its properties, it is refused.
+  EXPECT_TRUE(refused(R"({"type": "FeatureCollection", "features": [{"properties": {"x": 328900, "y": 4425050, "features": 3, "min_height_m": 1, "max_height_m": 2}}]})"));
   // Files written before the interpolated column (16 columns) and before tracking (15) still read.
   const auto without_last = [](const std::string& rows) {
     std::string out;
