@@ -195,8 +195,7 @@ bool MoverTracker::Moving(const State& s) const {
     });
     if (back.dot(dir) < options_.min_speed_mps) return false;
   }
-  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first) &&
-         !OnStructure(s, first);
+  return b.norm() >= options_.min_speed_mps && b.norm() * span >= travel && residual2 <= gate * gate && !Parallax(s, first);
 }
 
 bool MoverTracker::Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const {
@@ -255,16 +254,29 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // A point above the model that the model does not hold (a stack's top) is seen where its ray meets the
   // surface behind it, and that spot slides over the ground as the camera moves, like a mover. Its rays
   // all pass through it; a mover's pass through one point only when it moves along the camera's motion.
-  // Only tracks of large blobs: within a few frames a walker along the camera's motion fits a static
-  // point as well, and walking speed is what a 10-150 m structure's parallax gives at 1-2 Hz; a walker's
-  // blob with its shadow reaches 2-3 m^2.
-  if (options_.parallax_tolerance_m <= 0 || s.hits.size() - first < 3) return false;
-  std::vector<double> areas;
-  for (std::size_t i = first; i < s.hits.size(); ++i) areas.push_back(s.hits[i].det.area_m2);
-  if (Median(std::move(areas)) < options_.parallax_min_area_m2) return false;
+  // Alone, only tracks of large blobs: within a few frames a walker along the camera's motion fits a
+  // static point as well, and walking speed is what a 10-150 m structure's parallax gives at 1-2 Hz; a
+  // walker's blob with its shadow reaches 2-3 m^2.
+  bool large = false;
+  if (options_.parallax_tolerance_m > 0 && s.hits.size() - first >= 3) {
+    std::vector<double> areas;
+    for (std::size_t i = first; i < s.hits.size(); ++i) areas.push_back(s.hits[i].det.area_m2);
+    large = Median(std::move(areas)) >= options_.parallax_min_area_m2;
+  }
+  // Near a structure (a stack's bands: many features at different heights on one vertical line, each
+  // sliding as the camera moves), tracks of any blobs: a mover along the camera's motion fits a static
+  // point too, but a second mover (or the same one later) lands on the same vertical line only at the
+  // same height, the speed ratio fixing it, so a structure is not made of movers.
+  const bool structures = options_.structure_tolerance_m > 0 && !clusters_.empty();
+  if (!large && !structures) return false;
   const StaticPoint p = FitStaticPoint(s, first);
-  return p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
-         p.height <= options_.parallax_max_height_m;
+  if (large && p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
+      p.height <= options_.parallax_max_height_m)
+    return true;
+  if (!structures || !StructureCandidate(p)) return false;
+  for (const Cluster& cl : clusters_)
+    if (cl.IsStructure(options_.structure_min_tracks) && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m) return true;
+  return false;
 }
 
 MoverTracker::StaticPoint MoverTracker::FitStaticPoint(const State& s, std::size_t first) const {
@@ -301,19 +313,6 @@ MoverTracker::StaticPoint MoverTracker::FitStaticPoint(const State& s, std::size
 bool MoverTracker::StructureCandidate(const StaticPoint& p) const {
   return options_.structure_tolerance_m > 0 && p.ok && p.rms <= options_.structure_tolerance_m &&
          p.height >= options_.parallax_min_height_m && p.height <= options_.parallax_max_height_m;
-}
-
-bool MoverTracker::OnStructure(const State& s, std::size_t first) const {
-  // A tall structure the model lacks (a stack) shows many features at different heights on one vertical
-  // line: each slides over the ground as the camera moves, each track's rays meet at its own point. A
-  // mover along the camera's motion fits a static point too, but a second mover (or the same one later)
-  // lands on the same vertical line only at the same height: the speed ratio fixes the height.
-  if (clusters_.empty()) return false;
-  const StaticPoint p = FitStaticPoint(s, first);
-  if (!StructureCandidate(p)) return false;
-  for (const Cluster& cl : clusters_)
-    if (cl.IsStructure(options_.structure_min_tracks) && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m) return true;
-  return false;
 }
 
 void MoverTracker::AddKnownStructure(const UnmodelledStructure& u) {

@@ -58,10 +58,10 @@ struct TrackOptions {
   double structure_tolerance_m = 2.0;  // a track of any blobs whose rays meet within this (RMS) at a static point between the
                                        // parallax heights is a candidate feature of a tall structure the model lacks; two
                                        // candidates of tracks seen together (updated within max_frame_interval_s) without a
-                                       // shared detection, structure_radius_m apart or less
-                                       // horizontally and structure_height_gap_m or more in height, are two features of one
-                                       // vertical structure (a stack's bands), and once structure_min_tracks features make one
-                                       // every candidate near it is its parallax (0 = off)
+                                       // shared detection, structure_radius_m apart or less horizontally and
+                                       // structure_height_gap_m or more in height, are two features of one vertical structure
+                                       // (a stack's bands), and once structure_min_tracks features make one every candidate
+                                       // near it is its parallax (0 = off)
   double structure_radius_m = 6.0;
   double structure_height_gap_m = 8.0; // (the fragments of one mover's track, or two walkers side by side, meet at one height)
   int structure_min_hits = 4;          // a track is a candidate from this many detections on (fitted over its latest 8); one
@@ -149,7 +149,9 @@ class MoverTracker {
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
   std::string ClassOf(const State& s) const;
   bool Moving(const State& s) const;
-  bool Parallax(const State& s, std::size_t first) const;  // its hits from `first` on: a static point above the model
+  // Its hits from `first` on meet at a static point above the model: large blobs alone (parallax_*), or
+  // any blobs near a vertical structure found or known (structure_*). One fit for both tests.
+  bool Parallax(const State& s, std::size_t first) const;
   // The point nearest the rays of s's hits from `first` on (camera centre through each detection), its height
   // above where they meet the model and the rays' RMS distance from it; ok false when undetermined.
   struct StaticPoint {
@@ -159,7 +161,6 @@ class MoverTracker {
   };
   StaticPoint FitStaticPoint(const State& s, std::size_t first) const;
   bool StructureCandidate(const StaticPoint& p) const;  // within structure_tolerance_m, between the parallax heights
-  bool OnStructure(const State& s, std::size_t first) const;  // a candidate near a vertical structure found so far
   void LearnStructures(double time_s);  // the candidates among the tracks updated at time_s, and the structures they reveal
   // reject_spots: the hits at `along` (s's latest) sit at up to three still spots, explained far better
   // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
