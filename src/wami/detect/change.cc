@@ -8,6 +8,7 @@
 #include <cstring>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <opencv2/imgproc.hpp>
 
 #include "wami/core/error.h"
@@ -185,6 +186,59 @@ ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& vi
     }
   });
   return out;
+}
+
+cv::Mat StructureShaftPixels(const std::vector<StructureShaft>& shafts, const RayGrid& rays, const Rigid3d& cam_from_world,
+                             const cv::Mat& range) {
+  const Camera& cam = rays.camera();
+  WAMI_CHECK(range.type() == CV_32F && range.rows == cam.height && range.cols == cam.width);
+  cv::Mat shown = cv::Mat::zeros(range.size(), CV_8U);
+  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
+  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
+  for (const StructureShaft& s : shafts) {
+    if (!(s.radius_m > 0) || !(s.top_z > s.bottom_z)) continue;
+    // The pixels it can cover: its bounding box's corners projected (all of the image if one is behind).
+    int c0 = cam.width, c1 = -1, r0 = cam.height, r1 = -1;
+    bool behind = false;
+    for (int k = 0; k < 8; ++k) {
+      const Eigen::Vector3d corner(s.at.x() + ((k & 1) ? s.radius_m : -s.radius_m), s.at.y() + ((k & 2) ? s.radius_m : -s.radius_m),
+                                   (k & 4) ? s.top_z : s.bottom_z);
+      const std::optional<Eigen::Vector2d> px = cam.Project(cam_from_world * corner);
+      if (!px) {
+        behind = true;
+        break;
+      }
+      c0 = std::min(c0, int(std::floor(px->x())) - 1), c1 = std::max(c1, int(std::ceil(px->x())) + 1);
+      r0 = std::min(r0, int(std::floor(px->y())) - 1), r1 = std::max(r1, int(std::ceil(px->y())) + 1);
+    }
+    if (behind) c0 = 0, c1 = cam.width - 1, r0 = 0, r1 = cam.height - 1;
+    c0 = std::max(c0, 0), r0 = std::max(r0, 0), c1 = std::min(c1, cam.width - 1), r1 = std::min(r1, cam.height - 1);
+    const Eigen::Vector2d rel = centre.head<2>() - s.at;
+    for (int r = r0; r <= r1; ++r) {
+      std::uint8_t* out = shown.ptr<std::uint8_t>(r);
+      const float* rr = range.ptr<float>(r);
+      for (int c = c0; c <= c1; ++c) {
+        const Eigen::Vector3d dir = world_from_cam * rays.PixelCentreDirection(c, r).cast<double>();
+        // Where the ray is within radius_m of the axis: a t^2 + b t + cc <= 0 (t along dir).
+        const double a = dir.head<2>().squaredNorm(), b = 2 * rel.dot(dir.head<2>()), cc = rel.squaredNorm() - s.radius_m * s.radius_m;
+        const double disc = b * b - 4 * a * cc;
+        if (a <= 0 || disc < 0) continue;
+        double t_in = (-b - std::sqrt(disc)) / (2 * a), t_out = (-b + std::sqrt(disc)) / (2 * a);
+        // ... and between its bottom and top.
+        if (std::abs(dir.z()) > 1e-12) {
+          const double ta = (s.bottom_z - centre.z()) / dir.z(), tb = (s.top_z - centre.z()) / dir.z();
+          t_in = std::max(t_in, std::min(ta, tb)), t_out = std::min(t_out, std::max(ta, tb));
+        } else if (centre.z() < s.bottom_z || centre.z() > s.top_z) {
+          continue;
+        }
+        if (t_out <= t_in || t_out <= 0) continue;
+        const double hit_m = std::max(t_in, 0.0) * dir.norm();
+        if (std::isfinite(rr[c]) && double(rr[c]) <= hit_m) continue;  // the model's surface is in front of it
+        out[c] = 255;
+      }
+    }
+  }
+  return shown;
 }
 
 std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,

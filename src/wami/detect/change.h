@@ -96,6 +96,20 @@ struct ModelChange {
 // Runs its rows in parallel in the calling task arena.
 ModelChange ChangeAgainstModel(const cv::Mat& frame_grey, const RenderedView& view, const ModelChangeOptions& options);
 
+// A vertical cylinder where the model has no surface (a tall structure the reconstruction missed: a stack),
+// world frame, metres.
+struct StructureShaft {
+  Eigen::Vector2d at = Eigen::Vector2d::Zero();  // the axis's x, y
+  double bottom_z = 0, top_z = 0;                 // its extent in height
+  double radius_m = 0;
+};
+
+// The pixels (CV_8U, 255) whose ray meets one of `shafts` before it meets the model (`range`: metres from
+// the camera centre along the pixel's ray, NaN on a miss): they show the structure, which the model cannot
+// predict, over the ground it renders there (detect does not search them).
+cv::Mat StructureShaftPixels(const std::vector<StructureShaft>& shafts, const RayGrid& rays, const Rigid3d& cam_from_world,
+                             const cv::Mat& range);
+
 // A change that was already there a while ago at the same place is not moving (a car parked or stopped
 // since the model learned the scene). Keeps the detections of recent frames (the last 64).
 class StationaryFilter {

@@ -26,6 +26,11 @@
 #include "wami/sensor/stare.h"
 
 namespace wami {
+namespace {
+// A structure's shaft reaches this far below the scene's ground plane (the model's own surface hides what is
+// below it), so that ground lower than the plane at its foot is covered too.
+constexpr double kShaftBelowGroundM = 30.0;
+}  // namespace
 
 void DetectOptions::Check() const {
   if (method != "3d" && method != "2d") throw InvalidOption(fmt::format("detect: method must be 3d or 2d, got '{}'", method));
@@ -35,6 +40,10 @@ void DetectOptions::Check() const {
   if (!(learn_exclude_z >= 0 && learn_exclude_z < 1000)) throw InvalidOption(fmt::format("detect: learn_exclude_z must be in [0, 1000), got {}", learn_exclude_z));
   if (!(stationary_lookback_s >= 0 && stationary_lookback_s < 3600)) throw InvalidOption("detect: stationary_lookback_s must be in [0, 3600)");
   if (!(stationary_radius_m > 0 && stationary_radius_m < 100)) throw InvalidOption("detect: stationary_radius_m must be in (0, 100)");
+  if (!(structure_mask_radius_m >= 0 && structure_mask_radius_m <= 100))
+    throw InvalidOption(fmt::format("detect: structure_mask_radius_m must be in [0, 100], got {}", structure_mask_radius_m));
+  if (!(structure_mask_top_m >= 0 && structure_mask_top_m <= 1000))
+    throw InvalidOption(fmt::format("detect: structure_mask_top_m must be in [0, 1000], got {}", structure_mask_top_m));
   blobs.Check();
   track.Check();
   model.Check();
@@ -135,7 +144,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -148,12 +157,17 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   return j;
 }
 
-cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections) {
+cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections, const cv::Mat& structure_px) {
   cv::Mat grey = frame;
   if (frame.channels() == 3) cv::cvtColor(frame, grey, cv::COLOR_BGR2GRAY);
   if (grey.depth() != CV_8U) grey.convertTo(grey, CV_8U, grey.depth() == CV_16U ? 1.0 / 256 : 1.0);
   cv::Mat out;
   cv::cvtColor(grey, out, cv::COLOR_GRAY2BGR);
+  if (!structure_px.empty() && cv::countNonZero(structure_px) > 0) {
+    std::vector<std::vector<cv::Point>> outlines;
+    cv::findContours(structure_px.clone(), outlines, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    cv::drawContours(out, outlines, -1, cv::Scalar(0, 255, 255), 1, cv::LINE_8);
+  }
   for (const Detection& d : detections) {
     const int arm = d.cls == "vehicle" ? 12 : 8, gap = d.cls == "vehicle" ? 4 : 3;
     const cv::Point c(int(std::lround(d.u)), int(std::lround(d.v)));
@@ -351,14 +365,15 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     std::int64_t frame;
     int queued_at;  // `processed` when it was queued
     cv::Mat grey;
+    cv::Mat structure_px;  // StructureShaftPixels
   };
   std::deque<PendingOverlay> pending_overlays;
   std::map<std::int64_t, std::size_t> frame_report;  // frame id -> index in rep.frames
-  auto write_overlay = [&](std::int64_t frame, const cv::Mat& grey) {
+  auto write_overlay = [&](const PendingOverlay& p) {
     std::vector<Detection> of_frame;
     for (const Detection& d : result.detections)
-      if (d.frame == frame) of_frame.push_back(d);
-    WriteImage(out / "overlays" / fmt::format("frame_{}.png", frame), OverlayPicture(grey, of_frame));
+      if (d.frame == p.frame) of_frame.push_back(d);
+    WriteImage(out / "overlays" / fmt::format("frame_{}.png", p.frame), OverlayPicture(p.grey, of_frame, p.structure_px));
   };
   Progress progress("detect", std::int64_t((frames.size() + options.frame_step - 1) / options.frame_step), "frames");
   int processed = 0;
@@ -395,7 +410,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<Detection> dets;
-    cv::Mat range, changed;
+    cv::Mat range, changed, shaft_px;
     if (three_d) {
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -404,6 +419,19 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       ModelChange change;
       arena.execute([&] { change = ChangeAgainstModel(grey, view, options.model); });
       fr.gain = change.gain, fr.offset = change.offset, fr.normalised = change.normalised;
+      if (options.structure_mask_radius_m > 0) {
+        std::vector<StructureShaft> shafts;
+        for (const UnmodelledStructure& u : confirm.Structures())  // dataset frame; the model renders in the work frame
+          shafts.push_back({u.at - to_dataset.head<2>(), ground_z - kShaftBelowGroundM,
+                            ground_z + u.max_height_m + options.structure_mask_top_m, options.structure_mask_radius_m});
+        if (!shafts.empty()) {
+          // Not searched. (Letting their blobs only extend confirmed tracks instead kept the band tracks confirmed
+          // before the structure was found, and no car lost behind a stack was kept.)
+          shaft_px = StructureShaftPixels(shafts, rays, pose, view.range);
+          change.z.setTo(std::numeric_limits<float>::quiet_NaN(), shaft_px);
+          fr.structure_px = cv::countNonZero(shaft_px);
+        }
+      }
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
       range = view.range;
       if (options.learn && options.learn_exclude_z > 0) {
@@ -411,6 +439,10 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
         const cv::Mat abs_z = cv::abs(change.z);
         changed = abs_z >= options.learn_exclude_z;
         cv::dilate(changed, changed, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+      }
+      if (options.learn && !shaft_px.empty()) {  // the structure is not the surface the model renders there
+        if (changed.empty()) changed = shaft_px;
+        else changed |= shaft_px;
       }
       bool sees_model = false;
       for (int r = 0; r < view.mask.rows && !sees_model; ++r)
@@ -444,11 +476,11 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     result.detections.insert(result.detections.end(), dets.begin(), dets.end());
     if (!out.empty() && options.overlay_every > 0 && processed % options.overlay_every == 0 && fr.skipped.empty()) {
-      pending_overlays.push_back({rec.id, processed, grey8.clone()});
+      pending_overlays.push_back({rec.id, processed, grey8.clone(), shaft_px});
       if (three_d && options.depth_pictures) WriteImage(out / "overlays" / fmt::format("depth_{}.png", rec.id), DepthPicture(range));
     }
     while (!pending_overlays.empty() && processed - pending_overlays.front().queued_at >= overlay_delay) {
-      write_overlay(pending_overlays.front().frame, pending_overlays.front().grey);
+      write_overlay(pending_overlays.front());
       pending_overlays.pop_front();
     }
     ++processed;
@@ -458,7 +490,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   }
   progress.Finish();
   std::stable_sort(result.detections.begin(), result.detections.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
-  for (const PendingOverlay& p : pending_overlays) write_overlay(p.frame, p.grey);
+  for (const PendingOverlay& p : pending_overlays) write_overlay(p);
   result.tracks = confirm.ConfirmedTracks();
   rep.tracks = result.tracks.size();
   result.structures = confirm.Structures();

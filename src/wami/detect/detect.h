@@ -76,6 +76,11 @@ struct DetectOptions {
   double stationary_radius_m = 1.0;
   bool stationary_when_untracked = true;  // frames too far apart to track: a detection within track.min_speed_mps x the
                                           // frame interval (at most vehicle_gate_m) of one in the previous frame is stationary
+  double structure_mask_radius_m = 4.0;   // 3d: pixels whose ray meets a vertical cylinder of this radius about a structure known
+                                          // or found (structures.geojson) before it meets the model show that structure, not
+                                          // what the model renders there: not searched (0 = off). A stack's radius (2.5 m) and
+                                          // some slack for its axis; wider hides another stack's features in line with it
+  double structure_mask_top_m = 10.0;     // ... up to this far above its highest feature
   BlobOptions blobs;
   TrackOptions track;
   std::vector<UnmodelledStructure> known_structures;  // tall structures an earlier run found (--structures, world frame of
@@ -94,6 +99,8 @@ struct DetectOptions {
     v("stationary_lookback_s", stationary_lookback_s, "drop detections also found this long ago at the same place, s (0 = off)");
     v("stationary_radius_m", stationary_radius_m, "same place for the stationary test, m");
     v("stationary_when_untracked", stationary_when_untracked, "frames too far apart to track: drop detections within track.min_speed_mps x the interval of one in the previous frame");
+    v("structure_mask_radius_m", structure_mask_radius_m, "3d: pixels whose ray meets a vertical cylinder of this radius about a structure known or found before the model are not searched, m (0 = off)");
+    v("structure_mask_top_m", structure_mask_top_m, "... which reaches this far above its highest feature, m");
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
     v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
@@ -162,6 +169,7 @@ struct FrameReport {
   int interpolated = 0; // of those, a track's positions on a frame it missed (track.fill_gaps)
   int candidates = 0;   // the frame's detections before tracking
   int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
+  int structure_px = 0;  // 3d: pixels showing a structure the model lacks, not searched (structure_mask_radius_m)
   BlobStats blobs;
   double gain = 1, offset = 0;
   bool normalised = false;
@@ -248,7 +256,9 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
 std::vector<UnmodelledStructure> ReadStructuresGeoJson(const std::filesystem::path& path, const Dataset& dataset);
 
 // Red crosshairs on the frame (larger for vehicles), as in the paper's Figure 6.
-cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections);
+// `structure_px` (CV_8U, optional): pixels showing a structure the model lacks (StructureShaftPixels),
+// outlined in yellow.
+cv::Mat OverlayPicture(const cv::Mat& frame, const std::vector<Detection>& detections, const cv::Mat& structure_px = cv::Mat());
 // Range coloured red (near) to blue (far), black where the model has no surface.
 cv::Mat DepthPicture(const cv::Mat& range);
 

@@ -286,6 +286,110 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   for (const Detection& x : ExtractBlobs(z, roofed, rays, pose, 0.0, o, 7)) EXPECT_FALSE(x.at_occluder);
 }
 
+TEST(StructureShaftPixels, AreThoseThatSeeTheShaftBeforeTheModel) {
+  // 45 deg down from 1131 m onto flat ground: a stack 5 m across and 100 m tall at the origin, which the
+  // model (the ground's range) lacks, covers about 5 / 1131 x 2000 = 9 px by 100 cos 45 / 1131 x 2000 = 125.
+  const Camera cam = Camera::Pinhole(400, 400, 2000, 199.5, 199.5);
+  const RayGrid rays(cam);
+  const Eigen::Vector3d eye(-800, 0, 800);
+  const Rigid3d pose = testing::LookingAt(eye, Eigen::Vector3d::Zero());
+  const Eigen::Matrix3d world_from_cam = pose.RotationMatrix().transpose();
+  cv::Mat range(400, 400, CV_32F, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  for (int r = 0; r < 400; ++r)
+    for (int c = 0; c < 400; ++c) {
+      const Eigen::Vector3d d = world_from_cam * rays.PixelCentreDirection(c, r).cast<double>();
+      if (d.z() < 0) range.at<float>(r, c) = float(-eye.z() / d.z() * d.norm());
+    }
+  const auto pixel = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector2d px = *cam.Project(pose * p);
+    return cv::Point(int(std::floor(px.x())), int(std::floor(px.y())));
+  };
+  const StructureShaft shaft{Eigen::Vector2d::Zero(), -30, 100, 2.5};
+  const cv::Mat shown = StructureShaftPixels({shaft}, rays, pose, range);
+  ASSERT_EQ(shown.type(), CV_8U);
+  const int n = cv::countNonZero(shown);
+  EXPECT_GT(n, 900);
+  EXPECT_LT(n, 1500);
+  const auto on = [&](const cv::Mat& m, const Eigen::Vector3d& p) { return m.at<std::uint8_t>(pixel(p)) != 0; };
+  EXPECT_TRUE(on(shown, {0, 0, 50}));
+  EXPECT_TRUE(on(shown, {0, 0, 5}));
+  EXPECT_TRUE(on(shown, {-2.4, 0, 99}));  // its top, seen from above
+  EXPECT_FALSE(on(shown, {0, 0, 110}));   // above it: the ground behind
+  EXPECT_FALSE(on(shown, {0, 8, 50}));    // beside it
+  EXPECT_FALSE(on(shown, {-10, 0, 0}));   // the ground in front of its foot
+  // A surface of the model in front of the shaft hides it.
+  const cv::Point mid = pixel({0, 0, 50});
+  range.at<float>(mid) = 900;
+  const cv::Mat hidden = StructureShaftPixels({shaft}, rays, pose, range);
+  EXPECT_EQ(cv::countNonZero(hidden), n - 1);
+  EXPECT_EQ(hidden.at<std::uint8_t>(mid), 0);
+  // No shaft, or one of no width: nothing.
+  EXPECT_EQ(cv::countNonZero(StructureShaftPixels({}, rays, pose, range)), 0);
+  EXPECT_EQ(cv::countNonZero(StructureShaftPixels({{Eigen::Vector2d::Zero(), -30, 100, 0}}, rays, pose, range)), 0);
+}
+
+TEST(StructureShaftPixels, HoldTheChangeOfATowerTheModelLacksAndNotTheVehicle) {
+  // The stare's 60 m tower (10 x 10 m) is missing from the model: its ground is learned from an orbit of
+  // 24 frames, each of which shows the tower over other ground, and is rendered where the tower stands in
+  // the stare's frame 12.
+  const Stare s;
+  tbb::task_arena arena(2);
+  const testing::Scene flat(0.0f, 400.0f, 4.0f);
+  const RayScene flat_rays(flat.v, flat.f);
+  const testing::Collection orbit(60.0f, 24, 15.0, 400.0f);
+  TextureModel model(flat.v, flat.f, 0.9, 64);
+  for (int k = 0; k < 24; ++k) model.AddFrame(k, orbit.Frame(k, 300 + std::uint32_t(k)), orbit.grid, orbit.poses[k], flat_rays, {}, arena);
+  const TexelStats stats = model.Stats(8, arena);
+  const RayScene model_rays(model.vertices(), model.faces());
+  const RenderedView view = RenderPerspective(model_rays, {&model.atlas(), &stats}, s.col.grid, s.col.poses[12], {true, false, true}, arena);
+  cv::Mat grey;
+  s.Frame(12).convertTo(grey, CV_32F);
+  ModelChange change = ChangeAgainstModel(grey, view, {});
+  // Strong changes on the ground the tower can lie over in this view (its top 51 m behind it), and
+  // whether the vehicle is still found.
+  const Eigen::Matrix3d world_from_cam = s.col.poses[12].RotationMatrix().transpose();
+  const Eigen::Vector3d eye = s.col.poses[12].Inverse().translation;
+  const auto strong = [&](const cv::Mat& z, const cv::Mat& shaft) {
+    int n = 0;
+    for (int r = 0; r < z.rows; ++r)
+      for (int c = 0; c < z.cols; ++c) {
+        const Eigen::Vector3d dir = (world_from_cam * s.col.grid.PixelCentreDirection(c, r).cast<double>()).normalized();
+        const Eigen::Vector3d p = eye + double(view.range.at<float>(r, c)) * dir;
+        n += std::abs(z.at<float>(r, c)) > 6 && p.head<2>().norm() < 70 && (p.head<2>() - Stare::Vehicle(12).cast<double>()).norm() > 8 &&
+             (shaft.empty() || shaft.at<std::uint8_t>(r, c) == 0);
+      }
+    return n;
+  };
+  const int before = strong(change.z, cv::Mat());
+  const StructureShaft tower{Eigen::Vector2d::Zero(), -30, 65, 8.0};  // 7.1 m to its corners
+  const cv::Mat shaft = StructureShaftPixels({tower}, s.col.grid, s.col.poses[12], view.range);
+  EXPECT_GT(cv::countNonZero(shaft), 1000);
+  const int outside = strong(change.z, shaft);
+  std::printf("pixels of |z| > 6 where the tower can stand in the view: %d, outside its shaft %d\n", before, outside);
+  EXPECT_GT(before, 200) << "the tower shows as change where the model renders ground";  // 320 (2026-12-24)
+  EXPECT_LE(outside, before / 50);  // 0
+  // The vehicle (on open ground in front) is outside it.
+  const Eigen::Vector2d px = *s.col.camera.Project(s.col.poses[12] * Eigen::Vector3d(Stare::Vehicle(12).x(), Stare::Vehicle(12).y(), 0));
+  EXPECT_EQ(shaft.at<std::uint8_t>(int(px.y()), int(px.x())), 0);
+}
+
+TEST(OverlayPicture, CrosshairsTheDetectionsAndOutlinesTheStructuresTheModelLacks) {
+  const cv::Mat frame(100, 120, CV_8U, cv::Scalar(90));
+  Detection d;
+  d.u = 30, d.v = 40, d.cls = "vehicle";
+  cv::Mat structure_px = cv::Mat::zeros(frame.size(), CV_8U);
+  structure_px(cv::Rect(70, 20, 20, 50)).setTo(255);
+  const cv::Mat plain = OverlayPicture(frame, {d});
+  const cv::Mat out = OverlayPicture(frame, {d}, structure_px);
+  ASSERT_EQ(out.type(), CV_8UC3);
+  const auto is = [](const cv::Vec3b& p, int b, int g, int r) { return p[0] == b && p[1] == g && p[2] == r; };
+  EXPECT_TRUE(is(out.at<cv::Vec3b>(40, 30 + 8), 0, 0, 255));    // the crosshair's arm, red
+  EXPECT_TRUE(is(out.at<cv::Vec3b>(40, 30), 90, 90, 90));       // its centre left clear
+  EXPECT_TRUE(is(out.at<cv::Vec3b>(20, 80), 0, 255, 255));      // the structure's outline, yellow
+  EXPECT_TRUE(is(out.at<cv::Vec3b>(45, 80), 90, 90, 90));       // its inside untouched
+  EXPECT_TRUE(is(plain.at<cv::Vec3b>(20, 80), 90, 90, 90));     // none given: no outline
+}
+
 TEST(StationaryFilter, DropsWhatStoodAtTheSamePlaceAWhileAgo) {
   auto at = [](double x, double y) {
     Detection d;
@@ -550,6 +654,8 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
   names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");
   names([](DetectOptions& x) { x.models.max_loaded = 0; }, "models.max_loaded");
+  names([](DetectOptions& x) { x.structure_mask_radius_m = -1; }, "structure_mask_radius_m");
+  names([](DetectOptions& x) { x.structure_mask_top_m = -1; }, "structure_mask_top_m");
 }
 
 }  // namespace
