@@ -351,6 +351,8 @@ int main(int argc, char** argv) {
   evaluate->add_option("--model", evaluate_request.model, "the unregistered model (wami reconstruct's mesh.ply): scores --transform against --truth-dsm");
   evaluate->add_option("--detections", evaluate_request.detections, "wami detect's output folder (detections.csv, detect_report.json)");
   evaluate->add_option("--truth-movers", evaluate_request.truth_movers, "the simulator's truth/movers.csv (its collection around it)");
+  evaluate->add_flag("--score-nearest-first", evaluate_request.score_nearest_first,
+                     "detections: match nearest pairs first over all movers, standing ones too (the scoring before 2026-12-24; default: targets first)");
   evaluate->add_option("--out", evaluate_request.out, "output folder")->required();
   evaluate->add_option("--threads", evaluate_request.threads, "worker threads, 0 = all cores");
   AddOptionFields(evaluate, evaluate_options);

@@ -173,15 +173,23 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
         const double dist = std::hypot(ds_f[i]->u - ms[j]->u, ds_f[i]->v - ms[j]->v);
         if (dist <= radius[j]) pairs.push_back({dist, i, j});
       }
-    std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.dist < b.dist; });
+    std::vector<bool> is_target(ms.size());
+    for (std::size_t j = 0; j < ms.size(); ++j) {
+      const TruthMover& m = *ms[j];
+      is_target[j] = m.moving && m.visible >= o.min_visible && m.u >= 0 && m.v >= 0 && m.u < truth.intrinsics.width &&
+                     m.v < truth.intrinsics.height;
+    }
+    // Nearest pairs first; with targets_first, every pair with a target before any other.
+    std::sort(pairs.begin(), pairs.end(), [&](const Pair& a, const Pair& b) {
+      if (o.targets_first && is_target[a.m] != is_target[b.m]) return bool(is_target[a.m]);
+      return a.dist < b.dist;
+    });
     std::vector<int> det_match(ds_f.size(), -1), mover_match(ms.size(), -1);
     for (const Pair& p : pairs)
       if (det_match[p.d] < 0 && mover_match[p.m] < 0) det_match[p.d] = int(p.m), mover_match[p.m] = int(p.d);
     for (std::size_t j = 0; j < ms.size(); ++j) {
       const TruthMover& m = *ms[j];
-      const bool target = m.moving && m.visible >= o.min_visible && m.u >= 0 && m.v >= 0 && m.u < truth.intrinsics.width &&
-                          m.v < truth.intrinsics.height;
-      if (!target) continue;
+      if (!is_target[j]) continue;
       Target t{m.cls, 0, m.speed_mps};
       if (mover_match[j] >= 0) {
         t.best_score = ds_f[std::size_t(mover_match[j])]->score;
@@ -262,6 +270,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   out["frames"] = frames.size();
   out["mean_footprint_km2"] = frames.empty() ? 0 : area_km2 / double(frames.size());
   out["match_radius_m"] = {{"vehicle", o.vehicle_radius_m}, {"dismount", o.dismount_radius_m}};
+  out["targets_first"] = o.targets_first;
   out["confusion"] = confusion;
   nlohmann::ordered_json roc = nlohmann::ordered_json::array();
   for (double t : o.roc_thresholds) roc.push_back(summarise(t));

@@ -2,7 +2,10 @@
 //
 // Targets: movers that move (truth `moving`) and are at least `min_visible` visible in the frame.
 // Matching, per frame, in pixels: a detection matches a mover within radius_m / GSD pixels of its truth
-// pixel (GSD = the truth camera's distance to the mover / focal length), nearest pairs first, one to one.
+// pixel (GSD = the truth camera's distance to the mover / focal length), one to one: the pairs with a
+// target first (`targets_first`), nearest first among them, then the rest nearest first. A blob merged
+// with a standing car as a moving one passes it is the moving car's hit, not a false alarm on the
+// standing one and a miss of the moving one (nearest first over all movers, before 2026-12-24, scored it so).
 // A detection matched to a target is a hit; matched to a mover that is parked, or that moves on no frame
 // within `still_window_s` of this one, it is a false alarm (a standing car or person reported as moving);
 // matched to another mover (one just stopping or starting, one mostly hidden) it is ignored; unmatched but within twice the radius of a mover it is an extra blob of that mover (its
@@ -42,6 +45,7 @@ struct DetectionScoreOptions {
   double dismount_radius_m = 1.5;  // match radius for dismounts
   double min_visible = 0.5;        // targets: at least this visible
   double still_window_s = 2.0;     // a mover not moving on any frame within this of a detection's stands (see above)
+  bool targets_first = true;       // match detections to targets before other movers (false: nearest first over all)
   double tall_relief_m = 15;       // "tall structure": DSM relief above this ...
   double tall_radius_m = 25;       // ... within this distance
   std::vector<double> roc_thresholds = {4, 6, 8, 10, 12, 15, 20, 25, 30, 40, 60};

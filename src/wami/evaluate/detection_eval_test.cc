@@ -121,6 +121,31 @@ TEST(ScoreDetections, ADetectionOnAParkedOrStandingMoverIsAFalseAlarm) {
   EXPECT_EQ(ScoreDetections(dets, movers, NadirCameras(21), Dataset{}, {10}, Raster{})["false_alarms"], 1);
 }
 
+TEST(ScoreDetections, ABlobBetweenAMovingCarAndAStandingOneIsTheMovingCarsHit) {
+  // A car at 10 m/s passing a parked one 4 m away (1 m a pixel; the match radius 3 px): the blob, merged,
+  // lies 2.5 px from the moving car and 1.5 px from the parked one.
+  Dataset ds;
+  ds.frames.push_back({0, "", 0.0});
+  std::vector<TruthMover> movers = {Mover(0, 1, "vehicle", 500, 500, true, 1.0, 10), Mover(0, 2, "vehicle", 504, 500, false, 1.0, 0)};
+  movers[1].parked = true;
+  const std::vector<Detection> dets = {Blob(0, 502.5, 500, 30)};
+  const nlohmann::ordered_json s = ScoreDetections(dets, movers, NadirCameras(1), ds, {0}, Raster{});
+  EXPECT_EQ(s["pd_vehicle"], 1.0);
+  EXPECT_EQ(s["false_alarms"], 0);
+  EXPECT_TRUE(s["targets_first"].get<bool>());
+  // Nearest first over all movers (the scoring before): a false alarm on the parked car, the mover missed.
+  DetectionScoreOptions nearest;
+  nearest.targets_first = false;
+  const nlohmann::ordered_json before = ScoreDetections(dets, movers, NadirCameras(1), ds, {0}, Raster{}, nearest);
+  EXPECT_EQ(before["pd_vehicle"], 0.0);
+  EXPECT_EQ(before["false_alarms_on_standing"], 1);
+  // A second blob on the parked car is still its false alarm.
+  const std::vector<Detection> two = {Blob(0, 502.5, 500, 30), Blob(0, 504, 500.5, 30)};
+  const nlohmann::ordered_json both = ScoreDetections(two, movers, NadirCameras(1), ds, {0}, Raster{});
+  EXPECT_EQ(both["pd_vehicle"], 1.0);
+  EXPECT_EQ(both["false_alarms_on_standing"], 1);
+}
+
 TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {
   testing::TempDir dir;
   const std::string header = "frame,id,class,x,y,z,u,v,visible_fraction,moving,parked,heading_deg,speed_mps,length_m,width_m,height_m\n";

@@ -496,8 +496,10 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       throw FileError(report.string(), std::string("not a wami detect report: ") + e.what());
     }
     const Raster dsm = std::filesystem::exists(truth_dir / "dsm.tif") ? ReadRaster(truth_dir / "dsm.tif") : Raster();
+    DetectionScoreOptions score;
+    score.targets_first = !req.score_nearest_first;
     j["detections"] = ScoreDetections(ReadDetectionsCsv(req.detections / "detections.csv", ds.origin), ReadMoversCsv(req.truth_movers),
-                                      ReadCameraSet(truth_dir / "truth.json"), ds, frames, dsm);
+                                      ReadCameraSet(truth_dir / "truth.json"), ds, frames, dsm, score);
     j["inputs"]["detections"] = req.detections.string();
     j["inputs"]["truth_movers"] = req.truth_movers.string();
   }

@@ -93,6 +93,7 @@ struct EvaluateRequest {
   std::filesystem::path transform;               // optional: transform.json (wami georegister) applied to the DEM and depth maps
   std::filesystem::path model;                   // the unregistered model: scores `transform` against `truth_dsm`
   std::filesystem::path detections, truth_movers;  // wami detect's folder against the simulator's truth/movers.csv
+  bool score_nearest_first = false;                // detections: nearest pairs first over all movers (DetectionScoreOptions::targets_first off)
   std::filesystem::path out;
   int threads = 0;
 };
