@@ -432,24 +432,21 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     EXPECT_NE(r.err.find("detections.csv"), std::string::npos) << r.err;
     EXPECT_FALSE(fs::exists(refused / "det"));
   }
-  // A structure known where an untracked low-threshold run's first detection lies (lon, lat and x, y from
-  // its detections.csv): the pixels that see its shaft are not searched, counted per frame (structure_px),
-  // learning or not; none at radius 0.
-  TempDir untracked;
-  ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
-                 " --track.enabled false --blobs.threshold 4 --overlay_every 0 --out " + untracked.path().string()).exit_code, 0);
-  const std::string low_csv = wami::testing::ReadBytes(untracked / "detections.csv");
-  if (Lines(low_csv) > 1) {
-    const std::size_t eol = low_csv.find('\n');
-    const std::string row = low_csv.substr(eol + 1, low_csv.find('\n', eol + 1) - eol - 1);
-    std::vector<std::string> cells;
-    for (std::size_t a = 0, b; a <= row.size(); a = b + 1) cells.push_back(row.substr(a, (b = std::min(row.find(',', a), row.size())) - a));
-    ASSERT_GE(cells.size(), 10u);  // frame,u,v,score,class,lon,lat,alt,x,y
-    TempDir known;
-    wami::testing::WriteBytes(known / "structures.geojson",
-                              "{\"type\": \"FeatureCollection\", \"features\": [{\"type\": \"Feature\", \"geometry\": {\"type\": \"Point\", "
-                              "\"coordinates\": [" + cells[5] + ", " + cells[6] + "]}, \"properties\": {\"x\": " + cells[8] + ", \"y\": " +
-                                  cells[9] + ", \"features\": 3, \"min_height_m\": 20, \"max_height_m\": 60}}]}");
+  // A structure known where an untracked low-threshold run's first detection lies (its lon, lat and x, y
+  // from detections.geojson): the pixels that see its shaft are not searched, counted per frame
+  // (structure_px), learning or not; none at radius 0.
+  {
+    TempDir untracked, known;
+    ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
+                   " --track.enabled false --blobs.threshold 4 --overlay_every 0 --out " + untracked.path().string()).exit_code, 0);
+    const auto found = nlohmann::json::parse(wami::testing::ReadBytes(untracked / "detections.geojson"));
+    ASSERT_FALSE(found["features"].empty());
+    const auto& first = found["features"][0];
+    nlohmann::json point = {{"type", "Feature"},
+                            {"geometry", {{"type", "Point"}, {"coordinates", {first["geometry"]["coordinates"][0], first["geometry"]["coordinates"][1]}}}},
+                            {"properties", {{"x", first["properties"]["x"]}, {"y", first["properties"]["y"]}, {"features", 3},
+                                            {"min_height_m", 20}, {"max_height_m", 60}}}};
+    wami::testing::WriteBytes(known / "structures.geojson", nlohmann::json{{"type", "FeatureCollection"}, {"features", {point}}}.dump());
     const auto shaft_px = [&](const std::string& extra) {
       TempDir d;
       const Result run = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + " --structures " +
@@ -463,8 +460,6 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     EXPECT_GT(shaft_px(""), 100);  // 320 (2026-12-24): the shaft stands at the first frame's border
     EXPECT_GT(shaft_px(" --learn true"), 100);
     EXPECT_EQ(shaft_px(" --structure_mask_radius_m 0"), 0);
-  } else {
-    std::printf("no detection to place a known structure at: its shaft not tested here\n");
   }
   // Streaming with a background that keeps learning (what it found changed left out): the same frames.
   TempDir learned;
