@@ -267,7 +267,8 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // sliding as the camera moves), tracks of any blobs: a mover along the camera's motion fits a static
   // point too, but a second mover (or the same one later) lands on the same vertical line only at the
   // same height, the speed ratio fixing it, so a structure is not made of movers.
-  const bool structures = options_.structure_tolerance_m > 0 && !clusters_.empty();
+  const bool structures = options_.structure_tolerance_m > 0 &&
+                          std::any_of(clusters_.begin(), clusters_.end(), [&](const Cluster& k) { return k.IsStructure(options_.structure_min_tracks); });
   if (!large && !structures) return false;
   const StaticPoint p = FitStaticPoint(s, first);
   if (large && p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
