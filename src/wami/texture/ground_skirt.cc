@@ -60,7 +60,7 @@ float LowHeight(std::vector<float>& z) {
 GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
                              const std::vector<std::array<std::uint32_t, 3>>& faces, const std::vector<SkirtView>& views,
                              const GroundSkirtOptions& o) {
-  WAMI_CHECK(o.cell_m > 0 && o.ground_cell_m > 0 && o.min_views >= 1 && o.ground_window >= 0 &&
+  WAMI_CHECK(o.cell_m > 0 && o.ground_cell_m > 0 && o.min_views >= 1 && o.ground_window >= 0 && o.holes_max_m2 >= 0 &&
              o.ground_quantile >= 0 && o.ground_quantile <= 1 && o.ground_tolerance_m >= 0);
   GroundSkirt skirt;
   if (vertices.empty() || views.empty()) return skirt;
@@ -119,8 +119,9 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
     if (std::abs(Cross(tri[0], tri[1], tri[2])) < 1e-9) continue;  // a wall: its vertices mark it
     RasteriseConvex(g, tri, [&](int i, int j) { covered[g.At(i, j)] = 1; });
   }
-  // The skirt goes where the cover is not, reached from the grid's border: around the mesh, not into its
-  // holes (a hole inside a reconstruction is more often a roof it could not match than ground).
+  // The skirt goes where the cover is not, reached from the grid's border: around the mesh; into its holes
+  // only up to holes_max_m2 (a large hole inside a reconstruction is more often a roof it could not match
+  // than ground).
   std::vector<std::uint8_t> exterior(cells, 0);
   {
     std::vector<std::pair<int, int>> stack;  // each cell enters it once: marked when pushed
@@ -135,6 +136,32 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
       const auto [i, j] = stack.back();
       stack.pop_back();
       visit(i + 1, j), visit(i - 1, j), visit(i, j + 1), visit(i, j - 1);
+    }
+    // Holes inside the cover up to holes_max_m2 too (ground that walls and trees hid from the reconstruction's
+    // reference frames, where the frames see a walker or a car).
+    if (o.holes_max_m2 > 0) {
+      std::vector<std::uint8_t> hole(cells, 0);
+      std::vector<std::pair<int, int>> component;
+      for (int j0 = 0; j0 < g.ny; ++j0)
+        for (int i0 = 0; i0 < g.nx; ++i0) {
+          const std::size_t k0 = g.At(i0, j0);
+          if (exterior[k0] || covered[k0] || hole[k0]) continue;
+          component.clear();
+          component.push_back({i0, j0});
+          hole[k0] = 1;
+          for (std::size_t n = 0; n < component.size(); ++n) {
+            const auto [i, j] = component[n];
+            for (const auto& [di, dj] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
+              if (!g.Inside(i + di, j + dj)) continue;
+              const std::size_t k = g.At(i + di, j + dj);
+              if (exterior[k] || covered[k] || hole[k]) continue;
+              hole[k] = 1;
+              component.push_back({i + di, j + dj});
+            }
+          }
+          if (double(component.size()) * g.cell * g.cell > o.holes_max_m2) continue;
+          for (const auto& [i, j] : component) exterior[g.At(i, j)] = 1;
+        }
     }
     // And on the cover's outer ring of cells, under the mesh's edge, so that no gap opens between them.
     std::vector<std::uint8_t> grown = exterior;

@@ -22,6 +22,8 @@ struct GroundSkirtOptions {
   double ground_quantile = 0.25;    // ... a level: this quantile of those cells' lows (pits and noisy edges lie below it)
   double ground_tolerance_m = 1.5;  // ... and the median of the lows within this of the level (roofs' cells lie above)
   double below_m = 0.2;       // the skirt lies this far below the ground estimate, so that the mesh hides it where both are
+  double holes_max_m2 = 200;  // also holes inside the mesh's cover up to this area (ground that walls and trees hid
+                              // from the reconstruction; larger holes are more often roofs it could not match); 0: none
 };
 
 // One frame's view: its centre and the world directions of rays along its image border (any length).
@@ -38,9 +40,9 @@ struct GroundSkirt {
 
 // The skirt of the mesh (`vertices`, `faces`, world frame) under the views' footprints: every grid cell
 // that at least `min_views` footprints hold and that lies outside the mesh's cover (reached from the
-// grid's border without crossing it: holes inside the mesh stay holes), plus the cover's outer ring of
-// cells (the mesh lies above the skirt there and hides it, so no gap opens between the two). Empty when
-// the mesh covers every seen cell.
+// grid's border without crossing it) or in a hole of the cover of at most `holes_max_m2`, plus the ring
+// of covered cells around those (the mesh lies above the skirt there and hides it, so no gap opens
+// between the two). Empty when the mesh covers every seen cell.
 GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
                              const std::vector<std::array<std::uint32_t, 3>>& faces, const std::vector<SkirtView>& views,
                              const GroundSkirtOptions& options);

@@ -41,6 +41,7 @@ GroundSkirt SkirtAround(const std::vector<Eigen::Vector3f>& vertices, const std:
   // Cells small enough that no skirt triangle is split for its texels (a split one would lose its flag).
   so.cell_m = std::min(options.skirt_cell_m, 0.6 * options.max_texel_resolution * texel);
   so.min_views = std::min<int>(so.min_views, int(views.size()));
+  so.holes_max_m2 = options.skirt_holes_max_m2;
   return BuildGroundSkirt(vertices, faces, views, so);
 }
 }  // namespace
@@ -59,6 +60,7 @@ void TextureOptions::Check() const {
   if (!(ortho_gsd_m >= 0 && ortho_gsd_m <= 1000)) fail(fmt::format("ortho_gsd_m must be in [0, 1000] (0 = texel size), got {}", ortho_gsd_m));
   if (!(oblique_elevation_deg >= 5 && oblique_elevation_deg <= 85)) fail("oblique_elevation_deg must be in [5, 85]");
   if (!(skirt_cell_m >= 0.5 && skirt_cell_m <= 100)) fail(fmt::format("skirt_cell_m must be in [0.5, 100], got {}", skirt_cell_m));
+  if (!(skirt_holes_max_m2 >= 0)) fail(fmt::format("skirt_holes_max_m2 must be >= 0, got {}", skirt_holes_max_m2));
   if (!(sampling.depth_tolerance_m > 0 && sampling.depth_tolerance_m <= 100)) fail("sampling.depth_tolerance_m must be in (0, 100]");
   if (!(sampling.max_incidence_deg > 0 && sampling.max_incidence_deg < 90)) fail("sampling.max_incidence_deg must be in (0, 90)");
   if (sampling.min_fit_texels < 10) fail(fmt::format("sampling.min_fit_texels must be >= 10, got {}", sampling.min_fit_texels));

@@ -40,6 +40,7 @@ struct TextureOptions {
   double oblique_elevation_deg = 45;  // the oblique picture's view elevation
   bool ground_skirt = true;       // a ground surface where the frames see beyond the mesh (ground_skirt.h)
   double skirt_cell_m = 4;        // its grid spacing
+  double skirt_holes_max_m2 = 200;  // it also fills holes inside the mesh up to this area, m^2 (0 = none)
   TextureSampling sampling;
   template <class V>
   void VisitFields(V& v) {
@@ -54,6 +55,7 @@ struct TextureOptions {
     v("oblique_elevation_deg", oblique_elevation_deg, "elevation of the oblique picture, deg");
     v("ground_skirt", ground_skirt, "add a ground surface where the frames see beyond the mesh");
     v("skirt_cell_m", skirt_cell_m, "ground skirt grid spacing, m");
+    v("skirt_holes_max_m2", skirt_holes_max_m2, "the ground skirt also fills holes inside the mesh up to this area, m^2 (0 = none)");
     v("sampling.depth_tolerance_m", sampling.depth_tolerance_m, "visibility: range within this of the depth buffer, m");
     v("sampling.max_incidence_deg", sampling.max_incidence_deg, "skip texels seen more grazing than this, deg");
     v("sampling.two_sided", sampling.two_sided, "also sample faces seen from behind (inconsistent winding)");

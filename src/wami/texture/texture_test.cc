@@ -463,6 +463,63 @@ TEST(GroundSkirt, PitsInTheMeshDoNotLowerIt) {
   EXPECT_LT(lowest, -10.0f);
 }
 
+// A mesh of `scene`'s faces whose centroid lies within 60 m of the centre on both axes, without the ground
+// faces of two square holes: a small one (10 x 10 m, centred at 40, 40: ground that walls hid) and a
+// large one around the box (30 x 30 m, the box's roof kept: a roof the reconstruction lost would look
+// like it). Only the vertices its faces use.
+void TwoHoledMesh(const Scene& scene, std::vector<Eigen::Vector3f>* v, std::vector<std::array<std::uint32_t, 3>>* faces) {
+  std::unordered_map<std::uint32_t, std::uint32_t> index;
+  for (const auto& f : scene.f) {
+    const Eigen::Vector3f c = (scene.v[f[0]] + scene.v[f[1]] + scene.v[f[2]]) / 3.0f;
+    const bool ground = c.z() < 0.05f;
+    if (std::max(std::abs(c.x()), std::abs(c.y())) >= 60) continue;
+    if (ground && std::max(std::abs(c.x()), std::abs(c.y())) < 15) continue;
+    if (ground && std::max(std::abs(c.x() - 40), std::abs(c.y() - 40)) < 5) continue;
+    std::array<std::uint32_t, 3> g;
+    for (int k = 0; k < 3; ++k) {
+      auto [it, fresh] = index.try_emplace(f[k], std::uint32_t(v->size()));
+      if (fresh) v->push_back(scene.v[f[k]]);
+      g[k] = it->second;
+    }
+    faces->push_back(g);
+  }
+}
+
+TEST(GroundSkirt, FillsTheMeshsSmallHolesAtItsGroundButNotItsLargeOnes) {
+  const Collection col(20.0f, 10, 36.0, 100.0f);
+  std::vector<Eigen::Vector3f> v;
+  std::vector<std::array<std::uint32_t, 3>> faces;
+  TwoHoledMesh(col.scene, &v, &faces);
+  GroundSkirtOptions o;
+  o.min_views = 1;
+  ASSERT_EQ(o.holes_max_m2, 200);  // the default: the small hole (about 100 m^2 of cells), not the large one (about 800)
+  const auto inside = [](const GroundSkirt& skirt, double cx, double cy, double half) {
+    int n = 0;
+    for (const auto& f : skirt.faces) {
+      const Eigen::Vector3f m = (skirt.vertices[f[0]] + skirt.vertices[f[1]] + skirt.vertices[f[2]]) / 3.0f;
+      if (std::max(std::abs(m.x() - cx), std::abs(m.y() - cy)) < half) ++n;
+    }
+    return n;
+  };
+  const GroundSkirt skirt = BuildGroundSkirt(v, faces, ViewsOf(col), o);
+  ASSERT_FALSE(skirt.faces.empty());
+  EXPECT_GT(inside(skirt, 40, 40, 4), 0) << "the small hole is skirted";
+  EXPECT_EQ(inside(skirt, 0, 0, 13), 0) << "the large one is not";
+  EXPECT_GT(inside(skirt, 0, 0, 100), inside(skirt, 0, 0, 58)) << "beyond the mesh as before";
+  for (const Eigen::Vector3f& p : skirt.vertices) ASSERT_NEAR(p.z(), -o.below_m, 1e-4) << "at the ground, under the box's roof too";
+
+  o.holes_max_m2 = 1e6;
+  const GroundSkirt all = BuildGroundSkirt(v, faces, ViewsOf(col), o);
+  EXPECT_GT(inside(all, 40, 40, 4), 0);
+  EXPECT_GT(inside(all, 0, 0, 13), 0) << "every hole";
+  o.holes_max_m2 = 0;
+  const GroundSkirt none = BuildGroundSkirt(v, faces, ViewsOf(col), o);
+  EXPECT_EQ(inside(none, 40, 40, 4), 0);
+  EXPECT_EQ(inside(none, 0, 0, 13), 0) << "no hole";
+  EXPECT_LT(none.area_m2, skirt.area_m2);
+  EXPECT_LT(skirt.area_m2, all.area_m2);
+}
+
 TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   const Collection col(20.0f, 10, 36.0, 400.0f);  // the frames see ground out to 400 m
   std::vector<std::array<std::uint32_t, 3>> cropped;
@@ -585,6 +642,7 @@ TEST(TextureOptions, CheckNamesTheBadField) {
   o.sampling.max_incidence_deg = 95;
   EXPECT_THROW(o.Check(), InvalidOption);
   testing::ExpectCheckRejects<TextureOptions>("skirt_cell_m", [](TextureOptions& t) { t.skirt_cell_m = 0.1; });
+  testing::ExpectCheckRejects<TextureOptions>("skirt_holes_max_m2", [](TextureOptions& t) { t.skirt_holes_max_m2 = -1; });
 }
 
 }  // namespace
