@@ -557,6 +557,16 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       report.insert(report.end(), along.begin(), along.end());
       s.hits.insert(s.hits.end(), along.begin(), along.end());
       std::stable_sort(s.hits.begin(), s.hits.end(), [](const Hit& a, const Hit& b) { return a.push < b.push; });
+      // Nor its latest frames if it no longer advances there (a car confirmed only as it comes to a stop at
+      // a light, its blob's jumps while it braked having passed for motion): they are reported if it moves
+      // off again, as for a track confirmed long ago.
+      if (options_.recent_hits > 0) {
+        State upto;
+        upto.hits = s.hits;
+        while (upto.hits.size() > 1 && !RecentlyMoving(upto)) upto.hits.pop_back();
+        const std::int64_t last_push = upto.hits.back().push;
+        std::erase_if(report, [&](const Hit& h) { return h.push > last_push; });
+      }
       const std::vector<Detection> r = Report(&s, report, cls, continued_from);
       reported.insert(reported.end(), r.begin(), r.end());
     } else if (s.confirmed && updated && Moving(s) && RecentlyMoving(s)) {

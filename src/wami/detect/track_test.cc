@@ -645,6 +645,27 @@ TEST(Track, AStoppedCarIsNoLongerReportedOnceItsLatestPositionsStandStill) {
   EXPECT_GE(last(off), 13);
 }
 
+// A car enters the view at 5 m/s, its blobs cut by the image border (so its track waits), and stops dead
+// on frame 4; on frame 8 a blob clears the border and the track is confirmed. Its earlier positions are
+// reported, but not the frames on which it already stood beyond those a track confirmed long ago would
+// report (to frame 6, as in the test above): it is no mover there.
+TEST(Track, ATrackConfirmedAfterItsCarStoppedReportsOnlyTheFramesItAdvancedOn) {
+  auto frames = [](const TrackOptions& o) {
+    MoverTracker tracker(o);
+    std::set<std::int64_t> reported;
+    for (int k = 0; k < 16; ++k) {
+      Detection d = At(k, 2.5 * std::min(k, 4), 0);
+      d.clipped = k < 8;
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) reported.insert(r.frame);
+    }
+    return reported;
+  };
+  EXPECT_EQ(frames({}), (std::set<std::int64_t>{0, 1, 2, 3, 4, 5, 6}));
+  TrackOptions off;
+  off.recent_hits = 0;
+  EXPECT_EQ(frames(off), (std::set<std::int64_t>{0, 1, 2, 3, 4, 5, 6, 7, 8}));
+}
+
 // A car at 12.5 m/s east meets a car that drove up from the south and has stood at a light since frame 10
 // (its track confirmed) on frame 24, where the two make one blob nearer the stopped car's position than
 // the mover's line, and turns north there. Given the blob, the mover's track has its five detections and
