@@ -461,6 +461,30 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     EXPECT_GT(shaft_px(" --learn true"), 100);
     EXPECT_EQ(shaft_px(" --structure_mask_radius_m 0"), 0);
   }
+  // A lower threshold for the blobs classed dismount (per frame, untracked): the same vehicles, and the
+  // dismounts at the threshold with more beside them.
+  {
+    const auto rows = [&](const std::string& extra, const std::string& cls) {
+      TempDir d;
+      const Result run = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
+                              " --track.enabled false --overlay_every 0" + extra + " --out " + d.path().string());
+      EXPECT_EQ(run.exit_code, 0) << run.err;
+      std::set<std::string> out;
+      std::istringstream in(wami::testing::ReadBytes(d / "detections.csv"));
+      std::string line;
+      std::getline(in, line);
+      while (std::getline(in, line))
+        if (line.find("," + cls + ",") != std::string::npos) out.insert(line);
+      return out;
+    };
+    const std::set<std::string> vehicles = rows("", "vehicle"), walkers = rows("", "dismount");
+    const std::set<std::string> walkers_low = rows(" --blobs.dismount_threshold 6", "dismount");
+    EXPECT_EQ(rows(" --blobs.dismount_threshold 6", "vehicle"), vehicles);
+    EXPECT_TRUE(std::includes(walkers_low.begin(), walkers_low.end(), walkers.begin(), walkers.end()));
+    EXPECT_GT(walkers_low.size(), walkers.size());
+    EXPECT_NE(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
+                   " --blobs.dismount_threshold -1 --out " + (out / "bad").string()).exit_code, 0);
+  }
   // Streaming with a background that keeps learning (what it found changed left out): the same frames.
   TempDir learned;
   r = Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() +
@@ -521,7 +545,9 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
       const bool has_frames = v["frames"].get<int>() > 0;
       const std::string file = v["file"];
       EXPECT_EQ(!file.empty(), has_frames) << v.dump();
-      if (has_frames) EXPECT_TRUE(fs::exists(sectors / file)) << v.dump();
+      if (has_frames) {
+        EXPECT_TRUE(fs::exists(sectors / file)) << v.dump();
+      }
       EXPECT_NEAR(v["halfwidth_deg"].get<double>(), 10.0, 1e-9);
       files += has_frames;
     }

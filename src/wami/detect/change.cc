@@ -43,7 +43,10 @@ void ZRow(int cols, const float* dev, const float* expected, const float* spread
 void BlobOptions::Check() const {
   auto fail = [](const std::string& what) { throw InvalidOption("detect: " + what); };
   if (!(threshold > 0 && threshold < 1000)) fail(fmt::format("blobs.threshold must be in (0, 1000), got {}", threshold));
-  if (!(grow_threshold > 0 && grow_threshold <= threshold)) fail("blobs.grow_threshold must be in (0, blobs.threshold]");
+  if (!(dismount_threshold == 0 || (dismount_threshold > 0 && dismount_threshold < 1000)))
+    fail(fmt::format("blobs.dismount_threshold must be 0 (= blobs.threshold) or in (0, 1000), got {}", dismount_threshold));
+  if (!(grow_threshold > 0 && grow_threshold <= std::min(threshold, DismountThreshold())))
+    fail("blobs.grow_threshold must be in (0, blobs.threshold] and at most blobs.dismount_threshold");
   if (merge_gap_px < 0 || merge_gap_px > 20) fail("blobs.merge_gap_px must be in [0, 20]");
   if (!(min_dismount_area_m2 >= 0 && min_dismount_area_m2 <= max_dismount_area_m2)) fail("blobs.min_dismount_area_m2 must be in [0, max_dismount_area_m2]");
   if (!(min_vehicle_area_m2 >= 0 && min_vehicle_area_m2 <= max_vehicle_area_m2)) fail("blobs.min_vehicle_area_m2 must be in [0, max_vehicle_area_m2]");

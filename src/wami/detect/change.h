@@ -23,6 +23,7 @@ namespace wami {
 
 struct BlobOptions {
   double threshold = 20.0;         // a blob's score, sqrt(sum of z^2 over its pixels), must reach this
+  double dismount_threshold = 0;   // a blob classed dismount must reach this instead (0 = threshold)
   double grow_threshold = 3.0;     // |z| of the pixels that make up blobs
   int merge_gap_px = 1;            // blobs closer than this many pixels merge
   double suppress_radius_m = 3.0;  // a blob within this of a stronger one is the same target (its shadow, a split)
@@ -35,6 +36,8 @@ struct BlobOptions {
   int max_blobs = 2000;            // per frame; beyond this the frame is flagged as changed as a whole
   double occluder_step_m = 5.0;    // a blob pixel within 2 px of model surface this much nearer the camera lies at an
                                    // occluding edge (Detection::at_occluder)
+  double DismountThreshold() const { return dismount_threshold > 0 ? dismount_threshold : threshold; }
+  double ThresholdFor(const std::string& cls) const { return cls == "dismount" ? DismountThreshold() : threshold; }
   void Check() const;              // throws InvalidOption naming the field
 };
 

@@ -102,6 +102,7 @@ struct DetectOptions {
     v("structure_mask_radius_m", structure_mask_radius_m, "3d: pixels whose ray meets a vertical cylinder of this radius about a structure known or found before the model are not searched, m (0 = off)");
     v("structure_mask_top_m", structure_mask_top_m, "... which reaches this far above its highest feature, m");
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
+    v("blobs.dismount_threshold", blobs.dismount_threshold, "a blob classed dismount must reach this score instead (0 = blobs.threshold)");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
     v("blobs.merge_gap_px", blobs.merge_gap_px, "blobs closer than this merge, px");
     v("blobs.suppress_radius_m", blobs.suppress_radius_m, "weaker blobs within this of a stronger one are the same target, m");

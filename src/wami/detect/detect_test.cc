@@ -134,8 +134,12 @@ TEST(ChangeAgainstModel, AnOcclusionEdgePixelMayMixItsSurfacesAndATextureEdgeMay
   for (int r = 1; r < n - 1; ++r) {
     SCOPED_TRACE(r);
     EXPECT_GT(std::abs(without.z.at<float>(r, 10)), 20);
-    if (r < 9) EXPECT_EQ(change.z.at<float>(r, 10), 0.0f);  // mixed at the occlusion edge: no change
-    if (r > 10) EXPECT_GT(std::abs(change.z.at<float>(r, 10)), 20);  // a texture edge is no occlusion
+    if (r < 9) {
+      EXPECT_EQ(change.z.at<float>(r, 10), 0.0f);  // mixed at the occlusion edge: no change
+    }
+    if (r > 10) {
+      EXPECT_GT(std::abs(change.z.at<float>(r, 10)), 20);  // a texture edge is no occlusion
+    }
     EXPECT_NEAR(change.z.at<float>(r, 3), 0.0f, 1e-3);
   }
   EXPECT_GT(change.z.at<float>(5, 11), 20);  // beyond both surfaces' grey levels: still a change
@@ -230,7 +234,9 @@ TEST(ChangeAgainstModel, MatchesItsDefinitionOnRandomViews) {
         ++compared, zeroed += w == 0;
       }
     EXPECT_GT(compared, rows * cols * 3 / 4);
-    if (n > 0) EXPECT_GT(zeroed, 10);  // the occlusion-edge rule was exercised
+    if (n > 0) {
+      EXPECT_GT(zeroed, 10);  // the occlusion-edge rule was exercised
+    }
   }
 }
 
@@ -647,6 +653,8 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   o.learn = true;
   EXPECT_THROW(o.Check(), InvalidOption);
   names([](DetectOptions& x) { x.blobs.grow_threshold = 50; }, "blobs.grow_threshold");
+  names([](DetectOptions& x) { x.blobs.dismount_threshold = -1; }, "blobs.dismount_threshold");
+  names([](DetectOptions& x) { x.blobs.dismount_threshold = 2; }, "blobs.grow_threshold");  // below the pixels' |z|
   names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
   names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits

@@ -101,7 +101,7 @@ TEST(ScoreDetections, HitsMissesExtraBlobsAndFalseAlarmsOverTheRoc) {
 // alarms (counted apart as on standing movers too); the third, just stopping, is ignored.
 TEST(ScoreDetections, ADetectionOnAParkedOrStandingMoverIsAFalseAlarm) {
   Dataset ds;
-  for (int k = 0; k < 21; ++k) ds.frames.push_back({k, "", 0.5 * k});
+  for (int k = 0; k < 21; ++k) ds.frames.push_back({k, "", 0.5 * k, 0, {}});
   std::vector<TruthMover> movers;
   for (int k = 0; k < 21; ++k) {
     movers.push_back(Mover(k, 1, "vehicle", 100, 100, false, 1.0, 0));
@@ -125,7 +125,7 @@ TEST(ScoreDetections, ABlobBetweenAMovingCarAndAStandingOneIsTheMovingCarsHit) {
   // A car at 10 m/s passing a parked one 4 m away (1 m a pixel; the match radius 3 px): the blob, merged,
   // lies 2.5 px from the moving car and 1.5 px from the parked one.
   Dataset ds;
-  ds.frames.push_back({0, "", 0.0});
+  ds.frames.push_back({0, "", 0.0, 0, {}});
   std::vector<TruthMover> movers = {Mover(0, 1, "vehicle", 500, 500, true, 1.0, 10), Mover(0, 2, "vehicle", 504, 500, false, 1.0, 0)};
   movers[1].parked = true;
   const std::vector<Detection> dets = {Blob(0, 502.5, 500, 30)};
