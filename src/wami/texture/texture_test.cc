@@ -388,13 +388,27 @@ void Crop(const Scene& scene, float half, float hole, std::vector<std::array<std
   }
 }
 
-TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) {
+// Only the vertices `faces` use (a mesh as the reconstruction writes it: every vertex marks the cover).
+std::vector<Eigen::Vector3f> Compact(const std::vector<Eigen::Vector3f>& v, std::vector<std::array<std::uint32_t, 3>>* faces) {
+  std::vector<Eigen::Vector3f> out;
+  std::unordered_map<std::uint32_t, std::uint32_t> index;
+  for (auto& f : *faces)
+    for (auto& k : f) {
+      auto [it, fresh] = index.try_emplace(k, std::uint32_t(out.size()));
+      if (fresh) out.push_back(v[k]);
+      k = it->second;
+    }
+  return out;
+}
+
+TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsLargeHoles) {
   const Collection col;
   std::vector<std::array<std::uint32_t, 3>> faces;
   Crop(col.scene, 30, 0, &faces);
+  const std::vector<Eigen::Vector3f> v = Compact(col.scene.v, &faces);
   GroundSkirtOptions o;
   o.min_views = 1;
-  const GroundSkirt skirt = BuildGroundSkirt(col.scene.v, faces, ViewsOf(col), o);
+  const GroundSkirt skirt = BuildGroundSkirt(v, faces, ViewsOf(col), o);
   ASSERT_FALSE(skirt.faces.empty());
   EXPECT_NEAR(skirt.area_m2, double(skirt.faces.size()) / 2 * o.cell_m * o.cell_m, 1e-6);
   // At the mesh's ground (0 m; its box roof at 20 m does not raise it), less below_m.
@@ -410,10 +424,11 @@ TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) 
   }
   EXPECT_TRUE(far_ground);
 
-  // A hole inside the mesh stays a hole.
+  // A hole inside the mesh larger than holes_max_m2 (about 800 m^2 around the box) stays a hole.
   faces.clear();
   Crop(col.scene, 30, 15, &faces);
-  const GroundSkirt holed = BuildGroundSkirt(col.scene.v, faces, ViewsOf(col), o);
+  const std::vector<Eigen::Vector3f> holed_v = Compact(col.scene.v, &faces);
+  const GroundSkirt holed = BuildGroundSkirt(holed_v, faces, ViewsOf(col), o);
   for (const auto& f : holed.faces) {
     const Eigen::Vector3f m = (holed.vertices[f[0]] + holed.vertices[f[1]] + holed.vertices[f[2]]) / 3.0f;
     EXPECT_GT(std::max(std::abs(m.x()), std::abs(m.y())), 30 - 2 * o.cell_m) << m.transpose();
@@ -430,11 +445,11 @@ TEST(GroundSkirt, CoversWhatTheFramesSeeAroundTheMeshAtItsGroundButNotItsHoles) 
   const Collection wide(20.0f, 10, 36.0, 800.0f);
   EXPECT_TRUE(BuildGroundSkirt(wide.scene.v, wide.scene.f, ViewsOf(wide), o).faces.empty());
   // No views, no skirt; a broken view (NaN centre) adds nothing.
-  EXPECT_TRUE(BuildGroundSkirt(col.scene.v, faces, {}, o).faces.empty());
+  EXPECT_TRUE(BuildGroundSkirt(holed_v, faces, {}, o).faces.empty());
   std::vector<SkirtView> with_broken = ViewsOf(col);
   with_broken.push_back(with_broken[0]);
   with_broken.back().centre.x() = std::numeric_limits<float>::quiet_NaN();
-  EXPECT_EQ(BuildGroundSkirt(col.scene.v, faces, with_broken, o).faces.size(), holed.faces.size());
+  EXPECT_EQ(BuildGroundSkirt(holed_v, faces, with_broken, o).faces.size(), holed.faces.size());
 }
 
 // A reconstruction's pits (a few cells metres under the ground, as noisy edges and outliers make them) do
