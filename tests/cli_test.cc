@@ -441,6 +441,23 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
                    " --track.enabled false --blobs.threshold 4 --overlay_every 0 --out " + untracked.path().string()).exit_code, 0);
     const auto found = nlohmann::json::parse(wami::testing::ReadBytes(untracked / "detections.geojson"));
     ASSERT_FALSE(found["features"].empty());
+    // Scored against the simulator's movers: each detection's outcome beside the counts.
+    {
+      TempDir ev;
+      const Result scored = Wami("evaluate --detections " + untracked.path().string() + " --truth-movers " +
+                                 (sim / "truth/movers.csv").string() + " --out " + ev.path().string());
+      ASSERT_EQ(scored.exit_code, 0) << scored.err;
+      const auto report = nlohmann::json::parse(wami::testing::ReadBytes(ev / "evaluate_report.json"))["detections"];
+      const std::string outcomes = wami::testing::ReadBytes(ev / "detection_outcomes.csv");
+      EXPECT_EQ(outcomes.rfind("frame,u,v,score,class,track,outcome,mover,near_tall,on_standing\n", 0), 0u);
+      EXPECT_EQ(Lines(outcomes), Lines(wami::testing::ReadBytes(untracked / "detections.csv")));
+      int hits = 0, false_alarms = 0;
+      for (std::size_t at = 0; (at = outcomes.find(",hit,", at)) != std::string::npos; ++at) ++hits;
+      for (std::size_t at = 0; (at = outcomes.find(",false_alarm,", at)) != std::string::npos; ++at) ++false_alarms;
+      EXPECT_EQ(false_alarms, report["false_alarms"].get<int>());
+      EXPECT_GT(hits, 0);
+      EXPECT_GT(false_alarms, 0);  // at threshold 4, untracked
+    }
     const auto& first = found["features"][0];
     nlohmann::json point = {{"type", "Feature"},
                             {"geometry", {{"type", "Point"}, {"coordinates", {first["geometry"]["coordinates"][0], first["geometry"]["coordinates"][1]}}}},

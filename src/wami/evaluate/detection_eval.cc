@@ -109,7 +109,7 @@ double FootprintKm2(const Camera& cam, const Rigid3d& pose, double ground_z) {
 
 nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections, const std::vector<TruthMover>& movers,
                                        const CameraSet& truth, const Dataset& ds, const std::vector<std::int64_t>& frames,
-                                       const Raster& dsm, const DetectionScoreOptions& o) {
+                                       const Raster& dsm, const DetectionScoreOptions& o, std::vector<DetectionOutcome>* outcomes_out) {
   std::map<std::int64_t, std::vector<const TruthMover*>> by_frame;
   for (const TruthMover& m : movers) by_frame[m.frame].push_back(&m);
   std::map<std::int64_t, std::vector<const Detection*>> dets_by_frame;
@@ -139,6 +139,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     int kind;  // 1 hit, 0 on a non-target mover, 2 an extra blob near a mover, -1 false alarm
     bool near_tall;
     bool on_standing = false;  // a false alarm on a standing mover
+    int mover = -1;            // TruthMover::id matched
   };
   std::vector<Outcome> outcomes;
   struct Target {
@@ -204,6 +205,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
         const bool target = m.moving && m.visible >= o.min_visible;
         oc.on_standing = !target && standing(m);
         oc.kind = target ? 1 : oc.on_standing ? -1 : 0;
+        oc.mover = m.id;
       } else {
         // A second blob of a mover (a split, its shadow) is no clutter alarm: ignored, and counted apart.
         for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j)
@@ -266,6 +268,12 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["pd_by_speed"] = by_speed;
     return j;
   };
+  if (outcomes_out) {
+    outcomes_out->clear();
+    for (const Outcome& oc : outcomes)
+      outcomes_out->push_back({oc.det, oc.kind == 1 ? "hit" : oc.kind == 0 ? "ignored" : oc.kind == 2 ? "extra" : "false_alarm", oc.mover,
+                               oc.near_tall, oc.on_standing});
+  }
   nlohmann::ordered_json out = summarise(0);
   out["frames"] = frames.size();
   out["mean_footprint_km2"] = frames.empty() ? 0 : area_km2 / double(frames.size());
@@ -276,6 +284,16 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   for (double t : o.roc_thresholds) roc.push_back(summarise(t));
   out["roc"] = roc;
   return out;
+}
+
+std::string DetectionOutcomesCsv(const std::vector<DetectionOutcome>& outcomes) {
+  std::string csv = "frame,u,v,score,class,track,outcome,mover,near_tall,on_standing\n";
+  for (const DetectionOutcome& o : outcomes) {
+    const Detection& d = *o.detection;
+    csv += fmt::format("{},{:.2f},{:.2f},{:.2f},{},{},{},{},{},{}\n", d.frame, d.u, d.v, d.score, d.cls, d.track, o.outcome, o.mover,
+                       int(o.near_tall), int(o.on_standing));
+  }
+  return csv;
 }
 
 }  // namespace wami

@@ -52,11 +52,25 @@ struct DetectionScoreOptions {
   std::vector<double> speed_bins_mps = {1, 2, 3, 5, 10};  // Pd per class is also given between these speeds (a minimum detectable velocity)
 };
 
+// What the scorer made of one detection (the report's counts at threshold 0 are over these).
+struct DetectionOutcome {
+  const Detection* detection = nullptr;
+  std::string outcome;         // "hit" (a target), "ignored" (another mover: just stopping or starting, mostly
+                               // hidden), "extra" (a second blob near a mover) or "false_alarm"
+  int mover = -1;              // the mover it matched (TruthMover::id), -1 none
+  bool near_tall = false;      // a false alarm near a tall structure
+  bool on_standing = false;    // a false alarm on a parked or standing mover
+};
+
 // `frames`: the frames detection processed; `dsm`: the truth DSM (CRS) or empty for no footprint areas
-// and no near-tall statistics.
+// and no near-tall statistics. `outcomes` (optional): each scored detection's outcome, in frame order.
 nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections, const std::vector<TruthMover>& movers,
                                        const CameraSet& truth_cameras, const Dataset& dataset,
                                        const std::vector<std::int64_t>& frames, const Raster& dsm,
-                                       const DetectionScoreOptions& options = {});
+                                       const DetectionScoreOptions& options = {},
+                                       std::vector<DetectionOutcome>* outcomes = nullptr);
+
+// The outcomes as CSV: frame, u, v, score, class, track, outcome, mover, near_tall, on_standing.
+std::string DetectionOutcomesCsv(const std::vector<DetectionOutcome>& outcomes);
 
 }  // namespace wami

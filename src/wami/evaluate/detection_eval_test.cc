@@ -141,9 +141,32 @@ TEST(ScoreDetections, ABlobBetweenAMovingCarAndAStandingOneIsTheMovingCarsHit) {
   EXPECT_EQ(before["false_alarms_on_standing"], 1);
   // A second blob on the parked car is still its false alarm.
   const std::vector<Detection> two = {Blob(0, 502.5, 500, 30), Blob(0, 504, 500.5, 30)};
-  const nlohmann::ordered_json both = ScoreDetections(two, movers, NadirCameras(1), ds, {0}, Raster{});
+  std::vector<DetectionOutcome> outcomes;
+  const nlohmann::ordered_json both = ScoreDetections(two, movers, NadirCameras(1), ds, {0}, Raster{}, {}, &outcomes);
   EXPECT_EQ(both["pd_vehicle"], 1.0);
   EXPECT_EQ(both["false_alarms_on_standing"], 1);
+  // Each detection's outcome, as the counts have them, and as CSV.
+  ASSERT_EQ(outcomes.size(), 2u);
+  EXPECT_EQ(outcomes[0].detection, &two[0]);
+  EXPECT_EQ(outcomes[0].outcome, "hit");
+  EXPECT_EQ(outcomes[0].mover, 1);
+  EXPECT_EQ(outcomes[1].outcome, "false_alarm");
+  EXPECT_EQ(outcomes[1].mover, 2);
+  EXPECT_TRUE(outcomes[1].on_standing);
+  EXPECT_FALSE(outcomes[1].near_tall);
+  EXPECT_EQ(DetectionOutcomesCsv(outcomes),
+            "frame,u,v,score,class,track,outcome,mover,near_tall,on_standing\n"
+            "0,502.50,500.00,30.00,vehicle,-1,hit,1,0,0\n"
+            "0,504.00,500.50,30.00,vehicle,-1,false_alarm,2,0,1\n");
+  // A blob within twice the radius of a mover it does not match is an extra blob; one far from all, a false alarm.
+  const std::vector<Detection> three = {Blob(0, 500, 500, 30), Blob(0, 497, 500, 30), Blob(0, 100, 100, 30)};
+  ScoreDetections(three, movers, NadirCameras(1), ds, {0}, Raster{}, {}, &outcomes);
+  ASSERT_EQ(outcomes.size(), 3u);
+  EXPECT_EQ(outcomes[0].outcome, "hit");
+  EXPECT_EQ(outcomes[1].outcome, "extra");
+  EXPECT_EQ(outcomes[2].outcome, "false_alarm");
+  EXPECT_EQ(outcomes[2].mover, -1);
+  EXPECT_FALSE(outcomes[2].on_standing);
 }
 
 TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {

@@ -498,8 +498,12 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
     const Raster dsm = std::filesystem::exists(truth_dir / "dsm.tif") ? ReadRaster(truth_dir / "dsm.tif") : Raster();
     DetectionScoreOptions score;
     score.targets_first = !req.score_nearest_first;
-    j["detections"] = ScoreDetections(ReadDetectionsCsv(req.detections / "detections.csv", ds.origin), ReadMoversCsv(req.truth_movers),
-                                      ReadCameraSet(truth_dir / "truth.json"), ds, frames, dsm, score);
+    const std::vector<Detection> detections = ReadDetectionsCsv(req.detections / "detections.csv", ds.origin);
+    std::vector<DetectionOutcome> outcomes;
+    j["detections"] = ScoreDetections(detections, ReadMoversCsv(req.truth_movers), ReadCameraSet(truth_dir / "truth.json"), ds, frames,
+                                      dsm, score, &outcomes);
+    WriteFileAtomic(req.out / "detection_outcomes.csv", DetectionOutcomesCsv(outcomes));
+    outputs.push_back("detection_outcomes.csv");
     j["inputs"]["detections"] = req.detections.string();
     j["inputs"]["truth_movers"] = req.truth_movers.string();
   }
