@@ -124,46 +124,39 @@ GroundSkirt BuildGroundSkirt(const std::vector<Eigen::Vector3f>& vertices,
   // than ground).
   std::vector<std::uint8_t> exterior(cells, 0);
   {
-    std::vector<std::pair<int, int>> stack;  // each cell enters it once: marked when pushed
+    // `grow` adds to `component` the uncovered cells connected (4-neighbours) to it, each cell reached once.
+    std::vector<std::uint8_t> reached(cells, 0);
+    std::vector<std::pair<int, int>> component;
     const auto visit = [&](int i, int j) {
-      if (!g.Inside(i, j) || exterior[g.At(i, j)] || covered[g.At(i, j)]) return;
-      exterior[g.At(i, j)] = 1;
-      stack.push_back({i, j});
+      if (!g.Inside(i, j) || reached[g.At(i, j)] || covered[g.At(i, j)]) return;
+      reached[g.At(i, j)] = 1;
+      component.push_back({i, j});
+    };
+    const auto grow = [&] {
+      for (std::size_t n = 0; n < component.size(); ++n) {
+        const auto [i, j] = component[n];
+        visit(i + 1, j), visit(i - 1, j), visit(i, j + 1), visit(i, j - 1);
+      }
+    };
+    const auto take = [&] {
+      for (const auto& [i, j] : component) exterior[g.At(i, j)] = 1;
     };
     for (int i = 0; i < g.nx; ++i) visit(i, 0), visit(i, g.ny - 1);
     for (int j = 0; j < g.ny; ++j) visit(0, j), visit(g.nx - 1, j);
-    while (!stack.empty()) {
-      const auto [i, j] = stack.back();
-      stack.pop_back();
-      visit(i + 1, j), visit(i - 1, j), visit(i, j + 1), visit(i, j - 1);
-    }
+    grow();
+    take();
     // Holes inside the cover up to holes_max_m2 too (ground that walls and trees hid from the reconstruction's
     // reference frames, where the frames see a walker or a car).
-    if (o.holes_max_m2 > 0) {
-      std::vector<std::uint8_t> hole(cells, 0);
-      std::vector<std::pair<int, int>> component;
-      for (int j0 = 0; j0 < g.ny; ++j0)
-        for (int i0 = 0; i0 < g.nx; ++i0) {
-          const std::size_t k0 = g.At(i0, j0);
-          if (exterior[k0] || covered[k0] || hole[k0]) continue;
+    if (o.holes_max_m2 > 0)
+      for (int j = 0; j < g.ny; ++j)
+        for (int i = 0; i < g.nx; ++i) {
           component.clear();
-          component.push_back({i0, j0});
-          hole[k0] = 1;
-          for (std::size_t n = 0; n < component.size(); ++n) {
-            const auto [i, j] = component[n];
-            for (const auto& [di, dj] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
-              if (!g.Inside(i + di, j + dj)) continue;
-              const std::size_t k = g.At(i + di, j + dj);
-              if (exterior[k] || covered[k] || hole[k]) continue;
-              hole[k] = 1;
-              component.push_back({i + di, j + dj});
-            }
-          }
-          if (double(component.size()) * g.cell * g.cell > o.holes_max_m2) continue;
-          for (const auto& [i, j] : component) exterior[g.At(i, j)] = 1;
+          visit(i, j);
+          if (component.empty()) continue;
+          grow();
+          if (double(component.size()) * g.cell * g.cell <= o.holes_max_m2) take();
         }
-    }
-    // And on the cover's outer ring of cells, under the mesh's edge, so that no gap opens between them.
+    // And on the ring of covered cells around those, under the mesh's edge, so that no gap opens between them.
     std::vector<std::uint8_t> grown = exterior;
     for (int j = 0; j < g.ny; ++j)
       for (int i = 0; i < g.nx; ++i)
