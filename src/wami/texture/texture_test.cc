@@ -478,33 +478,26 @@ TEST(GroundSkirt, PitsInTheMeshDoNotLowerIt) {
   EXPECT_LT(lowest, -10.0f);
 }
 
-// A mesh of `scene`'s faces whose centroid lies within 60 m of the centre on both axes, without the ground
+// The faces of `scene` whose centroid lies within 60 m of the centre on both axes, without the ground
 // faces of two square holes: a small one (10 x 10 m, centred at 40, 40: ground that walls hid) and a
 // large one around the box (30 x 30 m, the box's roof kept: a roof the reconstruction lost would look
-// like it). Only the vertices its faces use.
-void TwoHoledMesh(const Scene& scene, std::vector<Eigen::Vector3f>* v, std::vector<std::array<std::uint32_t, 3>>* faces) {
-  std::unordered_map<std::uint32_t, std::uint32_t> index;
+// like it).
+void TwoHoledCrop(const Scene& scene, std::vector<std::array<std::uint32_t, 3>>* faces) {
   for (const auto& f : scene.f) {
     const Eigen::Vector3f c = (scene.v[f[0]] + scene.v[f[1]] + scene.v[f[2]]) / 3.0f;
     const bool ground = c.z() < 0.05f;
     if (std::max(std::abs(c.x()), std::abs(c.y())) >= 60) continue;
     if (ground && std::max(std::abs(c.x()), std::abs(c.y())) < 15) continue;
     if (ground && std::max(std::abs(c.x() - 40), std::abs(c.y() - 40)) < 5) continue;
-    std::array<std::uint32_t, 3> g;
-    for (int k = 0; k < 3; ++k) {
-      auto [it, fresh] = index.try_emplace(f[k], std::uint32_t(v->size()));
-      if (fresh) v->push_back(scene.v[f[k]]);
-      g[k] = it->second;
-    }
-    faces->push_back(g);
+    faces->push_back(f);
   }
 }
 
 TEST(GroundSkirt, FillsTheMeshsSmallHolesAtItsGroundButNotItsLargeOnes) {
   const Collection col(20.0f, 10, 36.0, 100.0f);
-  std::vector<Eigen::Vector3f> v;
   std::vector<std::array<std::uint32_t, 3>> faces;
-  TwoHoledMesh(col.scene, &v, &faces);
+  TwoHoledCrop(col.scene, &faces);
+  const std::vector<Eigen::Vector3f> v = Compact(col.scene.v, &faces);
   GroundSkirtOptions o;
   o.min_views = 1;
   ASSERT_EQ(o.holes_max_m2, 200);  // the default: the small hole (about 100 m^2 of cells), not the large one (about 800)
@@ -540,18 +533,8 @@ TEST(GroundSkirt, TheModelLearnsItAsGuessedSurfaceThatTrueOrthosLeaveOut) {
   std::vector<std::array<std::uint32_t, 3>> cropped;
   Crop(col.scene, 30, 0, &cropped);
   // The cropped mesh with its own vertices only.
-  std::vector<Eigen::Vector3f> v;
-  std::vector<std::array<std::uint32_t, 3>> faces;
-  std::unordered_map<std::uint32_t, std::uint32_t> index;
-  for (const auto& f : cropped) {
-    std::array<std::uint32_t, 3> g;
-    for (int k = 0; k < 3; ++k) {
-      auto [it, fresh] = index.try_emplace(f[k], std::uint32_t(v.size()));
-      if (fresh) v.push_back(col.scene.v[f[k]]);
-      g[k] = it->second;
-    }
-    faces.push_back(g);
-  }
+  std::vector<std::array<std::uint32_t, 3>> faces = cropped;
+  std::vector<Eigen::Vector3f> v = Compact(col.scene.v, &faces);
   GroundSkirtOptions o;
   o.min_views = 2;
   const GroundSkirt skirt = BuildGroundSkirt(v, faces, ViewsOf(col), o);
