@@ -134,14 +134,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   const double ground_z = MedianHeight(dsm) - truth.origin.z();
 
   // Per detection: matched target class, "ignored", or false alarm; per target: its best detection score.
-  struct Outcome {
-    const Detection* det;
-    int kind;  // 1 hit, 0 on a non-target mover, 2 an extra blob near a mover, -1 false alarm
-    bool near_tall;
-    bool on_standing = false;  // a false alarm on a standing mover
-    int mover = -1;            // TruthMover::id matched
-  };
-  std::vector<Outcome> outcomes;
+  std::vector<DetectionOutcome> outcomes;
   struct Target {
     std::string cls;
     double best_score = 0;  // 0: missed
@@ -199,23 +192,23 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       targets.push_back(t);
     }
     for (std::size_t i = 0; i < ds_f.size(); ++i) {
-      Outcome oc{ds_f[i], -1, false};
+      DetectionOutcome oc{ds_f[i], "false_alarm"};
       if (det_match[i] >= 0) {
         const TruthMover& m = *ms[std::size_t(det_match[i])];
         const bool target = m.moving && m.visible >= o.min_visible;
         oc.on_standing = !target && standing(m);
-        oc.kind = target ? 1 : oc.on_standing ? -1 : 0;
+        oc.outcome = target ? "hit" : oc.on_standing ? "false_alarm" : "ignored";
         oc.mover = m.id;
       } else {
         // A second blob of a mover (a split, its shadow) is no clutter alarm: ignored, and counted apart.
-        for (std::size_t j = 0; j < ms.size() && oc.kind == -1; ++j)
-          if (std::hypot(ds_f[i]->u - ms[j]->u, ds_f[i]->v - ms[j]->v) <= 2 * radius[j]) oc.kind = 2;
+        for (std::size_t j = 0; j < ms.size() && oc.outcome == "false_alarm"; ++j)
+          if (std::hypot(ds_f[i]->u - ms[j]->u, ds_f[i]->v - ms[j]->v) <= 2 * radius[j]) oc.outcome = "extra";
       }
-      if (oc.kind == -1 && !relief.empty()) {
+      if (oc.outcome == "false_alarm" && !relief.empty()) {
         const Eigen::Vector3d p = ds_f[i]->world + ds.origin;
         oc.near_tall = relief.At(p.x(), p.y());
       }
-      outcomes.push_back(oc);
+      outcomes.push_back(std::move(oc));
     }
   }
   auto summarise = [&](double threshold) {
@@ -226,11 +219,11 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       if (t.cls == "vehicle") ++tv, hv += hit;
       else ++td, hd += hit;
     }
-    for (const Outcome& oc : outcomes) {
-      if (oc.det->score < threshold) continue;
-      if (oc.kind == 1) ++hits, hits_interpolated += oc.det->interpolated;
-      if (oc.kind == 2) ++near_movers;
-      if (oc.kind == -1) ++fa, fa_tall += oc.near_tall, fa_standing += oc.on_standing;
+    for (const DetectionOutcome& oc : outcomes) {
+      if (oc.detection->score < threshold) continue;
+      if (oc.outcome == "hit") ++hits, hits_interpolated += oc.detection->interpolated;
+      if (oc.outcome == "extra") ++near_movers;
+      if (oc.outcome == "false_alarm") ++fa, fa_tall += oc.near_tall, fa_standing += oc.on_standing;
     }
     const double n_frames = std::max<double>(1, double(frames.size()));
     const double recall = (tv + td) > 0 ? double(hv + hd) / (tv + td) : 0;
@@ -268,12 +261,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["pd_by_speed"] = by_speed;
     return j;
   };
-  if (outcomes_out) {
-    outcomes_out->clear();
-    for (const Outcome& oc : outcomes)
-      outcomes_out->push_back({oc.det, oc.kind == 1 ? "hit" : oc.kind == 0 ? "ignored" : oc.kind == 2 ? "extra" : "false_alarm", oc.mover,
-                               oc.near_tall, oc.on_standing});
-  }
+  if (outcomes_out) *outcomes_out = outcomes;
   nlohmann::ordered_json out = summarise(0);
   out["frames"] = frames.size();
   out["mean_footprint_km2"] = frames.empty() ? 0 : area_km2 / double(frames.size());
