@@ -345,11 +345,13 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   }
 
   // Blobs down to track.weak_factor of the threshold, the weaker ones marked: they may only extend
-  // confirmed tracks, and are dropped when not tracking.
+  // confirmed tracks, and are dropped when not tracking. Extracted from the lower of the two classes'
+  // thresholds, each class's blobs under its own share of it are dropped once classed.
+  const double weak_factor = options.track.enabled ? options.track.weak_factor : 1.0;
   BlobOptions blob_options = options.blobs;
   blob_options.threshold = std::min(options.blobs.threshold, options.blobs.DismountThreshold());
-  if (options.track.enabled && options.track.weak_factor < 1) {
-    blob_options.threshold *= options.track.weak_factor;
+  if (weak_factor < 1) {
+    blob_options.threshold *= weak_factor;
     blob_options.grow_threshold = std::min(blob_options.grow_threshold, blob_options.threshold);
     // Saturation is judged on the frame's candidates at the threshold (below; after the size and shape
     // filters, where ExtractBlobs counts before them); the weak ones get four times the room of their own.
@@ -463,10 +465,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       if (++since >= 10) model->stats = model->model->Stats(8, arena), since = 0;
     }
     for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.ThresholdFor(d.cls);
-    if (options.blobs.DismountThreshold() != options.blobs.threshold) {  // extracted from the lower of the two
-      const double factor = options.track.enabled ? std::min(options.track.weak_factor, 1.0) : 1.0;
-      std::erase_if(dets, [&](const Detection& d) { return d.score < factor * options.blobs.ThresholdFor(d.cls); });
-    }
+    std::erase_if(dets, [&](const Detection& d) { return d.score < weak_factor * options.blobs.ThresholdFor(d.cls); });
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
