@@ -326,6 +326,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     if (!std::isfinite(t) || t <= 0) continue;
     d.world = centre + t * dir;
     d.eye = centre;
+    d.ground_z = ground_z;
     // Ground footprint of one pixel at that range, for objects on (near-)horizontal ground.
     const double gsd = t / cam.fx();
     const double tilt = std::max(0.2, std::abs(dir.z()));

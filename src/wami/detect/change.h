@@ -48,6 +48,7 @@ struct Detection {
   std::string cls;              // "vehicle" or "dismount"
   Eigen::Vector3d world = Eigen::Vector3d::Zero();  // where the centroid's ray meets the model (or ground plane)
   Eigen::Vector3d eye = Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN());  // that ray's camera centre (NaN: unknown, e.g. read from a CSV)
+  double ground_z = std::numeric_limits<double>::quiet_NaN();  // the scene's ground plane height (world z) under it (NaN: unknown)
   double area_m2 = 0, length_m = 0, width_m = 0;
   int pixels = 0;
   bool bright = true;           // brighter than the background (else darker)

@@ -207,7 +207,7 @@ cv::Mat DepthPicture(const cv::Mat& range) {
 MoverConfirmation::MoverConfirmation(const DetectOptions& options)
     : stationary_on_(options.stationary_lookback_s > 0),
       stationary_(options.stationary_lookback_s, options.stationary_radius_m),
-      tracker_(options.track) {
+      tracker_(options.track, {options.blobs.threshold, options.blobs.DismountThreshold()}) {
   for (const UnmodelledStructure& u : options.known_structures) tracker_.AddKnownStructure(u);
 }
 
@@ -464,7 +464,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       int& since = learned_since_stats[std::size_t(fr.model)];
       if (++since >= 10) model->stats = model->model->Stats(8, arena), since = 0;
     }
-    for (Detection& d : dets) d.world += to_dataset, d.eye += to_dataset, d.weak = d.score < options.blobs.ThresholdFor(d.cls);
+    for (Detection& d : dets)
+      d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z(), d.weak = d.score < options.blobs.ThresholdFor(d.cls);
     std::erase_if(dets, [&](const Detection& d) { return d.score < weak_factor * options.blobs.ThresholdFor(d.cls); });
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();

@@ -130,6 +130,7 @@ struct DetectOptions {
     v("track.parallax_min_area_m2", track.parallax_min_area_m2, "... tested on tracks whose median blob is at least this, m^2");
     v("track.parallax_min_height_m", track.parallax_min_height_m, "... at least this far above where they hit the model, m");
     v("track.parallax_max_height_m", track.parallax_max_height_m, "... and at most this far, m");
+    v("track.parallax_ground_m", track.parallax_ground_m, "rays of a track that far above the ground plane meeting within structure_tolerance_m at a static point this near it: the ground seen through a model surface that is not there, m (0 = off)");
     v("track.structure_tolerance_m", track.structure_tolerance_m, "rays of any track meeting within this at a static point between those heights: a candidate feature of a tall structure the model lacks, m (0 = off)");
     v("track.structure_radius_m", track.structure_radius_m, "... two candidates this close horizontally ...");
     v("track.structure_height_gap_m", track.structure_height_gap_m, "... and this far apart in height are two features of one vertical structure, m");

@@ -550,18 +550,19 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
   EXPECT_NE(warning.find("track.max_frame_interval_s"), std::string::npos) << warning;
   o.track.max_frame_interval_s = 5;
   EXPECT_TRUE(TrackingForFrameTimes(o, {0, 4, 8, 12}, nullptr).track.enabled);
-  // The batch form follows the same rule: one car every 4 s along a line, and a lone blob.
+  // The batch form follows the same rule: one car every 4 s along a line, and a lone blob (blobs that
+  // score above blobs.threshold).
   std::vector<Detection> candidates;
   std::map<std::int64_t, double> times;
   for (int k = 0; k < 8; ++k) {
     Detection d;
-    d.frame = k, d.cls = "vehicle", d.length_m = 4.5;
+    d.frame = k, d.cls = "vehicle", d.length_m = 4.5, d.score = 40;
     d.world = Eigen::Vector3d(48.0 * k, 0, 0);
     candidates.push_back(d);
     times[k] = 4.0 * k;
   }
   Detection lone;
-  lone.frame = 3, lone.cls = "vehicle", lone.world = Eigen::Vector3d(0, 500, 0);
+  lone.frame = 3, lone.cls = "vehicle", lone.world = Eigen::Vector3d(0, 500, 0), lone.score = 40;
   candidates.push_back(lone);
   EXPECT_EQ(ConfirmMovers(DetectOptions{}, candidates, times).size(), candidates.size());
   // Untracked, a change that stays within the ground a min_speed_mps mover covers between two frames
@@ -571,7 +572,7 @@ TEST(ConfirmMovers, FramesTooFarApartAreNotTracked) {
   std::vector<Detection> with_parked = candidates;
   for (int k = 0; k < 8; ++k) {
     Detection p;
-    p.frame = k, p.cls = "vehicle", p.world = Eigen::Vector3d(100 + (k % 2 ? 0.5 : 0.0), 100, 0);
+    p.frame = k, p.cls = "vehicle", p.world = Eigen::Vector3d(100 + (k % 2 ? 0.5 : 0.0), 100, 0), p.score = 40;
     with_parked.push_back(p);
   }
   const auto parked_reports = [](const std::vector<Detection>& r) {

@@ -36,6 +36,8 @@ void TrackOptions::Check() const {
   if (!(parallax_min_height_m >= 0 && parallax_min_height_m < parallax_max_height_m && parallax_max_height_m <= 1e4))
     throw InvalidOption(fmt::format("track: parallax_min_height_m must be in [0, parallax_max_height_m), and that in (0, 1e4], got {} and {}",
                                     parallax_min_height_m, parallax_max_height_m));
+  if (!(parallax_ground_m >= 0 && parallax_ground_m <= 1000))
+    throw InvalidOption(fmt::format("track: parallax_ground_m must be in [0, 1000], got {}", parallax_ground_m));
   if (!(structure_tolerance_m >= 0 && structure_tolerance_m <= 100))
     throw InvalidOption(fmt::format("track: structure_tolerance_m must be in [0, 100], got {}", structure_tolerance_m));
   if (!(structure_radius_m > 0 && structure_radius_m <= 100))
@@ -134,7 +136,9 @@ void AppendToPath(Track* path, const Detection& det, double time_s) {
 
 }  // namespace
 
-MoverTracker::MoverTracker(const TrackOptions& options) : options_(options) { options_.Check(); }
+MoverTracker::MoverTracker(const TrackOptions& options, const ClassThresholds& thresholds) : options_(options), thresholds_(thresholds) {
+  options_.Check();
+}
 
 Eigen::Vector2d MoverTracker::Predict(const State& s, double time_s, Eigen::Vector2d* velocity) const {
   if (s.hits.size() < 2) {
@@ -269,6 +273,7 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // same height, the speed ratio fixing it, so a structure is not made of movers.
   const bool structures = options_.structure_tolerance_m > 0 &&
                           std::any_of(clusters_.begin(), clusters_.end(), [&](const Cluster& k) { return k.IsStructure(options_.structure_min_tracks); });
+  if (GroundThroughModel(s, first)) return true;
   if (!large && !structures) return false;
   const StaticPoint p = FitStaticPoint(s, first);
   if (large && p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
@@ -278,6 +283,24 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   for (const Cluster& cl : clusters_)
     if (cl.IsStructure(options_.structure_min_tracks) && (p.point.head<2>() - cl.at).norm() <= options_.structure_radius_m) return true;
   return false;
+}
+
+bool MoverTracker::GroundThroughModel(const State& s, std::size_t first) const {
+  // A model surface standing where there is none (a roof edge the reconstruction fattened over the street)
+  // shows what lies below it, and a static feature there slides over the surface as the camera moves. Its
+  // rays meet at the ground, well below the surface they hit. A mover's meet there only by chance: on
+  // the ground it cannot stand parallax_min_height_m above it, and a walker against the camera's motion
+  // fits a point 40-100 m below the ground (at 2-3 km and 70 m/s).
+  if (options_.parallax_ground_m <= 0 || options_.structure_tolerance_m <= 0 || s.hits.size() - first < 3) return false;
+  std::vector<double> above, ground;
+  for (std::size_t i = first; i < s.hits.size(); ++i) {
+    const Detection& d = s.hits[i].det;
+    if (!std::isfinite(d.ground_z)) return false;
+    above.push_back(d.world.z() - d.ground_z), ground.push_back(d.ground_z);
+  }
+  if (Median(std::move(above)) < options_.parallax_min_height_m) return false;
+  const StaticPoint p = FitStaticPoint(s, first);
+  return p.ok && p.rms <= options_.structure_tolerance_m && std::abs(p.point.z() - Median(std::move(ground))) <= options_.parallax_ground_m;
 }
 
 MoverTracker::StaticPoint MoverTracker::FitStaticPoint(const State& s, std::size_t first) const {
@@ -426,8 +449,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
     double gate = single ? Gate(s) + max_speed * dt : Gate(s);
     if (s.confirmed && !single) gate += options_.gate_per_step * v.norm() * dt;
+    // Weak for this track: below its class's threshold (a dismount's blob that a lower dismount threshold
+    // let through does not confirm a car's track) or, thresholds unknown, below the blob's own.
+    const double threshold = thresholds_.For(ClassOf(s));
     for (std::size_t j = 0; j < detections.size(); ++j) {
-      if (detections[j].weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
+      const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
+      if (weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
+      if (weak && detections[j].score < options_.weak_factor * threshold) continue;
       const double d = (detections[j].world.head<2>() - p).norm();
       if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : 0, d, i, j});
     }
@@ -671,7 +699,7 @@ std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const s
   std::vector<Hit> out;
   const std::size_t window = std::min(s.hits.size(), std::size_t(std::max(options_.fit_hits, kMotionHits)));
   const LineFit f = FitLine(s.hits, window);
-  const double gate = Gate(s);
+  const double gate = Gate(s), floor = options_.weak_factor * thresholds_.For(ClassOf(s));
   std::set<std::int64_t> have;
   for (const Hit& h : s.hits) have.insert(h.push);
   const std::int64_t first = s.hits[s.hits.size() - window].push - (options_.max_missed_frames + 1);
@@ -680,7 +708,7 @@ std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const s
     const Hit* best = nullptr;
     double best_dist = gate;
     for (const Hit& h : frame) {
-      if (claimed.count(h.uid)) continue;
+      if (claimed.count(h.uid) || h.det.score < floor) continue;  // a weak blob as for a confirmed track
       const double d = (h.det.world.head<2>() - f.a - f.b * (h.time_s - f.t0)).norm();
       if (d <= best_dist) best = &h, best_dist = d;
     }

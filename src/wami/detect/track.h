@@ -55,6 +55,10 @@ struct TrackOptions {
   double parallax_min_area_m2 = 4;     // ... large: the median blob at least this (a walker with its shadow is 2-3 m^2)
   double parallax_min_height_m = 10;
   double parallax_max_height_m = 150;  // (a 150 m point's parallax moves like a car at about 3 m/s at 2 km and 40 m/s)
+  double parallax_ground_m = 5.0;      // a track parallax_min_height_m or more above the ground plane (Detection::ground_z)
+                                       // whose rays meet within structure_tolerance_m (RMS) at a static point this near
+                                       // that plane or nearer sees the ground through a model surface that is not there (a
+                                       // roof edge the reconstruction fattened): parallax, not a mover (0 = off)
   double structure_tolerance_m = 2.0;  // a track of any blobs whose rays meet within this (RMS) at a static point between the
                                        // parallax heights is a candidate feature of a tall structure the model lacks; two
                                        // candidates of tracks seen together (updated within max_frame_interval_s) without a
@@ -108,12 +112,21 @@ struct UnmodelledStructure {
   double min_height_m = 0, max_height_m = 0;      // their heights above the model
 };
 
+// The blob score thresholds of the two classes (BlobOptions::ThresholdFor). A detection is weak for a
+// track below the threshold of the track's class: it then extends a confirmed track only, and only from
+// TrackOptions::weak_factor of that threshold up (a dismount's faint blob that a lower dismount threshold
+// let through neither confirms nor extends a car's track). 0: unknown, Detection::weak decides.
+struct ClassThresholds {
+  double vehicle = 0, dismount = 0;
+  double For(const std::string& cls) const { return cls == "dismount" ? dismount : vehicle; }
+};
+
 // Streaming (detect.h's ConfirmMovers is the batch form): Push each frame's detections in time order;
 // it returns the detections it now reports (the frame's own detections on confirmed tracks, and the
 // earlier detections of tracks confirmed by this frame), each with its track id and the track's class.
 class MoverTracker {
  public:
-  explicit MoverTracker(const TrackOptions& options);
+  explicit MoverTracker(const TrackOptions& options, const ClassThresholds& thresholds = {});
   // `frame` names the frame (its detections carry the same id); interpolated detections take it.
   std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> detections);
   // At most how many frames after a detection's own frame it is reported (a confirmed track reports its
@@ -168,7 +181,11 @@ class MoverTracker {
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
+  // Its hits from `first` on stand parallax_min_height_m or more above the ground plane, and their rays meet
+  // near it (parallax_ground_m): a ground feature seen through a model surface that is not there.
+  bool GroundThroughModel(const State& s, std::size_t first) const;
   TrackOptions options_;
+  ClassThresholds thresholds_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
   std::vector<State> live_;
   std::vector<std::vector<Hit>> recent_;  // the latest frames' detections, oldest first (one entry per Push)

@@ -278,6 +278,41 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
   EXPECT_TRUE(weak_only.ConfirmedTracks().empty());
 }
 
+// With a lower dismount threshold (12 against 20), a dismount's blob scoring 14 is no weak detection, but
+// it is for a car's track: it neither confirms one nor, under the car's weak floor (10), extends one.
+TEST(Track, ADismountsBlobUnderTheVehicleThresholdIsWeakForACarsTrack) {
+  const ClassThresholds thresholds{20, 12};
+  const auto car = [](int k, double score) { return At(k, 5.0 * k, 0, score < 20 ? "dismount" : "vehicle", score); };
+  // A car at 10 m/s whose blobs on frames 2 and 3 are dismount-sized, scoring 14: its five confirming
+  // frames hold only three car-strong blobs.
+  const auto frames = [&](const ClassThresholds& t, double faint) {
+    MoverTracker tracker({}, t);
+    std::set<std::int64_t> out;
+    for (int k = 0; k < 5; ++k)
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {car(k, k == 2 || k == 3 ? faint : 40)})) out.insert(r.frame);
+    return out.size();
+  };
+  EXPECT_EQ(frames({}, 14), 5u);  // thresholds unknown: confirmed on frame 4
+  EXPECT_EQ(frames(thresholds, 14), 0u);
+  EXPECT_EQ(frames(thresholds, 20), 5u);
+  // Once confirmed, the car's track takes a 14 on frames 6-9 (weak for it, above its weak floor of 10),
+  // but not an 8 (above the dismount's weak floor of 6, under the car's): it ends there, and its
+  // continuation from frame 10 on does not take them back either.
+  const auto later = [&](double faint) {
+    MoverTracker tracker({}, thresholds);
+    std::set<std::int64_t> out;
+    for (int k = 0; k < 14; ++k) {
+      Detection d = car(k, k >= 6 && k <= 9 ? faint : 40);
+      d.weak = d.score < 12;
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) out.insert(r.frame);
+    }
+    return out;
+  };
+  EXPECT_EQ(later(14).size(), 14u);
+  const std::set<std::int64_t> broken = later(8);
+  EXPECT_FALSE(broken.count(6) || broken.count(7) || broken.count(8) || broken.count(9));
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
@@ -416,6 +451,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
   bad([](TrackOptions& o) { o.parallax_min_area_m2 = -1; });
+  bad([](TrackOptions& o) { o.parallax_ground_m = -1; });
   bad([](TrackOptions& o) { o.structure_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.structure_radius_m = 0; });
   bad([](TrackOptions& o) { o.structure_height_gap_m = -1; });
@@ -488,6 +524,40 @@ TEST(Track, AnUnmodelledTallStructuresParallaxIsNoMover) {
   EXPECT_GT(run({}, along, "vehicle"), 0u);
   // Without camera centres (detections read back from a CSV) nothing is tested.
   EXPECT_GT(run({}, stack_top, "vehicle", false), 0u);
+}
+
+// A model surface standing 40 m above the ground where there is none (a roof edge the reconstruction
+// fattened over the street): a static mark on the ground is seen where its ray meets that surface, and
+// slides over it at about 1.4 m/s as the camera moves, a walker's speed and size. Its rays meet at the
+// ground plane. A walker on the roof, walking the other way, fits a point far below the ground; so does
+// one on the street walking against the camera's motion (and it stands at the ground, not 40 m above it).
+TEST(Track, TheGroundSeenThroughAModelSurfaceThatIsNotThereIsNoMover) {
+  const auto eye = [](int k) { return Eigen::Vector3d(-600 + 35.0 * k, -1500, 2000); };  // 70 m/s
+  const auto on_surface = [&](int k, const Eigen::Vector3d& p, double surface_z, double ground_z) {
+    const Eigen::Vector3d c = eye(k), d = p - c;
+    Detection det = At(k, 0, 0, "dismount");
+    det.area_m2 = 1;
+    det.world = c + ((surface_z - c.z()) / d.z()) * d;  // the ray's hit on the surface
+    det.eye = c, det.ground_z = ground_z;
+    return det;
+  };
+  const auto run = [&](const TrackOptions& o, const auto& detection) {
+    MoverTracker tracker(o);
+    std::size_t reported = 0;
+    for (int k = 0; k < 12; ++k) reported += tracker.Push(k, 0.5 * k, {detection(k)}).size();
+    return reported;
+  };
+  const auto mark = [&](int k) { return on_surface(k, Eigen::Vector3d(100, 50, 0), 40, 0); };
+  TrackOptions off;
+  off.parallax_ground_m = 0;
+  ASSERT_GT(run(off, mark), 0u);  // without the rule it passes for a walker
+  EXPECT_EQ(run({}, mark), 0u);
+  // The ground plane unknown (NaN), or the surface at the ground: nothing is tested.
+  EXPECT_GT(run({}, [&](int k) { return on_surface(k, Eigen::Vector3d(100, 50, 0), 40, NAN); }), 0u);
+  // A walker on the roof at 1.5 m/s west: its rays meet about 90 m below the ground.
+  EXPECT_GT(run({}, [&](int k) { return on_surface(k, Eigen::Vector3d(100 - 0.75 * k, 50, 40), 40, 0); }), 0u);
+  // A walker on the street at 1.5 m/s west: it fits a point about 40 m below the ground, but stands on it.
+  EXPECT_GT(run({}, [&](int k) { return on_surface(k, Eigen::Vector3d(100 - 0.75 * k, 50, 0), 0, 0); }), 0u);
 }
 
 // The same camera sees three bands of an unmodelled stack, 30, 60 and 90 m up, as walker-sized blobs
