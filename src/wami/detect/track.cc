@@ -64,6 +64,7 @@ constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detecti
 // blob starts a hypothesis that overshoots the next frame, so the track that holds on starts a frame
 // later (one such car of the 60 s demo segment, hidden 3 frames).
 constexpr int kContinueExtraFrames = 3;
+constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every straight continuation
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
@@ -659,8 +660,17 @@ std::ptrdiff_t MoverTracker::Predecessor(const State& s, const std::set<std::int
     Eigen::Vector2d ve;
     const Eigen::Vector2d p = Predict(e, first.time_s, &ve);
     // The same motion: the line reaches the new track's start within two gates, at a similar velocity.
-    const double dist = (p - first.det.world.head<2>()).norm();
-    if (dist > 2 * Gate(s) || (ve - v).norm() > 0.5 * std::max(v.norm(), 1.0)) continue;
+    double dist = (p - first.det.world.head<2>()).norm();
+    if (dist > 2 * Gate(s) || (ve - v).norm() > 0.5 * std::max(v.norm(), 1.0)) {
+      // Or a turn (a car's track broken where it turned, before either part was confirmed): a similar
+      // speed, and the new start within the ground that speed covers in between (plus a gate) of the
+      // ended track's last detection. A line that goes on wins over a turn.
+      const double gap_m = (first.det.world - e.hits.back().det.world).head<2>().norm();
+      if (std::abs(ve.norm() - v.norm()) > 0.5 * std::max(ve.norm(), 1.0) || ve.norm() < options_.min_speed_mps ||
+          gap_m > std::max(ve.norm(), v.norm()) * (first.time_s - e.hits.back().time_s) + Gate(s))
+        continue;
+      dist = kTurnPenaltyM + gap_m;
+    }
     if (best < 0 || dist < best_dist) best = std::ptrdiff_t(i), best_dist = dist;
   }
   return best;

@@ -209,8 +209,9 @@ class MoverTracker {
   std::vector<State> ended_unconfirmed_;  // recently ended, unconfirmed tracks of 3+ detections: a mover's
                                           // track broken by a jump of its blob, which a later confirmed track may continue
   // The recently ended track (index in ended_unconfirmed_) that `s` continues: its line reaches s's
-  // first detection at a similar velocity, and no confirmed track (`claimed` detections) holds any of
-  // its detections. -1 when none.
+  // first detection at a similar velocity (or, after a turn, its last detection is within the ground a
+  // similar speed covers), and no confirmed track (`claimed` detections) holds any of its detections.
+  // -1 when none.
   std::ptrdiff_t Predecessor(const State& s, const std::set<std::int64_t>& claimed) const;
   // The confirmed track that `s` continues after a turn or an occlusion: its last detection 1 to
   // max_missed_frames + 3 frames before s's first, s's start within the ground either could cover in

@@ -345,6 +345,20 @@ TEST(Track, ATrackBrokenByAJumpOfTheBlobIsTakenBackIn) {
   EXPECT_EQ(tracks.size(), 1u);
 }
 
+// A car at 10 m/s turns from north to east after four frames, before its track is confirmed: the
+// track breaks there (the first frame east is 7 m off its line), and the track east, once confirmed,
+// takes the four frames north back in.
+TEST(Track, ATrackBrokenAtATurnBeforeItsConfirmationIsTakenBackIn) {
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames, tracks;
+  for (int k = 0; k < 12; ++k) {
+    const Detection d = k < 4 ? At(k, 0, 5.0 * k) : At(k, 5.0 * (k - 3), 15);
+    for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) frames.insert(r.frame), tracks.insert(r.track);
+  }
+  EXPECT_EQ(frames.size(), 12u);
+  EXPECT_EQ(tracks.size(), 1u);
+}
+
 TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
   // A car at 12 m/s east turns north at frame 10 (its first step after the turn is 6 m off the line, out
   // of the gate), and the stream ends 4 frames later: too few for a new track's 5 hits, enough for a
@@ -739,7 +753,8 @@ TEST(Track, ATrackConfirmedAfterItsCarStoppedReportsOnlyTheFramesItAdvancedOn) {
 // A car at 12.5 m/s east meets a car that drove up from the south and has stood at a light since frame 10
 // (its track confirmed) on frame 24, where the two make one blob nearer the stopped car's position than
 // the mover's line, and turns north there. Given the blob, the mover's track has its five detections and
-// is confirmed; without, it ends at four and the turn starts another track.
+// is confirmed; without, it ends at four and the turn starts another track (which takes the four back
+// in once confirmed, but not the blob the stopped car's track holds).
 TEST(Track, AMoverPassingOverAStoppedCarsBlobKeepsIt) {
   auto reported = [](const TrackOptions& o) {
     MoverTracker tracker(o);
@@ -758,7 +773,7 @@ TEST(Track, AMoverPassingOverAStoppedCarsBlobKeepsIt) {
   EXPECT_EQ(reported({}), (std::set<std::int64_t>{20, 21, 22, 23, 24}));
   TrackOptions off;
   off.stopped_yield = false;
-  EXPECT_TRUE(reported(off).empty());
+  EXPECT_EQ(reported(off), (std::set<std::int64_t>{20, 21, 22, 23}));
 }
 
 // A parked car comes out from behind a building as the camera moves (mover 13 of the 60 s demo
