@@ -666,7 +666,7 @@ std::ptrdiff_t MoverTracker::Predecessor(const State& s, const std::set<std::int
       // speed, and the new start within the ground that speed covers in between (plus a gate) of the
       // ended track's last detection. A line that goes on wins over a turn.
       const double gap_m = (first.det.world - e.hits.back().det.world).head<2>().norm();
-      if (std::abs(ve.norm() - v.norm()) > 0.5 * std::max(ve.norm(), 1.0) || ve.norm() < options_.min_speed_mps ||
+      if (std::abs(ve.norm() - v.norm()) > 0.5 * std::max({ve.norm(), v.norm(), 1.0}) || ve.norm() < options_.min_speed_mps ||
           gap_m > std::max(ve.norm(), v.norm()) * (first.time_s - e.hits.back().time_s) + Gate(s))
         continue;
       dist = kTurnPenaltyM + gap_m;
@@ -689,7 +689,8 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
     if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + kContinueExtraFrames || ClassOf(c) != cls) return;
     Eigen::Vector2d vc;
     Predict(c, last.time_s, &vc);
-    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max(vc.norm(), 1.0)) return;
+    // Within half the faster of the two speeds: a car pulling away from a light doubles its speed in a few seconds.
+    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max({vc.norm(), v.norm(), 1.0})) return;
     const double dist = (first.det.world.head<2>() - last.det.world.head<2>()).norm();
     if (dist > std::max(vc.norm(), v.norm()) * (first.time_s - last.time_s) + 2 * Gate(c)) return;
     if ((best.first < 0 && best.second < 0) || dist < best_dist) best = where, best_dist = dist;

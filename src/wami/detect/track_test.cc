@@ -359,6 +359,21 @@ TEST(Track, ATrackBrokenAtATurnBeforeItsConfirmationIsTakenBackIn) {
   EXPECT_EQ(tracks.size(), 1u);
 }
 
+// A car pulling away from a light at 5 m/s, its blob merged with a neighbour's on frame 10 (3 m off its
+// line, out of the gate), goes on at 9.5 m/s (4.75 m a frame) for the four frames before it leaves the
+// view: its continuation doubles the speed the confirmed track had, and is still the same car.
+TEST(Track, ACarThatSpedUpContinuesItsTrack) {
+  MoverTracker tracker({});
+  std::set<std::int64_t> frames, tracks;
+  for (int k = 0; k < 14; ++k) {
+    const Detection d = k < 10 ? At(k, 2.5 * k, 0) : k == 10 ? At(k, 25, 3) : At(k, 25 + 4.75 * (k - 10), 0);
+    for (const Detection& r : tracker.Push(k, 0.5 * k, {d}))
+      if (r.frame != 10) frames.insert(r.frame), tracks.insert(r.track);
+  }
+  EXPECT_EQ(frames.size(), 13u);
+  EXPECT_EQ(tracks.size(), 1u);
+}
+
 TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
   // A car at 12 m/s east turns north at frame 10 (its first step after the turn is 6 m off the line, out
   // of the gate), and the stream ends 4 frames later: too few for a new track's 5 hits, enough for a
