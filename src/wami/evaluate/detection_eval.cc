@@ -195,7 +195,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
       DetectionOutcome oc{ds_f[i], "false_alarm"};
       if (det_match[i] >= 0) {
         const TruthMover& m = *ms[std::size_t(det_match[i])];
-        const bool target = m.moving && m.visible >= o.min_visible;
+        const bool target = is_target[std::size_t(det_match[i])];  // a hit is a target's, as Pd counts them
         oc.on_standing = !target && standing(m);
         oc.outcome = target ? "hit" : oc.on_standing ? "false_alarm" : "ignored";
         oc.mover = m.id;

@@ -169,6 +169,31 @@ TEST(ScoreDetections, ABlobBetweenAMovingCarAndAStandingOneIsTheMovingCarsHit) {
   EXPECT_FALSE(outcomes[2].on_standing);
 }
 
+// A moving car whose centre is just beyond the image's right edge, most of it in view, is no target (Pd
+// counts only centres in the image): the blob on its visible part is ignored, neither a hit that no
+// target holds nor a false alarm. The same car 2 px inside is a target, and the blob its hit.
+TEST(ScoreDetections, ABlobOnAMoverWhoseCentreIsOutsideTheImageIsIgnored) {
+  Dataset ds;
+  ds.frames.push_back({0, "", 0.0, 0, {}});
+  for (const double u : {1000.5, 998.0}) {
+    const std::vector<TruthMover> movers = {Mover(0, 1, "vehicle", u, 500, true, 0.8, 10)};
+    const std::vector<Detection> dets = {Blob(0, 998.5, 500, 30)};
+    std::vector<DetectionOutcome> outcomes;
+    const nlohmann::ordered_json s = ScoreDetections(dets, movers, NadirCameras(1), ds, {0}, Raster{}, {}, &outcomes);
+    ASSERT_EQ(outcomes.size(), 1u);
+    EXPECT_EQ(s["false_alarms"], 0);
+    if (u > 1000) {
+      EXPECT_EQ(s["vehicle_targets"], 0);
+      EXPECT_EQ(outcomes[0].outcome, "ignored");
+      EXPECT_EQ(s["precision"], 0.0);  // no hit, no false alarm
+    } else {
+      EXPECT_EQ(s["vehicle_targets"], 1);
+      EXPECT_EQ(outcomes[0].outcome, "hit");
+      EXPECT_EQ(s["precision"], 1.0);
+    }
+  }
+}
+
 TEST(ScoreDetections, ReadsTheSimulatorsMoversWithTheirSpeedAndNamesTheFileOnABadRow) {
   testing::TempDir dir;
   const std::string header = "frame,id,class,x,y,z,u,v,visible_fraction,moving,parked,heading_deg,speed_mps,length_m,width_m,height_m\n";
