@@ -65,6 +65,7 @@ constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detecti
 // later (one such car of the 60 s demo segment, hidden 3 frames).
 constexpr int kContinueExtraFrames = 3;
 constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every straight continuation
+constexpr double kMaxAccelMps2 = 3;     // Continued: a car pulling away gains at most about this each second
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
@@ -689,8 +690,11 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
     if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + kContinueExtraFrames || ClassOf(c) != cls) return;
     Eigen::Vector2d vc;
     Predict(c, last.time_s, &vc);
-    // Within half the faster of the two speeds: a car pulling away from a light doubles its speed in a few seconds.
-    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max({vc.norm(), v.norm(), 1.0})) return;
+    // Within half the faster of the two speeds, and a car pulling away from a light may have gained what
+    // it can since (a standing car's blob that a fast track lands on may not pass for its slowing down).
+    const double gained = v.norm() > vc.norm() ? kMaxAccelMps2 * (s.hits.back().time_s - last.time_s) : 0.0;
+    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max({vc.norm(), v.norm(), 1.0}) + gained)
+      return;
     const double dist = (first.det.world.head<2>() - last.det.world.head<2>()).norm();
     if (dist > std::max(vc.norm(), v.norm()) * (first.time_s - last.time_s) + 2 * Gate(c)) return;
     if ((best.first < 0 && best.second < 0) || dist < best_dist) best = where, best_dist = dist;

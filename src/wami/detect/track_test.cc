@@ -372,6 +372,20 @@ TEST(Track, ACarThatSpedUpContinuesItsTrack) {
   }
   EXPECT_EQ(frames.size(), 13u);
   EXPECT_EQ(tracks.size(), 1u);
+  // Pulling away it goes from 1.5 to 8 m/s by the time its track after the merge is continued (2 s
+  // later), more than half the faster speed: what a car can gain in that time.
+  const auto continued = [](double before, double after) {  // m/s before and after frame 10
+    MoverTracker tracker({});
+    std::set<std::int64_t> tracks;
+    std::size_t n = 0;
+    for (int k = 0; k < 14; ++k) {
+      const double x = k < 10 ? 0.5 * before * k : 5.0 * before + 0.5 * after * (k - 10);
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {k == 10 ? At(k, x, 4) : At(k, x, 0)}))
+        if (r.frame != 10) ++n, tracks.insert(r.track);
+    }
+    return std::make_pair(n, tracks.size());
+  };
+  EXPECT_EQ(continued(1.5, 8), std::make_pair(std::size_t(13), std::size_t(1)));
 }
 
 TEST(Track, ATurnContinuesTheTrackAfterContinueHits) {
