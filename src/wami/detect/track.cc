@@ -68,6 +68,9 @@ constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every
 constexpr double kMaxAccelMps2 = 3;     // Continued: a car pulling away gains at most about this each second
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
+// Two tracks' speeds (m/s) of one mover: within half the faster, plus what it may have gained (m/s).
+bool SimilarSpeeds(double a, double b, double gained) { return std::abs(a - b) <= 0.5 * std::max({a, b, 1.0}) + gained; }
+
 // Least-squares straight line p(t) = a + b (t - t0); b is the velocity.
 struct LineFit {
   Eigen::Vector2d a = Eigen::Vector2d::Zero(), b = Eigen::Vector2d::Zero();
@@ -275,9 +278,17 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   // same height, the speed ratio fixing it, so a structure is not made of movers.
   const bool structures = options_.structure_tolerance_m > 0 &&
                           std::any_of(clusters_.begin(), clusters_.end(), [&](const Cluster& k) { return k.IsStructure(options_.structure_min_tracks); });
-  if (GroundThroughModel(s, first)) return true;
-  if (!large && !structures) return false;
-  const StaticPoint p = FitStaticPoint(s, first);
+  // A model surface standing where there is none (a roof edge the reconstruction fattened over the street)
+  // shows what lies below it, and a static feature there slides over the surface as the camera moves. Its
+  // rays meet at the ground, well below the surface they hit. A mover's meet there only by chance: on
+  // the ground it cannot stand parallax_min_height_m above it, and a walker against the camera's motion
+  // fits a point 40-100 m below the ground (at 2-3 km and 70 m/s).
+  const double ground = ElevatedGround(s, first);
+  if (!large && !structures && !std::isfinite(ground)) return false;
+  const StaticPoint p = FitStaticPoint(s, first);  // one fit for the three tests
+  if (std::isfinite(ground) && p.ok && p.rms <= options_.structure_tolerance_m &&
+      std::abs(p.point.z() - ground) <= options_.parallax_ground_m)
+    return true;
   if (large && p.ok && p.rms <= options_.parallax_tolerance_m && p.height >= options_.parallax_min_height_m &&
       p.height <= options_.parallax_max_height_m)
     return true;
@@ -287,22 +298,16 @@ bool MoverTracker::Parallax(const State& s, std::size_t first) const {
   return false;
 }
 
-bool MoverTracker::GroundThroughModel(const State& s, std::size_t first) const {
-  // A model surface standing where there is none (a roof edge the reconstruction fattened over the street)
-  // shows what lies below it, and a static feature there slides over the surface as the camera moves. Its
-  // rays meet at the ground, well below the surface they hit. A mover's meet there only by chance: on
-  // the ground it cannot stand parallax_min_height_m above it, and a walker against the camera's motion
-  // fits a point 40-100 m below the ground (at 2-3 km and 70 m/s).
-  if (options_.parallax_ground_m <= 0 || options_.structure_tolerance_m <= 0 || s.hits.size() - first < 3) return false;
+double MoverTracker::ElevatedGround(const State& s, std::size_t first) const {
+  const double none = std::numeric_limits<double>::quiet_NaN();
+  if (options_.parallax_ground_m <= 0 || options_.structure_tolerance_m <= 0 || s.hits.size() - first < 3) return none;
   std::vector<double> above, ground;
   for (std::size_t i = first; i < s.hits.size(); ++i) {
     const Detection& d = s.hits[i].det;
-    if (!std::isfinite(d.ground_z)) return false;
+    if (!std::isfinite(d.ground_z)) return none;
     above.push_back(d.world.z() - d.ground_z), ground.push_back(d.ground_z);
   }
-  if (Median(std::move(above)) < options_.parallax_min_height_m) return false;
-  const StaticPoint p = FitStaticPoint(s, first);
-  return p.ok && p.rms <= options_.structure_tolerance_m && std::abs(p.point.z() - Median(std::move(ground))) <= options_.parallax_ground_m;
+  return Median(std::move(above)) >= options_.parallax_min_height_m ? Median(std::move(ground)) : none;
 }
 
 MoverTracker::StaticPoint MoverTracker::FitStaticPoint(const State& s, std::size_t first) const {
@@ -667,7 +672,7 @@ std::ptrdiff_t MoverTracker::Predecessor(const State& s, const std::set<std::int
       // speed, and the new start within the ground that speed covers in between (plus a gate) of the
       // ended track's last detection. A line that goes on wins over a turn.
       const double gap_m = (first.det.world - e.hits.back().det.world).head<2>().norm();
-      if (std::abs(ve.norm() - v.norm()) > 0.5 * std::max({ve.norm(), v.norm(), 1.0}) || ve.norm() < options_.min_speed_mps ||
+      if (!SimilarSpeeds(ve.norm(), v.norm(), 0) || ve.norm() < options_.min_speed_mps ||
           gap_m > std::max(ve.norm(), v.norm()) * (first.time_s - e.hits.back().time_s) + Gate(s))
         continue;
       dist = kTurnPenaltyM + gap_m;
@@ -690,11 +695,10 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
     if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + kContinueExtraFrames || ClassOf(c) != cls) return;
     Eigen::Vector2d vc;
     Predict(c, last.time_s, &vc);
-    // Within half the faster of the two speeds, and a car pulling away from a light may have gained what
-    // it can since (a standing car's blob that a fast track lands on may not pass for its slowing down).
+    // A car pulling away from a light may have gained what it can since (a standing car's blob that a fast
+    // track lands on may not pass for its slowing down).
     const double gained = v.norm() > vc.norm() ? kMaxAccelMps2 * (s.hits.back().time_s - last.time_s) : 0.0;
-    if (vc.norm() < options_.min_speed_mps || std::abs(vc.norm() - v.norm()) > 0.5 * std::max({vc.norm(), v.norm(), 1.0}) + gained)
-      return;
+    if (vc.norm() < options_.min_speed_mps || !SimilarSpeeds(vc.norm(), v.norm(), gained)) return;
     const double dist = (first.det.world.head<2>() - last.det.world.head<2>()).norm();
     if (dist > std::max(vc.norm(), v.norm()) * (first.time_s - last.time_s) + 2 * Gate(c)) return;
     if ((best.first < 0 && best.second < 0) || dist < best_dist) best = where, best_dist = dist;

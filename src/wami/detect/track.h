@@ -181,9 +181,9 @@ class MoverTracker {
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
-  // Its hits from `first` on stand parallax_min_height_m or more above the ground plane, and their rays meet
-  // near it (parallax_ground_m): a ground feature seen through a model surface that is not there.
-  bool GroundThroughModel(const State& s, std::size_t first) const;
+  // The ground plane's height under its hits from `first` on (median) when they stand parallax_min_height_m or
+  // more above it, for the parallax_ground_m test; NaN when they do not, or the test is off.
+  double ElevatedGround(const State& s, std::size_t first) const;
   TrackOptions options_;
   ClassThresholds thresholds_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
