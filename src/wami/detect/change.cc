@@ -366,6 +366,78 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
   return kept;
 }
 
+std::optional<Detection> GuidedDetection(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
+                                         double ground_z, const Eigen::Vector3d& predicted, const Eigen::Vector2d& heading,
+                                         double length_m, double width_m, double radius_m, double min_snr, double strong_z,
+                                         std::int64_t frame) {
+  WAMI_CHECK(z.type() == CV_32F && (range.empty() || range.size() == z.size()));
+  const Camera& cam = rays.camera();
+  auto pixel = [&](const Eigen::Vector3d& world) { return cam.Project(cam_from_world * world); };
+  const std::optional<Eigen::Vector2d> at = pixel(predicted);
+  if (!at || !(at->x() >= 0 && at->y() >= 0 && at->x() < z.cols && at->y() < z.rows)) return std::nullopt;
+  // The footprint's axes in the image, pixels per metre.
+  const Eigen::Vector3d along(heading.x(), heading.y(), 0), across(-heading.y(), heading.x(), 0);
+  const std::optional<Eigen::Vector2d> a = pixel(predicted + along), b = pixel(predicted + across);
+  if (!a || !b) return std::nullopt;
+  const Eigen::Vector2d e_len = *a - *at, e_wid = *b - *at;
+  const double px_per_m = std::max(e_len.norm(), e_wid.norm());
+  if (!(px_per_m > 1e-3)) return std::nullopt;
+  std::vector<cv::Point> offsets;  // the footprint's pixels about its centre, each once
+  const double step = 0.5 / px_per_m;
+  for (double s = -0.5 * length_m; s <= 0.5 * length_m + 1e-9; s += step)
+    for (double t = -0.5 * width_m; t <= 0.5 * width_m + 1e-9; t += step) {
+      const Eigen::Vector2d o = s * e_len + t * e_wid;
+      offsets.emplace_back(int(std::lround(o.x())), int(std::lround(o.y())));
+    }
+  std::sort(offsets.begin(), offsets.end(), [](const cv::Point& p, const cv::Point& q) { return p.y != q.y ? p.y < q.y : p.x < q.x; });
+  offsets.erase(std::unique(offsets.begin(), offsets.end()), offsets.end());
+  const int reach = int(std::ceil(radius_m * px_per_m));
+  const int cu = int(std::lround(at->x())), cv0 = int(std::lround(at->y()));
+  double best_snr = -1, best_sum = 0;
+  int best_u = cu, best_v = cv0, best_n = 0;
+  bool best_cut = false;
+  for (int dv = -reach; dv <= reach; ++dv)
+    for (int du = -reach; du <= reach; ++du) {
+      if (du * du + dv * dv > reach * reach) continue;
+      const int u = cu + du, v = cv0 + dv;
+      if (u < 0 || v < 0 || u >= z.cols || v >= z.rows) continue;
+      double sum = 0;
+      int n = 0, strong = 0;
+      bool cut = false;  // part of the footprint beyond the image
+      for (const cv::Point& o : offsets) {
+        const int x = u + o.x, y = v + o.y;
+        if (x < 0 || y < 0 || x >= z.cols || y >= z.rows) {
+          cut = true;
+          continue;
+        }
+        const float zv = z.at<float>(y, x);
+        if (std::isnan(zv)) continue;
+        ++n;
+        // A strong pixel was the blobs' to find (one too large or too long for a mover is not one): it adds nothing.
+        if (std::abs(zv) > strong_z) ++strong;
+        else sum += zv;
+      }
+      if (4 * n < 3 * int(offsets.size()) || n == 0 || 3 * strong > n) continue;
+      const double snr = std::abs(sum) / std::sqrt(double(n));
+      if (snr > best_snr) best_snr = snr, best_sum = sum, best_u = u, best_v = v, best_n = n, best_cut = cut;
+    }
+  if (best_snr < min_snr) return std::nullopt;
+  Detection d;
+  d.frame = frame;
+  d.u = best_u, d.v = best_v;
+  d.score = best_snr, d.pixels = best_n, d.bright = best_sum > 0;
+  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
+  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
+  const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
+  double t = range.empty() ? std::numeric_limits<double>::quiet_NaN() : double(range.at<float>(best_v, best_u));
+  if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
+  if (!std::isfinite(t) || t <= 0) return std::nullopt;
+  d.world = centre + t * dir, d.eye = centre, d.ground_z = ground_z;
+  d.area_m2 = length_m * width_m, d.length_m = length_m, d.width_m = width_m;
+  d.clipped = best_cut;
+  return d;
+}
+
 int StationaryFilter::Apply(double time_s, std::vector<Detection>* detections) {
   const std::vector<Detection>* before = nullptr;
   for (auto it = history_.rbegin(); it != history_.rend() && !before; ++it)

@@ -12,6 +12,7 @@
 #include <deque>
 #include <opencv2/core.hpp>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -56,6 +57,7 @@ struct Detection {
   bool at_occluder = false;     // the blob touches an occluding edge of the model (blobs.occluder_step_m): part of what
                                 // changed may be hidden, and the hidden part changes as the camera moves
   bool weak = false;            // scored below blobs.threshold (from track.weak_factor of it): only a confirmed track may take it
+  std::int64_t for_track = -1;  // a guided detection (GuidedDetection) made for this confirmed track: only it may take it
   bool interpolated = false;    // no blob: a confirmed track's position on a frame it missed, between two of its detections (track.fill_gaps)
   std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked
 };
@@ -72,6 +74,19 @@ struct BlobStats {
 std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
                                     const Rigid3d& cam_from_world, double ground_z, const BlobOptions& options,
                                     std::int64_t frame, BlobStats* stats = nullptr);
+
+// A faint mover where a track predicts one: the placement within radius_m of `predicted` (world) of a
+// footprint length_m x width_m along `heading` (unit world x, y) that maximises |sum z| over its pixels.
+// nullopt when that matched-filter SNR, |sum z| / sqrt(pixels), is below min_snr, when the prediction is
+// off the image. Pixels above strong_z (a change the blobs had their chance at) add nothing, and placements
+// where over a third of the footprint is such, or under three quarters of it has a prediction, are not
+// considered. The detection's score is
+// the SNR, its pixels the footprint's, its position the footprint's centre (placed as ExtractBlobs does),
+// clipped when part of the footprint lies beyond the image.
+std::optional<Detection> GuidedDetection(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
+                                         double ground_z, const Eigen::Vector3d& predicted, const Eigen::Vector2d& heading,
+                                         double length_m, double width_m, double radius_m, double min_snr, double strong_z,
+                                         std::int64_t frame);
 
 struct ModelChangeOptions {
   int neighbourhood_px = 1;      // residual against the closest prediction within +-n px: absorbs model misregistration

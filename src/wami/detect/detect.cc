@@ -30,6 +30,8 @@ namespace {
 // A structure's shaft reaches this far below the scene's ground plane (the model's own surface hides what is
 // below it), so that ground lower than the plane at its foot is covered too.
 constexpr double kShaftBelowGroundM = 30.0;
+// The footprint of a guided detection (track.guided_snr): a car, about 4.5 x 1.8 m; a walker, with a shadow.
+constexpr double kGuidedVehicleLengthM = 4.5, kGuidedVehicleWidthM = 1.8, kGuidedDismountSizeM = 0.8;
 }  // namespace
 
 void DetectOptions::Check() const {
@@ -132,6 +134,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["vehicles"] = vehicles;
   j["dismounts"] = dismounts;
   j["interpolated"] = interpolated;
+  j["guided"] = guided;
   j["candidates"] = candidates;
   j["tracks"] = tracks;
   j["seconds"] = seconds;
@@ -144,7 +147,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"guided", f.guided}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -413,7 +416,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<Detection> dets;
-    cv::Mat range, changed, shaft_px;
+    cv::Mat range, changed, shaft_px, guided_z;
     if (three_d) {
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -437,6 +440,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       }
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
       range = view.range;
+      if (options.track.guided_snr > 0) guided_z = change.z;
       if (options.learn && options.learn_exclude_z > 0) {
         // Movers (and whatever else changed) stay out of the background; NaN compares false: learned.
         const cv::Mat abs_z = cv::abs(change.z);
@@ -467,6 +471,22 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     for (Detection& d : dets)
       d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z(), d.weak = d.score < options.blobs.ThresholdFor(d.cls);
     std::erase_if(dets, [&](const Detection& d) { return d.score < weak_factor * options.blobs.ThresholdFor(d.cls); });
+    // A confirmed track that no candidate continues: its faint mover, searched where it is expected.
+    if (three_d && !guided_z.empty() && options.track.enabled) {
+      for (const TrackPrediction& p : confirm.Predictions(rec.time_s)) {
+        if (std::any_of(dets.begin(), dets.end(), [&](const Detection& d) { return (d.world - p.world).head<2>().norm() <= p.gate_m; })) continue;
+        const bool vehicle = p.cls == "vehicle";
+        const Eigen::Vector2d heading = p.velocity.norm() > 1e-6 ? Eigen::Vector2d(p.velocity.normalized()) : Eigen::Vector2d(1, 0);
+        std::optional<Detection> g = GuidedDetection(guided_z, range, rays, pose, ground_z, p.world - to_dataset, heading,
+                                                     vehicle ? kGuidedVehicleLengthM : kGuidedDismountSizeM,
+                                                     vehicle ? kGuidedVehicleWidthM : kGuidedDismountSizeM, std::min(p.gate_m, options.track.guided_radius_m),
+                                                     options.track.guided_snr, options.blobs.grow_threshold, rec.id);
+        if (!g) continue;
+        g->world += to_dataset, g->eye += to_dataset, g->ground_z += to_dataset.z();
+        g->cls = p.cls, g->weak = true, g->for_track = p.track;
+        dets.push_back(*g);
+      }
+    }
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
@@ -502,8 +522,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   rep.unmodelled_structures = result.structures.size();
   for (const Detection& d : result.detections) {
     FrameReport& f = rep.frames[frame_report.at(d.frame)];
-    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated;
-    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts), rep.interpolated += d.interpolated;
+    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated, f.guided += d.for_track >= 0;
+    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts), rep.interpolated += d.interpolated, rep.guided += d.for_track >= 0;
   }
   rep.megapixels_per_second = rep.seconds > 0 ? rep.megapixels / rep.seconds : 0;
   spdlog::info("detect ({}): {} detections ({} vehicles, {} dismounts) in {} frames, {:.1f} Mpx/s", rep.method,
@@ -514,7 +534,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
 namespace {
 // Files written before tracking have no `track` column; they still read.
 constexpr const char* kDetectionsHeader = "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity";
-constexpr const char* kTrackColumns = ",track,interpolated";  // track from 2026-12-15, interpolated from 2026-12-23
+// track from 2026-12-15, interpolated from 2026-12-23, guided from 2026-12-24
+constexpr const char* kTrackColumns = ",track,interpolated,guided";
 }  // namespace
 
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
@@ -528,7 +549,7 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() < 15 || f.size() > 17) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 17 (15 or 16 in older files)", row, f.size()));
+    if (f.size() < 15 || f.size() > 18) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 18 (15 to 17 in older files)", row, f.size()));
     try {
       Detection d;
       d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];
@@ -536,7 +557,8 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
       d.area_m2 = std::stod(f[11]), d.length_m = std::stod(f[12]), d.width_m = std::stod(f[13]);
       d.bright = f[14] == "bright";
       if (f.size() >= 16) d.track = std::stoll(f[15]);
-      if (f.size() == 17) d.interpolated = f[16] == "1";
+      if (f.size() >= 17) d.interpolated = f[16] == "1";
+      if (f.size() == 18 && f[17] == "1") d.for_track = d.track;
       out.push_back(d);
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
@@ -604,10 +626,11 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
                         {"properties",
                          {{"frame", d.frame}, {"u", d.u}, {"v", d.v}, {"score", d.score}, {"class", d.cls},
                           {"x", p.x()}, {"y", p.y()}, {"z", p.z()}, {"area_m2", d.area_m2}, {"length_m", d.length_m},
-                          {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}, {"interpolated", d.interpolated}}}});
-    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{},{}\n", d.frame, d.u,
+                          {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}, {"interpolated", d.interpolated},
+                          {"guided", d.for_track >= 0}}}});
+    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{},{},{}\n", d.frame, d.u,
                        d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity, d.track,
-                       d.interpolated ? 1 : 0);
+                       d.interpolated ? 1 : 0, d.for_track >= 0 ? 1 : 0);
   }
   const nlohmann::ordered_json geojson = {{"type", "FeatureCollection"}, {"name", "wami detections"}, {"features", features}};
   WriteFileAtomic(out / "detections.geojson", geojson.dump(1) + "\n");

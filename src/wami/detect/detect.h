@@ -140,6 +140,9 @@ struct DetectOptions {
     v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, never start one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
+    v("track.guided_snr", track.guided_snr, "3d: a confirmed moving track no candidate continues is searched about its prediction for a change of its class's size with this matched-filter SNR, |sum z| / sqrt(pixels) (0 = off)");
+    v("track.guided_radius_m", track.guided_radius_m, "... within this of the prediction, m");
+    v("track.guided_max_run", track.guided_max_run, "... at most this many frames in a row");
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
     v("track.reject_spots", track.reject_spots, "a track at up to three still spots (a blob jumping between parked cars) is standing, not moving");
@@ -169,6 +172,7 @@ struct FrameReport {
   std::int64_t frame = 0;
   int detections = 0, vehicles = 0, dismounts = 0;  // reported: on confirmed mover tracks (all of them when not tracking)
   int interpolated = 0; // of those, a track's positions on a frame it missed (track.fill_gaps)
+  int guided = 0;       // of those, faint movers found where their track expected them (track.guided_snr)
   int candidates = 0;   // the frame's detections before tracking
   int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
   int structure_px = 0;  // 3d: pixels showing a structure the model lacks, not searched (structure_mask_radius_m)
@@ -185,7 +189,7 @@ struct DetectReport {
   std::string method;
   std::vector<FrameReport> frames;
   std::vector<std::string> warnings;
-  std::size_t detections = 0, vehicles = 0, dismounts = 0, interpolated = 0;
+  std::size_t detections = 0, vehicles = 0, dismounts = 0, interpolated = 0, guided = 0;
   std::size_t candidates = 0, tracks = 0;  // before tracking; confirmed mover tracks
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)
@@ -210,6 +214,7 @@ class MoverConfirmation {
   // The frame's candidates in, reported detections out (earlier frames' included, see MoverTracker).
   std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
   std::vector<Track> ConfirmedTracks() const { return tracker_.ConfirmedTracks(); }
+  std::vector<TrackPrediction> Predictions(double time_s) const { return tracker_.Predictions(time_s); }
   std::vector<UnmodelledStructure> Structures() const { return tracker_.Structures(); }
 
  private:

@@ -292,6 +292,52 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   for (const Detection& x : ExtractBlobs(z, roofed, rays, pose, 0.0, o, 7)) EXPECT_FALSE(x.at_occluder);
 }
 
+TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
+  // A nadir camera 1000 m up, f = 2500 px: 0.4 m per pixel, image x east, image y south.
+  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
+  const RayGrid rays(cam);
+  Eigen::Matrix3d r;
+  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 1000));
+  // A dark car 4.4 x 1.6 m (11 x 4 px) heading east, every pixel at z = -2: under the blobs' growth
+  // threshold (3), so no blob; its centre pixel (65, 101.5) is at (-13.8, -0.8) on the ground.
+  cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
+  z(cv::Rect(60, 100, 11, 4)).setTo(-2);
+  BlobOptions blobs;
+  blobs.threshold = 10;
+  EXPECT_TRUE(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, blobs, 3).empty());
+  const Eigen::Vector3d car(-13.8, -0.8, 0);
+  const Eigen::Vector2d east(1, 0);
+  auto search = [&](const cv::Mat& zz, const Eigen::Vector3d& predicted, double min_snr) {
+    return GuidedDetection(zz, cv::Mat(), rays, pose, 0.0, predicted, east, 4.5, 1.8, 1.0, min_snr, 3.0, 3);
+  };
+  // Predicted 0.5 m behind and 0.3 m aside: the search finds it, its SNR |sum z| / sqrt(n) = 2 x 44 / sqrt(n)
+  // over a footprint of about 11 x 5 px.
+  const std::optional<Detection> d = search(z, car + Eigen::Vector3d(-0.5, 0.3, 0), 6);
+  ASSERT_TRUE(d.has_value());
+  EXPECT_NEAR(d->u, 65, 1.0);
+  EXPECT_NEAR(d->v, 101.5, 1.0);
+  EXPECT_NEAR((d->world - car).head<2>().norm(), 0, 0.5);
+  EXPECT_NEAR(d->world.z(), 0, 1e-6);
+  EXPECT_GT(d->score, 10);
+  EXPECT_LT(d->score, 2 * 44 / std::sqrt(40.0) + 1e-6);
+  EXPECT_FALSE(d->bright);
+  EXPECT_EQ(d->frame, 3);
+  EXPECT_NEAR(d->length_m, 4.5, 1e-9);
+  // Not found: a higher SNR asked; a prediction 6 m aside (the car beyond the 1 m search); one off the
+  // image; most of the car without a prediction; a strong change there (the blobs' to find); no change.
+  EXPECT_FALSE(search(z, car, 20).has_value());
+  EXPECT_FALSE(search(z, car + Eigen::Vector3d(0, 6, 0), 6).has_value());
+  EXPECT_FALSE(search(z, Eigen::Vector3d(100, 0, 0), 6).has_value());
+  cv::Mat hidden = z.clone();
+  hidden(cv::Rect(58, 98, 9, 8)).setTo(std::numeric_limits<float>::quiet_NaN());
+  EXPECT_FALSE(search(hidden, car, 6).has_value());
+  cv::Mat strong(200, 200, CV_32F, cv::Scalar(0));
+  strong(cv::Rect(60, 100, 11, 4)).setTo(-8);
+  EXPECT_FALSE(search(strong, car, 6).has_value());
+  EXPECT_FALSE(search(cv::Mat(200, 200, CV_32F, cv::Scalar(0)), car, 6).has_value());
+}
+
 TEST(StructureShaftPixels, AreThoseThatSeeTheShaftBeforeTheModel) {
   // 45 deg down from 1131 m onto flat ground: a stack 5 m across and 100 m tall at the origin, which the
   // model (the ground's range) lacks, covers about 5 / 1131 x 2000 = 9 px by 100 cos 45 / 1131 x 2000 = 125.
@@ -430,9 +476,9 @@ TEST(Detections, CsvComesBackAsWritten) {
   Detection a;
   a.frame = 17, a.u = 100.25, a.v = 50.5, a.score = 9.5, a.cls = "vehicle", a.world = {12.5, -3.25, 1.5};
   a.area_m2 = 8.5, a.length_m = 4.25, a.width_m = 2.0, a.bright = false;
-  a.track = 7;
+  a.track = 7, a.for_track = 7;  // a guided detection of track 7
   Detection b = a;
-  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1, b.interpolated = true;
+  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1, b.for_track = -1, b.interpolated = true;
   r.detections = {a, b};
   Track t;
   t.id = 7, t.cls = "vehicle", t.frames = {16, 17}, t.points = {{10.5, -3.25, 1.5}, {12.5, -3.25, 1.5}}, t.times_s = {1, 1.5};
@@ -455,6 +501,12 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_EQ(back[1].track, -1);
   EXPECT_FALSE(back[0].interpolated);
   EXPECT_TRUE(back[1].interpolated);
+  EXPECT_EQ(back[0].for_track, 7);  // guided: its track's
+  EXPECT_EQ(back[1].for_track, -1);
+  const auto points = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "detections.geojson"));
+  ASSERT_EQ(points["features"].size(), 2u);
+  EXPECT_EQ(points["features"][0]["properties"]["guided"], true);
+  EXPECT_EQ(points["features"][1]["properties"]["guided"], false);
   // One LineString per track, in WGS84 near the dataset, with its properties.
   const auto tracks = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "tracks.geojson"));
   ASSERT_EQ(tracks["features"].size(), 1u);
@@ -504,7 +556,7 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_THROW(ReadStructuresGeoJson(dir / "structures.geojson", other), FileError);
   // Without its Point, or its properties, it is refused.
   EXPECT_TRUE(refused(R"({"type": "FeatureCollection", "features": [{"properties": {"x": 328900, "y": 4425050, "features": 3, "min_height_m": 1, "max_height_m": 2}}]})"));
-  // Files written before the interpolated column (16 columns) and before tracking (15) still read.
+  // Files written before the guided column (17 columns), the interpolated one (16) and tracking (15) still read.
   const auto without_last = [](const std::string& rows) {
     std::string out;
     for (std::size_t p = 0; p < rows.size();) {
@@ -515,7 +567,13 @@ TEST(Detections, CsvComesBackAsWritten) {
     }
     return out;
   };
-  const std::string before_interpolation = without_last(::wami::testing::ReadBytes(dir / "detections.csv"));
+  const std::string before_guided = without_last(::wami::testing::ReadBytes(dir / "detections.csv"));
+  ::wami::testing::WriteBytes(dir / "old17.csv", before_guided);
+  const std::vector<Detection> unguided = ReadDetectionsCsv(dir / "old17.csv", ds.origin);
+  ASSERT_EQ(unguided.size(), 2u);
+  EXPECT_TRUE(unguided[1].interpolated);
+  EXPECT_EQ(unguided[0].for_track, -1);
+  const std::string before_interpolation = without_last(before_guided);
   ::wami::testing::WriteBytes(dir / "old16.csv", before_interpolation);
   const std::vector<Detection> tracked_only = ReadDetectionsCsv(dir / "old16.csv", ds.origin);
   ASSERT_EQ(tracked_only.size(), 2u);
@@ -659,6 +717,9 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
   names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits
+  names([](DetectOptions& x) { x.track.guided_snr = -1; }, "guided_snr");
+  names([](DetectOptions& x) { x.track.guided_radius_m = 0; }, "guided_radius_m");
+  names([](DetectOptions& x) { x.track.guided_max_run = 0; }, "guided_max_run");
   names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
   names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
   names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");

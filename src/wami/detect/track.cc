@@ -49,6 +49,9 @@ void TrackOptions::Check() const {
   if (!(structure_height_gap_m >= 0 && structure_height_gap_m <= 1e4))
     throw InvalidOption(fmt::format("track: structure_height_gap_m must be in [0, 1e4], got {}", structure_height_gap_m));
   if (!(weak_factor > 0 && weak_factor <= 1)) throw InvalidOption(fmt::format("track: weak_factor must be in (0, 1], got {}", weak_factor));
+  if (!(guided_snr >= 0 && guided_snr < 1000)) throw InvalidOption(fmt::format("track: guided_snr must be in [0, 1000), got {}", guided_snr));
+  if (!(guided_radius_m > 0 && guided_radius_m <= 100)) throw InvalidOption(fmt::format("track: guided_radius_m must be in (0, 100], got {}", guided_radius_m));
+  if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
   if (!(fast_slack_mps >= 0 && fast_slack_mps <= 500)) throw InvalidOption(fmt::format("track: fast_slack_mps must be in [0, 500], got {}", fast_slack_mps));
   if (recent_hits != 0 && (recent_hits < 2 || recent_hits > 8)) throw InvalidOption(fmt::format("track: recent_hits must be 0 or in [2, 8], got {}", recent_hits));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
@@ -460,6 +463,12 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     // let through does not confirm a car's track) or, thresholds unknown, below the blob's own.
     const double threshold = thresholds_.For(ClassOf(s));
     for (std::size_t j = 0; j < detections.size(); ++j) {
+      if (detections[j].for_track >= 0) {  // a guided detection: its own track's alone
+        if (detections[j].for_track != s.id || !s.confirmed) continue;
+        const double d = (detections[j].world.head<2>() - p).norm();
+        if (d <= gate) pairs.push_back({stopped ? 1 : 0, d, i, j});
+        continue;
+      }
       const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
       if (weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
       if (weak && detections[j].score < options_.weak_factor * threshold) continue;
@@ -712,6 +721,24 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
     consider(ended_confirmed_[i], {-1, std::ptrdiff_t(i)});
   }
   return best;
+}
+
+std::vector<TrackPrediction> MoverTracker::Predictions(double time_s) const {
+  std::vector<TrackPrediction> out;
+  if (options_.guided_snr <= 0) return out;
+  for (const State& s : live_) {
+    if (!s.confirmed || s.hits.size() < 2 || s.handed_over || !Moving(s)) continue;
+    int run = 0;
+    for (auto it = s.hits.rbegin(); it != s.hits.rend() && it->det.for_track >= 0; ++it) ++run;
+    if (run >= options_.guided_max_run) continue;
+    TrackPrediction p;
+    p.track = s.id, p.cls = ClassOf(s);
+    const Eigen::Vector2d at = Predict(s, time_s, &p.velocity);
+    p.world = Eigen::Vector3d(at.x(), at.y(), s.hits.back().det.world.z());
+    p.gate_m = Gate(s) + options_.gate_per_step * p.velocity.norm() * (time_s - s.hits.back().time_s);
+    out.push_back(p);
+  }
+  return out;
 }
 
 std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const std::set<std::int64_t>& claimed) const {

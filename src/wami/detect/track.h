@@ -88,9 +88,25 @@ struct TrackOptions {
                                        // min_speed_mps (Theil-Sen): a car that has just stopped is no longer a mover (0 = off)
   bool stopped_yield = true;           // a confirmed track that stands (a car at a light) gives its blob up to a moving track
                                        // that passes over it
+  double guided_snr = 6;               // 3d: a confirmed moving track that no candidate continues is searched about its
+                                       // prediction for a change of its class's size with this matched-filter SNR, |sum z| /
+                                       // sqrt(pixels) (a car in a shadow, under a tree's edge: no pixel over the blobs' growth
+                                       // threshold); only that track may take it (0 = off)
+  double guided_radius_m = 1.0;        // ... within this of the prediction (a car that slows or stops falls behind it: its
+                                       // track ends rather than follow what it left)
+  int guided_max_run = 8;              // ... at most this many frames in a row
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field
+};
+
+// Where a confirmed track expects its mover on the next frame (MoverTracker::Predictions).
+struct TrackPrediction {
+  std::int64_t track = 0;                          // its id
+  std::string cls;                                 // its class
+  Eigen::Vector3d world = Eigen::Vector3d::Zero(); // x, y predicted; z of its latest detection
+  Eigen::Vector2d velocity = Eigen::Vector2d::Zero();  // m/s
+  double gate_m = 0;                               // a detection joins it within this
 };
 
 // A confirmed track, for tracks.geojson.
@@ -142,6 +158,9 @@ class MoverTracker {
   // the first frame, before three of its features have been tracked together again.
   void AddKnownStructure(const UnmodelledStructure& structure);
   int live_tracks() const { return int(live_.size()); }
+  // Of the live confirmed tracks that move and may take guided detections (track.guided_max_run), where each
+  // expects its mover at time_s (the next frame's, before its Push).
+  std::vector<TrackPrediction> Predictions(double time_s) const;
 
  private:
   struct Hit {

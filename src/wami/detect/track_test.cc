@@ -313,6 +313,51 @@ TEST(Track, ADismountsBlobUnderTheVehicleThresholdIsWeakForACarsTrack) {
   EXPECT_FALSE(broken.count(6) || broken.count(7) || broken.count(8) || broken.count(9));
 }
 
+TEST(Track, AGuidedDetectionExtendsItsOwnConfirmedTrackOnly) {
+  // A car at 10 m/s, confirmed on frame 4; from frame 6 on it has no blob, only what a guided search found
+  // where its track expected it (weak, scoring 7: under the weak floor of a blob). Its own track takes
+  // that; one made for another track is not taken, nor does one start a track.
+  TrackOptions o;
+  o.guided_max_run = 3;
+  MoverTracker tracker(o, ClassThresholds{20, 20});
+  const auto guided = [](int k, double x, std::int64_t for_track) {
+    Detection d = At(k, x, 0, "vehicle", 7);
+    d.weak = true, d.for_track = for_track;
+    return d;
+  };
+  std::set<std::int64_t> frames;
+  std::int64_t id = -1;
+  for (int k = 0; k < 6; ++k)
+    for (const Detection& r : tracker.Push(k, 0.5 * k, {At(k, 5.0 * k, 0, "vehicle", 40)})) frames.insert(r.frame), id = r.track;
+  ASSERT_EQ(frames.size(), 6u);
+  std::vector<TrackPrediction> p = tracker.Predictions(3.0);
+  ASSERT_EQ(p.size(), 1u);
+  EXPECT_EQ(p[0].track, id);
+  EXPECT_EQ(p[0].cls, "vehicle");
+  EXPECT_NEAR(p[0].world.x(), 30.0, 0.2);
+  EXPECT_NEAR(p[0].velocity.x(), 10.0, 0.2);
+  EXPECT_GT(p[0].gate_m, o.vehicle_gate_m);  // grown by its step
+  // Another track's guided detection on the car's line, and one for a track that does not exist.
+  std::vector<Detection> r = tracker.Push(6, 3.0, {guided(6, 30.2, id + 1000), At(6, 200, 200, "vehicle", 7)});
+  EXPECT_TRUE(r.empty());
+  r = tracker.Push(7, 3.5, {guided(7, 35.1, id)});
+  // The car's own: taken, and the missed frame 6 between it and frame 5 is filled.
+  ASSERT_EQ(r.size(), 2u);
+  for (const Detection& d : r) EXPECT_EQ(d.track, id);
+  EXPECT_TRUE(std::any_of(r.begin(), r.end(), [](const Detection& d) { return d.frame == 7 && d.for_track >= 0 && !d.interpolated; }));
+  // At most guided_max_run guided detections in a row: then the track is no longer searched for.
+  for (int k = 8; k < 10; ++k) {
+    ASSERT_EQ(tracker.Predictions(0.5 * k).size(), 1u) << k;
+    EXPECT_EQ(tracker.Push(k, 0.5 * k, {guided(k, 5.0 * k, id)}).size(), 1u) << k;
+  }
+  EXPECT_TRUE(tracker.Predictions(5.0).empty());
+  TrackOptions off;
+  off.guided_snr = 0;
+  MoverTracker quiet(off);
+  for (int k = 0; k < 6; ++k) quiet.Push(k, 0.5 * k, {At(k, 5.0 * k, 0, "vehicle", 40)});
+  EXPECT_TRUE(quiet.Predictions(3.0).empty());
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
