@@ -754,7 +754,8 @@ std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const s
     const Hit* best = nullptr;
     double best_dist = gate;
     for (const Hit& h : frame) {
-      if (claimed.count(h.uid) || h.det.score < floor) continue;  // a weak blob as for a confirmed track
+      // A weak blob as for a confirmed track; never another track's guided detection.
+      if (claimed.count(h.uid) || h.det.score < floor || h.det.for_track >= 0) continue;
       const double d = (h.det.world.head<2>() - f.a - f.b * (h.time_s - f.t0)).norm();
       if (d <= best_dist) best = &h, best_dist = d;
     }
