@@ -78,7 +78,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
 // A faint mover where a track predicts one: the placement within radius_m of `predicted` (world) of a
 // footprint length_m x width_m along `heading` (unit world x, y) that maximises |sum z| over its pixels.
 // nullopt when that matched-filter SNR, |sum z| / sqrt(pixels), is below min_snr, when the prediction is
-// off the image. Pixels above strong_z (a change the blobs had their chance at) add nothing, and placements
+// off the image. Pixels above strong_z (a change the blobs had their chance at; infinity: none) add nothing, and placements
 // where over a third of the footprint is such, or under three quarters of it has a prediction, are not
 // considered. The detection's score is
 // the SNR, its pixels the footprint's, its position the footprint's centre (placed as ExtractBlobs does),

@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstring>
 #include <deque>
+#include <limits>
 #include <map>
 #include <memory>
 #include <string_view>
@@ -32,6 +33,10 @@ namespace {
 constexpr double kShaftBelowGroundM = 30.0;
 // The footprint of a guided detection (track.guided_snr): a car, about 4.5 x 1.8 m; a walker, with a shadow.
 constexpr double kGuidedVehicleLengthM = 4.5, kGuidedVehicleWidthM = 1.8, kGuidedDismountSizeM = 0.8;
+// For a walker every pixel of it counts: its footprint is a few pixels, and a walker whose blob scored under
+// the weak floor still has pixels over the growth threshold. (A car's strong pixels beside a blob too large
+// for a mover continued false tracks, docs/benchmarks.md "Guided search".)
+constexpr double kEveryPixel = std::numeric_limits<double>::infinity();
 }  // namespace
 
 void DetectOptions::Check() const {
@@ -480,7 +485,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
         std::optional<Detection> g = GuidedDetection(guided_z, range, rays, pose, ground_z, p.world - to_dataset, heading,
                                                      vehicle ? kGuidedVehicleLengthM : kGuidedDismountSizeM,
                                                      vehicle ? kGuidedVehicleWidthM : kGuidedDismountSizeM, std::min(p.gate_m, options.track.guided_radius_m),
-                                                     options.track.guided_snr, options.blobs.grow_threshold, rec.id);
+                                                     options.track.guided_snr, vehicle ? options.blobs.grow_threshold : kEveryPixel, rec.id);
         if (!g) continue;
         g->world += to_dataset, g->eye += to_dataset, g->ground_z += to_dataset.z();
         g->cls = p.cls, g->weak = true, g->for_track = p.track;

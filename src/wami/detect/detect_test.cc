@@ -335,6 +335,11 @@ TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
   cv::Mat strong(200, 200, CV_32F, cv::Scalar(0));
   strong(cv::Rect(60, 100, 11, 4)).setTo(-8);
   EXPECT_FALSE(search(strong, car, 6).has_value());
+  // Unless every pixel counts (as for a walker).
+  const std::optional<Detection> all = GuidedDetection(strong, cv::Mat(), rays, pose, 0.0, car, east, 4.5, 1.8, 1.0, 6,
+                                                       std::numeric_limits<double>::infinity(), 3);
+  ASSERT_TRUE(all.has_value());
+  EXPECT_NEAR(all->u, 65, 1.0);
   EXPECT_FALSE(search(cv::Mat(200, 200, CV_32F, cv::Scalar(0)), car, 6).has_value());
 }
 
