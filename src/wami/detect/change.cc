@@ -38,6 +38,21 @@ void ZRow(int cols, const float* dev, const float* expected, const float* spread
     z[c] = predicted[c] == kFar ? kNaN : zc;
   }
 }
+
+// Places a detection at pixel (d->u, d->v): where its ray meets the model range_m from the camera centre or,
+// the range unknown (NaN), the plane z = ground_z. Sets d->world, d->eye and d->ground_z, and returns the
+// ray's unit direction and range (world frame, metres); nullopt where the ray meets neither.
+std::optional<std::pair<Eigen::Vector3d, double>> PlaceOnRay(const RayGrid& rays, const Rigid3d& cam_from_world, double range_m,
+                                                             double ground_z, Detection* d) {
+  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
+  const Eigen::Vector3d dir =
+      (cam_from_world.RotationMatrix().transpose() * rays.Direction(float(d->u), float(d->v)).cast<double>()).normalized();
+  double t = range_m;
+  if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
+  if (!std::isfinite(t) || t <= 0) return std::nullopt;
+  d->world = centre + t * dir, d->eye = centre, d->ground_z = ground_z;
+  return std::make_pair(dir, t);
+}
 }  // namespace
 
 void BlobOptions::Check() const {
@@ -304,8 +319,6 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     }
   }
   const Camera& cam = rays.camera();
-  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
-  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
   std::vector<Detection> out;
   for (int k = 1; k < n; ++k) {
     const Acc& a = acc[std::size_t(k)];
@@ -320,13 +333,10 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     d.frame = frame;
     d.u = a.su / a.w, d.v = a.sv / a.w;
     d.score = score, d.pixels = a.count, d.bright = a.bright, d.clipped = a.clipped, d.at_occluder = a.at_occluder;
-    const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
-    double t = a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN();
-    if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
-    if (!std::isfinite(t) || t <= 0) continue;
-    d.world = centre + t * dir;
-    d.eye = centre;
-    d.ground_z = ground_z;
+    const auto ray = PlaceOnRay(rays, cam_from_world, a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN(),
+                                ground_z, &d);
+    if (!ray) continue;
+    const auto& [dir, t] = *ray;
     // Ground footprint of one pixel at that range, for objects on (near-)horizontal ground.
     const double gsd = t / cam.fx();
     const double tilt = std::max(0.2, std::abs(dir.z()));
@@ -426,13 +436,9 @@ std::optional<Detection> GuidedDetection(const cv::Mat& z, const cv::Mat& range,
   d.frame = frame;
   d.u = best_u, d.v = best_v;
   d.score = best_snr, d.pixels = best_n, d.bright = best_sum > 0;
-  const Eigen::Matrix3d world_from_cam = cam_from_world.RotationMatrix().transpose();
-  const Eigen::Vector3d centre = cam_from_world.Inverse().translation;
-  const Eigen::Vector3d dir = (world_from_cam * rays.Direction(float(d.u), float(d.v)).cast<double>()).normalized();
-  double t = range.empty() ? std::numeric_limits<double>::quiet_NaN() : double(range.at<float>(best_v, best_u));
-  if (!std::isfinite(t)) t = dir.z() < -1e-6 ? (ground_z - centre.z()) / dir.z() : std::numeric_limits<double>::quiet_NaN();
-  if (!std::isfinite(t) || t <= 0) return std::nullopt;
-  d.world = centre + t * dir, d.eye = centre, d.ground_z = ground_z;
+  if (!PlaceOnRay(rays, cam_from_world, range.empty() ? std::numeric_limits<double>::quiet_NaN() : double(range.at<float>(best_v, best_u)),
+                  ground_z, &d))
+    return std::nullopt;
   d.area_m2 = length_m * width_m, d.length_m = length_m, d.width_m = width_m;
   d.clipped = best_cut;
   return d;

@@ -456,22 +456,18 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     // A confirmed track that stands (a mover stopped at a light) gives way to the others: a mover
     // passing over its blob keeps its line.
     const bool stopped = options_.stopped_yield && s.confirmed && int(s.hits.size()) >= options_.confirm_hits && !Moving(s);
-    const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
-    double gate = single ? Gate(s) + max_speed * dt : Gate(s);
-    if (s.confirmed && !single) gate += options_.gate_per_step * v.norm() * dt;
+    const double gate = PairingGate(s, v, dt);
     // Weak for this track: below its class's threshold (a dismount's blob that a lower dismount threshold
     // let through does not confirm a car's track) or, thresholds unknown, below the blob's own.
     const double threshold = thresholds_.For(ClassOf(s));
     for (std::size_t j = 0; j < detections.size(); ++j) {
-      if (detections[j].for_track >= 0) {  // a guided detection: its own track's alone
+      if (detections[j].for_track >= 0) {  // a guided detection: its own confirmed track's alone, whatever its score
         if (detections[j].for_track != s.id || !s.confirmed) continue;
-        const double d = (detections[j].world.head<2>() - p).norm();
-        if (d <= gate) pairs.push_back({stopped ? 1 : 0, d, i, j});
-        continue;
+      } else {
+        const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
+        if (weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
+        if (weak && detections[j].score < options_.weak_factor * threshold) continue;
       }
-      const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
-      if (weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
-      if (weak && detections[j].score < options_.weak_factor * threshold) continue;
       const double d = (detections[j].world.head<2>() - p).norm();
       if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : 0, d, i, j});
     }
@@ -735,7 +731,7 @@ std::vector<TrackPrediction> MoverTracker::Predictions(double time_s) const {
     p.track = s.id, p.cls = ClassOf(s);
     const Eigen::Vector2d at = Predict(s, time_s, &p.velocity);
     p.world = Eigen::Vector3d(at.x(), at.y(), s.hits.back().det.world.z());
-    p.gate_m = Gate(s) + options_.gate_per_step * p.velocity.norm() * (time_s - s.hits.back().time_s);
+    p.gate_m = PairingGate(s, p.velocity, time_s - s.hits.back().time_s);
     out.push_back(p);
   }
   return out;
@@ -836,6 +832,14 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
     }
   }
   return out;
+}
+
+double MoverTracker::PairingGate(const State& s, const Eigen::Vector2d& velocity, double dt) const {
+  if (s.hits.size() == 1) {
+    const double max_speed = s.hits.back().det.cls == "dismount" ? options_.dismount_max_speed_mps : options_.vehicle_max_speed_mps;
+    return Gate(s) + max_speed * dt;
+  }
+  return Gate(s) + (s.confirmed ? options_.gate_per_step * velocity.norm() * dt : 0.0);
 }
 
 double MoverTracker::Gate(const State& s) const {

@@ -200,6 +200,9 @@ class MoverTracker {
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
+  // How far from its prediction dt after its last detection a detection may join it: the gate, plus what the
+  // fastest mover of its class covers for a single detection, or plus gate_per_step of its step once confirmed.
+  double PairingGate(const State& s, const Eigen::Vector2d& velocity, double dt) const;
   // The ground plane's height under its hits from `first` on (median) when they stand parallax_min_height_m or
   // more above it, for the parallax_ground_m test; NaN when they do not, or the test is off.
   double ElevatedGround(const State& s, std::size_t first) const;
