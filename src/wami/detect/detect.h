@@ -137,12 +137,14 @@ struct DetectOptions {
     v("track.structure_min_hits", track.structure_min_hits, "... fitted from a track's this many detections on (its latest 8)");
     v("track.structure_min_tracks", track.structure_min_tracks, "... which it is once this many distinct tracks pair there; its candidates are parallax");
     v("track.border_confirm", track.border_confirm, "a track of blobs that all touch the image border is not confirmed");
-    v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, never start one (1 = off)");
+    v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, and start only a weak-born one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
     v("track.guided_snr", track.guided_snr, "3d: a confirmed moving track no candidate continues is searched about its prediction for a change of its class's size with this matched-filter SNR, |sum z| / sqrt(pixels) (0 = off)");
     v("track.guided_radius_m", track.guided_radius_m, "... within this of the prediction, m");
     v("track.guided_max_run", track.guided_max_run, "... at most this many frames in a row");
+    v("track.weak_confirm_hits", track.weak_confirm_hits, "a track started by a weak blob may take weak blobs and is confirmed after this many detections on consecutive frames (0 = off: weak blobs start no track)");
+    v("track.weak_min_speed_mps", track.weak_min_speed_mps, "... a vehicle's moving at least this fast, m/s");
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
     v("track.reject_spots", track.reject_spots, "a track at up to three still spots (a blob jumping between parked cars) is standing, not moving");

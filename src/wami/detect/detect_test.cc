@@ -725,6 +725,9 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.track.guided_snr = -1; }, "guided_snr");
   names([](DetectOptions& x) { x.track.guided_radius_m = 0; }, "guided_radius_m");
   names([](DetectOptions& x) { x.track.guided_max_run = 0; }, "guided_max_run");
+  names([](DetectOptions& x) { x.track.weak_confirm_hits = 4; }, "weak_confirm_hits");  // fewer than confirm_hits
+  names([](DetectOptions& x) { x.track.weak_confirm_hits = 33; }, "weak_confirm_hits");  // more than a track keeps
+  names([](DetectOptions& x) { x.track.weak_min_speed_mps = -1; }, "weak_min_speed_mps");
   names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
   names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
   names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");

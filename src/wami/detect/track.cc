@@ -13,6 +13,9 @@
 #include "wami/core/statistics.h"
 
 namespace wami {
+namespace {
+constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
+}  // namespace
 
 void TrackOptions::Check() const {
   if (confirm_hits < 2 || confirm_hits > 50) throw InvalidOption(fmt::format("track: confirm_hits must be in [2, 50], got {}", confirm_hits));
@@ -52,6 +55,10 @@ void TrackOptions::Check() const {
   if (!(guided_snr >= 0 && guided_snr < 1000)) throw InvalidOption(fmt::format("track: guided_snr must be in [0, 1000), got {}", guided_snr));
   if (!(guided_radius_m > 0 && guided_radius_m <= 100)) throw InvalidOption(fmt::format("track: guided_radius_m must be in (0, 100], got {}", guided_radius_m));
   if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
+  if (weak_confirm_hits != 0 && (weak_confirm_hits < confirm_hits || weak_confirm_hits > int(kKeptHits)))
+    throw InvalidOption(fmt::format("track: weak_confirm_hits must be 0 or in [confirm_hits, {}], got {}", kKeptHits, weak_confirm_hits));
+  if (!(weak_min_speed_mps >= 0 && weak_min_speed_mps <= 500))
+    throw InvalidOption(fmt::format("track: weak_min_speed_mps must be in [0, 500], got {}", weak_min_speed_mps));
   if (!(fast_slack_mps >= 0 && fast_slack_mps <= 500)) throw InvalidOption(fmt::format("track: fast_slack_mps must be in [0, 500], got {}", fast_slack_mps));
   if (recent_hits != 0 && (recent_hits < 2 || recent_hits > 8)) throw InvalidOption(fmt::format("track: recent_hits must be 0 or in [2, 8], got {}", recent_hits));
   if (!(max_frame_interval_s > 0 && max_frame_interval_s <= 3600))
@@ -61,7 +68,6 @@ void TrackOptions::Check() const {
 namespace {
 
 constexpr int kMotionHits = 8;  // latest positions the moving test fits
-constexpr std::size_t kKeptHits = 32;  // a track keeps this many latest detections whole; a confirmed one keeps the path of the rest
 // A continuation's first detection may come this many frames more than max_missed_frames after the
 // continued track's last: a car hidden by a building comes out partly visible, and its first, lagging
 // blob starts a hypothesis that overshoots the next frame, so the track that holds on starts a frame
@@ -395,7 +401,7 @@ void MoverTracker::LearnStructures(double time_s) {
     if (cl->features.size() > 64) cl->features.erase(cl->features.begin());
   };
   for (const State& s : live_) {
-    if (s.missed != 0 || s.hits.back().time_s != time_s || int(s.hits.size()) < options_.structure_min_hits) continue;
+    if (s.missed != 0 || s.weak_born || s.hits.back().time_s != time_s || int(s.hits.size()) < options_.structure_min_hits) continue;
     const std::size_t first = s.hits.size() - std::min<std::size_t>(s.hits.size(), 8);
     Candidate c;
     c.track = s.id, c.time_s = time_s, c.fit = FitStaticPoint(s, first);
@@ -442,7 +448,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   // Candidate pairs: tracks with a velocity first (tight gate about the prediction), nearest first;
   // then single detections, whose gate is how far the fastest mover of their class gets.
   struct Pair {
-    int rank;  // 0: a track with a velocity, 1: a stopped confirmed one, 2: a single detection
+    int rank;  // 0: a track with a velocity, 1: a stopped confirmed one, 2: a single detection, 3: a weak-born track
     double dist;
     std::size_t track, det;
   };
@@ -465,19 +471,23 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
         if (detections[j].for_track != s.id || !s.confirmed) continue;
       } else {
         const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
-        if (weak && !s.confirmed) continue;  // a weak blob only extends a confirmed track
+        if (weak && !s.confirmed && !s.weak_born) continue;  // a weak blob only extends a confirmed track
         if (weak && detections[j].score < options_.weak_factor * threshold) continue;
       }
       const double d = (detections[j].world.head<2>() - p).norm();
-      if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : 0, d, i, j});
+      if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : (s.weak_born && !s.confirmed) ? 3 : 0, d, i, j});
     }
   }
   std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.rank != b.rank ? a.rank < b.rank : a.dist < b.dist; });
-  std::vector<char> det_taken(detections.size(), 0), track_taken(live_.size(), 0);
+  std::vector<char> det_taken(detections.size(), 0), track_taken(live_.size(), 0), weak_track_took(detections.size(), 0);
   std::vector<State> spawned;
   for (const Pair& p : pairs) {
     if (det_taken[p.det] || track_taken[p.track]) continue;
-    if (p.rank < 2) {
+    if (p.rank == 3) {  // weak-born hypotheses may share a detection: their confirmation decides
+      track_taken[p.track] = 1, weak_track_took[p.det] = 1;
+      live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
+      live_[p.track].missed = 0;
+    } else if (p.rank < 2) {
       // An established track takes the detection.
       track_taken[p.track] = 1, det_taken[p.det] = 1;
       live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
@@ -492,11 +502,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       spawned.push_back(std::move(s));
     }
   }
-  // Every detection no established track took also starts a track of its own (a weak one does not).
+  // Every detection no established track took also starts a track of its own (a weak one a weak-born
+  // track, unless a weak-born track took it).
   for (std::size_t j = 0; j < detections.size(); ++j)
-    if (!det_taken[j] && !detections[j].weak) {
+    if (!det_taken[j] && (!detections[j].weak || (options_.weak_confirm_hits > 0 && !weak_track_took[j] && detections[j].for_track < 0))) {
       State s;
       s.id = next_id_++;
+      s.weak_born = detections[j].weak;
       s.hits.push_back({detections[j], time_s, next_uid_ + std::int64_t(j), push});
       spawned.push_back(std::move(s));
     }
@@ -521,6 +533,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   // Longest tracks first: they win the detections they share with shorter hypotheses.
   std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     if (live_[a].confirmed != live_[b].confirmed) return live_[a].confirmed;
+    if (live_[a].weak_born != live_[b].weak_born) return !live_[a].weak_born;
     return live_[a].hits.size() > live_[b].hits.size();
   });
   std::vector<char> drop(live_.size(), 0);
@@ -540,10 +553,11 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       Predict(s, s.hits.back().time_s, &v);
       slack = v.norm() >= options_.fast_slack_mps;
     }
-    const bool dense = int(s.hits.size()) >= options_.confirm_hits &&
-                       push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames + slack;
+    const bool dense = s.weak_born ? LongWeakRun(s, push)
+                                   : int(s.hits.size()) >= options_.confirm_hits &&
+                                         push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames + slack;
     std::pair<std::ptrdiff_t, std::ptrdiff_t> continued{-1, -1};
-    if (!s.confirmed && updated && !dense && int(s.hits.size()) >= options_.continue_hits &&
+    if (!s.confirmed && !s.weak_born && updated && !dense && int(s.hits.size()) >= options_.continue_hits &&
         push - s.hits[s.hits.size() - std::size_t(options_.continue_hits)].push < options_.continue_hits)
       continued = Continued(s);
     const bool continues = continued.first >= 0 || continued.second >= 0;
@@ -591,7 +605,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       // may yet move off), not a rival hypothesis of a few detections.
       std::set<std::int64_t> held = claimed;
       for (std::size_t j = 0; j < live_.size(); ++j)
-        if (j != i && !live_[j].confirmed && int(live_[j].hits.size()) >= options_.confirm_hits)
+        if (j != i && !live_[j].confirmed && !live_[j].weak_born && int(live_[j].hits.size()) >= options_.confirm_hits)
           for (const Hit& h : live_[j].hits) held.insert(h.uid);
       const std::vector<Hit> along = Retrodicted(s, held);
       report.insert(report.end(), along.begin(), along.end());
@@ -643,7 +657,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
     const int max_missed = s.hits.size() == 1 ? std::min(options_.max_missed_frames, 1) : options_.max_missed_frames;
     if (s.missed > max_missed) {
       if (s.confirmed) ended_confirmed_.push_back(std::move(s));
-      else if (s.hits.size() >= 3 && Moving(s)) ended_unconfirmed_.push_back(std::move(s));
+      else if (s.hits.size() >= 3 && !s.weak_born && Moving(s)) ended_unconfirmed_.push_back(std::move(s));
       continue;
     }
     keep.push_back(std::move(s));
@@ -735,6 +749,18 @@ std::vector<TrackPrediction> MoverTracker::Predictions(double time_s) const {
     out.push_back(p);
   }
   return out;
+}
+
+bool MoverTracker::LongWeakRun(const State& s, std::int64_t push) const {
+  const int k = options_.weak_confirm_hits;
+  if (k == 0 || int(s.hits.size()) < k || push - s.hits[s.hits.size() - std::size_t(k)].push != k - 1) return false;
+  // A car's faint blobs that creep (a parked car coming out from behind a building as the camera moves, an
+  // unmodelled structure's slow parallax) are not its; a walker's are all faint.
+  if (ClassOf(s) != "dismount" && FitLine(s.hits, std::size_t(k)).b.norm() < options_.weak_min_speed_mps) return false;
+  // Most of them at an occluding edge: a change the camera's motion uncovers (on the orbit model of seed 7's
+  // city, 22 false alarms more without this test; docs/benchmarks.md "Weak-born tracks").
+  const auto at_occluder = std::count_if(s.hits.end() - k, s.hits.end(), [](const Hit& h) { return h.det.at_occluder; });
+  return 2 * at_occluder < k;
 }
 
 std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const std::set<std::int64_t>& claimed) const {

@@ -14,6 +14,9 @@
 // A new track that starts where a confirmed track lost its line, within its reach at a similar speed (the
 // mover turned, or came out from behind a building), continues it after `continue_hits` detections.
 // When a track is confirmed, detections along its line on the frames it has none of are reported with it.
+// A weak blob (under the threshold, from weak_factor of it) extends a confirmed track, or starts a
+// weak-born track, which takes what the others leave and is confirmed only by a long unbroken run
+// (weak_confirm_hits): a faint car that never once scores the threshold.
 //
 // Frames and units: ground positions are Detection::world (x, y: metres in the dataset's world frame);
 // times are the frames' time_s, seconds. Every frame must be pushed, with or without detections.
@@ -74,7 +77,13 @@ struct TrackOptions {
                                        // parallel pavements can pair by chance; a stack shows its bands several at once)
   bool border_confirm = true;          // a track is not confirmed while its confirming blobs all touch the image border
   double weak_factor = 0.5;            // blobs scoring from this fraction of blobs.threshold up to it may extend a confirmed
-                                       // track (hysteresis: a mover's weaker frames keep its track), never start one (1 = off)
+                                       // track (hysteresis: a mover's weaker frames keep its track), and start only a weak-born
+                                       // track (1 = off)
+  int weak_confirm_hits = 8;           // a weak-born track (started on a weak blob: a faint car on a road of its own grey, a
+                                       // walker) takes weak blobs too, and is confirmed only once it has this many detections on
+                                       // consecutive frames (0 = off: weak blobs start no track). It yields to every other:
+                                       // it takes what they leave, and they keep what they share with it
+  double weak_min_speed_mps = 2;       // ... a vehicle's moving at least this fast along its straight line over them
   bool fill_gaps = true;               // a moving confirmed track's missed frames (up to max_missed_frames) between two of its
                                        // reported detections are reported at the interpolated position, marked interpolated
   bool report_onset = true;            // a confirmed track that moves off from a stop also reports the frames before the moving
@@ -176,6 +185,7 @@ class MoverTracker {
     int missed = 0;  // frames in a row without a detection
     bool confirmed = false;
     bool handed_over = false;  // a new track continues it (and ends it)
+    bool weak_born = false;    // started on a weak blob: takes weak blobs, confirmed by weak_confirm_hits
     Track past;      // a confirmed track's path beyond the detections it keeps whole
   };
   Eigen::Vector2d Predict(const State& s, double time_s, Eigen::Vector2d* velocity = nullptr) const;
@@ -198,6 +208,9 @@ class MoverTracker {
   // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
   bool Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const;
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
+  // weak_confirm_hits: a weak-born track's latest detections, on consecutive frames up to Push `push`, make a run
+  // long enough to confirm it (a car's at weak_min_speed_mps or more, most of them clear of occluding edges).
+  bool LongWeakRun(const State& s, std::int64_t push) const;
   bool Clipped(const State& s) const;  // its confirming blobs all touch the image border
   double Gate(const State& s) const;  // its class's gate (a single detection's: its own class's)
   // How far from its prediction dt after its last detection a detection may join it: the gate, plus what the

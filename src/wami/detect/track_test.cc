@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <map>
 #include <random>
 #include <set>
 
@@ -245,7 +246,7 @@ TEST(Track, AConfirmationDoesNotTakeALongStandingTracksDetection) {
   EXPECT_TRUE(at4->interpolated);
 }
 
-TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
+TEST(Track, AWeakBlobExtendsAConfirmedTrackAndStartsOneOnlyForALongRun) {
   // A car at 10 m/s whose blob scores under the threshold on frames 6-9 (marked weak by the detector):
   // its track carries on through them and reports them.
   MoverTracker tracker({});
@@ -264,18 +265,37 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackButNeverStartsOne) {
     for (const Detection& r : without.Push(k, 0.5 * k, k >= 6 && k <= 9 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 5.0 * k, 0)}))
       kept.insert(r.frame);
   EXPECT_LT(kept.size(), 14u);
-  // A mover seen only by weak blobs is never reported, tracked or not.
-  MoverTracker weak_only({});
+  // A car seen only by weak blobs (a faint car on a road of its own grey) is reported once its track has
+  // weak_confirm_hits (8) of them on consecutive frames, from its first; not with that off, nor untracked.
+  const auto weak_run = [](const TrackOptions& o, double speed_mps, const char* cls, int gap_every) {
+    MoverTracker t(o);
+    std::map<std::int64_t, std::int64_t> reported_on;  // frame -> the frame that reported it
+    for (int k = 0; k < 14; ++k) {
+      if (gap_every > 0 && k % gap_every == gap_every - 1) {
+        t.Push(k, 0.5 * k, {});
+        continue;
+      }
+      Detection d = At(k, 0.5 * speed_mps * k, 0, cls);
+      d.weak = true;
+      for (const Detection& r : t.Push(k, 0.5 * k, {d})) reported_on[r.frame] = k;
+    }
+    return reported_on;
+  };
+  const std::map<std::int64_t, std::int64_t> car = weak_run({}, 10, "vehicle", 0);
+  ASSERT_EQ(car.size(), 14u);
+  for (const auto& [frame, on] : car) EXPECT_EQ(on, std::max<std::int64_t>(frame, 7)) << frame;
   TrackOptions off;
-  off.enabled = false;
-  MoverTracker untracked(off);
-  for (int k = 0; k < 14; ++k) {
-    Detection d = At(k, 5.0 * k, 0);
-    d.weak = true;
-    EXPECT_TRUE(weak_only.Push(k, 0.5 * k, {d}).empty()) << k;
-    EXPECT_TRUE(untracked.Push(k, 0.5 * k, {d}).empty()) << k;
-  }
-  EXPECT_TRUE(weak_only.ConfirmedTracks().empty());
+  off.weak_confirm_hits = 0;
+  EXPECT_TRUE(weak_run(off, 10, "vehicle", 0).empty());
+  TrackOptions untracked;
+  untracked.enabled = false;
+  EXPECT_TRUE(weak_run(untracked, 10, "vehicle", 0).empty());
+  // A missed frame every 7: never 8 in a row.
+  EXPECT_TRUE(weak_run({}, 10, "vehicle", 7).empty());
+  // A car's weak track slower than weak_min_speed_mps (the creeping change of a car coming out from behind
+  // a building, an unmodelled structure's slow parallax) is not reported; a walker's at walking speed is.
+  EXPECT_TRUE(weak_run({}, 1.5, "vehicle", 0).empty());
+  EXPECT_EQ(weak_run({}, 1.5, "dismount", 0).size(), 14u);
 }
 
 // With a lower dismount threshold (12 against 20), a dismount's blob scoring 14 is no weak detection, but
