@@ -265,6 +265,7 @@ std::vector<Detection> ConfirmMovers(const DetectOptions& requested, const std::
   MoverConfirmation confirm(options);
   std::vector<Detection> out;
   for (const auto& [t, frame] : order) {
+    if (frame == order.back().second) confirm.StreamEndsWithNextPush();
     auto it = by_frame.find(frame);
     std::vector<Detection> r = confirm.Push(frame, t, it == by_frame.end() ? std::vector<Detection>{} : std::move(it->second));
     out.insert(out.end(), r.begin(), r.end());
@@ -496,6 +497,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
     const auto t_track = std::chrono::steady_clock::now();
+    if (k + std::size_t(options.frame_step) >= frames.size()) confirm.StreamEndsWithNextPush();  // (not if that frame is skipped)
     dets = confirm.Push(rec.id, rec.time_s, std::move(dets), &fr.stationary);
     fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
     if (fr.blobs.saturated) rep.warnings.push_back(fmt::format("frame {}: more than {} blobs (a global change?); nothing reported", rec.id, options.blobs.max_blobs));

@@ -144,6 +144,8 @@ struct DetectOptions {
     v("track.guided_radius_m", track.guided_radius_m, "... within this of the prediction, m");
     v("track.guided_max_run", track.guided_max_run, "... at most this many frames in a row");
     v("track.weak_confirm_hits", track.weak_confirm_hits, "a track started by a weak blob may take weak blobs and is confirmed after this many detections on consecutive frames (0 = off: weak blobs start no track)");
+    v("track.end_confirm_hits", track.end_confirm_hits, "on the stream's last frame a track is confirmed with this many detections (confirm_hits = off) ...");
+    v("track.end_min_speed_mps", track.end_min_speed_mps, "... moving at least this fast, m/s");
     v("track.weak_min_speed_mps", track.weak_min_speed_mps, "... a vehicle's moving at least this fast, m/s");
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");
@@ -217,6 +219,7 @@ class MoverConfirmation {
   std::vector<Detection> Push(std::int64_t frame, double time_s, std::vector<Detection> candidates, int* stationary = nullptr);
   std::vector<Track> ConfirmedTracks() const { return tracker_.ConfirmedTracks(); }
   std::vector<TrackPrediction> Predictions(double time_s) const { return tracker_.Predictions(time_s); }
+  void StreamEndsWithNextPush() { tracker_.StreamEndsWithNextPush(); }
   std::vector<UnmodelledStructure> Structures() const { return tracker_.Structures(); }
 
  private:

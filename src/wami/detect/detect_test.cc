@@ -728,6 +728,9 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.track.weak_confirm_hits = 4; }, "weak_confirm_hits");  // fewer than confirm_hits
   names([](DetectOptions& x) { x.track.weak_confirm_hits = 33; }, "weak_confirm_hits");  // more than a track keeps
   names([](DetectOptions& x) { x.track.weak_min_speed_mps = -1; }, "weak_min_speed_mps");
+  names([](DetectOptions& x) { x.track.end_confirm_hits = 6; }, "end_confirm_hits");  // more than confirm_hits
+  names([](DetectOptions& x) { x.track.end_confirm_hits = 1; }, "end_confirm_hits");
+  names([](DetectOptions& x) { x.track.end_min_speed_mps = -1; }, "end_min_speed_mps");
   names([](DetectOptions& x) { x.learn_exclude_z = -1; }, "learn_exclude_z");
   names([](DetectOptions& x) { x.models.view_halfwidth_deg = 0; }, "models.view_halfwidth_deg");
   names([](DetectOptions& x) { x.models.min_view_frames = 0; }, "models.min_view_frames");

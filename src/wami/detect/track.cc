@@ -57,6 +57,10 @@ void TrackOptions::Check() const {
   if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
   if (weak_confirm_hits != 0 && (weak_confirm_hits < confirm_hits || weak_confirm_hits > int(kKeptHits)))
     throw InvalidOption(fmt::format("track: weak_confirm_hits must be 0 or in [confirm_hits, {}], got {}", kKeptHits, weak_confirm_hits));
+  if (end_confirm_hits < 2 || end_confirm_hits > confirm_hits)
+    throw InvalidOption(fmt::format("track: end_confirm_hits must be in [2, confirm_hits], got {}", end_confirm_hits));
+  if (!(end_min_speed_mps >= 0 && end_min_speed_mps <= 500))
+    throw InvalidOption(fmt::format("track: end_min_speed_mps must be in [0, 500], got {}", end_min_speed_mps));
   if (!(weak_min_speed_mps >= 0 && weak_min_speed_mps <= 500))
     throw InvalidOption(fmt::format("track: weak_min_speed_mps must be in [0, 500], got {}", weak_min_speed_mps));
   if (!(fast_slack_mps >= 0 && fast_slack_mps <= 500)) throw InvalidOption(fmt::format("track: fast_slack_mps must be in [0, 500], got {}", fast_slack_mps));
@@ -553,9 +557,15 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       Predict(s, s.hits.back().time_s, &v);
       slack = v.norm() >= options_.fast_slack_mps;
     }
+    // On the stream's last frame a fast track one detection short has no later frame to complete its run
+    // (a car that came into view, or out from behind a building, in the last seconds).
+    int need = options_.confirm_hits;
+    if (ending_ && !s.weak_born && int(s.hits.size()) >= options_.end_confirm_hits &&
+        FitLine(s.hits, std::size_t(options_.end_confirm_hits)).b.norm() >= options_.end_min_speed_mps)
+      need = options_.end_confirm_hits;
     const bool dense = s.weak_born ? LongWeakRun(s, push)
-                                   : int(s.hits.size()) >= options_.confirm_hits &&
-                                         push - s.hits[s.hits.size() - std::size_t(options_.confirm_hits)].push < options_.confirm_frames + slack;
+                                   : int(s.hits.size()) >= need &&
+                                         push - s.hits[s.hits.size() - std::size_t(need)].push < options_.confirm_frames + slack;
     std::pair<std::ptrdiff_t, std::ptrdiff_t> continued{-1, -1};
     if (!s.confirmed && !s.weak_born && updated && !dense && int(s.hits.size()) >= options_.continue_hits &&
         push - s.hits[s.hits.size() - std::size_t(options_.continue_hits)].push < options_.continue_hits)

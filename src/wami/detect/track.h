@@ -84,6 +84,9 @@ struct TrackOptions {
                                        // consecutive frames (0 = off: weak blobs start no track). It yields to every other:
                                        // it takes what they leave, and they keep what they share with it
   double weak_min_speed_mps = 2;       // ... a vehicle's moving at least this fast along its straight line over them
+  int end_confirm_hits = 4;            // on the stream's last frame (MoverTracker::StreamEndsWithNextPush) a track is confirmed
+                                       // with this many detections within confirm_frames (confirm_hits = off) ...
+  double end_min_speed_mps = 5;        // ... moving at least this fast over them (a chance line of clutter that long is rare)
   bool fill_gaps = true;               // a moving confirmed track's missed frames (up to max_missed_frames) between two of its
                                        // reported detections are reported at the interpolated position, marked interpolated
   bool report_onset = true;            // a confirmed track that moves off from a stop also reports the frames before the moving
@@ -167,6 +170,9 @@ class MoverTracker {
   // the first frame, before three of its features have been tracked together again.
   void AddKnownStructure(const UnmodelledStructure& structure);
   int live_tracks() const { return int(live_.size()); }
+  // The next Push is the stream's last: on it a fast track of end_confirm_hits detections is confirmed (it has
+  // no later frame to complete its run).
+  void StreamEndsWithNextPush() { ending_ = true; }
   // Of the live confirmed tracks that move and may take guided detections (track.guided_max_run), where each
   // expects its mover at time_s (the next frame's, before its Push).
   std::vector<TrackPrediction> Predictions(double time_s) const;
@@ -222,6 +228,7 @@ class MoverTracker {
   TrackOptions options_;
   ClassThresholds thresholds_;
   std::int64_t next_id_ = 0, next_uid_ = 0, pushes_ = 0;
+  bool ending_ = false;
   std::vector<State> live_;
   std::vector<std::vector<Hit>> recent_;  // the latest frames' detections, oldest first (one entry per Push)
   std::vector<std::pair<std::int64_t, double>> recent_frames_;  // those frames' ids and times

@@ -378,6 +378,30 @@ TEST(Track, AGuidedDetectionExtendsItsOwnConfirmedTrackOnly) {
   EXPECT_TRUE(quiet.Predictions(3.0).empty());
 }
 
+TEST(Track, AFastTrackOneDetectionShortIsConfirmedOnTheStreamsLastFrame) {
+  // A car comes into view on the stream's frame 6 of 10: four detections when the data ends. Told that
+  // frame 9 is the last, the tracker confirms it there (end_confirm_hits 4) and reports all four; a walker
+  // likewise seen (1.5 m/s, under end_min_speed_mps) is not, nor is the car when the end is not announced
+  // or with the rule off (end_confirm_hits = confirm_hits).
+  const auto run = [](const TrackOptions& o, double speed_mps, bool announce) {
+    MoverTracker t(o);
+    std::set<std::int64_t> frames;
+    for (int k = 0; k < 10; ++k) {
+      if (announce && k == 9) t.StreamEndsWithNextPush();
+      std::vector<Detection> d;
+      if (k >= 6) d.push_back(At(k, 0.5 * speed_mps * k, 0));
+      for (const Detection& r : t.Push(k, 0.5 * k, d)) frames.insert(r.frame);
+    }
+    return frames;
+  };
+  EXPECT_EQ(run({}, 12, true), (std::set<std::int64_t>{6, 7, 8, 9}));
+  EXPECT_TRUE(run({}, 12, false).empty());
+  EXPECT_TRUE(run({}, 1.5, true).empty());
+  TrackOptions off;
+  off.end_confirm_hits = off.confirm_hits;
+  EXPECT_TRUE(run(off, 12, true).empty());
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
