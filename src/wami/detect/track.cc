@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <iterator>
+#include <limits>
 #include <set>
 
 #include "wami/core/error.h"
@@ -79,6 +80,7 @@ constexpr int kMotionHits = 8;  // latest positions the moving test fits
 constexpr int kContinueExtraFrames = 3;
 constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every straight continuation
 constexpr double kMaxAccelMps2 = 3;     // Continued: a car pulling away gains at most about this each second
+constexpr double kMaxPullAwayS = 10;    // DepartureTime: a car leaving a stop is moving at its track's speed within this
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Two tracks' speeds (m/s) of one mover: within half the faster, plus what it may have gained (m/s).
@@ -633,6 +635,20 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       }
       const std::vector<Detection> r = Report(&s, report, cls, continued_from);
       reported.insert(reported.end(), r.begin(), r.end());
+      // A track that continues a stopped one (the car's blob lagged on the stop's change until it jumped
+      // onto the car): the stopped track's detections since the car left.
+      if (continued_from && options_.pull_away && options_.report_onset && !Moving(*continued_from)) {
+        const std::vector<Hit>& b = continued_from->hits;
+        std::size_t first = b.size();
+        while (first > 0 && !b[first - 1].reported && b[first - 1].push >= push - MaxReportDelayFrames(options_) + 1) --first;
+        const double left = DepartureTime(b, first, b.size(), s);
+        for (std::size_t j = first; j < b.size(); ++j)
+          if (b[j].time_s > left && b[j].push < s.hits.front().push) {
+            Detection d = b[j].det;
+            d.track = s.id, d.cls = cls;
+            reported.push_back(d);
+          }
+      }
     } else if (s.confirmed && updated && Moving(s) && RecentlyMoving(s)) {
       // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
       // when it moves off, the frames on which it already advanced are reported with this one.
@@ -812,7 +828,43 @@ std::size_t MoverTracker::OnsetHits(const State& s, std::size_t end, std::int64_
     if (ahead < options_.min_speed_mps * (next.time_s - h.time_s)) break;
     ++count;
   }
+  // A car leaving a stop lags its blob on the stop's change for its first metres (the blob barely advances):
+  // every hit since it left, by the time a car from rest at a constant acceleration takes to get where it
+  // is now at its speed now. Only once its blob has made a mover's step (one hit above): a blob that only
+  // creeps (a parked car uncovered at an occluding edge, a parallax band near one) is no car that left
+  // (seed 1's orbit model: 2 false alarms more without this).
+  if (options_.pull_away && count > 0) {
+    std::size_t first = end;
+    while (first > 0 && !s.hits[first - 1].reported && s.hits[first - 1].push >= oldest_push) --first;
+    const double left = DepartureTime(s.hits, first, end, s);
+    std::size_t since = 0;
+    for (std::size_t j = end; j-- > first && s.hits[j].time_s > left;) ++since;
+    count = std::max(count, since);
+  }
   return count;
+}
+
+double MoverTracker::DepartureTime(const std::vector<Hit>& hits, std::size_t first, std::size_t end, const State& moving) const {
+  constexpr double kNever = std::numeric_limits<double>::infinity();
+  // Its speed now: the straight line through its latest positions, whose slope is the speed at their mean
+  // time (mid) when it accelerates evenly.
+  const LineFit f = FitLine(moving.hits, std::size_t(options_.fit_hits));
+  const double speed = f.b.norm();
+  if (end <= first || speed < 2 * options_.min_speed_mps) return kNever;
+  // Where it stood: the median of the stretch's positions (most of them standing).
+  std::vector<double> xs, ys;
+  for (std::size_t i = first; i < end; ++i) xs.push_back(hits[i].det.world.x()), ys.push_back(hits[i].det.world.y());
+  const Eigen::Vector2d stood(Median(xs), Median(ys));
+  const Hit& now = moving.hits.back();
+  const Eigen::Vector2d way = f.b / speed, gone = now.det.world.head<2>() - stood;
+  const double ahead = gone.dot(way), lag = now.time_s - f.t0;
+  if (ahead <= 0 || (gone - ahead * way).norm() > options_.vehicle_gate_m) return kNever;
+  // From rest at a constant acceleration a, T seconds ago: ahead = a T^2 / 2 and speed = a (T - lag).
+  const double discriminant = ahead * ahead - 2 * speed * ahead * lag;
+  if (discriminant < 0) return kNever;
+  const double took = (ahead + std::sqrt(discriminant)) / speed;
+  if (took > kMaxPullAwayS || speed / (took - lag) > 2 * kMaxAccelMps2) return kNever;
+  return now.time_s - took;
 }
 
 std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls, const State* before) const {

@@ -87,6 +87,9 @@ struct TrackOptions {
   int end_confirm_hits = 4;            // on the stream's last frame (MoverTracker::StreamEndsWithNextPush) a track is confirmed
                                        // with this many detections within confirm_frames (confirm_hits = off) ...
   double end_min_speed_mps = 5;        // ... moving at least this fast over them (a chance line of clutter that long is rare)
+  bool pull_away = true;               // report_onset also reports every frame since the car left its stop, from rest at a
+                                       // constant acceleration to where it is now at its speed now (its blob lags on the stop's
+                                       // change meanwhile), and a track that continues a stopped one the stopped one's since then
   bool fill_gaps = true;               // a moving confirmed track's missed frames (up to max_missed_frames) between two of its
                                        // reported detections are reported at the interpolated position, marked interpolated
   bool report_onset = true;            // a confirmed track that moves off from a stop also reports the frames before the moving
@@ -268,6 +271,10 @@ class MoverTracker {
   // How many of s's latest unreported hits before hits[end] it had already advanced on (report_onset):
   // walking back, each hit that the next one is min_speed_mps or more ahead of along the track's way.
   std::size_t OnsetHits(const State& s, std::size_t end, std::int64_t oldest_push) const;
+  // pull_away: when a car that stood where hits[first, end) are (their median) left its stop, from rest at a
+  // constant acceleration, to be where `moving`'s latest detection is at the speed of its latest positions
+  // (infinity when that does not fit: behind its stop, off its way, too slow, too long or hard a start).
+  double DepartureTime(const std::vector<Hit>& hits, std::size_t first, std::size_t end, const State& moving) const;
   // Marks `report` (hits of s) reported and returns them as s's detections, each missed frame between two
   // of s's reported hits (fill_gaps) as an interpolated one, in frame order; `before`: the track s
   // continues (a turn, an occlusion), whose last detection is the one before s's first.

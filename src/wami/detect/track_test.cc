@@ -402,6 +402,38 @@ TEST(Track, AFastTrackOneDetectionShortIsConfirmedOnTheStreamsLastFrame) {
   EXPECT_TRUE(run(off, 12, true).empty());
 }
 
+TEST(Track, ACarLeavingAStopReportsEveryFrameSinceItLeftThoughItsBlobLagged) {
+  // A car at 8 m/s brakes at 2 m/s^2 from t = 2 s to a stop at x = 32 (t = 6 s), stands, and leaves at
+  // t = 10 s at 1 m/s^2. For its first three frames off the stop (t = 10.5-11.5 s: 0.125, 0.5 and 1.125 m
+  // on) its blob stays on the stop's change; then it is on the car. With pull_away all three are reported,
+  // from the time a constant acceleration from rest puts its departure at; without, only the last (its blob
+  // jumped on from there); none of those it stood on (t = 7-10 s) either way.
+  const auto position = [](double t) {
+    if (t <= 2) return 8 * t;
+    if (t <= 6) return 16 + 8 * (t - 2) - (t - 2) * (t - 2);
+    if (t <= 10) return 32.0;
+    return 32 + 0.5 * (t - 10) * (t - 10);
+  };
+  const auto run = [&](const TrackOptions& o) {
+    MoverTracker t(o);
+    std::set<std::int64_t> frames;
+    for (int k = 0; k < 36; ++k) {
+      const double time = 0.5 * k;
+      const double blob = k >= 21 && k <= 23 ? 32 : position(time);
+      for (const Detection& r : t.Push(k, time, {At(k, blob, 0)})) frames.insert(r.frame);
+    }
+    return frames;
+  };
+  const std::set<std::int64_t> with = run({});
+  for (int k : {21, 22, 23}) EXPECT_TRUE(with.count(k)) << k;
+  for (int k = 14; k <= 20; ++k) EXPECT_FALSE(with.count(k)) << k;
+  TrackOptions off;
+  off.pull_away = false;
+  const std::set<std::int64_t> without = run(off);
+  EXPECT_FALSE(without.count(21) || without.count(22));  // (23: its blob jumped onto the car from there)
+  for (int k = 14; k <= 20; ++k) EXPECT_FALSE(without.count(k)) << k;
+}
+
 TEST(Track, ALongTrackKeepsItsWholePath) {
   MoverTracker tracker({});
   std::size_t reported = 0;
