@@ -784,7 +784,7 @@ bool MoverTracker::LongWeakRun(const State& s, std::int64_t push) const {
   // unmodelled structure's slow parallax) are not its; a walker's are all faint.
   if (ClassOf(s) != "dismount" && FitLine(s.hits, std::size_t(k)).b.norm() < options_.weak_min_speed_mps) return false;
   // Most of them at an occluding edge: a change the camera's motion uncovers (on the orbit model of seed 7's
-  // city, 22 false alarms more without this test; docs/benchmarks.md "Weak-born tracks").
+  // city, 22 false alarms more without this test; docs/benchmarks.md, "Weak-born tracks").
   const auto at_occluder = std::count_if(s.hits.end() - k, s.hits.end(), [](const Hit& h) { return h.det.at_occluder; });
   return 2 * at_occluder < k;
 }
