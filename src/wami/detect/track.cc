@@ -80,7 +80,7 @@ constexpr int kMotionHits = 8;  // latest positions the moving test fits
 constexpr int kContinueExtraFrames = 3;
 constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every straight continuation
 constexpr double kMaxAccelMps2 = 3;     // Continued: a car pulling away gains at most about this each second
-constexpr double kMaxPullAwayS = 10;    // DepartureTime: a car leaving a stop is moving at its track's speed within this
+constexpr double kMaxPullAwayS = 10;    // SinceDeparture: a car leaving a stop is moving at its track's speed within this
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
 
 // Two tracks' speeds (m/s) of one mover: within half the faster, plus what it may have gained (m/s).
@@ -639,11 +639,8 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       // onto the car): the stopped track's detections since the car left.
       if (continued_from && options_.pull_away && options_.report_onset && !Moving(*continued_from)) {
         const std::vector<Hit>& b = continued_from->hits;
-        std::size_t first = b.size();
-        while (first > 0 && !b[first - 1].reported && b[first - 1].push >= push - MaxReportDelayFrames(options_) + 1) --first;
-        const double left = DepartureTime(b, first, b.size(), s);
-        for (std::size_t j = first; j < b.size(); ++j)
-          if (b[j].time_s > left && b[j].push < s.hits.front().push) {
+        for (std::size_t j = SinceDeparture(b, b.size(), push - MaxReportDelayFrames(options_) + 1, s); j < b.size(); ++j)
+          if (b[j].push < s.hits.front().push) {
             Detection d = b[j].det;
             d.track = s.id, d.cls = cls;
             reported.push_back(d);
@@ -833,24 +830,19 @@ std::size_t MoverTracker::OnsetHits(const State& s, std::size_t end, std::int64_
   // is now at its speed now. Only once its blob has made a mover's step (one hit above): a blob that only
   // creeps (a parked car uncovered at an occluding edge, a parallax band near one) is no car that left
   // (seed 1's orbit model: 2 false alarms more without this).
-  if (options_.pull_away && count > 0) {
-    std::size_t first = end;
-    while (first > 0 && !s.hits[first - 1].reported && s.hits[first - 1].push >= oldest_push) --first;
-    const double left = DepartureTime(s.hits, first, end, s);
-    std::size_t since = 0;
-    for (std::size_t j = end; j-- > first && s.hits[j].time_s > left;) ++since;
-    count = std::max(count, since);
-  }
+  if (options_.pull_away && count > 0) count = std::max(count, end - SinceDeparture(s.hits, end, oldest_push, s));
   return count;
 }
 
-double MoverTracker::DepartureTime(const std::vector<Hit>& hits, std::size_t first, std::size_t end, const State& moving) const {
-  constexpr double kNever = std::numeric_limits<double>::infinity();
+std::size_t MoverTracker::SinceDeparture(const std::vector<Hit>& hits, std::size_t end, std::int64_t oldest_push, const State& moving) const {
+  // The stretch: the unreported hits before hits[end], back to oldest_push.
+  std::size_t first = end;
+  while (first > 0 && !hits[first - 1].reported && hits[first - 1].push >= oldest_push) --first;
   // Its speed now: the straight line through its latest positions, whose slope is the speed at their mean
   // time (mid) when it accelerates evenly.
   const LineFit f = FitLine(moving.hits, std::size_t(options_.fit_hits));
   const double speed = f.b.norm();
-  if (end <= first || speed < 2 * options_.min_speed_mps) return kNever;
+  if (end <= first || speed < 2 * options_.min_speed_mps) return end;
   // Where it stood: the median of the stretch's positions (most of them standing).
   std::vector<double> xs, ys;
   for (std::size_t i = first; i < end; ++i) xs.push_back(hits[i].det.world.x()), ys.push_back(hits[i].det.world.y());
@@ -858,13 +850,16 @@ double MoverTracker::DepartureTime(const std::vector<Hit>& hits, std::size_t fir
   const Hit& now = moving.hits.back();
   const Eigen::Vector2d way = f.b / speed, gone = now.det.world.head<2>() - stood;
   const double ahead = gone.dot(way), lag = now.time_s - f.t0;
-  if (ahead <= 0 || (gone - ahead * way).norm() > options_.vehicle_gate_m) return kNever;
+  if (ahead <= 0 || (gone - ahead * way).norm() > options_.vehicle_gate_m) return end;
   // From rest at a constant acceleration a, T seconds ago: ahead = a T^2 / 2 and speed = a (T - lag).
   const double discriminant = ahead * ahead - 2 * speed * ahead * lag;
-  if (discriminant < 0) return kNever;
+  if (discriminant < 0) return end;
   const double took = (ahead + std::sqrt(discriminant)) / speed;
-  if (took > kMaxPullAwayS || speed / (took - lag) > 2 * kMaxAccelMps2) return kNever;
-  return now.time_s - took;
+  if (took > kMaxPullAwayS || speed / (took - lag) > 2 * kMaxAccelMps2) return end;
+  const double left = now.time_s - took;
+  std::size_t since = end;
+  while (since > first && hits[since - 1].time_s > left) --since;
+  return since;
 }
 
 std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& report, const std::string& cls, const State* before) const {

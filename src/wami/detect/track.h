@@ -271,10 +271,11 @@ class MoverTracker {
   // How many of s's latest unreported hits before hits[end] it had already advanced on (report_onset):
   // walking back, each hit that the next one is min_speed_mps or more ahead of along the track's way.
   std::size_t OnsetHits(const State& s, std::size_t end, std::int64_t oldest_push) const;
-  // pull_away: when a car that stood where hits[first, end) are (their median) left its stop, from rest at a
-  // constant acceleration, to be where `moving`'s latest detection is at the speed of its latest positions
-  // (infinity when that does not fit: behind its stop, off its way, too slow, too long or hard a start).
-  double DepartureTime(const std::vector<Hit>& hits, std::size_t first, std::size_t end, const State& moving) const;
+  // pull_away: of the unreported hits before hits[end] (back to oldest_push), where a car stood (their median),
+  // the first since it left its stop, from rest at a constant acceleration, to be where `moving`'s latest
+  // detection is at the speed of its latest positions; `end` when that does not fit (behind its stop, off
+  // its way, too slow, too long or hard a start).
+  std::size_t SinceDeparture(const std::vector<Hit>& hits, std::size_t end, std::int64_t oldest_push, const State& moving) const;
   // Marks `report` (hits of s) reported and returns them as s's detections, each missed frame between two
   // of s's reported hits (fill_gaps) as an interpolated one, in frame order; `before`: the track s
   // continues (a turn, an occlusion), whose last detection is the one before s's first.
