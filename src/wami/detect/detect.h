@@ -121,6 +121,7 @@ struct DetectOptions {
     v("track.fast_slack_mps", track.fast_slack_mps, "a track at least this fast may miss one of its confirming frames, m/s (0 = off)");
     v("track.vehicle_gate_m", track.vehicle_gate_m, "a detection joins a vehicle's track within this of its predicted position, m");
     v("track.gate_per_step", track.gate_per_step, "a confirmed track's gate grows by this fraction of its predicted step (0 = off)");
+    v("track.score_weight_m", track.score_weight_m, "a confirmed track pairs by distance less this x ln(score / threshold) (0 = distance alone)");
     v("track.dismount_gate_m", track.dismount_gate_m, "the same for a dismount's track, m");
     v("track.vehicle_max_speed_mps", track.vehicle_max_speed_mps, "reach of a track's second detection, m/s");
     v("track.dismount_max_speed_mps", track.dismount_max_speed_mps, "the same after a dismount-like first detection; faster tracks are vehicles, m/s");

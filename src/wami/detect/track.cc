@@ -23,6 +23,7 @@ void TrackOptions::Check() const {
   if (confirm_frames < confirm_hits || confirm_frames > 1000) throw InvalidOption(fmt::format("track: confirm_frames must be in [confirm_hits, 1000], got {}", confirm_frames));
   if (max_missed_frames < 0 || max_missed_frames > 50) throw InvalidOption(fmt::format("track: max_missed_frames must be in [0, 50], got {}", max_missed_frames));
   if (!(gate_per_step >= 0 && gate_per_step <= 1)) throw InvalidOption(fmt::format("track: gate_per_step must be in [0, 1], got {}", gate_per_step));
+  if (!(score_weight_m >= 0 && score_weight_m <= 100)) throw InvalidOption(fmt::format("track: score_weight_m must be in [0, 100], got {}", score_weight_m));
   if (!(vehicle_gate_m > 0 && vehicle_gate_m <= 100)) throw InvalidOption(fmt::format("track: vehicle_gate_m must be in (0, 100], got {}", vehicle_gate_m));
   if (!(dismount_gate_m > 0 && dismount_gate_m <= 100)) throw InvalidOption(fmt::format("track: dismount_gate_m must be in (0, 100], got {}", dismount_gate_m));
   if (!(vehicle_max_speed_mps > 0 && vehicle_max_speed_mps <= 500)) throw InvalidOption(fmt::format("track: vehicle_max_speed_mps must be in (0, 500], got {}", vehicle_max_speed_mps));
@@ -455,7 +456,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   // then single detections, whose gate is how far the fastest mover of their class gets.
   struct Pair {
     int rank;  // 0: a track with a velocity, 1: a stopped confirmed one, 2: a single detection, 3: a weak-born track
-    double dist;
+    double dist;  // from the prediction (m), a confirmed track's less its score_weight_m term
     std::size_t track, det;
   };
   std::vector<Pair> pairs;
@@ -481,7 +482,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
         if (weak && detections[j].score < options_.weak_factor * threshold) continue;
       }
       const double d = (detections[j].world.head<2>() - p).norm();
-      if (d <= gate) pairs.push_back({single ? 2 : stopped ? 1 : (s.weak_born && !s.confirmed) ? 3 : 0, d, i, j});
+      if (d > gate) continue;
+      // A confirmed track's mover is the likelier the stronger the blob: a car braking to a stop falls behind its
+      // prediction, where its blob may split into a strong part and a faint one ahead (seed 7's mover 15).
+      const double cost = s.confirmed && threshold > 0 && options_.score_weight_m > 0
+                              ? d - options_.score_weight_m * std::log(std::max(detections[j].score, 1e-3) / threshold)
+                              : d;
+      pairs.push_back({single ? 2 : stopped ? 1 : (s.weak_born && !s.confirmed) ? 3 : 0, cost, i, j});
     }
   }
   std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) { return a.rank != b.rank ? a.rank < b.rank : a.dist < b.dist; });

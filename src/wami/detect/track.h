@@ -8,7 +8,8 @@
 //
 // Association, per frame: every live track predicts where it is now (its last position, or a straight
 // line fitted to its recent positions over time); detections within the gate of a prediction are
-// assigned one to one, tracks with a velocity before new ones, nearest first; a lone detection pairs
+// assigned one to one, tracks with a velocity before new ones, nearest first (a confirmed track's strongest
+// blobs a little nearer, score_weight_m); a lone detection pairs
 // with every detection in its reach (each pair a hypothesis), and the others start tracks. A track that
 // ended unconfirmed is taken back in by a confirmed track that continues its line (a blob that jumped).
 // A new track that starts where a confirmed track lost its line, within its reach at a similar speed (the
@@ -45,6 +46,9 @@ struct TrackOptions {
   double dismount_gate_m = 1.5;        // the same for a dismount (a blob's centroid wanders less)
   double gate_per_step = 0.1;          // a confirmed track's gate grows by this fraction of its predicted step: a fast car's
                                        // blob strays further from a straight line (19 m/s: 3.95 m instead of 3; 0 = off)
+  double score_weight_m = 0.5;         // a confirmed track pairs first with the detection of least distance from its prediction
+                                       // less this times ln(score / its class's threshold): a car braking to a stop behind
+                                       // its prediction keeps its strong blob over a faint fragment nearer it (0 = distance alone)
   double vehicle_max_speed_mps = 30;   // how far a track's second detection may be from its first
   double dismount_max_speed_mps = 3;   // the same when the first detection looks like a dismount
   double min_speed_mps = 0.5;          // slower tracks are stationary changes (parked cars, edges), not movers

@@ -626,6 +626,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.fast_slack_mps = -1; });
   bad([](TrackOptions& o) { o.gate_per_step = -0.1; });
   bad([](TrackOptions& o) { o.gate_per_step = 1.5; });
+  bad([](TrackOptions& o) { o.score_weight_m = -0.1; });
   bad([](TrackOptions& o) { o.recent_hits = 1; });
   bad([](TrackOptions& o) { o.recent_hits = 9; });
   TrackOptions off;
@@ -1007,6 +1008,28 @@ TEST(Track, AFastCarsGateGrowsWithItsStep) {
   };
   EXPECT_FALSE(blob_reported_on_frame_8(0));
   EXPECT_TRUE(blob_reported_on_frame_8(0.1));
+}
+
+// A car braking behind its track's prediction: its strong blob there, a faint fragment ahead nearer the
+// prediction. The track keeps the strong one, and with distance alone takes the fragment.
+TEST(Track, AConfirmedTrackPrefersTheStrongBlobToAFaintOneALittleNearer) {
+  const auto x_reported_on_frame_8 = [](double score_weight_m) {
+    TrackOptions o;
+    o.score_weight_m = score_weight_m;
+    MoverTracker tracker(o, ClassThresholds{20, 20});
+    double x = NAN;
+    for (int k = 0; k < 10; ++k) {
+      std::vector<Detection> frame;
+      if (k < 8) frame.push_back(At(k, 5.0 * k, 0, "vehicle", 150));
+      if (k == 8) frame = {At(k, 38.6, 0, "vehicle", 160), At(k, 40.6, 0, "vehicle", 21)};  // predicted at 40
+      if (k == 9) frame.push_back(At(k, 42.6, 0, "vehicle", 150));
+      for (const Detection& d : tracker.Push(k, 0.5 * k, frame))
+        if (d.frame == 8) x = d.world.x();
+    }
+    return x;
+  };
+  EXPECT_NEAR(x_reported_on_frame_8(TrackOptions{}.score_weight_m), 38.6, 1e-9);
+  EXPECT_NEAR(x_reported_on_frame_8(0), 40.6, 1e-9);
 }
 
 }  // namespace
