@@ -496,13 +496,10 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
   std::vector<State> spawned;
   for (const Pair& p : pairs) {
     if (det_taken[p.det] || track_taken[p.track]) continue;
-    if (p.rank == 3) {  // weak-born hypotheses may share a detection: their confirmation decides
-      track_taken[p.track] = 1, weak_track_took[p.det] = 1;
-      live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
-      live_[p.track].missed = 0;
-    } else if (p.rank < 2) {
-      // An established track takes the detection.
-      track_taken[p.track] = 1, det_taken[p.det] = 1;
+    if (p.rank != 2) {
+      // An established track takes the detection; weak-born hypotheses may share one (their confirmation decides).
+      track_taken[p.track] = 1;
+      (p.rank == 3 ? weak_track_took : det_taken)[p.det] = 1;
       live_[p.track].hits.push_back({detections[p.det], time_s, next_uid_ + std::int64_t(p.det), push});
       live_[p.track].missed = 0;
     } else {
