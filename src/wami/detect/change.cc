@@ -1,7 +1,9 @@
 #include "wami/detect/change.h"
 
 #include <fmt/format.h>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include <algorithm>
 #include <cmath>
@@ -53,6 +55,56 @@ std::optional<std::pair<Eigen::Vector3d, double>> PlaceOnRay(const RayGrid& rays
   d->world = centre + t * dir, d->eye = centre, d->ground_z = ground_z;
   return std::make_pair(dir, t);
 }
+
+// The sum of src (CV_32F) over the side x side box about each pixel, zero beyond the image: running sums down
+// the columns, then each row's box as side shifted adds of its padded column sums (vectorised; a running sum
+// along a row is one long dependency chain, and OpenCV's boxFilter took 3x as long on these frames).
+cv::Mat BoxSum(const cv::Mat& src, int side) {
+  WAMI_CHECK(src.type() == CV_32F && side % 2 == 1);
+  const int rows = src.rows, cols = src.cols, h = side / 2;
+  cv::Mat out(src.size(), CV_32F);
+  std::vector<float> column(std::size_t(cols + 2 * h), 0.f);  // h zeros either side
+  float* col = column.data() + h;
+  for (int r = 0; r < std::min(h, rows); ++r) {
+    const float* s = src.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) col[c] += s[c];
+  }
+  for (int r = 0; r < rows; ++r) {
+    if (r + h < rows) {
+      const float* add = src.ptr<float>(r + h);
+      for (int c = 0; c < cols; ++c) col[c] += add[c];
+    }
+    if (r - h - 1 >= 0) {
+      const float* sub = src.ptr<float>(r - h - 1);
+      for (int c = 0; c < cols; ++c) col[c] -= sub[c];
+    }
+    float* o = out.ptr<float>(r);
+    const float* first = column.data();
+    for (int c = 0; c < cols; ++c) o[c] = first[c];
+    for (int j = 1; j < side; ++j)
+      for (int c = 0; c < cols; ++c) o[c] += first[c + j];
+  }
+  return out;
+}
+
+// Sums of src over cell x cell blocks (the last row and column of blocks may be partial).
+cv::Mat BlockSum(const cv::Mat& src, int cell) {
+  WAMI_CHECK(src.type() == CV_32F && cell >= 1);
+  const int rows = (src.rows + cell - 1) / cell, cols = (src.cols + cell - 1) / cell;
+  cv::Mat out(rows, cols, CV_32F, cv::Scalar(0));
+  std::vector<float> band(std::size_t(src.cols));
+  for (int br = 0; br < rows; ++br) {
+    std::fill(band.begin(), band.end(), 0.f);
+    for (int r = br * cell; r < std::min(src.rows, (br + 1) * cell); ++r) {
+      const float* s = src.ptr<float>(r);
+      for (int c = 0; c < src.cols; ++c) band[std::size_t(c)] += s[c];
+    }
+    float* o = out.ptr<float>(br);
+    for (int bc = 0; bc < cols; ++bc)
+      for (int c = bc * cell; c < std::min(src.cols, (bc + 1) * cell); ++c) o[bc] += band[std::size_t(c)];
+  }
+  return out;
+}
 }  // namespace
 
 void BlobOptions::Check() const {
@@ -69,6 +121,8 @@ void BlobOptions::Check() const {
   if (max_blobs < 1) fail("blobs.max_blobs must be >= 1");
   if (!(occluder_step_m > 0 && occluder_step_m <= 1000)) fail("blobs.occluder_step_m must be in (0, 1000]");
   if (!(suppress_radius_m >= 0 && suppress_radius_m < 100)) fail("blobs.suppress_radius_m must be in [0, 100)");
+  if (!(faint_snr == 0 || (faint_snr >= 1 && faint_snr < 1000))) fail(fmt::format("blobs.faint_snr must be 0 (off) or in [1, 1000), got {}", faint_snr));
+  if (!(faint_side_m > 0 && faint_side_m <= 20)) fail(fmt::format("blobs.faint_side_m must be in (0, 20], got {}", faint_side_m));
 }
 
 void ModelChangeOptions::Check() const {
@@ -374,6 +428,128 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
   }
   if (stats_out) *stats_out = stats;
   return kept;
+}
+
+std::vector<Detection> FaintDetections(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
+                                       double ground_z, const BlobOptions& o, const std::vector<Detection>& blobs,
+                                       std::int64_t frame) {
+  WAMI_CHECK(z.type() == CV_32F && (range.empty() || range.size() == z.size()));
+  std::vector<Detection> out;
+  if (o.faint_snr <= 0 || z.empty()) return out;
+  Detection centre;
+  centre.u = 0.5 * z.cols, centre.v = 0.5 * z.rows;
+  const auto centre_ray = PlaceOnRay(rays, cam_from_world, range.empty() ? std::numeric_limits<double>::quiet_NaN() : double(range.at<float>(z.rows / 2, z.cols / 2)),
+                                     ground_z, &centre);
+  if (!centre_ray) return out;
+  const double gsd = centre_ray->second / rays.camera().fx() / std::max(0.2, std::abs(centre_ray->first.z()));
+  const int side = 2 * int(std::lround(0.5 * o.faint_side_m / gsd)) + 1, half = side / 2;
+  // The surroundings' mean varies slowly: summed over blocks of cell px, over a box of wide_cells blocks about
+  // the pixel's block (about 8x the box's side), where at least a quarter of it is predicted.
+  const int cell = half + 1, wide_cells = 2 * int(std::lround(4.0 * side / cell)) + 1;
+  if (side < 3 || wide_cells * cell >= std::min(z.cols, z.rows)) return out;  // finer than 3 px, or the frame too small
+  // z clamped (unpredicted: 0), and where a box would hold an unpredicted pixel.
+  // On the calling thread's task arena: the clamped z and the predicted pixels; then the box's sums, where a box
+  // holds an unpredicted pixel, and the surroundings' means side by side; then the SNR by bands of rows.
+  cv::Mat clamped(z.size(), CV_32F), predicted(z.size(), CV_32F), unpredicted, sum, wide_mean;
+  const float cap = float(o.grow_threshold);
+  tbb::parallel_for(tbb::blocked_range<int>(0, z.rows, 64), [&](const tbb::blocked_range<int>& rows) {
+    for (int r = rows.begin(); r < rows.end(); ++r) {
+      const float* zr = z.ptr<float>(r);
+      float* cr = clamped.ptr<float>(r);
+      float* pr = predicted.ptr<float>(r);
+      for (int c = 0; c < z.cols; ++c) {
+        const bool ok = !std::isnan(zr[c]);
+        cr[c] = ok ? std::clamp(zr[c], -cap, cap) : 0.f, pr[c] = ok ? 1.f : 0.f;
+      }
+    }
+  });
+  const float min_wide = 0.25f * float(wide_cells * cell) * float(wide_cells * cell);
+  tbb::parallel_invoke(
+      [&] {
+        cv::compare(z, z, unpredicted, cv::CMP_NE);  // NaN is not itself
+        cv::dilate(unpredicted, unpredicted, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(side, side)));
+      },
+      [&] { sum = BoxSum(clamped, side); },
+      [&] {
+        const cv::Mat wide_sum = BoxSum(BlockSum(clamped, cell), wide_cells), wide_count = BoxSum(BlockSum(predicted, cell), wide_cells);
+        wide_mean.create(wide_sum.size(), CV_32F);  // NaN: too little predicted
+        for (int r = 0; r < wide_sum.rows; ++r)
+          for (int c = 0; c < wide_sum.cols; ++c) {
+            const float n = wide_count.at<float>(r, c);
+            wide_mean.at<float>(r, c) = n >= min_wide ? wide_sum.at<float>(r, c) / n : std::numeric_limits<float>::quiet_NaN();
+          }
+      });
+  const float box_pixels = float(side * side), inv_side = 1.f / float(side);
+  cv::Mat snr(z.size(), CV_32F, cv::Scalar(0));  // signed; 0 where a box leaves the image or holds an unpredicted pixel
+  tbb::parallel_for(tbb::blocked_range<int>(0, wide_mean.rows, 8), [&](const tbb::blocked_range<int>& blocks) {
+    std::vector<float> mean_row(std::size_t(z.cols));
+    for (int br = blocks.begin(); br < blocks.end(); ++br) {
+      const float* wm = wide_mean.ptr<float>(br);  // the blocks' means along this band of rows
+      for (int bc = 0; bc < wide_mean.cols; ++bc)
+        for (int c = bc * cell; c < std::min(z.cols, (bc + 1) * cell); ++c) mean_row[std::size_t(c)] = wm[bc];
+      for (int r = std::max(half, br * cell); r < std::min(z.rows - half, (br + 1) * cell); ++r) {
+        const float* s = sum.ptr<float>(r);
+        const std::uint8_t* u = unpredicted.ptr<std::uint8_t>(r);
+        float* out_r = snr.ptr<float>(r);
+        for (int c = half; c < z.cols - half; ++c) {
+          const float v = (s[c] - box_pixels * mean_row[std::size_t(c)]) * inv_side;
+          out_r[c] = u[c] || std::isnan(v) ? 0.f : v;
+        }
+      }
+    }
+  });
+  const float floor = float(o.faint_snr);
+  std::vector<cv::Point> over;  // |snr| at the floor or more
+  for (int r = half; r < z.rows - half; ++r) {
+    const float* sr = snr.ptr<float>(r);
+    for (int c = half; c < z.cols - half; ++c)
+      if (std::abs(sr[c]) >= floor) over.emplace_back(c, r);
+  }
+  struct Max {
+    int u, v;
+    float snr;
+  };
+  std::vector<Max> maxima;  // the largest |snr| within (side + 2) px square
+  const int reach = half + 1;
+  for (const cv::Point& p : over) {
+    const float m = std::abs(snr.at<float>(p));
+    bool is_max = true;
+    for (int r = std::max(0, p.y - reach); r <= std::min(z.rows - 1, p.y + reach) && is_max; ++r) {
+      const float* sr = snr.ptr<float>(r);
+      for (int c = std::max(0, p.x - reach); c <= std::min(z.cols - 1, p.x + reach); ++c)
+        if (std::abs(sr[c]) > m) {
+          is_max = false;
+          break;
+        }
+    }
+    if (is_max) maxima.push_back({p.x, p.y, snr.at<float>(p)});
+  }
+  std::sort(maxima.begin(), maxima.end(), [](const Max& a, const Max& b) { return std::abs(a.snr) > std::abs(b.snr); });
+  const double near2 = o.suppress_radius_m * o.suppress_radius_m;
+  auto near = [&](const std::vector<Detection>& ds, const Eigen::Vector3d& at) {
+    return std::any_of(ds.begin(), ds.end(), [&](const Detection& e) { return (e.world - at).head<2>().squaredNorm() < near2; });
+  };
+  for (const Max& m : maxima) {
+    Detection d;
+    d.frame = frame, d.u = m.u, d.v = m.v, d.score = std::abs(m.snr), d.bright = m.snr > 0;
+    d.pixels = side * side;
+    const float rg = range.empty() ? std::numeric_limits<float>::quiet_NaN() : range.at<float>(m.v, m.u);
+    if (!PlaceOnRay(rays, cam_from_world, rg, ground_z, &d) || near(blobs, d.world) || near(out, d.world)) continue;
+    d.clipped = m.u - half <= 0 || m.v - half <= 0 || m.u + half >= z.cols - 1 || m.v + half >= z.rows - 1;
+    if (!range.empty() && std::isfinite(rg))  // an occluding edge within the box (and 2 px about it), as for a blob
+      for (int r = std::max(0, m.v - half - 2); r <= std::min(z.rows - 1, m.v + half + 2) && !d.at_occluder; ++r) {
+        const float* rr = range.ptr<float>(r);
+        for (int c = std::max(0, m.u - half - 2); c <= std::min(z.cols - 1, m.u + half + 2); ++c)
+          if (rr[c] < rg - float(o.occluder_step_m)) {  // NaN compares false
+            d.at_occluder = true;
+            break;
+          }
+      }
+    d.cls = "vehicle", d.weak = true, d.faint = true;
+    d.area_m2 = o.faint_side_m * o.faint_side_m, d.length_m = d.width_m = o.faint_side_m;
+    out.push_back(d);
+  }
+  return out;
 }
 
 std::optional<Detection> GuidedDetection(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,

@@ -37,6 +37,9 @@ struct BlobOptions {
   int max_blobs = 2000;            // per frame; beyond this the frame is flagged as changed as a whole
   double occluder_step_m = 5.0;    // a blob pixel within 2 px of model surface this much nearer the camera lies at an
                                    // occluding edge (Detection::at_occluder)
+  double faint_snr = 8.0;          // 3d, tracked: a change no blob holds, found by a matched filter (FaintDetections) at
+                                   // this SNR or more, is a faint candidate (0 = off)
+  double faint_side_m = 2.0;       // ... the filter's square box, m on the ground
   double DismountThreshold() const { return dismount_threshold > 0 ? dismount_threshold : threshold; }
   double ThresholdFor(const std::string& cls) const { return cls == "dismount" ? DismountThreshold() : threshold; }
   void Check() const;              // throws InvalidOption naming the field
@@ -57,6 +60,8 @@ struct Detection {
   bool at_occluder = false;     // the blob touches an occluding edge of the model (blobs.occluder_step_m): part of what
                                 // changed may be hidden, and the hidden part changes as the camera moves
   bool weak = false;            // scored below blobs.threshold (from track.weak_factor of it): only a confirmed track may take it
+  bool faint = false;           // no blob: a matched filter's faint change (FaintDetections), its score the SNR; weak, and taken
+                                // only by a track at track.faint_min_speed_mps or more
   std::int64_t for_track = -1;  // a guided detection (GuidedDetection) made for this confirmed track: only it may take it
   bool interpolated = false;    // no blob: a confirmed track's position on a frame it missed, between two of its detections (track.fill_gaps)
   std::int64_t track = -1;      // the mover track it belongs to (track.h), -1 when not tracked
@@ -74,6 +79,21 @@ struct BlobStats {
 std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
                                     const Rigid3d& cam_from_world, double ground_z, const BlobOptions& options,
                                     std::int64_t frame, BlobStats* stats = nullptr);
+
+// Faint changes that no blob holds (a dark car on a road nearly its grey: every pixel at z -2, under the
+// growth threshold): local maxima of a matched filter over the whole frame. Per pixel, the z of a square box
+// about o.faint_side_m on the ground (reaching round(faint_side_m / 2 / GSD) pixels either side of the pixel,
+// the ground sample distance taken at the image centre), each clamped to +-o.grow_threshold (a stronger pixel
+// was the blobs' to find), summed less the mean of the predicted pixels of a box about 8x as wide (taken over
+// blocks of half the box's side: a region's shared offset, such as a road the model holds a little
+// brighter), over the square root of its pixels; |that| of o.faint_snr or more, and the largest within a
+// box 2 px wider. Boxes that leave the image or hold an unpredicted pixel are not considered, nor a maximum
+// within o.suppress_radius_m of a blob in `blobs` (world) or of a stronger maximum. Each is a weak vehicle detection marked faint, its score the SNR, placed as ExtractBlobs
+// places a blob (world, eye, ground_z), its area the box's. Empty when o.faint_snr is 0. Runs on the calling
+// thread's task arena.
+std::vector<Detection> FaintDetections(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
+                                       double ground_z, const BlobOptions& o, const std::vector<Detection>& blobs,
+                                       std::int64_t frame);
 
 // A faint mover where a track predicts one: the placement within radius_m of `predicted` (world) of a
 // footprint length_m x width_m along `heading` (unit world x, y) that maximises |sum z| over its pixels.

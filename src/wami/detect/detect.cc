@@ -140,6 +140,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   j["dismounts"] = dismounts;
   j["interpolated"] = interpolated;
   j["guided"] = guided;
+  j["faint"] = faint;
   j["candidates"] = candidates;
   j["tracks"] = tracks;
   j["seconds"] = seconds;
@@ -152,7 +153,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
   nlohmann::ordered_json fr = nlohmann::ordered_json::array();
   for (const FrameReport& f : frames) {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
-                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"guided", f.guided}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
+                                {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"guided", f.guided}, {"faint", f.faint}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
                                 {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
@@ -446,7 +447,7 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       }
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
       range = view.range;
-      if (options.track.guided_snr > 0) guided_z = change.z;
+      if (options.track.guided_snr > 0 || options.blobs.faint_snr > 0) guided_z = change.z;
       if (options.learn && options.learn_exclude_z > 0) {
         // Movers (and whatever else changed) stay out of the background; NaN compares false: learned.
         const cv::Mat abs_z = cv::abs(change.z);
@@ -474,11 +475,23 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       int& since = learned_since_stats[std::size_t(fr.model)];
       if (++since >= 10) model->stats = model->model->Stats(8, arena), since = 0;
     }
+    const auto t_track = std::chrono::steady_clock::now();  // the faint and guided searches, and the tracking
     for (Detection& d : dets)
       d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z(), d.weak = d.score < options.blobs.ThresholdFor(d.cls);
     std::erase_if(dets, [&](const Detection& d) { return d.score < weak_factor * options.blobs.ThresholdFor(d.cls); });
+    // Changes no blob holds: faint candidates for a fast track (weak: never reported without one).
+    if (three_d && !guided_z.empty() && options.track.enabled && options.blobs.faint_snr > 0) {
+      std::vector<Detection> blobs_here = dets;  // the work frame, as the z image's rays
+      for (Detection& d : blobs_here) d.world -= to_dataset;
+      std::vector<Detection> faint;
+      arena.execute([&] { faint = FaintDetections(guided_z, range, rays, pose, ground_z, options.blobs, blobs_here, rec.id); });
+      for (Detection& d : faint) {
+        d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z();
+        dets.push_back(d);
+      }
+    }
     // A confirmed track that no candidate continues: its faint mover, searched where it is expected.
-    if (three_d && !guided_z.empty() && options.track.enabled) {
+    if (three_d && !guided_z.empty() && options.track.enabled && options.track.guided_snr > 0) {
       for (const TrackPrediction& p : confirm.Predictions(rec.time_s)) {
         if (std::any_of(dets.begin(), dets.end(), [&](const Detection& d) { return (d.world - p.world).head<2>().norm() <= p.gate_m; })) continue;
         const bool vehicle = p.cls == "vehicle";
@@ -496,7 +509,6 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     fr.candidates = int(std::count_if(dets.begin(), dets.end(), [](const Detection& d) { return !d.weak; }));
     if (fr.candidates > options.blobs.max_blobs) fr.blobs.saturated = true, fr.candidates = 0, dets.clear();
     rep.candidates += std::size_t(fr.candidates);
-    const auto t_track = std::chrono::steady_clock::now();
     if (k + std::size_t(options.frame_step) >= frames.size()) confirm.StreamEndsWithNextPush();  // (not if that frame is skipped)
     dets = confirm.Push(rec.id, rec.time_s, std::move(dets), &fr.stationary);
     fr.seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_track).count();
@@ -529,8 +541,9 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   rep.unmodelled_structures = result.structures.size();
   for (const Detection& d : result.detections) {
     FrameReport& f = rep.frames[frame_report.at(d.frame)];
-    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated, f.guided += d.for_track >= 0;
-    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts), rep.interpolated += d.interpolated, rep.guided += d.for_track >= 0;
+    ++f.detections, ++(d.cls == "vehicle" ? f.vehicles : f.dismounts), f.interpolated += d.interpolated, f.guided += d.for_track >= 0, f.faint += d.faint;
+    ++rep.detections, ++(d.cls == "vehicle" ? rep.vehicles : rep.dismounts), rep.interpolated += d.interpolated, rep.guided += d.for_track >= 0,
+        rep.faint += d.faint;
   }
   rep.megapixels_per_second = rep.seconds > 0 ? rep.megapixels / rep.seconds : 0;
   spdlog::info("detect ({}): {} detections ({} vehicles, {} dismounts) in {} frames, {:.1f} Mpx/s", rep.method,
@@ -541,8 +554,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
 namespace {
 // Files written before tracking have no `track` column; they still read.
 constexpr const char* kDetectionsHeader = "frame,u,v,score,class,lon,lat,alt,x,y,z,area_m2,length_m,width_m,polarity";
-// track from 2026-12-15, interpolated from 2026-12-23, guided from 2026-12-24
-constexpr const char* kTrackColumns = ",track,interpolated,guided";
+// track from 2026-12-15, interpolated from 2026-12-23, guided from 2026-12-24, faint from 2026-12-25
+constexpr const char* kTrackColumns = ",track,interpolated,guided,faint";
 }  // namespace
 
 std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, const Eigen::Vector3d& origin) {
@@ -556,7 +569,7 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
     std::vector<std::string> f;
     std::stringstream ss(line);
     for (std::string x; std::getline(ss, x, ',');) f.push_back(x);
-    if (f.size() < 15 || f.size() > 18) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 18 (15 to 17 in older files)", row, f.size()));
+    if (f.size() < 15 || f.size() > 19) throw FileError(path.string(), fmt::format("row {}: {} fields, expected 19 (15 to 18 in older files)", row, f.size()));
     try {
       Detection d;
       d.frame = std::stoll(f[0]), d.u = std::stod(f[1]), d.v = std::stod(f[2]), d.score = std::stod(f[3]), d.cls = f[4];
@@ -565,7 +578,8 @@ std::vector<Detection> ReadDetectionsCsv(const std::filesystem::path& path, cons
       d.bright = f[14] == "bright";
       if (f.size() >= 16) d.track = std::stoll(f[15]);
       if (f.size() >= 17) d.interpolated = f[16] == "1";
-      if (f.size() == 18 && f[17] == "1") d.for_track = d.track;
+      if (f.size() >= 18 && f[17] == "1") d.for_track = d.track;
+      if (f.size() == 19) d.faint = f[18] == "1";
       out.push_back(d);
     } catch (const std::exception&) {
       throw FileError(path.string(), fmt::format("row {}: not numbers where numbers belong", row));
@@ -634,10 +648,10 @@ void WriteDetections(const std::filesystem::path& out, const Dataset& ds, const 
                          {{"frame", d.frame}, {"u", d.u}, {"v", d.v}, {"score", d.score}, {"class", d.cls},
                           {"x", p.x()}, {"y", p.y()}, {"z", p.z()}, {"area_m2", d.area_m2}, {"length_m", d.length_m},
                           {"width_m", d.width_m}, {"polarity", polarity}, {"track", d.track}, {"interpolated", d.interpolated},
-                          {"guided", d.for_track >= 0}}}});
-    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{},{},{}\n", d.frame, d.u,
+                          {"guided", d.for_track >= 0}, {"faint", d.faint}}}});
+    csv << fmt::format("{},{:.2f},{:.2f},{:.2f},{},{:.8f},{:.8f},{:.2f},{:.3f},{:.3f},{:.3f},{:.2f},{:.2f},{:.2f},{},{},{},{},{}\n", d.frame, d.u,
                        d.v, d.score, d.cls, lon, lat, g.height, p.x(), p.y(), p.z(), d.area_m2, d.length_m, d.width_m, polarity, d.track,
-                       d.interpolated ? 1 : 0, d.for_track >= 0 ? 1 : 0);
+                       d.interpolated ? 1 : 0, d.for_track >= 0 ? 1 : 0, d.faint ? 1 : 0);
   }
   const nlohmann::ordered_json geojson = {{"type", "FeatureCollection"}, {"name", "wami detections"}, {"features", features}};
   WriteFileAtomic(out / "detections.geojson", geojson.dump(1) + "\n");

@@ -114,6 +114,8 @@ struct DetectOptions {
     v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
     v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
     v("blobs.occluder_step_m", blobs.occluder_step_m, "a blob within 2 px of model surface this much nearer the camera is at an occluding edge, m");
+    v("blobs.faint_snr", blobs.faint_snr, "3d, tracked: a change no blob holds whose matched-filter SNR (|sum z| over a box, less its surroundings' mean, / sqrt(pixels)) reaches this is a faint candidate for a fast track (0 = off)");
+    v("blobs.faint_side_m", blobs.faint_side_m, "... the box's side on the ground, m");
     v("track.enabled", track.enabled, "report only detections on confirmed moving tracks (false: every detection)");
     v("track.confirm_hits", track.confirm_hits, "detections a track needs before it is reported as a mover ...");
     v("track.confirm_frames", track.confirm_frames, "... within this many latest frames");
@@ -144,6 +146,7 @@ struct DetectOptions {
     v("track.guided_snr", track.guided_snr, "3d: a confirmed moving track no candidate continues is searched about its prediction for a change of its class's size with this matched-filter SNR, |sum z| / sqrt(pixels) (0 = off)");
     v("track.guided_radius_m", track.guided_radius_m, "... within this of the prediction, m");
     v("track.guided_max_run", track.guided_max_run, "... at most this many frames in a row");
+    v("track.faint_min_speed_mps", track.faint_min_speed_mps, "a faint candidate (blobs.faint_snr) is taken, confirms a weak-born track and is taken back in only for a track this fast, m/s");
     v("track.weak_confirm_hits", track.weak_confirm_hits, "a track started by a weak blob may take weak blobs and is confirmed after this many detections on consecutive frames (0 = off: weak blobs start no track)");
     v("track.end_confirm_hits", track.end_confirm_hits, "on the stream's last frame a track is confirmed with this many detections (confirm_hits = off) ...");
     v("track.end_min_speed_mps", track.end_min_speed_mps, "... moving at least this fast, m/s");
@@ -179,6 +182,7 @@ struct FrameReport {
   int detections = 0, vehicles = 0, dismounts = 0;  // reported: on confirmed mover tracks (all of them when not tracking)
   int interpolated = 0; // of those, a track's positions on a frame it missed (track.fill_gaps)
   int guided = 0;       // of those, faint movers found where their track expected them (track.guided_snr)
+  int faint = 0;        // of those, faint changes no blob held that a fast track took (blobs.faint_snr)
   int candidates = 0;   // the frame's detections before tracking
   int stationary = 0;   // dropped: found at the same place stationary_lookback_s earlier
   int structure_px = 0;  // 3d: pixels showing a structure the model lacks, not searched (structure_mask_radius_m)
@@ -195,7 +199,7 @@ struct DetectReport {
   std::string method;
   std::vector<FrameReport> frames;
   std::vector<std::string> warnings;
-  std::size_t detections = 0, vehicles = 0, dismounts = 0, interpolated = 0, guided = 0;
+  std::size_t detections = 0, vehicles = 0, dismounts = 0, interpolated = 0, guided = 0, faint = 0;
   std::size_t candidates = 0, tracks = 0;  // before tracking; confirmed mover tracks
   double seconds = 0, render_seconds = 0, megapixels = 0;
   double megapixels_per_second = 0;  // frame pixels processed / (detect time, render included; reading the images excluded)

@@ -343,6 +343,65 @@ TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
   EXPECT_FALSE(search(cv::Mat(200, 200, CV_32F, cv::Scalar(0)), car, 6).has_value());
 }
 
+TEST(FaintDetections, FindAFaintCarThatNoBlobHoldsAndNothingOnAnEvenlyOffsetRoad) {
+  // A nadir camera 900 m up, f = 2500 px: 0.36 m per pixel, so the 2 m box reaches 3 px either side (7 px).
+  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
+  const RayGrid rays(cam);
+  Eigen::Matrix3d r;
+  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 900));
+  // A dark car 4.3 x 1.8 m (12 x 5 px), every pixel at z = -2 (no blob), on a road whose every pixel is
+  // at z = -1.2 against the model (a region's shared offset, not a change: without the wide box's mean taken
+  // off, the whole road would sum to an SNR of 8.4).
+  cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
+  z(cv::Rect(0, 80, 200, 40)).setTo(-1.2);
+  z(cv::Rect(60, 100, 12, 5)).setTo(-2.9);  // the car: 1.7 below the road
+  BlobOptions o;
+  o.threshold = 10;
+  EXPECT_TRUE(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, o, 3).empty());
+  const std::vector<Detection> found = FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {}, 3);
+  ASSERT_EQ(found.size(), 1u);  // the road's edges and body, evenly offset, give nothing
+  const Detection& d = found[0];
+  EXPECT_NEAR(d.u, 65.5, 1.01);
+  EXPECT_NEAR(d.v, 102, 1.01);
+  EXPECT_TRUE(d.faint && d.weak);
+  EXPECT_FALSE(d.bright);
+  EXPECT_EQ(d.cls, "vehicle");
+  EXPECT_EQ(d.frame, 3);
+  EXPECT_EQ(d.pixels, 49);
+  // Its SNR: the box holds 7 x 5 of the car's pixels, 1.7 below the road, over sqrt(49): 8.5, and more as the
+  // wide box about it, reaching beyond the road, is brighter than the road (10.8).
+  EXPECT_GT(d.score, 9.5);
+  EXPECT_LT(d.score, 12);
+  EXPECT_NEAR(d.world.z(), 0, 1e-6);
+  EXPECT_NEAR(d.area_m2, 4, 1e-9);
+  // Not found: a higher SNR asked; the filter off; a blob (or a guided detection) within suppress_radius_m;
+  // most of the box unpredicted.
+  BlobOptions strict = o;
+  strict.faint_snr = 12;
+  EXPECT_TRUE(FaintDetections(z, cv::Mat(), rays, pose, 0.0, strict, {}, 3).empty());
+  BlobOptions off = o;
+  off.faint_snr = 0;
+  EXPECT_TRUE(FaintDetections(z, cv::Mat(), rays, pose, 0.0, off, {}, 3).empty());
+  Detection blob = d;
+  blob.world += Eigen::Vector3d(1.5, 0, 0);  // the car's own blob, or its shadow's
+  EXPECT_TRUE(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3).empty());
+  blob.world += Eigen::Vector3d(5, 0, 0);  // 6.5 m away: another target
+  EXPECT_EQ(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3).size(), 1u);
+  cv::Mat hidden = z.clone();
+  hidden(cv::Rect(50, 90, 30, 25)).setTo(std::numeric_limits<float>::quiet_NaN());
+  EXPECT_TRUE(FaintDetections(hidden, cv::Mat(), rays, pose, 0.0, o, {}, 3).empty());
+  // A strong change counts only up to the growth threshold: the blob it makes holds it.
+  cv::Mat strong(200, 200, CV_32F, cv::Scalar(0));
+  strong(cv::Rect(60, 100, 12, 5)).setTo(-30);
+  const std::vector<Detection> blobs = ExtractBlobs(strong, cv::Mat(), rays, pose, 0.0, o, 3);
+  ASSERT_EQ(blobs.size(), 1u);
+  const std::vector<Detection> capped = FaintDetections(strong, cv::Mat(), rays, pose, 0.0, o, {}, 3);
+  ASSERT_EQ(capped.size(), 1u);
+  EXPECT_LT(capped[0].score, 3 * 35 / 7.0 + 1e-3);
+  EXPECT_TRUE(FaintDetections(strong, cv::Mat(), rays, pose, 0.0, o, blobs, 3).empty());
+}
+
 TEST(StructureShaftPixels, AreThoseThatSeeTheShaftBeforeTheModel) {
   // 45 deg down from 1131 m onto flat ground: a stack 5 m across and 100 m tall at the origin, which the
   // model (the ground's range) lacks, covers about 5 / 1131 x 2000 = 9 px by 100 cos 45 / 1131 x 2000 = 125.
@@ -483,7 +542,7 @@ TEST(Detections, CsvComesBackAsWritten) {
   a.area_m2 = 8.5, a.length_m = 4.25, a.width_m = 2.0, a.bright = false;
   a.track = 7, a.for_track = 7;  // a guided detection of track 7
   Detection b = a;
-  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1, b.for_track = -1, b.interpolated = true;
+  b.frame = 18, b.cls = "dismount", b.bright = true, b.track = -1, b.for_track = -1, b.interpolated = true, b.faint = true;
   r.detections = {a, b};
   Track t;
   t.id = 7, t.cls = "vehicle", t.frames = {16, 17}, t.points = {{10.5, -3.25, 1.5}, {12.5, -3.25, 1.5}}, t.times_s = {1, 1.5};
@@ -508,10 +567,14 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_TRUE(back[1].interpolated);
   EXPECT_EQ(back[0].for_track, 7);  // guided: its track's
   EXPECT_EQ(back[1].for_track, -1);
+  EXPECT_FALSE(back[0].faint);
+  EXPECT_TRUE(back[1].faint);
   const auto points = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "detections.geojson"));
   ASSERT_EQ(points["features"].size(), 2u);
   EXPECT_EQ(points["features"][0]["properties"]["guided"], true);
   EXPECT_EQ(points["features"][1]["properties"]["guided"], false);
+  EXPECT_EQ(points["features"][0]["properties"]["faint"], false);
+  EXPECT_EQ(points["features"][1]["properties"]["faint"], true);
   // One LineString per track, in WGS84 near the dataset, with its properties.
   const auto tracks = nlohmann::json::parse(::wami::testing::ReadBytes(dir / "tracks.geojson"));
   ASSERT_EQ(tracks["features"].size(), 1u);
@@ -561,7 +624,8 @@ TEST(Detections, CsvComesBackAsWritten) {
   EXPECT_THROW(ReadStructuresGeoJson(dir / "structures.geojson", other), FileError);
   // Without its Point, or its properties, it is refused.
   EXPECT_TRUE(refused(R"({"type": "FeatureCollection", "features": [{"properties": {"x": 328900, "y": 4425050, "features": 3, "min_height_m": 1, "max_height_m": 2}}]})"));
-  // Files written before the guided column (17 columns), the interpolated one (16) and tracking (15) still read.
+  // Files written before the faint column (18 columns), the guided one (17), the interpolated one (16) and tracking (15)
+  // still read.
   const auto without_last = [](const std::string& rows) {
     std::string out;
     for (std::size_t p = 0; p < rows.size();) {
@@ -572,7 +636,13 @@ TEST(Detections, CsvComesBackAsWritten) {
     }
     return out;
   };
-  const std::string before_guided = without_last(::wami::testing::ReadBytes(dir / "detections.csv"));
+  const std::string before_faint = without_last(::wami::testing::ReadBytes(dir / "detections.csv"));
+  ::wami::testing::WriteBytes(dir / "old18.csv", before_faint);
+  const std::vector<Detection> unfaint = ReadDetectionsCsv(dir / "old18.csv", ds.origin);
+  ASSERT_EQ(unfaint.size(), 2u);
+  EXPECT_EQ(unfaint[0].for_track, 7);
+  EXPECT_FALSE(unfaint[1].faint);
+  const std::string before_guided = without_last(before_faint);
   ::wami::testing::WriteBytes(dir / "old17.csv", before_guided);
   const std::vector<Detection> unguided = ReadDetectionsCsv(dir / "old17.csv", ds.origin);
   ASSERT_EQ(unguided.size(), 2u);
@@ -721,6 +791,9 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.blobs.dismount_threshold = 2; }, "blobs.grow_threshold");  // below the pixels' |z|
   names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
+  names([](DetectOptions& x) { x.blobs.faint_snr = 0.5; }, "blobs.faint_snr");
+  names([](DetectOptions& x) { x.blobs.faint_side_m = 0; }, "blobs.faint_side_m");
+  names([](DetectOptions& x) { x.track.faint_min_speed_mps = -1; }, "faint_min_speed_mps");
   names([](DetectOptions& x) { x.track.confirm_frames = 2; }, "confirm_frames");  // fewer than confirm_hits
   names([](DetectOptions& x) { x.track.guided_snr = -1; }, "guided_snr");
   names([](DetectOptions& x) { x.track.guided_radius_m = 0; }, "guided_radius_m");

@@ -57,6 +57,8 @@ void TrackOptions::Check() const {
   if (!(guided_snr >= 0 && guided_snr < 1000)) throw InvalidOption(fmt::format("track: guided_snr must be in [0, 1000), got {}", guided_snr));
   if (!(guided_radius_m > 0 && guided_radius_m <= 100)) throw InvalidOption(fmt::format("track: guided_radius_m must be in (0, 100], got {}", guided_radius_m));
   if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
+  if (!(faint_min_speed_mps >= 0 && faint_min_speed_mps <= 100))
+    throw InvalidOption(fmt::format("track: faint_min_speed_mps must be in [0, 100], got {}", faint_min_speed_mps));
   if (weak_confirm_hits != 0 && (weak_confirm_hits < confirm_hits || weak_confirm_hits > int(kKeptHits)))
     throw InvalidOption(fmt::format("track: weak_confirm_hits must be 0 or in [confirm_hits, {}], got {}", kKeptHits, weak_confirm_hits));
   if (end_confirm_hits < 2 || end_confirm_hits > confirm_hits)
@@ -477,9 +479,13 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
       if (detections[j].for_track >= 0) {  // a guided detection: its own confirmed track's alone, whatever its score
         if (detections[j].for_track != s.id || !s.confirmed) continue;
       } else {
-        const bool weak = threshold > 0 ? detections[j].score < threshold : detections[j].weak;
+        const bool weak = detections[j].faint || (threshold > 0 ? detections[j].score < threshold : detections[j].weak);
         if (weak && !s.confirmed && !s.weak_born) continue;  // a weak blob only extends a confirmed track
-        if (weak && detections[j].score < options_.weak_factor * threshold) continue;
+        if (detections[j].faint) {  // its score is an SNR; a standing car's faint change stands
+          if (s.confirmed && v.norm() < options_.faint_min_speed_mps) continue;
+        } else if (weak && detections[j].score < options_.weak_factor * threshold) {
+          continue;
+        }
       }
       const double d = (detections[j].world.head<2>() - p).norm();
       if (d > gate) continue;
@@ -783,7 +789,11 @@ bool MoverTracker::LongWeakRun(const State& s, std::int64_t push) const {
   if (k == 0 || int(s.hits.size()) < k || push - s.hits[s.hits.size() - std::size_t(k)].push != k - 1) return false;
   // A car's faint blobs that creep (a parked car coming out from behind a building as the camera moves, an
   // unmodelled structure's slow parallax) are not its; a walker's are all faint.
-  if (ClassOf(s) != "dismount" && FitLine(s.hits, std::size_t(k)).b.norm() < options_.weak_min_speed_mps) return false;
+  const double speed = FitLine(s.hits, std::size_t(k)).b.norm();
+  if (ClassOf(s) != "dismount" && speed < options_.weak_min_speed_mps) return false;
+  // A slow line through faint changes wanders over parked and standing cars.
+  if (speed < options_.faint_min_speed_mps && std::any_of(s.hits.end() - k, s.hits.end(), [](const Hit& h) { return h.det.faint; }))
+    return false;
   // Most of them at an occluding edge: a change the camera's motion uncovers (on the orbit model of seed 7's
   // city, 22 false alarms more without this test; docs/benchmarks.md, "Weak-born tracks").
   const auto at_occluder = std::count_if(s.hits.end() - k, s.hits.end(), [](const Hit& h) { return h.det.at_occluder; });
@@ -803,8 +813,9 @@ std::vector<MoverTracker::Hit> MoverTracker::Retrodicted(const State& s, const s
     const Hit* best = nullptr;
     double best_dist = gate;
     for (const Hit& h : frame) {
-      // A weak blob as for a confirmed track; never another track's guided detection.
-      if (claimed.count(h.uid) || h.det.score < floor || h.det.for_track >= 0) continue;
+      // A weak blob as for a confirmed track (a faint change for a fast one); never another track's guided detection.
+      if (claimed.count(h.uid) || h.det.for_track >= 0) continue;
+      if (h.det.faint ? f.b.norm() < options_.faint_min_speed_mps : h.det.score < floor) continue;
       const double d = (h.det.world.head<2>() - f.a - f.b * (h.time_s - f.t0)).norm();
       if (d <= best_dist) best = &h, best_dist = d;
     }
@@ -913,7 +924,7 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
       g.world = p.world + a * (h.det.world - p.world), g.eye = p.eye + a * (h.det.eye - p.eye);
       g.area_m2 = p.area_m2 + a * (h.det.area_m2 - p.area_m2), g.length_m = p.length_m + a * (h.det.length_m - p.length_m);
       g.width_m = p.width_m + a * (h.det.width_m - p.width_m);
-      g.score = std::min(p.score, h.det.score), g.pixels = 0, g.clipped = false, g.weak = false, g.interpolated = true;
+      g.score = std::min(p.score, h.det.score), g.pixels = 0, g.clipped = false, g.weak = false, g.faint = false, g.interpolated = true;
       g.track = s->id, g.cls = cls;
       out.push_back(g);
     }

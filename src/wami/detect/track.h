@@ -114,6 +114,9 @@ struct TrackOptions {
   double guided_radius_m = 1.0;        // ... within this of the prediction (a car that slows or stops falls behind it: its
                                        // track ends rather than follow what it left)
   int guided_max_run = 8;              // ... at most this many frames in a row
+  double faint_min_speed_mps = 6;      // a faint candidate (Detection::faint, blobs.faint_snr) is taken, confirms a weak-born track
+                                       // and is taken back in at confirmation only for a track at least this fast (a standing
+                                       // car's faint change stands; a slow track through them wanders onto parked cars)
   double max_frame_interval_s = 1.5;   // frames further apart (median) than this are not tracked: every detection is
                                        // reported, with a warning (a mover's step outgrows the gates; WAMI runs at 1-2 Hz)
   void Check() const;                  // throws InvalidOption naming the field

@@ -1032,5 +1032,40 @@ TEST(Track, AConfirmedTrackPrefersTheStrongBlobToAFaintOneALittleNearer) {
   EXPECT_NEAR(x_reported_on_frame_8(0), 40.6, 1e-9);
 }
 
+TEST(Track, AFaintCandidateExtendsOnlyAFastTrack) {
+  // A car confirmed on its blobs, then seen only as faint candidates (no blob) for 3 frames, then a blob
+  // again: at 10 m/s its track takes them and reports those frames; at 3 m/s (a car slowing to a stop,
+  // a line wandering over parked cars' faint changes) it does not.
+  const auto faint_frames_reported = [](double speed_mps) {
+    MoverTracker tracker(TrackOptions{}, ClassThresholds{20, 20});
+    int reported = 0;
+    for (int k = 0; k < 12; ++k) {
+      Detection d = At(k, 0.5 * speed_mps * k, 0, "vehicle", 80);
+      if (k >= 6 && k <= 8) d.score = 9, d.weak = true, d.faint = true;
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) reported += r.faint;
+    }
+    return reported;
+  };
+  EXPECT_EQ(faint_frames_reported(10), 3);
+  EXPECT_EQ(faint_frames_reported(3), 0);
+  // A line of faint candidates alone confirms a weak-born track only as fast: 8 at 10 m/s are a car; at
+  // 3 m/s (over the weak-born minimum of 2 m/s) they are not.
+  const auto faint_line_reported = [](double speed_mps) {
+    MoverTracker tracker(TrackOptions{}, ClassThresholds{20, 20});
+    std::size_t reported = 0;
+    for (int k = 0; k < 12; ++k) {
+      Detection d = At(k, 0.5 * speed_mps * k, 0, "vehicle", 9);
+      d.weak = true, d.faint = true;
+      reported += tracker.Push(k, 0.5 * k, {d}).size();
+    }
+    return reported;
+  };
+  EXPECT_GE(faint_line_reported(10), 8u);
+  EXPECT_EQ(faint_line_reported(3), 0u);
+  TrackOptions bad;
+  bad.faint_min_speed_mps = -1;
+  EXPECT_THROW(bad.Check(), InvalidOption);
+}
+
 }  // namespace
 }  // namespace wami

@@ -212,7 +212,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
   }
   auto summarise = [&](double threshold) {
-    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, fa_standing = 0, hits = 0, hits_interpolated = 0, hits_guided = 0, near_movers = 0;
+    int tv = 0, td = 0, hv = 0, hd = 0, fa = 0, fa_tall = 0, fa_standing = 0, hits = 0, hits_interpolated = 0, hits_guided = 0, hits_faint = 0, near_movers = 0;
     const auto found = [threshold](const Target& t) { return t.best_score >= threshold && t.best_score > 0; };
     for (const Target& t : targets) {
       const bool hit = found(t);
@@ -221,7 +221,8 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     }
     for (const DetectionOutcome& oc : outcomes) {
       if (oc.detection->score < threshold) continue;
-      if (oc.outcome == "hit") ++hits, hits_interpolated += oc.detection->interpolated, hits_guided += oc.detection->for_track >= 0;
+      if (oc.outcome == "hit") ++hits, hits_interpolated += oc.detection->interpolated, hits_guided += oc.detection->for_track >= 0,
+                                 hits_faint += oc.detection->faint;
       if (oc.outcome == "extra") ++near_movers;
       if (oc.outcome == "false_alarm") ++fa, fa_tall += oc.near_tall, fa_standing += oc.on_standing;
     }
@@ -241,6 +242,7 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
     j["extra_blobs_near_movers"] = near_movers;
     j["hits_interpolated"] = hits_interpolated;  // targets found by a track's interpolated position (no blob)
     j["hits_guided"] = hits_guided;  // targets found by a track's guided search (a faint change, no blob)
+    j["hits_faint"] = hits_faint;    // targets found by a fast track's faint candidate (blobs.faint_snr: no blob)
     j["precision"] = precision, j["recall"] = recall;
     j["f1"] = precision + recall > 0 ? 2 * precision * recall / (precision + recall) : 0;
     // Pd against speed: where the misses of slow movers (stopping, pulling away) lie.

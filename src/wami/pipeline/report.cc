@@ -470,13 +470,14 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     if (s.name != "detect" || s.summary.empty() || !s.summary.contains("detections")) continue;
     h << "<h3>Moving target detection</h3>\n<table>\n";
     h << Row("detections", fmt::format("{} in {} frames ({} vehicles, {} dismounts) on {} mover tracks, {} of them a track's "
-                                       "interpolated position on a frame it missed and {} a faint change its track's guided search "
-                                       "found; {} changes before tracking",
+                                       "interpolated position on a frame it missed, {} a faint change its track's guided search "
+                                       "found and {} a faint change no blob held that a fast track took; {} changes before tracking",
                                        Number(s.summary["detections"]), Number(s.summary["frames_processed"]),
                                        Number(s.summary["vehicles"]), Number(s.summary["dismounts"]),
                                        Number(s.summary.value("tracks", ordered_json(0))),
                                        Number(s.summary.value("interpolated", ordered_json(0))),
                                        Number(s.summary.value("guided", ordered_json(0))),
+                                       Number(s.summary.value("faint", ordered_json(0))),
                                        Number(s.summary.value("candidates", ordered_json(0)))))
       << Row("throughput", fmt::format("{:.1f} Mpx/s, model render included", s.summary["megapixels_per_second"].get<double>()))
       << Row("files", "detect/detections.geojson, detect/tracks.geojson and detect/structures.geojson (tall structures the model lacks; QGIS), "
