@@ -151,6 +151,7 @@ struct DetectOptions {
     v("track.end_confirm_hits", track.end_confirm_hits, "on the stream's last frame a track is confirmed with this many detections (confirm_hits = off) ...");
     v("track.end_min_speed_mps", track.end_min_speed_mps, "... moving at least this fast, m/s");
     v("track.weak_min_speed_mps", track.weak_min_speed_mps, "... a vehicle's moving at least this fast, m/s");
+    v("track.end_standing_mps", track.end_standing_mps, "on the stream's last frame a confirmed track that stands but whose latest recent_hits positions advance this fast is reported with its onset, m/s (0 = off)");
     v("track.pull_away", track.pull_away, "a car moving off from a stop also reports every frame since it left, from rest at a constant acceleration to where it is now");
     v("track.fill_gaps", track.fill_gaps, "a moving confirmed track's missed frames between two of its detections are reported, interpolated");
     v("track.report_onset", track.report_onset, "a confirmed track moving off from a stop also reports the frames it already advanced on");

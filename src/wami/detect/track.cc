@@ -57,6 +57,8 @@ void TrackOptions::Check() const {
   if (!(guided_snr >= 0 && guided_snr < 1000)) throw InvalidOption(fmt::format("track: guided_snr must be in [0, 1000), got {}", guided_snr));
   if (!(guided_radius_m > 0 && guided_radius_m <= 100)) throw InvalidOption(fmt::format("track: guided_radius_m must be in (0, 100], got {}", guided_radius_m));
   if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
+  if (!(end_standing_mps >= 0 && end_standing_mps <= 100))
+    throw InvalidOption(fmt::format("track: end_standing_mps must be in [0, 100], got {}", end_standing_mps));
   if (!(faint_min_speed_mps >= 0 && faint_min_speed_mps <= 100))
     throw InvalidOption(fmt::format("track: faint_min_speed_mps must be in [0, 100], got {}", faint_min_speed_mps));
   if (weak_confirm_hits != 0 && (weak_confirm_hits < confirm_hits || weak_confirm_hits > int(kKeptHits)))
@@ -258,6 +260,15 @@ bool MoverTracker::Spots(const State& s, const Eigen::Vector2d& velocity, std::v
            2 * options_.min_speed_mps;
   };
   return line_residual2 > 2 * best && still(0, split1) && still(split1, split2) && still(split2, n);
+}
+
+bool MoverTracker::EndsPullingAway(const State& s) const {
+  // On the stream's last frame a stopped mover that has just moved off has no later frame on which its
+  // window of positions would pass the moving test again (seed 7's mover 14, 0.6-2.6 m/s on the last
+  // three frames): its latest recent_hits positions advancing at end_standing_mps or more are enough.
+  const std::size_t k = std::size_t(options_.recent_hits);
+  if (!ending_ || options_.end_standing_mps <= 0 || k == 0 || s.hits.size() <= k) return false;
+  return TheilSen(s.hits, Latest(s.hits.size() - k, s.hits.size())).norm() >= options_.end_standing_mps;
 }
 
 bool MoverTracker::RecentlyMoving(const State& s) const {
@@ -656,7 +667,7 @@ std::vector<Detection> MoverTracker::Push(std::int64_t frame_id, double time_s, 
             reported.push_back(d);
           }
       }
-    } else if (s.confirmed && updated && Moving(s) && RecentlyMoving(s)) {
+    } else if (s.confirmed && updated && (Moving(s) || EndsPullingAway(s)) && RecentlyMoving(s)) {
       // A stopped mover is no moving target until it moves again (nor is the change it may drift onto);
       // when it moves off, the frames on which it already advanced are reported with this one.
       std::vector<Hit> report{s.hits.back()};

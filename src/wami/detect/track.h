@@ -91,6 +91,9 @@ struct TrackOptions {
   int end_confirm_hits = 4;            // on the stream's last frame (MoverTracker::StreamEndsWithNextPush) a track is confirmed
                                        // with this many detections within confirm_frames (confirm_hits = off) ...
   double end_min_speed_mps = 5;        // ... moving at least this fast over them (a chance line of clutter that long is rare)
+  double end_standing_mps = 1.0;       // on the stream's last frame a confirmed track that stands (its moving test fails) but
+                                       // whose latest recent_hits positions advance this fast is reported, with the frames
+                                       // since it left (report_onset): a car pulling away in the last seconds (0 = off)
   bool pull_away = true;               // report_onset also reports every frame since the car left its stop, from rest at a
                                        // constant acceleration to where it is now at its speed now (its blob lags on the stop's
                                        // change meanwhile), and a track that continues a stopped one the stopped one's since then
@@ -223,6 +226,7 @@ class MoverTracker {
   // reject_spots: the hits at `along` (s's latest) sit at up to three still spots, explained far better
   // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
   bool Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const;
+  bool EndsPullingAway(const State& s) const;  // the stream's last frame: a confirmed track that stood moves off
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   // weak_confirm_hits: a weak-born track's latest detections, on consecutive frames up to Push `push`, make a run
   // long enough to confirm it (a car's at weak_min_speed_mps or more, most of them clear of occluding edges).

@@ -402,6 +402,38 @@ TEST(Track, AFastTrackOneDetectionShortIsConfirmedOnTheStreamsLastFrame) {
   EXPECT_TRUE(run(off, 12, true).empty());
 }
 
+TEST(Track, ACarMovingOffOnTheStreamsLastFramesIsReported) {
+  // A car at 8 m/s brakes at 2 m/s^2 from t = 2 s to a stop at x = 32 (t = 6 s), stands until t = 13 s, and
+  // moves off at 2 m/s^2 on the stream's last three frames (t = 13.5-14.5 s: 0.25, 1, 2.25 m on). Its window
+  // of 8 positions never passes the moving test again, but told the end, its latest 4 advancing at over
+  // end_standing_mps, it reports them; not when the end is not announced, nor with the rule off, nor for a
+  // car whose blob only jitters by 0.2 m where it stands.
+  const auto run = [](const TrackOptions& o, bool announce, bool moves_off) {
+    MoverTracker t(o);
+    std::set<std::int64_t> frames;
+    for (int k = 0; k < 30; ++k) {
+      if (announce && k == 29) t.StreamEndsWithNextPush();
+      const double time = 0.5 * k;
+      double x = time < 2 ? 8 * time : time < 6 ? 16 + 8 * (time - 2) - (time - 2) * (time - 2) : 32;
+      if (moves_off && time > 13) x += (time - 13) * (time - 13);
+      if (!moves_off && k >= 26) x += k % 2 ? 0.2 : -0.2;
+      for (const Detection& r : t.Push(k, time, {At(k, x, 0, "vehicle", 60)})) frames.insert(r.frame);
+    }
+    return frames;
+  };
+  const std::set<std::int64_t> ends = run({}, true, true);
+  EXPECT_TRUE(ends.count(29) && ends.count(28)) << ends.size();
+  EXPECT_FALSE(ends.count(20));  // where it stood
+  EXPECT_FALSE(run({}, false, true).count(29));
+  TrackOptions off;
+  off.end_standing_mps = 0;
+  EXPECT_FALSE(run(off, true, true).count(29));
+  EXPECT_FALSE(run({}, true, false).count(29));
+  TrackOptions bad;
+  bad.end_standing_mps = -1;
+  EXPECT_THROW(bad.Check(), InvalidOption);
+}
+
 TEST(Track, ACarLeavingAStopReportsEveryFrameSinceItLeftThoughItsBlobLagged) {
   // A car at 8 m/s brakes at 2 m/s^2 from t = 2 s to a stop at x = 32 (t = 6 s), stands, and leaves at
   // t = 10 s at 1 m/s^2. For its first three frames off the stop (t = 10.5-11.5 s: 0.125, 0.5 and 1.125 m
