@@ -87,6 +87,80 @@ cv::Mat BoxSum(const cv::Mat& src, int side) {
   return out;
 }
 
+// A split blob's parts: each at least this share of the blob's energy (sum z^2) ...
+constexpr double kSplitMinShare = 0.25;
+// ... their energy-weighted spreads along the blob's length summing to at most this share of the whole's
+// (a uniform blob cut in half gives 0.25: the cut need not find a gap) ...
+constexpr double kSplitMaxSpread = 0.35;
+// ... their centres at least this far apart on the ground (m) ...
+constexpr double kSplitMinSeparationM = 3.5;
+// ... and one of them where a confirmed moving track expects a car within this (m), at most half as far from
+// it as the whole blob's centre.
+constexpr double kSplitReachM = 3.0;
+
+// Two cars whose blobs merged (a queue, a car passing a stopped one): the blob's pixels (label k within
+// `box`, |z| over grow) projected on its major axis and cut where the two parts' energy-weighted spread along
+// it is least. Both parts, placed and sized as ExtractBlobs does, each scored by its own energy (and at
+// least blobs.threshold), when a confirmed moving track expects one of them (`predicted`, work frame); none
+// when none is expected or the cut fails the bounds above. (Keeping only the expected part lost the other
+// car, often a mover whose track is not yet confirmed: seed 7's truth mesh 30 -> 51 false alarms.)
+std::vector<Detection> SplitAlongLength(const cv::Mat& z, const cv::Mat& labels, int k, const cv::Rect& box, float grow,
+                                        const Eigen::Vector2d& mean_px, double cuu, double cvv, double cuv, const Detection& whole,
+                                        const BlobOptions& o, const RayGrid& rays, const Rigid3d& cam_from_world, double range_m,
+                                        double ground_z, double gsd, double tilt, double stretch,
+                                        const std::vector<Eigen::Vector2d>& predicted) {
+  const double tr = cuu + cvv, l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - (cuu * cvv - cuv * cuv)));
+  const Eigen::Vector2d axis = std::abs(cuv) > 1e-12 ? Eigen::Vector2d(l1 - cvv, cuv).normalized()
+                                                     : (cuu >= cvv ? Eigen::Vector2d(1, 0) : Eigen::Vector2d(0, 1));
+  struct Px {
+    double along, energy;
+    int c, r;
+  };
+  std::vector<Px> px;
+  for (int r = box.y; r < box.y + box.height; ++r) {
+    const int* lr = labels.ptr<int>(r);
+    const float* zr = z.ptr<float>(r);
+    for (int c = box.x; c < box.x + box.width; ++c)
+      if (lr[c] == k && std::abs(zr[c]) > grow) px.push_back({axis.dot(Eigen::Vector2d(c, r) - mean_px), double(zr[c]) * zr[c], c, r});
+  }
+  if (px.size() < 4) return {};
+  std::sort(px.begin(), px.end(), [](const Px& a, const Px& b) { return a.along < b.along; });
+  double w = 0, s = 0, ss = 0;
+  for (const Px& p : px) w += p.energy, s += p.energy * p.along, ss += p.energy * p.along * p.along;
+  const double spread = ss - s * s / w;
+  double w1 = 0, s1 = 0, ss1 = 0, best = spread;
+  std::size_t cut = 0;
+  for (std::size_t i = 0; i + 1 < px.size(); ++i) {
+    w1 += px[i].energy, s1 += px[i].energy * px[i].along, ss1 += px[i].energy * px[i].along * px[i].along;
+    const double w2 = w - w1, s2 = s - s1, ss2 = ss - ss1;
+    if (w1 < kSplitMinShare * w || w2 < kSplitMinShare * w) continue;
+    const double within = (ss1 - s1 * s1 / w1) + (ss2 - s2 * s2 / w2);
+    if (within < best) best = within, cut = i + 1;
+  }
+  if (cut == 0 || best > kSplitMaxSpread * spread) return {};
+  std::vector<Detection> parts;
+  for (int part = 0; part < 2; ++part) {
+    const std::size_t b = part == 0 ? 0 : cut, e = part == 0 ? cut : px.size();
+    double pw = 0, pu = 0, pv = 0, energy = 0;
+    for (std::size_t i = b; i < e; ++i) {
+      const double wt = std::sqrt(px[i].energy);  // |z|, as for the whole blob's centroid
+      pw += wt, pu += wt * px[i].c, pv += wt * px[i].r, energy += px[i].energy;
+    }
+    Detection q = whole;
+    q.u = pu / pw, q.v = pv / pw, q.score = std::sqrt(energy), q.pixels = int(e - b);
+    if (q.score < o.threshold || !PlaceOnRay(rays, cam_from_world, range_m, ground_z, &q)) return {};
+    q.area_m2 = double(e - b) * gsd * gsd / tilt;
+    q.length_m = (px[e - 1].along - px[b].along + 1) * gsd * stretch;
+    parts.push_back(q);
+  }
+  if ((parts[0].world - parts[1].world).head<2>().norm() < kSplitMinSeparationM) return {};
+  for (const Eigen::Vector2d& p : predicted) {
+    const double to_part = std::min((parts[0].world.head<2>() - p).norm(), (parts[1].world.head<2>() - p).norm());
+    if (to_part <= kSplitReachM && to_part < 0.5 * (whole.world.head<2>() - p).norm()) return parts;
+  }
+  return {};
+}
+
 // Sums of src over cell x cell blocks (the last row and column of blocks may be partial).
 cv::Mat BlockSum(const cv::Mat& src, int cell) {
   WAMI_CHECK(src.type() == CV_32F && cell >= 1);
@@ -121,6 +195,8 @@ void BlobOptions::Check() const {
   if (max_blobs < 1) fail("blobs.max_blobs must be >= 1");
   if (!(occluder_step_m > 0 && occluder_step_m <= 1000)) fail("blobs.occluder_step_m must be in (0, 1000]");
   if (!(suppress_radius_m >= 0 && suppress_radius_m < 100)) fail("blobs.suppress_radius_m must be in [0, 100)");
+  if (!(split_length_m == 0 || (split_length_m > 0 && split_length_m <= 100)))
+    fail(fmt::format("blobs.split_length_m must be 0 (off) or in (0, 100], got {}", split_length_m));
   if (!(faint_snr == 0 || (faint_snr >= 1 && faint_snr < 1000))) fail(fmt::format("blobs.faint_snr must be 0 (off) or in [1, 1000), got {}", faint_snr));
   if (!(faint_side_m > 0 && faint_side_m <= 20)) fail(fmt::format("blobs.faint_side_m must be in (0, 20], got {}", faint_side_m));
 }
@@ -315,7 +391,7 @@ cv::Mat StructureShaftPixels(const std::vector<StructureShaft>& shafts, const Ra
 
 std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
                                     const Rigid3d& cam_from_world, double ground_z, const BlobOptions& o,
-                                    std::int64_t frame, BlobStats* stats_out) {
+                                    std::int64_t frame, BlobStats* stats_out, const std::vector<Eigen::Vector2d>* predicted) {
   WAMI_CHECK(z.type() == CV_32F && (range.empty() || range.size() == z.size()));
   BlobStats stats;
   cv::Mat grow(z.size(), CV_8U);
@@ -339,6 +415,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     bool bright = true;
     bool clipped = false;
     bool at_occluder = false;
+    int rmin = 1 << 30, rmax = -1, cmin = 1 << 30, cmax = -1;  // its pixels' box
   };
   std::vector<Acc> acc(std::size_t(std::max(n, 1)));
   for (int r = 0; r < z.rows; ++r) {
@@ -356,6 +433,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
       a.pu += c, a.pv += r, a.suu += double(c) * c, a.svv += double(r) * r, a.suv += double(c) * r;
       a.energy += w * w;
       a.clipped |= c == 0 || r == 0 || c == cols - 1 || r == z.rows - 1;
+      a.rmin = std::min(a.rmin, r), a.rmax = std::max(a.rmax, r), a.cmin = std::min(a.cmin, c), a.cmax = std::max(a.cmax, c);
       if (w > a.peak) a.peak = w, a.bright = zr[c] > 0;
       if (!range.empty()) {
         const float rg = range.at<float>(r, c);
@@ -413,6 +491,17 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     } else {
       ++(d.area_m2 > o.max_vehicle_area_m2 ? stats.rejected_large : stats.rejected_shape);
       continue;
+    }
+    if (o.split_length_m > 0 && predicted && !predicted->empty() && d.cls == "vehicle" && d.length_m >= o.split_length_m) {
+      const std::vector<Detection> parts = SplitAlongLength(z, labels, k, {a.cmin, a.rmin, a.cmax - a.cmin + 1, a.rmax - a.rmin + 1}, tg,
+                                                            {mu, mv}, cuu, cvv, cuv, d, o, rays, cam_from_world,
+                                                            a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN(),
+                                                            ground_z, gsd, tilt, stretch, *predicted);
+      if (!parts.empty()) {
+        ++stats.split;
+        out.insert(out.end(), parts.begin(), parts.end());
+        continue;
+      }
     }
     out.push_back(d);
   }

@@ -37,6 +37,8 @@ struct BlobOptions {
   int max_blobs = 2000;            // per frame; beyond this the frame is flagged as changed as a whole
   double occluder_step_m = 5.0;    // a blob pixel within 2 px of model surface this much nearer the camera lies at an
                                    // occluding edge (Detection::at_occluder)
+  double split_length_m = 8.5;     // a vehicle blob this long, cut in two along it, is two cars where a confirmed moving track
+                                   // expects one of them (ExtractBlobs' `predicted`): two merged cars (0 = off)
   double faint_snr = 8.0;          // 3d, tracked: a change no blob holds, found by a matched filter (FaintDetections) at
                                    // this SNR or more, is a faint candidate (0 = off)
   double faint_side_m = 2.0;       // ... the filter's square box, m on the ground
@@ -70,15 +72,18 @@ struct Detection {
 struct BlobStats {
   int blobs = 0;                // components with a seed above the threshold of extraction (half blobs.threshold when tracking, track.weak_factor)
   int rejected_small = 0, rejected_large = 0, rejected_shape = 0, suppressed = 0;
+  int split = 0;                // vehicle blobs split where a track expects one of two merged cars (blobs.split_length_m)
   bool saturated = false;       // more than max_blobs: nothing reported for the frame
 };
 
 // Blobs of `z` (CV_32F, NaN = no prediction) as detections. Ground sample distance and geolocation per
 // pixel come from `range` (CV_32F metres from the camera centre, NaN where unknown) through `rays` and
-// the frame's pose; where the range is unknown, from the plane z = ground_z.
+// the frame's pose; where the range is unknown, from the plane z = ground_z. `predicted` (work frame x, y):
+// where confirmed moving tracks expect their movers, for splitting merged cars (blobs.split_length_m; none:
+// no split).
 std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays,
                                     const Rigid3d& cam_from_world, double ground_z, const BlobOptions& options,
-                                    std::int64_t frame, BlobStats* stats = nullptr);
+                                    std::int64_t frame, BlobStats* stats = nullptr, const std::vector<Eigen::Vector2d>* predicted = nullptr);
 
 // Faint changes that no blob holds (a dark car on a road nearly its grey: every pixel at z -2, under the
 // growth threshold): local maxima of a matched filter over the whole frame. Per pixel, the z of a square box

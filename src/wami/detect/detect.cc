@@ -155,7 +155,7 @@ nlohmann::ordered_json DetectReport::ToJson() const {
     nlohmann::ordered_json x = {{"frame", f.frame}, {"detections", f.detections}, {"vehicles", f.vehicles},
                                 {"dismounts", f.dismounts}, {"interpolated", f.interpolated}, {"guided", f.guided}, {"faint", f.faint}, {"candidates", f.candidates}, {"stationary", f.stationary}, {"structure_px", f.structure_px}, {"blobs", f.blobs.blobs},
                                 {"rejected_small", f.blobs.rejected_small}, {"rejected_large", f.blobs.rejected_large},
-                                {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"saturated", f.blobs.saturated},
+                                {"rejected_shape", f.blobs.rejected_shape}, {"suppressed", f.blobs.suppressed}, {"split", f.blobs.split}, {"saturated", f.blobs.saturated},
                                 {"gain", f.gain}, {"offset", f.offset}, {"normalised", f.normalised},
                                 {"seconds", f.seconds}, {"render_seconds", f.render_seconds}};
     if (f.model >= 0) x["model"] = f.model, x["view_azimuth_deg"] = f.view_azimuth_deg;
@@ -445,7 +445,10 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
           fr.structure_px = cv::countNonZero(shaft_px);
         }
       }
-      dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs);
+      std::vector<Eigen::Vector2d> predicted;  // where confirmed moving tracks expect their movers, in the work frame
+      if (options.track.enabled)
+        for (const TrackPrediction& p : confirm.Predictions(rec.time_s)) predicted.push_back((p.world - to_dataset).head<2>());
+      dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs, &predicted);
       range = view.range;
       if (options.track.guided_snr > 0 || options.blobs.faint_snr > 0) guided_z = change.z;
       if (options.learn && options.learn_exclude_z > 0) {

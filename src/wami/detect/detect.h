@@ -114,6 +114,7 @@ struct DetectOptions {
     v("blobs.max_dismount_length_m", blobs.max_dismount_length_m, "longest dismount blob, m");
     v("blobs.max_blobs", blobs.max_blobs, "blobs per frame beyond which the frame is flagged");
     v("blobs.occluder_step_m", blobs.occluder_step_m, "a blob within 2 px of model surface this much nearer the camera is at an occluding edge, m");
+    v("blobs.split_length_m", blobs.split_length_m, "a vehicle blob this long, cut in two along it, is two cars where a confirmed moving track expects one of them, m (0 = off)");
     v("blobs.faint_snr", blobs.faint_snr, "3d, tracked: a change no blob holds whose matched-filter SNR (|sum z| over a box, less its surroundings' mean, / sqrt(pixels)) reaches this is a faint candidate for a fast track (0 = off)");
     v("blobs.faint_side_m", blobs.faint_side_m, "... the box's side on the ground, m");
     v("track.enabled", track.enabled, "report only detections on confirmed moving tracks (false: every detection)");

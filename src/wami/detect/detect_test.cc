@@ -343,6 +343,47 @@ TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
   EXPECT_FALSE(search(cv::Mat(200, 200, CV_32F, cv::Scalar(0)), car, 6).has_value());
 }
 
+TEST(ExtractBlobs, SplitsTwoMergedCarsWhereATrackExpectsOne) {
+  // A nadir camera 900 m up, f = 2500 px: 0.36 m per pixel. Two dark cars 12 x 5 px (4.3 x 1.8 m) in a
+  // queue along image x, their blobs joined by a faint 3 px bridge (a shadow): one blob 27 px (9.7 m) long.
+  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
+  const RayGrid rays(cam);
+  Eigen::Matrix3d r;
+  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 900));
+  cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
+  z(cv::Rect(60, 100, 12, 5)).setTo(-8);
+  z(cv::Rect(75, 100, 12, 5)).setTo(-8);
+  z(cv::Rect(72, 101, 3, 3)).setTo(-4);
+  const auto ground = [&](double u, double v) { return Eigen::Vector2d((u - 99.5) * 0.36, -(v - 99.5) * 0.36); };
+  const Eigen::Vector2d front = ground(80.5, 102), back = ground(65.5, 102);
+  BlobOptions o;
+  const std::vector<Eigen::Vector2d> none, at_front = {front + Eigen::Vector2d(0.5, 0.3)}, at_middle = {ground(73, 102)};
+  // No track there, or one that expects the merged blob's middle: one blob.
+  ASSERT_EQ(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, o, 3, nullptr, &none).size(), 1u);
+  EXPECT_EQ(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, o, 3, nullptr, &at_middle).size(), 1u);
+  const Detection whole = ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, o, 3)[0];
+  EXPECT_GT(whole.length_m, o.split_length_m);
+  // A track expecting the front car: the two cars, each at its own centre.
+  BlobStats stats;
+  std::vector<Detection> cars = ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, o, 3, &stats, &at_front);
+  ASSERT_EQ(cars.size(), 2u);
+  EXPECT_EQ(stats.split, 1);
+  std::sort(cars.begin(), cars.end(), [](const Detection& a, const Detection& b) { return a.u < b.u; });
+  EXPECT_LT((cars[0].world.head<2>() - back).norm(), 0.5);
+  EXPECT_LT((cars[1].world.head<2>() - front).norm(), 0.5);
+  EXPECT_EQ(cars[1].cls, "vehicle");
+  EXPECT_LT(cars[1].length_m, 6);
+  EXPECT_LT(cars[1].score, whole.score);
+  // Off, or a blob shorter than split_length_m: not split.
+  BlobOptions off = o;
+  off.split_length_m = 0;
+  EXPECT_EQ(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, off, 3, nullptr, &at_front).size(), 1u);
+  BlobOptions longer = o;
+  longer.split_length_m = 12;
+  EXPECT_EQ(ExtractBlobs(z, cv::Mat(), rays, pose, 0.0, longer, 3, nullptr, &at_front).size(), 1u);
+}
+
 TEST(FaintDetections, FindAFaintCarThatNoBlobHoldsAndNothingOnAnEvenlyOffsetRoad) {
   // A nadir camera 900 m up, f = 2500 px: 0.36 m per pixel, so the 2 m box reaches 3 px either side (7 px).
   const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
@@ -791,6 +832,7 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.blobs.dismount_threshold = 2; }, "blobs.grow_threshold");  // below the pixels' |z|
   names([](DetectOptions& x) { x.model.guessed_spread_factor = 0.5; }, "model.guessed_spread_factor");
   names([](DetectOptions& x) { x.blobs.occluder_step_m = 0; }, "blobs.occluder_step_m");
+  names([](DetectOptions& x) { x.blobs.split_length_m = -1; }, "blobs.split_length_m");
   names([](DetectOptions& x) { x.blobs.faint_snr = 0.5; }, "blobs.faint_snr");
   names([](DetectOptions& x) { x.blobs.faint_side_m = 0; }, "blobs.faint_side_m");
   names([](DetectOptions& x) { x.track.faint_min_speed_mps = -1; }, "faint_min_speed_mps");
