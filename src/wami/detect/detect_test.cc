@@ -292,13 +292,23 @@ TEST(Detect, BlobsAreSizedAndClassedFromTheGroundSampleDistance) {
   for (const Detection& x : ExtractBlobs(z, roofed, rays, pose, 0.0, o, 7)) EXPECT_FALSE(x.at_occluder);
 }
 
+// A nadir camera altitude_m above the plane z = 0, f = 2500 px, 200 x 200 px: image x east, image y south.
+struct NadirView {
+  explicit NadirView(double altitude_m) : pose(Down(), -Down() * Eigen::Vector3d(0, 0, altitude_m)) {}
+  static Eigen::Matrix3d Down() {
+    Eigen::Matrix3d r;
+    r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+    return r;
+  }
+  Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
+  RayGrid rays{cam};
+  Rigid3d pose;
+};
+
 TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
-  // A nadir camera 1000 m up, f = 2500 px: 0.4 m per pixel, image x east, image y south.
-  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
-  const RayGrid rays(cam);
-  Eigen::Matrix3d r;
-  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
-  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 1000));
+  const NadirView view(1000);  // 0.4 m per pixel
+  const RayGrid& rays = view.rays;
+  const Rigid3d& pose = view.pose;
   // A dark car 4.4 x 1.6 m (11 x 4 px) heading east, every pixel at z = -2: under the blobs' growth
   // threshold (3), so no blob; its centre pixel (65, 101.5) is at (-13.8, -0.8) on the ground.
   cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
@@ -344,13 +354,11 @@ TEST(GuidedDetection, FindsAFaintCarWhereItsTrackExpectsIt) {
 }
 
 TEST(ExtractBlobs, SplitsTwoMergedCarsWhereATrackExpectsOne) {
-  // A nadir camera 900 m up, f = 2500 px: 0.36 m per pixel. Two dark cars 12 x 5 px (4.3 x 1.8 m) in a
-  // queue along image x, their blobs joined by a faint 3 px bridge (a shadow): one blob 27 px (9.7 m) long.
-  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
-  const RayGrid rays(cam);
-  Eigen::Matrix3d r;
-  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
-  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 900));
+  // 0.36 m per pixel. Two dark cars 12 x 5 px (4.3 x 1.8 m) in a queue along image x, their blobs joined by
+  // a faint 3 px bridge (a shadow): one blob 27 px (9.7 m) long.
+  const NadirView view(900);
+  const RayGrid& rays = view.rays;
+  const Rigid3d& pose = view.pose;
   cv::Mat z(200, 200, CV_32F, cv::Scalar(0));
   z(cv::Rect(60, 100, 12, 5)).setTo(-8);
   z(cv::Rect(75, 100, 12, 5)).setTo(-8);
@@ -385,12 +393,9 @@ TEST(ExtractBlobs, SplitsTwoMergedCarsWhereATrackExpectsOne) {
 }
 
 TEST(FaintDetections, FindAFaintCarThatNoBlobHoldsAndNothingOnAnEvenlyOffsetRoad) {
-  // A nadir camera 900 m up, f = 2500 px: 0.36 m per pixel, so the 2 m box reaches 3 px either side (7 px).
-  const Camera cam = Camera::Pinhole(200, 200, 2500, 99.5, 99.5);
-  const RayGrid rays(cam);
-  Eigen::Matrix3d r;
-  r << 1, 0, 0, 0, -1, 0, 0, 0, -1;
-  const Rigid3d pose(r, -r * Eigen::Vector3d(0, 0, 900));
+  const NadirView view(900);  // 0.36 m per pixel, so the 2 m box reaches 3 px either side (7 px)
+  const RayGrid& rays = view.rays;
+  const Rigid3d& pose = view.pose;
   // A dark car 4.3 x 1.8 m (12 x 5 px), every pixel at z = -2 (no blob), on a road whose every pixel is
   // at z = -1.2 against the model (a region's shared offset, not a change: without the wide box's mean taken
   // off, the whole road would sum to an SNR of 8.4).
