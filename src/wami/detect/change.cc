@@ -99,17 +99,17 @@ constexpr double kSplitMinSeparationM = 3.5;
 constexpr double kSplitReachM = 3.0;
 
 // Two cars whose blobs merged (a queue, a car passing a stopped one): the blob's pixels (label k within
-// `box`, |z| over grow) projected on its major axis and cut where the two parts' energy-weighted spread along
+// `box`, |z| over grow) projected on its major axis (of the pixels' second moments cuu, cvv, cuv, whose
+// larger eigenvalue is l1) and cut where the two parts' energy-weighted spread along
 // it is least. Both parts, placed and sized as ExtractBlobs does, each scored by its own energy (and at
 // least blobs.threshold), when a confirmed moving track expects one of them (`predicted`, work frame); none
 // when none is expected or the cut fails the bounds above. (Keeping only the expected part lost the other
 // car, often a mover whose track is not yet confirmed: seed 7's truth mesh 30 -> 51 false alarms.)
 std::vector<Detection> SplitAlongLength(const cv::Mat& z, const cv::Mat& labels, int k, const cv::Rect& box, float grow,
-                                        const Eigen::Vector2d& mean_px, double cuu, double cvv, double cuv, const Detection& whole,
+                                        const Eigen::Vector2d& mean_px, double cuu, double cvv, double cuv, double l1, const Detection& whole,
                                         const BlobOptions& o, const RayGrid& rays, const Rigid3d& cam_from_world, double range_m,
                                         double ground_z, double gsd, double tilt, double stretch,
                                         const std::vector<Eigen::Vector2d>& predicted) {
-  const double tr = cuu + cvv, l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - (cuu * cvv - cuv * cuv)));
   const Eigen::Vector2d axis = std::abs(cuv) > 1e-12 ? Eigen::Vector2d(l1 - cvv, cuv).normalized()
                                                      : (cuu >= cvv ? Eigen::Vector2d(1, 0) : Eigen::Vector2d(0, 1));
   struct Px {
@@ -494,7 +494,7 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
     }
     if (o.split_length_m > 0 && predicted && !predicted->empty() && d.cls == "vehicle" && d.length_m >= o.split_length_m) {
       const std::vector<Detection> parts = SplitAlongLength(z, labels, k, {a.cmin, a.rmin, a.cmax - a.cmin + 1, a.rmax - a.rmin + 1}, tg,
-                                                            {mu, mv}, cuu, cvv, cuv, d, o, rays, cam_from_world,
+                                                            {mu, mv}, cuu, cvv, cuv, l1, d, o, rays, cam_from_world,
                                                             a.range_n > 0 ? a.range_sum / a.range_n : std::numeric_limits<double>::quiet_NaN(),
                                                             ground_z, gsd, tilt, stretch, *predicted);
       if (!parts.empty()) {
@@ -536,7 +536,6 @@ std::vector<Detection> FaintDetections(const cv::Mat& z, const cv::Mat& range, c
   // the pixel's block (about 8x the box's side), where at least a quarter of it is predicted.
   const int cell = half + 1, wide_cells = 2 * int(std::lround(4.0 * side / cell)) + 1;
   if (side < 3 || wide_cells * cell >= std::min(z.cols, z.rows)) return out;  // finer than 3 px, or the frame too small
-  // z clamped (unpredicted: 0), and where a box would hold an unpredicted pixel.
   // On the calling thread's task arena: the clamped z and the predicted pixels; then the box's sums, where a box
   // holds an unpredicted pixel, and the surroundings' means side by side; then the SNR by bands of rows.
   cv::Mat clamped(z.size(), CV_32F), predicted(z.size(), CV_32F), unpredicted, sum, wide_mean;

@@ -423,7 +423,8 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     }
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<Detection> dets;
-    cv::Mat range, changed, shaft_px, guided_z;
+    cv::Mat range, changed, shaft_px, search_z;  // search_z: the change image for the faint and guided searches
+    std::vector<TrackPrediction> predictions;  // 3d, tracked: where confirmed moving tracks expect their movers now
     if (three_d) {
       const RenderedView view = RenderPerspective(*model->scene, model->surface(), rays, pose, {true, false, true}, arena);
       fr.render_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -445,12 +446,12 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
           fr.structure_px = cv::countNonZero(shaft_px);
         }
       }
-      std::vector<Eigen::Vector2d> predicted;  // where confirmed moving tracks expect their movers, in the work frame
-      if (options.track.enabled)
-        for (const TrackPrediction& p : confirm.Predictions(rec.time_s)) predicted.push_back((p.world - to_dataset).head<2>());
+      if (options.track.enabled) predictions = confirm.Predictions(rec.time_s);
+      std::vector<Eigen::Vector2d> predicted;  // the same in the work frame, for splitting merged cars
+      for (const TrackPrediction& p : predictions) predicted.push_back((p.world - to_dataset).head<2>());
       dets = ExtractBlobs(change.z, view.range, rays, pose, ground_z, blob_options, rec.id, &fr.blobs, &predicted);
       range = view.range;
-      if (options.track.guided_snr > 0 || options.blobs.faint_snr > 0) guided_z = change.z;
+      if (options.track.guided_snr > 0 || options.blobs.faint_snr > 0) search_z = change.z;
       if (options.learn && options.learn_exclude_z > 0) {
         // Movers (and whatever else changed) stay out of the background; NaN compares false: learned.
         const cv::Mat abs_z = cv::abs(change.z);
@@ -483,23 +484,23 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
       d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z(), d.weak = d.score < options.blobs.ThresholdFor(d.cls);
     std::erase_if(dets, [&](const Detection& d) { return d.score < weak_factor * options.blobs.ThresholdFor(d.cls); });
     // Changes no blob holds: faint candidates for a fast track (weak: never reported without one).
-    if (three_d && !guided_z.empty() && options.track.enabled && options.blobs.faint_snr > 0) {
+    if (three_d && !search_z.empty() && options.track.enabled && options.blobs.faint_snr > 0) {
       std::vector<Detection> blobs_here = dets;  // the work frame, as the z image's rays
       for (Detection& d : blobs_here) d.world -= to_dataset;
       std::vector<Detection> faint;
-      arena.execute([&] { faint = FaintDetections(guided_z, range, rays, pose, ground_z, options.blobs, blobs_here, rec.id); });
+      arena.execute([&] { faint = FaintDetections(search_z, range, rays, pose, ground_z, options.blobs, blobs_here, rec.id); });
       for (Detection& d : faint) {
         d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z();
         dets.push_back(d);
       }
     }
     // A confirmed track that no candidate continues: its faint mover, searched where it is expected.
-    if (three_d && !guided_z.empty() && options.track.enabled && options.track.guided_snr > 0) {
-      for (const TrackPrediction& p : confirm.Predictions(rec.time_s)) {
+    if (three_d && !search_z.empty() && options.track.enabled && options.track.guided_snr > 0) {
+      for (const TrackPrediction& p : predictions) {
         if (std::any_of(dets.begin(), dets.end(), [&](const Detection& d) { return (d.world - p.world).head<2>().norm() <= p.gate_m; })) continue;
         const bool vehicle = p.cls == "vehicle";
         const Eigen::Vector2d heading = p.velocity.norm() > 1e-6 ? Eigen::Vector2d(p.velocity.normalized()) : Eigen::Vector2d(1, 0);
-        std::optional<Detection> g = GuidedDetection(guided_z, range, rays, pose, ground_z, p.world - to_dataset, heading,
+        std::optional<Detection> g = GuidedDetection(search_z, range, rays, pose, ground_z, p.world - to_dataset, heading,
                                                      vehicle ? kGuidedVehicleLengthM : kGuidedDismountSizeM,
                                                      vehicle ? kGuidedVehicleWidthM : kGuidedDismountSizeM, std::min(p.gate_m, options.track.guided_radius_m),
                                                      options.track.guided_snr, vehicle ? options.blobs.grow_threshold : kEveryPixel, rec.id);

@@ -266,15 +266,17 @@ bool MoverTracker::EndsPullingAway(const State& s) const {
   // On the stream's last frame a stopped mover that has just moved off has no later frame on which its
   // window of positions would pass the moving test again (seed 7's mover 14, 0.6-2.6 m/s on the last
   // three frames): its latest recent_hits positions advancing at end_standing_mps or more are enough.
-  const std::size_t k = std::size_t(options_.recent_hits);
-  if (!ending_ || options_.end_standing_mps <= 0 || k == 0 || s.hits.size() <= k) return false;
-  return TheilSen(s.hits, Latest(s.hits.size() - k, s.hits.size())).norm() >= options_.end_standing_mps;
+  if (!ending_ || options_.end_standing_mps <= 0 || options_.recent_hits == 0 || int(s.hits.size()) <= options_.recent_hits) return false;
+  return RecentSpeed(s) >= options_.end_standing_mps;
+}
+
+double MoverTracker::RecentSpeed(const State& s) const {
+  const std::size_t k = std::min<std::size_t>(s.hits.size(), std::size_t(options_.recent_hits));
+  return TheilSen(s.hits, Latest(s.hits.size() - k, s.hits.size())).norm();
 }
 
 bool MoverTracker::RecentlyMoving(const State& s) const {
-  if (options_.recent_hits == 0) return true;
-  const std::size_t k = std::min<std::size_t>(s.hits.size(), std::size_t(options_.recent_hits));
-  return TheilSen(s.hits, Latest(s.hits.size() - k, s.hits.size())).norm() >= options_.min_speed_mps;
+  return options_.recent_hits == 0 || RecentSpeed(s) >= options_.min_speed_mps;
 }
 
 bool MoverTracker::Clipped(const State& s) const {

@@ -227,6 +227,7 @@ class MoverTracker {
   // than by the straight line of residual line_residual2 (m^2) and Theil-Sen `velocity`.
   bool Spots(const State& s, const Eigen::Vector2d& velocity, std::vector<std::size_t> along, double line_residual2) const;
   bool EndsPullingAway(const State& s) const;  // the stream's last frame: a confirmed track that stood moves off
+  double RecentSpeed(const State& s) const;   // m/s, Theil-Sen over its latest recent_hits positions (recent_hits > 0)
   bool RecentlyMoving(const State& s) const;  // recent_hits: its latest positions still advance
   // weak_confirm_hits: a weak-born track's latest detections, on consecutive frames up to Push `push`, make a run
   // long enough to confirm it (a car's at weak_min_speed_mps or more, most of them clear of occluding edges).
