@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -520,11 +521,13 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
 }
 
 std::vector<Detection> FaintDetections(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
-                                       double ground_z, const BlobOptions& o, const std::vector<Detection>& blobs,
-                                       std::int64_t frame) {
+                                       double ground_z, const BlobOptions& o, const std::vector<Detection>& all_blobs,
+                                       std::int64_t frame, double veto_score) {
   WAMI_CHECK(z.type() == CV_32F && (range.empty() || range.size() == z.size()));
   std::vector<Detection> out;
   if (o.faint_snr <= 0 || z.empty()) return out;
+  std::vector<Detection> blobs;  // those that may hold a car
+  std::copy_if(all_blobs.begin(), all_blobs.end(), std::back_inserter(blobs), [&](const Detection& d) { return d.score >= veto_score; });
   Detection centre;
   centre.u = 0.5 * z.cols, centre.v = 0.5 * z.rows;
   const auto centre_ray = PlaceOnRay(rays, cam_from_world, range.empty() ? std::numeric_limits<double>::quiet_NaN() : double(range.at<float>(z.rows / 2, z.cols / 2)),

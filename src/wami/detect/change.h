@@ -93,12 +93,13 @@ std::vector<Detection> ExtractBlobs(const cv::Mat& z, const cv::Mat& range, cons
 // blocks of half the box's side: a region's shared offset, such as a road the model holds a little
 // brighter), over the square root of its pixels; |that| of o.faint_snr or more, and the largest within a
 // box 2 px wider. Boxes that leave the image or hold an unpredicted pixel are not considered, nor a maximum
-// within o.suppress_radius_m of a blob in `blobs` (world) or of a stronger maximum. Each is a weak vehicle detection marked faint, its score the SNR, placed as ExtractBlobs
-// places a blob (world, eye, ground_z), its area the box's. Empty when o.faint_snr is 0. Runs on the calling
-// thread's task arena.
+// within o.suppress_radius_m of a blob in `blobs` (world) scoring veto_score or more (a weaker one, such as
+// a dismount's blob below a car track's weak floor, holds no car), or of a stronger maximum. Each is a weak
+// vehicle detection marked faint, its score the SNR, placed as ExtractBlobs places a blob (world, eye,
+// ground_z), its area the box's. Empty when o.faint_snr is 0. Runs on the calling thread's task arena.
 std::vector<Detection> FaintDetections(const cv::Mat& z, const cv::Mat& range, const RayGrid& rays, const Rigid3d& cam_from_world,
                                        double ground_z, const BlobOptions& o, const std::vector<Detection>& blobs,
-                                       std::int64_t frame);
+                                       std::int64_t frame, double veto_score = 0);
 
 // A faint mover where a track predicts one: the placement within radius_m of `predicted` (world) of a
 // footprint length_m x width_m along `heading` (unit world x, y) that maximises |sum z| over its pixels.

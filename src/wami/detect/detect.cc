@@ -487,8 +487,10 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     if (three_d && !search_z.empty() && options.track.enabled && options.blobs.faint_snr > 0) {
       std::vector<Detection> blobs_here = dets;  // the work frame, as the z image's rays
       for (Detection& d : blobs_here) d.world -= to_dataset;
+      // Only a blob a car's track could take holds a car (a lower dismount threshold's blob may be weaker).
+      const double car_floor = weak_factor * options.blobs.ThresholdFor("vehicle");
       std::vector<Detection> faint;
-      arena.execute([&] { faint = FaintDetections(search_z, range, rays, pose, ground_z, options.blobs, blobs_here, rec.id); });
+      arena.execute([&] { faint = FaintDetections(search_z, range, rays, pose, ground_z, options.blobs, blobs_here, rec.id, car_floor); });
       for (Detection& d : faint) {
         d.world += to_dataset, d.eye += to_dataset, d.ground_z += to_dataset.z();
         dets.push_back(d);
@@ -497,7 +499,11 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
     // A confirmed track that no candidate continues: its faint mover, searched where it is expected.
     if (three_d && !search_z.empty() && options.track.enabled && options.track.guided_snr > 0) {
       for (const TrackPrediction& p : predictions) {
-        if (std::any_of(dets.begin(), dets.end(), [&](const Detection& d) { return (d.world - p.world).head<2>().norm() <= p.gate_m; })) continue;
+        const double floor = weak_factor * options.blobs.ThresholdFor(p.cls);  // below it the track cannot take a blob (MoverTracker)
+        if (std::any_of(dets.begin(), dets.end(), [&](const Detection& d) {
+              return (d.faint || d.score >= floor) && (d.world - p.world).head<2>().norm() <= p.gate_m;
+            }))
+          continue;
         const bool vehicle = p.cls == "vehicle";
         const Eigen::Vector2d heading = p.velocity.norm() > 1e-6 ? Eigen::Vector2d(p.velocity.normalized()) : Eigen::Vector2d(1, 0);
         std::optional<Detection> g = GuidedDetection(search_z, range, rays, pose, ground_z, p.world - to_dataset, heading,

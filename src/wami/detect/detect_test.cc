@@ -432,6 +432,10 @@ TEST(FaintDetections, FindAFaintCarThatNoBlobHoldsAndNothingOnAnEvenlyOffsetRoad
   Detection blob = d;
   blob.world += Eigen::Vector3d(1.5, 0, 0);  // the car's own blob, or its shadow's
   EXPECT_TRUE(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3).empty());
+  // A blob weaker than a car's track could take (a dismount's, under a lower dismount threshold) holds no car.
+  blob.score = 6;
+  EXPECT_EQ(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3, 10.0).size(), 1u);
+  EXPECT_TRUE(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3, 6.0).empty());
   blob.world += Eigen::Vector3d(5, 0, 0);  // 6.5 m away: another target
   EXPECT_EQ(FaintDetections(z, cv::Mat(), rays, pose, 0.0, o, {blob}, 3).size(), 1u);
   cv::Mat hidden = z.clone();
