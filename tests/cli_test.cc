@@ -14,6 +14,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "wami/core/file_util.h"
 #include "wami/core/testing.h"
 #include "wami/io/cameras_io.h"
 #include "wami/io/las.h"
@@ -660,6 +661,24 @@ TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
   EXPECT_NEAR(scored["model_frame_offset_m"][1].get<double>(), 9.0, 0.3);
   EXPECT_LT(scored["horizontal_rms_m"].get<double>(), 0.3);
   EXPECT_LT(scored["vertical_rms_m"].get<double>(), 0.1);
+  EXPECT_FALSE(scored.contains("vs_calibrated_frame"));
+  // With cameras in the same drifted frame (the true ones at an origin moved by the offset) and their truth,
+  // the registration is scored against where those cameras' images put things too.
+  auto moved = nlohmann::json::parse(wami::ReadFileText(sim / "truth/truth.json"));
+  for (int k = 0; k < 3; ++k) moved["origin"][k] = moved["origin"][k].get<double>() + std::array<double, 3>{14.0, -9.0, 3.0}[k];
+  wami::WriteFileAtomic(out / "moved_cameras.json", moved.dump());
+  r = Wami("evaluate --model " + (out / "model.ply").string() + " --transform " + (out / "g/transform.json").string() + " --truth-dsm " +
+           (sim / "truth/dsm.tif").string() + " --cameras " + (out / "moved_cameras.json").string() + " --truth-cameras " +
+           (sim / "truth/truth.json").string() + " --out " + (out / "e2").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto framed = nlohmann::json::parse(r.out)["georegistration"]["vs_calibrated_frame"];
+  ASSERT_TRUE(framed.is_object()) << r.out;
+  EXPECT_NEAR(framed["frame_offset_m"][0].get<double>(), -14.0, 0.05) << framed.dump(1);
+  EXPECT_NEAR(framed["frame_offset_m"][1].get<double>(), 9.0, 0.05);
+  EXPECT_NEAR(framed["frame_offset_m"][2].get<double>(), -3.0, 0.05);
+  EXPECT_LT(framed["horizontal_rms_m"].get<double>(), 0.3);
+  EXPECT_LT(framed["vertical_rms_m"].get<double>(), 0.1);
+  EXPECT_LT(framed["model_vs_frame_horizontal_rms_m"].get<double>(), 0.3);
   r = Wami("evaluate --model " + (out / "model.ply").string() + " --truth-dsm " + (sim / "truth/dsm.tif").string() + " --out " +
            (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);

@@ -10,6 +10,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/statistics.h"
+#include "wami/io/ply.h"
 #include "wami/sensor/geodesy.h"
 
 namespace wami {
@@ -211,14 +212,22 @@ nlohmann::ordered_json CameraAccuracy::ToJson() const {
   j["frames"] = frames;
   j["centre_error_m"] = centre_error_m.ToJson();
   j["centre_error_after_similarity_m"] = centre_error_aligned_m.ToJson();
+  auto matrix = [](const Sim3d& t) {
+    const Eigen::Matrix4d m = t.ToMatrix4();
+    nlohmann::ordered_json rows = nlohmann::ordered_json::array();
+    for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+    return rows;
+  };
   j["estimated_frame_vs_true"] = {{"rotation_deg", RotationAngle(true_from_estimated.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
                                   {"scale", true_from_estimated.scale},
-                                  {"note", "the camera centres' best similarity (true = s R estimated + t)"}};
+                                  {"matrix", matrix(true_from_estimated)},
+                                  {"note", "the camera centres' best similarity (true = s R estimated + t; matrix: CRS units)"}};
   // The scene the cameras imply: a focal length short by e images a scene e larger about the stare point.
   j["estimated_frame_vs_true_images"] = {
       {"rotation_deg", RotationAngle(true_from_estimated_images.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
       {"scale", true_from_estimated_images.scale},
-      {"note", "the 7-DOF alignment that best explains the images (the relative registration's)"}};
+      {"matrix", matrix(true_from_estimated_images)},
+      {"note", "the 7-DOF alignment that best explains the images (the relative registration's); matrix: true = M estimated, CRS units"}};
   j["attitude_error_deg"] = attitude_error_deg.ToJson();
   j["relative_registration_px"] = relative_registration_px.ToJson();
   j["relative_registration_px"]["note"] =
@@ -291,6 +300,21 @@ nlohmann::ordered_json GpsAgreement::ToJson() const {
   j["per_frame"] = pf;
   j["note"] = "camera centres against the dataset's GPS fixes, matched by frame id";
   return j;
+}
+
+std::vector<Eigen::Vector3d> TruthSurfacePoints(const std::filesystem::path& truth_cameras) {
+  std::vector<Eigen::Vector3d> points;
+  const std::filesystem::path truth_mesh = truth_cameras.parent_path() / "mesh.ply";
+  if (!std::filesystem::exists(truth_mesh)) return points;
+  const TriangleMesh m = ReadPlyMesh(truth_mesh);
+  for (std::size_t i = 0; i < m.vertices.size(); i += std::max<std::size_t>(1, m.vertices.size() / 3000)) points.push_back(m.vertices[i]);
+  return points;
+}
+
+Sim3d TrueFromCalibratedFrame(const std::filesystem::path& cameras, const std::filesystem::path& truth_cameras) {
+  const std::vector<Eigen::Vector3d> points = TruthSurfacePoints(truth_cameras);
+  if (points.empty()) throw Error(fmt::format("{}: no truth mesh beside it (mesh.ply) for the points the images are compared on", truth_cameras.string()));
+  return EvaluateCameras(ReadCameraSet(cameras), ReadCameraSet(truth_cameras), points).true_from_estimated_images;
 }
 
 }  // namespace wami

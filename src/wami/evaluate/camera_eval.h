@@ -4,8 +4,9 @@
 // true one, from the camera centres) against their projection through the true cameras, in pixels.
 #pragma once
 
-#include <nlohmann/json.hpp>
+#include <filesystem>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <vector>
 
@@ -49,6 +50,16 @@ CameraAccuracy EvaluateCameras(const CameraSet& estimated, const CameraSet& trut
                                const std::optional<Eigen::Matrix3d>& estimated_mount = std::nullopt,
                                const std::optional<Eigen::Matrix3d>& true_mount = std::nullopt,
                                const std::map<std::int64_t, Eigen::Matrix3d>& world_from_body_ins = {});
+
+// Points on the true surface for EvaluateCameras: every n-th vertex (about 3000) of the truth mesh beside
+// a simulator truth file (truth/mesh.ply next to truth/truth.json); empty where there is none.
+std::vector<Eigen::Vector3d> TruthSurfacePoints(const std::filesystem::path& truth_cameras);
+
+// The frame the calibrated imagery puts everything in, against the true one: the 7-DOF alignment
+// (true <- estimated, CRS units) that best explains the images, as EvaluateCameras finds it. A model made
+// from those cameras lies in this frame up to its own errors, so this is what a georegistration of it
+// (and of the cameras with it) should recover.
+Sim3d TrueFromCalibratedFrame(const std::filesystem::path& cameras, const std::filesystem::path& truth_cameras);
 
 // Camera centres against the dataset's GPS fixes (real collections have no truth; the GPS is what a
 // calibration must stay consistent with, to within its noise). Frames matched by id; GPS projected into

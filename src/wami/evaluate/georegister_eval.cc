@@ -11,7 +11,7 @@ namespace wami {
 
 nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options, const std::filesystem::path& model_mesh,
                                                const Sim3d& estimate, const std::filesystem::path& truth_dsm,
-                                               const std::optional<OrthoShift>& ortho, int threads) {
+                                               const std::optional<OrthoShift>& ortho, int threads, const std::optional<Sim3d>& true_from_frame) {
   GeoregisterOptions o = options;
   o.bootstrap = 0;
   const TriangleMesh mesh = ReadMesh(model_mesh);
@@ -32,10 +32,28 @@ nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options
       {"vertical_rms_m", d.vertical_rms_m * mpu},
       {"rotation_deg", d.rotation_deg},
       {"scale_error", d.scale_error}};
-  if (ortho) {
+  // The ortho's shift at its pivot, at the model's mean height, against a truth's.
+  auto ortho_error = [&](const Sim3d& truth) {
     const Eigen::Vector3d p(ortho->pivot.x(), ortho->pivot.y(), c.z());
-    const Eigen::Vector2d truth2d = ((fit.report.ref_from_model * p - p) * mpu).head<2>();
-    j["ortho_shift_error_m"] = (ortho->translation_m - truth2d).norm();
+    return (ortho->translation_m - ((truth * p - p) * mpu).head<2>()).norm();
+  };
+  if (ortho) j["ortho_shift_error_m"] = ortho_error(fit.report.ref_from_model);
+  if (true_from_frame) {
+    const TransformDifference f = CompareTransforms(estimate, *true_from_frame, check);
+    const Eigen::Vector3d frame_datum = (*true_from_frame * c - c) * mpu;
+    nlohmann::ordered_json v = {
+        {"truth", "the calibrated cameras' alignment to the true ones that best explains the images"},
+        {"frame_offset_m", {frame_datum.x(), frame_datum.y(), frame_datum.z()}},
+        {"frame_rotation_deg", RotationAngle(true_from_frame->rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI},
+        {"frame_scale", true_from_frame->scale},
+        {"horizontal_rms_m", f.horizontal_rms_m * mpu},
+        {"vertical_rms_m", f.vertical_rms_m * mpu},
+        {"rotation_deg", f.rotation_deg},
+        {"scale_error", f.scale_error}};
+    if (ortho) v["ortho_shift_error_m"] = ortho_error(*true_from_frame);
+    // How far the model's shape sits from where its cameras put it: the two truths compared.
+    v["model_vs_frame_horizontal_rms_m"] = CompareTransforms(fit.report.ref_from_model, *true_from_frame, check).horizontal_rms_m * mpu;
+    j["vs_calibrated_frame"] = v;
   }
   return j;
 }

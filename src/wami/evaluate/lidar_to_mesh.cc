@@ -421,13 +421,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       }
       return std::nullopt;
     };
-    // Points on the true surface: the truth mesh's vertices beside the truth file (every n-th, ~3000).
-    std::vector<Eigen::Vector3d> points;
-    const std::filesystem::path truth_mesh = req.truth_cameras.parent_path() / "mesh.ply";
-    if (std::filesystem::exists(truth_mesh)) {
-      const TriangleMesh m = ReadPlyMesh(truth_mesh);
-      for (std::size_t i = 0; i < m.vertices.size(); i += std::max<std::size_t>(1, m.vertices.size() / 3000)) points.push_back(m.vertices[i]);
-    }
+    const std::vector<Eigen::Vector3d> points = TruthSurfacePoints(req.truth_cameras);
     // With the dataset, the INS record of each frame (for the mount relative to the INS).
     std::map<std::int64_t, Eigen::Matrix3d> ins;
     if (dataset) {
@@ -473,8 +467,10 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   }
   if (georegistration) {
     j["georegistration"] = ScorePair(req.model, req.truth_dsm, [&] {
+      std::optional<Sim3d> true_from_frame;  // with the cameras the model was made from and their truth
+      if (camera_pair) true_from_frame = TrueFromCalibratedFrame(req.cameras, req.truth_cameras);
       return EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm, std::nullopt,
-                                     req.threads);
+                                     req.threads, true_from_frame);
     });
     j["inputs"]["model"] = req.model.string();
     const auto& g = j["georegistration"];

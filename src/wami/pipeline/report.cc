@@ -366,6 +366,16 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                    v["horizontal_rms_m"].get<double>(), v["vertical_rms_m"].get<double>(),
                                                    v["rotation_deg"].get<double>(), v["scale_error"].get<double>(),
                                                    v.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", v["ortho_shift_error_m"].get<double>()) : std::string()));
+      if (v.contains("vs_calibrated_frame")) {
+        const auto& f = v["vs_calibrated_frame"];
+        h << Row("registration vs the calibrated frame",
+                 fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}{} (truth: where the cameras put things, "
+                             "the alignment that best explains their images; the model's shape lies {:.2f} m from it)",
+                             f["horizontal_rms_m"].get<double>(), f["vertical_rms_m"].get<double>(), f["rotation_deg"].get<double>(),
+                             f["scale_error"].get<double>(),
+                             f.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", f["ortho_shift_error_m"].get<double>()) : std::string(),
+                             f["model_vs_frame_horizontal_rms_m"].get<double>()));
+      }
     }
     h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json, grid_reference.tif (altitude, std, residual)");
     h << "</table>\n";

@@ -17,6 +17,7 @@
 #include "wami/evaluate/reconstruction_eval.h"
 #include "wami/evaluate/texture_eval.h"
 #include "wami/evaluate/detection_eval.h"
+#include "wami/evaluate/camera_eval.h"
 #include "wami/evaluate/georegister_eval.h"
 #include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/detect/detect.h"
@@ -488,8 +489,11 @@ RunReport RunPipeline(const RunOptions& options) {
                              ortho = OrthoShift{{g["translation_m"][0].get<double>(), g["translation_m"][1].get<double>()},
                                                 {g["pivot"][0].get<double>(), g["pivot"][1].get<double>(), 0.0}};
                            }
+                           std::optional<Sim3d> true_from_frame;  // where the calibrated imagery puts things
+                           if (fs::exists(*sim_dir / "truth" / "mesh.ply"))
+                             true_from_frame = TrueFromCalibratedFrame(out / "calibrate" / "cameras.json", *sim_dir / "truth" / "truth.json");
                            summary["vs_truth"] = EvaluateGeoregistration(go, req.model, SimilarityFromJson(summary["georegister_3d"]["transform"]),
-                                                                         *sim_dir / "truth" / "dsm.tif", ortho, req.threads);
+                                                                         *sim_dir / "truth" / "dsm.tif", ortho, req.threads, true_from_frame);
                          }
                          WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
                          return summary;

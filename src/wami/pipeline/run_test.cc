@@ -54,6 +54,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_EQ(Stage(first, "georegister").status, "done");
   EXPECT_TRUE(fs::exists(dir / "georegister/transform.json"));
   EXPECT_TRUE(Stage(first, "georegister").summary["vs_truth"].contains("horizontal_rms_m"));
+  EXPECT_TRUE(Stage(first, "georegister").summary["vs_truth"]["vs_calibrated_frame"].contains("horizontal_rms_m"));
   EXPECT_EQ(Stage(first, "evaluate").status, "done");
   EXPECT_TRUE(Stage(first, "evaluate").summary["mesh_registered"].get<bool>());
   EXPECT_GT(Stage(first, "evaluate").summary["lidar_to_mesh"]["evaluated"].get<int>(), 100);
