@@ -7,8 +7,9 @@
 // similarities are planted on the model (up to 30 m, 2 deg, 0.5 % scale, tilts of a few hundredths of a
 // degree) and the registration must undo them.
 //   --truth-cameras T --cameras C: the simulator's truth.json and the calibrated cameras the model was
-//       reconstructed with; the model's frame error (calibrated camera centres onto the true ones) is
-//       part of the truth.
+//       reconstructed with; the model's frame error is part of the truth: the alignment of the calibrated
+//       cameras to the true ones that best explains their images (TrueFromCalibratedFrame; before
+//       2026-12-25 the camera centres' similarity, still printed, which carries the GPS prior's errors).
 //   --truth-surface DSM: the truth is instead the model's best fit to that dense true surface, which also
 //       takes in the model's own low-order distortions (tilt, scale) that no registration can see past.
 //   --split: MODEL is also the source of the reference (REFERENCE ignored): a random 20 % thinned to one
@@ -34,6 +35,7 @@
 #include "wami/core/error.h"
 #include "wami/core/random.h"
 #include "wami/core/statistics.h"
+#include "wami/evaluate/camera_eval.h"
 #include "wami/georegister/georegister.h"
 #include "wami/georegister/test_town.h"
 #include "wami/io/cameras_io.h"
@@ -209,6 +211,11 @@ int main(int argc, char** argv) {
       const Eigen::Vector3d sh = (true_from_model * mc - mc) * mpu;
       fmt::print("({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f}\n", sh.x(), sh.y(), sh.z(),
                  RotationAngle(true_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI, true_from_model.scale);
+      true_from_model = TrueFromCalibratedFrame(cams, truth_cams);
+      const Eigen::Vector3d si = (true_from_model * mc - mc) * mpu;
+      fmt::print("model frame vs truth (the images, the truth used): shift at the model centre ({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg, scale {:.6f}\n",
+                 si.x(), si.y(), si.z(), RotationAngle(true_from_model.rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI,
+                 true_from_model.scale);
     }
     if (!truth_surface.empty()) {
       // The truth is the similarity that best fits the model to the true surface (a dense, noiseless,
@@ -225,7 +232,7 @@ int main(int argc, char** argv) {
         std::vector<Eigen::Vector3d> check;
         for (std::size_t i = 0; i < model.size(); i += std::max<std::size_t>(1, model.size() / 5000)) check.push_back(model.xyz[i]);
         const TransformDifference d = CompareTransforms(fit.report.ref_from_model, true_from_model, check);
-        fmt::print("  vs the camera-centre estimate: {:.3f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}\n",
+        fmt::print("  vs the images' frame: {:.3f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}\n",
                    d.horizontal_rms_m * mpu, d.vertical_rms_m * mpu, d.rotation_deg, d.scale_error);
       }
       true_from_model = fit.report.ref_from_model;
