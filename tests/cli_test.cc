@@ -378,6 +378,27 @@ TEST(CliDetect, WritesGeoJsonCsvAndOverlaysAndRefusesBadInput) {
     EXPECT_NEAR(lon, -83.0, 0.1);
     for (const char* k : {"frame", "u", "v", "score", "class", "track"}) EXPECT_TRUE(f["properties"].contains(k)) << k;
   }
+  // Positions at the targets' centres: the same detections placed where their rays meet the model instead
+  // lie the centre height lower and further from the camera.
+  {
+    TempDir centred, on_ground;
+    const std::string every = " --track.enabled false --blobs.threshold 4 --overlay_every 0";  // every blob: some to compare
+    ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + every + " --out " +
+                   centred.path().string()).exit_code, 0);
+    ASSERT_EQ(Wami("detect " + sim.path().string() + " --cameras " + cams + " --model " + tex.path().string() + every +
+                   " --vehicle_centre_height_m 0 --dismount_centre_height_m 0 --out " + on_ground.path().string()).exit_code, 0);
+    const auto high = nlohmann::json::parse(wami::testing::ReadBytes(centred / "detections.geojson"))["features"];
+    const auto low = nlohmann::json::parse(wami::testing::ReadBytes(on_ground / "detections.geojson"))["features"];
+    ASSERT_EQ(low.size(), high.size());
+    EXPECT_FALSE(low.empty());
+    for (std::size_t i = 0; i < low.size(); ++i) {
+      const auto& a = high[i]["properties"];
+      const auto& b = low[i]["properties"];
+      ASSERT_EQ(a["u"], b["u"]);
+      EXPECT_NEAR(a["z"].get<double>() - b["z"].get<double>(), a["class"] == "dismount" ? 0.9 : 0.75, 1e-3) << i;
+      EXPECT_GT(std::hypot(a["x"].get<double>() - b["x"].get<double>(), a["y"].get<double>() - b["y"].get<double>()), 0.01) << i;
+    }
+  }
   // Mover tracks: one LineString each, and every reported detection on one of them.
   const auto tracks = nlohmann::json::parse(wami::testing::ReadBytes(out / "tracks.geojson"));
   EXPECT_EQ(tracks["type"], "FeatureCollection");

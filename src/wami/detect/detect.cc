@@ -51,6 +51,10 @@ void DetectOptions::Check() const {
     throw InvalidOption(fmt::format("detect: structure_mask_radius_m must be in [0, 100], got {}", structure_mask_radius_m));
   if (!(structure_mask_top_m >= 0 && structure_mask_top_m <= 1000))
     throw InvalidOption(fmt::format("detect: structure_mask_top_m must be in [0, 1000], got {}", structure_mask_top_m));
+  if (!(vehicle_centre_height_m >= 0 && vehicle_centre_height_m <= 10))
+    throw InvalidOption(fmt::format("detect: vehicle_centre_height_m must be in [0, 10], got {}", vehicle_centre_height_m));
+  if (!(dismount_centre_height_m >= 0 && dismount_centre_height_m <= 10))
+    throw InvalidOption(fmt::format("detect: dismount_centre_height_m must be in [0, 10], got {}", dismount_centre_height_m));
   blobs.Check();
   track.Check();
   model.Check();
@@ -546,6 +550,11 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   std::stable_sort(result.detections.begin(), result.detections.end(), [](const Detection& a, const Detection& b) { return a.frame < b.frame; });
   for (const PendingOverlay& p : pending_overlays) write_overlay(p);
   result.tracks = confirm.ConfirmedTracks();
+  // Reported at the targets' centres, not where their rays meet the ground behind them.
+  auto centre_height = [&](const std::string& cls) { return cls == "dismount" ? options.dismount_centre_height_m : options.vehicle_centre_height_m; };
+  for (Detection& d : result.detections) d.world = CentreOnRay(d.world, d.eye, centre_height(d.cls));
+  for (Track& t : result.tracks)
+    for (std::size_t i = 0; i < t.points.size() && i < t.eyes.size(); ++i) t.points[i] = CentreOnRay(t.points[i], t.eyes[i], centre_height(t.cls));
   rep.tracks = result.tracks.size();
   result.structures = confirm.Structures();
   rep.unmodelled_structures = result.structures.size();
@@ -559,6 +568,12 @@ DetectResult Detect(const DetectOptions& requested, const Dataset& ds, const Cam
   spdlog::info("detect ({}): {} detections ({} vehicles, {} dismounts) in {} frames, {:.1f} Mpx/s", rep.method,
                rep.detections, rep.vehicles, rep.dismounts, processed, rep.megapixels_per_second);
   return result;
+}
+
+Eigen::Vector3d CentreOnRay(const Eigen::Vector3d& world, const Eigen::Vector3d& eye, double height_m) {
+  const double above = eye.z() - world.z();  // NaN (no eye) compares false
+  if (!(height_m > 0 && above > height_m)) return world;
+  return world + (eye - world) * (height_m / above);
 }
 
 namespace {

@@ -81,6 +81,10 @@ struct DetectOptions {
                                           // what the model renders there: not searched (0 = off). A stack's radius (2.5 m) and
                                           // some slack for its axis; wider hides another stack's features in line with it
   double structure_mask_top_m = 10.0;     // ... up to this far above its highest feature
+  double vehicle_centre_height_m = 0.75;  // positions are reported where a detection's ray passes this far above the surface it
+                                          // meets: a car's centre (the ray through its image meets the road behind it, by
+                                          // 0.6 m at 40 deg off nadir), as the simulator's truth has it (0 = on the surface)
+  double dismount_centre_height_m = 0.9;  // ... the same for a walker
   BlobOptions blobs;
   TrackOptions track;
   std::vector<UnmodelledStructure> known_structures;  // tall structures an earlier run found (--structures, world frame of
@@ -101,6 +105,8 @@ struct DetectOptions {
     v("stationary_when_untracked", stationary_when_untracked, "frames too far apart to track: drop detections within track.min_speed_mps x the interval of one in the previous frame");
     v("structure_mask_radius_m", structure_mask_radius_m, "3d: pixels whose ray meets a vertical cylinder of this radius about a structure known or found before the model are not searched, m (0 = off)");
     v("structure_mask_top_m", structure_mask_top_m, "... which reaches this far above its highest feature, m");
+    v("vehicle_centre_height_m", vehicle_centre_height_m, "positions reported where the detection's ray passes this far above the surface it meets: a car's centre, m (0 = on the surface)");
+    v("dismount_centre_height_m", dismount_centre_height_m, "... the same for a walker, m");
     v("blobs.threshold", blobs.threshold, "a blob's score sqrt(sum z^2) must reach this");
     v("blobs.dismount_threshold", blobs.dismount_threshold, "a blob classed dismount must reach this score instead (0 = blobs.threshold)");
     v("blobs.grow_threshold", blobs.grow_threshold, "|z| of the pixels that make up blobs");
@@ -265,6 +271,11 @@ inline DetectResult Detect(const DetectOptions& options, const Dataset& dataset,
 // first_frame, last_frame, detections, mean_score), structures.geojson (one Point per tall structure the
 // model lacks: x, y (dataset CRS), features, min_height_m, max_height_m) and detect_report.json, each
 // written atomically.
+// The point of the ray from `eye` through `world` (where it meets the model, or the ground plane) height_m
+// above `world`: a target's centre rather than the ground behind it. `world` itself when height_m is 0 or the
+// eye is unknown (NaN) or not that far above it.
+Eigen::Vector3d CentreOnRay(const Eigen::Vector3d& world, const Eigen::Vector3d& eye, double height_m);
+
 void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
 // The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.

@@ -861,6 +861,24 @@ TEST(DetectOptions, CheckNamesTheBadField) {
   names([](DetectOptions& x) { x.models.max_loaded = 0; }, "models.max_loaded");
   names([](DetectOptions& x) { x.structure_mask_radius_m = -1; }, "structure_mask_radius_m");
   names([](DetectOptions& x) { x.structure_mask_top_m = -1; }, "structure_mask_top_m");
+  names([](DetectOptions& x) { x.vehicle_centre_height_m = -0.1; }, "vehicle_centre_height_m");
+  names([](DetectOptions& x) { x.dismount_centre_height_m = 11; }, "dismount_centre_height_m");
+}
+
+// The point of a detection's ray that far above where it met the ground: a car's centre is nearer the camera
+// than the road its ray reaches behind it.
+TEST(CentreOnRay, RisesAlongTheRayTowardsTheCamera) {
+  const Eigen::Vector3d eye(1000, 0, 1000), ground(0, 0, 0);  // 45 deg off nadir
+  const Eigen::Vector3d c = CentreOnRay(ground, eye, 0.75);
+  EXPECT_NEAR(c.z(), 0.75, 1e-12);
+  EXPECT_NEAR(c.x(), 0.75, 1e-12);  // 0.75 m towards the camera at 45 deg
+  EXPECT_NEAR(c.y(), 0.0, 1e-12);
+  EXPECT_NEAR((c - ground).cross(eye - ground).norm(), 0.0, 1e-9);  // on the ray
+  // Nadir: straight up. Unchanged: height 0, an unknown eye (a CSV's), an eye not that far above.
+  EXPECT_TRUE(CentreOnRay(ground, Eigen::Vector3d(0, 0, 500), 0.9).isApprox(Eigen::Vector3d(0, 0, 0.9)));
+  EXPECT_EQ(CentreOnRay(ground, eye, 0.0), ground);
+  EXPECT_EQ(CentreOnRay(ground, Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()), 0.75), ground);
+  EXPECT_EQ(CentreOnRay(ground, Eigen::Vector3d(10, 0, 0.5), 0.75), ground);
 }
 
 }  // namespace

@@ -155,7 +155,7 @@ std::vector<std::size_t> Latest(std::size_t first, std::size_t end) {
 
 // A detection appended to a track's path (mean_score holds the sum of the scores until ConfirmedTracks).
 void AppendToPath(Track* path, const Detection& det, double time_s) {
-  path->frames.push_back(det.frame), path->points.push_back(det.world), path->times_s.push_back(time_s);
+  path->frames.push_back(det.frame), path->points.push_back(det.world), path->eyes.push_back(det.eye), path->times_s.push_back(time_s);
   path->mean_score += det.score;
 }
 

@@ -140,6 +140,7 @@ struct Track {
   std::string cls;                     // "vehicle" or "dismount": a dismount cannot outrun dismount_max_speed_mps
   std::vector<std::int64_t> frames;    // frame ids of its detections, in order
   std::vector<Eigen::Vector3d> points; // their world positions
+  std::vector<Eigen::Vector3d> eyes;   // the camera centre on each one's ray (Detection::eye)
   std::vector<double> times_s;
   double speed_mps = 0, heading_deg = 0;  // of the straight-line fit over its whole life; heading clockwise from north (+y)
   double mean_score = 0;

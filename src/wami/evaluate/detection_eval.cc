@@ -11,6 +11,7 @@
 
 #include "wami/core/error.h"
 #include "wami/core/file_util.h"
+#include "wami/evaluate/lidar_to_mesh.h"
 #include "wami/core/statistics.h"
 #include "wami/core/text.h"
 
@@ -266,6 +267,27 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   };
   if (outcomes_out) *outcomes_out = outcomes;
   nlohmann::ordered_json out = summarise(0);
+  // Where the hits say their targets are against where they are (CRS): the depth map's ground under the
+  // blob's centroid, moved by a georegistration where one ran, against the mover's true position.
+  {
+    std::map<std::pair<std::int64_t, int>, const TruthMover*> mover_at;
+    for (const TruthMover& m : movers) mover_at[{m.frame, m.id}] = &m;
+    nlohmann::ordered_json geo;
+    for (const char* cls : {"vehicle", "dismount"}) {
+      std::vector<double> horizontal, vertical;
+      for (const DetectionOutcome& oc : outcomes) {
+        if (oc.outcome != "hit") continue;
+        const auto it = mover_at.find({oc.detection->frame, oc.mover});
+        if (it == mover_at.end() || it->second->cls != cls) continue;
+        const Eigen::Vector3d d = oc.detection->world + ds.origin - it->second->xyz;
+        horizontal.push_back(d.head<2>().norm()), vertical.push_back(std::abs(d.z()));
+      }
+      if (horizontal.empty()) continue;
+      geo[cls] = {{"horizontal_m", SummariseDistances(horizontal).ToJson()}, {"vertical_abs_m", SummariseDistances(vertical).ToJson()}};
+    }
+    geo["note"] = "hits' positions (CRS, after any georegistration) against their movers' true positions; horizontal p90 is the CE90";
+    out["geolocation"] = geo;
+  }
   out["frames"] = frames.size();
   out["mean_footprint_km2"] = frames.empty() ? 0 : area_km2 / double(frames.size());
   out["match_radius_m"] = {{"vehicle", o.vehicle_radius_m}, {"dismount", o.dismount_radius_m}};

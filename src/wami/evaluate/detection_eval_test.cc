@@ -96,6 +96,24 @@ TEST(ScoreDetections, HitsMissesExtraBlobsAndFalseAlarmsOverTheRoc) {
   EXPECT_EQ(f["hits_interpolated"], 1);
 }
 
+// Where the hits put their targets against where they are: per class, over the hits only.
+TEST(ScoreDetections, GeolocationOfTheHitsAgainstTheirMoversPositions) {
+  const std::vector<TruthMover> movers = {Mover(0, 1, "vehicle", 500, 500, true, 1.0, 10), Mover(1, 1, "vehicle", 505, 500, true, 1.0, 10),
+                                          Mover(0, 2, "dismount", 200, 200, true, 1.0, 1.5)};
+  std::vector<Detection> dets = {Blob(0, 501, 500, 30), Blob(1, 505, 501, 30), Blob(0, 200, 200, 20, "dismount"), Blob(0, 900, 100, 30)};
+  dets[0].world = movers[0].xyz + Eigen::Vector3d(1.0, 0, 0.75);   // 1 m east, 0.75 m high
+  dets[1].world = movers[1].xyz + Eigen::Vector3d(0, -3.0, -0.25);  // 3 m south
+  dets[2].world = movers[2].xyz + Eigen::Vector3d(0.3, 0.4, 0);     // 0.5 m
+  dets[3].world = Eigen::Vector3d(1e4, 0, 0);                       // a false alarm: not counted
+  const auto g = ScoreDetections(dets, movers, NadirCameras(2), Dataset{}, {0, 1}, Raster{})["geolocation"];
+  ASSERT_TRUE(g.contains("vehicle") && g.contains("dismount")) << g.dump(1);
+  EXPECT_EQ(g["vehicle"]["horizontal_m"]["count"], 2);
+  EXPECT_NEAR(g["vehicle"]["horizontal_m"]["max_m"].get<double>(), 3.0, 1e-9);
+  EXPECT_NEAR(g["vehicle"]["horizontal_m"]["mean_m"].get<double>(), 2.0, 1e-9);
+  EXPECT_NEAR(g["vehicle"]["vertical_abs_m"]["mean_m"].get<double>(), 0.5, 1e-9);
+  EXPECT_NEAR(g["dismount"]["horizontal_m"]["max_m"].get<double>(), 0.5, 1e-9);
+}
+
 // A parked car, a car stopped at a light for the whole 10 s and one that stopped 1 s before the frame
 // scored (frames 0.5 s apart), each with a detection on it: reported as movers, the first two are false
 // alarms (counted apart as on standing movers too); the third, just stopping, is ignored.

@@ -137,6 +137,46 @@ std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report
   }
 }
 
+// Where the detections go on the reference's datum: the registration (transform.json), with its
+// horizontal part taken from the 3D-to-2D one where both ran, that one is confident and they agree within
+// kOrthoAgreesM. A detection lies where its camera's ray meets the ground, so in the frame of the cameras,
+// which the texture and so the true ortho show; the 3D registration aligns the mesh's shape, which a
+// reconstruction carries 0.1-0.5 m from its cameras' frame (docs/benchmarks.md, "Against the frame the
+// calibrated imagery puts things in"). Heights, which the ortho says nothing of, stay the 3D one's.
+struct PositionRegistration {
+  Sim3d three_d;
+  bool horizontal_from_ortho = false;
+  Eigen::Vector2d pivot = Eigen::Vector2d::Zero(), translation = Eigen::Vector2d::Zero();  // CRS units
+  double scale = 1, angle_rad = 0;
+  Eigen::Vector3d operator()(const Eigen::Vector3d& crs) const {
+    Eigen::Vector3d q = three_d * crs;
+    if (horizontal_from_ortho) q.head<2>() = pivot + translation + scale * (Eigen::Rotation2Dd(angle_rad) * (crs.head<2>() - pivot));
+    return q;
+  }
+};
+constexpr double kOrthoAgreesM = 3.0;
+
+std::optional<PositionRegistration> PositionRegistrationOf(const fs::path& out, const RunReport& report, double metres_per_unit) {
+  const std::optional<Sim3d> registration = RegistrationOf(out, report);
+  if (!registration) return std::nullopt;
+  PositionRegistration r{*registration};
+  try {
+    const json g = json::parse(ReadFileText(out / "georegister" / "georegister_report.json"));
+    if (g.contains("georegister_3d") && g.contains("georegister_2d")) {
+      const json& o = g["georegister_2d"];
+      if (!o.value("low_confidence", true) && o.value("difference_from_3d_m", 1e9) <= kOrthoAgreesM) {
+        r.horizontal_from_ortho = true;
+        r.pivot = {o["pivot"][0].get<double>(), o["pivot"][1].get<double>()};
+        r.translation = Eigen::Vector2d(o["translation_m"][0].get<double>(), o["translation_m"][1].get<double>()) / metres_per_unit;
+        r.scale = o["scale"].get<double>(), r.angle_rad = o["rotation_deg"].get<double>() * M_PI / 180;
+      }
+    }
+  } catch (const std::exception&) {
+    r.horizontal_from_ortho = false;  // no readable 3D-to-2D result: the registration alone
+  }
+  return r;
+}
+
 // A stage that failed on bad input: recorded in the report (which is still written), and on stderr.
 void MarkFailed(const Error& e, StageRecord* stage, RunReport* report) {
   stage->status = "failed";
@@ -525,17 +565,20 @@ RunReport RunPipeline(const RunOptions& options) {
                          DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
                          // Positions on the reference's datum when the model was georegistered (the frame's
                          // GPS datum offset, metres, would be in them otherwise).
-                         const std::optional<Sim3d> registration = RegistrationOf(out, report);
+                         const std::optional<PositionRegistration> registration =
+                             PositionRegistrationOf(out, report, DescribeCrs(dataset.crs).metres_per_unit);
                          if (registration) {
-                           for (Detection& d : r.detections) d.world = *registration * (d.world + dataset.origin) - dataset.origin;
+                           for (Detection& d : r.detections) d.world = (*registration)(d.world + dataset.origin) - dataset.origin;
                            for (Track& t : r.tracks)
-                             for (Eigen::Vector3d& p : t.points) p = *registration * (p + dataset.origin) - dataset.origin;
+                             for (Eigen::Vector3d& p : t.points) p = (*registration)(p + dataset.origin) - dataset.origin;
                            for (UnmodelledStructure& u : r.structures)  // at the dataset origin's height: a registration's tilt of 0.01 deg moves x, y by a few cm
-                             u.at = (*registration * Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z()) - dataset.origin).head<2>();
+                             u.at = ((*registration)(Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z())) - dataset.origin).head<2>();
                          }
                          WriteDetections(out / "detect", dataset, r);
                          ordered_json summary = r.report.ToJson();
                          summary["positions_georegistered"] = registration.has_value();
+                         if (registration)
+                           summary["positions_horizontal_from"] = registration->horizontal_from_ortho ? "3d-to-2d (the true ortho against the reference ortho)" : "3d";
                          summary.erase("frames");  // per frame: detect/detect_report.json
                          if (sim_dir && fs::exists(*sim_dir / "truth" / "movers.csv")) {  // evaluation only
                            std::vector<std::int64_t> frames;

@@ -81,6 +81,11 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_TRUE(fs::exists(dir / "detect/detections.geojson"));
   EXPECT_TRUE(Stage(first, "detect").summary["vs_truth"].contains("pd_vehicle"));
   EXPECT_TRUE(Stage(first, "detect").summary["positions_georegistered"].get<bool>());
+  // Their horizontal from the ortho registration where it ran and agrees with the 3D one, else the 3D one's.
+  const bool ortho_agrees = Stage(first, "georegister").summary.contains("georegister_2d") &&
+                            !Stage(first, "georegister").summary["georegister_2d"]["low_confidence"].get<bool>() &&
+                            Stage(first, "georegister").summary["georegister_2d"].value("difference_from_3d_m", 1e9) <= 3.0;
+  EXPECT_EQ(Stage(first, "detect").summary["positions_horizontal_from"].get<std::string>().rfind(ortho_agrees ? "3d-to-2d" : "3d", 0), 0u);
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
   const auto frame_time = fs::last_write_time(dir / "sim/frames/frame_000000.png");
