@@ -178,7 +178,7 @@ int main(int argc, char** argv) {
   AddFlag(run, "--force", run_options.force, "recompute every stage even when up to date");
   run->add_option("--threads", run_options.threads, "worker threads, 0 = all cores");
   run->add_flag("!--no-lidar-focal", run_options.lidar_focal,
-                "do not calibrate the focal length from a first reconstruction's scale against the dataset's LIDAR");
+                "do not calibrate the focal length from a first reconstruction's scale against the dataset's LIDAR (and reference ortho)");
 
   wami::ImportOptions import_options;
   std::string import_out;
@@ -228,7 +228,8 @@ int main(int argc, char** argv) {
                         "1-sigma of that prior, pixels; 0 = no prior");
   calibrate->add_option("--focal-from-registration", calibrate_focal_registration,
                         "wami georegister output folder (with --cameras) of a model made with an earlier calibration: its\n"
-                        "scale against the LIDAR fixes the focal length (f / scale; docs/calibrate.md)");
+                        "scale against the LIDAR (its true ortho's against a reference ortho, where that was registered too)\n"
+                        "fixes the focal length (f / scale; docs/calibrate.md)");
   calibrate->add_option("--refine-rounds", calibrate_options.refine_rounds,
                         "rounds of aligning the keyframes' tie-point observations on their full-resolution frames, each followed by "
                         "an adjustment; 0 = none");

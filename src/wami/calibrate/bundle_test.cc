@@ -640,6 +640,36 @@ TEST(FocalPriorFromRegistration, TakesTheFocalLengthOverTheScale) {
   EXPECT_GT(b.focal_prior_sigma_px, 0);
   EXPECT_LT(b.focal_prior_sigma_px, 0.1);
   EXPECT_NO_THROW(b.Check());
+  EXPECT_EQ(read.source, "3d");
+  // With a confident 3D-to-2D result that agrees with the 3D one, its scale (the cameras' frame's).
+  auto report = [&](const std::string& ortho) {
+    testing::WriteBytes(dir / "georegister_report.json", R"({"georegister_3d": {}, "georegister_2d": )" + ortho + "}");
+  };
+  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 0.53})");
+  const RegistrationScale by_ortho = ReadRegistrationScale(dir.path());
+  EXPECT_EQ(by_ortho.scale, 0.99499);
+  EXPECT_EQ(by_ortho.scale_3d, 0.99445);
+  EXPECT_EQ(by_ortho.source, "3d-to-2d");
+  EXPECT_EQ(by_ortho.scale_sigma, kOrthoScaleSigma);
+  // The ortho's scale even where the 3D registration is low confidence, if the two agree.
+  write(R"({"scale": 0.99445, "low_confidence": true})", cameras);
+  EXPECT_FALSE(ReadRegistrationScale(dir.path()).low_confidence);
+  EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99499, 1e-6);
+  write(R"({"scale": 0.99445, "low_confidence": false, "uncertainty_1sigma": {"scale_error": 0.00048}})", cameras);
+  EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99499, 1e-6);
+  report(R"({"scale": 0.99499, "low_confidence": true, "difference_from_3d_m": 0.53})");
+  EXPECT_EQ(ReadRegistrationScale(dir.path()).source, "3d");
+  EXPECT_EQ(ReadRegistrationScale(dir.path()).scale_sigma, 0.00048);
+  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 4.2})");  // they disagree
+  EXPECT_EQ(ReadRegistrationScale(dir.path()).scale, 0.99445);
+  testing::WriteBytes(dir / "georegister_report.json", R"({"georegister_3d": {}, "georegister_2d": {"low_confidence": false, "difference_from_3d_m": 0.5}})");
+  try {
+    ReadRegistrationScale(dir.path());
+    ADD_FAILURE() << "a 3D-to-2D result without its scale: accepted";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("georegister_report.json"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove(dir / "georegister_report.json");
   write(R"({"scale": 0.99445, "low_confidence": true})", cameras);
   auto throws_mentioning = [&](const char* what) {
     try {

@@ -1010,6 +1010,20 @@ RegistrationScale ReadRegistrationScale(const std::filesystem::path& folder) {
   } catch (const nlohmann::json::exception& e) {
     throw FileError(cameras.string(), std::string("not a wami.cameras file: ") + e.what());
   }
+  r.scale_3d = r.scale;
+  const std::filesystem::path report = folder / "georegister_report.json";
+  if (std::filesystem::exists(report)) {
+    try {
+      const auto g = nlohmann::json::parse(ReadFileText(report));
+      if (g.contains("georegister_3d") && g.contains("georegister_2d")) {
+        const auto& o = g["georegister_2d"];
+        if (!o.value("low_confidence", true) && o.value("difference_from_3d_m", 1e9) <= 3.0)
+          r.scale = o.at("scale").get<double>(), r.scale_sigma = kOrthoScaleSigma, r.low_confidence = false, r.source = "3d-to-2d";
+      }
+    } catch (const nlohmann::json::exception& e) {
+      throw FileError(report.string(), std::string("not a wami georegister report: ") + e.what());
+    }
+  }
   if (!(r.scale > 0.9 && r.scale < 1.1)) throw FileError(r.transform.string(), fmt::format("scale {} is no focal length correction", r.scale));
   if (!(r.focal_px > 0)) throw FileError(cameras.string(), fmt::format("focal length {} px", r.focal_px));
   return r;

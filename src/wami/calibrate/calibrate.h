@@ -147,12 +147,22 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& datase
 // What a georegistration to LIDAR (`wami georegister --cameras`' output folder: its transform.json and
 // cameras_registered.json) says of a model reconstructed with an earlier calibration's cameras. Throws
 // FileError naming the file when either is missing or malformed, or the scale is beyond 10 %.
+// Where the folder also holds a 3D-to-2D result (georegister_report.json's georegister_2d: the model's true
+// ortho against a reference ortho) that is confident and agrees with the 3D one within 3 m, its scale is
+// taken instead: the texture lies where the cameras put it, so the ortho's scale is that of the cameras'
+// frame, which the focal length sets, without the reconstruction's own size (a mesh 0.36 % larger than
+// its cameras' frame on the demo's seed 3). Its 1-sigma is kOrthoScaleSigma: on seven demo cities it lay
+// 0.9e-5 to 1.3e-4 (1.1e-4 RMS) from the frame the images imply, where the 3D scale lay 0.2-2.6e-3 from it
+// (docs/calibrate.md, "The focal length from the ortho's scale").
+constexpr double kOrthoScaleSigma = 1.5e-4;
 struct RegistrationScale {
   std::filesystem::path transform;  // the file it was read from
   double scale = 1;                 // reference = scale x model
-  double scale_sigma = 0;           // its bootstrap 1-sigma (0 when the registration gave none)
-  bool low_confidence = false;
+  double scale_sigma = 0;           // its 1-sigma: the 3D registration's bootstrap one (0 when it gave none), or kOrthoScaleSigma
+  bool low_confidence = false;      // of the registration the scale is from
   double focal_px = 0;              // the focal length of the cameras the model was made with
+  std::string source = "3d";        // "3d" or "3d-to-2d" (the ortho's scale)
+  double scale_3d = 1;              // the 3D registration's scale, either way
 };
 RegistrationScale ReadRegistrationScale(const std::filesystem::path& folder);
 

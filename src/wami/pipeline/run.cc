@@ -211,9 +211,10 @@ std::string NoLidarNote(const Dataset& dataset) {
 }
 
 // The focal length from the LIDAR's scale (RunOptions::lidar_focal): `first` (the calibration) is
-// reconstructed and georegistered in `scratch`; when the registration is confident and its scale
-// differs from 1 by more than twice its 1-sigma, the calibration runs again with the focal length
-// that scale implies (FocalPriorFromRegistration) and replaces `first`. Returns what was found and done.
+// reconstructed and georegistered in `scratch` (and its true ortho against the dataset's reference ortho,
+// whose scale is taken where it is confident: RegistrationScale); when the registration is confident and
+// its scale differs from 1 by more than twice its 1-sigma, the calibration runs again with the focal
+// length that scale implies (FocalPriorFromRegistration) and replaces `first`. Returns what was found and done.
 ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, const fs::path& scratch, int threads,
                             CalibrateResult* first) {
   const auto t0 = std::chrono::steady_clock::now();
@@ -232,8 +233,12 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
     return j;
   }
   WriteCalibration(scratch / "first", dataset, *first);
-  {  // the reconstruction (its depth maps) is let go before the calibration runs again
-    ReconstructResult model = Reconstruct(ReconstructOptions(), dataset, ReadCameraSet(scratch / "first" / "cameras.json"), threads);
+  // With a reference ortho, the first model's true ortho too (RegistrationScale: its scale is the cameras').
+  const auto reference_ortho = dataset.products.find("ortho");
+  const bool with_ortho = reference_ortho != dataset.products.end() && fs::exists(dataset.Resolve(reference_ortho->second));
+  {  // the reconstruction (its depth maps) and the texture are let go before the calibration runs again
+    const CameraSet cams = ReadCameraSet(scratch / "first" / "cameras.json");
+    ReconstructResult model = Reconstruct(ReconstructOptions(), dataset, cams, threads);
     TriangleMesh& mesh = model.mesh;
     for (auto& v : mesh.vertices) v += dataset.origin;
     mesh.crs_wkt = ProjectedCrs(dataset.crs).wkt();
@@ -241,21 +246,29 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
     ply.float32 = true;
     ply.offset = dataset.origin;
     WritePlyMesh(scratch / "mesh.ply", mesh, ply);
+    if (with_ortho) {
+      TextureReport tr;
+      const TexturedModel textured = BuildTexture(TextureOptions(), dataset, cams, mesh, nullptr, &tr, threads);
+      WriteGeoTiff(scratch / "ortho.tif", TrueOrthoRaster(TextureOptions(), textured, threads));
+    }
   }
   GeoregisterRequest req;
   req.model = scratch / "mesh.ply";
   req.lidar = dataset.Resolve(dataset.products.at("lidar"));
   req.cameras = scratch / "first" / "cameras.json";
+  if (with_ortho) req.model_ortho = scratch / "ortho.tif", req.reference_ortho = dataset.Resolve(reference_ortho->second);
   req.out = scratch / "georegister";
   req.threads = threads;
   RunGeoregister(GeoregisterOptions(), OrthoRegisterOptions(), req);
   // The big intermediate files go: the transform and the report say what the check found.
-  for (const char* name : {"mesh.ply", "georegister/model_registered.ply", "georegister/grid_reference.tif", "georegister/grid_model.tif"})
+  for (const char* name : {"mesh.ply", "ortho.tif", "georegister/model_registered.ply", "georegister/grid_reference.tif", "georegister/grid_model.tif"})
     fs::remove(scratch / name);
   const RegistrationScale registration = ReadRegistrationScale(req.out);
   const double scale = registration.scale, sigma = registration.scale_sigma;
   j["registration_scale"] = scale;
   j["registration_scale_1sigma"] = sigma;
+  j["scale_from"] = registration.source == "3d-to-2d" ? "the true ortho against the reference ortho (the cameras' frame)" : "the mesh against the LIDAR";
+  j["registration_scale_3d"] = registration.scale_3d;
   j["low_confidence"] = registration.low_confidence;
   if (registration.low_confidence) {
     j["note"] = "the registration of the first reconstruction is low confidence: the focal length is the images'";
@@ -394,8 +407,14 @@ RunReport RunPipeline(const RunOptions& options) {
     if (lidar_focal) {
       const fs::path lidar = dataset.Resolve(dataset.products.at("lidar"));
       calibrate_inputs["lidar_focal"] = {lidar.string(), fs::file_size(lidar)};
+      const auto ortho = dataset.products.find("ortho");
+      if (ortho != dataset.products.end() && fs::exists(dataset.Resolve(ortho->second)))
+        calibrate_inputs["lidar_focal_ortho"] = {dataset.Resolve(ortho->second).string(), fs::file_size(dataset.Resolve(ortho->second))};
     }
-    Announce(++index, total, "calibrate", fmt::format("{} frames{}", dataset.frames.size(), lidar_focal ? ", focal length from the LIDAR's scale" : ""));
+    Announce(++index, total, "calibrate",
+             fmt::format("{} frames{}", dataset.frames.size(),
+                         !lidar_focal ? "" : calibrate_inputs.contains("lidar_focal_ortho") ? ", focal length from the reference ortho's scale (or the LIDAR's)"
+                                                                                            : ", focal length from the LIDAR's scale"));
     RunStage(stage, "", [&](StageRecord* st) {
       RunRecordedStage(out, options.force, calibrate_inputs, {"calibrate/cameras.json", "calibrate/calibrate_report.json"},
                        "calibrate/calibrate_report.json",

@@ -29,9 +29,11 @@ struct RunOptions {
   bool force = false;      // recompute every stage even when up to date
   int threads = 0;         // worker threads, 0 = all cores
   // With a reference LIDAR, where the images hold the focal length to no better than 0.05 % (a narrow
-  // field of view): the calibration is reconstructed and georegistered once, and when the
-  // registration's scale differs from 1 by more than twice its 1-sigma the calibration is run again with
-  // the focal length that scale implies (docs/calibrate.md, "The focal length from the LIDAR's scale").
+  // field of view): the calibration is reconstructed and georegistered once (and textured, its true ortho
+  // registered to the reference ortho, when the dataset has one: that scale is the cameras' frame's), and
+  // when the registration's scale differs from 1 by more than twice its 1-sigma the calibration is run
+  // again with the focal length that scale implies (docs/calibrate.md, "The focal length from the LIDAR's
+  // scale", "... from the ortho's scale").
   bool lidar_focal = true;
   void Check() const;      // throws InvalidOption naming the field
 };

@@ -47,6 +47,9 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_FALSE(from_lidar.value("note", std::string()).empty());
   EXPECT_TRUE(fs::exists(dir / "calibrate/lidar_focal/georegister/transform.json"));
   EXPECT_FALSE(fs::exists(dir / "calibrate/lidar_focal/mesh.ply"));
+  EXPECT_FALSE(fs::exists(dir / "calibrate/lidar_focal/ortho.tif"));
+  EXPECT_TRUE(from_lidar["scale_from"].is_string()) << from_lidar.dump();
+  EXPECT_TRUE(from_lidar["registration_scale_3d"].is_number()) << from_lidar.dump();
   EXPECT_FALSE(fs::exists(dir / "calibrate/lidar_focal/georegister/model_registered.ply"));
   EXPECT_NEAR(from_lidar["focal_px"].get<double>(), Stage(first, "calibrate").summary["intrinsics"]["params"][0].get<double>(), 1e-9);
   EXPECT_EQ(Stage(first, "reconstruct").status, "done");

@@ -393,6 +393,18 @@ std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azi
   return {cam, Rigid3d(cam_from_world_r, -cam_from_world_r * eye)};
 }
 
+Raster TrueOrthoRaster(const TextureOptions& options, const TexturedModel& textured, int threads, RenderedView* view) {
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  const TextureModel& m = *textured.model;
+  const double gsd = options.ortho_gsd_m > 0 ? options.ortho_gsd_m : m.atlas().texel_size_m();
+  const OrthoGrid grid = OrthoGridOver(m, gsd);
+  RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnlyLayers, arena);
+  const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
+  Raster raster = OrthoRaster(ortho, grid, m.origin, wkt);
+  if (view) *view = std::move(ortho);
+  return raster;
+}
+
 void WriteTexture(const std::filesystem::path& out, const TextureOptions& options, const TexturedModel& textured,
                   const TextureReport& report, int threads) {
   std::error_code ec;
@@ -401,11 +413,8 @@ void WriteTexture(const std::filesystem::path& out, const TextureOptions& option
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   const TextureModel& m = *textured.model;
   textured.model->Save(out / "texture_model.bin");
-  const double gsd = options.ortho_gsd_m > 0 ? options.ortho_gsd_m : m.atlas().texel_size_m();
-  const OrthoGrid grid = OrthoGridOver(m, gsd);
-  const RenderedView ortho = RenderOrtho(*textured.scene, textured.surface(), grid, kMeshOnlyLayers, arena);
-  const std::string wkt = m.crs.empty() ? std::string() : ProjectedCrs(m.crs).wkt();
-  WriteGeoTiff(out / "ortho.tif", OrthoRaster(ortho, grid, m.origin, wkt));
+  RenderedView ortho;
+  WriteGeoTiff(out / "ortho.tif", TrueOrthoRaster(options, textured, threads, &ortho));
   WriteImage(out / "ortho.png", IntensityPicture(ortho.expected));
   const auto [cam, pose] = ViewpointCamera(m, 200, options.oblique_elevation_deg, 1200);
   const RayGrid rays(cam);

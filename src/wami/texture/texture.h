@@ -122,6 +122,10 @@ cv::Mat IntensityPicture(const cv::Mat& expected);
 // (deg), framing 97 % of the vertices.
 std::pair<Camera, Rigid3d> ViewpointCamera(const TextureModel& model, double azimuth_deg, double elevation_deg, int width);
 
+// The model's true ortho (options.ortho_gsd_m, 0: its texel size) as a GeoTIFF raster (OrthoRaster); `view`
+// (optional) gets the render.
+Raster TrueOrthoRaster(const TextureOptions& options, const TexturedModel& textured, int threads = 0, RenderedView* view = nullptr);
+
 // Writes texture_model.bin, ortho.tif, ortho.png, oblique.png and texture_report.json into `out`.
 void WriteTexture(const std::filesystem::path& out, const TextureOptions& options, const TexturedModel& textured,
                   const TextureReport& report, int threads = 0);
