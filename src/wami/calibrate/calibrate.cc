@@ -1015,11 +1015,8 @@ RegistrationScale ReadRegistrationScale(const std::filesystem::path& folder) {
   if (std::filesystem::exists(report)) {
     try {
       const auto g = nlohmann::json::parse(ReadFileText(report));
-      if (g.contains("georegister_3d") && g.contains("georegister_2d")) {
-        const auto& o = g["georegister_2d"];
-        if (!o.value("low_confidence", true) && o.value("difference_from_3d_m", 1e9) <= 3.0)
-          r.scale = o.at("scale").get<double>(), r.scale_sigma = kOrthoScaleSigma, r.low_confidence = false, r.source = "3d-to-2d";
-      }
+      if (const nlohmann::json* o = AgreeingOrthoResult(g))
+        r.scale = o->at("scale").get<double>(), r.scale_sigma = kOrthoScaleSigma, r.low_confidence = false, r.source = "3d-to-2d";
     } catch (const nlohmann::json::exception& e) {
       throw FileError(report.string(), std::string("not a wami georegister report: ") + e.what());
     }

@@ -139,7 +139,7 @@ std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report
 
 // Where the detections go on the reference's datum: the registration (transform.json), with its
 // horizontal part taken from the 3D-to-2D one where both ran, that one is confident and they agree within
-// kOrthoAgreesM. A detection lies where its camera's ray meets the ground, so in the frame of the cameras,
+// kOrthoAgreesWith3dM (AgreeingOrthoResult). A detection lies where its camera's ray meets the ground, so in the frame of the cameras,
 // which the texture and so the true ortho show; the 3D registration aligns the mesh's shape, which a
 // reconstruction carries 0.1-0.5 m from its cameras' frame (docs/benchmarks.md, "Against the frame the
 // calibrated imagery puts things in"). Heights, which the ortho says nothing of, stay the 3D one's.
@@ -154,7 +154,6 @@ struct PositionRegistration {
     return q;
   }
 };
-constexpr double kOrthoAgreesM = 3.0;
 
 std::optional<PositionRegistration> PositionRegistrationOf(const fs::path& out, const RunReport& report, double metres_per_unit) {
   const std::optional<Sim3d> registration = RegistrationOf(out, report);
@@ -162,14 +161,12 @@ std::optional<PositionRegistration> PositionRegistrationOf(const fs::path& out, 
   PositionRegistration r{*registration};
   try {
     const json g = json::parse(ReadFileText(out / "georegister" / "georegister_report.json"));
-    if (g.contains("georegister_3d") && g.contains("georegister_2d")) {
-      const json& o = g["georegister_2d"];
-      if (!o.value("low_confidence", true) && o.value("difference_from_3d_m", 1e9) <= kOrthoAgreesM) {
-        r.horizontal_from_ortho = true;
-        r.pivot = {o["pivot"][0].get<double>(), o["pivot"][1].get<double>()};
-        r.translation = Eigen::Vector2d(o["translation_m"][0].get<double>(), o["translation_m"][1].get<double>()) / metres_per_unit;
-        r.scale = o["scale"].get<double>(), r.angle_rad = o["rotation_deg"].get<double>() * M_PI / 180;
-      }
+    if (const json* found = AgreeingOrthoResult(g)) {
+      const json& o = *found;
+      r.horizontal_from_ortho = true;
+      r.pivot = {o["pivot"][0].get<double>(), o["pivot"][1].get<double>()};
+      r.translation = Eigen::Vector2d(o["translation_m"][0].get<double>(), o["translation_m"][1].get<double>()) / metres_per_unit;
+      r.scale = o["scale"].get<double>(), r.angle_rad = o["rotation_deg"].get<double>() * M_PI / 180;
     }
   } catch (const std::exception&) {
     r.horizontal_from_ortho = false;  // no readable 3D-to-2D result: the registration alone
@@ -277,9 +274,9 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
   } else {
     CalibrateOptions again = co;
     FocalPriorFromRegistration(registration, &again.bundle);
-    spdlog::info("calibrate: the first reconstruction is at scale {:.5f} (1-sigma {:.5f}) of the LIDAR: again with the focal length "
+    spdlog::info("calibrate: the first reconstruction's {} is at scale {:.5f} (1-sigma {:.5f}) of the reference: again with the focal length "
                  "{:.2f} px instead of {:.2f}",
-                 scale, sigma, again.bundle.focal_prior_px, first->intrinsics.fx());
+                 registration.source == "3d-to-2d" ? "true ortho" : "mesh", scale, sigma, again.bundle.focal_prior_px, first->intrinsics.fx());
     *first = Calibrate(again, dataset);
     j["applied"] = true;
     j["focal_1sigma_px"] = again.bundle.focal_prior_px * sigma;  // the adjustment's own 1-sigma is of a held value
