@@ -256,7 +256,15 @@ ordered_json FocalFromLidar(const CalibrateOptions& co, const Dataset& dataset, 
   if (with_ortho) req.model_ortho = scratch / "ortho.tif", req.reference_ortho = dataset.Resolve(reference_ortho->second);
   req.out = scratch / "georegister";
   req.threads = threads;
-  RunGeoregister(GeoregisterOptions(), OrthoRegisterOptions(), req);
+  try {
+    RunGeoregister(GeoregisterOptions(), OrthoRegisterOptions(), req);
+  } catch (const Error& e) {
+    if (req.model_ortho.empty()) throw;
+    spdlog::warn("calibrate: the first model's true ortho did not register ({}): the LIDAR's scale alone", e.what());
+    j["ortho_warning"] = e.what();
+    req.model_ortho.clear(), req.reference_ortho.clear();
+    RunGeoregister(GeoregisterOptions(), OrthoRegisterOptions(), req);
+  }
   // The big intermediate files go: the transform and the report say what the check found.
   for (const char* name : {"mesh.ply", "ortho.tif", "georegister/model_registered.ply", "georegister/grid_reference.tif", "georegister/grid_model.tif"})
     fs::remove(scratch / name);
