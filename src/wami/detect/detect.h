@@ -265,17 +265,17 @@ inline DetectResult Detect(const DetectOptions& options, const Dataset& dataset,
   return Detect(options, dataset, cameras, std::move(models), out, threads);
 }
 
+// The point of the ray from `eye` through `world` (where it meets the model, or the ground plane) height_m
+// above `world`: a target's centre rather than the ground behind it. `world` itself when height_m is 0 or the
+// eye is unknown (NaN) or not that far above it.
+Eigen::Vector3d CentreOnRay(const Eigen::Vector3d& world, const Eigen::Vector3d& eye, double height_m);
+
 // detections.geojson (FeatureCollection of Points in WGS84 lon/lat/alt; properties frame, u, v, score,
 // class, x, y, z (dataset CRS), area_m2, length_m, width_m, polarity, track), detections.csv (same
 // columns), tracks.geojson (one LineString per confirmed track: id, class, speed_mps, heading_deg,
 // first_frame, last_frame, detections, mean_score), structures.geojson (one Point per tall structure the
 // model lacks: x, y (dataset CRS), features, min_height_m, max_height_m) and detect_report.json, each
 // written atomically.
-// The point of the ray from `eye` through `world` (where it meets the model, or the ground plane) height_m
-// above `world`: a target's centre rather than the ground behind it. `world` itself when height_m is 0 or the
-// eye is unknown (NaN) or not that far above it.
-Eigen::Vector3d CentreOnRay(const Eigen::Vector3d& world, const Eigen::Vector3d& eye, double height_m);
-
 void WriteDetections(const std::filesystem::path& out, const Dataset& dataset, const DetectResult& result);
 // The inverse of WriteDetections' CSV (pixels, score, class, size, polarity; `world` = x, y, z minus
 // `origin`). Throws FileError naming the file and row on a wrong header or a malformed row.

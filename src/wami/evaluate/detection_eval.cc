@@ -267,8 +267,8 @@ nlohmann::ordered_json ScoreDetections(const std::vector<Detection>& detections,
   };
   if (outcomes_out) *outcomes_out = outcomes;
   nlohmann::ordered_json out = summarise(0);
-  // Where the hits say their targets are against where they are (CRS): the depth map's ground under the
-  // blob's centroid, moved by a georegistration where one ran, against the mover's true position.
+  // Where the hits say their targets are against where they are (CRS): the detections' reported positions
+  // (wami detect's, at the targets' centres, moved by a georegistration where one ran) against the movers'.
   {
     std::map<std::pair<std::int64_t, int>, const TruthMover*> mover_at;
     for (const TruthMover& m : movers) mover_at[{m.frame, m.id}] = &m;

@@ -411,6 +411,7 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   if (!req.cameras.empty()) est = ReadCameraSet(req.cameras);
   std::optional<Dataset> dataset;
   if (!req.dataset.empty()) dataset = ReadDataset(req.dataset);
+  std::optional<Sim3d> images_frame;  // the calibrated frame's alignment to the true one (camera evaluation)
   if (camera_pair) {
     const CameraSet truth = ReadCameraSet(req.truth_cameras);
     auto mount = [](const std::filesystem::path& p) -> std::optional<Eigen::Matrix3d> {
@@ -430,7 +431,9 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
         if (f.gps_ins) ins[f.id] = WorldFromBodyIns(*f.gps_ins, crs);
     }
     j["cameras"] = ScorePair(req.cameras, req.truth_cameras, [&] {
-      return EvaluateCameras(*est, truth, points, mount(req.cameras), mount(req.truth_cameras), ins).ToJson();
+      const CameraAccuracy a = EvaluateCameras(*est, truth, points, mount(req.cameras), mount(req.truth_cameras), ins);
+      if (!points.empty()) images_frame = a.true_from_estimated_images;  // the georegistration's second truth, below
+      return a.ToJson();
     });
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["truth_cameras"] = req.truth_cameras.string();
@@ -467,8 +470,10 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   }
   if (georegistration) {
     j["georegistration"] = ScorePair(req.model, req.truth_dsm, [&] {
-      std::optional<Sim3d> true_from_frame;  // with the cameras the model was made from and their truth
-      if (camera_pair) true_from_frame = TrueFromCalibratedFrame(req.cameras, req.truth_cameras);
+      // With the cameras the model was made from and their truth: the camera evaluation's alignment (without a
+      // truth mesh there is none, and TrueFromCalibratedFrame says so).
+      const std::optional<Sim3d> true_from_frame =
+          !camera_pair ? std::nullopt : images_frame ? images_frame : std::optional<Sim3d>(TrueFromCalibratedFrame(req.cameras, req.truth_cameras));
       return EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm, std::nullopt,
                                      req.threads, true_from_frame);
     });
