@@ -19,6 +19,10 @@
 //   --export DIR: write the 24 m / 2 deg / 0.24 % planted model and the reference as PLY (for another
 //       tool's ICP); --compare-matrix FILE: score that tool's 4x4 (applied to the planted model).
 //   --joint: also run the baseline search without decoupling.
+//   --model-ortho MO --reference-ortho RO: the model's true ortho and the reference ortho; each planted
+//       similarity's horizontal part is planted on MO as well, both registrations run, and the frame
+//       registration the cameras get (FrameRegistration: the 3D tilt and heights with the agreeing ortho's
+//       horizontal, turn and scale) is scored against the same truth (columns f_*).
 // EVAL_VERBOSE=1 in the environment prints each case's error components and stage times.
 #include <fmt/format.h>
 
@@ -133,7 +137,7 @@ int main(int argc, char** argv) {
       return 2;
     }
     GeoregisterOptions options;
-    std::string truth_cams, cams, truth_surface, export_dir, compare_matrix;
+    std::string truth_cams, cams, truth_surface, export_dir, compare_matrix, model_ortho_path, reference_ortho_path;
     bool split = false, joint = false, ortho = false;
     double synthetic = 0;
     for (int i = 3; i < argc; ++i) {
@@ -147,6 +151,8 @@ int main(int argc, char** argv) {
       else if (a == "--compare-matrix" && i + 1 < argc) compare_matrix = argv[++i];
       else if (a == "--synthetic" && i + 1 < argc) synthetic = std::stod(argv[++i]);
       else if (a == "--joint") joint = true;
+      else if (a == "--model-ortho" && i + 1 < argc) model_ortho_path = argv[++i];
+      else if (a == "--reference-ortho" && i + 1 < argc) reference_ortho_path = argv[++i];
       else if (!bench::SetOptionArg(options, a)) throw InvalidOption("unknown argument " + a);
     }
     if (ortho) return EvaluateOrtho(argv[1], argv[2]);
@@ -275,12 +281,16 @@ int main(int argc, char** argv) {
                  d.rotation_deg, d.scale_error);
       return 0;
     }
+    std::optional<Raster> model_ortho, reference_ortho;
+    if (!model_ortho_path.empty() && !reference_ortho_path.empty())
+      model_ortho = ReadRaster(model_ortho_path), reference_ortho = ReadRaster(reference_ortho_path);
     std::vector<std::string> searches{"decoupled"};
     if (joint) searches.push_back("joint");
     for (const std::string& search : searches) {
-      std::vector<double> h, v, r, s, t, tsearch;
-      fmt::print("\n{:<9} {:>6} {:>5} {:>6} | {:>7} {:>7} {:>8} {:>8} | {:>7} {:>7} | {:>6} {:>6} {}\n", search, "plant_m", "deg", "scale",
-                 "h_rms_m", "v_rms_m", "rot_deg", "scale_e", "unc_h", "unc_v", "search", "total", "flags");
+      std::vector<double> h, v, r, s, t, tsearch, fh, fv, fr, fs;
+      fmt::print("\n{:<9} {:>6} {:>5} {:>6} | {:>7} {:>7} {:>8} {:>8} | {:>7} {:>7} | {:>6} {:>6} {}{}\n", search, "plant_m", "deg", "scale",
+                 "h_rms_m", "v_rms_m", "rot_deg", "scale_e", "unc_h", "unc_v", "search", "total", "flags",
+                 model_ortho ? " | f_h_m   f_v_m   f_rot    f_scale  from" : "");
       for (const Plant& p : plants) {
         PointCloud moved = model;
         const Sim3d planted = PlantAbout(p, centre, mpu);
@@ -310,10 +320,39 @@ int main(int argc, char** argv) {
              << res.report.ToJson()["seconds"].dump() << "\n";
           std::cout << os.str() << std::flush;
         }
-        fmt::print("{:<9} {:>6.1f} {:>5.2f} {:>6.3f} | {:>7.3f} {:>7.3f} {:>8.4f} {:>8.1e} | {:>7.3f} {:>7.3f} | {:>6.2f} {:>6.2f} {}\n", "",
+        std::string frame_columns;
+        if (model_ortho) {
+          // The planted similarity's horizontal part on the model's ortho (pixel centres at integer coordinates).
+          const auto& gt = model_ortho->geo_transform->gt;
+          const Eigen::Matrix2d to_crs = Eigen::Vector2d(gt[1], gt[5]).asDiagonal();
+          const Eigen::Vector2d corner(gt[0] + 0.5 * gt[1], gt[3] + 0.5 * gt[5]);
+          // At the model's mean height: a planted tilt moves the surface sideways by its height above the CRS's zero.
+          const Eigen::Matrix3d sr = planted.scale * planted.rotation.toRotationMatrix();
+          const Eigen::Matrix2d lin = sr.topLeftCorner<2, 2>();
+          const Eigen::Vector2d off = planted.translation.head<2>() + sr.topRightCorner<2, 1>() * centre.z();
+          const Eigen::Matrix2d a = to_crs.inverse() * lin * to_crs;
+          const Eigen::Vector2d b = to_crs.inverse() * (lin * corner + off - corner);
+          const cv::Mat m = (cv::Mat_<double>(2, 3) << a(0, 0), a(0, 1), b.x(), a(1, 0), a(1, 1), b.y());
+          cv::Mat src, dst;
+          model_ortho->bands[0].convertTo(src, CV_32F);
+          cv::warpAffine(src, dst, m, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+          Raster planted_ortho = *model_ortho;
+          planted_ortho.bands = {dst};
+          const OrthoRegisterReport o = RegisterOrtho(OrthoRegisterOptions(), planted_ortho, *reference_ortho);
+          const bool agrees = OrthoAgreesWith3d(rp.ref_from_model, o);
+          if (getenv("EVAL_VERBOSE"))
+            fmt::print("  ortho: shift ({:.3f}, {:.3f}) m, {:.5f} deg, scale {:.7f}; {:.2f} m from the 3D one's shift\n", o.transform.translation.x(),
+                       o.transform.translation.y(), o.transform.angle * 180 / M_PI, o.transform.scale, OrthoDifferenceFrom3d(rp.ref_from_model, o));
+          const Sim3d frame = agrees ? FrameRegistration(rp.ref_from_model, rp.pivot_crs.z(), o) : rp.ref_from_model;
+          const TransformDifference f = CompareTransforms(frame, truth, check);
+          frame_columns = fmt::format(" | {:>6.3f} {:>7.3f} {:>8.4f} {:>8.1e} {}", f.horizontal_rms_m * mpu, f.vertical_rms_m * mpu, f.rotation_deg,
+                                      f.scale_error, agrees ? "3d+2d" : "3d");
+          fh.push_back(f.horizontal_rms_m * mpu), fv.push_back(f.vertical_rms_m * mpu), fr.push_back(f.rotation_deg), fs.push_back(f.scale_error);
+        }
+        fmt::print("{:<9} {:>6.1f} {:>5.2f} {:>6.3f} | {:>7.3f} {:>7.3f} {:>8.4f} {:>8.1e} | {:>7.3f} {:>7.3f} | {:>6.2f} {:>6.2f} {}{}\n", "",
                    std::hypot(p.dx, p.dy), p.heading_deg, p.scale, d.horizontal_rms_m * mpu, d.vertical_rms_m * mpu, d.rotation_deg,
                    d.scale_error, rp.uncertainty.horizontal_rms_m, rp.uncertainty.vertical_rms_m, rp.search_seconds, rp.total_seconds,
-                   rp.low_confidence ? "LOW" : "");
+                   rp.low_confidence ? "LOW" : "", frame_columns);
         h.push_back(d.horizontal_rms_m * mpu), v.push_back(d.vertical_rms_m * mpu), r.push_back(d.rotation_deg), s.push_back(d.scale_error);
         t.push_back(rp.total_seconds), tsearch.push_back(rp.search_seconds);
       }
@@ -321,6 +360,10 @@ int main(int argc, char** argv) {
                  "search {:.3f} s, total {:.2f} s\n",
                  search, Median(h), *std::max_element(h.begin(), h.end()), Median(v), *std::max_element(v.begin(), v.end()), Median(r),
                  *std::max_element(r.begin(), r.end()), Median(s), *std::max_element(s.begin(), s.end()), Median(tsearch), Median(t));
+      if (!fh.empty())
+        fmt::print("frame registration medians: h {:.3f} m (max {:.3f}), v {:.3f} m (max {:.3f}), rot {:.4f} deg (max {:.4f}), scale {:.1e} (max {:.1e})\n",
+                   Median(fh), *std::max_element(fh.begin(), fh.end()), Median(fv), *std::max_element(fv.begin(), fv.end()), Median(fr),
+                   *std::max_element(fr.begin(), fr.end()), Median(fs), *std::max_element(fs.begin(), fs.end()));
     }
     return 0;
   } catch (const std::exception& e) {

@@ -700,6 +700,12 @@ TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
   EXPECT_LT(framed["horizontal_rms_m"].get<double>(), 0.3);
   EXPECT_LT(framed["vertical_rms_m"].get<double>(), 0.1);
   EXPECT_LT(framed["model_vs_frame_horizontal_rms_m"].get<double>(), 0.3);
+  // The registration the cameras were moved by (georegister_report.json beside the transform): with no
+  // ortho, the 3D one, so scored the same.
+  ASSERT_TRUE(framed.contains("frame_registration")) << framed.dump(1);
+  EXPECT_NEAR(framed["frame_registration"]["horizontal_rms_m"].get<double>(), framed["horizontal_rms_m"].get<double>(), 1e-9);
+  EXPECT_EQ(report["frame_registration"]["from"].get<std::string>(), "3d");
+  EXPECT_FALSE(report["frame_registration"]["mount_turned"].get<bool>());
   r = Wami("evaluate --model " + (out / "model.ply").string() + " --truth-dsm " + (sim / "truth/dsm.tif").string() + " --out " +
            (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);

@@ -342,6 +342,8 @@ int main(int argc, char** argv) {
   evaluate->add_option("--lidar", evaluate_request.lidar, "reference LIDAR (.las or .ply) in the mesh's CRS");
   evaluate->add_option("--cameras", evaluate_request.cameras, "estimated cameras (wami.cameras) to score against --truth-cameras");
   evaluate->add_option("--truth-cameras", evaluate_request.truth_cameras, "the simulator's truth/truth.json (its truth/mesh.ply gives the points)");
+  evaluate->add_option("--registered-cameras", evaluate_request.registered_cameras,
+                       "with --cameras and --truth-cameras: georegistered cameras (wami georegister's cameras_registered.json) scored the same way");
   evaluate->add_option("--dataset", evaluate_request.dataset, "dataset folder or dataset.json: --cameras' centres against its GPS fixes");
   evaluate->add_option("--dem", evaluate_request.dem, "DEM GeoTIFF to score against --truth-dsm (wami reconstruct's dem.tif)");
   evaluate->add_option("--truth-dsm", evaluate_request.truth_dsm, "the simulator's truth/dsm.tif");

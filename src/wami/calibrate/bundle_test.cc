@@ -645,7 +645,7 @@ TEST(FocalPriorFromRegistration, TakesTheFocalLengthOverTheScale) {
   auto report = [&](const std::string& ortho) {
     testing::WriteBytes(dir / "georegister_report.json", R"({"georegister_3d": {}, "georegister_2d": )" + ortho + "}");
   };
-  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 0.53})");
+  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 0.53, "agrees_with_3d": true})");
   const RegistrationScale by_ortho = ReadRegistrationScale(dir.path());
   EXPECT_EQ(by_ortho.scale, 0.99499);
   EXPECT_EQ(by_ortho.scale_3d, 0.99445);
@@ -657,12 +657,12 @@ TEST(FocalPriorFromRegistration, TakesTheFocalLengthOverTheScale) {
   EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99499, 1e-6);
   write(R"({"scale": 0.99445, "low_confidence": false, "uncertainty_1sigma": {"scale_error": 0.00048}})", cameras);
   EXPECT_NEAR(FocalPriorFromRegistration(dir.path(), &b), 6467.5 / 0.99499, 1e-6);
-  report(R"({"scale": 0.99499, "low_confidence": true, "difference_from_3d_m": 0.53})");
+  report(R"({"scale": 0.99499, "low_confidence": true, "difference_from_3d_m": 0.53, "agrees_with_3d": false})");
   EXPECT_EQ(ReadRegistrationScale(dir.path()).source, "3d");
   EXPECT_EQ(ReadRegistrationScale(dir.path()).scale_sigma, 0.00048);
-  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 4.2})");  // they disagree
+  report(R"({"scale": 0.99499, "low_confidence": false, "difference_from_3d_m": 4.2, "agrees_with_3d": false})");  // they disagree
   EXPECT_EQ(ReadRegistrationScale(dir.path()).scale, 0.99445);
-  testing::WriteBytes(dir / "georegister_report.json", R"({"georegister_3d": {}, "georegister_2d": {"low_confidence": false, "difference_from_3d_m": 0.5}})");
+  testing::WriteBytes(dir / "georegister_report.json", R"({"georegister_3d": {}, "georegister_2d": {"low_confidence": false, "difference_from_3d_m": 0.5, "agrees_with_3d": true}})");
   try {
     ReadRegistrationScale(dir.path());
     ADD_FAILURE() << "a 3D-to-2D result without its scale: accepted";

@@ -155,13 +155,12 @@ CalibrateResult Calibrate(const CalibrateOptions& options, const Dataset& datase
 // 0.9e-5 to 1.3e-4 (1.1e-4 RMS) from the frame the images imply, where the 3D scale lay 0.2-2.6e-3 from it
 // (docs/calibrate.md, "The focal length from the ortho's scale").
 constexpr double kOrthoScaleSigma = 1.5e-4;
-// A georegister_report.json's 3D-to-2D result when both registrations ran, it is confident and the two
-// agree (difference_from_3d_m) within this; nullptr otherwise.
-constexpr double kOrthoAgreesWith3dM = 3.0;
+// A georegister_report.json's 3D-to-2D result when both registrations ran and the georegistration found
+// them agreeing (agrees_with_3d: confident, and within georegister's kOrthoAgreesWith3dM); nullptr otherwise.
 inline const nlohmann::json* AgreeingOrthoResult(const nlohmann::json& report) {
   if (!report.contains("georegister_3d") || !report.contains("georegister_2d")) return nullptr;
   const nlohmann::json& o = report["georegister_2d"];
-  return !o.value("low_confidence", true) && o.value("difference_from_3d_m", 1e9) <= kOrthoAgreesWith3dM ? &o : nullptr;
+  return o.value("agrees_with_3d", false) ? &o : nullptr;
 }
 struct RegistrationScale {
   std::filesystem::path transform;  // the file it was read from

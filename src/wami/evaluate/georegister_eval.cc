@@ -11,7 +11,8 @@ namespace wami {
 
 nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options, const std::filesystem::path& model_mesh,
                                                const Sim3d& estimate, const std::filesystem::path& truth_dsm,
-                                               const std::optional<OrthoShift>& ortho, int threads, const std::optional<Sim3d>& true_from_frame) {
+                                               const std::optional<OrthoShift>& ortho, int threads, const std::optional<Sim3d>& true_from_frame,
+                                               const std::optional<Sim3d>& frame_registration) {
   GeoregisterOptions o = options;
   o.bootstrap = 0;
   const TriangleMesh mesh = ReadMesh(model_mesh);
@@ -53,6 +54,13 @@ nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options
     if (ortho) v["ortho_shift_error_m"] = ortho_error(*true_from_frame);
     // How far the model's shape sits from where its cameras put it: the two truths compared.
     v["model_vs_frame_horizontal_rms_m"] = CompareTransforms(fit.report.ref_from_model, *true_from_frame, check).horizontal_rms_m * mpu;
+    if (frame_registration) {
+      const TransformDifference r = CompareTransforms(*frame_registration, *true_from_frame, check);
+      v["frame_registration"] = {{"horizontal_rms_m", r.horizontal_rms_m * mpu},
+                                 {"vertical_rms_m", r.vertical_rms_m * mpu},
+                                 {"rotation_deg", r.rotation_deg},
+                                 {"scale_error", r.scale_error}};
+    }
     j["vs_calibrated_frame"] = v;
   }
   return j;

@@ -29,10 +29,13 @@ struct OrthoShift {
 // `ref_from_model`: the registration to score (transform.json), `model_mesh` the unregistered model it
 // applies to. Reports the model frame's own offset, rotation and scale against the truth, and the
 // registration's horizontal / vertical RMS over the model's points, rotation and scale error; with
-// `true_from_frame` the same against the calibrated frame's alignment (`vs_calibrated_frame`).
+// `true_from_frame` the same against the calibrated frame's alignment (`vs_calibrated_frame`), and there
+// too `frame_registration` (georegister_report.json's: what the registered cameras are moved by) scored
+// against it (`vs_calibrated_frame.frame_registration`).
 nlohmann::ordered_json EvaluateGeoregistration(const GeoregisterOptions& options, const std::filesystem::path& model_mesh,
                                                const Sim3d& ref_from_model, const std::filesystem::path& truth_dsm,
                                                const std::optional<OrthoShift>& ortho = std::nullopt, int threads = 0,
-                                               const std::optional<Sim3d>& true_from_frame = std::nullopt);
+                                               const std::optional<Sim3d>& true_from_frame = std::nullopt,
+                                               const std::optional<Sim3d>& frame_registration = std::nullopt);
 
 }  // namespace wami

@@ -435,6 +435,13 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       if (!points.empty()) images_frame = a.true_from_estimated_images;  // the georegistration's second truth, below
       return a.ToJson();
     });
+    if (!req.registered_cameras.empty()) {
+      j["cameras_registered"] = ScorePair(req.registered_cameras, req.truth_cameras, [&] {
+        return EvaluateCameras(ReadCameraSet(req.registered_cameras), truth, points, mount(req.registered_cameras), mount(req.truth_cameras), ins)
+            .ToJson();
+      });
+      j["inputs"]["registered_cameras"] = req.registered_cameras.string();
+    }
     j["inputs"]["cameras"] = req.cameras.string();
     j["inputs"]["truth_cameras"] = req.truth_cameras.string();
     spdlog::info("evaluate: {} cameras: relative registration median {:.3f} px, centres {:.2f} m ({:.2f} m after a similarity), attitude {:.4f} deg",
@@ -474,8 +481,15 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
       // truth mesh there is none, and TrueFromCalibratedFrame says so).
       const std::optional<Sim3d> true_from_frame =
           !camera_pair ? std::nullopt : images_frame ? images_frame : std::optional<Sim3d>(TrueFromCalibratedFrame(req.cameras, req.truth_cameras));
+      // The frame registration beside the transform (wami georegister's report), when there is one.
+      std::optional<Sim3d> frame_registration;
+      const std::filesystem::path beside = req.transform.parent_path() / "georegister_report.json";
+      if (true_from_frame && std::filesystem::exists(beside)) {
+        const nlohmann::json g = nlohmann::json::parse(ReadFileText(beside), nullptr, false);
+        if (!g.is_discarded() && g.contains("frame_registration")) frame_registration = SimilarityFromJson(g["frame_registration"]);
+      }
       return EvaluateGeoregistration(GeoregisterOptions(), req.model, ReadSimilarity(req.transform), req.truth_dsm, std::nullopt,
-                                     req.threads, true_from_frame);
+                                     req.threads, true_from_frame, frame_registration);
     });
     j["inputs"]["model"] = req.model.string();
     const auto& g = j["georegistration"];

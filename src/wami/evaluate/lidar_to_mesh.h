@@ -86,6 +86,7 @@ cv::Mat ErrorMapPicture(const Raster& map, double max_m, const std::string& titl
 struct EvaluateRequest {
   std::filesystem::path mesh, lidar;             // LIDAR-to-mesh, when both are given
   std::filesystem::path cameras, truth_cameras;  // cameras against truth, when both are given
+  std::filesystem::path registered_cameras;      // with both: the georegistered ones (cameras_registered.json) scored the same way
   std::filesystem::path dataset;                 // with cameras: their centres against the dataset's GPS
   std::filesystem::path dem, truth_dsm;          // DEM against the true DSM, when both are given
   std::filesystem::path truth_classes;           // optional: surface classes on the true DSM's grid

@@ -926,19 +926,50 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   return j;
 }
 
-nlohmann::json TransformCameras(const nlohmann::json& cams, const Sim3d& t) {
+double OrthoDifferenceFrom3d(const Sim3d& three_d, const OrthoRegisterReport& ortho) {
+  const Eigen::Vector3d p(ortho.pivot_crs.x(), ortho.pivot_crs.y(), 0);
+  return (Eigen::Vector2d((three_d * p - p).head<2>() * ortho.metres_per_unit) - ortho.transform.translation).norm();
+}
+
+Sim3d FrameRegistration(const Sim3d& three_d, double pivot_z, const OrthoRegisterReport& ortho) {
+  const Eigen::Matrix3d r3 = three_d.rotation.toRotationMatrix();
+  const double yaw3 = std::atan2(r3(1, 0), r3(0, 0));
+  const Eigen::Matrix3d rotation = Eigen::AngleAxisd(ortho.transform.angle - yaw3, Eigen::Vector3d::UnitZ()).toRotationMatrix() * r3;
+  const Eigen::Vector3d pivot(ortho.pivot_crs.x(), ortho.pivot_crs.y(), pivot_z);
+  const Eigen::Vector2d to_xy = ortho.pivot_crs + ortho.transform.translation / ortho.metres_per_unit;
+  const Eigen::Vector3d to(to_xy.x(), to_xy.y(), (three_d * pivot).z());
+  const Eigen::Quaterniond q(rotation);
+  return Sim3d(ortho.transform.scale, q.normalized(), to - ortho.transform.scale * (q.normalized() * pivot));
+}
+
+nlohmann::json TransformCameras(const nlohmann::json& cams, const Sim3d& t, bool turn_mount) {
   nlohmann::json out = cams;
   Eigen::Vector3d origin = Eigen::Vector3d::Zero();
   if (cams.contains("origin")) origin = Eigen::Vector3d(cams["origin"][0].get<double>(), cams["origin"][1].get<double>(), cams["origin"][2].get<double>());
   // In the file's world frame (CRS - origin): W(p) = t(p + origin) - origin.
   const Sim3d W = Sim3d(1, Eigen::Quaterniond::Identity(), -origin) * t * Sim3d(1, Eigen::Quaterniond::Identity(), origin);
   const Eigen::Matrix3d R = W.rotation.toRotationMatrix();
+  Eigen::Vector4d seen_sum = Eigen::Vector4d::Zero();  // the frame's turn as each camera sees it (quaternion sum: a chordal mean of rotations this close)
   for (auto& f : out["frames"]) {
     const Rigid3d pose = PoseFromJson(f["cam_from_world"]);
     const Eigen::Vector3d centre = pose.Inverse().translation;
     const Eigen::Matrix3d cam_R = pose.RotationMatrix() * R.transpose();
     const Eigen::Vector3d new_centre = W * centre;
     f["cam_from_world"] = PoseToJson(Rigid3d(cam_R, -cam_R * new_centre));
+    const Eigen::Quaterniond seen(Eigen::Matrix3d(pose.RotationMatrix() * R * pose.RotationMatrix().transpose()));
+    seen_sum += seen.w() < 0 ? Eigen::Vector4d(-seen.coeffs()) : Eigen::Vector4d(seen.coeffs());
+  }
+  if (turn_mount && cams.contains("body_from_camera") && seen_sum.norm() > 0) {
+    Eigen::Matrix3d body_from_camera;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) body_from_camera(i, j) = cams["body_from_camera"][i][j].get<double>();
+    const Eigen::Quaterniond mean_seen = Eigen::Quaterniond(seen_sum[3], seen_sum[0], seen_sum[1], seen_sum[2]).normalized();
+    // world_ref_from_camera = R world_from_body body_from_camera, = world_from_body (body_from_camera mean_seen),
+    // mean_seen = camera_from_world R world_from_camera: the turn seen from the camera.
+    const Eigen::Matrix3d turned = body_from_camera * mean_seen.toRotationMatrix();
+    out["body_from_camera"] = nlohmann::json::array();
+    for (int i = 0; i < 3; ++i) out["body_from_camera"].push_back({turned(i, 0), turned(i, 1), turned(i, 2)});
+    out["mount_turned_deg"] = Eigen::AngleAxisd(mean_seen).angle() * 180 / M_PI;
   }
   if (out.contains("terrain_z") && out["terrain_z"].is_number()) {
     const double z = out["terrain_z"].get<double>();

@@ -154,8 +154,13 @@ PointCloud PointsFromRaster(const Raster& dsm);
 void ApplySimilarity(const Sim3d& ref_from_model, PointCloud* cloud);
 void ApplySimilarity(const Sim3d& ref_from_model, TriangleMesh* mesh);
 // A wami.cameras document with every pose moved by the similarity (world = CRS - origin, in CRS units):
-// camera centres go through it, orientations turn with it; intrinsics are unchanged.
-nlohmann::json TransformCameras(const nlohmann::json& cameras, const Sim3d& ref_from_model);
+// camera centres go through it, orientations turn with it; intrinsics are unchanged. With `turn_mount`
+// the sensor-to-airframe mount (body_from_camera) is re-estimated in the new frame: the INS attitudes it
+// relates the cameras to are in the reference's frame, not the calibration's, so the mount takes the
+// similarity's rotation as each camera sees it, averaged over the frames (a tilt of the frame averages
+// out over an orbit's changing headings; a turn about the vertical does not, and is what the
+// calibration's frame leaves in its mount: docs/calibrate.md, "The boresight in the reference's frame").
+nlohmann::json TransformCameras(const nlohmann::json& cameras, const Sim3d& ref_from_model, bool turn_mount = false);
 
 // 3D-to-2D: the model's true ortho (band 0 of `model_ortho`, e.g. wami texture's ortho.tif) against a
 // reference orthophoto (band 0, or the mean of its bands), north-up rasters in one CRS. MI is blind to
@@ -191,6 +196,26 @@ struct OrthoRegisterReport {
 };
 OrthoRegisterReport RegisterOrtho(const OrthoRegisterOptions& options, const Raster& model_ortho, const Raster& reference,
                                   int threads = 0);
+
+// A 3D-to-2D result counts as agreeing with the 3D one (georegister_2d's agrees_with_3d) when it is
+// confident and its shift at its pivot lies within this of the 3D one's there (OrthoDifferenceFrom3d).
+constexpr double kOrthoAgreesWith3dM = 3.0;
+// The 3D-to-2D registration's horizontal shift at its pivot against the 3D one's there, metres.
+double OrthoDifferenceFrom3d(const Sim3d& three_d, const OrthoRegisterReport& ortho);
+inline bool OrthoAgreesWith3d(const Sim3d& three_d, const OrthoRegisterReport& ortho) {
+  return !ortho.low_confidence && OrthoDifferenceFrom3d(three_d, ortho) <= kOrthoAgreesWith3dM;
+}
+
+// The registration of the cameras' frame, which is the frame of what they see (texture, ortho,
+// detections): the 3D one's tilt and heights, with the 3D-to-2D one's horizontal shift, rotation about
+// the vertical and scale (an agreeing `ortho`). The texture lies where the cameras put it, so the ortho
+// registration measures the cameras' frame, to 0.03 m on the demo, where the 3D one aligns the mesh's
+// shape, which a reconstruction carries 0.1-0.5 m from its cameras' frame, and turns it about the
+// vertical least surely (0.02-0.09 deg from the cameras' frame on seven demo cities, the ortho 0.001-0.008;
+// docs/georegister.md). The result maps the 3D one's point at the ortho's pivot (at `pivot_z`, CRS units)
+// to the ortho's horizontal and the 3D one's height; it scales heights by the ortho's scale too, as a
+// frame scales (a camera 2 km above the pivot moves 5 m for 2.5e-3 of scale).
+Sim3d FrameRegistration(const Sim3d& three_d, double pivot_z, const OrthoRegisterReport& ortho);
 
 // The whole command: reads the inputs, registers, writes every output into `out` atomically.
 struct GeoregisterRequest {

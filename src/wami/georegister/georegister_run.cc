@@ -170,6 +170,8 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
   if (ec) throw FileError(req.out.string(), "cannot create the folder: " + ec.message());
 
   std::optional<Sim3d> ref_from_model;
+  std::optional<Sim3d> frame;     // the cameras' frame's registration (FrameRegistration): the 3D one's unless an agreeing ortho adds to it
+  bool frame_from_ortho = false;  // its rotation about the vertical is a confident 3D-to-2D one's
   std::string crs;
   ModelInput model;
   if (!req.lidar.empty()) {
@@ -186,7 +188,7 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
       throw Error(fmt::format("{} vs {}: {}", req.model.string(), req.lidar.string(), e.what()));
     }
     const GeoregisterReport& g = r.report;
-    ref_from_model = g.ref_from_model;
+    ref_from_model = frame = g.ref_from_model;
     crs = g.crs_wkt;
     report["inputs"] = {{"model", req.model.string()}, {"reference", req.lidar.string()}};
     report["georegister_3d"] = g.ToJson();
@@ -236,7 +238,12 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
       const Eigen::Vector3d p(o.pivot_crs.x(), o.pivot_crs.y(), 0);
       const Eigen::Vector2d shift3d = ((*ref_from_model) * p - p).head<2>() * o.metres_per_unit;
       oj["shift_3d_at_pivot_m"] = {shift3d.x(), shift3d.y()};
-      oj["difference_from_3d_m"] = (shift3d - o.transform.translation).norm();
+      oj["difference_from_3d_m"] = OrthoDifferenceFrom3d(*ref_from_model, o);
+      oj["agrees_with_3d"] = OrthoAgreesWith3d(*ref_from_model, o);
+      if (oj["agrees_with_3d"].get<bool>()) {
+        frame_from_ortho = true;
+        frame = FrameRegistration(*ref_from_model, report["georegister_3d"]["transform"]["pivot"][2].get<double>(), o);
+      }
     } else {
       // Ortho only: the horizontal similarity about the pivot, heights unchanged.
       const double m = o.metres_per_unit;
@@ -246,6 +253,8 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
       // Heights are left as they are (an ortho says nothing about them), so the scale applies to x, y
       // only in spirit: a Sim3d scales z too, by the same tiny factor about z = 0.
       ref_from_model = Sim3d(1, Eigen::Quaterniond::Identity(), c) * about * Sim3d(1, Eigen::Quaterniond::Identity(), -c);
+      frame = ref_from_model;
+      frame_from_ortho = !o.low_confidence;
       crs = ro.crs_wkt;
     }
     report["inputs"]["model_ortho"] = req.model_ortho.string();
@@ -257,6 +266,19 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
   }
 
   // The transform, and the model and cameras moved by it.
+  {
+    auto& f = report["frame_registration"];
+    f["maps"] = "the cameras' frame -> reference (cameras_registered.json; the detections in wami run): p_ref = matrix * p (CRS units)";
+    f["from"] = !report.contains("georegister_3d") ? "3d-to-2d (heights unchanged)"
+                : frame_from_ortho                ? "3d (tilt, heights) + 3d-to-2d (horizontal, rotation about the vertical, scale)"
+                                                  : "3d";
+    const Eigen::Matrix4d m = frame->ToMatrix4();
+    f["matrix"] = nlohmann::ordered_json::array();
+    for (int i = 0; i < 4; ++i) f["matrix"].push_back({m(i, 0), m(i, 1), m(i, 2), m(i, 3)});
+    f["scale"] = frame->scale;
+    f["rotation_deg"] = RotationAngle(frame->rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI;
+    f["mount_turned"] = false;  // whether cameras_registered.json's mount took its turn (below)
+  }
   nlohmann::ordered_json outputs = nlohmann::ordered_json::array();
   if (report.contains("georegister_3d")) {
     WriteFileAtomic(req.out / "transform.json", report["georegister_3d"]["transform"].dump(2) + "\n");
@@ -283,7 +305,11 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
     try {
       cams = nlohmann::json::parse(in);
       if (!cams.contains("frames") || !cams["frames"].is_array()) throw FileError(req.cameras.string(), "no 'frames' list (not a wami.cameras file)");
-      cams = TransformCameras(cams, *ref_from_model);
+      cams = TransformCameras(cams, *frame, frame_from_ortho);
+      if (cams.contains("mount_turned_deg")) {
+        report["frame_registration"]["mount_turned"] = true;
+        report["frame_registration"]["mount_turned_deg"] = cams["mount_turned_deg"];
+      }
     } catch (const nlohmann::json::exception& e) {
       throw FileError(req.cameras.string(), std::string("malformed camera file: ") + e.what());
     }

@@ -9,6 +9,7 @@
 #include "wami/core/random.h"
 #include "wami/io/cameras_io.h"
 #include "wami/georegister/test_town.h"
+#include "wami/sensor/attitude.h"
 #include "wami/sensor/camera.h"
 
 namespace wami {
@@ -248,6 +249,78 @@ TEST(Georegister, CamerasMoveWithTheModel) {
     const Eigen::Vector2d after_px = cam.Project(after * (x_crs_moved - origin)).value();
     EXPECT_LT((before_px - after_px).norm(), 1e-6);
   }
+}
+
+// The mount follows the frame's turn as the cameras see it: a turn about the vertical goes into it whole,
+// a tilt averages out over an orbit's headings.
+TEST(Georegister, RegisteredCamerasTakeTheFramesTurnIntoTheirMount) {
+  const Eigen::Vector3d origin(329280, 4425364, 0);
+  const Eigen::Matrix3d body_from_camera =
+      (Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitX()) * Eigen::AngleAxisd(0.002, Eigen::Vector3d::UnitY())).toRotationMatrix() *
+      BodyFromCameraNominal();
+  const Eigen::Matrix3d enu_from_ned = (Eigen::Matrix3d() << 0, 1, 0, 1, 0, 0, 0, 0, -1).finished();
+  std::vector<Eigen::Matrix3d> world_from_body;
+  nlohmann::json cams = {{"schema", "wami.cameras"}, {"origin", {origin.x(), origin.y(), origin.z()}}, {"frames", nlohmann::json::array()}};
+  for (int k = 0; k < 36; ++k) {  // level flight round a full circle
+    world_from_body.push_back(enu_from_ned * Eigen::AngleAxisd(k * M_PI / 18, Eigen::Vector3d::UnitZ()).toRotationMatrix());
+    const Eigen::Matrix3d cam_from_world = (world_from_body.back() * body_from_camera).transpose();
+    const Eigen::Vector3d centre(1500 * std::sin(k * M_PI / 18), 1500 * std::cos(k * M_PI / 18), 2300);
+    cams["frames"].push_back({{"frame", k}, {"cam_from_world", PoseToJson(Rigid3d(cam_from_world, -cam_from_world * centre))}});
+  }
+  cams["body_from_camera"] = nlohmann::json::array();
+  for (int i = 0; i < 3; ++i) cams["body_from_camera"].push_back({body_from_camera(i, 0), body_from_camera(i, 1), body_from_camera(i, 2)});
+  auto mount_of = [](const nlohmann::json& doc) {
+    Eigen::Matrix3d m;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) m(i, j) = doc["body_from_camera"][i][j].get<double>();
+    return m;
+  };
+  const double yaw = 0.03 * M_PI / 180, tilt = 0.02 * M_PI / 180;
+  const Eigen::Vector3d about = origin + Eigen::Vector3d(0, 0, 200);
+  auto turned_by = [&](const Eigen::Matrix3d& r) {
+    return Sim3d(1, Eigen::Quaterniond::Identity(), about) * Sim3d(1, Eigen::Quaterniond(r), Eigen::Vector3d(0.4, -0.3, 0.1)) *
+           Sim3d(1, Eigen::Quaterniond::Identity(), -about);
+  };
+  // About the vertical: every registered camera is its INS attitude times the new mount.
+  const Eigen::Matrix3d q = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const nlohmann::json moved = TransformCameras(cams, turned_by(q), true);
+  const Eigen::Matrix3d mount = mount_of(moved);
+  EXPECT_NEAR(moved["mount_turned_deg"].get<double>(), 0.03, 1e-6);
+  for (int k = 0; k < 36; ++k) {
+    const Eigen::Matrix3d world_from_camera = PoseFromJson(moved["frames"][k]["cam_from_world"]).RotationMatrix().transpose();
+    EXPECT_LT(Eigen::AngleAxisd(Eigen::Matrix3d(world_from_camera.transpose() * world_from_body[k] * mount)).angle(), 1e-9) << k;
+  }
+  // A tilt of the frame: the mount barely moves (its mean over the headings).
+  const nlohmann::json tilted = TransformCameras(cams, turned_by(Eigen::AngleAxisd(tilt, Eigen::Vector3d::UnitX()).toRotationMatrix()), true);
+  EXPECT_LT(tilted["mount_turned_deg"].get<double>(), 0.0005);
+  // Not asked: the mount stays as calibrated.
+  const nlohmann::json kept = TransformCameras(cams, turned_by(q));
+  EXPECT_LT((mount_of(kept) - body_from_camera).cwiseAbs().maxCoeff(), 1e-15);
+  EXPECT_FALSE(kept.contains("mount_turned_deg"));
+}
+
+// The cameras' frame registration: the 3D one's tilt and heights, the ortho's horizontal, turn and scale.
+TEST(Georegister, FrameRegistrationTakesTheOrthosHorizontal) {
+  const Eigen::Vector3d about = kCentre + Eigen::Vector3d(0, 0, 200);
+  const Sim3d three_d = Planted(3.9, -2.7, 0.44, 0.05, 0.02, 1.0012, about);
+  OrthoRegisterReport ortho;
+  ortho.pivot_crs = about.head<2>() + Eigen::Vector2d(12, -7);
+  ortho.transform.translation = Eigen::Vector2d(3.6, -2.4);
+  ortho.transform.angle = 0.006 * M_PI / 180;
+  ortho.transform.scale = 1.0004;
+  const Sim3d frame = FrameRegistration(three_d, about.z(), ortho);
+  EXPECT_EQ(frame.scale, 1.0004);
+  const Eigen::Matrix3d r = frame.rotation.toRotationMatrix(), r3 = three_d.rotation.toRotationMatrix();
+  EXPECT_NEAR(std::atan2(r(1, 0), r(0, 0)), ortho.transform.angle, 1e-12);
+  EXPECT_LT((r.row(2) - r3.row(2)).cwiseAbs().maxCoeff(), 1e-12);  // the 3D one's tilt
+  for (const Eigen::Vector2d& d : {Eigen::Vector2d(0, 0), Eigen::Vector2d(150, -90), Eigen::Vector2d(-120, 140)}) {
+    const Eigen::Vector3d p(ortho.pivot_crs.x() + d.x(), ortho.pivot_crs.y() + d.y(), about.z());
+    // On the pivot's level: the ortho's horizontal (to the tilt's second order), the 3D one's height (to the scales' difference).
+    EXPECT_LT(((frame * p).head<2>() - ortho.transform.Apply(p.head<2>(), ortho.pivot_crs)).norm(), 1e-4);
+    EXPECT_NEAR((frame * p).z(), (three_d * p).z(), 1e-4);
+  }
+  const Eigen::Vector3d pivot(ortho.pivot_crs.x(), ortho.pivot_crs.y(), about.z());
+  EXPECT_NEAR((frame * pivot).z(), (three_d * pivot).z(), 1e-9);
 }
 
 // A textured model ortho vs a reference photo of another tone curve (reversed) and a planted offset.

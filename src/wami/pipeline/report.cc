@@ -375,6 +375,14 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                              f["scale_error"].get<double>(),
                              f.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", f["ortho_shift_error_m"].get<double>()) : std::string(),
                              f["model_vs_frame_horizontal_rms_m"].get<double>()));
+        if (f.contains("frame_registration")) {
+          const auto& r = f["frame_registration"];
+          h << Row("the cameras' registration vs the calibrated frame",
+                   fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e} ({}: what "
+                               "cameras_registered.json and the detections' positions are moved by)",
+                               r["horizontal_rms_m"].get<double>(), r["vertical_rms_m"].get<double>(), r["rotation_deg"].get<double>(),
+                               r["scale_error"].get<double>(), s.summary["frame_registration"].value("from", std::string("3d"))));
+        }
       }
     }
     h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json, grid_reference.tif (altitude, std, residual)");
@@ -464,6 +472,18 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                              "error of the frames {:.3f} deg median",
                              c["boresight_vs_ins_deg"].get<double>(), c["ins_constant_error_deg"].get<double>(),
                              c["pointing_error_deg"]["median_m"].get<double>()));
+    }
+    if (s.summary.contains("cameras_registered")) {
+      const auto& c = s.summary["cameras_registered"];
+      const auto& f = c["estimated_frame_vs_true_images"];
+      h << Row("georegistered cameras vs truth",
+               fmt::format("their frame {:.4f} deg and {:.1e} of scale from the true one (the images' alignment); centres {:.2f} m median "
+                           "with no alignment{}",
+                           f["rotation_deg"].get<double>(), std::abs(f["scale"].get<double>() - 1), c["centre_error_m"]["median_m"].get<double>(),
+                           c.contains("boresight_vs_ins_deg")
+                               ? fmt::format("; their mount, re-estimated in the reference's frame, {:.4f} deg from the true one relative to the INS records",
+                                             c["boresight_vs_ins_deg"].get<double>())
+                               : std::string()));
     }
     h << "</table>\n";
     recon_figure(out / "evaluate" / "histogram.png", "lidar_histogram",

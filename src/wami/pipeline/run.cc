@@ -137,39 +137,29 @@ std::optional<Sim3d> RegistrationOf(const fs::path& out, const RunReport& report
   }
 }
 
-// Where the detections go on the reference's datum: the registration (transform.json), with its
-// horizontal part taken from the 3D-to-2D one where both ran, that one is confident and they agree within
-// kOrthoAgreesWith3dM (AgreeingOrthoResult). A detection lies where its camera's ray meets the ground, so in the frame of the cameras,
-// which the texture and so the true ortho show; the 3D registration aligns the mesh's shape, which a
-// reconstruction carries 0.1-0.5 m from its cameras' frame (docs/benchmarks.md, "Against the frame the
-// calibrated imagery puts things in"). Heights, which the ortho says nothing of, stay the 3D one's.
+// Where the detections go on the reference's datum: the georegistration's frame registration
+// (georegister_report.json's frame_registration, FrameRegistration: the 3D one's tilt and heights, with the
+// 3D-to-2D one's horizontal where that agrees), else transform.json. A detection lies where its camera's
+// ray meets the ground, so in the frame of the cameras, which the texture and so the true ortho show; the
+// 3D registration aligns the mesh's shape, which a reconstruction carries 0.1-0.5 m from its cameras' frame
+// (docs/benchmarks.md, "Against the frame the calibrated imagery puts things in").
 struct PositionRegistration {
-  Sim3d three_d;
+  Sim3d ref_from_frame;
   bool horizontal_from_ortho = false;
-  Eigen::Vector2d pivot = Eigen::Vector2d::Zero(), translation = Eigen::Vector2d::Zero();  // CRS units
-  double scale = 1, angle_rad = 0;
-  Eigen::Vector3d operator()(const Eigen::Vector3d& crs) const {
-    Eigen::Vector3d q = three_d * crs;
-    if (horizontal_from_ortho) q.head<2>() = pivot + translation + scale * (Eigen::Rotation2Dd(angle_rad) * (crs.head<2>() - pivot));
-    return q;
-  }
 };
 
-std::optional<PositionRegistration> PositionRegistrationOf(const fs::path& out, const RunReport& report, double metres_per_unit) {
+std::optional<PositionRegistration> PositionRegistrationOf(const fs::path& out, const RunReport& report) {
   const std::optional<Sim3d> registration = RegistrationOf(out, report);
   if (!registration) return std::nullopt;
   PositionRegistration r{*registration};
   try {
     const json g = json::parse(ReadFileText(out / "georegister" / "georegister_report.json"));
-    if (const json* found = AgreeingOrthoResult(g)) {
-      const json& o = *found;
-      r.horizontal_from_ortho = true;
-      r.pivot = {o["pivot"][0].get<double>(), o["pivot"][1].get<double>()};
-      r.translation = Eigen::Vector2d(o["translation_m"][0].get<double>(), o["translation_m"][1].get<double>()) / metres_per_unit;
-      r.scale = o["scale"].get<double>(), r.angle_rad = o["rotation_deg"].get<double>() * M_PI / 180;
+    if (g.contains("frame_registration")) {
+      r.ref_from_frame = SimilarityFromJson(g["frame_registration"]);
+      r.horizontal_from_ortho = AgreeingOrthoResult(g) != nullptr;
     }
   } catch (const std::exception&) {
-    r.horizontal_from_ortho = false;  // no readable 3D-to-2D result: the registration alone
+    r = PositionRegistration{*registration};  // no readable frame registration: the 3D one alone
   }
   return r;
 }
@@ -557,7 +547,8 @@ RunReport RunPipeline(const RunOptions& options) {
                            if (fs::exists(*sim_dir / "truth" / "mesh.ply"))
                              true_from_frame = TrueFromCalibratedFrame(out / "calibrate" / "cameras.json", *sim_dir / "truth" / "truth.json");
                            summary["vs_truth"] = EvaluateGeoregistration(go, req.model, SimilarityFromJson(summary["georegister_3d"]["transform"]),
-                                                                         *sim_dir / "truth" / "dsm.tif", ortho, req.threads, true_from_frame);
+                                                                         *sim_dir / "truth" / "dsm.tif", ortho, req.threads, true_from_frame,
+                                                                         SimilarityFromJson(summary["frame_registration"]));
                          }
                          WriteFileAtomic(out / "georegister" / "run_summary.json", summary.dump(2) + "\n");
                          return summary;
@@ -589,14 +580,14 @@ RunReport RunPipeline(const RunOptions& options) {
                          DetectResult r = Detect(dop, dataset, cams, &model, out / "detect", options.threads);
                          // Positions on the reference's datum when the model was georegistered (the frame's
                          // GPS datum offset, metres, would be in them otherwise).
-                         const std::optional<PositionRegistration> registration =
-                             PositionRegistrationOf(out, report, DescribeCrs(dataset.crs).metres_per_unit);
+                         const std::optional<PositionRegistration> registration = PositionRegistrationOf(out, report);
                          if (registration) {
-                           for (Detection& d : r.detections) d.world = (*registration)(d.world + dataset.origin) - dataset.origin;
+                           const Sim3d& to_ref = registration->ref_from_frame;
+                           for (Detection& d : r.detections) d.world = to_ref * (d.world + dataset.origin) - dataset.origin;
                            for (Track& t : r.tracks)
-                             for (Eigen::Vector3d& p : t.points) p = (*registration)(p + dataset.origin) - dataset.origin;
+                             for (Eigen::Vector3d& p : t.points) p = to_ref * (p + dataset.origin) - dataset.origin;
                            for (UnmodelledStructure& u : r.structures)  // at the dataset origin's height: a registration's tilt of 0.01 deg moves x, y by a few cm
-                             u.at = ((*registration)(Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z())) - dataset.origin).head<2>();
+                             u.at = (to_ref * Eigen::Vector3d(u.at.x() + dataset.origin.x(), u.at.y() + dataset.origin.y(), dataset.origin.z()) - dataset.origin).head<2>();
                          }
                          WriteDetections(out / "detect", dataset, r);
                          ordered_json summary = r.report.ToJson();
@@ -647,10 +638,13 @@ RunReport RunPipeline(const RunOptions& options) {
                          req.out = out / "evaluate";
                          req.threads = options.threads;
                          if (sim_dir && fs::exists(*sim_dir / "truth" / "truth.json")) {  // evaluation only
-                           // The calibration's own accuracy (the registered cameras carry the model's registration error too).
+                           // The calibration's own accuracy, and beside it the georegistered cameras' (the frame registration's error
+                           // in their frame, and their mount as re-estimated in the reference's frame).
                            req.cameras = out / "calibrate" / "cameras.json";
                            req.truth_cameras = *sim_dir / "truth" / "truth.json";
                            req.dataset = dataset_path;  // the INS records: the mount the cameras show relative to them
+                           if (registered && fs::exists(out / "georegister" / "cameras_registered.json"))
+                             req.registered_cameras = out / "georegister" / "cameras_registered.json";
                          }
                          if (sim_dir && fs::exists(*sim_dir / "truth" / "dsm.tif") && fs::exists(out / "reconstruct" / "dem.tif")) {
                            req.dem = out / "reconstruct" / "dem.tif";

@@ -66,6 +66,13 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
               cams["relative_registration_px"]["median_m"].get<double>(),
               cams["relative_registration_centres_aligned_px"]["median_m"].get<double>());
   EXPECT_LT(cams["relative_registration_px"]["median_m"].get<double>(), 0.5);
+  // The georegistered cameras are scored too (in the frame the registration moved them to), and the
+  // registration they were moved by; their mount is turned only by a confident ortho's rotation.
+  EXPECT_TRUE(Stage(first, "evaluate").summary["cameras_registered"].contains("estimated_frame_vs_true_images"));
+  EXPECT_TRUE(Stage(first, "georegister").summary["vs_truth"]["vs_calibrated_frame"].contains("frame_registration"));
+  const nlohmann::ordered_json& georegistered = Stage(first, "georegister").summary;
+  EXPECT_EQ(georegistered["frame_registration"]["mount_turned"].get<bool>(),
+            georegistered.contains("georegister_2d") && georegistered["georegister_2d"].value("agrees_with_3d", false));
   // The depth maps' uncertainty against the truth, after the georegistration: neither vacuous nor void.
   const auto& uncertainty = Stage(first, "evaluate").summary["uncertainty"];
   EXPECT_TRUE(uncertainty["georegistered"].get<bool>());
@@ -86,8 +93,7 @@ TEST(Run, SimulatesReportsAndResumesWithoutRecomputing) {
   EXPECT_TRUE(Stage(first, "detect").summary["positions_georegistered"].get<bool>());
   // Their horizontal from the ortho registration where it ran and agrees with the 3D one, else the 3D one's.
   const bool ortho_agrees = Stage(first, "georegister").summary.contains("georegister_2d") &&
-                            !Stage(first, "georegister").summary["georegister_2d"]["low_confidence"].get<bool>() &&
-                            Stage(first, "georegister").summary["georegister_2d"].value("difference_from_3d_m", 1e9) <= 3.0;
+                            Stage(first, "georegister").summary["georegister_2d"].value("agrees_with_3d", false);
   EXPECT_EQ(Stage(first, "detect").summary["positions_horizontal_from"].get<std::string>().rfind(ortho_agrees ? "3d-to-2d" : "3d", 0), 0u);
   ASSERT_TRUE(fs::exists(dir / "report.html"));
   ASSERT_TRUE(fs::exists(dir / "summary.json"));
