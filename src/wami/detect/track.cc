@@ -938,6 +938,7 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
       g.area_m2 = p.area_m2 + a * (h.det.area_m2 - p.area_m2), g.length_m = p.length_m + a * (h.det.length_m - p.length_m);
       g.width_m = p.width_m + a * (h.det.width_m - p.width_m);
       g.score = std::min(p.score, h.det.score), g.pixels = 0, g.clipped = false, g.weak = false, g.faint = false, g.interpolated = true;
+      g.for_track = -1;  // the track's position on a frame it missed, not a guided search's find (h may be one)
       g.track = s->id, g.cls = cls;
       out.push_back(g);
     }

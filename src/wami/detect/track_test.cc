@@ -365,6 +365,8 @@ TEST(Track, AGuidedDetectionExtendsItsOwnConfirmedTrackOnly) {
   ASSERT_EQ(r.size(), 2u);
   for (const Detection& d : r) EXPECT_EQ(d.track, id);
   EXPECT_TRUE(std::any_of(r.begin(), r.end(), [](const Detection& d) { return d.frame == 7 && d.for_track >= 0 && !d.interpolated; }));
+  // The filled frame 6 is the track's interpolation, not a guided detection of its own.
+  EXPECT_TRUE(std::any_of(r.begin(), r.end(), [](const Detection& d) { return d.frame == 6 && d.interpolated && d.for_track < 0; }));
   // At most guided_max_run guided detections in a row: then the track is no longer searched for.
   for (int k = 8; k < 10; ++k) {
     ASSERT_EQ(tracker.Predictions(0.5 * k).size(), 1u) << k;
