@@ -22,7 +22,8 @@
 //   --model-ortho MO --reference-ortho RO: the model's true ortho and the reference ortho; each planted
 //       similarity's horizontal part is planted on MO as well, both registrations run, and the frame
 //       registration the cameras get (FrameRegistration: the 3D tilt and heights with the agreeing ortho's
-//       horizontal, turn and scale) is scored against the same truth (columns f_*).
+//       horizontal, turn and scale) is scored against the same truth (columns f_*). An ortho without a
+//       CRS (a world file alone) is taken to be in the reference's.
 // EVAL_VERBOSE=1 in the environment prints each case's error components and stage times.
 #include <fmt/format.h>
 
@@ -282,8 +283,12 @@ int main(int argc, char** argv) {
       return 0;
     }
     std::optional<Raster> model_ortho, reference_ortho;
-    if (!model_ortho_path.empty() && !reference_ortho_path.empty())
+    if (!model_ortho_path.empty() && !reference_ortho_path.empty()) {
       model_ortho = ReadRaster(model_ortho_path), reference_ortho = ReadRaster(reference_ortho_path);
+      // An ortho with a world file alone (no CRS) is taken to be in the LIDAR's CRS, as wami run takes it.
+      for (Raster* r : {&*model_ortho, &*reference_ortho})
+        if (r->crs_wkt.empty()) r->crs_wkt = reference.crs_wkt;
+    }
     std::vector<std::string> searches{"decoupled"};
     if (joint) searches.push_back("joint");
     for (const std::string& search : searches) {
