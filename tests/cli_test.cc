@@ -673,6 +673,13 @@ TEST(CliGeoregister, UndoesAPlantedOffsetMovesCamerasAndRefusesBadInput) {
   EXPECT_LT((back.vertices[back.vertices.size() / 2] - truth.vertices[truth.vertices.size() / 2]).norm(), 0.3);
   const wami::CameraSet cams = wami::ReadCameraSet(out / "g/cameras_registered.json");
   EXPECT_FALSE(cams.cam_from_world.empty());
+  // And for COLMAP and TeleSculptor: one KRTD a frame, and a COLMAP text model, in the same poses.
+  std::size_t krtd = 0;
+  for (const auto& e : fs::directory_iterator(out / "g/krtd")) krtd += e.path().extension() == ".krtd";
+  EXPECT_EQ(krtd, cams.cam_from_world.size());
+  const wami::KrtdCamera first = wami::ReadKrtd(fs::directory_iterator(out / "g/krtd")->path());
+  EXPECT_NEAR(first.intrinsics.fx(), cams.intrinsics.fx(), 1e-6);
+  EXPECT_TRUE(fs::exists(out / "g/colmap/cameras.txt") && fs::exists(out / "g/colmap/images.txt"));
   // Scored against the simulator's truth: the model frame's offset is the planted one, the registration's error small.
   r = Wami("evaluate --model " + (out / "model.ply").string() + " --transform " + (out / "g/transform.json").string() + " --truth-dsm " +
            (sim / "truth/dsm.tif").string() + " --out " + (out / "e").string());

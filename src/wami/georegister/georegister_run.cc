@@ -11,6 +11,7 @@
 #include "wami/core/file_util.h"
 #include "wami/core/option_fields.h"
 #include "wami/georegister/georegister.h"
+#include "wami/io/cameras_io.h"
 #include "wami/io/image.h"
 #include "wami/io/las.h"
 #include "wami/io/obj.h"
@@ -315,6 +316,23 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
     }
     WriteFileAtomic(req.out / "cameras_registered.json", cams.dump(1) + "\n");
     outputs.push_back("cameras_registered.json");
+    // The same cameras for COLMAP and TeleSculptor / MAP-Tk, as wami calibrate writes its own (world =
+    // CRS - the file's origin).
+    const CameraSet registered = ReadCameraSet(req.out / "cameras_registered.json");
+    std::vector<std::pair<std::string, Rigid3d>> images;
+    std::filesystem::create_directories(req.out / "krtd", ec);
+    if (ec) throw FileError((req.out / "krtd").string(), "cannot create the folder: " + ec.message());
+    for (const auto& f : cams["frames"]) {
+      const std::string image = f.contains("image") && f["image"].is_string() ? f["image"].get<std::string>()
+                                                                              : fmt::format("frame_{:06d}", f.value("frame", 0));
+      images.emplace_back(image, PoseFromJson(f["cam_from_world"]));
+      WriteKrtd(req.out / "krtd" / (std::filesystem::path(image).stem().string() + ".krtd"), registered.intrinsics, images.back().second);
+    }
+    WriteColmapText(req.out / "colmap", registered.intrinsics, images,
+                    fmt::format("World frame: {} minus ({:.3f}, {:.3f}, {:.3f}); wami georegister (the cameras moved by its frame registration)",
+                                registered.crs, registered.origin.x(), registered.origin.y(), registered.origin.z()));
+    outputs.push_back("krtd/");
+    outputs.push_back("colmap/");
   }
   for (const char* f : {"grid_reference.tif", "grid_model.tif", "grids.png", "residual.png", "metric_surface.png"})
     if (std::filesystem::exists(req.out / f)) outputs.push_back(f);

@@ -385,7 +385,7 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
         }
       }
     }
-    h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json, grid_reference.tif (altitude, std, residual)");
+    h << Row("files", "georegister/transform.json, model_registered.ply, cameras_registered.json (and as krtd/, colmap/), grid_reference.tif (altitude, std, residual)");
     h << "</table>\n";
     recon_figure(out / "georegister" / "metric_surface.png", "georegister_metric",
                  "Georegistration metric (mutual information of the altitude and altitude-std grids) over the horizontal offset");
