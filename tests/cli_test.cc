@@ -784,6 +784,10 @@ TEST(CliEvaluate, LidarToTruthMeshCamerasAndBadInput) {
   r = Wami("evaluate --dataset " + sim.path().string() + " --out " + (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("--cameras"), std::string::npos) << r.err;
+  r = Wami("evaluate --registered-cameras " + (sim / "truth/truth.json").string() + " --mesh " + (sim / "truth/mesh.ply").string() +
+           " --lidar " + (sim / "reference/lidar.las").string() + " --out " + (out / "bad").string());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--registered-cameras"), std::string::npos) << r.err;
   // Depth maps go with a truth mesh; a folder without maps is named.
   r = Wami("evaluate --depth-maps " + out.path().string() + " --out " + (out / "bad").string());
   EXPECT_EQ(r.exit_code, 2);

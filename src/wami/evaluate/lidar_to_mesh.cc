@@ -380,6 +380,8 @@ nlohmann::ordered_json RunEvaluate(const LidarToMeshOptions& options, const Eval
   const bool gps_pair = !req.cameras.empty() && !req.dataset.empty();
   if (!req.truth_cameras.empty() && req.cameras.empty()) throw InvalidOption("evaluate: --truth-cameras needs --cameras");
   if (!req.dataset.empty() && req.cameras.empty()) throw InvalidOption("evaluate: --dataset needs --cameras (their centres against its GPS)");
+  if (!req.registered_cameras.empty() && !camera_pair)
+    throw InvalidOption("evaluate: --registered-cameras goes with --cameras and --truth-cameras (scored beside the calibrated ones)");
   if (!req.cameras.empty() && !camera_pair && !gps_pair)
     throw InvalidOption("evaluate: --cameras goes with --truth-cameras (simulator truth) or --dataset (its GPS)");
   const bool dem_pair = !req.dem.empty() && !req.truth_dsm.empty();
