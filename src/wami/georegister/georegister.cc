@@ -876,12 +876,14 @@ nlohmann::ordered_json GeoregisterReport::TransformJson() const {
   j["translation"] = Vec(ref_from_model.translation);
   j["pivot"] = Vec(pivot_crs);
   j["translation_at_pivot"] = Vec(ref_from_model * pivot_crs - pivot_crs);
-  j["matrix"] = Mat(ref_from_model.ToMatrix4());
+  j["matrix"] = SimilarityMatrixJson(ref_from_model);
   j["uncertainty_1sigma"] = DiffJson(uncertainty);
   j["uncertainty_method"] = bootstrap_samples > 0 ? fmt::format("block bootstrap, {} resamplings", bootstrap_samples) : "none";
   j["low_confidence"] = low_confidence;
   return j;
 }
+
+nlohmann::ordered_json SimilarityMatrixJson(const Sim3d& similarity) { return Mat(similarity.ToMatrix4()); }
 
 Sim3d SimilarityFromJson(const nlohmann::json& t) {
   try {
@@ -926,9 +928,13 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   return j;
 }
 
-double OrthoDifferenceFrom3d(const Sim3d& three_d, const OrthoRegisterReport& ortho) {
+Eigen::Vector2d ShiftAtOrthoPivot(const Sim3d& three_d, const OrthoRegisterReport& ortho) {
   const Eigen::Vector3d p(ortho.pivot_crs.x(), ortho.pivot_crs.y(), 0);
-  return (Eigen::Vector2d((three_d * p - p).head<2>() * ortho.metres_per_unit) - ortho.transform.translation).norm();
+  return (three_d * p - p).head<2>() * ortho.metres_per_unit;
+}
+
+double OrthoDifferenceFrom3d(const Sim3d& three_d, const OrthoRegisterReport& ortho) {
+  return (ShiftAtOrthoPivot(three_d, ortho) - ortho.transform.translation).norm();
 }
 
 Sim3d FrameRegistration(const Sim3d& three_d, double pivot_z, const OrthoRegisterReport& ortho) {
@@ -960,15 +966,12 @@ nlohmann::json TransformCameras(const nlohmann::json& cams, const Sim3d& t, bool
     seen_sum += seen.w() < 0 ? Eigen::Vector4d(-seen.coeffs()) : Eigen::Vector4d(seen.coeffs());
   }
   if (turn_mount && cams.contains("body_from_camera") && seen_sum.norm() > 0) {
-    Eigen::Matrix3d body_from_camera;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) body_from_camera(i, j) = cams["body_from_camera"][i][j].get<double>();
+    const Eigen::Matrix3d body_from_camera = Matrix3FromJson(cams["body_from_camera"]);
     const Eigen::Quaterniond mean_seen = Eigen::Quaterniond(seen_sum[3], seen_sum[0], seen_sum[1], seen_sum[2]).normalized();
     // world_ref_from_camera = R world_from_body body_from_camera, = world_from_body (body_from_camera mean_seen),
     // mean_seen = camera_from_world R world_from_camera: the turn seen from the camera.
     const Eigen::Matrix3d turned = body_from_camera * mean_seen.toRotationMatrix();
-    out["body_from_camera"] = nlohmann::json::array();
-    for (int i = 0; i < 3; ++i) out["body_from_camera"].push_back({turned(i, 0), turned(i, 1), turned(i, 2)});
+    out["body_from_camera"] = Mat(turned);
     out["mount_turned_deg"] = Eigen::AngleAxisd(mean_seen).angle() * 180 / M_PI;
   }
   if (out.contains("terrain_z") && out["terrain_z"].is_number()) {

@@ -134,6 +134,8 @@ GeoregisterResult Georegister(const GeoregisterOptions& options, const PointClou
 // The similarity of a transform.json document (its "matrix"); throws wami::Error when it is missing or
 // is not a positive scale times a rotation.
 Sim3d SimilarityFromJson(const nlohmann::json& transform);
+// Its "matrix": the similarity as 4 rows of 4 (CRS units), what SimilarityFromJson reads.
+nlohmann::ordered_json SimilarityMatrixJson(const Sim3d& similarity);
 // transform.json read from a file; throws FileError naming it.
 Sim3d ReadSimilarity(const std::filesystem::path& path);
 
@@ -200,6 +202,8 @@ OrthoRegisterReport RegisterOrtho(const OrthoRegisterOptions& options, const Ras
 // A 3D-to-2D result counts as agreeing with the 3D one (georegister_2d's agrees_with_3d) when it is
 // confident and its shift at its pivot lies within this of the 3D one's there (OrthoDifferenceFrom3d).
 constexpr double kOrthoAgreesWith3dM = 3.0;
+// The 3D registration's horizontal shift at the 3D-to-2D one's pivot (at height 0), metres.
+Eigen::Vector2d ShiftAtOrthoPivot(const Sim3d& three_d, const OrthoRegisterReport& ortho);
 // The 3D-to-2D registration's horizontal shift at its pivot against the 3D one's there, metres.
 double OrthoDifferenceFrom3d(const Sim3d& three_d, const OrthoRegisterReport& ortho);
 inline bool OrthoAgreesWith3d(const Sim3d& three_d, const OrthoRegisterReport& ortho) {

@@ -173,6 +173,7 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
   std::optional<Sim3d> ref_from_model;
   std::optional<Sim3d> frame;     // the cameras' frame's registration (FrameRegistration): the 3D one's unless an agreeing ortho adds to it
   bool frame_from_ortho = false;  // its rotation about the vertical is a confident 3D-to-2D one's
+  double pivot_z = 0;             // the 3D registration's pivot height (CRS units)
   std::string crs;
   ModelInput model;
   if (!req.lidar.empty()) {
@@ -190,6 +191,7 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
     }
     const GeoregisterReport& g = r.report;
     ref_from_model = frame = g.ref_from_model;
+    pivot_z = g.pivot_crs.z();
     crs = g.crs_wkt;
     report["inputs"] = {{"model", req.model.string()}, {"reference", req.lidar.string()}};
     report["georegister_3d"] = g.ToJson();
@@ -236,14 +238,13 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
     nlohmann::ordered_json oj = o.ToJson();
     if (ref_from_model) {
       // Independent check of the 3D result: its horizontal shift at the ortho's pivot vs the 2D one.
-      const Eigen::Vector3d p(o.pivot_crs.x(), o.pivot_crs.y(), 0);
-      const Eigen::Vector2d shift3d = ((*ref_from_model) * p - p).head<2>() * o.metres_per_unit;
+      const Eigen::Vector2d shift3d = ShiftAtOrthoPivot(*ref_from_model, o);
       oj["shift_3d_at_pivot_m"] = {shift3d.x(), shift3d.y()};
       oj["difference_from_3d_m"] = OrthoDifferenceFrom3d(*ref_from_model, o);
       oj["agrees_with_3d"] = OrthoAgreesWith3d(*ref_from_model, o);
       if (oj["agrees_with_3d"].get<bool>()) {
         frame_from_ortho = true;
-        frame = FrameRegistration(*ref_from_model, report["georegister_3d"]["transform"]["pivot"][2].get<double>(), o);
+        frame = FrameRegistration(*ref_from_model, pivot_z, o);
       }
     } else {
       // Ortho only: the horizontal similarity about the pivot, heights unchanged.
@@ -273,9 +274,7 @@ nlohmann::ordered_json RunGeoregister(const GeoregisterOptions& options, const O
     f["from"] = !report.contains("georegister_3d") ? "3d-to-2d (heights unchanged)"
                 : frame_from_ortho                ? "3d (tilt, heights) + 3d-to-2d (horizontal, rotation about the vertical, scale)"
                                                   : "3d";
-    const Eigen::Matrix4d m = frame->ToMatrix4();
-    f["matrix"] = nlohmann::ordered_json::array();
-    for (int i = 0; i < 4; ++i) f["matrix"].push_back({m(i, 0), m(i, 1), m(i, 2), m(i, 3)});
+    f["matrix"] = SimilarityMatrixJson(*frame);
     f["scale"] = frame->scale;
     f["rotation_deg"] = RotationAngle(frame->rotation, Eigen::Quaterniond::Identity()) * 180 / M_PI;
     f["mount_turned"] = false;  // whether cameras_registered.json's mount took its turn (below)

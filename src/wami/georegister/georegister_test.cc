@@ -269,12 +269,7 @@ TEST(Georegister, RegisteredCamerasTakeTheFramesTurnIntoTheirMount) {
   }
   cams["body_from_camera"] = nlohmann::json::array();
   for (int i = 0; i < 3; ++i) cams["body_from_camera"].push_back({body_from_camera(i, 0), body_from_camera(i, 1), body_from_camera(i, 2)});
-  auto mount_of = [](const nlohmann::json& doc) {
-    Eigen::Matrix3d m;
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) m(i, j) = doc["body_from_camera"][i][j].get<double>();
-    return m;
-  };
+  auto mount_of = [](const nlohmann::json& doc) { return Matrix3FromJson(doc["body_from_camera"]); };
   const double yaw = 0.03 * M_PI / 180, tilt = 0.02 * M_PI / 180;
   const Eigen::Vector3d about = origin + Eigen::Vector3d(0, 0, 200);
   auto turned_by = [&](const Eigen::Matrix3d& r) {
