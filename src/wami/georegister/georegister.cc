@@ -46,12 +46,13 @@ struct HeightField {
   double inv_spacing = 1;
 };
 
-HeightField HeightsOf(const AltitudeGrid& g, double max_offset = std::numeric_limits<double>::infinity()) {
+HeightField HeightsOf(const AltitudeGrid& g, double max_offset = std::numeric_limits<double>::infinity(),
+                      double max_std = std::numeric_limits<double>::infinity()) {
   HeightField f{g.spec, std::vector<float>(g.spec.size(), std::numeric_limits<float>::quiet_NaN()), 1 / g.spec.spacing};
   const double m2 = max_offset * max_offset;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, f.z.size(), 1 << 16), [&](const tbb::blocked_range<std::size_t>& r) {
     for (std::size_t i = r.begin(); i < r.end(); ++i)
-      if (g.mask[i] && g.CentroidOffset2(i) <= m2) f.z[i] = g.altitude[i];
+      if (g.mask[i] && g.CentroidOffset2(i) <= m2 && !(g.altitude_std[i] >= max_std)) f.z[i] = g.altitude[i];
   });
   return f;
 }
@@ -184,6 +185,13 @@ double CauchyWeight(double r, double cauchy) {
   return 1 / (1 + u * u);
 }
 
+// Parameters of the refinement (bits of Refine's `free`, in PivotSim::Perturbed's order): all seven, or
+// the vertical ones (the altitude and the tilts about east and north).
+constexpr unsigned kAllParameters = 0x7f;
+constexpr unsigned kVerticalParameters = (1u << 2) | (1u << 3) | (1u << 4);
+// Fewer flat cells than this: the altitude and tilts stay those of every cell.
+constexpr std::size_t kMinFlatCells = 1000;
+
 struct RefineOutcome {
   PivotSim T;
   int iterations = 0;
@@ -206,7 +214,7 @@ struct Linearisation {
 // again); `at_end` (only without weights): receives the linearisation at the result.
 RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d>& points, const std::vector<float>* weights,
                      PivotSim T, int iterations, double radius, double tolerance, const Linearisation* at_start = nullptr,
-                     Linearisation* at_end = nullptr) {
+                     Linearisation* at_end = nullptr, unsigned free = kAllParameters) {
   WAMI_CHECK(!(at_end && weights));
   RefineOutcome out;
   const std::size_t n = points.size();
@@ -251,8 +259,11 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
         },
         [](NormalEquations a, const NormalEquations& b) { return a += b; });
     Mat7 H = ne.H;
+    Vec7 g = ne.g;
+    for (int k = 0; k < 7; ++k)
+      if (!(free & (1u << k))) H.row(k).setZero(), H.col(k).setZero(), H(k, k) = 1, g[k] = 0;
     H.diagonal() *= 1 + 1e-9;
-    const Vec7 d = -H.ldlt().solve(ne.g);
+    const Vec7 d = -H.ldlt().solve(g);
     if (!d.allFinite()) break;
     // Doubling line search: the best of 1, 2, 4, ... steps (or halving when a full step does not help).
     auto trial_cost = [&](double a) {
@@ -305,19 +316,21 @@ RefineOutcome Refine(const HeightField& model, const std::vector<Eigen::Vector3d
 }
 
 // Reference cells in the mask as 3D points: the weighted centroid of their points, the mean altitude.
-std::vector<Eigen::Vector3d> GridPoints(const AltitudeGrid& g) {
+std::vector<Eigen::Vector3d> GridPoints(const AltitudeGrid& g, std::vector<float>* altitude_std = nullptr) {
   std::vector<std::size_t> offset(g.spec.rows + 1, 0);
   tbb::parallel_for(0, g.spec.rows, [&](int row) {
     offset[row + 1] = std::size_t(std::count(g.mask.begin() + g.Index(0, row), g.mask.begin() + g.Index(0, row) + g.spec.cols, 1));
   });
   for (int row = 0; row < g.spec.rows; ++row) offset[row + 1] += offset[row];
   std::vector<Eigen::Vector3d> pts(offset[g.spec.rows]);
+  if (altitude_std) altitude_std->resize(pts.size());
   tbb::parallel_for(0, g.spec.rows, [&](int row) {
     std::size_t k = offset[row];
     for (int col = 0; col < g.spec.cols; ++col) {
       const std::size_t i = g.Index(col, row);
       if (!g.mask[i]) continue;
       const Eigen::Vector2d c = g.spec.Centre(col, row);
+      if (altitude_std) (*altitude_std)[k] = g.altitude_std[i];
       pts[k++] = Eigen::Vector3d(c.x() + g.centroid_dx[i], c.y() + g.centroid_dy[i], g.altitude[i]);
     }
   });
@@ -425,6 +438,7 @@ void GeoregisterOptions::Check() const {
   if (!(max_uncertainty_m > 0)) fail("max_uncertainty_m must be > 0");
   if (!(top_surface_cell_m > 0 && top_surface_cell_m <= 10)) fail(fmt::format("top_surface_cell_m must be in (0, 10], got {}", top_surface_cell_m));
   if (!(top_surface_depth_m > 0)) fail(fmt::format("top_surface_depth_m must be > 0, got {}", top_surface_depth_m));
+  if (!(flat_std_m >= 0 && flat_std_m <= 100)) fail(fmt::format("flat_std_m must be in [0, 100], got {}", flat_std_m));
 }
 
 void OrthoRegisterOptions::Check() const {
@@ -627,7 +641,8 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
 
   // Altitude: the median altitude difference over the combined mask (minimises the mean |difference|).
   t0 = std::chrono::steady_clock::now();
-  const std::vector<Eigen::Vector3d> rcells = arena.execute([&] { return GridPoints(rg); });
+  std::vector<float> rcells_std;
+  const std::vector<Eigen::Vector3d> rcells = arena.execute([&] { return GridPoints(rg, &rcells_std); });
   const HeightField model_heights = arena.execute([&] { return HeightsOf(mg); });
   // The inverse similarity as an affine map (its sine and cosine once, not per cell).
   const Eigen::Vector2d q0 = al.transform.Invert(Eigen::Vector2d::Zero(), pivot);
@@ -673,26 +688,54 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
   // 7-DOF refinement and its block-bootstrap uncertainty, over an evenly thinned set of cells (a
   // pseudo-random subset: a regular stride would alias with the grid's rows).
   std::vector<Eigen::Vector3d> fit_cells;
+  std::vector<float> fit_std;
   if (rcells.size() <= std::size_t(o.refine_max_cells)) {
     fit_cells = rcells;
+    fit_std = rcells_std;
   } else {
     const double keep = double(o.refine_max_cells) / rcells.size();
     for (std::size_t i = 0; i < rcells.size(); ++i)
-      if (UnitFromBits(Hash(i, 0x7e41)) < keep) fit_cells.push_back(rcells[i]);
+      if (UnitFromBits(Hash(i, 0x7e41)) < keep) fit_cells.push_back(rcells[i]), fit_std.push_back(rcells_std[i]);
   }
   const HeightField interior = o.refine ? arena.execute([&] { return HeightsOf(mg, kInteriorFraction * o.dist_thresh_m); }) : HeightField{};
   Linearisation at_solution;  // the refinement's last, where the bootstrap's refits start
+  PivotSim T_all;             // its solution, over every cell
+  HeightField flat_model;     // the flat stage's model heights, and its cells (flat_std_m): which of fit_cells
+  std::vector<std::size_t> flat_index;
+  std::vector<Eigen::Vector3d> flat_cells;
   if (o.refine) {
     t0 = std::chrono::steady_clock::now();
     arena.execute([&] {
       const RefineOutcome ro =
           Refine(interior, fit_cells, nullptr, T, o.refine_iterations, radius, o.refine_tolerance_m, nullptr, &at_solution);
-      T = ro.T;
+      T = T_all = ro.T;
       rep.refine_iterations = ro.iterations;
       rep.refine_cells = ro.cells;
       rep.refine_inlier_fraction = ro.inlier_fraction;
       rep.refine_sigma_m = ro.sigma;
       rep.refine_rms_m = ro.rms;
+      // Altitude and tilts again over the flat cells alone: what the model holds and the LIDAR does not
+      // (cars and trees of the other epoch, roof edges the reconstruction rounded or widened) stands
+      // mostly above the LIDAR, and over every cell pulls the heights down by centimetres
+      // (docs/georegister.md step 6).
+      if (o.flat_std_m > 0) {
+        flat_model = HeightsOf(mg, kInteriorFraction * o.dist_thresh_m, o.flat_std_m);
+        for (std::size_t i = 0; i < fit_cells.size(); ++i)
+          if (fit_std[i] < o.flat_std_m) flat_index.push_back(i), flat_cells.push_back(fit_cells[i]);
+        const RefineOutcome fo = Refine(flat_model, flat_cells, nullptr, T, o.refine_iterations, radius, o.refine_tolerance_m, nullptr,
+                                        nullptr, kVerticalParameters);
+        rep.flat_cells = fo.cells;
+        if (fo.cells >= kMinFlatCells) {
+          rep.flat_applied = true;
+          rep.flat_vertical_step_m = (fo.T.t - T.t).z();
+          rep.flat_tilt_step_deg = RotationAngle(Eigen::Quaterniond(fo.T.R), Eigen::Quaterniond(T.R)) * 180 / M_PI;
+          rep.flat_sigma_m = fo.sigma;
+          T = fo.T;
+        } else {
+          rep.warnings.push_back(fmt::format("only {} flat cells (std under flat_std_m {} m in both grids; {} needed): altitude and "
+                                             "tilts are from every cell", fo.cells, o.flat_std_m, kMinFlatCells));
+        }
+      }
     });
     rep.refine_seconds = Seconds(t0);
   }
@@ -724,15 +767,20 @@ GeoregisterResult Georegister(const GeoregisterOptions& o, const PointCloud& mod
     }
     Rng rng(o.seed);
     double h2 = 0, v2 = 0, r2 = 0, s2 = 0;
-    std::vector<float> w(fit_cells.size());
+    std::vector<float> w(fit_cells.size()), w_flat(rep.flat_applied ? flat_cells.size() : 0);
     std::vector<int> mult(nblocks, 0);
     arena.execute([&] {
       for (int k = 0; k < o.bootstrap; ++k) {
         std::fill(mult.begin(), mult.end(), 0);
         for (std::size_t j = 0; j < used.size(); ++j) ++mult[used[rng.UniformInt(0, int(used.size()) - 1)]];
         for (std::size_t i = 0; i < fit_cells.size(); ++i) w[i] = float(mult[block[i]]);
-        const RefineOutcome ro = Refine(interior, fit_cells, &w, T, 3, radius, o.refine_tolerance_m, &at_solution);  // from the solution
-        const TransformDifference d = CompareTransforms(ro.T.ToSim3d(), local, check);
+        // The whole refinement again on the resampled cells, from its solution.
+        PivotSim Tb = Refine(interior, fit_cells, &w, T_all, 3, radius, o.refine_tolerance_m, &at_solution).T;
+        if (rep.flat_applied) {
+          for (std::size_t j = 0; j < flat_index.size(); ++j) w_flat[j] = w[flat_index[j]];
+          Tb = Refine(flat_model, flat_cells, &w_flat, Tb, 3, radius, o.refine_tolerance_m, nullptr, nullptr, kVerticalParameters).T;
+        }
+        const TransformDifference d = CompareTransforms(Tb.ToSim3d(), local, check);
         h2 += d.horizontal_rms_m * d.horizontal_rms_m;
         v2 += d.vertical_rms_m * d.vertical_rms_m;
         r2 += d.rotation_deg * d.rotation_deg;
@@ -920,6 +968,9 @@ nlohmann::ordered_json GeoregisterReport::ToJson() const {
   j["altitude"] = {{"offset_m", altitude_offset_m}, {"seconds", altitude_seconds}};
   j["refine"] = {{"iterations", refine_iterations}, {"cells", refine_cells}, {"inlier_fraction", refine_inlier_fraction},
                  {"robust_sigma_m", refine_sigma_m}, {"rms_m", refine_rms_m}, {"seconds", refine_seconds}};
+  j["refine"]["flat"] = {{"cells", flat_cells}, {"applied", flat_applied}, {"vertical_step_m", flat_vertical_step_m},
+                         {"tilt_step_deg", flat_tilt_step_deg}, {"robust_sigma_m", flat_sigma_m},
+                         {"note", "altitude and tilts refit over the cells flat in both grids (flat_std_m), after the 7-DOF refinement over all"}};
   j["bootstrap"] = {{"samples", bootstrap_samples}, {"seconds", bootstrap_seconds}};
   j["low_confidence"] = low_confidence;
   j["warnings"] = warnings;

@@ -40,6 +40,8 @@ struct GeoregisterOptions {
   int refine_iterations = 30;      // most Gauss-Newton iterations of the refinement
   int refine_max_cells = 200000;   // the refinement uses at most this many reference cells (evenly thinned)
   double refine_tolerance_m = 1e-3;  // the refinement stops when an iteration moves the model less than this
+  double flat_std_m = 0.3;         // then the altitude and tilts again over the cells whose altitude std is below this in
+                                   // both grids (edges left out); 0 = from every cell
   int bootstrap = 8;               // block-bootstrap resamplings for the uncertainty; 0 = none
   double bootstrap_block_m = 50;   // bootstrap block size
   int min_overlap_cells = 500;     // fewer overlapping cells: an error
@@ -65,6 +67,7 @@ struct GeoregisterOptions {
     v("refine_iterations", refine_iterations, "most iterations of the refinement");
     v("refine_max_cells", refine_max_cells, "most reference cells the refinement uses (evenly thinned)");
     v("refine_tolerance_m", refine_tolerance_m, "the refinement stops when an iteration moves the model less than this, m");
+    v("flat_std_m", flat_std_m, "then altitude and tilts again over the cells with altitude std below this in both grids, m; 0 = every cell");
     v("bootstrap", bootstrap, "block-bootstrap resamplings for the uncertainty (0 = none)");
     v("bootstrap_block_m", bootstrap_block_m, "bootstrap block size, m");
     v("min_overlap_cells", min_overlap_cells, "fewer overlapping cells: error");
@@ -105,6 +108,9 @@ struct GeoregisterReport {
   double altitude_offset_m = 0;   // robust median altitude difference after the horizontal stage
   int refine_iterations = 0;
   std::size_t refine_cells = 0;
+  std::size_t flat_cells = 0;      // the flat stage's cells (flat_std_m)
+  bool flat_applied = false;       // its altitude and tilts taken (enough flat cells)
+  double flat_vertical_step_m = 0, flat_tilt_step_deg = 0, flat_sigma_m = 0;  // what it changed at the pivot; its robust sigma
   double refine_inlier_fraction = 0, refine_sigma_m = 0, refine_rms_m = 0;
   Sim3d local_ref_from_model;     // metres, about the pivot (pivot at the local origin)
   Eigen::Vector3d pivot_crs = Eigen::Vector3d::Zero();

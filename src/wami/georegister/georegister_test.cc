@@ -167,6 +167,54 @@ TEST(Georegister, WorksInFeet) {
   EXPECT_LT(d.scale_error, 2e-4);
 }
 
+// What the model holds and the LIDAR does not (cars parked between the two epochs, here 500 of them)
+// stands above it: over every cell it pulls the model's heights down by centimetres; over the cells flat
+// in both grids it does not.
+TEST(Georegister, HeightsAndTiltsComeFromTheFlatCells) {
+  const Town town = MakeTown(150, 45, 14);
+  std::vector<Eigen::AlignedBox2d> cars;
+  Rng rng(8);
+  while (cars.size() < 500) {
+    const Eigen::Vector2d c(rng.Uniform(-140, 140), rng.Uniform(-140, 140)), h = rng.Uniform(0, 1) < 0.5 ? Eigen::Vector2d(2.25, 0.9) : Eigen::Vector2d(0.9, 2.25);
+    if (town.Height(c.x(), c.y()) < 205) cars.emplace_back(c - h, c + h);
+  }
+  auto with_cars = [&](double x, double y) {
+    double z = town.Height(x, y);
+    for (const auto& car : cars)
+      if (car.contains(Eigen::Vector2d(x, y))) z = std::max(z, town.Height(car.center().x(), car.center().y()) + 1.5);
+    return z;
+  };
+  PointCloud ref = SampleTown(town, 160, 2.1, 0.1, false, 7, kCentre);
+  PointCloud model;
+  for (double y = -140; y < 140; y += 0.7)
+    for (double x = -140; x < 140; x += 0.7) {
+      const double px = x + rng.Uniform(-0.3, 0.3), py = y + rng.Uniform(-0.3, 0.3);
+      model.xyz.push_back(kCentre + Eigen::Vector3d(px, py, with_cars(px, py) + rng.Normal(0.05)));
+    }
+  ref.crs_wkt = model.crs_wkt = kUtm;
+  const Sim3d model_from_truth = Planted(12, -9, 4, 0.8, 0.02, 1.001, kCentre + Eigen::Vector3d(0, 0, 210));
+  const std::vector<Eigen::Vector3d> check = CheckPoints(model);
+  ApplySimilarity(model_from_truth, &model);
+  std::vector<Eigen::Vector3d> moved;
+  for (const auto& p : check) moved.push_back(model_from_truth * p);
+  GeoregisterOptions every_cell = FastOptions();
+  every_cell.flat_std_m = 0;
+  const GeoregisterResult all = Georegister(every_cell, model, ref, 2);
+  const GeoregisterResult flat = Georegister(FastOptions(), model, ref, 2);
+  const TransformDifference d_all = CompareTransforms(all.report.ref_from_model, model_from_truth.Inverse(), moved);
+  const TransformDifference d_flat = CompareTransforms(flat.report.ref_from_model, model_from_truth.Inverse(), moved);
+  EXPECT_FALSE(all.report.flat_applied);
+  ASSERT_TRUE(flat.report.flat_applied) << flat.report.ToJson().dump(1);
+  EXPECT_GT(flat.report.flat_cells, 10000u);
+  EXPECT_GT(d_all.vertical_rms_m, 0.03) << all.report.ToJson().dump(1);
+  EXPECT_LT(d_flat.vertical_rms_m, 0.015) << flat.report.ToJson().dump(1);
+  EXPECT_LT(d_flat.vertical_rms_m, 0.4 * d_all.vertical_rms_m);
+  EXPECT_NEAR(flat.report.flat_vertical_step_m, d_all.vertical_rms_m, 0.02);
+  // The horizontal stays the 7-DOF refinement's.
+  EXPECT_LT(std::abs(d_flat.horizontal_rms_m - d_all.horizontal_rms_m), 0.01);
+  EXPECT_LT(flat.report.uncertainty.vertical_rms_m, 0.01);
+}
+
 // A rotation the translation-only coarse search does not model smears its peak over a large tile; the
 // same search at the solution's rotation says the answer is not ambiguous, so it is not flagged.
 TEST(Georegister, ASmearedCoarsePeakIsMeasuredAgainAtTheSolution) {
