@@ -215,6 +215,21 @@ TEST(Georegister, HeightsAndTiltsComeFromTheFlatCells) {
   EXPECT_LT(flat.report.uncertainty.vertical_rms_m, 0.01);
 }
 
+// A LIDAR too noisy for any cell to pass as flat: the heights stay every cell's, and a warning says so.
+TEST(Georegister, WithoutFlatCellsTheHeightsStayEveryCells) {
+  const Town town = MakeTown(150, 45, 15);
+  PointCloud ref = SampleTown(town, 160, 2.1, 1.2, false, 9, kCentre);
+  PointCloud model = SampleTown(town, 140, 0.8, 0.05, false, 10, kCentre);
+  ref.crs_wkt = model.crs_wkt = kUtm;
+  const GeoregisterResult r = Georegister(FastOptions(), model, ref, 2);
+  EXPECT_FALSE(r.report.flat_applied);
+  EXPECT_LT(r.report.flat_cells, 1000u);
+  EXPECT_EQ(r.report.flat_vertical_step_m, 0.0);
+  bool warned = false;
+  for (const auto& w : r.report.warnings) warned |= w.find("flat cells") != std::string::npos;
+  EXPECT_TRUE(warned) << r.report.ToJson().dump(1);
+}
+
 // A rotation the translation-only coarse search does not model smears its peak over a large tile; the
 // same search at the solution's rotation says the answer is not ambiguous, so it is not flagged.
 TEST(Georegister, ASmearedCoarsePeakIsMeasuredAgainAtTheSolution) {
