@@ -75,6 +75,29 @@ Sim3d PlantAbout(const Plant& p, const Eigen::Vector3d& c, double mpu) {
          Sim3d(1, Eigen::Quaterniond::Identity(), -c);
 }
 
+// A planted similarity on an ortho with holes (NaN): bicubic on the holes filled from their surroundings,
+// then the holes put back where the nearest source pixel is one. Bilinear sampling with NaN would grow
+// every hole by a pixel, which moves the registered scale by ~5e-5 (docs/benchmarks.md), an artefact of
+// the planting the pipeline's own orthos never see.
+cv::Mat WarpKeepingHoles(const cv::Mat& src, const cv::Mat& m) {
+  const cv::Mat valid = src == src;  // 255 where finite
+  cv::Mat weight, zeroed = src.clone(), num, den;
+  valid.convertTo(weight, CV_32F, 1.0 / 255);
+  zeroed.setTo(0, ~valid);
+  cv::GaussianBlur(zeroed, num, cv::Size(0, 0), 3);
+  cv::GaussianBlur(weight, den, cv::Size(0, 0), 3);
+  const double mean = cv::mean(src, valid)[0];
+  cv::Mat filled = zeroed.clone();
+  for (int r = 0; r < src.rows; ++r)
+    for (int c = 0; c < src.cols; ++c)
+      if (!valid.at<std::uint8_t>(r, c)) filled.at<float>(r, c) = den.at<float>(r, c) > 1e-3f ? num.at<float>(r, c) / den.at<float>(r, c) : float(mean);
+  cv::Mat dst, valid_dst;
+  cv::warpAffine(filled, dst, m, src.size(), cv::INTER_CUBIC, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  cv::warpAffine(valid, valid_dst, m, src.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
+  dst.setTo(std::numeric_limits<float>::quiet_NaN(), valid_dst == 0);
+  return dst;
+}
+
 // 3D-to-2D: MODEL and REFERENCE are orthos; the model ortho is warped by planted similarities (about its
 // centre) and the registration must return their inverse.
 int EvaluateOrtho(const std::string& model_path, const std::string& reference_path) {
@@ -340,7 +363,10 @@ int main(int argc, char** argv) {
           const cv::Mat m = (cv::Mat_<double>(2, 3) << a(0, 0), a(0, 1), b.x(), a(1, 0), a(1, 1), b.y());
           cv::Mat src, dst;
           model_ortho->bands[0].convertTo(src, CV_32F);
-          cv::warpAffine(src, dst, m, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+          if (getenv("EVAL_BILINEAR"))
+            cv::warpAffine(src, dst, m, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+          else
+            dst = WarpKeepingHoles(src, m);
           Raster planted_ortho = *model_ortho;
           planted_ortho.bands = {dst};
           const OrthoRegisterReport o = RegisterOrtho(OrthoRegisterOptions(), planted_ortho, *reference_ortho);
