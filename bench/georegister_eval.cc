@@ -120,7 +120,10 @@ int EvaluateOrtho(const std::string& model_path, const std::string& reference_pa
     M.at<double>(0, 2) += p.tx / g;
     M.at<double>(1, 2) -= p.ty / g;
     cv::Mat dst;
-    cv::warpAffine(src, dst, M, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+    if (getenv("EVAL_BILINEAR"))
+      cv::warpAffine(src, dst, M, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+    else
+      dst = WarpKeepingHoles(src, M);
     planted.bands = {dst};
     OrthoRegisterOptions o;
     const OrthoRegisterReport rep = RegisterOrtho(o, planted, reference);
