@@ -78,23 +78,27 @@ Sim3d PlantAbout(const Plant& p, const Eigen::Vector3d& c, double mpu) {
 // A planted similarity on an ortho with holes (NaN): bicubic on the holes filled from their surroundings,
 // then the holes put back where the nearest source pixel is one. Bilinear sampling with NaN would grow
 // every hole by a pixel, which moves the registered scale by ~5e-5 (docs/benchmarks.md), an artefact of
-// the planting the pipeline's own orthos never see.
-cv::Mat WarpKeepingHoles(const cv::Mat& src, const cv::Mat& m) {
+// the planting the pipeline's own orthos never see. EVAL_BILINEAR=1: that bilinear warp, for comparison.
+cv::Mat PlantOnOrtho(const cv::Mat& src, const cv::Mat& m) {
+  const cv::Scalar nan(std::numeric_limits<float>::quiet_NaN());
+  cv::Mat dst;
+  if (getenv("EVAL_BILINEAR")) {
+    cv::warpAffine(src, dst, m, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, nan);
+    return dst;
+  }
   const cv::Mat valid = src == src;  // 255 where finite
-  cv::Mat weight, zeroed = src.clone(), num, den;
+  cv::Mat weight, filled = src.clone(), num, den, around;
   valid.convertTo(weight, CV_32F, 1.0 / 255);
-  zeroed.setTo(0, ~valid);
-  cv::GaussianBlur(zeroed, num, cv::Size(0, 0), 3);
+  filled.setTo(0, ~valid);
+  cv::GaussianBlur(filled, num, cv::Size(0, 0), 3);
   cv::GaussianBlur(weight, den, cv::Size(0, 0), 3);
-  const double mean = cv::mean(src, valid)[0];
-  cv::Mat filled = zeroed.clone();
-  for (int r = 0; r < src.rows; ++r)
-    for (int c = 0; c < src.cols; ++c)
-      if (!valid.at<std::uint8_t>(r, c)) filled.at<float>(r, c) = den.at<float>(r, c) > 1e-3f ? num.at<float>(r, c) / den.at<float>(r, c) : float(mean);
-  cv::Mat dst, valid_dst;
-  cv::warpAffine(filled, dst, m, src.size(), cv::INTER_CUBIC, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
+  cv::divide(num, den, around);
+  around.setTo(cv::mean(src, valid), den <= 1e-3);
+  around.copyTo(filled, ~valid);
+  cv::Mat valid_dst;
+  cv::warpAffine(filled, dst, m, src.size(), cv::INTER_CUBIC, cv::BORDER_CONSTANT, nan);
   cv::warpAffine(valid, valid_dst, m, src.size(), cv::INTER_NEAREST, cv::BORDER_CONSTANT, cv::Scalar(0));
-  dst.setTo(std::numeric_limits<float>::quiet_NaN(), valid_dst == 0);
+  dst.setTo(nan, valid_dst == 0);
   return dst;
 }
 
@@ -119,12 +123,7 @@ int EvaluateOrtho(const std::string& model_path, const std::string& reference_pa
     cv::Mat M = cv::getRotationMatrix2D(cv::Point2f(model.width() / 2.0f, model.height() / 2.0f), p.deg, p.scale);
     M.at<double>(0, 2) += p.tx / g;
     M.at<double>(1, 2) -= p.ty / g;
-    cv::Mat dst;
-    if (getenv("EVAL_BILINEAR"))
-      cv::warpAffine(src, dst, M, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
-    else
-      dst = WarpKeepingHoles(src, M);
-    planted.bands = {dst};
+    planted.bands = {PlantOnOrtho(src, M)};
     OrthoRegisterOptions o;
     const OrthoRegisterReport rep = RegisterOrtho(o, planted, reference);
     // Expected: W^-1 (the unplanted model is taken as registered).
@@ -364,14 +363,10 @@ int main(int argc, char** argv) {
           const Eigen::Matrix2d a = to_crs.inverse() * lin * to_crs;
           const Eigen::Vector2d b = to_crs.inverse() * (lin * corner + off - corner);
           const cv::Mat m = (cv::Mat_<double>(2, 3) << a(0, 0), a(0, 1), b.x(), a(1, 0), a(1, 1), b.y());
-          cv::Mat src, dst;
+          cv::Mat src;
           model_ortho->bands[0].convertTo(src, CV_32F);
-          if (getenv("EVAL_BILINEAR"))
-            cv::warpAffine(src, dst, m, src.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(std::numeric_limits<float>::quiet_NaN()));
-          else
-            dst = WarpKeepingHoles(src, m);
           Raster planted_ortho = *model_ortho;
-          planted_ortho.bands = {dst};
+          planted_ortho.bands = {PlantOnOrtho(src, m)};
           const OrthoRegisterReport o = RegisterOrtho(OrthoRegisterOptions(), planted_ortho, *reference_ortho);
           const bool agrees = OrthoAgreesWith3d(rp.ref_from_model, o);
           if (getenv("EVAL_VERBOSE"))
