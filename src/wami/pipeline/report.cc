@@ -328,6 +328,16 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
     const auto& g = s.summary["georegister_3d"];
     const auto& t = g["transform"];
     const double mpu = t["metres_per_unit"].get<double>();
+    // A registration's errors against a truth, as evaluate writes them (TransformDifference).
+    auto errors = [](const auto& e) {
+      return fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}", e["horizontal_rms_m"].template get<double>(),
+                         e["vertical_rms_m"].template get<double>(), e["rotation_deg"].template get<double>(),
+                         e["scale_error"].template get<double>());
+    };
+    auto ortho_shift = [](const auto& e) {
+      return e.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", e["ortho_shift_error_m"].template get<double>())
+                                               : std::string();
+    };
     h << "<h3>Georegistration</h3>\n<table>\n";
     h << Row("model to reference", fmt::format("shift at the pivot ({:.2f}, {:.2f}, {:.2f}) m, rotation {:.4f} deg about up, "
                                                "tilts {:.4f} / {:.4f} deg, scale {:.6f}{}",
@@ -362,26 +372,19 @@ std::string WriteRunReport(const fs::path& out, const RunReport& report, const D
                                                   v["model_frame_offset_m"][0].get<double>(), v["model_frame_offset_m"][1].get<double>(),
                                                   v["model_frame_offset_m"][2].get<double>(), v["model_frame_rotation_deg"].get<double>(),
                                                   v["model_frame_scale"].get<double>()))
-        << Row("registration vs truth", fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}{}",
-                                                   v["horizontal_rms_m"].get<double>(), v["vertical_rms_m"].get<double>(),
-                                                   v["rotation_deg"].get<double>(), v["scale_error"].get<double>(),
-                                                   v.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", v["ortho_shift_error_m"].get<double>()) : std::string()));
+        << Row("registration vs truth", errors(v) + ortho_shift(v));
       if (v.contains("vs_calibrated_frame")) {
         const auto& f = v["vs_calibrated_frame"];
         h << Row("registration vs the calibrated frame",
-                 fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e}{} (truth: where the cameras put things, "
-                             "the alignment that best explains their images; the model's shape lies {:.2f} m from it)",
-                             f["horizontal_rms_m"].get<double>(), f["vertical_rms_m"].get<double>(), f["rotation_deg"].get<double>(),
-                             f["scale_error"].get<double>(),
-                             f.contains("ortho_shift_error_m") ? fmt::format("; ortho shift off by {:.2f} m", f["ortho_shift_error_m"].get<double>()) : std::string(),
-                             f["model_vs_frame_horizontal_rms_m"].get<double>()));
+                 errors(f) + ortho_shift(f) +
+                     fmt::format(" (truth: where the cameras put things, the alignment that best explains their images; the model's shape "
+                                 "lies {:.2f} m from it)",
+                                 f["model_vs_frame_horizontal_rms_m"].get<double>()));
         if (f.contains("frame_registration")) {
           const auto& r = f["frame_registration"];
           h << Row("the cameras' registration vs the calibrated frame",
-                   fmt::format("{:.2f} m horizontal, {:.3f} m vertical RMS, {:.4f} deg, scale {:.1e} ({}: what "
-                               "cameras_registered.json and the detections' positions are moved by)",
-                               r["horizontal_rms_m"].get<double>(), r["vertical_rms_m"].get<double>(), r["rotation_deg"].get<double>(),
-                               r["scale_error"].get<double>(), s.summary["frame_registration"].value("from", std::string("3d"))));
+                   errors(r) + fmt::format(" ({}: what cameras_registered.json and the detections' positions are moved by)",
+                                           s.summary["frame_registration"].value("from", std::string("3d"))));
         }
       }
     }
