@@ -150,6 +150,7 @@ struct DetectOptions {
     v("track.weak_factor", track.weak_factor, "blobs from this fraction of blobs.threshold up may extend a confirmed track, and start only a weak-born one (1 = off)");
     v("track.fit_hits", track.fit_hits, "latest positions in a track's straight-line velocity fit");
     v("track.continue_hits", track.continue_hits, "a track starting where a confirmed one lost its line is confirmed after this many");
+    v("track.reacquire_s", track.reacquire_s, "... and a dismount track starting on the straight line of a confirmed one lost up to this long ago, s (0 = off)");
     v("track.guided_snr", track.guided_snr, "3d: a confirmed moving track no candidate continues is searched about its prediction for a change of its class's size with this matched-filter SNR, |sum z| / sqrt(pixels) (0 = off)");
     v("track.guided_radius_m", track.guided_radius_m, "... within this of the prediction, m");
     v("track.guided_max_run", track.guided_max_run, "... at most this many frames in a row");

@@ -59,6 +59,7 @@ void TrackOptions::Check() const {
   if (guided_max_run < 1 || guided_max_run > 1000) throw InvalidOption(fmt::format("track: guided_max_run must be in [1, 1000], got {}", guided_max_run));
   if (!(end_standing_mps >= 0 && end_standing_mps <= 100))
     throw InvalidOption(fmt::format("track: end_standing_mps must be in [0, 100], got {}", end_standing_mps));
+  if (!(reacquire_s >= 0 && reacquire_s <= 3600)) throw InvalidOption(fmt::format("track: reacquire_s must be in [0, 3600], got {}", reacquire_s));
   if (!(faint_min_speed_mps >= 0 && faint_min_speed_mps <= 100))
     throw InvalidOption(fmt::format("track: faint_min_speed_mps must be in [0, 100], got {}", faint_min_speed_mps));
   if (weak_confirm_hits != 0 && (weak_confirm_hits < confirm_hits || weak_confirm_hits > int(kKeptHits)))
@@ -84,6 +85,8 @@ constexpr int kMotionHits = 8;  // latest positions the moving test fits
 // later (one such car of the 60 s demo segment, hidden 3 frames).
 constexpr int kContinueExtraFrames = 3;
 constexpr double kTurnPenaltyM = 1000;  // Predecessor: a turn ranks after every straight continuation
+constexpr std::size_t kReacquireFitHits = 12;  // Continued, a track lost longer: its line through this many latest positions
+constexpr double kReacquireSlack = 0.1;         // ... and its start within 2 gates plus this fraction of the way lost
 constexpr double kMaxAccelMps2 = 3;     // Continued: a car pulling away gains at most about this each second
 constexpr double kMaxPullAwayS = 10;    // SinceDeparture: a car leaving a stop is moving at its track's speed within this
 constexpr double kMaxChordTurn = 30 * M_PI / 180;  // gaps of 2+ frames are filled along a chord within this of the track's way
@@ -757,7 +760,25 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   auto consider = [&](const State& c, std::pair<std::ptrdiff_t, std::ptrdiff_t> where) {
     const Hit& last = c.hits.back();
     const std::int64_t gap = first.push - last.push;
-    if (c.handed_over || gap < 1 || gap > options_.max_missed_frames + kContinueExtraFrames || ClassOf(c) != cls) return;
+    if (c.handed_over || gap < 1 || ClassOf(c) != cls) return;
+    if (gap > options_.max_missed_frames + kContinueExtraFrames) {
+      // Lost longer (a walker through a building's shadow): the new track must start on the lost one's
+      // straight line at its velocity. The line through its latest positions, or through its last few
+      // (fit_hits) if it turned at a corner just before it was lost.
+      if (cls != "dismount" || first.time_s - last.time_s > options_.reacquire_s) return;
+      // The new track's velocity where it starts: it may turn at the corner it reached meanwhile.
+      const std::vector<Hit> start(s.hits.begin(), s.hits.begin() + std::ptrdiff_t(std::min<std::size_t>(s.hits.size(), options_.fit_hits)));
+      const Eigen::Vector2d v_start = FitLine(start, start.size()).b;
+      for (const std::size_t n : {kReacquireFitHits, std::size_t(options_.fit_hits)}) {
+        const LineFit f = FitLine(c.hits, n);
+        const double speed = f.b.norm();
+        if (speed < options_.min_speed_mps || (v_start - f.b).norm() > 0.5 * std::max(speed, 1.0)) continue;
+        const double dist = (f.a + f.b * (first.time_s - f.t0) - first.det.world.head<2>()).norm();
+        if (dist > 2 * Gate(c) + kReacquireSlack * speed * (first.time_s - last.time_s)) continue;
+        if ((best.first < 0 && best.second < 0) || dist < best_dist) best = where, best_dist = dist;
+      }
+      return;
+    }
     Eigen::Vector2d vc;
     Predict(c, last.time_s, &vc);
     // A car pulling away from a light may have gained what it can since (a standing car's blob that a fast
@@ -773,7 +794,8 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   // Ended tracks are in the order they ended, which is that of their last detections: the recent ones
   // are at the back.
   for (std::size_t i = ended_confirmed_.size(); i-- > 0;) {
-    if (first.push - ended_confirmed_[i].hits.back().push > options_.max_missed_frames + kContinueExtraFrames) break;
+    const Hit& last = ended_confirmed_[i].hits.back();
+    if (first.push - last.push > options_.max_missed_frames + kContinueExtraFrames && first.time_s - last.time_s > options_.reacquire_s) break;
     consider(ended_confirmed_[i], {-1, std::ptrdiff_t(i)});
   }
   return best;

@@ -56,6 +56,8 @@ struct TrackOptions {
   int fit_hits = 3;                    // the velocity comes from a straight-line fit to this many latest positions
   int continue_hits = 3;               // a track that starts where a confirmed one lost its line (a turn, an
                                        // occlusion) is confirmed after this many detections on consecutive frames
+  double reacquire_s = 30;             // ... and a dismount track that starts on the straight line of a confirmed one lost up to
+                                       // this long ago, at its velocity (a walker through a building's shadow; 0 = off)
   double parallax_tolerance_m = 0.3;   // a track of large blobs whose rays (camera centre through each detection) meet
                                        // within this (RMS) at one static point between the two heights below, above where
                                        // they hit the model, is an unmodelled tall structure's parallax, not a mover (0 = off)

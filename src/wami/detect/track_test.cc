@@ -626,6 +626,63 @@ TEST(Track, DisabledReportsEveryDetection) {
   EXPECT_EQ(ConfirmMovers(o, s.detections, s.times).size(), s.detections.size());
 }
 
+// A walker at 1.5 m/s north, seen on frames 0-19, walks through a building's shadow (frames 20-39) and
+// is seen again on frames 40-43 only: too few for a new track's 5 hits, enough for a track that starts on
+// the lost one's line at its velocity (track.reacquire_s), under its id. Another walker at the same speed
+// seen on those frames 5 m beside the line is not taken for it, nor is one there at twice the speed. A
+// second walker that turned east at a corner on its last three frames before a shadow is taken back on its
+// new line.
+TEST(Track, AWalkerSeenAgainAfterAShadowOnItsLineContinuesItsTrack) {
+  auto run = [](const TrackOptions& o) {
+    MoverTracker tracker(o);
+    std::map<std::int64_t, std::vector<Detection>> out;  // by track
+    auto north = [](int k) { return Eigen::Vector2d(0, 0.75 * k); };
+    auto turned = [](int k) { return k <= 16 ? Eigen::Vector2d(100, 0.75 * k) : Eigen::Vector2d(100 + 0.75 * (k - 16), 12); };
+    for (int k = 0; k < 50; ++k) {
+      std::vector<Detection> frame;
+      const bool seen = k < 20 || (k >= 40 && k < 44);
+      if (seen) {
+        frame.push_back(At(k, north(k).x(), north(k).y(), "dismount"));
+        frame.push_back(At(k, turned(k).x(), turned(k).y(), "dismount"));
+      }
+      if (k >= 40 && k < 44) {
+        frame.push_back(At(k, 5, 0.75 * k, "dismount"));        // beside the line
+        frame.push_back(At(k, -30, 30 + 1.5 * k, "dismount"));  // off it, and faster
+      }
+      for (const Detection& d : tracker.Push(k, 0.5 * k, frame)) out[d.track].push_back(d);
+    }
+    return out;
+  };
+  auto frames_at = [](const std::map<std::int64_t, std::vector<Detection>>& out, double x0, double x1) {
+    std::map<std::int64_t, std::set<std::int64_t>> by_track;
+    for (const auto& [track, ds] : out)
+      for (const Detection& d : ds)
+        if (d.world.x() >= x0 && d.world.x() <= x1) by_track[track].insert(d.frame);
+    return by_track;
+  };
+  const auto out = run({});
+  const auto walker = frames_at(out, -0.5, 0.5);
+  ASSERT_EQ(walker.size(), 1u);  // one track, before and after the shadow
+  const std::set<std::int64_t>& f = walker.begin()->second;
+  EXPECT_EQ(f.size(), 24u);
+  for (int k = 40; k < 44; ++k) EXPECT_EQ(f.count(k), 1u) << k;
+  EXPECT_TRUE(frames_at(out, 4.5, 5.5).empty());
+  EXPECT_TRUE(frames_at(out, -31, -29).empty());
+  const auto corner = frames_at(out, 99.5, 200);
+  ASSERT_EQ(corner.size(), 1u);
+  EXPECT_EQ(corner.begin()->second.size(), 24u);
+  TrackOptions off;
+  off.reacquire_s = 0;
+  const auto without = run(off);
+  for (const auto& [track, ds] : without)
+    for (const Detection& d : ds) EXPECT_LT(d.frame, 20) << d.world.transpose();
+  // Lost for 10.5 s (frames 19 to 40), longer than reacquire_s: not taken back.
+  TrackOptions short_memory;
+  short_memory.reacquire_s = 9;
+  for (const auto& [track, ds] : run(short_memory))
+    for (const Detection& d : ds) EXPECT_LT(d.frame, 20) << d.world.transpose();
+}
+
 TEST(Track, EachBoundIsChecked) {
   auto bad = [](auto set) {
     TrackOptions o;
@@ -645,6 +702,7 @@ TEST(Track, EachBoundIsChecked) {
   bad([](TrackOptions& o) { o.fit_hits = 1; });
   bad([](TrackOptions& o) { o.continue_hits = 1; });
   bad([](TrackOptions& o) { o.continue_hits = 6; });
+  bad([](TrackOptions& o) { o.reacquire_s = -1; });
   bad([](TrackOptions& o) { o.max_frame_interval_s = 0; });
   bad([](TrackOptions& o) { o.parallax_tolerance_m = -1; });
   bad([](TrackOptions& o) { o.parallax_min_height_m = 300; });
