@@ -929,7 +929,10 @@ std::vector<Detection> MoverTracker::Report(State* s, const std::vector<Hit>& re
     const Hit* previous = i > 0 ? &s->hits[i - 1] : before ? &before->hits.back() : nullptr;
     if (!options_.fill_gaps || !previous || !previous->reported) continue;
     const Hit& prev = *previous;
-    if (h.push - prev.push < 2 || h.push - prev.push > options_.max_missed_frames + 1) continue;
+    // A continuation (i == 0) starts up to max_missed_frames + kContinueExtraFrames after the track it
+    // continues (Continued): the car hidden by a building on the frames between.
+    const int longest = i == 0 ? options_.max_missed_frames + kContinueExtraFrames : options_.max_missed_frames + 1;
+    if (h.push - prev.push < 2 || h.push - prev.push > longest) continue;
     // Over more than one missed frame the line must keep to the way the track went before (a chord
     // across a turn cuts the corner by metres); one missed frame's midpoint stays within a gate.
     if (h.push - prev.push > 2) {

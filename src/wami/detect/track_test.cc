@@ -132,7 +132,9 @@ TEST(Track, ATrackConfirmedLateReportsItsFirstDetections) {
 
 // A car at 10 m/s whose blob is missed on frames 7 and 8 (max_missed_frames): its track reports those
 // frames on the straight line between its detections on frames 6 and 9, marked interpolated, with
-// pixels interpolated too; not with fill_gaps off, and not across a longer gap (the track ended).
+// pixels interpolated too; not with fill_gaps off. Missed on frames 7-9 its track ends, and the track that
+// continues it from frame 10 fills them the same way; missed on 7-11 (a new track, too late to continue
+// it), nothing is filled.
 TEST(Track, AConfirmedTrackReportsTheFramesItMissedOnItsLine) {
   auto run = [](const TrackOptions& o, std::set<std::int64_t> missed) {
     MoverTracker tracker(o);
@@ -161,7 +163,14 @@ TEST(Track, AConfirmedTrackReportsTheFramesItMissedOnItsLine) {
   const std::map<std::int64_t, Detection> plain = run(off, {7, 8});
   EXPECT_EQ(plain.size(), 12u);
   EXPECT_FALSE(plain.count(7) || plain.count(8));
-  for (const auto& [frame, d] : run({}, {7, 8, 9})) EXPECT_FALSE(d.interpolated) << frame;
+  const std::map<std::int64_t, Detection> continued = run({}, {7, 8, 9});
+  ASSERT_EQ(continued.size(), 14u);
+  for (const auto& [frame, d] : continued) {
+    EXPECT_EQ(d.interpolated, frame >= 7 && frame <= 9) << frame;
+    EXPECT_NEAR(d.world.x(), 5.0 * double(frame), 1e-9) << frame;
+    EXPECT_EQ(d.track, continued.at(0).track);
+  }
+  for (const auto& [frame, d] : run({}, {7, 8, 9, 10, 11})) EXPECT_FALSE(d.interpolated) << frame;
 }
 
 // A car at 10 m/s east turns north at (50, 0) on frame 10. Missed there, its track cannot follow the
@@ -258,13 +267,14 @@ TEST(Track, AWeakBlobExtendsAConfirmedTrackAndStartsOneOnlyForALongRun) {
   }
   EXPECT_EQ(frames.size(), 14u);
   EXPECT_EQ(tracks.size(), 1u);
-  // Without the weak blobs the track breaks for 4 frames, more than max_missed_frames.
+  // Without the weak blobs the track breaks for 4 frames, more than max_missed_frames: its continuation
+  // reports them only as interpolated positions.
   MoverTracker without({});
   std::set<std::int64_t> kept;
   for (int k = 0; k < 14; ++k)
     for (const Detection& r : without.Push(k, 0.5 * k, k >= 6 && k <= 9 ? std::vector<Detection>{} : std::vector<Detection>{At(k, 5.0 * k, 0)}))
-      kept.insert(r.frame);
-  EXPECT_LT(kept.size(), 14u);
+      if (!r.interpolated) kept.insert(r.frame);
+  EXPECT_EQ(kept.size(), 10u);
   // A car seen only by weak blobs (a faint car on a road of its own grey) is reported once its track has
   // weak_confirm_hits (8) of them on consecutive frames, from its first; not with that off, nor untracked.
   const auto weak_run = [](const TrackOptions& o, double speed_mps, const char* cls, int gap_every) {
@@ -317,14 +327,16 @@ TEST(Track, ADismountsBlobUnderTheVehicleThresholdIsWeakForACarsTrack) {
   EXPECT_EQ(frames(thresholds, 20), 5u);
   // Once confirmed, the car's track takes a 14 on frames 6-9 (weak for it, above its weak floor of 10),
   // but not an 8 (above the dismount's weak floor of 6, under the car's): it ends there, and its
-  // continuation from frame 10 on does not take them back either.
+  // continuation from frame 10 on does not take them back either (it fills those frames with
+  // interpolated positions only).
   const auto later = [&](double faint) {
     MoverTracker tracker({}, thresholds);
     std::set<std::int64_t> out;
     for (int k = 0; k < 14; ++k) {
       Detection d = car(k, k >= 6 && k <= 9 ? faint : 40);
       d.weak = d.score < 12;
-      for (const Detection& r : tracker.Push(k, 0.5 * k, {d})) out.insert(r.frame);
+      for (const Detection& r : tracker.Push(k, 0.5 * k, {d}))
+        if (!r.interpolated) out.insert(r.frame);
     }
     return out;
   };
@@ -1052,16 +1064,22 @@ TEST(Track, AParkedCarComingOutFromBehindABuildingIsNotAMover) {
 // frames 14-17 before the next one hides it; on frame 14 only its front is out, so that blob lags by
 // 3.5 m, and the hypothesis it starts overshoots frame 16. The track through frames 15-17 continues
 // the hidden car's (its first detection 5 frames after the car's last) and reports them (the lagging
-// blob is off its line, beyond the gate).
+// blob is off its line, beyond the gate), and the four frames between the two, on the straight line
+// between them (interpolated).
 TEST(Track, ACarSeenFourFramesBetweenBuildingsContinuesItsTrack) {
   MoverTracker tracker({});
-  std::set<std::int64_t> frames;
+  std::map<std::int64_t, Detection> reported;
   for (int k = 0; k < 22; ++k) {
     std::vector<Detection> frame;
     if (k <= 10 || (k >= 14 && k <= 17)) frame.push_back(At(k, 6.85 * k - (k == 14 ? 3.5 : 0.0), 0));
-    for (const Detection& r : tracker.Push(k, 0.5 * k, frame)) frames.insert(r.frame);
+    for (const Detection& r : tracker.Push(k, 0.5 * k, frame)) EXPECT_TRUE(reported.emplace(r.frame, r).second) << r.frame;
   }
-  for (int k = 15; k <= 17; ++k) EXPECT_EQ(frames.count(k), 1u) << k;
+  for (int k = 15; k <= 17; ++k) EXPECT_EQ(reported.count(k), 1u) << k;
+  for (int k = 11; k <= 14; ++k) {
+    ASSERT_EQ(reported.count(k), 1u) << k;
+    EXPECT_TRUE(reported.at(k).interpolated) << k;
+    EXPECT_NEAR(reported.at(k).world.x(), 6.85 * k, 1e-9) << k;
+  }
   EXPECT_EQ(tracker.ConfirmedTracks().size(), 1u);
 }
 
