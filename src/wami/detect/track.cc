@@ -755,6 +755,12 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
   Eigen::Vector2d v;
   Predict(s, s.hits.back().time_s, &v);
   const std::string cls = ClassOf(s);
+  // Its velocity where it starts, for a track lost longer (below): it may turn at the corner it reached meanwhile.
+  const std::size_t start_hits = std::min<std::size_t>(s.hits.size(), std::size_t(options_.fit_hits));
+  const Eigen::Vector2d v_start =
+      FitLine(
+          start_hits, [&](std::size_t i) { return s.hits[i].time_s; }, [&](std::size_t i) -> Eigen::Vector2d { return s.hits[i].det.world.head<2>(); })
+          .b;
   double best_dist = 0;
   std::pair<std::ptrdiff_t, std::ptrdiff_t> best{-1, -1};
   auto consider = [&](const State& c, std::pair<std::ptrdiff_t, std::ptrdiff_t> where) {
@@ -766,9 +772,6 @@ std::pair<std::ptrdiff_t, std::ptrdiff_t> MoverTracker::Continued(const State& s
       // straight line at its velocity. The line through its latest positions, or through its last few
       // (fit_hits) if it turned at a corner just before it was lost.
       if (cls != "dismount" || first.time_s - last.time_s > options_.reacquire_s) return;
-      // The new track's velocity where it starts: it may turn at the corner it reached meanwhile.
-      const std::vector<Hit> start(s.hits.begin(), s.hits.begin() + std::ptrdiff_t(std::min<std::size_t>(s.hits.size(), options_.fit_hits)));
-      const Eigen::Vector2d v_start = FitLine(start, start.size()).b;
       for (const std::size_t n : {kReacquireFitHits, std::size_t(options_.fit_hits)}) {
         const LineFit f = FitLine(c.hits, n);
         const double speed = f.b.norm();
